@@ -1,0 +1,57 @@
+# navd: vision-only teach-and-repeat navigation for the Nomad 200.
+# One subdirectory per folder of the architecture; every executable lands in
+# <build>/bin. Dependencies come from Debian packages only.
+cmake_minimum_required(VERSION 3.25)
+project(navd VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+option(NAVD_ASSERTS "Keep assert() in optimised builds (tests rely on it)" ON)
+set(NAVD_SANITIZER "" CACHE STRING "Build with a sanitizer: address, thread or undefined")
+option(NAVD_BUILD_TESTS "Build the doctest suites" ON)
+option(NAVD_BUILD_BENCH "Build navbench (needs boost and readerwriterqueue headers)" ON)
+option(NAVD_ONLY_RT "Build only rt/ and its tests (the ThreadSanitizer pass)" OFF)
+
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-interference-size)
+if(NAVD_ASSERTS)
+  # Release flags without -DNDEBUG: optimised, with assertions and ownership checks.
+  string(REPLACE "-DNDEBUG" "" CMAKE_CXX_FLAGS_RELEASE "${CMAKE_CXX_FLAGS_RELEASE}")
+endif()
+if(NAVD_SANITIZER)
+  if(NOT NAVD_SANITIZER MATCHES "^(address|thread|undefined)$")
+    message(FATAL_ERROR "NAVD_SANITIZER must be address, thread or undefined, not '${NAVD_SANITIZER}'")
+  endif()
+  add_compile_options(-fsanitize=${NAVD_SANITIZER} -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${NAVD_SANITIZER})
+endif()
+
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+find_path(DOCTEST_INCLUDE doctest/doctest.h REQUIRED)
+
+if(NAVD_BUILD_TESTS)
+  enable_testing()
+endif()
+
+add_subdirectory(rt)
+if(NOT NAVD_ONLY_RT)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+  find_package(Eigen3 REQUIRED NO_MODULE)
+  find_package(spdlog REQUIRED)
+  add_subdirectory(firmware-io)
+  add_subdirectory(map-store)
+  add_subdirectory(pipeline)
+  add_subdirectory(tools)
+  add_subdirectory(systemd)
+endif()
+if(NAVD_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()

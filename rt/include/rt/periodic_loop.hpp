@@ -1,0 +1,58 @@
+// Fixed-rate loop on absolute deadlines (clock_nanosleep TIMER_ABSTIME on
+// CLOCK_MONOTONIC). A late cycle never triggers a burst of catch-up cycles:
+// missed deadlines are skipped and counted, as in ros2_control's sleeping
+// policies. Statistics are kept in constant memory and published through a
+// latest-value buffer to whoever reports them.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <string>
+
+#include "rt/latest_value.hpp"
+#include "rt/loop_stats.hpp"
+
+namespace rt {
+
+class PeriodicLoop {
+ public:
+  explicit PeriodicLoop(int64_t period_ns, int publish_every = 10);
+
+  // Sets the first deadline one period from now.
+  void start() noexcept;
+  // Sleeps until the next deadline and records the wake latency. Returns the
+  // deadline that was woken for (the cycle's nominal time).
+  int64_t wait() noexcept;
+  // Marks the end of the cycle's body: records execution time and overrun,
+  // and advances the deadline, skipping any periods already missed.
+  void end_cycle() noexcept;
+
+  // Runs body() every period until stop becomes true.
+  template <typename Body>
+  void run(const std::atomic<bool>& stop, Body&& body) {
+    start();
+    while (!stop.load(std::memory_order_relaxed)) {
+      const int64_t deadline = wait();
+      body(deadline);
+      end_cycle();
+    }
+    publish();
+  }
+
+  int64_t period_ns() const noexcept { return period_ns_; }
+  const LoopStats& stats() const noexcept { return stats_; }  // loop thread only
+  LatestValue<LoopStats>& published() noexcept { return published_; }
+  void publish() noexcept;
+
+ private:
+  int64_t period_ns_;
+  int publish_every_;
+  int64_t start_ns_ = 0;
+  int64_t next_deadline_ns_ = 0;
+  int64_t woke_ns_ = 0;
+  LoopStats stats_;
+  LatencyHistogram wake_hist_;
+  LatestValue<LoopStats> published_;
+};
+
+}  // namespace rt

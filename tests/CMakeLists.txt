@@ -1,0 +1,14 @@
+# One doctest binary per folder, each registered with ctest.
+add_library(navd_doctest_main STATIC doctest_main.cpp)
+target_include_directories(navd_doctest_main PUBLIC ${DOCTEST_INCLUDE})
+
+function(navd_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE navd_doctest_main)
+  add_test(NAME ${name} COMMAND ${name})
+endfunction()
+
+add_subdirectory(rt)
+if(NOT NAVD_ONLY_RT)
+  add_subdirectory(pipeline)
+endif()

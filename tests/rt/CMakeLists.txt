@@ -1,0 +1,3 @@
+navd_test(test_rt test_ring.cpp test_latest_value.cpp test_frame_pool.cpp test_periodic_loop.cpp
+  test_supervisor.cpp test_rt_log.cpp)
+target_link_libraries(test_rt PRIVATE navd_rt)

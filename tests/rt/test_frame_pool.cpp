@@ -1,0 +1,93 @@
+// FramePool: zero-copy hand-over by index, exhaustion, and every frame
+// arriving once across two threads.
+#include <doctest/doctest.h>
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <csignal>
+#include <cstring>
+#include <set>
+#include <thread>
+
+#include "rt/frame_pool.hpp"
+
+TEST_CASE("acquire exhausts the pool, release makes a slot available again") {
+  rt::FramePool pool(3, 64);
+  std::set<rt::FramePool::Handle> got;
+  for (int i = 0; i < 3; ++i) {
+    auto h = pool.acquire();
+    REQUIRE(h.has_value());
+    got.insert(*h);
+  }
+  CHECK(got.size() == 3);
+  CHECK_FALSE(pool.acquire().has_value());
+  for (auto h : got) REQUIRE(pool.submit(h));
+  auto r = pool.receive();
+  REQUIRE(r.has_value());
+  pool.release(*r);
+  CHECK(pool.acquire().has_value());
+}
+
+TEST_CASE("slot memory is distinct and stable") {
+  rt::FramePool pool(4, 100);
+  for (rt::FramePool::Handle i = 0; i < 4; ++i) {
+    CHECK(pool.slot(i).capacity_bytes == 100);
+    if (i > 0) CHECK(pool.slot(i).data == pool.slot(i - 1).data + 100);
+  }
+}
+
+TEST_CASE("two threads: each frame's pixels and metadata arrive intact, once, in order") {
+  rt::FramePool pool(4, 256);
+  constexpr uint64_t kFrames = 50000;
+  std::thread camera([&] {
+    for (uint64_t seq = 1; seq <= kFrames;) {
+      auto h = pool.acquire();
+      if (!h) {
+        std::this_thread::yield();
+        continue;
+      }
+      auto& s = pool.slot(*h);
+      std::memset(s.data, static_cast<int>(seq & 0xff), s.capacity_bytes);
+      s.meta.seq = seq;
+      REQUIRE(pool.submit(*h));
+      ++seq;
+    }
+  });
+  uint64_t expected = 1;
+  bool ok = true;
+  while (expected <= kFrames) {
+    auto h = pool.receive();
+    if (!h) continue;
+    auto& s = pool.slot(*h);
+    ok = ok && s.meta.seq == expected && s.data[0] == static_cast<uint8_t>(expected & 0xff) &&
+         s.data[255] == static_cast<uint8_t>(expected & 0xff);
+    pool.release(*h);
+    ++expected;
+  }
+  camera.join();
+  CHECK(ok);
+}
+
+TEST_CASE("releasing a slot twice aborts (ownership check)") {
+#ifdef NDEBUG
+  MESSAGE("ownership checks are compiled out with NDEBUG");
+#else
+  // Run in a child so the abort is observed, not suffered.
+  const pid_t pid = fork();
+  REQUIRE(pid >= 0);
+  if (pid == 0) {
+    rt::FramePool pool(2, 8);
+    auto h = pool.acquire();
+    (void)pool.submit(*h);
+    auto r = pool.receive();
+    pool.release(*r);
+    pool.release(*r);
+    _exit(0);
+  }
+  int status = 0;
+  waitpid(pid, &status, 0);
+  CHECK(WIFSIGNALED(status));
+  CHECK(WTERMSIG(status) == SIGABRT);
+#endif
+}

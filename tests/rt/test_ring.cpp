@@ -1,0 +1,100 @@
+// SpscRing: ordering and exactly-once delivery across two threads, element
+// lifetimes, and the full/empty edges.
+#include <doctest/doctest.h>
+
+#include <thread>
+#include <vector>
+
+#include "rt/spsc_ring.hpp"
+
+namespace {
+
+// Counts live instances so the test can prove each element is constructed
+// and destroyed exactly once.
+struct Tracked {
+  static inline int live = 0;
+  static inline int constructed = 0;
+  int v = 0;
+  explicit Tracked(int x) : v(x) { ++live; ++constructed; }
+  Tracked(const Tracked& o) : v(o.v) { ++live; ++constructed; }
+  Tracked(Tracked&& o) noexcept : v(o.v) { ++live; ++constructed; }
+  Tracked& operator=(const Tracked&) = default;
+  Tracked& operator=(Tracked&&) = default;
+  ~Tracked() { --live; }
+};
+
+}  // namespace
+
+TEST_CASE("empty ring: front is null, try_pop fails") {
+  rt::SpscRing<int> r(4);
+  CHECK(r.front() == nullptr);
+  int x = 0;
+  CHECK_FALSE(r.try_pop(x));
+  CHECK(r.empty());
+  CHECK(r.capacity() == 4);
+}
+
+TEST_CASE("full ring refuses the push past capacity, then accepts after a pop") {
+  for (std::size_t cap : {1u, 2u, 3u, 7u, 64u}) {
+    rt::SpscRing<int> r(cap);
+    for (std::size_t i = 0; i < cap; ++i) REQUIRE(r.try_push(static_cast<int>(i)));
+    CHECK(r.size() == cap);
+    CHECK_FALSE(r.try_push(-1));
+    REQUIRE(r.front() != nullptr);
+    CHECK(*r.front() == 0);
+    r.pop();
+    CHECK(r.try_push(99));
+    CHECK_FALSE(r.try_push(100));
+    for (std::size_t i = 1; i < cap; ++i) {
+      int x = -1;
+      REQUIRE(r.try_pop(x));
+      CHECK(x == static_cast<int>(i));
+    }
+    int last = 0;
+    REQUIRE(r.try_pop(last));
+    CHECK(last == 99);
+    CHECK(r.empty());
+  }
+}
+
+TEST_CASE("capacity zero is rejected") { CHECK_THROWS_AS(rt::SpscRing<int>(0), std::invalid_argument); }
+
+TEST_CASE("each element is constructed and destroyed exactly once, including those left in the ring") {
+  Tracked::live = 0;
+  Tracked::constructed = 0;
+  {
+    rt::SpscRing<Tracked> r(8);
+    for (int round = 0; round < 7; ++round) {
+      REQUIRE(r.try_emplace(round));
+      REQUIRE(r.try_emplace(round + 100));
+      r.pop();
+    }
+    CHECK(Tracked::live == static_cast<int>(r.size()));
+  }
+  CHECK(Tracked::live == 0);
+  CHECK(Tracked::constructed == 14);
+}
+
+TEST_CASE("two threads: every item delivered exactly once and in order, for many capacities") {
+  constexpr int kItems = 200000;
+  for (std::size_t cap : {1u, 2u, 3u, 5u, 16u, 127u, 1024u}) {
+    rt::SpscRing<int> r(cap);
+    std::thread producer([&] {
+      for (int i = 0; i < kItems; ++i) {
+        while (!r.try_push(i)) std::this_thread::yield();
+      }
+    });
+    int expected = 0;
+    bool in_order = true;
+    while (expected < kItems) {
+      if (int* f = r.front()) {
+        in_order = in_order && *f == expected;
+        r.pop();
+        ++expected;
+      }
+    }
+    producer.join();
+    CHECK(in_order);
+    CHECK(r.empty());
+  }
+}
