@@ -1,6 +1,7 @@
 // PeriodicLoop and LatencyHistogram: see rt/periodic_loop.hpp, rt/loop_stats.hpp.
 #include "rt/periodic_loop.hpp"
 
+#include <algorithm>
 #include <cerrno>
 
 #include "rt/clock.hpp"
@@ -84,8 +85,9 @@ void PeriodicLoop::end_cycle() noexcept {
 
 void PeriodicLoop::publish() noexcept {
   stats_.elapsed_s = static_cast<double>(now_ns() - start_ns_) / kNsPerSec;
-  stats_.wake_p50_ns = wake_hist_.percentile_ns(0.50);
-  stats_.wake_p99_ns = wake_hist_.percentile_ns(0.99);
+  // A bin's upper edge can lie above the largest sample: clamp to it.
+  stats_.wake_p50_ns = std::min(wake_hist_.percentile_ns(0.50), stats_.wake.max_ns);
+  stats_.wake_p99_ns = std::min(wake_hist_.percentile_ns(0.99), stats_.wake.max_ns);
   published_.publish(stats_, now_ns());
 }
 

@@ -69,17 +69,24 @@ class SpscRing {
   // Consumer: drops the element front() returned; front() must be non-null.
   void pop() noexcept {
     const std::size_t read = read_idx_.load(std::memory_order_relaxed);
-    assert(write_idx_.load(std::memory_order_acquire) != read && "pop() on an empty SpscRing");
+    // Checked against the consumer's own cached copy: re-reading the
+    // producer's index here would pull its cache line across on every pop.
+    assert(read != write_idx_cache_ && "pop() without a successful front()");
     slots_[read + kPadding].~T();
     const std::size_t next = read + 1 == slots_count_ ? 0 : read + 1;
     read_idx_.store(next, std::memory_order_release);
   }
 
   [[nodiscard]] bool try_pop(T& out) noexcept(std::is_nothrow_move_assignable_v<T>) {
-    T* f = front();
-    if (f == nullptr) return false;
-    out = std::move(*f);
-    pop();
+    const std::size_t read = read_idx_.load(std::memory_order_relaxed);
+    if (read == write_idx_cache_) {
+      write_idx_cache_ = write_idx_.load(std::memory_order_acquire);
+      if (read == write_idx_cache_) return false;
+    }
+    T& slot = slots_[read + kPadding];
+    out = std::move(slot);
+    slot.~T();
+    read_idx_.store(read + 1 == slots_count_ ? 0 : read + 1, std::memory_order_release);
     return true;
   }
 

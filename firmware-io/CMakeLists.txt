@@ -1,0 +1,6 @@
+# firmware-io: everything that touches hardware (serial link, Nomad 200
+# protocol and driver, camera sources).
+add_library(navd_fio STATIC
+  src/synthetic_source.cpp)
+target_include_directories(navd_fio PUBLIC include)
+target_link_libraries(navd_fio PUBLIC navd_rt)

@@ -1,0 +1,11 @@
+# pipeline: the navigation itself and the daemon that runs it.
+add_library(navd_pipeline STATIC
+  src/config.cpp
+  src/daemon.cpp
+  src/navigator.cpp)
+target_include_directories(navd_pipeline PUBLIC include)
+target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
+
+add_executable(navd navd_main.cpp)
+target_compile_definitions(navd PRIVATE NAVD_VERSION="${PROJECT_VERSION}")
+target_link_libraries(navd PRIVATE navd_pipeline)

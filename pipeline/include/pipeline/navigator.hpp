@@ -1,0 +1,34 @@
+// The tracking loop's per-frame work, kept single-threaded and deterministic
+// (time is passed in): given a frame, the latest prediction and odometry, it
+// produces the velocity command and the tracked points. The marker trackers,
+// scenes, map building and servoing plug in here.
+#pragma once
+
+#include <opencv2/core/mat.hpp>
+
+#include "pipeline/messages.hpp"
+
+namespace pipeline {
+
+struct NavigatorOutput {
+  VelocityCommand command;
+  TrackedPoints points;
+};
+
+class Navigator {
+ public:
+  virtual ~Navigator() = default;
+  virtual NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
+                                   const OdometrySample& odometry, int64_t now_ns) = 0;
+};
+
+// Dry-run navigator: keeps the robot still and reports the brightness
+// centroid as its single tracked point. Stands in until the marker trackers
+// exist; it never commands motion.
+class HoldStillNavigator final : public Navigator {
+ public:
+  NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
+                           const OdometrySample& odometry, int64_t now_ns) override;
+};
+
+}  // namespace pipeline

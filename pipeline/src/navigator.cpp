@@ -1,0 +1,23 @@
+// HoldStillNavigator: see pipeline/navigator.hpp.
+#include "pipeline/navigator.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+namespace pipeline {
+
+NavigatorOutput HoldStillNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction&,
+                                             const OdometrySample&, int64_t) {
+  NavigatorOutput out;
+  out.command.hold = true;
+  out.command.frame_seq = frame_seq;
+  const cv::Moments m = cv::moments(frame, false);
+  if (m.m00 > 0) {
+    out.points.count = 1;
+    out.points.x[0] = static_cast<float>(m.m10 / m.m00);
+    out.points.y[0] = static_cast<float>(m.m01 / m.m00);
+  }
+  out.points.frame_seq = frame_seq;
+  return out;
+}
+
+}  // namespace pipeline

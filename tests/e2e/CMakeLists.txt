@@ -1,0 +1,2 @@
+navd_test(test_e2e test_navd.cpp)
+target_link_libraries(test_e2e PRIVATE navd_testutil)

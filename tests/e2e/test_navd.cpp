@@ -1,0 +1,111 @@
+// navd as a process: systemd notify protocol against a real datagram socket
+// (READY, WATCHDOG, STATUS, STOPPING), orderly stop on SIGTERM, and clear
+// errors for bad command lines and configurations.
+#include <doctest/doctest.h>
+
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <csignal>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "child_process.hpp"
+
+namespace {
+
+struct NotifyListener {
+  std::string path = "/tmp/navd-e2e-notify-" + std::to_string(getpid());
+  int fd = -1;
+  NotifyListener() {
+    unlink(path.c_str());
+    fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    path.copy(a.sun_path, sizeof(a.sun_path) - 1);
+    REQUIRE(bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
+  }
+  ~NotifyListener() {
+    close(fd);
+    unlink(path.c_str());
+  }
+  std::vector<std::string> drain() {
+    std::vector<std::string> v;
+    pollfd p{fd, POLLIN, 0};
+    while (poll(&p, 1, 0) > 0) {
+      char buf[4096];
+      const ssize_t n = recv(fd, buf, sizeof buf, 0);
+      if (n <= 0) break;
+      v.emplace_back(buf, static_cast<std::size_t>(n));
+    }
+    return v;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("navd speaks the systemd notify protocol: READY first, WATCHDOG while healthy, STOPPING last") {
+  NotifyListener sock;
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--duration", "1.5"},
+                              {{"NOTIFY_SOCKET", sock.path}, {"WATCHDOG_USEC", "400000"}});
+  // Read while navd runs, as systemd does: a unix datagram queue holds only
+  // a few messages and a full one blocks the sender.
+  std::vector<std::string> msgs;
+  int rc = -1;
+  for (int i = 0; i < 200 && rc == -1; ++i) {
+    rc = navd.wait(50);
+    for (auto& m : sock.drain()) msgs.push_back(m);
+  }
+  REQUIRE(rc == 0);
+  REQUIRE(!msgs.empty());
+  CHECK(msgs.front() == "READY=1");
+  CHECK(msgs.back() == "STOPPING=1");
+  int watchdogs = 0, statuses = 0;
+  for (const auto& m : msgs) {
+    watchdogs += m == "WATCHDOG=1";
+    statuses += m.rfind("STATUS=", 0) == 0;
+  }
+  // 1.5 s at a 200 ms ping interval: about 7 pings; allow for start-up.
+  CHECK(watchdogs >= 4);
+  CHECK(statuses >= 4);
+  CHECK(navd.out().find("tracking") != std::string::npos);
+}
+
+TEST_CASE("SIGTERM stops navd in order and it prints its loop statistics") {
+  testutil::ChildProcess navd(testutil::bin("navd"), {});
+  usleep(700 * 1000);
+  navd.signal(SIGTERM);
+  REQUIRE(navd.wait(5000) == 0);
+  CHECK(navd.err().find("stopping") != std::string::npos);
+  CHECK(navd.out().find("servo") != std::string::npos);
+  CHECK(navd.out().find("camera:") != std::string::npos);
+}
+
+TEST_CASE("bad command lines and configurations fail with a message naming what and where") {
+  {
+    testutil::ChildProcess p(testutil::bin("navd"), {"--bogus"});
+    CHECK(p.wait(5000) == 2);
+    CHECK(p.err().find("unknown argument '--bogus'") != std::string::npos);
+  }
+  {
+    testutil::ChildProcess p(testutil::bin("navd"), {"--duration", "soon"});
+    CHECK(p.wait(5000) == 2);
+    CHECK(p.err().find("'soon' is not a non-negative number") != std::string::npos);
+  }
+  {
+    const std::string cfg = "/tmp/navd-e2e-bad-" + std::to_string(getpid()) + ".yaml";
+    std::ofstream(cfg) << "%YAML:1.0\nservo:\n  fifo_priority: 120\n";
+    testutil::ChildProcess p(testutil::bin("navd"), {"--config", cfg});
+    CHECK(p.wait(5000) == 1);
+    CHECK(p.err().find(cfg + ": key 'servo.fifo_priority' must be in [0, 99], got 120") != std::string::npos);
+    unlink(cfg.c_str());
+  }
+  {
+    testutil::ChildProcess p(testutil::bin("navd"), {"--help"});
+    CHECK(p.wait(5000) == 0);
+    CHECK(p.out().find("--config FILE") != std::string::npos);
+  }
+}

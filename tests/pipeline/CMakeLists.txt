@@ -1,0 +1,3 @@
+navd_test(test_pipeline test_config.cpp test_daemon.cpp)
+target_link_libraries(test_pipeline PRIVATE navd_pipeline)
+target_compile_definitions(test_pipeline PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,0 +1,6 @@
+# navbench: one binary, one subcommand per benchmark, peers in the same run.
+find_package(Boost REQUIRED)
+find_path(RWQUEUE_INCLUDE readerwriterqueue.h PATH_SUFFIXES readerwriterqueue REQUIRED)
+add_executable(navbench navbench_main.cpp report.cpp bench_ring.cpp bench_loop.cpp)
+target_include_directories(navbench PRIVATE ${RWQUEUE_INCLUDE})
+target_link_libraries(navbench PRIVATE navd_pipeline Boost::headers)

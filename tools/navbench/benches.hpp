@@ -1,0 +1,13 @@
+// The navbench subcommands; each prints one Report and returns an exit code.
+#pragma once
+
+#include <cstdio>
+
+#include "report.hpp"
+
+namespace navbench {
+
+int bench_ring(const Args& args, bool json);
+int bench_loop(const Args& args, bool json);
+
+}  // namespace navbench

@@ -1,0 +1,70 @@
+// navbench: performance targets measured against peers in the same run. One
+// subcommand per benchmark; a human table by default, one JSON object with
+// --json. Logs go to stderr so stdout stays machine-readable.
+#include <cstdio>
+#include <cstring>
+#include <functional>
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "benches.hpp"
+
+namespace {
+
+struct Subcommand {
+  std::function<int(const navbench::Args&, bool)> run;
+  std::vector<std::string> flags;
+  const char* help;
+};
+
+const std::map<std::string, Subcommand>& subcommands() {
+  static const std::map<std::string, Subcommand> table = {
+      {"ring", {navbench::bench_ring, {"--items", "--repeats"},
+                "SPSC ring throughput and one-way latency beside boost::lockfree and moodycamel\n"
+                "      [--items N (2e7)] [--repeats R (5)]"}},
+      {"loop", {navbench::bench_loop, {"--hz", "--seconds", "--no-fifo", "--load"},
+                "periodic-loop wake latency (cyclictest-style)\n"
+                "      [--hz H (100)] [--seconds S (10)] [--no-fifo] [--load]"}},
+  };
+  return table;
+}
+
+void usage(FILE* to) {
+  std::fprintf(to, "usage: navbench SUBCOMMAND [flags] [--json]\n\nsubcommands:\n");
+  for (const auto& [name, sub] : subcommands()) std::fprintf(to, "  %-6s %s\n", name.c_str(), sub.help);
+  std::fprintf(to, "\n--json prints one JSON object on stdout instead of the table.\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) {
+    usage(argc < 2 ? stderr : stdout);
+    return argc < 2 ? 2 : 0;
+  }
+  const auto it = subcommands().find(argv[1]);
+  if (it == subcommands().end()) {
+    std::fprintf(stderr, "navbench: unknown subcommand '%s'\n", argv[1]);
+    usage(stderr);
+    return 2;
+  }
+  navbench::Args args(argc, argv, 2);
+  if (args.has("--help")) {
+    std::printf("navbench %s: %s\n", it->first.c_str(), it->second.help);
+    return 0;
+  }
+  std::vector<std::string> known = it->second.flags;
+  known.push_back("--json");
+  if (const std::string bad = args.unknown(known); !bad.empty()) {
+    std::fprintf(stderr, "navbench %s: unknown flag '%s' (see navbench %s --help)\n", argv[1], bad.c_str(), argv[1]);
+    return 2;
+  }
+  try {
+    return it->second.run(args, args.has("--json"));
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "navbench %s: %s\n", argv[1], e.what());
+    return 2;
+  }
+}
