@@ -69,9 +69,10 @@ class SpscRing {
   // Consumer: drops the element front() returned; front() must be non-null.
   void pop() noexcept {
     const std::size_t read = read_idx_.load(std::memory_order_relaxed);
-    // Checked against the consumer's own cached copy: re-reading the
-    // producer's index here would pull its cache line across on every pop.
-    assert(read != write_idx_cache_ && "pop() without a successful front()");
+    // Checked against the consumer's cached copy first: re-reading the
+    // producer's index on every pop would pull its cache line across.
+    if (read == write_idx_cache_) write_idx_cache_ = write_idx_.load(std::memory_order_acquire);
+    assert(read != write_idx_cache_ && "pop() on an empty SpscRing");
     slots_[read + kPadding].~T();
     const std::size_t next = read + 1 == slots_count_ ? 0 : read + 1;
     read_idx_.store(next, std::memory_order_release);
