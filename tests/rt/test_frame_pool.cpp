@@ -77,6 +77,7 @@ TEST_CASE("releasing a slot twice aborts (ownership check)") {
   const pid_t pid = fork();
   REQUIRE(pid >= 0);
   if (pid == 0) {
+    std::signal(SIGABRT, SIG_DFL);  // doctest's crash handler would swallow it
     rt::FramePool pool(2, 8);
     auto h = pool.acquire();
     (void)pool.submit(*h);
