@@ -3,9 +3,12 @@
 
 #include <cstdio>
 
+#include "cli_args.hpp"
 #include "report.hpp"
 
 namespace navbench {
+
+using tools::Args;
 
 int bench_ring(const Args& args, bool json);
 int bench_loop(const Args& args, bool json);

@@ -14,7 +14,7 @@
 namespace {
 
 struct Subcommand {
-  std::function<int(const navbench::Args&, bool)> run;
+  std::function<int(const tools::Args&, bool)> run;
   std::vector<std::string> flags;
   const char* help;
 };
@@ -50,7 +50,7 @@ int main(int argc, char** argv) {
     usage(stderr);
     return 2;
   }
-  navbench::Args args(argc, argv, 2);
+  tools::Args args(argc, argv, 2);
   if (args.has("--help")) {
     std::printf("navbench %s: %s\n", it->first.c_str(), it->second.help);
     return 0;

@@ -1,0 +1,126 @@
+// The Nomad 200 driver: one exchange is one command and its state reply,
+// bounded by a timeout. Commands go in SI units (m/s, rad/s), clamped to the
+// configured speed and acceleration limits; state comes back in SI units with
+// the 16-bit odometry wrap unwrapped into continuous values. Runs inside the
+// servo thread: no allocation per exchange, no exceptions, no unbounded waits.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "fio/nomad_protocol.hpp"
+#include "fio/serial_port.hpp"
+#include "rt/result.hpp"
+
+namespace fio {
+
+struct DriverConfig {
+  int baud = 9600;
+  double motion_timeout_s = 2.0;  // conf_tm: the robot stops by itself when we fall silent
+  double max_trans_mps = 0.508;   // 20 in/s
+  double max_steer_radps = 0.785; // 45 deg/s
+  double max_turret_radps = 0.785;
+  double max_trans_accel = 0.762;  // 30 in/s^2
+  double max_steer_accel = 1.57;   // 90 deg/s^2
+  double max_turret_accel = 1.57;
+  int reply_timeout_ms = 250;
+  nomad::SensorMask mask = nomad::SensorMask::odometry_only();
+};
+
+enum class LinkStatus : uint8_t { Ok, Nak, Timeout, HangUp, IoError, NotConnected };
+const char* link_status_name(LinkStatus s);
+
+// The robot in SI units; x, y and angles continuous across the 16-bit wrap.
+struct RobotState {
+  double x_m = 0.0, y_m = 0.0;
+  double steer_rad = 0.0, turret_rad = 0.0;
+  double v_trans_mps = 0.0, v_steer_radps = 0.0, v_turret_radps = 0.0;
+  uint32_t bumpers = 0;
+  uint8_t motor_status = 0;
+  uint32_t clock_ms = 0;
+  double cpu_volts = 0.0, motor_volts = 0.0;
+  nomad::State raw;
+  uint64_t seq = 0;        // increments with every decoded state
+  int64_t stamp_ns = 0;    // when the reply arrived
+};
+
+struct DriverCounters {
+  uint64_t exchanges = 0;  // completed with a reply
+  uint64_t naks = 0;
+  uint64_t timeouts = 0;
+  uint64_t rejected_frames = 0;  // bad length, checksum or end byte
+  uint64_t garbage_bytes = 0;
+  uint64_t unexpected_replies = 0;  // well-formed but for another command, or a state of the wrong size
+  uint64_t hangups = 0;
+  uint64_t io_errors = 0;
+  uint64_t reconnects = 0;
+};
+
+// Follows a wrapping counter and accumulates it into a continuous value.
+class Unwrapper {
+ public:
+  explicit Unwrapper(int period) : period_(period) {}
+  void reset(int raw) {
+    last_ = raw;
+    total_ = raw;
+    primed_ = true;
+  }
+  int64_t update(int raw);
+
+ private:
+  int period_;
+  int last_ = 0;
+  int64_t total_ = 0;
+  bool primed_ = false;
+};
+
+class NomadDriver {
+ public:
+  explicit NomadDriver(DriverConfig config);
+
+  // Opens the line and performs the handshake: sensor mask (ct, answered by
+  // a state), motion timeout (conf_tm), accelerations (ac).
+  rt::Status connect(const std::string& path);
+  void disconnect();
+  bool connected() const { return port_.is_open() && connected_; }
+
+  // Velocity mode with limits; now_ns paces the acceleration limit.
+  LinkStatus drive(double trans_mps, double steer_radps, double turret_radps, int64_t now_ns);
+  LinkStatus stop();
+  LinkStatus limp();
+  LinkStatus refresh();  // gs
+  LinkStatus define_position(double x_m, double y_m);
+  LinkStatus exchange(const nomad::Packet& command, int timeout_ms);
+
+  // After a hang-up or repeated failures: retries connect() with a backoff
+  // doubling from 100 ms to 5 s. Call every cycle; it acts only when due.
+  bool reconnect_if_due(int64_t now_ns);
+
+  const RobotState& state() const { return state_; }
+  const DriverCounters& counters() const { return counters_; }
+  const DriverConfig& config() const { return config_; }
+  const char* last_error() const { return last_error_; }
+
+ private:
+  void set_error(const char* what, int err);
+  void absorb_state(const nomad::Packet& reply);
+
+  DriverConfig config_;
+  SerialPort port_;
+  std::string path_;
+  bool connected_ = false;
+  nomad::Decoder decoder_;
+  RobotState state_;
+  DriverCounters counters_;
+  Unwrapper ux_{nomad::kPositionPeriod}, uy_{nomad::kPositionPeriod}, usteer_{nomad::kAnglePeriod},
+      uturret_{nomad::kAnglePeriod};
+  bool unwrap_primed_ = false;
+  double cmd_trans_ = 0.0, cmd_steer_ = 0.0, cmd_turret_ = 0.0;
+  int64_t last_drive_ns_ = 0;
+  int consecutive_failures_ = 0;
+  int64_t next_reconnect_ns_ = 0;
+  int64_t backoff_ns_ = 0;
+  char last_error_[256] = {};
+};
+
+}  // namespace fio

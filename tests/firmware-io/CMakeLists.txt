@@ -1,0 +1,2 @@
+navd_test(test_firmware_io test_codec.cpp test_decoder.cpp test_driver_sim.cpp)
+target_link_libraries(test_firmware_io PRIVATE navd_fio navd_testutil)
