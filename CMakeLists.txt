@@ -18,8 +18,12 @@ set(NAVD_SANITIZER "" CACHE STRING "Build with a sanitizer: address, thread or u
 option(NAVD_BUILD_TESTS "Build the doctest suites" ON)
 option(NAVD_BUILD_BENCH "Build navbench (needs boost and readerwriterqueue headers)" ON)
 option(NAVD_ONLY_RT "Build only rt/ and its tests (the ThreadSanitizer pass)" OFF)
+option(NAVD_FUZZ "Build only the libFuzzer targets (needs clang)" OFF)
 
-add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-interference-size)
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  add_compile_options(-Wno-interference-size)
+endif()
 if(NAVD_ASSERTS)
   # Release flags without -DNDEBUG: optimised, with assertions and ownership checks.
   string(REPLACE "-DNDEBUG" "" CMAKE_CXX_FLAGS_RELEASE "${CMAKE_CXX_FLAGS_RELEASE}")
@@ -39,6 +43,11 @@ find_path(DOCTEST_INCLUDE doctest/doctest.h REQUIRED)
 
 if(NAVD_BUILD_TESTS)
   enable_testing()
+endif()
+
+if(NAVD_FUZZ)
+  add_subdirectory(tests/fuzz)
+  return()
 endif()
 
 add_subdirectory(rt)

@@ -11,6 +11,7 @@
 #include <string>
 
 #include "fio/camera_source.hpp"
+#include "fio/nomad_driver.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/daemon.hpp"
 #include "rt/clock.hpp"
@@ -23,7 +24,8 @@ navd drives a Nomad 200 by vision-only teach-and-repeat navigation.
 
 options:
   --config FILE        YAML configuration (see systemd/navd.yaml); without it,
-                       a dry run: synthetic camera, no robot
+                       a dry run: synthetic camera, no robot. robot.port
+                       names the Nomad 200's serial line (or nomad-sim's pty)
   --duration SECONDS   stop by itself after SECONDS (default: run until
                        SIGTERM/SIGINT)
   --check-config       validate the configuration and exit (0 = valid)
@@ -93,10 +95,15 @@ int main(int argc, char** argv) {
                  config.file.c_str(), config.camera.source.c_str());
     return 1;
   }
+  std::unique_ptr<fio::NomadDriver> robot;
   if (!config.robot.port.empty()) {
-    std::fprintf(stderr, "navd: %s: key 'robot.port': the serial link is not available in this build\n",
-                 config.file.c_str());
-    return 1;
+    fio::DriverConfig dc;
+    dc.baud = config.robot.baud;
+    dc.motion_timeout_s = config.robot.motion_timeout_s;
+    dc.max_trans_mps = config.robot.max_trans_mps;
+    dc.max_steer_radps = config.robot.max_steer_radps;
+    dc.max_turret_radps = config.robot.max_turret_radps;
+    robot = std::make_unique<fio::NomadDriver>(dc);
   }
 
   // Signals are taken synchronously by the control thread; block them before
@@ -107,7 +114,8 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
-  pipeline::Daemon daemon(config, std::move(camera), std::make_unique<pipeline::HoldStillNavigator>());
+  pipeline::Daemon daemon(config, std::move(camera), std::make_unique<pipeline::HoldStillNavigator>(),
+                          std::move(robot));
   if (auto st = daemon.start(); !st) {
     spdlog::error("start-up failed: {}", st.error().message);
     return 1;

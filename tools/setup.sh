@@ -9,6 +9,7 @@ packages=(
   g++ make cmake pkg-config
   libopencv-dev libeigen3-dev libspdlog-dev doctest-dev libsystemd-dev
   libboost-dev libreaderwriterqueue-dev
+  clang libclang-rt-14-dev
 )
 
 missing=()

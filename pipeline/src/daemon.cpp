@@ -30,12 +30,16 @@ spdlog::level::level_enum to_spdlog(rt::LogLevel l) {
 
 double clamp(double v, double limit) { return std::max(-limit, std::min(limit, v)); }
 
+constexpr int64_t kLinkRecoveryNs = rt::kNsPerSec;
+
 }  // namespace
 
-Daemon::Daemon(NavdConfig config, std::unique_ptr<fio::CameraSource> camera, std::unique_ptr<Navigator> navigator)
+Daemon::Daemon(NavdConfig config, std::unique_ptr<fio::CameraSource> camera, std::unique_ptr<Navigator> navigator,
+               std::unique_ptr<fio::NomadDriver> robot)
     : config_(std::move(config)),
       camera_(std::move(camera)),
       navigator_(std::move(navigator)),
+      robot_(std::move(robot)),
       pool_(static_cast<std::size_t>(config_.camera.pool_slots), frame_bytes(config_.camera)),
       odometry_(64),
       tracking_loop_(period_of(config_.tracking)),
@@ -58,6 +62,14 @@ rt::Status Daemon::start() {
   rt::Status opened = camera_->open();
   if (!opened) return opened.error();
   spdlog::info("camera: {}", camera_->describe());
+  if (robot_) {
+    rt::Status linked = robot_->connect(config_.robot.port);
+    if (!linked) return rt::make_error(config_.file + ": key 'robot.port': " + linked.error().message);
+    spdlog::info("robot: connected on {} at {} baud, motion timeout {} s", config_.robot.port, config_.robot.baud,
+                 config_.robot.motion_timeout_s);
+  } else {
+    spdlog::info("robot: none (dry run; the servo stage dead-reckons its commands)");
+  }
   if (config_.lock_memory) {
     const std::string err = rt::lock_memory();
     if (!err.empty()) spdlog::warn("{}", err);
@@ -193,6 +205,45 @@ void Daemon::predictor_thread() {
   });
 }
 
+void Daemon::servo_dry(const VelocityCommand& c, double dt, OdometrySample& odom, ServoStats& stats) {
+  const double v = clamp(c.trans_mps, config_.robot.max_trans_mps);
+  odom.steer_rad += clamp(c.steer_radps, config_.robot.max_steer_radps) * dt;
+  odom.turret_rad += clamp(c.turret_radps, config_.robot.max_turret_radps) * dt;
+  odom.x_m += v * std::cos(odom.steer_rad) * dt;
+  odom.y_m += v * std::sin(odom.steer_rad) * dt;
+  ++stats.exchanges;
+}
+
+void Daemon::servo_robot(const VelocityCommand& c, int64_t now, OdometrySample& odom, ServoStats& stats) {
+  if (robot_->reconnect_if_due(now)) servo_log_.log(rt::LogLevel::Warn, "robot link: reconnected");
+  // After a failed exchange the robot is told to stop and held still for a
+  // recovery period before any motion command is sent again.
+  const bool hold = c.hold || now < link_hold_until_ns_;
+  const fio::LinkStatus st = hold ? robot_->stop() : robot_->drive(c.trans_mps, c.steer_radps, c.turret_radps, now);
+  const fio::DriverCounters& k = robot_->counters();
+  stats.reconnects = k.reconnects;
+  stats.rejected_frames = k.rejected_frames;
+  if (st != fio::LinkStatus::Ok) {
+    ++stats.link_failures;
+    link_hold_until_ns_ = now + kLinkRecoveryNs;
+    if (stats.link_up)
+      servo_log_.log(rt::LogLevel::Error, "robot link: %s (%s)", fio::link_status_name(st), robot_->last_error());
+    stats.link_up = false;
+    return;
+  }
+  if (!stats.link_up) servo_log_.log(rt::LogLevel::Info, "robot link: exchanges succeed again");
+  stats.link_up = true;
+  ++stats.exchanges;
+  const fio::RobotState& r = robot_->state();
+  if (r.bumpers != 0 && odom.seq != 0 && stats.bumper_hits == 0)
+    servo_log_.log(rt::LogLevel::Error, "bumper hit (bits 0x%06x): motors cut by the robot", r.bumpers);
+  if (r.bumpers != 0) ++stats.bumper_hits;
+  odom.x_m = r.x_m;
+  odom.y_m = r.y_m;
+  odom.steer_rad = r.steer_rad;
+  odom.turret_rad = r.turret_rad;
+}
+
 void Daemon::servo_thread() {
   apply_policy("navd-servo", config_.servo, servo_log_);
   ServoStats stats;
@@ -208,18 +259,19 @@ void Daemon::servo_thread() {
       c = VelocityCommand{};
     }
     if (c.hold) c.trans_mps = c.steer_radps = c.turret_radps = 0.0;
-    // Dry run: no robot on the line; dead-reckon the clamped command so the
-    // rest of the pipeline sees a consistent odometry stream.
-    const double v = clamp(c.trans_mps, config_.robot.max_trans_mps);
-    odom.steer_rad += clamp(c.steer_radps, config_.robot.max_steer_radps) * dt;
-    odom.turret_rad += clamp(c.turret_radps, config_.robot.max_turret_radps) * dt;
-    odom.x_m += v * std::cos(odom.steer_rad) * dt;
-    odom.y_m += v * std::sin(odom.steer_rad) * dt;
-    odom.seq = ++stats.exchanges;
+    if (robot_) servo_robot(c, deadline, odom, stats);
+    else servo_dry(c, dt, odom, stats);
+    odom.seq = stats.exchanges;
     odom.stamp_ns = rt::now_ns();
     (void)odometry_.try_push(odom);
     servo_stats_.publish(stats, odom.stamp_ns);
   });
+  // Shutdown: the motors stop before any other stage is asked to.
+  if (robot_ && robot_->connected()) {
+    const fio::LinkStatus st = robot_->stop();
+    servo_log_.log(st == fio::LinkStatus::Ok ? rt::LogLevel::Info : rt::LogLevel::Error, "robot stopped for shutdown: %s",
+                   fio::link_status_name(st));
+  }
 }
 
 void Daemon::logger_thread() {
@@ -252,7 +304,9 @@ std::string Daemon::status_line() {
   std::ostringstream o;
   o.setf(std::ios::fixed);
   o.precision(1);
-  o << "camera " << c.frames << " frames" << (c.stalled ? " STALLED" : "") << ", tracking " << t.rate_hz()
+  const auto& v = servo_stats_.read().item->value;
+  o << "camera " << c.frames << " frames" << (c.stalled ? " STALLED" : "") << (v.link_up ? "" : ", ROBOT LINK DOWN")
+    << ", tracking " << t.rate_hz()
     << " Hz, predictor " << p.rate_hz() << " Hz, servo " << s.rate_hz()
     << " Hz, overruns " << (t.overruns + p.overruns + s.overruns);
   return o.str();
@@ -260,7 +314,7 @@ std::string Daemon::status_line() {
 
 std::string Daemon::stats_table() {
   std::ostringstream o;
-  char line[200];
+  char line[512];
   std::snprintf(line, sizeof line, "%-10s %8s %9s %9s %9s %9s %9s %9s %8s %7s\n", "loop", "cycles", "rate_hz",
                 "wake_p50", "wake_p99", "wake_max", "exec_avg", "exec_max", "overrun", "missed");
   o << line;
@@ -279,11 +333,14 @@ std::string Daemon::stats_table() {
   const auto& v = servo_stats_.read().item->value;
   std::snprintf(line, sizeof line,
                 "camera: %llu frames, %llu dropped (no free slot), %llu stalls; tracking: %llu frames used, %llu "
-                "skipped as stale, %llu cycles without a new frame; servo: %llu exchanges, %llu stale commands\n",
+                "skipped as stale, %llu cycles without a new frame; servo: %llu exchanges, %llu stale commands, "
+                "%llu link failures, %llu reconnects, %llu rejected frames\n",
                 static_cast<unsigned long long>(c.frames), static_cast<unsigned long long>(c.dropped_no_slot),
                 static_cast<unsigned long long>(c.stalls), static_cast<unsigned long long>(t.frames_used),
                 static_cast<unsigned long long>(t.frames_skipped), static_cast<unsigned long long>(t.empty_cycles),
-                static_cast<unsigned long long>(v.exchanges), static_cast<unsigned long long>(v.stale_commands));
+                static_cast<unsigned long long>(v.exchanges), static_cast<unsigned long long>(v.stale_commands),
+                static_cast<unsigned long long>(v.link_failures), static_cast<unsigned long long>(v.reconnects),
+                static_cast<unsigned long long>(v.rejected_frames));
   o << line;
   return o.str();
 }

@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "child_process.hpp"
+#include "test_paths.hpp"
 
 namespace {
 

@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "child_process.hpp"
+#include "test_paths.hpp"
 #include "fio/nomad_driver.hpp"
 #include "rt/clock.hpp"
 

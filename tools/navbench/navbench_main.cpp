@@ -27,6 +27,9 @@ const std::map<std::string, Subcommand>& subcommands() {
       {"loop", {navbench::bench_loop, {"--hz", "--seconds", "--no-fifo", "--load"},
                 "periodic-loop wake latency (cyclictest-style)\n"
                 "      [--hz H (100)] [--seconds S (10)] [--no-fifo] [--load]"}},
+      {"link", {navbench::bench_link, {"--baud", "--seconds"},
+                "Nomad 200 link: driver <-> nomad-sim exchanges/s vs the line-rate limit, latency\n"
+                "      [--baud B (9600)] [--seconds S (5)]"}},
   };
   return table;
 }

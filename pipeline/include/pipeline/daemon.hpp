@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "fio/camera_source.hpp"
+#include "fio/nomad_driver.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/messages.hpp"
 #include "pipeline/navigator.hpp"
@@ -41,12 +42,20 @@ struct TrackingStats {
 
 struct ServoStats {
   uint64_t stale_commands = 0;  // commands older than command_stale_s, replaced by stop
-  uint64_t exchanges = 0;
+  uint64_t exchanges = 0;       // cycles that reached the robot (or, dry, the dead-reckoner)
+  uint64_t link_failures = 0;   // exchanges that failed (timeout, NAK, hang-up)
+  uint64_t reconnects = 0;
+  uint64_t rejected_frames = 0;
+  uint64_t bumper_hits = 0;
+  bool link_up = true;
 };
 
 class Daemon {
  public:
-  Daemon(NavdConfig config, std::unique_ptr<fio::CameraSource> camera, std::unique_ptr<Navigator> navigator);
+  // robot may be null: a dry run, where the servo stage dead-reckons its
+  // commands instead of sending them.
+  Daemon(NavdConfig config, std::unique_ptr<fio::CameraSource> camera, std::unique_ptr<Navigator> navigator,
+         std::unique_ptr<fio::NomadDriver> robot = nullptr);
   ~Daemon();
 
   rt::Status start();
@@ -67,12 +76,16 @@ class Daemon {
   void tracking_thread();
   void predictor_thread();
   void servo_thread();
+  void servo_dry(const VelocityCommand& c, double dt, OdometrySample& odom, ServoStats& stats);
+  void servo_robot(const VelocityCommand& c, int64_t now, OdometrySample& odom, ServoStats& stats);
   void logger_thread();
   void apply_policy(const char* name, const LoopConfig& loop, rt::LogChannel& log);
 
   NavdConfig config_;
   std::unique_ptr<fio::CameraSource> camera_;
   std::unique_ptr<Navigator> navigator_;
+  std::unique_ptr<fio::NomadDriver> robot_;
+  int64_t link_hold_until_ns_ = 0;  // servo thread only
 
   rt::FramePool pool_;
   rt::SpscRing<OdometrySample> odometry_;

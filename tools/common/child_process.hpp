@@ -1,6 +1,6 @@
-// Test helper: runs one of our binaries as a real child process, with extra
-// environment, capturing stdout and stderr, so end-to-end tests exercise
-// exactly what an operator or systemd would run.
+// Runs one of our binaries as a real child process, with extra environment,
+// capturing stdout and stderr: how navbench starts nomad-sim, and how the
+// end-to-end tests exercise exactly what an operator or systemd would run.
 #pragma once
 
 #include <sys/types.h>
@@ -9,10 +9,7 @@
 #include <string>
 #include <vector>
 
-namespace testutil {
-
-// <build>/bin/<name>
-std::string bin(const std::string& name);
+namespace tools {
 
 class ChildProcess {
  public:
@@ -43,4 +40,4 @@ class ChildProcess {
   int status_ = 0;
 };
 
-}  // namespace testutil
+}  // namespace tools

@@ -11,9 +11,7 @@
 #include <cstdlib>
 #include <stdexcept>
 
-namespace testutil {
-
-std::string bin(const std::string& name) { return std::string(NAVD_BIN_DIR) + "/" + name; }
+namespace tools {
 
 ChildProcess::ChildProcess(const std::string& binary, const std::vector<std::string>& args,
                            const std::map<std::string, std::string>& env) {
@@ -102,4 +100,4 @@ int ChildProcess::wait(int timeout_ms) {
 const std::string& ChildProcess::out() { return out_; }
 const std::string& ChildProcess::err() { return err_; }
 
-}  // namespace testutil
+}  // namespace tools

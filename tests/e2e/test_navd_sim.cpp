@@ -1,0 +1,60 @@
+// navd driving nomad-sim over a real pty, as two processes: the servo stage
+// exchanges with the robot every cycle, survives a hang-up by reconnecting,
+// stops the robot on shutdown, and refuses a robot port that is not there.
+#include <doctest/doctest.h>
+
+#include <unistd.h>
+
+#include <csignal>
+#include <fstream>
+#include <regex>
+#include <string>
+
+#include "test_paths.hpp"
+
+namespace {
+
+std::string config_for(const std::string& port, const std::string& tag) {
+  const std::string path = "/tmp/navd-e2e-" + tag + "-" + std::to_string(getpid()) + ".yaml";
+  std::ofstream(path) << "%YAML:1.0\ncamera:\n  width: 160\n  height: 120\nrobot:\n  port: \"" << port
+                      << "\"\n  baud: 38400\n  motion_timeout_s: 1.0\nlock_memory: false\n";
+  return path;
+}
+
+unsigned long long counter(const std::string& text, const std::string& what) {
+  std::smatch m;
+  REQUIRE_MESSAGE(std::regex_search(text, m, std::regex("(\\d+) " + what)), "no '" << what << "' in: " << text);
+  return std::stoull(m[1]);
+}
+
+}  // namespace
+
+TEST_CASE("navd's servo stage drives nomad-sim and rides out a hang-up") {
+  const std::string link = "/tmp/navd-e2e-pty-" + std::to_string(getpid());
+  testutil::ChildProcess sim(testutil::bin("nomad-sim"),
+                             {"--baud", "38400", "--link", link, "--hangup-at", "1.5", "--hangup-for", "1.0"});
+  REQUIRE(sim.read_line(5000).rfind("pty: ", 0) == 0);
+  const std::string cfg = config_for(link, "sim");
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "5"});
+  REQUIRE(navd.wait(15000) == 0);
+  INFO("navd stdout:\n" << navd.out() << "\nnavd stderr:\n" << navd.err());
+  CHECK(navd.err().find("robot: connected on " + link) != std::string::npos);
+  CHECK(navd.err().find("robot link: hang-up") != std::string::npos);
+  CHECK(navd.err().find("robot link: reconnected") != std::string::npos);
+  CHECK(navd.err().find("robot stopped for shutdown: ok") != std::string::npos);
+  CHECK(counter(navd.out(), "exchanges") > 40);
+  CHECK(counter(navd.out(), "reconnects") >= 1);
+  CHECK(counter(navd.out(), "link failures") >= 1);
+  sim.signal(SIGTERM);
+  sim.wait(3000);
+  unlink(cfg.c_str());
+}
+
+TEST_CASE("a robot port that is not there stops navd at start with the key, the file and the reason") {
+  const std::string cfg = config_for("/dev/nonexistent-nomad", "noport");
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg});
+  CHECK(navd.wait(5000) == 1);
+  CHECK(navd.err().find(cfg + ": key 'robot.port': /dev/nonexistent-nomad: cannot open: No such file or directory") !=
+        std::string::npos);
+  unlink(cfg.c_str());
+}
