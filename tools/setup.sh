@@ -10,6 +10,7 @@ packages=(
   libopencv-dev libeigen3-dev libspdlog-dev doctest-dev libsystemd-dev
   libboost-dev libreaderwriterqueue-dev
   clang libclang-rt-14-dev
+  opencv-doc visp-images-data
 )
 
 missing=()

@@ -13,5 +13,6 @@ using tools::Args;
 int bench_ring(const Args& args, bool json);
 int bench_loop(const Args& args, bool json);
 int bench_link(const Args& args, bool json);
+int bench_render(const Args& args, bool json);
 
 }  // namespace navbench

@@ -30,6 +30,9 @@ const std::map<std::string, Subcommand>& subcommands() {
       {"link", {navbench::bench_link, {"--baud", "--seconds"},
                 "Nomad 200 link: driver <-> nomad-sim exchanges/s vs the line-rate limit, latency\n"
                 "      [--baud B (9600)] [--seconds S (5)]"}},
+      {"render", {navbench::bench_render, {"--worlds", "--camera", "--frames"},
+                  "nomad-sim renderer frames/s at 640x480 on one core, grey and colour\n"
+                  "      [--worlds DIR] [--camera FILE] [--frames N (300 per world)]"}},
   };
   return table;
 }
