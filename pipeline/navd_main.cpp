@@ -87,14 +87,20 @@ int main(int argc, char** argv) {
   }
   spdlog::set_level(spdlog::level::from_str(config.log_level));
 
-  std::unique_ptr<fio::CameraSource> camera;
-  if (config.camera.source == "synthetic") {
-    camera = fio::make_synthetic_source({config.camera.width, config.camera.height, config.camera.fps});
-  } else {
-    std::fprintf(stderr, "navd: %s: key 'camera.source': '%s' is not available in this build\n",
-                 config.file.c_str(), config.camera.source.c_str());
+  const pipeline::CameraConfig& cc = config.camera;
+  const fio::CameraSpec spec{cc.width, cc.height, cc.fps,
+                             cc.format == "bgr" ? rt::PixelFormat::Bgr8 : rt::PixelFormat::Gray8};
+  if (cc.source != "synthetic" && cc.device.empty()) {
+    std::fprintf(stderr, "navd: %s: key 'camera.device' must name the %s to read\n", config.file.c_str(),
+                 cc.source == "v4l2" ? "V4L2 device" : cc.source == "sim" ? "simulator's camera socket"
+                                                                          : "image directory or video file");
     return 1;
   }
+  std::unique_ptr<fio::CameraSource> camera;
+  if (cc.source == "synthetic") camera = fio::make_synthetic_source(spec);
+  else if (cc.source == "v4l2") camera = fio::make_v4l2_source(cc.device, spec, cc.fourcc);
+  else if (cc.source == "sequence") camera = fio::make_sequence_source(cc.device, spec);
+  else camera = fio::make_stream_source(cc.device, spec);
   std::unique_ptr<fio::NomadDriver> robot;
   if (!config.robot.port.empty()) {
     fio::DriverConfig dc;

@@ -6,7 +6,13 @@
 camera:
   # synthetic | v4l2 | sequence | sim
   source: synthetic
+  # v4l2: /dev/video0 or an index; sequence: an image directory or a video;
+  # sim: nomad-sim's camera socket
   device: ""
+  # v4l2 pixel format (YUYV, MJPG, ...); empty: the driver's choice
+  fourcc: ""
+  # gray | bgr
+  format: gray
   width: 640
   height: 480
   fps: 30

@@ -99,6 +99,14 @@ std::vector<Key> schema(NavdConfig& c) {
   std::vector<Key> k;
   k.push_back(choice_key("camera.source", &c.camera.source, {"synthetic", "v4l2", "sequence", "sim"}));
   k.push_back(string_key("camera.device", &c.camera.device));
+  k.push_back({"camera.fourcc", [&c](const cv::FileNode& n) -> std::string {
+                 if (!n.isString()) return "must be a string, got " + type_name(n);
+                 const std::string v = n;
+                 if (!v.empty() && v.size() != 4) return "must be a four-character code such as YUYV or MJPG, got '" + v + "'";
+                 c.camera.fourcc = v;
+                 return {};
+               }});
+  k.push_back(choice_key("camera.format", &c.camera.format, {"gray", "bgr"}));
   k.push_back(int_key("camera.width", &c.camera.width, 16, 4096));
   k.push_back(int_key("camera.height", &c.camera.height, 16, 4096));
   k.push_back(real_key("camera.fps", &c.camera.fps, 0.1, 500.0));

@@ -60,11 +60,12 @@ void Daemon::apply_policy(const char* name, const LoopConfig& loop, rt::LogChann
 
 rt::Status Daemon::start() {
   rt::Status opened = camera_->open();
-  if (!opened) return opened.error();
+  const std::string file = config_.file.empty() ? "(defaults)" : config_.file;
+  if (!opened) return rt::make_error(file + ": key 'camera.device': " + opened.error().message);
   spdlog::info("camera: {}", camera_->describe());
   if (robot_) {
     rt::Status linked = robot_->connect(config_.robot.port);
-    if (!linked) return rt::make_error(config_.file + ": key 'robot.port': " + linked.error().message);
+    if (!linked) return rt::make_error(file + ": key 'robot.port': " + linked.error().message);
     spdlog::info("robot: connected on {} at {} baud, motion timeout {} s", config_.robot.port, config_.robot.baud,
                  config_.robot.motion_timeout_s);
   } else {

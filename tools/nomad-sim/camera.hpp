@@ -15,12 +15,13 @@
 namespace sim {
 
 struct CameraModel {
-  cv::Matx33d K = cv::Matx33d(500, 0, 319.5, 0, 500, 239.5, 0, 0, 1);
-  cv::Vec<double, 5> dist = cv::Vec<double, 5>(0, 0, 0, 0, 0);  // k1 k2 p1 p2 k3
+  // Defaults: the shipped cameras/nomad-camera.yaml.
+  cv::Matx33d K = cv::Matx33d(520, 0, 319.5, 0, 520, 239.5, 0, 0, 1);
+  cv::Vec<double, 5> dist = cv::Vec<double, 5>(-0.08, 0.02, 0, 0, 0);  // k1 k2 p1 p2 k3
   int width = 640;
   int height = 480;
-  double mount_height_m = 1.0;
-  double mount_forward_m = 0.1;
+  double mount_height_m = 1.05;
+  double mount_forward_m = 0.12;
   double tilt_rad = 0.0;  // positive: looking down
 
   // Pixel of a point in the camera frame (distortion applied), or nothing

@@ -88,8 +88,24 @@ void RobotModel::physics(double dt) {
   const double heading_before = axis_[1].pos;
   const double dist_before = axis_[0].pos;
   for (auto& a : axis_) a.step(dt);
-  const double d = axis_[0].pos - dist_before;
+  double d = axis_[0].pos - dist_before;
   const double heading = 0.5 * (heading_before + axis_[1].pos);
+  if (!walls_.empty()) {
+    double bearing = 0.0;
+    const double nx = x_ + d * std::cos(heading), ny = y_ + d * std::sin(heading);
+    if (d != 0.0 && clearance(nx, ny, bearing) < radius_) {
+      // Contact: the body stays where it was; the bumper facing the wall
+      // closes and the translation amplifier is cut.
+      d = 0.0;
+      axis_[0].pos = dist_before;
+      axis_[0].vel = 0.0;
+      axis_[0].set_velocity(0.0);
+      const double rel = std::fmod(bearing - config_.start_heading_rad + 4 * std::numbers::pi, 2 * std::numbers::pi);
+      bumpers_ |= 1u << std::min(19, static_cast<int>(rel / (2 * std::numbers::pi / 20)));
+    } else if (bumpers_ != 0 && clearance(nx, ny, bearing) > radius_ + 0.005) {
+      bumpers_ = 0;
+    }
+  }
   x_ += d * std::cos(heading);
   y_ += d * std::sin(heading);
   double measured = d * (1.0 + config_.odom_slip);
@@ -116,7 +132,6 @@ Action RobotModel::handle(const nomad::Packet& c, double t) {
   }
   last_command_t_ = t;
   timed_out_ = false;
-  const bool bumped = bumpers_ != 0;
   switch (c.type) {
     case nomad::kAc:
       axis_[0].accel = std::max(1e-3, u16(c, 0) * kMPerTenthIn);
@@ -129,13 +144,11 @@ Action RobotModel::handle(const nomad::Packet& c, double t) {
       axis_[2].speed = std::min(axis_[2].max_speed, u16(c, 2) * kRadPerTenthDeg);
       break;
     case nomad::kPr:
-      if (bumped) break;
       axis_[0].move_to(axis_[0].pos + s16(c, 0) * kMPerTenthIn);
       axis_[1].move_to(axis_[1].pos + s16(c, 1) * kRadPerTenthDeg);
       axis_[2].move_to(axis_[2].pos + s16(c, 2) * kRadPerTenthDeg);
       break;
     case nomad::kPa:
-      if (bumped) break;
       // Absolute: translation relative to the odometric origin along the
       // current heading is ill-defined; the controller treats it as relative
       // to the current distance counter. Angles are absolute (reported frame).
@@ -144,13 +157,12 @@ Action RobotModel::handle(const nomad::Packet& c, double t) {
       axis_[2].move_to(s16(c, 2) * kRadPerTenthDeg - turret_offset_ + config_.start_heading_rad);
       break;
     case nomad::kVm:
-      if (bumped) break;
       axis_[0].set_velocity(s16(c, 0) * kMPerTenthIn);
       axis_[1].set_velocity(s16(c, 1) * kRadPerTenthDeg);
       axis_[2].set_velocity(s16(c, 2) * kRadPerTenthDeg);
       break;
     case nomad::kMv:
-      for (int a = 0; a < 3 && !bumped; ++a) {
+      for (int a = 0; a < 3; ++a) {
         const unsigned mode = u16(c, 2 * a);
         const double unit = a == 0 ? kMPerTenthIn : kRadPerTenthDeg;
         const double v = s16(c, 2 * a + 1) * unit;
@@ -220,14 +232,26 @@ bool RobotModel::axes_still(const bool axes[3]) const {
   return true;
 }
 
-void RobotModel::set_bumpers(uint32_t bits) {
-  if (bits != 0 && bumpers_ == 0)
-    for (auto& a : axis_) {
-      // A bumper hit cuts the servo amplifiers: every axis stops dead.
-      a.set_velocity(0.0);
-      a.vel = 0.0;
+void RobotModel::set_walls(std::vector<Segment> walls, double radius_m) {
+  walls_ = std::move(walls);
+  radius_ = radius_m;
+}
+
+// Distance from (x, y) to the nearest wall, and the bearing toward it.
+double RobotModel::clearance(double x, double y, double& bearing) const {
+  double best = 1e9;
+  for (const Segment& w : walls_) {
+    const double ex = w.bx - w.ax, ey = w.by - w.ay;
+    const double len2 = ex * ex + ey * ey;
+    const double s = len2 > 0 ? std::clamp(((x - w.ax) * ex + (y - w.ay) * ey) / len2, 0.0, 1.0) : 0.0;
+    const double px = w.ax + s * ex - x, py = w.ay + s * ey - y;
+    const double dist = std::hypot(px, py);
+    if (dist < best) {
+      best = dist;
+      bearing = std::atan2(py, px);
     }
-  bumpers_ = bits;
+  }
+  return best;
 }
 
 nomad::State RobotModel::raw_state() const {

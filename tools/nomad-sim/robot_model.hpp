@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <random>
+#include <vector>
 
 #include "fio/nomad_protocol.hpp"
 
@@ -57,8 +58,13 @@ class RobotModel {
   const fio::nomad::SensorMask& mask() const { return mask_; }
   uint64_t motion_timeouts() const { return motion_timeouts_; }
   uint8_t conf_timeout_s() const { return timeout_s_; }
-  // Sets bumper bits (a world with walls does this); a hit stops the motors.
-  void set_bumpers(uint32_t bits);
+  // Walls the robot body (a disc of `radius_m`) cannot pass: contact stops
+  // translation and sets the bumper bits facing the wall.
+  struct Segment {
+    double ax, ay, bx, by;
+  };
+  void set_walls(std::vector<Segment> walls, double radius_m = 0.235);
+  uint32_t bumpers() const { return bumpers_; }
 
  private:
   enum class Mode : uint8_t { Velocity, Position, Limp };
@@ -93,6 +99,9 @@ class RobotModel {
   bool timed_out_ = false;
   uint64_t motion_timeouts_ = 0;
   uint32_t bumpers_ = 0;
+  std::vector<Segment> walls_;
+  double radius_ = 0.235;
+  double clearance(double x, double y, double& bearing) const;
   fio::nomad::SensorMask mask_ = fio::nomad::SensorMask::odometry_only();
   std::mt19937_64 rng_;
   std::normal_distribution<double> gauss_{0.0, 1.0};

@@ -18,6 +18,8 @@ struct LoopConfig {
 struct CameraConfig {
   std::string source = "synthetic";  // synthetic | v4l2 | sequence | sim
   std::string device;                // v4l2 device, sequence directory/video, or sim socket
+  std::string fourcc;                // v4l2 pixel format, e.g. YUYV or MJPG; empty: the driver's
+  std::string format = "gray";       // gray | bgr: what lands in the frame pool
   int width = 640;
   int height = 480;
   double fps = 30.0;
