@@ -14,10 +14,13 @@
 
 namespace {
 
-std::string config_for(const std::string& port, const std::string& tag) {
+std::string config_for(const std::string& port, const std::string& tag, const std::string& camera_socket = "") {
   const std::string path = "/tmp/navd-e2e-" + tag + "-" + std::to_string(getpid()) + ".yaml";
-  std::ofstream(path) << "%YAML:1.0\ncamera:\n  width: 160\n  height: 120\nrobot:\n  port: \"" << port
-                      << "\"\n  baud: 38400\n  motion_timeout_s: 1.0\nlock_memory: false\n";
+  std::ofstream f(path);
+  f << "%YAML:1.0\ncamera:\n";
+  if (camera_socket.empty()) f << "  width: 160\n  height: 120\n";
+  else f << "  source: sim\n  device: \"" << camera_socket << "\"\n  stall_timeout_s: 0.4\n";
+  f << "robot:\n  port: \"" << port << "\"\n  baud: 38400\n  motion_timeout_s: 1.0\nlock_memory: false\n";
   return path;
 }
 
@@ -56,5 +59,32 @@ TEST_CASE("a robot port that is not there stops navd at start with the key, the 
   CHECK(navd.wait(5000) == 1);
   CHECK(navd.err().find(cfg + ": key 'robot.port': /dev/nonexistent-nomad: cannot open: No such file or directory") !=
         std::string::npos);
+  unlink(cfg.c_str());
+}
+
+TEST_CASE("navd sees through nomad-sim's camera; a frozen simulator is a camera stall and a link fault, both recovered") {
+  const std::string link = "/tmp/navd-e2e-pty2-" + std::to_string(getpid());
+  const std::string cam = "/tmp/navd-e2e-cam-" + std::to_string(getpid());
+  testutil::ChildProcess sim(testutil::bin("nomad-sim"),
+                             {"--baud", "38400", "--link", link, "--world",
+                              NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/corridor.yaml", "--camera-socket", cam});
+  REQUIRE(sim.read_line(5000).rfind("pty: ", 0) == 0);
+  REQUIRE(sim.read_line(5000) == "camera: " + cam);
+  const std::string cfg = config_for(link, "simcam", cam);
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "5"});
+  usleep(1500 * 1000);
+  sim.signal(SIGSTOP);  // the whole simulator freezes: no frames, no replies
+  usleep(1200 * 1000);
+  sim.signal(SIGCONT);
+  REQUIRE(navd.wait(15000) == 0);
+  INFO("navd stdout:\n" << navd.out() << "\nnavd stderr:\n" << navd.err());
+  CHECK(navd.err().find("camera: nomad-sim stream " + cam) != std::string::npos);
+  CHECK(navd.err().find("camera stalled") != std::string::npos);
+  CHECK(navd.err().find("camera recovered") != std::string::npos);
+  CHECK(navd.err().find("robot link: timeout") != std::string::npos);
+  CHECK(counter(navd.out(), "frames used") > 50);
+  CHECK(counter(navd.out(), "stalls") >= 1);
+  sim.signal(SIGTERM);
+  sim.wait(5000);
   unlink(cfg.c_str());
 }

@@ -1,2 +1,3 @@
-navd_test(test_firmware_io test_codec.cpp test_decoder.cpp test_driver_sim.cpp)
+navd_test(test_firmware_io test_codec.cpp test_decoder.cpp test_driver_sim.cpp test_camera_sources.cpp)
 target_link_libraries(test_firmware_io PRIVATE navd_fio navd_testutil)
+target_compile_definitions(test_firmware_io PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

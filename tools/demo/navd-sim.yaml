@@ -1,8 +1,10 @@
 %YAML:1.0
 # navd against nomad-sim (tools/demo.sh): the robot link is the simulator's
-# pty, reached through the symlink the demo asks nomad-sim to make.
+# pty and the camera is its rendered frame stream, both reached through the
+# paths the demo asks nomad-sim to use.
 camera:
-  source: synthetic
+  source: sim
+  device: /tmp/navd-demo/camera.sock
 robot:
   port: /tmp/navd-demo/robot.pty
   baud: 38400

@@ -23,6 +23,8 @@ CameraStream::~CameraStream() {
     stop_ = true;
   }
   cv_.notify_all();
+  // A client that stopped reading would keep the writer in sendmsg.
+  if (const int c = client_.load(); c >= 0) shutdown(c, SHUT_RDWR);
   if (thread_.joinable()) thread_.join();
   if (client_ >= 0) ::close(client_);
   if (listen_fd_ >= 0) ::close(listen_fd_);
@@ -74,7 +76,12 @@ void CameraStream::writer() {
     }
     if (client_ < 0) {
       const int c = accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
-      if (c >= 0) client_ = c;
+      if (c >= 0) {
+        // A client that stops reading for a second is dropped, not waited for.
+        const timeval tv{1, 0};
+        setsockopt(c, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+        client_ = c;
+      }
     }
     if (client_ >= 0) {
       fio::stream::FrameHeader h;

@@ -16,6 +16,8 @@
 #include <string>
 #include <thread>
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "camera_stream.hpp"
 #include "cli_args.hpp"
 #include "fio/nomad_protocol.hpp"
@@ -62,6 +64,7 @@ world and camera:
   --blur SIGMA        defocus blur, pixels (default 0)
   --exposure-drift F  gain swings by +-F over 8 s (default 0)
   --drop-frames P     drop each frame with probability P (default 0)
+  --snapshot FILE     render the start view (colour) to FILE and exit
   --record DIR        write every frame (frame_NNNNNN.pgm/.png) and its ground
                       truth and odometry (poses.jsonl) to DIR
 ground truth:
@@ -96,7 +99,8 @@ int main(int argc, char** argv) {
                                         "--odom-slip", "--seed", "--truth", "--truth-hz", "--drop-bytes", "--flip-bits",
                                         "--delay-ms", "--hangup-at", "--hangup-for", "--duration", "--world",
                                         "--camera", "--camera-socket", "--fps", "--colour", "--supersample",
-                                        "--noise", "--blur", "--exposure-drift", "--drop-frames", "--record"});
+                                        "--noise", "--blur", "--exposure-drift", "--drop-frames", "--record",
+                                        "--snapshot"});
   if (!bad.empty()) {
     std::fprintf(stderr, "nomad-sim: unknown flag '%s' (see nomad-sim --help)\n", bad.c_str());
     return 2;
@@ -171,6 +175,21 @@ int main(int argc, char** argv) {
     if (!args.has("--start-x")) mc.start_x_m = world->start_x;
     if (!args.has("--start-y")) mc.start_y_m = world->start_y;
     if (!args.has("--start-heading")) mc.start_heading_rad = world->start_heading_rad;
+  }
+  if (const std::string snap = args.text("--snapshot", ""); !snap.empty()) {
+    if (!world) {
+      std::fprintf(stderr, "nomad-sim: --snapshot needs --world\n");
+      return 2;
+    }
+    sim::Renderer renderer(*world, camera, std::max(2, supersample));
+    cv::Mat frame(camera.height, camera.width, CV_8UC3);
+    renderer.render(sim::camera_pose(camera, mc.start_x_m, mc.start_y_m, mc.start_heading_rad), frame);
+    if (!cv::imwrite(snap, frame)) {
+      std::fprintf(stderr, "nomad-sim: cannot write %s\n", snap.c_str());
+      return 1;
+    }
+    std::fprintf(stderr, "nomad-sim: wrote %s\n", snap.c_str());
+    return 0;
   }
   FILE* truth = nullptr;
   if (!truth_path.empty() && !(truth = std::fopen(truth_path.c_str(), "w"))) {
