@@ -52,7 +52,7 @@ endif()
 
 add_subdirectory(rt)
 if(NOT NAVD_ONLY_RT)
-  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d video)
   find_package(Eigen3 REQUIRED NO_MODULE)
   find_package(spdlog REQUIRED)
   add_subdirectory(firmware-io)

@@ -2,7 +2,9 @@
 add_library(navd_pipeline STATIC
   src/config.cpp
   src/daemon.cpp
-  src/navigator.cpp)
+  src/navigator.cpp
+  src/marker.cpp
+  src/rectangle_finder.cpp)
 target_include_directories(navd_pipeline PUBLIC include)
 target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
 

@@ -1,0 +1,93 @@
+// Finds images of real rectangles (door windows, posters, frames): two
+// near-horizontal and two near-vertical edges of at least 20 px meeting at
+// four corners, as the paper defines them, with sub-pixel corners from line
+// fits and a confidence. Edges are classified from the image gradient,
+// non-maximum suppressed, linked into straight chains, merged where collinear,
+// and joined at L-shaped corners into quadrilaterals. Works on the whole image or a window around a
+// predicted position. Scratch buffers are kept between calls.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include <array>
+#include <vector>
+
+namespace pipeline {
+
+struct RectangleFinderConfig {
+  int min_side_px = 20;
+  double vertical_tolerance_deg = 15.0;    // camera tilt, lens distortion
+  double horizontal_tolerance_deg = 40.0;  // perspective of rectangles on side walls
+  int edge_threshold = 40;                 // |Sobel 3x3| (4x the grey step of an ideal edge)
+  double corner_gap_px = 6.0;              // how far a side's edge may stop short of its corner
+  double min_coverage = 0.6;               // fraction of each side that must be edge
+  int max_results = 64;
+};
+
+struct FoundRectangle {
+  std::array<cv::Point2f, 4> corners;  // TL, TR, BR, BL
+  float confidence = 0.0f;             // 0..1: edge coverage and contrast
+  bool dark_inside = true;
+  float contrast = 0.0f;               // mean edge gradient / 4: grey-level step
+  float aspect() const;
+  cv::Point2f centre() const;
+};
+
+class RectangleFinder {
+ public:
+  explicit RectangleFinder(RectangleFinderConfig config = {});
+  // With the camera's calibration, edges are fitted as straight lines after
+  // removing lens distortion (a straight edge near the image border is
+  // curved in the raw image); corners are reported in raw image pixels.
+  void set_calibration(const cv::Matx33d& camera_matrix, const cv::Vec<double, 5>& distortion, cv::Size image_size);
+  // Whole image (CV_8UC1).
+  const std::vector<FoundRectangle>& find(const cv::Mat& grey);
+  // Only inside `window` (clipped to the image); corners in image coordinates.
+  const std::vector<FoundRectangle>& find(const cv::Mat& grey, cv::Rect window);
+  const RectangleFinderConfig& config() const { return config_; }
+
+  // One straight edge chain, for diagnostics and tests.
+  struct Segment {
+    // Along-axis line: vertical segments x = a*y + b for y in [lo, hi];
+    // horizontal ones y = a*x + b for x in [lo, hi].
+    double a = 0.0, b = 0.0, lo = 0.0, hi = 0.0;
+    int sign = 0;           // +1: grey rises along +x (vertical) or +y (horizontal)
+    double strength = 0.0;  // mean |gradient|
+    // Least-squares sums of the chain's sub-pixel points (t along the axis,
+    // s across it), kept so collinear pieces can be merged and refitted.
+    double n = 0, st = 0, ss = 0, stt = 0, sts = 0, sss = 0, sg = 0;
+    double length() const { return hi - lo; }
+    bool fit();  // a, b from the sums; false if the chain is not straight
+    double at(double t) const { return a * t + b; }
+  };
+  const std::vector<Segment>& vertical_segments() const { return vertical_; }
+  const std::vector<Segment>& horizontal_segments() const { return horizontal_; }
+
+ private:
+  void extract(const cv::Mat& primary, const cv::Mat& secondary, double tan_tol, bool transposed, cv::Point origin,
+               std::vector<Segment>& out);
+  void merge(std::vector<Segment>& segs);
+  void assemble();
+  cv::Point2f distort(const cv::Point2d& undistorted) const;
+
+  RectangleFinderConfig config_;
+  cv::Mat gx_, gy_, gxt_, gyt_;
+  std::vector<Segment> vertical_, horizontal_;
+  std::vector<FoundRectangle> results_;
+  struct Chain {
+    Segment seg;
+    int first = 0, last = 0;  // along-axis row index of the first and last point
+    double tmin = 1e18, tmax = -1e18;  // along-axis extent, after undistortion
+    int last_row = -1;
+  };
+  bool calibrated_ = false;
+  cv::Matx33d K_;
+  cv::Vec<double, 5> dist_;
+  cv::Mat undistorted_;  // CV_32FC2: undistorted pixel position of every raw pixel
+  std::vector<char> dead_;
+  std::vector<Chain> chains_;
+  std::vector<int> prev_, prev2_, cur_;
+  std::vector<std::vector<int>> tl_of_h_, tr_of_h_, bl_of_v_, br_of_v_;
+};
+
+}  // namespace pipeline

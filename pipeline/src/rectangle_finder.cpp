@@ -1,0 +1,322 @@
+// RectangleFinder: see pipeline/rectangle_finder.hpp.
+#include "pipeline/rectangle_finder.hpp"
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+namespace pipeline {
+
+namespace {
+
+constexpr double kMaxRms = 0.9;  // px: a chain further from its line is not a straight edge
+
+double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
+
+}  // namespace
+
+bool RectangleFinder::Segment::fit() {
+  const double det = n * stt - st * st;
+  if (n < 3 || std::abs(det) < 1e-9) return false;
+  a = (n * sts - st * ss) / det;
+  b = (ss - a * st) / n;
+  // Residual sum of squares of s - (a t + b).
+  const double rss = sss - 2 * a * sts - 2 * b * ss + a * a * stt + 2 * a * b * st + n * b * b;
+  strength = sg / n;
+  return rss / n <= kMaxRms * kMaxRms;
+}
+
+float FoundRectangle::aspect() const {
+  const double w = 0.5 * (cv::norm(corners[1] - corners[0]) + cv::norm(corners[2] - corners[3]));
+  const double h = 0.5 * (cv::norm(corners[3] - corners[0]) + cv::norm(corners[2] - corners[1]));
+  return h > 0 ? static_cast<float>(w / h) : 0.0f;
+}
+
+cv::Point2f FoundRectangle::centre() const { return (corners[0] + corners[1] + corners[2] + corners[3]) * 0.25f; }
+
+RectangleFinder::RectangleFinder(RectangleFinderConfig config) : config_(config) {}
+
+void RectangleFinder::set_calibration(const cv::Matx33d& K, const cv::Vec<double, 5>& dist, cv::Size size) {
+  K_ = K;
+  dist_ = dist;
+  std::vector<cv::Point2f> raw;
+  raw.reserve(static_cast<std::size_t>(size.area()));
+  for (int y = 0; y < size.height; ++y)
+    for (int x = 0; x < size.width; ++x) raw.emplace_back(static_cast<float>(x), static_cast<float>(y));
+  std::vector<cv::Point2f> und;
+  cv::undistortPoints(raw, und, cv::Mat(K), cv::Mat(dist), cv::noArray(), cv::Mat(K));
+  undistorted_ = cv::Mat(und, true).reshape(2, size.height);
+  calibrated_ = true;
+}
+
+cv::Point2f RectangleFinder::distort(const cv::Point2d& u) const {
+  if (!calibrated_) return cv::Point2f(u);
+  const double x = (u.x - K_(0, 2)) / K_(0, 0), y = (u.y - K_(1, 2)) / K_(1, 1);
+  const double r2 = x * x + y * y;
+  const double radial = 1 + dist_[0] * r2 + dist_[1] * r2 * r2 + dist_[4] * r2 * r2 * r2;
+  const double xd = x * radial + 2 * dist_[2] * x * y + dist_[3] * (r2 + 2 * x * x);
+  const double yd = y * radial + dist_[2] * (r2 + 2 * y * y) + 2 * dist_[3] * x * y;
+  return cv::Point2f(static_cast<float>(K_(0, 0) * xd + K_(0, 2)), static_cast<float>(K_(1, 1) * yd + K_(1, 2)));
+}
+
+const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey) {
+  return find(grey, cv::Rect(0, 0, grey.cols, grey.rows));
+}
+
+// Edge chains across rows: a pixel is an edge point when its gradient along
+// the row (primary) is strong, dominates the other component within the
+// tolerance, and is a local maximum along the row. Points link to a chain
+// ending one row up (or two, bridging a one-row gap) within one pixel.
+// `transposed` says the rows are image columns (the horizontal-edge pass);
+// points are stored in absolute, undistorted image coordinates.
+void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, double tan_tol, bool transposed,
+                              cv::Point origin, std::vector<Segment>& out) {
+  const int rows = primary.rows, cols = primary.cols;
+  const int threshold = config_.edge_threshold;
+  chains_.clear();
+  prev_.assign(static_cast<std::size_t>(cols), -1);
+  prev2_.assign(static_cast<std::size_t>(cols), -1);
+  cur_.assign(static_cast<std::size_t>(cols), -1);
+  for (int y = 0; y < rows; ++y) {
+    const short* p = primary.ptr<short>(y);
+    const short* s = secondary.ptr<short>(y);
+    std::fill(cur_.begin(), cur_.end(), -1);
+    for (int x = 1; x < cols - 1; ++x) {
+      const int v = p[x];
+      const int mag = v < 0 ? -v : v;
+      if (mag < threshold) continue;
+      const int other = s[x] < 0 ? -s[x] : s[x];
+      if (other > mag * tan_tol) continue;
+      const int l = std::abs(p[x - 1]), r = std::abs(p[x + 1]);
+      if (!(mag > l && mag >= r)) continue;
+      const double denom = l - 2.0 * mag + r;
+      const double sub = denom < 0 ? 0.5 * (l - r) / denom : 0.0;
+      const int sign = v > 0 ? 1 : -1;
+      int id = -1;
+      for (int dx : {0, -1, 1}) {
+        const int c = prev_[static_cast<std::size_t>(x + dx)];
+        if (c >= 0 && chains_[static_cast<std::size_t>(c)].seg.sign == sign &&
+            chains_[static_cast<std::size_t>(c)].last_row == y - 1) {
+          id = c;
+          break;
+        }
+      }
+      if (id < 0)
+        for (int dx : {0, -1, 1, -2, 2}) {
+          const int xx = x + dx;
+          if (xx < 0 || xx >= cols) continue;
+          const int c = prev2_[static_cast<std::size_t>(xx)];
+          if (c >= 0 && chains_[static_cast<std::size_t>(c)].seg.sign == sign &&
+              chains_[static_cast<std::size_t>(c)].last_row == y - 2) {
+            id = c;
+            break;
+          }
+        }
+      if (id < 0) {
+        id = static_cast<int>(chains_.size());
+        chains_.emplace_back();
+        chains_.back().seg.sign = sign;
+        chains_.back().first = y;
+      }
+      // Absolute raw position, then undistorted (interpolated along the
+      // sub-pixel axis).
+      const int px = transposed ? origin.x + y : origin.x + x;
+      const int py = transposed ? origin.y + x : origin.y + y;
+      double ux = transposed ? px : px + sub, uy = transposed ? py + sub : py;
+      if (calibrated_) {
+        const cv::Vec2f a = undistorted_.at<cv::Vec2f>(py, px);
+        const int qx = transposed ? px : px + (sub < 0 ? -1 : 1), qy = transposed ? py + (sub < 0 ? -1 : 1) : py;
+        const cv::Vec2f b = undistorted_.at<cv::Vec2f>(std::clamp(qy, 0, undistorted_.rows - 1),
+                                                        std::clamp(qx, 0, undistorted_.cols - 1));
+        const double w = std::abs(sub);
+        ux = a[0] + w * (b[0] - a[0]);
+        uy = a[1] + w * (b[1] - a[1]);
+      }
+      const double t = transposed ? ux : uy, sv = transposed ? uy : ux;
+      Chain& ch = chains_[static_cast<std::size_t>(id)];
+      ch.last = y;
+      ch.last_row = y;
+      ch.tmin = std::min(ch.tmin, t);
+      ch.tmax = std::max(ch.tmax, t);
+      Segment& g = ch.seg;
+      g.n += 1;
+      g.st += t;
+      g.ss += sv;
+      g.stt += t * t;
+      g.sts += t * sv;
+      g.sss += sv * sv;
+      g.sg += mag;
+      cur_[static_cast<std::size_t>(x)] = id;
+    }
+    std::swap(prev2_, prev_);
+    std::swap(prev_, cur_);
+  }
+  out.clear();
+  for (Chain& ch : chains_) {
+    if (ch.last - ch.first + 1 < 5) continue;  // short pieces wait for merging; shorter are noise
+    Segment g = ch.seg;
+    if (!g.fit() || std::abs(g.a) > tan_tol) continue;
+    g.lo = ch.tmin - 0.5;
+    g.hi = ch.tmax + 0.5;
+    out.push_back(g);
+  }
+}
+
+// Joins collinear pieces of one edge broken by noise or a texture detail:
+// in order along the axis, each segment absorbs the pieces that start just
+// after it ends and continue its line.
+void RectangleFinder::merge(std::vector<Segment>& segs) {
+  const double max_gap = std::max(8.0, config_.min_side_px * 0.5);
+  std::sort(segs.begin(), segs.end(), [](const Segment& a, const Segment& b) { return a.lo < b.lo; });
+  std::vector<char>& dead = dead_;
+  dead.assign(segs.size(), 0);
+  for (std::size_t i = 0; i < segs.size(); ++i) {
+    if (dead[i]) continue;
+    Segment& a = segs[i];
+    for (bool grown = true; grown;) {
+      grown = false;
+      // Candidates start within [a.hi - 3, a.hi + max_gap].
+      auto first = std::lower_bound(segs.begin() + static_cast<std::ptrdiff_t>(i) + 1, segs.end(), a.hi - 3.0,
+                                    [](const Segment& s, double v) { return s.lo < v; });
+      for (auto it = first; it != segs.end() && it->lo <= a.hi + max_gap; ++it) {
+        const std::size_t j = static_cast<std::size_t>(it - segs.begin());
+        const Segment& b = *it;
+        if (dead[j] || a.sign != b.sign || b.hi <= a.hi) continue;
+        const double mid = 0.5 * (a.hi + b.lo);
+        if (std::abs(a.at(mid) - b.at(mid)) > 1.5 || std::abs(a.at(b.hi) - b.at(b.hi)) > 2.0) continue;
+        Segment m = a;
+        m.n += b.n, m.st += b.st, m.ss += b.ss, m.stt += b.stt, m.sts += b.sts, m.sss += b.sss, m.sg += b.sg;
+        if (!m.fit()) continue;
+        m.lo = a.lo;
+        m.hi = b.hi;
+        a = m;
+        dead[j] = 1;
+        grown = true;
+        break;
+      }
+    }
+  }
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < segs.size(); ++i)
+    if (!dead[i]) segs[k++] = segs[i];
+  segs.resize(k);
+}
+
+void RectangleFinder::assemble() {
+  results_.clear();
+  const double gap = config_.corner_gap_px;
+  // Corner of vertical v (x = av y + bv) and horizontal h (y = ah x + bh).
+  auto corner = [](const Segment& v, const Segment& h) {
+    const double x = (v.a * h.b + v.b) / (1.0 - v.a * h.a);
+    return cv::Point2d(x, h.a * x + h.b);
+  };
+  // An end of a segment meets a corner at coordinate c along its axis when it
+  // stops at most `gap` short of it. It may run on past the corner: edges of
+  // real rectangles continue into frames, neighbouring panels and the blur
+  // around the corner; the coverage test below keeps such sides honest.
+  auto meets_lo = [gap](const Segment& s, double c) { return s.lo <= c + gap && s.hi > c + gap; };
+  auto meets_hi = [gap](const Segment& s, double c) { return s.hi >= c - gap && s.lo < c - gap; };
+  auto coverage = [](const Segment& s, double c0, double c1) {
+    const double overlap = std::min(s.hi, c1) - std::max(s.lo, c0);
+    return c1 > c0 ? std::max(0.0, overlap) / (c1 - c0) : 0.0;
+  };
+  // A little under the nominal minimum: corners are estimates, and a side
+  // measured at 19.9 px is a 20 px side.
+  const double min_side = config_.min_side_px - 0.5;
+  const std::size_t nv = vertical_.size(), nh = horizontal_.size();
+  // Every L-junction once: which corner of a rectangle each (vertical,
+  // horizontal) pair can be. Crossing lines can be all four.
+  enum : uint8_t { kTL = 1, kTR = 2, kBL = 4, kBR = 8 };
+  tl_of_h_.assign(nh, {});
+  tr_of_h_.assign(nh, {});
+  bl_of_v_.assign(nv, {});
+  br_of_v_.assign(nv, {});
+  for (std::size_t v = 0; v < nv; ++v)
+    for (std::size_t h = 0; h < nh; ++h) {
+      const Segment& V = vertical_[v];
+      const Segment& H = horizontal_[h];
+      const cv::Point2d c = corner(V, H);
+      const bool top = meets_lo(V, c.y), bottom = meets_hi(V, c.y);
+      const bool left = meets_lo(H, c.x), right = meets_hi(H, c.x);
+      if (top && left) tl_of_h_[h].push_back(static_cast<int>(v));
+      if (top && right) tr_of_h_[h].push_back(static_cast<int>(v));
+      if (bottom && left) bl_of_v_[v].push_back(static_cast<int>(h));
+      if (bottom && right) br_of_v_[v].push_back(static_cast<int>(h));
+    }
+  for (std::size_t t = 0; t < nh; ++t) {
+    const Segment& T = horizontal_[t];
+    for (int l : tl_of_h_[t]) {
+      const Segment& L = vertical_[static_cast<std::size_t>(l)];
+      const cv::Point2d tl = corner(L, T);
+      for (int r : tr_of_h_[t]) {
+        if (r == l) continue;
+        const Segment& R = vertical_[static_cast<std::size_t>(r)];
+        const cv::Point2d tr = corner(R, T);
+        if (tr.x - tl.x < min_side * 0.5 || cv::norm(tr - tl) < min_side) continue;
+        for (int b : bl_of_v_[static_cast<std::size_t>(l)]) {
+          if (b == static_cast<int>(t)) continue;
+          const auto& brs = br_of_v_[static_cast<std::size_t>(r)];
+          if (std::find(brs.begin(), brs.end(), b) == brs.end()) continue;
+          const Segment& B = horizontal_[static_cast<std::size_t>(b)];
+          const cv::Point2d bl = corner(L, B), br = corner(R, B);
+          if (cv::norm(bl - tl) < min_side || cv::norm(br - tr) < min_side || cv::norm(br - bl) < min_side) continue;
+          if (bl.y <= tl.y || br.y <= tr.y || br.x <= bl.x) continue;
+          const double cov = std::min({coverage(L, tl.y, bl.y), coverage(R, tr.y, br.y), coverage(T, tl.x, tr.x),
+                                       coverage(B, bl.x, br.x)});
+          if (cov < config_.min_coverage) continue;
+          FoundRectangle f;
+          f.corners = {distort(tl), distort(tr), distort(br), distort(bl)};
+          // Polarity by majority: a rectangle on a mottled wall can be darker
+          // than the wall on one side and lighter on another.
+          f.dark_inside = (L.sign < 0) + (R.sign > 0) + (T.sign < 0) + (B.sign > 0) >= 2;
+          f.contrast = static_cast<float>((L.strength + R.strength + T.strength + B.strength) / 16.0);
+          f.confidence = static_cast<float>(std::min(1.0, cov) * std::min(1.0, f.contrast / 30.0));
+          results_.push_back(f);
+        }
+      }
+    }
+  }
+  // The same rectangle through slightly different chains: keep the best.
+  std::sort(results_.begin(), results_.end(),
+            [](const FoundRectangle& a, const FoundRectangle& b) { return a.confidence > b.confidence; });
+  std::vector<FoundRectangle> kept;
+  for (const auto& r : results_) {
+    bool dup = false;
+    for (const auto& k : kept) {
+      double worst = 0;
+      for (int i = 0; i < 4; ++i) worst = std::max(worst, cv::norm(r.corners[i] - k.corners[i]));
+      dup = dup || worst < 3.0;
+    }
+    if (!dup) kept.push_back(r);
+    if (static_cast<int>(kept.size()) >= config_.max_results) break;
+  }
+  results_.swap(kept);
+}
+
+const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, cv::Rect window) {
+  CV_Assert(grey.type() == CV_8UC1);
+  window &= cv::Rect(0, 0, grey.cols, grey.rows);
+  results_.clear();
+  vertical_.clear();
+  horizontal_.clear();
+  if (window.width < config_.min_side_px || window.height < config_.min_side_px) return results_;
+  CV_Assert(!calibrated_ || undistorted_.size() == grey.size());
+  cv::spatialGradient(grey(window), gx_, gy_);
+  extract(gx_, gy_, std::tan(deg2rad(config_.vertical_tolerance_deg)), false, window.tl(), vertical_);
+  cv::transpose(gx_, gxt_);
+  cv::transpose(gy_, gyt_);
+  extract(gyt_, gxt_, std::tan(deg2rad(config_.horizontal_tolerance_deg)), true, window.tl(), horizontal_);
+  merge(vertical_);
+  merge(horizontal_);
+  const double min_len = config_.min_side_px * config_.min_coverage;
+  auto too_short = [min_len](const Segment& g) { return g.length() < min_len; };
+  vertical_.erase(std::remove_if(vertical_.begin(), vertical_.end(), too_short), vertical_.end());
+  horizontal_.erase(std::remove_if(horizontal_.begin(), horizontal_.end(), too_short), horizontal_.end());
+  assemble();
+  return results_;
+}
+
+}  // namespace pipeline

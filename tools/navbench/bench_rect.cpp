@@ -1,0 +1,201 @@
+// navbench rect: the rectangle finder on a labelled set rendered from the
+// shipped worlds (ground-truth corners from the simulator), whole image and
+// windowed around each true rectangle, beside the paper's figures and beside
+// OpenCV's classic "squares" detector (thresholds and Canny, contours,
+// approxPolyDP, convex quadrilaterals with near-right angles) on the same
+// frames. With --images, also the detections in each given image.
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <filesystem>
+#include <sstream>
+
+#include "benches.hpp"
+#include "labelled_set.hpp"
+#include "pipeline/rectangle_finder.hpp"
+#include "rt/clock.hpp"
+#include "rt/thread_policy.hpp"
+
+namespace navbench {
+namespace {
+
+using Quad = std::array<cv::Point2f, 4>;
+
+// OpenCV's squares sample, on one grey channel: the peer.
+std::vector<Quad> opencv_squares(const cv::Mat& grey, double min_area) {
+  std::vector<Quad> out;
+  cv::Mat pyr, timg, g;
+  cv::pyrDown(grey, pyr, cv::Size(grey.cols / 2, grey.rows / 2));
+  cv::pyrUp(pyr, timg, grey.size());
+  std::vector<std::vector<cv::Point>> contours;
+  const int levels = 11;
+  for (int l = 0; l < levels; ++l) {
+    if (l == 0) {
+      cv::Canny(timg, g, 0, 50, 5);
+      cv::dilate(g, g, cv::Mat(), cv::Point(-1, -1));
+    } else {
+      g = timg >= (l + 1) * 255 / levels;
+    }
+    cv::findContours(g, contours, cv::RETR_LIST, cv::CHAIN_APPROX_SIMPLE);
+    std::vector<cv::Point> approx;
+    for (const auto& c : contours) {
+      cv::approxPolyDP(c, approx, cv::arcLength(c, true) * 0.02, true);
+      if (approx.size() != 4 || std::abs(cv::contourArea(approx)) < min_area || !cv::isContourConvex(approx)) continue;
+      double max_cos = 0;
+      for (int j = 2; j < 5; ++j) {
+        // The sample's angle(pt1, pt2, pt0): cosine at vertex j-1 between
+        // its two neighbours.
+        const cv::Point2d p0 = approx[j - 1], p1 = approx[j % 4], p2 = approx[j - 2];
+        const cv::Point2d d1 = p1 - p0, d2 = p2 - p0;
+        max_cos = std::max(max_cos, std::abs(d1.dot(d2) / std::sqrt(d1.dot(d1) * d2.dot(d2) + 1e-10)));
+      }
+      if (max_cos < 0.3) out.push_back({cv::Point2f(approx[0]), cv::Point2f(approx[1]), cv::Point2f(approx[2]),
+                                        cv::Point2f(approx[3])});
+    }
+  }
+  return out;
+}
+
+// Largest distance from a true corner to the nearest detected corner.
+double corner_error(const sim::LabelledRectangle& truth, const Quad& q) {
+  double worst = 0;
+  for (const auto& t : truth.corners) {
+    double best = 1e9;
+    for (const auto& c : q) best = std::min(best, std::hypot(c.x - t.x, c.y - t.y));
+    worst = std::max(worst, best);
+  }
+  return worst;
+}
+
+constexpr double kMatchPx = 3.0;
+constexpr double kLoosePx = 8.0;  // "found somewhere there", whatever the corner accuracy
+
+struct Score {
+  std::vector<double> ms;
+  int truths = 0, found = 0, found_loose = 0;
+  double corner_err_sum = 0;
+  void add(const std::vector<sim::LabelledRectangle>& truths_in, const std::vector<Quad>& dets, double t_ms) {
+    ms.push_back(t_ms);
+    for (const auto& t : truths_in) {
+      ++truths;
+      double best = 1e9;
+      for (const auto& d : dets) best = std::min(best, corner_error(t, d));
+      if (best <= kMatchPx) {
+        ++found;
+        corner_err_sum += best;
+      }
+      found_loose += best <= kLoosePx;
+    }
+  }
+  double median_ms() const {
+    std::vector<double> v = ms;
+    std::sort(v.begin(), v.end());
+    return v.empty() ? 0 : v[v.size() / 2];
+  }
+  double recall() const { return truths ? static_cast<double>(found) / truths : 0; }
+  double loose_recall() const { return truths ? static_cast<double>(found_loose) / truths : 0; }
+  double corner_err() const { return found ? corner_err_sum / found : 0; }
+};
+
+std::vector<Quad> quads(const std::vector<pipeline::FoundRectangle>& r) {
+  std::vector<Quad> q;
+  for (const auto& f : r) q.push_back(f.corners);
+  return q;
+}
+
+}  // namespace
+
+int bench_rect(const Args& args, bool json) {
+  const int per_world = static_cast<int>(args.number("--frames", 20));
+  rt::apply_thread_policy({"bench-rect", 0, 0});
+  const std::string dir = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds";
+  std::vector<std::string> worlds;
+  for (const auto& e : std::filesystem::directory_iterator(dir))
+    if (e.path().extension() == ".yaml") worlds.push_back(e.path().string());
+  std::sort(worlds.begin(), worlds.end());
+  sim::LabelledSetConfig lc;
+  lc.frames_per_world = per_world;
+  std::string error;
+  const auto set = sim::make_labelled_set(worlds, sim::CameraModel{}, lc, error);
+  if (set.empty()) {
+    std::fprintf(stderr, "navbench rect: no labelled frames: %s\n", error.c_str());
+    return 1;
+  }
+  pipeline::RectangleFinder finder;
+  const sim::CameraModel cam;
+  if (!args.has("--raw")) finder.set_calibration(cam.K, cam.dist, cv::Size(cam.width, cam.height));
+  Score whole, window, peer;
+  for (const auto& f : set) {
+    int64_t t0 = rt::now_ns();
+    const auto& found = finder.find(f.grey);
+    const double ms = (rt::now_ns() - t0) / 1e6;
+    whole.add(f.rectangles, quads(found), ms);
+    t0 = rt::now_ns();
+    const auto sq = opencv_squares(f.grey, 400.0);
+    peer.add(f.rectangles, sq, (rt::now_ns() - t0) / 1e6);
+    // Windowed: a window around each true rectangle, as a prediction with
+    // a margin of half its size would give.
+    for (const auto& r : f.rectangles) {
+      cv::Rect2d box = cv::boundingRect(std::vector<cv::Point2f>(r.corners.begin(), r.corners.end()));
+      const double mx = box.width * 0.5 + 8, my = box.height * 0.5 + 8;
+      const cv::Rect win(cv::Point(static_cast<int>(box.x - mx), static_cast<int>(box.y - my)),
+                         cv::Point(static_cast<int>(box.br().x + mx), static_cast<int>(box.br().y + my)));
+      t0 = rt::now_ns();
+      const auto& w = finder.find(f.grey, win);
+      window.add({r}, quads(w), (rt::now_ns() - t0) / 1e6);
+    }
+  }
+  Report rep("rect: " + std::to_string(set.size()) + " rendered 640x480 frames, " + std::to_string(whole.truths) +
+             " labelled rectangles (match: every corner within " + std::to_string(static_cast<int>(kMatchPx)) + " px)");
+  rep.add("median_ms", whole.median_ms(), "ms (whole image)");
+  rep.add("recall", whole.recall());
+  rep.add("corner_err_px", whole.corner_err(), "px (matched)");
+  rep.add("window_median_ms", window.median_ms(), "ms (window around the prediction)");
+  rep.add("window_recall", window.recall());
+  rep.add("opencv_median_ms", peer.median_ms(), "ms (OpenCV squares)");
+  rep.add("opencv_recall", peer.recall());
+  rep.add("opencv_corner_err_px", peer.corner_err(), "px");
+  rep.add("recall_8px", whole.loose_recall());
+  rep.add("opencv_recall_8px", peer.loose_recall());
+  rep.add("speedup_vs_opencv", peer.median_ms() / std::max(1e-9, whole.median_ms()), "x");
+  rep.add("paper_whole_image_mean_s", 29.0, "s (11 of 20 runs found within 60 s)");
+  rep.add("paper_window_mean_s", 12.0, "s (300x300 window, 20 of 20)");
+  rep.add("speedup_vs_paper_whole", 29000.0 / std::max(1e-9, whole.median_ms()), "x");
+  rep.add("speedup_vs_paper_window", 12000.0 / std::max(1e-9, window.median_ms()), "x");
+  rep.add("labelled_rectangles", whole.truths);
+  rep.add("frames", static_cast<double>(set.size()));
+
+  // Detections in given images, for people and for scripts.
+  std::ostringstream images;
+  images << "[";
+  bool first = true;
+  for (const std::string& path : args.list("--images")) {
+    const cv::Mat img = cv::imread(path, cv::IMREAD_GRAYSCALE);
+    pipeline::RectangleFinder plain;  // given images come without a calibration
+    if (img.empty()) {
+      std::fprintf(stderr, "navbench rect: %s: not a readable image\n", path.c_str());
+      return 1;
+    }
+    const int64_t t0 = rt::now_ns();
+    const auto found = plain.find(img);
+    const double ms = (rt::now_ns() - t0) / 1e6;
+    images << (first ? "" : ", ") << "{\"path\": " << json_escape(path) << ", \"ms\": " << ms << ", \"rectangles\": [";
+    for (std::size_t i = 0; i < found.size(); ++i) {
+      images << (i ? ", " : "") << "{\"corners\": [";
+      for (int k = 0; k < 4; ++k)
+        images << (k ? ", " : "") << "[" << found[i].corners[static_cast<std::size_t>(k)].x << ", "
+               << found[i].corners[static_cast<std::size_t>(k)].y << "]";
+      images << "], \"confidence\": " << found[i].confidence << "}";
+    }
+    images << "]}";
+    first = false;
+    rep.note(path + ": " + std::to_string(found.size()) + " rectangles in " + std::to_string(ms) + " ms");
+  }
+  images << "]";
+  rep.add_json("images", images.str());
+  rep.print(json);
+  return 0;
+}
+
+}  // namespace navbench

@@ -1,0 +1,106 @@
+// make_labelled_set: see labelled_set.hpp.
+#include "labelled_set.hpp"
+
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include <opencv2/imgproc.hpp>
+
+#include "renderer.hpp"
+
+namespace sim {
+namespace {
+
+bool side_ok(cv::Point2d a, cv::Point2d b, bool vertical, const LabelledSetConfig& c) {
+  const cv::Point2d d = b - a;
+  const double len = std::hypot(d.x, d.y);
+  if (len < c.min_side_px) return false;
+  const double angle = std::atan2(vertical ? std::abs(d.x) : std::abs(d.y), vertical ? std::abs(d.y) : std::abs(d.x));
+  return angle <= (vertical ? c.vertical_tolerance_deg : c.horizontal_tolerance_deg) * std::numbers::pi / 180.0;
+}
+
+}  // namespace
+
+std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& worlds, const CameraModel& camera,
+                                             const LabelledSetConfig& config, std::string& error) {
+  std::vector<LabelledFrame> out;
+  std::mt19937_64 rng(config.seed);
+  for (const std::string& file : worlds) {
+    auto loaded = load_world(file);
+    if (!loaded) {
+      error = loaded.error().message;
+      return {};
+    }
+    const World& world = *loaded;
+    Renderer renderer(world, camera, config.supersample);
+    double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
+    for (const auto& w : world.walls) {
+      x0 = std::min({x0, w.a.x, w.b.x});
+      x1 = std::max({x1, w.a.x, w.b.x});
+      y0 = std::min({y0, w.a.y, w.b.y});
+      y1 = std::max({y1, w.a.y, w.b.y});
+    }
+    std::uniform_real_distribution<double> ux(x0, x1), uy(y0, y1), uyaw(-std::numbers::pi, std::numbers::pi);
+    int made = 0;
+    for (int attempt = 0; attempt < config.frames_per_world * 200 && made < config.frames_per_world; ++attempt) {
+      const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
+      // Inside the building, clear of walls: every direction ends at a wall,
+      // none closer than the robot's radius plus a margin.
+      bool inside = true;
+      for (int k = 0; k < 16 && inside; ++k) {
+        const Hit h = renderer.cast(x, y, k * std::numbers::pi / 8);
+        inside = h.wall >= 0 && h.t > 0.45;
+      }
+      if (!inside) continue;
+      LabelledFrame f;
+      f.world = world.name;
+      f.pose = camera_pose(camera, x, y, yaw);
+      for (const auto& o : world.overlays) {
+        // Only the side of the wall the overlay is on shows it.
+        const Wall& wall = world.walls[static_cast<std::size_t>(o.wall)];
+        const double cx = f.pose.position[0] - wall.a.x, cy = f.pose.position[1] - wall.a.y;
+        if ((wall.dir.x * cy - wall.dir.y * cx > 0 ? 1 : -1) != o.side) continue;
+        const bool flat = o.kind == OverlayKind::ColourPatch || o.border_m > 0;
+        for (int pass = 0; pass < 2; ++pass) {
+          // Outer outline always; the inner one where a border frames
+          // flat content (door windows), whose edge is a real edge.
+          if (pass == 1 && !(o.border_m > 0 && o.kind == OverlayKind::Rectangle && flat && o.bgr.rows > 0)) continue;
+          if (pass == 1) {
+            const cv::Scalar sd = [&] {
+              cv::Scalar m, s;
+              cv::meanStdDev(o.gray(cv::Rect(o.gray.cols / 4, o.gray.rows / 4, o.gray.cols / 2, o.gray.rows / 2)), m, s);
+              return s;
+            }();
+            if (sd[0] > 2.0) continue;  // a photograph inside: its edge depends on the picture
+          }
+          const auto corners = pass == 0 ? world.corners(o) : world.inner_corners(o);
+          LabelledRectangle r;
+          r.name = o.name + (pass == 0 ? "" : ":inner");
+          bool visible = true;
+          for (int i = 0; i < 4 && visible; ++i) {
+            const auto px = renderer.project(f.pose, corners[static_cast<std::size_t>(i)]);
+            visible = px.has_value();
+            if (visible) r.corners[static_cast<std::size_t>(i)] = *px;
+          }
+          if (!visible) continue;
+          const auto& c = r.corners;
+          if (!side_ok(c[0], c[1], false, config) || !side_ok(c[3], c[2], false, config) ||
+              !side_ok(c[0], c[3], true, config) || !side_ok(c[1], c[2], true, config))
+            continue;
+          f.rectangles.push_back(r);
+        }
+      }
+      if (f.rectangles.empty()) continue;
+      f.colour.create(camera.height, camera.width, CV_8UC3);
+      renderer.render(f.pose, f.colour);
+      cv::Mat grey;
+      cv::cvtColor(f.colour, f.grey, cv::COLOR_BGR2GRAY);
+      out.push_back(std::move(f));
+      ++made;
+    }
+  }
+  return out;
+}
+
+}  // namespace sim
