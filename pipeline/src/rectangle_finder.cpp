@@ -77,6 +77,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   const int rows = primary.rows, cols = primary.cols;
   const int threshold = config_.edge_threshold;
   chains_.clear();
+  points_.clear();
   prev_.assign(static_cast<std::size_t>(cols), -1);
   prev2_.assign(static_cast<std::size_t>(cols), -1);
   cur_.assign(static_cast<std::size_t>(cols), -1);
@@ -98,7 +99,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       int id = -1;
       for (int dx : {0, -1, 1}) {
         const int c = prev_[static_cast<std::size_t>(x + dx)];
-        if (c >= 0 && chains_[static_cast<std::size_t>(c)].seg.sign == sign &&
+        if (c >= 0 && chains_[static_cast<std::size_t>(c)].sign == sign &&
             chains_[static_cast<std::size_t>(c)].last_row == y - 1) {
           id = c;
           break;
@@ -109,7 +110,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
           const int xx = x + dx;
           if (xx < 0 || xx >= cols) continue;
           const int c = prev2_[static_cast<std::size_t>(xx)];
-          if (c >= 0 && chains_[static_cast<std::size_t>(c)].seg.sign == sign &&
+          if (c >= 0 && chains_[static_cast<std::size_t>(c)].sign == sign &&
               chains_[static_cast<std::size_t>(c)].last_row == y - 2) {
             id = c;
             break;
@@ -118,8 +119,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       if (id < 0) {
         id = static_cast<int>(chains_.size());
         chains_.emplace_back();
-        chains_.back().seg.sign = sign;
-        chains_.back().first = y;
+        chains_.back().sign = sign;
       }
       // Absolute raw position, then undistorted (interpolated along the
       // sub-pixel axis).
@@ -137,32 +137,73 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       }
       const double t = transposed ? ux : uy, sv = transposed ? uy : ux;
       Chain& ch = chains_[static_cast<std::size_t>(id)];
-      ch.last = y;
       ch.last_row = y;
-      ch.tmin = std::min(ch.tmin, t);
-      ch.tmax = std::max(ch.tmax, t);
-      Segment& g = ch.seg;
-      g.n += 1;
-      g.st += t;
-      g.ss += sv;
-      g.stt += t * t;
-      g.sts += t * sv;
-      g.sss += sv * sv;
-      g.sg += mag;
+      ++ch.count;
+      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(mag)});
       cur_[static_cast<std::size_t>(x)] = id;
     }
     std::swap(prev2_, prev_);
     std::swap(prev_, cur_);
   }
+  // Group the points by chain (counting sort; each chain stays in row order).
+  chain_start_.assign(chains_.size() + 1, 0);
+  for (std::size_t c = 0; c < chains_.size(); ++c) chain_start_[c + 1] = chain_start_[c] + chains_[c].count;
+  sorted_.resize(points_.size());
+  std::vector<int>& fill = cur_;
+  fill.assign(chain_start_.begin(), chain_start_.end() - 1);
+  for (const EdgePoint& p : points_) sorted_[static_cast<std::size_t>(fill[static_cast<std::size_t>(p.chain)]++)] = p;
   out.clear();
-  for (Chain& ch : chains_) {
-    if (ch.last - ch.first + 1 < 5) continue;  // short pieces wait for merging; shorter are noise
-    Segment g = ch.seg;
-    if (!g.fit() || std::abs(g.a) > tan_tol) continue;
-    g.lo = ch.tmin - 0.5;
-    g.hi = ch.tmax + 0.5;
-    out.push_back(g);
+  for (std::size_t c = 0; c < chains_.size(); ++c) {
+    const int n = chains_[c].count;
+    if (n < 5) continue;  // shorter is noise; short pieces wait for merging
+    split(sorted_.data() + chain_start_[c], n, chains_[c].sign, tan_tol, out);
   }
+}
+
+// A chain that bends (an edge running into a neighbouring structure) is cut
+// where it strays furthest from the chord between its ends, until every piece
+// is straight.
+void RectangleFinder::split(const EdgePoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const {
+  if (n < 5) return;
+  const EdgePoint& a = p[0];
+  const EdgePoint& b = p[n - 1];
+  const double dt = b.t - a.t;
+  int worst = -1;
+  double worst_dev = 1.2;
+  if (std::abs(dt) > 1e-6) {
+    for (int i = 1; i < n - 1; ++i) {
+      const double chord = a.s + (p[i].t - a.t) / dt * (b.s - a.s);
+      const double dev = std::abs(p[i].s - chord);
+      if (dev > worst_dev) {
+        worst_dev = dev;
+        worst = i;
+      }
+    }
+  }
+  if (worst > 0) {
+    split(p, worst, sign, tan_tol, out);
+    split(p + worst, n - worst, sign, tan_tol, out);
+    return;
+  }
+  Segment g;
+  g.sign = sign;
+  double lo = 1e18, hi = -1e18;
+  for (int i = 0; i < n; ++i) {
+    const double t = p[i].t, sv = p[i].s;
+    g.n += 1;
+    g.st += t;
+    g.ss += sv;
+    g.stt += t * t;
+    g.sts += t * sv;
+    g.sss += sv * sv;
+    g.sg += p[i].mag;
+    lo = std::min(lo, t);
+    hi = std::max(hi, t);
+  }
+  if (!g.fit() || std::abs(g.a) > tan_tol) return;
+  g.lo = lo - 0.5;
+  g.hi = hi + 0.5;
+  out.push_back(g);
 }
 
 // Joins collinear pieces of one edge broken by noise or a texture detail:
@@ -270,8 +311,10 @@ void RectangleFinder::assemble() {
           FoundRectangle f;
           f.corners = {distort(tl), distort(tr), distort(br), distort(bl)};
           // Polarity by majority: a rectangle on a mottled wall can be darker
-          // than the wall on one side and lighter on another.
-          f.dark_inside = (L.sign < 0) + (R.sign > 0) + (T.sign < 0) + (B.sign > 0) >= 2;
+          // than the wall on one side and lighter on another, but not on two.
+          const int dark_votes = (L.sign < 0) + (R.sign > 0) + (T.sign < 0) + (B.sign > 0);
+          if (dark_votes == 2) continue;
+          f.dark_inside = dark_votes > 2;
           f.contrast = static_cast<float>((L.strength + R.strength + T.strength + B.strength) / 16.0);
           f.confidence = static_cast<float>(std::min(1.0, cov) * std::min(1.0, f.contrast / 30.0));
           results_.push_back(f);

@@ -20,6 +20,25 @@ bool side_ok(cv::Point2d a, cv::Point2d b, bool vertical, const LabelledSetConfi
   return angle <= (vertical ? c.vertical_tolerance_deg : c.horizontal_tolerance_deg) * std::numbers::pi / 180.0;
 }
 
+// Grey-level step across a side: mean |inside - outside| 3 px either side
+// of the middle 60% of the side.
+double side_contrast(const cv::Mat& grey, cv::Point2d a, cv::Point2d b, cv::Point2d centre) {
+  const cv::Point2d d = b - a;
+  cv::Point2d n(-d.y, d.x);
+  n /= std::hypot(n.x, n.y);
+  if ((centre - a).dot(n) < 0) n = -n;  // n points inside
+  double sum = 0;
+  int count = 0;
+  for (int i = 0; i <= 10; ++i) {
+    const cv::Point2d p = a + d * (0.2 + 0.06 * i);
+    const cv::Point in(cvRound(p.x + 3 * n.x), cvRound(p.y + 3 * n.y)), out(cvRound(p.x - 3 * n.x), cvRound(p.y - 3 * n.y));
+    if (!cv::Rect(0, 0, grey.cols, grey.rows).contains(in) || !cv::Rect(0, 0, grey.cols, grey.rows).contains(out)) continue;
+    sum += std::abs(grey.at<uchar>(in) - grey.at<uchar>(out));
+    ++count;
+  }
+  return count ? sum / count : 0.0;
+}
+
 }  // namespace
 
 std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& worlds, const CameraModel& camera,
@@ -94,8 +113,20 @@ std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& wor
       if (f.rectangles.empty()) continue;
       f.colour.create(camera.height, camera.width, CV_8UC3);
       renderer.render(f.pose, f.colour);
-      cv::Mat grey;
       cv::cvtColor(f.colour, f.grey, cv::COLOR_BGR2GRAY);
+      // A rectangle is labelled only where the grey image shows its outline:
+      // a yellow sign on a pale wall has no grey edge to find.
+      std::vector<LabelledRectangle> seen;
+      for (const auto& r : f.rectangles) {
+        const cv::Point2d centre = (r.corners[0] + r.corners[1] + r.corners[2] + r.corners[3]) * 0.25;
+        double weakest = 1e9;
+        for (int i = 0; i < 4; ++i)
+          weakest = std::min(weakest, side_contrast(f.grey, r.corners[static_cast<std::size_t>(i)],
+                                                    r.corners[static_cast<std::size_t>((i + 1) % 4)], centre));
+        if (weakest >= config.min_contrast) seen.push_back(r);
+      }
+      f.rectangles.swap(seen);
+      if (f.rectangles.empty()) continue;
       out.push_back(std::move(f));
       ++made;
     }

@@ -2,7 +2,8 @@
 // inside the shipped worlds, each with the ground-truth image corners of every
 // rectangle in view that fits the paper's definition (four corners visible,
 // sides of at least min_side_px, two near-vertical and two near-horizontal
-// sides). Deterministic for a seed.
+// sides) and whose outline the grey image actually shows. Deterministic for a
+// seed.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -28,12 +29,15 @@ struct LabelledFrame {
   std::vector<LabelledRectangle> rectangles;
 };
 
+// The label tolerances are the definition's; a finder accepts a few degrees
+// more so that measurement noise on a rectangle at the limit does not decide.
 struct LabelledSetConfig {
   int frames_per_world = 20;
   int min_side_px = 20;
-  double vertical_tolerance_deg = 15.0;
-  double horizontal_tolerance_deg = 40.0;
+  double vertical_tolerance_deg = 12.0;
+  double horizontal_tolerance_deg = 35.0;
   int supersample = 2;
+  double min_contrast = 15.0;  // grey levels across every side
   uint64_t seed = 1996;
 };
 

@@ -19,7 +19,7 @@ struct RectangleFinderConfig {
   double vertical_tolerance_deg = 15.0;    // camera tilt, lens distortion
   double horizontal_tolerance_deg = 40.0;  // perspective of rectangles on side walls
   int edge_threshold = 40;                 // |Sobel 3x3| (4x the grey step of an ideal edge)
-  double corner_gap_px = 6.0;              // how far a side's edge may stop short of its corner
+  double corner_gap_px = 10.0;              // how far a side's edge may stop short of its corner
   double min_coverage = 0.6;               // fraction of each side that must be edge
   int max_results = 64;
 };
@@ -75,11 +75,18 @@ class RectangleFinder {
   std::vector<Segment> vertical_, horizontal_;
   std::vector<FoundRectangle> results_;
   struct Chain {
-    Segment seg;
-    int first = 0, last = 0;  // along-axis row index of the first and last point
-    double tmin = 1e18, tmax = -1e18;  // along-axis extent, after undistortion
+    int sign = 0;
     int last_row = -1;
+    int count = 0;
   };
+  struct EdgePoint {
+    int chain;
+    float t, s;  // along and across the axis, undistorted
+    float mag;
+  };
+  void split(const EdgePoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const;
+  std::vector<EdgePoint> points_, sorted_;
+  std::vector<int> chain_start_;
   bool calibrated_ = false;
   cv::Matx33d K_;
   cv::Vec<double, 5> dist_;
