@@ -4,7 +4,8 @@ add_library(navd_pipeline STATIC
   src/daemon.cpp
   src/navigator.cpp
   src/marker.cpp
-  src/rectangle_finder.cpp)
+  src/rectangle_finder.cpp
+  src/ssd_tracker.cpp)
 target_include_directories(navd_pipeline PUBLIC include)
 target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
 

@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 packages=(
   g++ make cmake pkg-config
   libopencv-dev libeigen3-dev libspdlog-dev doctest-dev libsystemd-dev
-  libboost-dev libreaderwriterqueue-dev
+  libboost-dev libreaderwriterqueue-dev libvisp-dev libgsl-dev
   clang libclang-rt-14-dev
   opencv-doc visp-images-data
 )

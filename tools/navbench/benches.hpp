@@ -15,5 +15,6 @@ int bench_loop(const Args& args, bool json);
 int bench_link(const Args& args, bool json);
 int bench_render(const Args& args, bool json);
 int bench_rect(const Args& args, bool json);
+int bench_track(const Args& args, bool json);
 
 }  // namespace navbench

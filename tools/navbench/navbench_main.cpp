@@ -21,6 +21,10 @@ struct Subcommand {
 
 const std::map<std::string, Subcommand>& subcommands() {
   static const std::map<std::string, Subcommand> table = {
+      {"track", {navbench::bench_track, {"--sequence", "--frames", "--patches"},
+                 "SSD patch tracker beside ViSP's SSD inverse-compositional tracker and OpenCV LK, same patches\n"
+                 "      and frames: rendered (ground truth), and --sequence DIR (forward-backward)\n"
+                 "      [--frames N (60)] [--patches N (20)]"}},
       {"ring", {navbench::bench_ring, {"--items", "--repeats"},
                 "SPSC ring throughput and one-way latency beside boost::lockfree and moodycamel\n"
                 "      [--items N (2e7)] [--repeats R (5)]"}},

@@ -238,6 +238,21 @@ void Renderer::render(const CameraPose& pose, cv::Mat& out) {
   if (ss_ > 1) cv::resize(internal_, out, out.size(), 0, 0, cv::INTER_AREA);
 }
 
+std::optional<cv::Point3d> Renderer::backproject(const CameraPose& pose, cv::Point2d pixel) const {
+  const cv::Vec3d d = pose.R_wc * camera_.ray(pixel.x, pixel.y);
+  const double horiz = std::hypot(d[0], d[1]);
+  const cv::Vec3d& c = pose.position;
+  double t_plane = kFar;  // along d, to the floor or ceiling
+  if (d[2] < -1e-12) t_plane = -c[2] / d[2];
+  else if (d[2] > 1e-12) t_plane = (world_.ceiling_height - c[2]) / d[2];
+  if (horiz > 1e-12) {
+    const Hit hit = cast(c[0], c[1], std::atan2(d[1], d[0]));
+    if (hit.wall >= 0 && hit.t / horiz < t_plane) t_plane = hit.t / horiz;
+  }
+  if (t_plane >= kFar) return std::nullopt;
+  return cv::Point3d(c[0] + t_plane * d[0], c[1] + t_plane * d[1], c[2] + t_plane * d[2]);
+}
+
 std::optional<cv::Point2d> Renderer::project(const CameraPose& pose, const cv::Point3d& p) const {
   const cv::Vec3d d(p.x - pose.position[0], p.y - pose.position[1], p.z - pose.position[2]);
   const cv::Vec3d pc = pose.R_wc.t() * d;

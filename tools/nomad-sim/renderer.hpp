@@ -33,6 +33,9 @@ class Renderer {
   // behind the camera, outside the image, or hidden behind a wall.
   std::optional<cv::Point2d> project(const CameraPose& pose, const cv::Point3d& p) const;
 
+  // The world point a pixel sees (wall, floor or ceiling), or nothing.
+  std::optional<cv::Point3d> backproject(const CameraPose& pose, cv::Point2d pixel) const;
+
   // Nearest wall along a horizontal ray from (x, y) in direction angle.
   Hit cast(double x, double y, double angle) const;
 

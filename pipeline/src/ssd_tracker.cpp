@@ -1,0 +1,216 @@
+// SsdPatchTracker and select_patches: see pipeline/ssd_tracker.hpp.
+#include "pipeline/ssd_tracker.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+namespace pipeline {
+namespace {
+
+// Bilinear grey value at (u, v), or a negative number off the image.
+inline float sample(const cv::Mat& img, float u, float v) {
+  if (u < 0.0f || v < 0.0f || u > static_cast<float>(img.cols - 1) || v > static_cast<float>(img.rows - 1)) return -1.0f;
+  const int x0 = std::min(static_cast<int>(u), img.cols - 2), y0 = std::min(static_cast<int>(v), img.rows - 2);
+  const float wx = u - static_cast<float>(x0), wy = v - static_cast<float>(y0);
+  const uchar* r0 = img.ptr<uchar>(y0) + x0;
+  const uchar* r1 = r0 + img.step[0];
+  const float top = r0[0] + wx * (r0[1] - r0[0]);
+  const float bot = r1[0] + wx * (r1[1] - r1[0]);
+  return top + wy * (bot - top);
+}
+
+}  // namespace
+
+void ImagePyramid::build(const cv::Mat& grey, int levels) {
+  CV_Assert(grey.type() == CV_8UC1);
+  levels_.resize(static_cast<std::size_t>(std::max(1, levels)));
+  grey.copyTo(levels_[0]);
+  for (std::size_t l = 1; l < levels_.size(); ++l) cv::pyrDown(levels_[l - 1], levels_[l]);
+}
+
+SsdPatchTracker::SsdPatchTracker(SsdTrackerConfig config) : config_(config) {
+  if (config_.patch % 2 == 0) ++config_.patch;
+}
+
+bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
+  const int n = config_.patch, half = n / 2;
+  const int levels = std::min(config_.levels, pyr.levels());
+  levels_.assign(static_cast<std::size_t>(levels), {});
+  for (int l = 0; l < levels; ++l) {
+    const cv::Mat& img = pyr.level(l);
+    const float s = 1.0f / static_cast<float>(1 << l);
+    const cv::Point2f c(centre.x * s, centre.y * s);
+    if (c.x - half - 2 < 0 || c.y - half - 2 < 0 || c.x + half + 2 > img.cols - 1 || c.y + half + 2 > img.rows - 1)
+      return false;
+    cv::Mat patch;
+    cv::getRectSubPix(img, cv::Size(n + 2, n + 2), c, patch, CV_32F);
+    Level& L = levels_[static_cast<std::size_t>(l)];
+    L.t.reserve(static_cast<std::size_t>(n * n));
+    for (int y = 1; y <= n; ++y)
+      for (int x = 1; x <= n; ++x) {
+        L.t.push_back(patch.at<float>(y, x));
+        L.gx.push_back(0.5f * (patch.at<float>(y, x + 1) - patch.at<float>(y, x - 1)));
+        L.gy.push_back(0.5f * (patch.at<float>(y + 1, x) - patch.at<float>(y - 1, x)));
+        L.x.push_back(static_cast<float>(x - 1 - half));
+        L.y.push_back(static_cast<float>(y - 1 - half));
+      }
+    if (l == 0) {
+      // Texture: the smaller eigenvalue of the structure tensor, per pixel.
+      double sxx = 0, sxy = 0, syy = 0;
+      for (std::size_t i = 0; i < L.t.size(); ++i) {
+        sxx += L.gx[i] * L.gx[i];
+        sxy += L.gx[i] * L.gy[i];
+        syy += L.gy[i] * L.gy[i];
+      }
+      const double tr = (sxx + syy) / 2, det = sxx * syy - sxy * sxy;
+      const double min_eig = (tr - std::sqrt(std::max(0.0, tr * tr - det))) / static_cast<double>(L.t.size());
+      if (min_eig < 4.0) return false;  // about a 2-grey-level gradient in every direction
+      cv::Mat t(n, n, CV_32F, L.t.data());
+      cv::Scalar mean, sd;
+      cv::meanStdDev(t, mean, sd);
+      descriptor_ = (t - mean[0]) / std::max(1e-3, sd[0]);
+    }
+  }
+  origin_ = centre;
+  c_x_ = centre.x;
+  c_y_ = centre.y;
+  a_ = b_ = gain_ = bias_ = 0.0;
+  residual_.resize(static_cast<std::size_t>(n * n));
+  weight_.resize(residual_.size());
+  scratch_.resize(residual_.size());
+  return true;
+}
+
+cv::Point2f SsdPatchTracker::centre() const { return {static_cast<float>(c_x_), static_cast<float>(c_y_)}; }
+
+// Gauss-Newton on one level; the warp lives in level-0 units between levels.
+bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
+  const Level& L = levels_[static_cast<std::size_t>(l)];
+  const std::size_t n = L.t.size();
+  const double s = 1.0 / static_cast<double>(1 << l);
+  for (int it = 0; it < config_.max_iterations; ++it) {
+    ++iterations;
+    const float a00 = static_cast<float>(1 + a_), a01 = static_cast<float>(-b_);
+    const float a10 = static_cast<float>(b_), a11 = static_cast<float>(1 + a_);
+    const float cx = static_cast<float>(c_x_ * s), cy = static_cast<float>(c_y_ * s);
+    const float g1 = static_cast<float>(1 + gain_), bias = static_cast<float>(bias_);
+    std::size_t valid = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const float u = cx + a00 * L.x[i] + a01 * L.y[i];
+      const float v = cy + a10 * L.x[i] + a11 * L.y[i];
+      const float I = sample(img, u, v);
+      if (I < 0) {
+        weight_[i] = 0.0f;
+        residual_[i] = 0.0f;
+        continue;
+      }
+      residual_[i] = I - g1 * L.t[i] - bias;
+      weight_[i] = 1.0f;
+      scratch_[valid++] = std::abs(residual_[i]);
+    }
+    if (static_cast<double>(valid) < (1.0 - config_.max_outside) * static_cast<double>(n)) return false;
+    // Robust scale from the median absolute residual; Huber weights beyond.
+    std::nth_element(scratch_.begin(), scratch_.begin() + static_cast<std::ptrdiff_t>(valid / 2),
+                     scratch_.begin() + static_cast<std::ptrdiff_t>(valid));
+    const float sigma = std::max(1.0f, 1.4826f * scratch_[valid / 2]);
+    const float clip = static_cast<float>(config_.huber_sigmas) * sigma;
+    double H[6][6] = {}, rhs[6] = {};
+    for (std::size_t i = 0; i < n; ++i) {
+      if (weight_[i] == 0.0f) continue;
+      const float e = residual_[i];
+      const float w = std::abs(e) <= clip ? 1.0f : clip / std::abs(e);
+      const float gx = g1 * L.gx[i], gy = g1 * L.gy[i];
+      const float J[6] = {gx, gy, gx * L.x[i] + gy * L.y[i], -gx * L.y[i] + gy * L.x[i], L.t[i], 1.0f};
+      for (int r = 0; r < 6; ++r) {
+        const float wj = w * J[r];
+        rhs[r] += wj * e;
+        for (int c = r; c < 6; ++c) H[r][c] += wj * J[c];
+      }
+    }
+    for (int r = 0; r < 6; ++r)
+      for (int c = 0; c < r; ++c) H[r][c] = H[c][r];
+    cv::Matx66d Hm(&H[0][0]);
+    cv::Vec6d bv(rhs), d;
+    if (!cv::solve(Hm, bv, d, cv::DECOMP_CHOLESKY)) return false;
+    // Inverse composition: W <- W o dW^-1, with dW(x) = dA x + dt.
+    const double da = d[2], db = d[3];
+    const double det = (1 + da) * (1 + da) + db * db;
+    const double i00 = (1 + da) / det, i01 = db / det;  // dA^-1 = [[i00, i01], [-i01, i00]]
+    const double A00 = 1 + a_, A10 = b_;
+    const double n00 = A00 * i00 + A10 * i01;  // (A dA^-1) keeps the similarity form
+    const double n10 = A10 * i00 - A00 * i01;
+    const double ccx = c_x_ * s - (n00 * d[0] - n10 * d[1]);
+    const double ccy = c_y_ * s - (n10 * d[0] + n00 * d[1]);
+    c_x_ = ccx / s;
+    c_y_ = ccy / s;
+    a_ = n00 - 1;
+    b_ = n10;
+    gain_ += d[4];
+    bias_ += d[5];
+    if (std::abs(d[0]) < config_.epsilon_px && std::abs(d[1]) < config_.epsilon_px && std::abs(da) < 1e-4 &&
+        std::abs(db) < 1e-4)
+      break;
+  }
+  return true;
+}
+
+SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr, cv::Point2f predicted) {
+  c_x_ = predicted.x;
+  c_y_ = predicted.y;
+  return track(pyr);
+}
+
+SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
+  SsdTrackResult r;
+  if (levels_.empty()) {
+    r.failure = "not initialised";
+    return r;
+  }
+  const int levels = std::min(static_cast<int>(levels_.size()), pyr.levels());
+  for (int l = levels - 1; l >= 0; --l) {
+    if (!align_level(pyr.level(l), l, r.iterations)) {
+      r.failure = "patch left the image";
+      r.centre = centre();
+      return r;
+    }
+  }
+  r.centre = centre();
+  r.scale = static_cast<float>(std::hypot(1 + a_, b_));
+  r.angle = static_cast<float>(std::atan2(b_, 1 + a_));
+  // Correlation of the aligned image patch with the template.
+  const Level& L = levels_[0];
+  const cv::Mat& img = pyr.level(0);
+  double si = 0, st = 0, sii = 0, stt = 0, sit = 0;
+  int m = 0;
+  for (std::size_t i = 0; i < L.t.size(); ++i) {
+    const float u = static_cast<float>(c_x_ + (1 + a_) * L.x[i] - b_ * L.y[i]);
+    const float v = static_cast<float>(c_y_ + b_ * L.x[i] + (1 + a_) * L.y[i]);
+    const float I = sample(img, u, v);
+    if (I < 0) continue;
+    si += I, st += L.t[i], sii += I * I, stt += L.t[i] * L.t[i], sit += I * L.t[i];
+    ++m;
+  }
+  const double cov = sit - si * st / m, vi = sii - si * si / m, vt = stt - st * st / m;
+  r.ncc = vi > 1e-6 && vt > 1e-6 ? static_cast<float>(cov / std::sqrt(vi * vt)) : 0.0f;
+  if (r.scale > config_.max_scale || r.scale < 1.0 / config_.max_scale) r.failure = "scale out of bounds";
+  else if (std::abs(r.angle) > config_.max_rotation_rad) r.failure = "rotation out of bounds";
+  else if (r.ncc < config_.min_ncc) r.failure = "correlation too low";
+  else r.ok = true;
+  return r;
+}
+
+std::vector<cv::Point2f> select_patches(const cv::Mat& grey, int max_count, int patch, double min_distance,
+                                        cv::Rect roi) {
+  if (roi.area() == 0) roi = cv::Rect(0, 0, grey.cols, grey.rows);
+  const int margin = patch / 2 + 3;
+  roi &= cv::Rect(margin, margin, grey.cols - 2 * margin, grey.rows - 2 * margin);
+  std::vector<cv::Point2f> pts;
+  if (roi.width <= 0 || roi.height <= 0 || max_count <= 0) return pts;
+  cv::goodFeaturesToTrack(grey(roi), pts, max_count, 0.02, min_distance, cv::noArray(), 7);
+  for (auto& p : pts) p += cv::Point2f(static_cast<float>(roi.x), static_cast<float>(roi.y));
+  return pts;
+}
+
+}  // namespace pipeline
