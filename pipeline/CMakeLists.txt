@@ -5,7 +5,10 @@ add_library(navd_pipeline STATIC
   src/navigator.cpp
   src/marker.cpp
   src/rectangle_finder.cpp
-  src/ssd_tracker.cpp)
+  src/ssd_tracker.cpp
+  src/colour_tracker.cpp
+  src/scene.cpp
+  src/marker_search.cpp)
 target_include_directories(navd_pipeline PUBLIC include)
 target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
 

@@ -67,10 +67,7 @@ bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
       const double tr = (sxx + syy) / 2, det = sxx * syy - sxy * sxy;
       const double min_eig = (tr - std::sqrt(std::max(0.0, tr * tr - det))) / static_cast<double>(L.t.size());
       if (min_eig < 4.0) return false;  // about a 2-grey-level gradient in every direction
-      cv::Mat t(n, n, CV_32F, L.t.data());
-      cv::Scalar mean, sd;
-      cv::meanStdDev(t, mean, sd);
-      descriptor_ = (t - mean[0]) / std::max(1e-3, sd[0]);
+      descriptor_ = normalised_patch(img, centre, n);
     }
   }
   origin_ = centre;
@@ -131,11 +128,24 @@ bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
     }
     for (int r = 0; r < 6; ++r)
       for (int c = 0; c < r; ++c) H[r][c] = H[c][r];
+    // Coarse levels see 2^l times the patch's context, which is rarely one
+    // plane: they only bring the translation (and brightness) close, and
+    // rotation, scale and contrast are estimated at full resolution. (A gain
+    // estimated while still misaligned would shrink the template toward
+    // flat, and with it the translation signal.)
+    if (l > 0)
+      for (int k : {2, 3, 4}) {
+        for (int c = 0; c < 6; ++c) H[k][c] = H[c][k] = 0.0;
+        H[k][k] = 1.0;
+        rhs[k] = 0.0;
+      }
     cv::Matx66d Hm(&H[0][0]);
     cv::Vec6d bv(rhs), d;
     if (!cv::solve(Hm, bv, d, cv::DECOMP_CHOLESKY)) return false;
     // Inverse composition: W <- W o dW^-1, with dW(x) = dA x + dt.
-    const double da = d[2], db = d[3];
+    // A Gauss-Newton step far outside the small-motion model is not trusted
+    // whole.
+    const double da = std::clamp(d[2], -0.1, 0.1), db = std::clamp(d[3], -0.1, 0.1);
     const double det = (1 + da) * (1 + da) + db * db;
     const double i00 = (1 + da) / det, i01 = db / det;  // dA^-1 = [[i00, i01], [-i01, i00]]
     const double A00 = 1 + a_, A10 = b_;
@@ -147,7 +157,7 @@ bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
     c_y_ = ccy / s;
     a_ = n00 - 1;
     b_ = n10;
-    gain_ += d[4];
+    gain_ = std::clamp(gain_ + d[4], -0.5, 1.0);
     bias_ += d[5];
     if (std::abs(d[0]) < config_.epsilon_px && std::abs(d[1]) < config_.epsilon_px && std::abs(da) < 1e-4 &&
         std::abs(db) < 1e-4)
@@ -199,6 +209,16 @@ SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
   else if (r.ncc < config_.min_ncc) r.failure = "correlation too low";
   else r.ok = true;
   return r;
+}
+
+cv::Mat normalised_patch(const cv::Mat& grey, cv::Point2f centre, int size) {
+  const float h = size / 2.0f;
+  if (centre.x - h < 0 || centre.y - h < 0 || centre.x + h > grey.cols - 1 || centre.y + h > grey.rows - 1) return {};
+  cv::Mat patch;
+  cv::getRectSubPix(grey, cv::Size(size, size), centre, patch, CV_32F);
+  cv::Scalar mean, sd;
+  cv::meanStdDev(patch, mean, sd);
+  return (patch - mean[0]) / std::max(1e-3, sd[0]);
 }
 
 std::vector<cv::Point2f> select_patches(const cv::Mat& grey, int max_count, int patch, double min_distance,

@@ -84,6 +84,10 @@ class SsdPatchTracker {
   std::vector<float> residual_, weight_, scratch_;
 };
 
+// A square grey patch around `centre` (sub-pixel), zero mean and unit
+// variance: the SSD marker's invariant descriptor. Empty off the image.
+cv::Mat normalised_patch(const cv::Mat& grey, cv::Point2f centre, int size);
+
 // Good patches to track: corners of strong texture (minimum eigenvalue of
 // the structure tensor), spread at least min_distance apart, away from the
 // border, inside `roi`.
