@@ -8,7 +8,8 @@ add_library(navd_pipeline STATIC
   src/ssd_tracker.cpp
   src/colour_tracker.cpp
   src/scene.cpp
-  src/marker_search.cpp)
+  src/marker_search.cpp
+  src/rectangle_tracker.cpp)
 target_include_directories(navd_pipeline PUBLIC include)
 target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
 

@@ -16,6 +16,7 @@
 #include "pipeline/colour_tracker.hpp"
 #include "pipeline/marker_search.hpp"
 #include "pipeline/rectangle_finder.hpp"
+#include "pipeline/rectangle_tracker.hpp"
 #include "pipeline/scene.hpp"
 #include "pipeline/ssd_tracker.hpp"
 #include "renderer.hpp"
@@ -379,4 +380,64 @@ TEST_CASE("scene equivalence: the same place from a nearby pose is equivalent, a
   CHECK(same.score > alike.score);
   CHECK_FALSE(other.equivalent);
   CHECK_FALSE(alike.equivalent);
+}
+
+TEST_CASE("a rectangle is tracked frame to frame, lost when covered, and re-found after it moved") {
+  auto world = sim::load_world(kWorlds + "corridor.yaml");
+  REQUIRE(world.ok());
+  const sim::CameraModel cam;
+  sim::Renderer r(*world, cam, 2);
+  const sim::Overlay* door = nullptr;
+  for (const auto& o : world->overlays)
+    if (o.name == "door-window-1") door = &o;
+  REQUIRE(door);
+  const auto corners = world->inner_corners(*door);
+  auto frame_at = [&](int f, cv::Mat& grey, std::array<cv::Point2d, 4>& truth) {
+    const auto pose = sim::camera_pose(cam, 1.6 + 0.03 * f, 0.4, -0.75 + 0.01 * f);
+    grey.create(cam.height, cam.width, CV_8UC1);
+    r.render(pose, grey);
+    for (int i = 0; i < 4; ++i) truth[static_cast<std::size_t>(i)] = *r.project(pose, corners[static_cast<std::size_t>(i)]);
+  };
+  pipeline::RectangleFinder finder;
+  finder.set_calibration(cam.K, cam.dist, cv::Size(cam.width, cam.height));
+  cv::Mat grey;
+  std::array<cv::Point2d, 4> truth;
+  frame_at(0, grey, truth);
+  const pipeline::FoundRectangle* start = nullptr;
+  for (const auto& f : finder.find(grey))
+    if (worst_corner(truth, f.corners) < 1.0) start = &f;
+  REQUIRE(start);
+  pipeline::RectangleTracker tracker(finder);
+  tracker.init(grey, *start);
+  double worst = 0;
+  for (int f = 1; f <= 10; ++f) {
+    frame_at(f, grey, truth);
+    const auto res = tracker.track(grey);
+    REQUIRE_MESSAGE(res.ok, "frame " << f << ": " << res.failure);
+    worst = std::max(worst, worst_corner(truth, res.rect.corners));
+  }
+  CHECK(worst < 1.0);
+  const std::array<cv::Point2d, 4> last_seen = truth;
+  // Covered for two frames: lost, and it says so.
+  for (int f = 11; f <= 12; ++f) {
+    frame_at(f, grey, truth);
+    cv::Rect cover = cv::boundingRect(std::vector<cv::Point2f>{cv::Point2f(truth[0]), cv::Point2f(truth[2])});
+    cv::rectangle(grey, cv::Rect(cover.x - 20, cover.y - 20, cover.width + 40, cover.height + 40), cv::Scalar(160), -1);
+    const auto res = tracker.track(grey);
+    CHECK_FALSE(res.ok);
+    CHECK(tracker.lost());
+  }
+  // Meanwhile the robot moved on: it reappears six frames of motion after it
+  // was last seen, its corners beyond the tracking bound from where they
+  // were, and is re-found by its look.
+  frame_at(16, grey, truth);
+  double moved = 0;
+  for (int i = 0; i < 4; ++i) moved = std::max(moved, cv::norm(truth[static_cast<std::size_t>(i)] - last_seen[static_cast<std::size_t>(i)]));
+  CHECK(moved > pipeline::RectangleTrackerConfig{}.max_corner_motion_px);
+  pipeline::RectangleTrackResult res;
+  for (int attempt = 0; attempt < 4 && !res.ok; ++attempt) res = tracker.track(grey);
+  REQUIRE(res.ok);
+  CHECK(res.refound);
+  CHECK(worst_corner(truth, res.rect.corners) < 1.0);
+  CHECK_FALSE(tracker.lost());
 }

@@ -1,0 +1,63 @@
+// RectangleTracker: see pipeline/rectangle_tracker.hpp.
+#include "pipeline/rectangle_tracker.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+
+#include "pipeline/marker_search.hpp"
+#include "pipeline/scene.hpp"
+
+namespace pipeline {
+
+RectangleTracker::RectangleTracker(RectangleFinder& finder, RectangleTrackerConfig config)
+    : finder_(finder), config_(config) {}
+
+void RectangleTracker::init(const cv::Mat& grey, const FoundRectangle& r) {
+  marker_ = describe_rectangle(grey, r, marker_.id);
+  last_ = r;
+  lost_frames_ = 0;
+}
+
+RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, cv::Point2f motion) {
+  RectangleTrackResult res;
+  std::vector<cv::Point2f> moved;
+  for (const auto& c : last_.corners) moved.push_back(c + motion);
+  const cv::Rect box = cv::boundingRect(moved);
+  double margin = config_.margin_px;
+  for (int i = 0; i < lost_frames_; ++i) margin = margin * config_.refind_growth + box.width;
+  res.window = cv::Rect(box.x - static_cast<int>(margin), box.y - static_cast<int>(margin),
+                        box.width + 2 * static_cast<int>(margin), box.height + 2 * static_cast<int>(margin)) &
+               cv::Rect(0, 0, grey.cols, grey.rows);
+  const bool refinding = lost_frames_ > 0;
+  double best = 1e9;
+  for (const FoundRectangle& f : finder_.find(grey, res.window)) {
+    const Marker candidate = describe_rectangle(grey, f, 0);
+    if (descriptor_similarity(marker_, candidate) < config_.min_look_similarity) continue;
+    double motion_px = 0;
+    for (int i = 0; i < 4; ++i) motion_px = std::max(motion_px, cv::norm(f.corners[static_cast<std::size_t>(i)] - moved[static_cast<std::size_t>(i)]));
+    // While tracking, the nearest look-alike within the motion bound; when
+    // re-finding, the nearest look-alike anywhere in the window.
+    if (!refinding && motion_px > config_.max_corner_motion_px) continue;
+    if (motion_px < best) {
+      best = motion_px;
+      res.rect = f;
+      res.ok = true;
+    }
+  }
+  if (!res.ok) {
+    ++lost_frames_;
+    res.failure = refinding ? "not re-found yet" : "no matching rectangle near its last position";
+    return res;
+  }
+  res.refound = refinding;
+  lost_frames_ = 0;
+  last_ = res.rect;
+  // The look follows the view: aspect and interior drift with perspective
+  // as the robot moves, so re-finding compares with the last view.
+  const uint32_t id = marker_.id;
+  marker_ = describe_rectangle(grey, res.rect, id);
+  return res;
+}
+
+}  // namespace pipeline
