@@ -19,7 +19,16 @@ TEST_CASE("dry run: all four threads cycle and frames reach the tracking loop") 
   pipeline::Daemon d(c, fio::make_synthetic_source({160, 120, 50.0}),
                      std::make_unique<pipeline::HoldStillNavigator>());
   REQUIRE(d.start().ok());
-  std::this_thread::sleep_for(std::chrono::milliseconds(600));
+  // On a loaded machine a thread may take a moment to start: allow a few
+  // supervision periods for every heartbeat to have moved once, then every
+  // heartbeat must keep moving.
+  bool all_started = false;
+  for (int i = 0; i < 25 && !all_started; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    all_started = d.supervise().empty();
+  }
+  CHECK(all_started);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
   CHECK(d.supervise().empty());
   d.stop();
   const std::string table = d.stats_table();
