@@ -23,6 +23,10 @@ inline int fast_floor(float v) {
 // power-of-two sized at load, so wrapping is a mask.
 template <int C>
 inline void sample_tiled(const cv::Mat& tex, float fx, float fy, float* out) {
+  if (tex.cols == 1 && tex.rows == 1) {  // a flat colour: nothing to interpolate
+    for (int c = 0; c < C; ++c) out[c] = tex.data[c];
+    return;
+  }
   const int mx = tex.cols - 1, my = tex.rows - 1;
   const float x = fx - 0.5f, y = fy - 0.5f;
   const int xi = fast_floor(x), yi = fast_floor(y);
@@ -122,26 +126,34 @@ void Renderer::render_channels(const CameraPose& pose, cv::Mat& target) {
   const double cx = pose.position[0], cy = pose.position[1], ch = pose.position[2];
   // Turret yaw from the camera's right axis (s, -c, 0).
   const double yaw = std::atan2(pose.R_wc(0, 0), -pose.R_wc(1, 0));
-  const double cyaw = std::cos(yaw), syaw = std::sin(yaw);
-  const double ceiling = world_.ceiling_height;
+  const float ceiling = static_cast<float>(world_.ceiling_height);
   const std::size_t nwalls = world_.walls.size();
 
-  // Per wall this frame: the side the camera is on and the intersection
-  // constants for rays from the camera.
-  struct WallFrame {
-    double num;     // cross(a - c, e)
-    double u_cam;   // dot(c - a, e)
-    int side;       // +1: camera on the left of a->b
-    double top;     // visible height
-  };
-  std::vector<WallFrame> wf(nwalls);
+  // Per wall and per overlay this frame, everything the pixel loop needs,
+  // in float: the side the camera is on, the intersection constants for rays
+  // from the camera, texture scales.
+  wall_frame_.resize(nwalls);
   for (std::size_t i = 0; i < nwalls; ++i) {
     const Wall& w = world_.walls[i];
+    WallFrame& f = wall_frame_[i];
     const double ax = w.a.x - cx, ay = w.a.y - cy;
-    wf[i].num = ax * w.dir.y - ay * w.dir.x;
-    wf[i].u_cam = -(ax * w.dir.x + ay * w.dir.y);
-    wf[i].side = (w.dir.x * -ay - w.dir.y * -ax) > 0 ? 1 : -1;
-    wf[i].top = std::min(w.height, ceiling);
+    f.num = static_cast<float>(ax * w.dir.y - ay * w.dir.x);
+    f.u_cam = static_cast<float>(-(ax * w.dir.x + ay * w.dir.y));
+    f.side = (w.dir.x * -ay - w.dir.y * -ax) > 0 ? 1 : -1;
+    f.top = static_cast<float>(std::min(w.height, world_.ceiling_height));
+    f.ex = static_cast<float>(w.dir.x);
+    f.ey = static_cast<float>(w.dir.y);
+    f.length = static_cast<float>(w.length);
+    f.brightness = static_cast<float>(w.brightness);
+    f.tex = &texture<C>(w.surface);
+    f.sx = static_cast<float>(f.tex->cols / w.surface.tile_w_m);
+    f.sy = static_cast<float>(f.tex->rows / w.surface.tile_h_m);
+    f.overlays.clear();
+  }
+  for (std::size_t o = 0; o < world_.overlays.size(); ++o) {
+    const Overlay& ol = world_.overlays[o];
+    if (ol.side == wall_frame_[static_cast<std::size_t>(ol.wall)].side)
+      wall_frame_[static_cast<std::size_t>(ol.wall)].overlays.push_back(static_cast<int>(o));
   }
   for (int b = 0; b < bins_; ++b) {
     const double a = yaw + alpha_min_ + (b + 0.5) * alpha_step_;
@@ -151,14 +163,13 @@ void Renderer::render_channels(const CameraPose& pose, cv::Mat& target) {
     ov = {-1, -1, -1};
     if (hit.wall < 0) continue;
     const Wall& w = world_.walls[static_cast<std::size_t>(hit.wall)];
-    const double u = wf[static_cast<std::size_t>(hit.wall)].u_cam + hit.t * (std::cos(a) * w.dir.x + std::sin(a) * w.dir.y);
+    const WallFrame& f = wall_frame_[static_cast<std::size_t>(hit.wall)];
+    const double u = f.u_cam + hit.t * (std::cos(a) * w.dir.x + std::sin(a) * w.dir.y);
     const double margin = hit.t * alpha_step_ * 2 + 1e-3;
     int k = 0;
-    for (std::size_t o = 0; o < world_.overlays.size() && k < 3; ++o) {
-      const Overlay& ol = world_.overlays[o];
-      if (ol.wall == hit.wall && ol.side == wf[static_cast<std::size_t>(hit.wall)].side && u >= ol.u0 - margin &&
-          u <= ol.u0 + ol.width + margin)
-        ov[static_cast<std::size_t>(k++)] = static_cast<int>(o);
+    for (int o : f.overlays) {
+      const Overlay& ol = world_.overlays[static_cast<std::size_t>(o)];
+      if (k < 3 && u >= ol.u0 - margin && u <= ol.u0 + ol.width + margin) ov[static_cast<std::size_t>(k++)] = o;
     }
   }
 
@@ -166,11 +177,11 @@ void Renderer::render_channels(const CameraPose& pose, cv::Mat& target) {
   const Surface& ceil = world_.ceiling;
   const cv::Mat& ftex = texture<C>(floor);
   const cv::Mat& ctex = texture<C>(ceil);
-  const double f_sx = ftex.cols / floor.tile_w_m, f_sy = ftex.rows / floor.tile_h_m;
-  const double c_sx = ctex.cols / ceil.tile_w_m, c_sy = ctex.rows / ceil.tile_h_m;
+  const float f_sx = static_cast<float>(ftex.cols / floor.tile_w_m), f_sy = static_cast<float>(ftex.rows / floor.tile_h_m);
+  const float c_sx = static_cast<float>(ctex.cols / ceil.tile_w_m), c_sy = static_cast<float>(ctex.rows / ceil.tile_h_m);
   const float fcx = static_cast<float>(cx), fcy = static_cast<float>(cy), fch = static_cast<float>(ch);
-  const float fcyaw = static_cast<float>(cyaw), fsyaw = static_cast<float>(syaw);
-  const float floor_k = static_cast<float>(-ch), ceil_k = static_cast<float>(ceiling - ch);
+  const float fcyaw = static_cast<float>(std::cos(yaw)), fsyaw = static_cast<float>(std::sin(yaw));
+  const float floor_k = -fch, ceil_k = ceiling - fch;
   for (int y = 0; y < h_; ++y) {
     uchar* row = target.ptr<uchar>(y);
     const std::size_t base = static_cast<std::size_t>(y) * w_;
@@ -182,15 +193,12 @@ void Renderer::render_channels(const CameraPose& pose, cv::Mat& target) {
       bool done = false;
       const int wi = bin_wall_[bin_[i]];
       if (wi >= 0) {
-        const Wall& w = world_.walls[static_cast<std::size_t>(wi)];
-        const WallFrame& f = wf[static_cast<std::size_t>(wi)];
-        const float ex = static_cast<float>(w.dir.x), ey = static_cast<float>(w.dir.y);
-        const float denom = dx * ey - dy * ex;
-        const float t = std::abs(denom) > 1e-9f ? static_cast<float>(f.num) / denom : static_cast<float>(kFar);
+        const WallFrame& f = wall_frame_[static_cast<std::size_t>(wi)];
+        const float denom = dx * f.ey - dy * f.ex;
+        const float t = std::abs(denom) > 1e-9f ? f.num / denom : static_cast<float>(kFar);
         const float z = fch + s * t;
-        if (t > 0 && z >= 0.0f && z <= static_cast<float>(f.top)) {
-          const float u = std::clamp(static_cast<float>(f.u_cam) + t * (dx * ex + dy * ey), 0.0f,
-                                     static_cast<float>(w.length));
+        if (t > 0 && z >= 0.0f && z <= f.top) {
+          const float u = std::clamp(f.u_cam + t * (dx * f.ex + dy * f.ey), 0.0f, f.length);
           for (int oi : bin_overlays_[bin_[i]]) {
             if (oi < 0) break;
             const Overlay& o = world_.overlays[static_cast<std::size_t>(oi)];
@@ -202,24 +210,20 @@ void Renderer::render_channels(const CameraPose& pose, cv::Mat& target) {
             done = true;
             break;
           }
-          if (!done) {
-            const cv::Mat& tex = texture<C>(w.surface);
-            // Tile rows run downward from each tile's top edge.
-            sample_tiled<C>(tex, u * static_cast<float>(tex.cols / w.surface.tile_w_m),
-                            (static_cast<float>(f.top) - z) * static_cast<float>(tex.rows / w.surface.tile_h_m), px);
-            done = true;
-          }
-          if (w.brightness != 1.0)
-            for (int c = 0; c < C; ++c) px[c] *= static_cast<float>(w.brightness);
+          // Tile rows run downward from each tile's top edge.
+          if (!done) sample_tiled<C>(*f.tex, u * f.sx, (f.top - z) * f.sy, px);
+          done = true;
+          if (f.brightness != 1.0f)
+            for (int c = 0; c < C; ++c) px[c] *= f.brightness;
         }
       }
       if (!done) {
         if (s < 0) {
           const float t = floor_k * inv_slope_[i];
-          sample_tiled<C>(ftex, (fcx + t * dx) * static_cast<float>(f_sx), (fcy + t * dy) * static_cast<float>(f_sy), px);
+          sample_tiled<C>(ftex, (fcx + t * dx) * f_sx, (fcy + t * dy) * f_sy, px);
         } else {
           const float t = s > 1e-6f ? ceil_k * inv_slope_[i] : static_cast<float>(kFar);
-          sample_tiled<C>(ctex, (fcx + t * dx) * static_cast<float>(c_sx), (fcy + t * dy) * static_cast<float>(c_sy), px);
+          sample_tiled<C>(ctex, (fcx + t * dx) * c_sx, (fcy + t * dy) * c_sy, px);
         }
       }
       for (int c = 0; c < C; ++c) row[x * C + c] = static_cast<uchar>(std::min(255.0f, std::max(0.0f, px[c] + 0.5f)));

@@ -57,6 +57,13 @@ class Renderer {
   int bins_ = 0;
   double alpha_min_ = 0.0, alpha_step_ = 0.0;
   // Per frame scratch, allocated once.
+  struct WallFrame {
+    float num = 0, u_cam = 0, top = 0, ex = 0, ey = 0, length = 0, brightness = 1, sx = 0, sy = 0;
+    int side = 1;
+    const cv::Mat* tex = nullptr;
+    std::vector<int> overlays;  // on the side the camera sees
+  };
+  std::vector<WallFrame> wall_frame_;
   std::vector<int> bin_wall_;
   std::vector<std::array<int, 3>> bin_overlays_;
   cv::Mat internal_;
