@@ -9,7 +9,8 @@ add_library(navd_pipeline STATIC
   src/colour_tracker.cpp
   src/scene.cpp
   src/marker_search.cpp
-  src/rectangle_tracker.cpp)
+  src/rectangle_tracker.cpp
+  src/yaml_file.cpp)
 target_include_directories(navd_pipeline PUBLIC include)
 target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
 

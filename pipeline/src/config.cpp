@@ -3,10 +3,11 @@
 // keys are found too.
 #include "pipeline/config.hpp"
 
+#include "pipeline/yaml_file.hpp"
+
 #include <opencv2/core.hpp>
 
 #include <cmath>
-#include <filesystem>
 #include <functional>
 #include <map>
 #include <vector>
@@ -163,16 +164,9 @@ NavdConfig default_config() { return NavdConfig{}; }
 rt::Result<NavdConfig> load_config(const std::string& path) {
   NavdConfig c;
   c.file = path;
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) return rt::make_error(path + ": no such configuration file", ENOENT);
-  cv::FileStorage fs;
-  try {
-    if (!fs.open(path, cv::FileStorage::READ | cv::FileStorage::FORMAT_YAML))
-      return rt::make_error(path + ": cannot be read as YAML");
-  } catch (const cv::Exception& e) {
-    return rt::make_error(path + ": not valid YAML: " + e.msg);
-  }
-  const cv::FileNode root = fs.root();
+  auto fs = open_yaml(path, "configuration file");
+  if (!fs) return fs.error();
+  const cv::FileNode root = (*fs)->root();
   if (!root.isMap()) return rt::make_error(path + ": top level must be a map of keys");
   std::vector<Key> keys = schema(c);
   std::map<std::string, Key*> by_path;

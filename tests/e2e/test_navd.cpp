@@ -3,9 +3,6 @@
 // errors for bad command lines and configurations.
 #include <doctest/doctest.h>
 
-#include <poll.h>
-#include <sys/socket.h>
-#include <sys/un.h>
 #include <unistd.h>
 
 #include <csignal>
@@ -13,44 +10,14 @@
 #include <string>
 #include <vector>
 
+#include "notify_listener.hpp"
 #include "test_paths.hpp"
 
-namespace {
-
-struct NotifyListener {
-  std::string path = "/tmp/navd-e2e-notify-" + std::to_string(getpid());
-  int fd = -1;
-  NotifyListener() {
-    unlink(path.c_str());
-    fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-    sockaddr_un a{};
-    a.sun_family = AF_UNIX;
-    path.copy(a.sun_path, sizeof(a.sun_path) - 1);
-    REQUIRE(bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
-  }
-  ~NotifyListener() {
-    close(fd);
-    unlink(path.c_str());
-  }
-  std::vector<std::string> drain() {
-    std::vector<std::string> v;
-    pollfd p{fd, POLLIN, 0};
-    while (poll(&p, 1, 0) > 0) {
-      char buf[4096];
-      const ssize_t n = recv(fd, buf, sizeof buf, 0);
-      if (n <= 0) break;
-      v.emplace_back(buf, static_cast<std::size_t>(n));
-    }
-    return v;
-  }
-};
-
-}  // namespace
 
 TEST_CASE("navd speaks the systemd notify protocol: READY first, WATCHDOG while healthy, STOPPING last") {
-  NotifyListener sock;
+  testutil::NotifyListener sock("e2e");
   testutil::ChildProcess navd(testutil::bin("navd"), {"--duration", "1.5"},
-                              {{"NOTIFY_SOCKET", sock.path}, {"WATCHDOG_USEC", "400000"}});
+                              {{"NOTIFY_SOCKET", sock.path()}, {"WATCHDOG_USEC", "400000"}});
   // Read while navd runs, as systemd does: a unix datagram queue holds only
   // a few messages and a full one blocks the sender.
   std::vector<std::string> msgs;

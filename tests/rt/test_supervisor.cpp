@@ -3,55 +3,31 @@
 // silent without NOTIFY_SOCKET.
 #include <doctest/doctest.h>
 
-#include <poll.h>
-#include <sys/socket.h>
-#include <sys/un.h>
-#include <unistd.h>
-
 #include <cstdlib>
 #include <string>
 #include <vector>
 
+#include "notify_listener.hpp"
 #include "rt/heartbeat.hpp"
 
 namespace {
 
+// The listener plus the environment a notifier reads.
 class NotifySocket {
  public:
   NotifySocket() {
-    path_ = "/tmp/navd-test-notify-" + std::to_string(getpid());
-    unlink(path_.c_str());
-    fd_ = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-    sockaddr_un addr{};
-    addr.sun_family = AF_UNIX;
-    path_.copy(addr.sun_path, sizeof(addr.sun_path) - 1);
-    REQUIRE(bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) == 0);
-    setenv("NOTIFY_SOCKET", path_.c_str(), 1);
+    setenv("NOTIFY_SOCKET", listener_.path().c_str(), 1);
     setenv("WATCHDOG_USEC", "200000", 1);
     unsetenv("WATCHDOG_PID");
   }
   ~NotifySocket() {
-    close(fd_);
-    unlink(path_.c_str());
     unsetenv("NOTIFY_SOCKET");
     unsetenv("WATCHDOG_USEC");
   }
-  // Every datagram that arrived so far.
-  std::vector<std::string> drain() {
-    std::vector<std::string> out;
-    pollfd p{fd_, POLLIN, 0};
-    while (poll(&p, 1, 20) > 0) {
-      char buf[4096];
-      const ssize_t n = recv(fd_, buf, sizeof(buf), 0);
-      if (n <= 0) break;
-      out.emplace_back(buf, static_cast<std::size_t>(n));
-    }
-    return out;
-  }
+  std::vector<std::string> drain() { return listener_.drain(20); }
 
  private:
-  std::string path_;
-  int fd_ = -1;
+  testutil::NotifyListener listener_{"rt"};
 };
 
 int count(const std::vector<std::string>& msgs, const std::string& m) {

@@ -2,8 +2,9 @@
 // p2, k3), so projections agree with cv::projectPoints.
 #include "camera.hpp"
 
+#include "pipeline/yaml_file.hpp"
+
 #include <cmath>
-#include <filesystem>
 #include <numbers>
 
 namespace sim {
@@ -40,10 +41,10 @@ cv::Vec3d CameraModel::ray(double px, double py) const {
 
 rt::Result<CameraModel> load_camera(const std::string& path) {
   CameraModel cam;
-  if (!std::filesystem::is_regular_file(path)) return rt::make_error(path + ": no such calibration file", ENOENT);
+  auto opened = pipeline::open_yaml(path, "calibration file");
+  if (!opened) return opened.error();
   try {
-    cv::FileStorage fs(path, cv::FileStorage::READ);
-    if (!fs.isOpened()) return rt::make_error(path + ": cannot be read");
+    cv::FileStorage& fs = **opened;
     cv::Mat K, D;
     fs["camera_matrix"] >> K;
     fs["distortion_coefficients"] >> D;

@@ -13,6 +13,16 @@ constexpr double kFar = 1e6;
 
 // Bilinear sample of a tiled texture at continuous texel coordinates
 // (texel centres at i + 0.5), wrapping in both directions.
+// Bilinear blend of the 2x2 texels at (x0|x1, row0|row1), C channels.
+template <int C>
+inline void blend(const uchar* r0, const uchar* r1, int x0, int x1, float wx, float wy, float* out) {
+  for (int c = 0; c < C; ++c) {
+    const float top = r0[x0 * C + c] + wx * (r0[x1 * C + c] - r0[x0 * C + c]);
+    const float bot = r1[x0 * C + c] + wx * (r1[x1 * C + c] - r1[x0 * C + c]);
+    out[c] = top + wy * (bot - top);
+  }
+}
+
 inline int fast_floor(float v) {
   const int i = static_cast<int>(v);
   return i - (v < static_cast<float>(i));
@@ -32,13 +42,7 @@ inline void sample_tiled(const cv::Mat& tex, float fx, float fy, float* out) {
   const int xi = fast_floor(x), yi = fast_floor(y);
   const float wx = x - static_cast<float>(xi), wy = y - static_cast<float>(yi);
   const int x0 = xi & mx, y0 = yi & my, x1 = (xi + 1) & mx, y1 = (yi + 1) & my;
-  const uchar* r0 = tex.ptr<uchar>(y0);
-  const uchar* r1 = tex.ptr<uchar>(y1);
-  for (int c = 0; c < C; ++c) {
-    const float top = r0[x0 * C + c] + wx * (r0[x1 * C + c] - r0[x0 * C + c]);
-    const float bot = r1[x0 * C + c] + wx * (r1[x1 * C + c] - r1[x0 * C + c]);
-    out[c] = top + wy * (bot - top);
-  }
+  blend<C>(tex.ptr<uchar>(y0), tex.ptr<uchar>(y1), x0, x1, wx, wy, out);
 }
 
 // Bilinear sample clamped at the edges (overlay content).
@@ -47,14 +51,7 @@ inline void sample_clamped(const cv::Mat& tex, double fx, double fy, float* out)
   const double x = std::clamp(fx - 0.5, 0.0, tex.cols - 1.0), y = std::clamp(fy - 0.5, 0.0, tex.rows - 1.0);
   const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
   const int x1 = std::min(x0 + 1, tex.cols - 1), y1 = std::min(y0 + 1, tex.rows - 1);
-  const float wx = static_cast<float>(x - x0), wy = static_cast<float>(y - y0);
-  const uchar* r0 = tex.ptr<uchar>(y0);
-  const uchar* r1 = tex.ptr<uchar>(y1);
-  for (int c = 0; c < C; ++c) {
-    const float top = r0[x0 * C + c] + wx * (r0[x1 * C + c] - r0[x0 * C + c]);
-    const float bot = r1[x0 * C + c] + wx * (r1[x1 * C + c] - r1[x0 * C + c]);
-    out[c] = top + wy * (bot - top);
-  }
+  blend<C>(tex.ptr<uchar>(y0), tex.ptr<uchar>(y1), x0, x1, static_cast<float>(x - x0), static_cast<float>(y - y0), out);
 }
 
 template <int C>

@@ -2,6 +2,8 @@
 // so rendering is one texture lookup per pixel.
 #include "world.hpp"
 
+#include "pipeline/yaml_file.hpp"
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -210,16 +212,10 @@ std::array<cv::Point3d, 4> World::inner_corners(const Overlay& o) const {
 rt::Result<World> load_world(const std::string& path) {
   World world;
   world.file = path;
-  if (!std::filesystem::is_regular_file(path)) return rt::make_error(path + ": no such world file", ENOENT);
+  auto fs = pipeline::open_yaml(path, "world file");
+  if (!fs) return fs.error();
   try {
-    cv::FileStorage fs;
-    try {
-      if (!fs.open(path, cv::FileStorage::READ | cv::FileStorage::FORMAT_YAML))
-        return rt::make_error(path + ": cannot be read as YAML");
-    } catch (const cv::Exception& e) {
-      return rt::make_error(path + ": not valid YAML: " + e.msg);
-    }
-    const cv::FileNode root = fs.root();
+    const cv::FileNode root = (*fs)->root();
     world.name = text(root, "name", path, std::filesystem::path(path).stem().string(), false);
     world.ceiling_height = number(root, "ceiling_height", path, 2.6, false, 1.0, 20.0);
     const cv::FileNode start = root["start"];
