@@ -18,18 +18,24 @@ camera:
   fps: 30
   pool_slots: 8
   stall_timeout_s: 1.0
+# Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
+# spin_us: spin that long before each deadline instead of sleeping (for
+# machines whose idle wake-up is slow; costs that much CPU per cycle).
 tracking:
   rate_hz: 30
   cpu: -1
   fifo_priority: 60
+  spin_us: 0
 predictor:
   rate_hz: 10
   cpu: -1
   fifo_priority: 40
+  spin_us: 0
 servo:
   rate_hz: 20
   cpu: -1
   fifo_priority: 70
+  spin_us: 0
 robot:
   # e.g. /dev/ttyS0; empty = dry run without a robot
   port: ""

@@ -94,6 +94,7 @@ void loop_keys(std::vector<Key>& keys, const std::string& name, LoopConfig& c) {
   keys.push_back(real_key(name + ".rate_hz", &c.rate_hz, 0.1, 1000.0));
   keys.push_back(int_key(name + ".cpu", &c.cpu, -1, 1023));
   keys.push_back(int_key(name + ".fifo_priority", &c.fifo_priority, 0, 99));
+  keys.push_back(int_key(name + ".spin_us", &c.spin_us, 0, 10000));
 }
 
 std::vector<Key> schema(NavdConfig& c) {

@@ -42,9 +42,9 @@ Daemon::Daemon(NavdConfig config, std::unique_ptr<fio::CameraSource> camera, std
       robot_(std::move(robot)),
       pool_(static_cast<std::size_t>(config_.camera.pool_slots), frame_bytes(config_.camera)),
       odometry_(64),
-      tracking_loop_(period_of(config_.tracking)),
-      predictor_loop_(period_of(config_.predictor)),
-      servo_loop_(period_of(config_.servo)) {
+      tracking_loop_(period_of(config_.tracking), 10, config_.tracking.spin_us * rt::kNsPerUs),
+      predictor_loop_(period_of(config_.predictor), 10, config_.predictor.spin_us * rt::kNsPerUs),
+      servo_loop_(period_of(config_.servo), 10, config_.servo.spin_us * rt::kNsPerUs) {
   supervisor_ = std::make_unique<rt::Supervisor>(
       notifier_, std::vector<const rt::Heartbeat*>{&capture_beat_, &tracking_beat_, &predictor_beat_, &servo_beat_},
       [this] { return status_line(); });

@@ -50,8 +50,10 @@ void LatencyHistogram::clear() noexcept {
   count_ = 0;
 }
 
-PeriodicLoop::PeriodicLoop(int64_t period_ns, int publish_every)
-    : period_ns_(period_ns), publish_every_(publish_every < 1 ? 1 : publish_every) {
+PeriodicLoop::PeriodicLoop(int64_t period_ns, int publish_every, int64_t spin_ns)
+    : period_ns_(period_ns),
+      publish_every_(publish_every < 1 ? 1 : publish_every),
+      spin_ns_(std::clamp<int64_t>(spin_ns, 0, period_ns / 2)) {
   stats_.period_s = static_cast<double>(period_ns) / kNsPerSec;
 }
 
@@ -61,7 +63,13 @@ void PeriodicLoop::start() noexcept {
 }
 
 int64_t PeriodicLoop::wait() noexcept {
-  sleep_until(next_deadline_ns_);
+  if (spin_ns_ > 0) {
+    sleep_until(next_deadline_ns_ - spin_ns_);
+    while (now_ns() < next_deadline_ns_) {
+    }
+  } else {
+    sleep_until(next_deadline_ns_);
+  }
   woke_ns_ = now_ns();
   const int64_t latency = woke_ns_ - next_deadline_ns_;
   stats_.wake.add(latency);

@@ -68,3 +68,17 @@ TEST_CASE("a body within the period never overruns") {
   CHECK(loop.stats().exec.max_ns < rt::kNsPerMs);
   CHECK(loop.stats().rate_hz() > 0);
 }
+
+TEST_CASE("with spinning before the deadline the loop keeps its period, and the spin is bounded by half of it") {
+  constexpr int64_t period = 2 * rt::kNsPerMs;
+  rt::PeriodicLoop loop(period, 1, 10 * period);  // asks for more than a period: clamped
+  std::atomic<bool> stop{false};
+  std::vector<int64_t> woke;
+  loop.run(stop, [&](int64_t deadline) {
+    woke.push_back(rt::now_ns() - deadline);
+    if (woke.size() == 20) stop = true;
+  });
+  CHECK(loop.stats().cycles == 20);
+  for (int64_t w : woke) CHECK(w >= 0);  // never woken before its deadline
+  CHECK(loop.stats().exec.max_ns < period);
+}

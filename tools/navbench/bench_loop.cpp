@@ -17,6 +17,7 @@ int bench_loop(const Args& args, bool json) {
   const double seconds = args.number("--seconds", 10);
   const bool want_fifo = !args.has("--no-fifo");
   const bool load = args.has("--load");
+  const double spin_us = args.number("--spin-us", 0);
   if (hz <= 0 || hz > 100000 || seconds <= 0) {
     std::fprintf(stderr, "navbench loop: --hz must be in (0, 100000] and --seconds positive\n");
     return 2;
@@ -42,7 +43,7 @@ int bench_loop(const Args& args, bool json) {
   std::thread loop_thread([&] {
     policy = rt::apply_thread_policy({"bench-loop", static_cast<int>(1 % std::max(1u, std::thread::hardware_concurrency())),
                                       want_fifo ? 80 : 0});
-    rt::PeriodicLoop loop(static_cast<int64_t>(rt::kNsPerSec / hz));
+    rt::PeriodicLoop loop(static_cast<int64_t>(rt::kNsPerSec / hz), 10, static_cast<int64_t>(spin_us * rt::kNsPerUs));
     std::atomic<bool> stop{false};
     const int64_t end = rt::now_ns() + static_cast<int64_t>(seconds * rt::kNsPerSec);
     loop.run(stop, [&](int64_t deadline) {
@@ -55,7 +56,8 @@ int bench_loop(const Args& args, bool json) {
   for (auto& h : hogs) h.join();
 
   Report rep("loop: " + std::to_string(static_cast<int>(hz)) + " Hz for " + std::to_string(seconds) + " s" +
-             (load ? ", CPU hog on every core" : ", idle") + (policy.fifo ? ", SCHED_FIFO 80" : ", normal scheduling"));
+             (load ? ", CPU hog on every core" : ", idle") + (policy.fifo ? ", SCHED_FIFO 80" : ", normal scheduling") +
+             (spin_us > 0 ? ", spinning the last " + std::to_string(static_cast<int>(spin_us)) + " us" : ""));
   rep.add("p50_us", stats.wake_p50_ns / 1e3, "us");
   rep.add("p99_us", stats.wake_p99_ns / 1e3, "us");
   rep.add("max_us", stats.wake.max_ns / 1e3, "us");
@@ -66,6 +68,7 @@ int bench_loop(const Args& args, bool json) {
   rep.add("missed_periods", static_cast<double>(stats.missed_periods));
   rep.add_bool("fifo", policy.fifo);
   rep.add_bool("load", load);
+  rep.add("spin_us", spin_us, "us");
   if (!policy.warning.empty()) rep.note("note: " + policy.warning);
   rep.print(json);
   return 0;

@@ -28,9 +28,9 @@ const std::map<std::string, Subcommand>& subcommands() {
       {"ring", {navbench::bench_ring, {"--items", "--repeats"},
                 "SPSC ring throughput and one-way latency beside boost::lockfree and moodycamel\n"
                 "      [--items N (2e7)] [--repeats R (5)]"}},
-      {"loop", {navbench::bench_loop, {"--hz", "--seconds", "--no-fifo", "--load"},
+      {"loop", {navbench::bench_loop, {"--hz", "--seconds", "--no-fifo", "--load", "--spin-us"},
                 "periodic-loop wake latency (cyclictest-style)\n"
-                "      [--hz H (100)] [--seconds S (10)] [--no-fifo] [--load]"}},
+                "      [--hz H (100)] [--seconds S (10)] [--no-fifo] [--load] [--spin-us U (0)]"}},
       {"link", {navbench::bench_link, {"--baud", "--seconds"},
                 "Nomad 200 link: driver <-> nomad-sim exchanges/s vs the line-rate limit, latency\n"
                 "      [--baud B (9600)] [--seconds S (5)]"}},

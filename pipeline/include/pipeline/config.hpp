@@ -13,6 +13,7 @@ struct LoopConfig {
   double rate_hz = 10.0;
   int cpu = -1;           // -1: any CPU
   int fifo_priority = 0;  // 0: normal scheduling
+  int spin_us = 0;        // spin this long before each deadline instead of sleeping (see rt::PeriodicLoop)
 };
 
 struct CameraConfig {

@@ -16,7 +16,11 @@ namespace rt {
 
 class PeriodicLoop {
  public:
-  explicit PeriodicLoop(int64_t period_ns, int publish_every = 10);
+  // spin_ns > 0: sleep until that long before each deadline, then spin on
+  // the clock to it. On machines whose idle wake-up is slow (virtual CPUs
+  // that halt to the host) this trades spin_ns of CPU per cycle for wake
+  // latency; 0 sleeps all the way.
+  explicit PeriodicLoop(int64_t period_ns, int publish_every = 10, int64_t spin_ns = 0);
 
   // Sets the first deadline one period from now.
   void start() noexcept;
@@ -47,6 +51,7 @@ class PeriodicLoop {
  private:
   int64_t period_ns_;
   int publish_every_;
+  int64_t spin_ns_;
   int64_t start_ns_ = 0;
   int64_t next_deadline_ns_ = 0;
   int64_t woke_ns_ = 0;
