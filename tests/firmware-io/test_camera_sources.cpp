@@ -187,3 +187,28 @@ TEST_CASE("a V4L2 device that is not there is a clear error") {
   REQUIRE_FALSE(st.ok());
   CHECK(st.error().message == "/dev/video-nonexistent: cannot open as a V4L2 camera");
 }
+
+TEST_CASE("a run recorded by nomad-sim replays through the sequence source, with a pose per frame") {
+  const std::string dir = "/tmp/navd-test-record-" + std::to_string(getpid());
+  std::filesystem::remove_all(dir);
+  testutil::ChildProcess sim(testutil::bin("nomad-sim"),
+                             {"--world", NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/l_corner.yaml", "--record", dir,
+                              "--fps", "20", "--duration", "1.0", "--camera-socket", dir + ".sock"});
+  REQUIRE(sim.wait(10000) == 0);
+  std::ifstream poses(dir + "/poses.jsonl");
+  std::string line;
+  int pose_lines = 0;
+  while (std::getline(poses, line)) {
+    CHECK(line.find("\"camera_position\"") != std::string::npos);
+    CHECK(line.find("\"odom_x\"") != std::string::npos);
+    ++pose_lines;
+  }
+  CHECK(pose_lines >= 15);
+  auto src = fio::make_sequence_source(dir, {640, 480, 0.0});
+  REQUIRE(src->open().ok());
+  SlotBuffer buf(640 * 480);
+  std::vector<rt::FrameMeta> metas;
+  CHECK(drain(*src, buf.slot, 1000, &metas) == pose_lines);
+  CHECK(metas.front().width == 640);
+  std::filesystem::remove_all(dir);
+}

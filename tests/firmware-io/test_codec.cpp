@@ -5,6 +5,7 @@
 #include <random>
 #include <vector>
 
+#include "fio/nomad_driver.hpp"
 #include "fio/nomad_protocol.hpp"
 
 namespace nomad = fio::nomad;
@@ -134,4 +135,31 @@ TEST_CASE("state packets round-trip under random sensor masks; wrong sizes are r
 TEST_CASE("voltages follow the documented formula") {
   CHECK(nomad::cpu_volts(255) == doctest::Approx(12.0));
   CHECK(nomad::motor_volts(0) == doctest::Approx(2.0 * 12.85 / 5.0));
+}
+
+TEST_CASE("odometry across the 16-bit wrap unwraps into a continuous value") {
+  fio::Unwrapper u(nomad::kPositionPeriod);
+  // Drive forward 200 m in 1 m steps (3937 tenths of an inch each): the raw
+  // counter wraps about every 83 m.
+  int64_t truth = -20000;
+  u.reset(nomad::wrap_position(truth));
+  bool wrapped = false;
+  for (int i = 0; i < 200; ++i) {
+    const int before = nomad::wrap_position(truth);
+    truth += 3937;
+    const int raw = nomad::wrap_position(truth);
+    wrapped = wrapped || raw < before;
+    CHECK(u.update(raw) == truth);
+  }
+  CHECK(wrapped);
+  // And backwards through the wrap again.
+  for (int i = 0; i < 100; ++i) {
+    truth -= 3937;
+    CHECK(u.update(nomad::wrap_position(truth)) == truth);
+  }
+  fio::Unwrapper a(nomad::kAnglePeriod);
+  a.reset(3590);
+  CHECK(a.update(5) == 3605);   // through 0 degrees turning left
+  CHECK(a.update(3595) == 3595);
+  CHECK(a.update(3500) == 3500);
 }

@@ -18,7 +18,9 @@
 
 namespace rt {
 
-inline constexpr std::size_t kCacheLine = 64;
+// 128, not 64: x86 prefetches cache lines in adjacent pairs, so two indices
+// 64 bytes apart can still share traffic (crossbeam and folly pad to 128).
+inline constexpr std::size_t kCacheLine = 128;
 
 template <typename T>
 class SpscRing {
