@@ -76,6 +76,8 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
                               cv::Point origin, std::vector<Segment>& out) {
   const int rows = primary.rows, cols = primary.cols;
   const int threshold = config_.edge_threshold;
+  // The direction test in integers, scaled by 1024: |other| * 1024 <= |primary| * tan.
+  const int tan_q = static_cast<int>(std::lround(tan_tol * 1024.0));
   chains_.clear();
   points_.clear();
   prev_.assign(static_cast<std::size_t>(cols), -1);
@@ -90,8 +92,11 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       const int mag = v < 0 ? -v : v;
       if (mag < threshold) continue;
       const int other = s[x] < 0 ? -s[x] : s[x];
-      if (other > mag * tan_tol) continue;
-      const int l = std::abs(p[x - 1]), r = std::abs(p[x + 1]);
+      if (other * 1024 > mag * tan_q) continue;
+      // Only a neighbour of the same sign can suppress: the two edges of a
+      // thin dark border have opposite signs and both must survive.
+      const int l = (p[x - 1] > 0) == (v > 0) ? std::abs(p[x - 1]) : 0;
+      const int r = (p[x + 1] > 0) == (v > 0) ? std::abs(p[x + 1]) : 0;
       if (!(mag > l && mag >= r)) continue;
       const double denom = l - 2.0 * mag + r;
       const double sub = denom < 0 ? 0.5 * (l - r) / denom : 0.0;

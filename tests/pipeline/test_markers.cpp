@@ -106,7 +106,7 @@ TEST_CASE("rectangle finder on rendered frames: recall and sub-pixel corners aga
   const double recall = static_cast<double>(found) / truths;
   MESSAGE("recall " << recall << " over " << truths << " rectangles, mean worst-corner error " << err_sum / found << " px");
   CHECK(truths >= 30);
-  CHECK(recall >= 0.85);
+  CHECK(recall >= 0.9);
   CHECK(err_sum / found < 0.6);
 }
 

@@ -116,6 +116,7 @@ int bench_rect(const Args& args, bool json) {
   std::sort(worlds.begin(), worlds.end());
   sim::LabelledSetConfig lc;
   lc.frames_per_world = per_world;
+  lc.seed = static_cast<uint64_t>(args.number("--seed", static_cast<double>(lc.seed)));
   std::string error;
   const auto set = sim::make_labelled_set(worlds, sim::CameraModel{}, lc, error);
   if (set.empty()) {

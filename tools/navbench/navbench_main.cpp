@@ -37,10 +37,10 @@ const std::map<std::string, Subcommand>& subcommands() {
       {"render", {navbench::bench_render, {"--worlds", "--camera", "--frames"},
                   "nomad-sim renderer frames/s at 640x480 on one core, grey and colour\n"
                   "      [--worlds DIR] [--camera FILE] [--frames N (300 per world)]"}},
-      {"rect", {navbench::bench_rect, {"--frames", "--images", "--raw"},
+      {"rect", {navbench::bench_rect, {"--frames", "--images", "--raw", "--seed"},
                 "rectangle finder: time and recall on rendered frames with ground truth, whole image and\n"
                 "      windowed, beside OpenCV squares and the paper  [--frames N (20 per world)] [--images PATH...]\n"
-                "      [--raw: without the camera calibration]"}},
+                "      [--raw: without the camera calibration] [--seed N: another labelled set]"}},
   };
   return table;
 }

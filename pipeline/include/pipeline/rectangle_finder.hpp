@@ -19,7 +19,7 @@ struct RectangleFinderConfig {
   double vertical_tolerance_deg = 15.0;    // camera tilt, lens distortion
   double horizontal_tolerance_deg = 40.0;  // perspective of rectangles on side walls
   int edge_threshold = 40;                 // |Sobel 3x3| (4x the grey step of an ideal edge)
-  double corner_gap_px = 10.0;              // how far a side's edge may stop short of its corner
+  double corner_gap_px = 12.0;              // how far a side's edge may stop short of its corner
   double min_coverage = 0.6;               // fraction of each side that must be edge
   int max_results = 64;
 };
