@@ -170,3 +170,15 @@ TEST_CASE("world files with errors name the file and the entry") {
             "height: 1, image: /nonexistent.png }\n") == path + ": rectangles[0].image: cannot read image '/nonexistent.png'");
   ::unlink(path.c_str());
 }
+
+TEST_CASE("sonars read the walls around the robot, in inches from the sensor ring") {
+  sim::RobotModel m({});
+  m.set_walls({{1.0, -2.0, 1.0, 2.0}, {-3.0, 0.5, 3.0, 0.5}});  // 1 m ahead, 0.5 m to the left
+  m.handle(fio::nomad::ct(fio::nomad::SensorMask::everything()), 0.0);
+  const fio::nomad::Packet p = m.reply(fio::nomad::kGs);
+  fio::nomad::State s;
+  REQUIRE(fio::nomad::decode_state(p.payload.data(), p.size, fio::nomad::SensorMask::everything(), s));
+  CHECK(s.sonar[0] == static_cast<int>(std::lround((1.0 - 0.235) / 0.0254)));  // ahead
+  CHECK(s.sonar[4] == static_cast<int>(std::lround((0.5 - 0.235) / 0.0254)));  // left (90 degrees)
+  CHECK(s.sonar[8] == 255);                                                     // behind: open space
+}

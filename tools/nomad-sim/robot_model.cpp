@@ -258,6 +258,26 @@ nomad::State RobotModel::raw_state() const {
   nomad::State s;
   s.infrared.fill(15);
   s.sonar.fill(255);
+  // Sixteen sonars ring the turret, sonar 0 facing the turret's heading, at
+  // 22.5 degree steps counter-clockwise; each reads the nearest wall along
+  // its axis, from the ring's surface, in inches (6 to 255).
+  if (!walls_.empty()) {
+    for (int i = 0; i < 16; ++i) {
+      const double a = axis_[2].pos + i * std::numbers::pi / 8;
+      const double dx = std::cos(a), dy = std::sin(a);
+      double best = 1e9;
+      for (const Segment& w : walls_) {
+        const double ex = w.bx - w.ax, ey = w.by - w.ay;
+        const double denom = dx * ey - dy * ex;
+        if (std::abs(denom) < 1e-12) continue;
+        const double qx = w.ax - x_, qy = w.ay - y_;
+        const double t = (qx * ey - qy * ex) / denom, u = (qx * dy - qy * dx) / denom;
+        if (t > 0 && u >= 0 && u <= 1) best = std::min(best, t);
+      }
+      const double inches = (best - radius_) / 0.0254;
+      s.sonar[static_cast<std::size_t>(i)] = static_cast<uint8_t>(std::clamp(std::lround(inches), 6L, 255L));
+    }
+  }
   s.bumpers = bumpers_;
   s.x = nomad::wrap_position(std::llround(odom_x_ / kMPerTenthIn));
   s.y = nomad::wrap_position(std::llround(odom_y_ / kMPerTenthIn));
