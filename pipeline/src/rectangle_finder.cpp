@@ -276,10 +276,16 @@ void RectangleFinder::assemble() {
   // Every L-junction once: which corner of a rectangle each (vertical,
   // horizontal) pair can be. Crossing lines can be all four.
   enum : uint8_t { kTL = 1, kTR = 2, kBL = 4, kBR = 8 };
-  tl_of_h_.assign(nh, {});
-  tr_of_h_.assign(nh, {});
-  bl_of_v_.assign(nv, {});
-  br_of_v_.assign(nv, {});
+  // Cleared, not reassigned: the inner lists keep their capacity between
+  // frames, so the tracking loop does not allocate here once warmed up.
+  auto reset = [](std::vector<std::vector<int>>& lists, std::size_t n) {
+    if (lists.size() < n) lists.resize(n);
+    for (std::size_t i = 0; i < n; ++i) lists[i].clear();
+  };
+  reset(tl_of_h_, nh);
+  reset(tr_of_h_, nh);
+  reset(bl_of_v_, nv);
+  reset(br_of_v_, nv);
   for (std::size_t v = 0; v < nv; ++v)
     for (std::size_t h = 0; h < nh; ++h) {
       const Segment& V = vertical_[v];
@@ -330,7 +336,8 @@ void RectangleFinder::assemble() {
   // The same rectangle through slightly different chains: keep the best.
   std::sort(results_.begin(), results_.end(),
             [](const FoundRectangle& a, const FoundRectangle& b) { return a.confidence > b.confidence; });
-  std::vector<FoundRectangle> kept;
+  std::vector<FoundRectangle>& kept = kept_;
+  kept.clear();
   for (const auto& r : results_) {
     bool dup = false;
     for (const auto& k : kept) {

@@ -73,7 +73,7 @@ class RectangleFinder {
   RectangleFinderConfig config_;
   cv::Mat gx_, gy_, gxt_, gyt_;
   std::vector<Segment> vertical_, horizontal_;
-  std::vector<FoundRectangle> results_;
+  std::vector<FoundRectangle> results_, kept_;
   struct Chain {
     int sign = 0;
     int last_row = -1;
