@@ -11,6 +11,7 @@ packages=(
   libboost-dev libreaderwriterqueue-dev libvisp-dev libgsl-dev
   clang libclang-rt-14-dev
   opencv-doc visp-images-data
+  libcli11-dev nlohmann-json3-dev
 )
 
 missing=()
