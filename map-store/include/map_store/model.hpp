@@ -1,0 +1,168 @@
+// The map's data model, in the paper's words: key scenes (the scenes a
+// sequence stores, each with the markers that re-find it), sequences (ordered
+// key scenes plus the odometry recorded between consecutive ones), locations
+// (equivalent key scenes of different sequences) and places (MARK names).
+// Plain values with no vision types: pipeline/ converts its markers to and
+// from these, so the store never depends on how markers are tracked.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace mapstore {
+
+enum class MarkerKind : uint8_t { SsdPatch = 0, ColourPatch = 1, Rectangle = 2 };
+// Why a key scene was recorded: the paper's scene-change rule plus the
+// guide's events.
+enum class Reason : uint8_t { Start = 0, Appeared = 1, Disappeared = 2, Junction = 3, Mark = 4, End = 5 };
+enum class LocationKind : uint8_t { Convergence = 0, Divergence = 1, Both = 2 };
+
+const char* name(MarkerKind k);
+const char* name(Reason r);
+const char* name(LocationKind k);
+
+struct Point2 {
+  float x = 0.0f, y = 0.0f;
+  bool operator==(const Point2&) const = default;
+};
+
+// Odometry pose (the robot's own dead reckoning, never ground truth).
+struct Pose {
+  double x_m = 0.0, y_m = 0.0, steer_rad = 0.0, turret_rad = 0.0;
+  bool operator==(const Pose&) const = default;
+};
+
+// One subsampled odometry reading between two key scenes; float is enough
+// for the bounded replay across a gap (sub-millimetre over a kilometre).
+struct OdometrySample {
+  double t_s = 0.0;
+  float x_m = 0.0f, y_m = 0.0f, steer_rad = 0.0f, turret_rad = 0.0f;
+  bool operator==(const OdometrySample&) const = default;
+};
+using Trail = std::vector<OdometrySample>;
+
+struct SourceFrame {
+  uint64_t seq = 0;     // the camera frame's sequence number
+  double stamp_s = 0.0;
+  std::string file;     // image file name when taught from a recording, else empty
+  bool operator==(const SourceFrame&) const = default;
+};
+
+// SSD patch: the grey template pixels, side x side, row-major.
+struct PatchDescriptor {
+  uint16_t side = 0;
+  std::vector<uint8_t> pixels;
+  bool operator==(const PatchDescriptor&) const = default;
+};
+
+// Colour patch: hue-saturation histogram (hue_bins x saturation_bins,
+// row-major, normalised to sum 1) and its size in pixels when first seen.
+struct ColourDescriptor {
+  uint16_t hue_bins = 0, saturation_bins = 0;
+  std::vector<float> histogram;
+  float area_px = 0.0f;
+  bool operator==(const ColourDescriptor&) const = default;
+};
+
+// Rectangle: what the paper matched rectangles by.
+struct RectangleDescriptor {
+  float aspect = 0.0f, interior_mean = 0.0f, interior_stddev = 0.0f, edge_contrast = 0.0f;
+  bool operator==(const RectangleDescriptor&) const = default;
+};
+
+// Point markers: depth along the key scene camera's optical axis and height
+// relative to the camera, from the teach run's odometry baseline; `known`
+// is false where the baseline did not make them observable.
+struct DepthEstimate {
+  bool known = false;
+  float depth_m = 0.0f, depth_var = 0.0f, height_m = 0.0f, height_var = 0.0f;
+  bool operator==(const DepthEstimate&) const = default;
+};
+
+struct Marker {
+  uint32_t id = 0;  // unique within the map
+  MarkerKind kind = MarkerKind::SsdPatch;
+  // Image quadrilateral in OpenCV pixels, in order around it (a point
+  // marker's patch square).
+  std::array<Point2, 4> corners{};
+  // Only the descriptor of `kind` is stored; the others stay empty.
+  PatchDescriptor patch;
+  ColourDescriptor colour;
+  RectangleDescriptor rectangle;
+  DepthEstimate depth;
+  bool operator==(const Marker&) const = default;
+};
+
+struct Thumbnail {
+  uint16_t width = 0, height = 0;
+  std::vector<uint8_t> pixels;  // grey, row-major
+  bool operator==(const Thumbnail&) const = default;
+};
+
+struct KeyScene {
+  uint32_t id = 0;
+  uint32_t sequence = 0;  // the sequence it was recorded in
+  SourceFrame frame;
+  Pose pose;
+  Reason reason = Reason::Start;
+  bool servoable = false;  // C(s) held when it was recorded
+  std::vector<Marker> markers;
+  Thumbnail thumbnail;
+  bool operator==(const KeyScene&) const = default;
+};
+
+// trails[i] is the odometry from key_scenes[i] to key_scenes[i + 1], so
+// trails.size() == key_scenes.size() - 1 (none for an empty sequence).
+struct Sequence {
+  uint32_t id = 0;
+  std::vector<uint32_t> key_scenes;
+  std::vector<Trail> trails;
+  bool operator==(const Sequence&) const = default;
+};
+
+struct Location {
+  uint32_t id = 0;
+  LocationKind kind = LocationKind::Convergence;
+  std::vector<uint32_t> key_scenes;  // equivalent scenes of different sequences
+  bool operator==(const Location&) const = default;
+};
+
+struct Place {
+  std::string name;  // the MARK name
+  uint32_t key_scene = 0;
+  bool operator==(const Place&) const = default;
+};
+
+// The map as replayed from its file. The editing operations are exactly the
+// journal's records, so replay and live teaching share one set of rules; each
+// returns an empty string or what made the edit invalid.
+struct Map {
+  std::vector<KeyScene> key_scenes;
+  std::vector<Sequence> sequences;
+  std::vector<Location> locations;
+  std::vector<Place> places;
+
+  const KeyScene* key_scene(uint32_t id) const;
+  const Sequence* sequence(uint32_t id) const;
+  const Location* location(uint32_t id) const;
+  const Place* place(const std::string& name) const;
+
+  // A new key scene; with `append`, also appended to its own sequence with
+  // the odometry that led to it.
+  std::string add_key_scene(KeyScene k, bool append, std::span<const OdometrySample> trail);
+  // An existing key scene appended to a sequence (created when new), e.g.
+  // the divergence's S_new = (s_i, s_viewed).
+  std::string append(uint32_t sequence, uint32_t key_scene, std::span<const OdometrySample> trail);
+  // (s_0..s_n) becomes (s_0..s_index) and, as `new_sequence`, (s_index..s_n).
+  std::string split(uint32_t sequence, uint32_t index, uint32_t new_sequence);
+  std::string put_location(Location l);  // added, or replaced by id
+  std::string put_place(Place p);        // added, or replaced by name
+  std::string put_sequence(Sequence s);  // added, or replaced by id (snapshots)
+
+  bool operator==(const Map&) const = default;
+};
+
+}  // namespace mapstore
