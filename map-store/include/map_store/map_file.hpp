@@ -1,0 +1,119 @@
+// One map, one file: a 64-byte header, then length-prefixed records, each
+// with masked CRC32Cs and a sequence number. A snapshot is the file written
+// whole (to a temporary, fsync'ed, renamed over the map, directory fsync'ed);
+// the journal is what teaching appends to it afterwards; opening replays
+// both. Damage inside what was already durable is refused by file and byte
+// offset; a torn tail (records that were never fdatasync'ed) is cut off with
+// a message saying what was dropped and where. README.md has the layout.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "map_store/model.hpp"
+#include "map_store/records.hpp"
+
+namespace mapstore {
+
+inline constexpr uint32_t kFormatVersion = 1;
+// Header flags: an unknown compat bit may be ignored, an unknown incompat bit
+// means this build cannot read the file. None are defined yet.
+inline constexpr uint32_t kKnownCompatFlags = 0;
+inline constexpr uint32_t kKnownIncompatFlags = 0;
+inline constexpr std::size_t kFileHeaderBytes = 64;
+inline constexpr std::size_t kRecordHeaderBytes = 36;
+inline constexpr uint32_t kMaxRecordPayload = 16u << 20;
+// Record flag: a reader that does not know the record's type may skip it.
+inline constexpr uint8_t kRecordSkippable = 0x01;
+
+struct Status {
+  std::string message;  // empty when it succeeded; else names the file and, where one exists, the byte offset
+  int code = 0;         // errno when the OS refused
+  bool ok() const { return message.empty(); }
+};
+
+struct FileHeader {
+  uint32_t version = kFormatVersion;
+  uint32_t compat_flags = 0;
+  uint32_t incompat_flags = 0;
+  uint64_t epoch = 0;             // random per file write: ties records to their snapshot
+  uint64_t created_unix_ns = 0;
+  uint64_t snapshot_records = 0;  // records 1..N were fsync'ed before the file existed
+};
+
+// What reading a file found.
+struct ReadReport {
+  FileHeader header;
+  uint64_t records = 0;     // records that verified and were applied
+  uint64_t valid_bytes = 0; // header + those records
+  uint64_t file_bytes = 0;
+  bool torn_tail = false;   // bytes after valid_bytes were never durable and are dropped
+  std::string note;         // the one log line about a torn tail or a removed temp file
+};
+
+// Reads a map without changing anything on disk (navmap, tests). A torn tail
+// is reported in `report` and left in the file.
+Status read_map(const std::string& path, Map& map, ReadReport& report);
+
+// Verifies every byte: a torn tail is also a failure here. On failure
+// `bad_offset` is the offset of the first bad record (or 0 for the header).
+struct CheckResult {
+  Status status;
+  ReadReport report;
+  uint64_t bad_offset = 0;
+};
+CheckResult check_map(const std::string& path);
+
+// Writes `map` as a new snapshot: temp file, fsync, rename over `path`,
+// fsync of the directory. A crash at any point leaves either the old file or
+// the new one. Any journal appended to the old file is superseded.
+Status write_snapshot(const std::string& path, const Map& map);
+
+// The temporary a snapshot is written to before its rename.
+std::string snapshot_temp_path(const std::string& path);
+
+// A map file open for appending (one writer per file).
+class MapFile {
+ public:
+  MapFile() = default;
+  ~MapFile();
+  MapFile(MapFile&& o) noexcept;
+  MapFile& operator=(MapFile&& o) noexcept;
+  MapFile(const MapFile&) = delete;
+  MapFile& operator=(const MapFile&) = delete;
+
+  // A new, empty map (a snapshot of no records); refuses an existing file.
+  static Status create(const std::string& path, MapFile& out);
+  // Recovery: removes a stale snapshot temp file, replays the snapshot and
+  // journal into `map`, truncates a torn tail (report.note says what was
+  // dropped and where), and leaves the file open for appending.
+  static Status open(const std::string& path, Map& map, ReadReport& report, MapFile& out);
+
+  // Queues one record (no I/O yet); flags: kRecordSkippable or 0.
+  Status append(RecordType type, std::span<const uint8_t> payload, uint8_t flags = 0);
+  // Writes what append() queued and fdatasyncs it: on success every record
+  // appended so far is durable.
+  Status sync();
+
+  bool is_open() const { return fd_ >= 0; }
+  const std::string& path() const { return path_; }
+  uint64_t last_seq() const { return next_seq_ - 1; }
+  uint64_t durable_seq() const { return durable_seq_; }
+  uint64_t size() const { return durable_size_ + pending_.size(); }
+  uint64_t epoch() const { return epoch_; }
+
+ private:
+  void close();
+  int fd_ = -1;
+  std::string path_;
+  uint64_t epoch_ = 0;
+  uint64_t next_seq_ = 1;
+  uint64_t durable_seq_ = 0;
+  uint64_t durable_size_ = 0;
+  std::vector<uint8_t> pending_;
+};
+
+}  // namespace mapstore

@@ -1,0 +1,49 @@
+// The journal's records: each is one edit of the Map (model.hpp), encoded as
+// a little-endian payload. Encoders write into a caller's buffer without
+// allocating and return the size the record needs, whether or not it fitted,
+// so the tracking loop can encode straight into a fixed ring slot. A file is
+// replayed by applying its records in order (apply_record).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "map_store/model.hpp"
+
+namespace mapstore {
+
+enum class RecordType : uint8_t {
+  KeyScene = 1,  // Map::add_key_scene
+  Append = 2,    // Map::append
+  Split = 3,     // Map::split
+  Location = 4,  // Map::put_location
+  Place = 5,     // Map::put_place
+  Sequence = 6,  // Map::put_sequence (snapshots)
+};
+const char* name(RecordType t);
+bool known_record_type(uint8_t t);
+
+std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool append,
+                             std::span<const OdometrySample> trail);
+std::size_t encode_append(std::span<uint8_t> out, uint32_t sequence, uint32_t key_scene,
+                          std::span<const OdometrySample> trail);
+std::size_t encode_split(std::span<uint8_t> out, uint32_t sequence, uint32_t index, uint32_t new_sequence);
+std::size_t encode_location(std::span<uint8_t> out, const Location& l);
+std::size_t encode_place(std::span<uint8_t> out, const Place& p);
+std::size_t encode_sequence(std::span<uint8_t> out, const Sequence& s);
+
+// Encodes into a new vector (for the non-real-time side: snapshots, tools).
+template <typename Encode>
+std::vector<uint8_t> encoded(Encode&& encode) {
+  std::vector<uint8_t> v(encode(std::span<uint8_t>{}));
+  encode(std::span<uint8_t>(v));
+  return v;
+}
+
+// Decodes one payload and applies it; empty string, or what was wrong.
+std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> payload);
+
+}  // namespace mapstore

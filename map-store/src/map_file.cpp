@@ -1,0 +1,443 @@
+// The map file: header, record framing, the read/recovery scan, snapshots
+// and the appending writer. The rule that separates a torn tail from
+// corruption: every record carries `durable_seq`, the last sequence number
+// that had been fdatasync'ed when it was written. Damage at record N is
+// corruption when N belongs to the snapshot or any later valid record says N
+// was already durable; otherwise N was never promised to anyone and the tail
+// from N on is cut off.
+#include "map_store/map_file.hpp"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <random>
+#include <utility>
+
+#include "bytes.hpp"
+#include "map_store/crc32c.hpp"
+
+namespace mapstore {
+
+using detail::ByteReader;
+using detail::ByteWriter;
+
+namespace {
+
+constexpr uint8_t kMagic[8] = {'N', 'A', 'V', 'D', 'M', 'A', 'P', 0x1a};
+constexpr std::size_t kHeaderCrcAt = kFileHeaderBytes - 4;
+
+std::string at(const std::string& path, uint64_t offset) { return path + ": byte " + std::to_string(offset) + ": "; }
+
+Status os_error(const std::string& what, const std::string& path) {
+  const int e = errno;
+  return Status{what + " " + path + ": " + std::strerror(e), e};
+}
+
+Status write_all(int fd, const uint8_t* p, std::size_t n, const std::string& path) {
+  while (n > 0) {
+    const ssize_t w = ::write(fd, p, n);
+    if (w < 0) {
+      if (errno == EINTR) continue;
+      return os_error("cannot write", path);
+    }
+    p += w;
+    n -= static_cast<std::size_t>(w);
+  }
+  return {};
+}
+
+Status read_all(const std::string& path, std::vector<uint8_t>& out) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return os_error("cannot open map", path);
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) {
+    Status s = os_error("cannot stat map", path);
+    ::close(fd);
+    return s;
+  }
+  out.resize(static_cast<std::size_t>(st.st_size));
+  std::size_t got = 0;
+  while (got < out.size()) {
+    const ssize_t r = ::read(fd, out.data() + got, out.size() - got);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) {
+      Status s = r < 0 ? os_error("cannot read map", path) : Status{path + ": file shrank while being read"};
+      ::close(fd);
+      return s;
+    }
+    got += static_cast<std::size_t>(r);
+  }
+  ::close(fd);
+  return {};
+}
+
+std::string directory_of(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  if (slash == std::string::npos) return ".";
+  return slash == 0 ? "/" : path.substr(0, slash);
+}
+
+Status fsync_directory(const std::string& path) {
+  const std::string dir = directory_of(path);
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) return os_error("cannot open directory", dir);
+  Status s;
+  if (::fsync(fd) != 0) s = os_error("cannot fsync directory", dir);
+  ::close(fd);
+  return s;
+}
+
+uint64_t random_epoch() {
+  std::random_device rd;
+  uint64_t e = 0;
+  while (e == 0) e = (uint64_t{rd()} << 32) ^ rd();
+  return e;
+}
+
+uint64_t now_unix_ns() {
+  return static_cast<uint64_t>(
+      std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
+}
+
+std::array<uint8_t, kFileHeaderBytes> encode_header(const FileHeader& h) {
+  std::array<uint8_t, kFileHeaderBytes> b{};
+  ByteWriter w(b);
+  w.bytes(kMagic, sizeof kMagic);
+  w.put(h.version);
+  w.put(h.compat_flags);
+  w.put(h.incompat_flags);
+  w.put(static_cast<uint32_t>(kFileHeaderBytes));
+  w.put(h.epoch);
+  w.put(h.created_unix_ns);
+  w.put(h.snapshot_records);
+  const uint32_t crc = mask_crc(crc32c(std::span<const uint8_t>(b.data(), kHeaderCrcAt)));
+  std::memcpy(b.data() + kHeaderCrcAt, &crc, 4);
+  return b;
+}
+
+Status decode_header(const std::string& path, std::span<const uint8_t> file, FileHeader& h) {
+  if (file.size() < kFileHeaderBytes)
+    return {at(path, 0) + "too short for a map header (" + std::to_string(file.size()) + " of " +
+            std::to_string(kFileHeaderBytes) + " bytes)"};
+  if (std::memcmp(file.data(), kMagic, sizeof kMagic) != 0) return {at(path, 0) + "not a navd map (wrong magic)"};
+  ByteReader r(file.subspan(sizeof kMagic, kFileHeaderBytes - sizeof kMagic));
+  h.version = r.get<uint32_t>();
+  h.compat_flags = r.get<uint32_t>();
+  h.incompat_flags = r.get<uint32_t>();
+  const auto header_bytes = r.get<uint32_t>();
+  h.epoch = r.get<uint64_t>();
+  h.created_unix_ns = r.get<uint64_t>();
+  h.snapshot_records = r.get<uint64_t>();
+  // Version before CRC: a newer format may checksum its header differently.
+  if (h.version > kFormatVersion || h.version == 0)
+    return {at(path, 8) + "map format version " + std::to_string(h.version) + "; this build of navd reads version " +
+            std::to_string(kFormatVersion) + " (a map written by a newer navd?)"};
+  uint32_t stored = 0;
+  std::memcpy(&stored, file.data() + kHeaderCrcAt, 4);
+  if (unmask_crc(stored) != crc32c(file.first(kHeaderCrcAt)))
+    return {at(path, kHeaderCrcAt) + "map header checksum mismatch (the header is damaged)"};
+  if (header_bytes != kFileHeaderBytes)
+    return {at(path, 20) + "header size " + std::to_string(header_bytes) + ", expected " + std::to_string(kFileHeaderBytes)};
+  if (const uint32_t unknown = h.incompat_flags & ~kKnownIncompatFlags; unknown != 0) {
+    char hex[16];
+    std::snprintf(hex, sizeof hex, "0x%x", unknown);
+    return {at(path, 16) + "map needs features this build of navd lacks (incompat flags " + hex + ")"};
+  }
+  return {};
+}
+
+struct RecordView {
+  uint64_t seq = 0, durable_seq = 0;
+  uint8_t type = 0, flags = 0;
+  std::span<const uint8_t> payload;
+  std::size_t total = 0;
+};
+
+uint32_t epoch_tag(uint64_t epoch) { return static_cast<uint32_t>(epoch); }
+
+// Framing only: both checksums, the epoch and the bounds. Empty when the
+// record at `off` verifies.
+std::string parse_record(std::span<const uint8_t> file, std::size_t off, uint32_t tag, RecordView& v) {
+  if (file.size() - off < kRecordHeaderBytes)
+    return "incomplete record header (" + std::to_string(file.size() - off) + " bytes before the end of the file)";
+  const uint8_t* h = file.data() + off;
+  uint32_t header_crc = 0;
+  std::memcpy(&header_crc, h, 4);
+  if (unmask_crc(header_crc) != crc32c(std::span<const uint8_t>(h + 4, kRecordHeaderBytes - 4)))
+    return "record header checksum mismatch";
+  ByteReader r(std::span<const uint8_t>(h + 4, kRecordHeaderBytes - 4));
+  const auto length = r.get<uint32_t>();
+  v.seq = r.get<uint64_t>();
+  v.durable_seq = r.get<uint64_t>();
+  const auto rec_tag = r.get<uint32_t>();
+  v.type = r.get<uint8_t>();
+  v.flags = r.get<uint8_t>();
+  r.get<uint16_t>();
+  const auto payload_crc = r.get<uint32_t>();
+  if (rec_tag != tag) return "record from another epoch (a journal that does not belong to this snapshot)";
+  if (length > kMaxRecordPayload) return "record length " + std::to_string(length) + " over the limit";
+  if (length > file.size() - off - kRecordHeaderBytes)
+    return "record of " + std::to_string(length) + " payload bytes runs past the end of the file";
+  v.payload = file.subspan(off + kRecordHeaderBytes, length);
+  if (unmask_crc(payload_crc) != crc32c(v.payload)) return "record payload checksum mismatch";
+  v.total = kRecordHeaderBytes + length;
+  return {};
+}
+
+void encode_record(std::vector<uint8_t>& out, uint64_t seq, uint64_t durable_seq, uint32_t tag, RecordType type,
+                   uint8_t flags, std::span<const uint8_t> payload) {
+  const std::size_t start = out.size();
+  out.resize(start + kRecordHeaderBytes + payload.size());
+  uint8_t* h = out.data() + start;
+  ByteWriter w(std::span<uint8_t>(h + 4, kRecordHeaderBytes - 4));
+  w.put(static_cast<uint32_t>(payload.size()));
+  w.put(seq);
+  w.put(durable_seq);
+  w.put(tag);
+  w.put(type);
+  w.put(flags);
+  w.put(uint16_t{0});
+  w.put(mask_crc(crc32c(payload)));
+  const uint32_t header_crc = mask_crc(crc32c(std::span<const uint8_t>(h + 4, kRecordHeaderBytes - 4)));
+  std::memcpy(h, &header_crc, 4);
+  if (!payload.empty()) std::memcpy(h + kRecordHeaderBytes, payload.data(), payload.size());
+}
+
+// Was record `seq` promised durable by any verifying record after `from`?
+bool confirmed_later(std::span<const uint8_t> file, std::size_t from, uint32_t tag, uint64_t seq) {
+  for (std::size_t p = from; p + kRecordHeaderBytes <= file.size(); ++p) {
+    uint32_t t = 0;
+    std::memcpy(&t, file.data() + p + 24, 4);
+    if (t != tag) continue;  // cheap filter before the checksums
+    RecordView v;
+    if (parse_record(file, p, tag, v).empty() && v.durable_seq >= seq) return true;
+  }
+  return false;
+}
+
+// Replays `file` into `map`. A torn tail is a failure only when `strict`.
+Status scan(const std::string& path, std::span<const uint8_t> file, Map& map, ReadReport& rep, bool strict,
+            uint64_t& bad_offset) {
+  rep = ReadReport{};
+  rep.file_bytes = file.size();
+  bad_offset = 0;
+  if (Status s = decode_header(path, file, rep.header); !s.ok()) return s;
+  const uint32_t tag = epoch_tag(rep.header.epoch);
+  std::size_t off = kFileHeaderBytes;
+  while (off < file.size()) {
+    const uint64_t expected = rep.records + 1;
+    RecordView v;
+    std::string why = parse_record(file, off, tag, v);
+    if (why.empty() && v.seq != expected)
+      why = "sequence number " + std::to_string(v.seq) + " where " + std::to_string(expected) + " was expected";
+    if (!why.empty()) {
+      bad_offset = off;
+      const bool durable = expected <= rep.header.snapshot_records || confirmed_later(file, off + 1, tag, expected);
+      if (durable || strict) {
+        const char* kind = durable ? " (it was durable: this is damage, not a torn write)"
+                                   : " (a torn tail: never fdatasync'ed; opening for teaching drops it)";
+        return {at(path, off) + "record " + std::to_string(expected) + ": " + why + kind};
+      }
+      rep.torn_tail = true;
+      rep.note = path + ": torn tail at byte " + std::to_string(off) + " (" + why + "): dropping " +
+                 std::to_string(file.size() - off) + " bytes; " + std::to_string(rep.records) +
+                 " records survive, up to sequence number " + std::to_string(rep.records);
+      break;
+    }
+    if (!known_record_type(v.type)) {
+      if ((v.flags & kRecordSkippable) == 0) {
+        bad_offset = off;
+        return {at(path, off) + "record " + std::to_string(v.seq) + " has type " + std::to_string(v.type) +
+                " that this build of navd does not know (a map written by a newer navd?)"};
+      }
+    } else if (std::string e = apply_record(map, static_cast<RecordType>(v.type), v.payload); !e.empty()) {
+      bad_offset = off;
+      return {at(path, off) + "record " + std::to_string(v.seq) + " (" + name(static_cast<RecordType>(v.type)) +
+              "): " + e};
+    }
+    ++rep.records;
+    off += v.total;
+  }
+  rep.valid_bytes = off;
+  return {};
+}
+
+Status write_new_file(const std::string& tmp, const std::vector<uint8_t>& bytes) {
+  const int fd = ::open(tmp.c_str(), O_CREAT | O_TRUNC | O_WRONLY | O_CLOEXEC, 0644);
+  if (fd < 0) return os_error("cannot create", tmp);
+  Status s = write_all(fd, bytes.data(), bytes.size(), tmp);
+  if (s.ok() && ::fsync(fd) != 0) s = os_error("cannot fsync", tmp);
+  ::close(fd);
+  if (!s.ok()) ::unlink(tmp.c_str());
+  return s;
+}
+
+std::vector<uint8_t> snapshot_bytes(const Map& map, uint64_t epoch) {
+  std::vector<uint8_t> file(kFileHeaderBytes);  // the header goes in once the records are counted
+  uint64_t seq = 0;
+  const uint32_t tag = epoch_tag(epoch);
+  auto add = [&](RecordType type, const std::vector<uint8_t>& payload) {
+    ++seq;
+    encode_record(file, seq, seq - 1, tag, type, 0, payload);
+  };
+  for (const auto& k : map.key_scenes)
+    add(RecordType::KeyScene, encoded([&](std::span<uint8_t> o) { return encode_key_scene(o, k, false, {}); }));
+  for (const auto& s : map.sequences)
+    add(RecordType::Sequence, encoded([&](std::span<uint8_t> o) { return encode_sequence(o, s); }));
+  for (const auto& l : map.locations)
+    add(RecordType::Location, encoded([&](std::span<uint8_t> o) { return encode_location(o, l); }));
+  for (const auto& p : map.places)
+    add(RecordType::Place, encoded([&](std::span<uint8_t> o) { return encode_place(o, p); }));
+  FileHeader h;
+  h.epoch = epoch;
+  h.created_unix_ns = now_unix_ns();
+  h.snapshot_records = seq;
+  const auto head = encode_header(h);
+  std::copy(head.begin(), head.end(), file.begin());
+  return file;
+}
+
+}  // namespace
+
+std::string snapshot_temp_path(const std::string& path) { return path + ".tmp"; }
+
+Status read_map(const std::string& path, Map& map, ReadReport& report) {
+  std::vector<uint8_t> bytes;
+  if (Status s = read_all(path, bytes); !s.ok()) return s;
+  uint64_t bad = 0;
+  return scan(path, bytes, map, report, false, bad);
+}
+
+CheckResult check_map(const std::string& path) {
+  CheckResult c;
+  std::vector<uint8_t> bytes;
+  c.status = read_all(path, bytes);
+  if (!c.status.ok()) return c;
+  Map map;
+  c.status = scan(path, bytes, map, c.report, true, c.bad_offset);
+  return c;
+}
+
+Status write_snapshot(const std::string& path, const Map& map) {
+  const std::string tmp = snapshot_temp_path(path);
+  if (Status s = write_new_file(tmp, snapshot_bytes(map, random_epoch())); !s.ok()) return s;
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    Status s = os_error("cannot rename snapshot over", path);
+    ::unlink(tmp.c_str());
+    return s;
+  }
+  return fsync_directory(path);
+}
+
+MapFile::~MapFile() { close(); }
+
+MapFile::MapFile(MapFile&& o) noexcept { *this = std::move(o); }
+
+MapFile& MapFile::operator=(MapFile&& o) noexcept {
+  if (this != &o) {
+    close();
+    fd_ = std::exchange(o.fd_, -1);
+    path_ = std::move(o.path_);
+    epoch_ = o.epoch_;
+    next_seq_ = o.next_seq_;
+    durable_seq_ = o.durable_seq_;
+    durable_size_ = o.durable_size_;
+    pending_ = std::move(o.pending_);
+  }
+  return *this;
+}
+
+void MapFile::close() {
+  if (fd_ >= 0) ::close(fd_);
+  fd_ = -1;
+}
+
+Status MapFile::create(const std::string& path, MapFile& out) {
+  const std::string tmp = snapshot_temp_path(path);
+  if (Status s = write_new_file(tmp, snapshot_bytes(Map{}, random_epoch())); !s.ok()) return s;
+  // No-replace: a new map never silently overwrites an existing one.
+  if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE) != 0) {
+    Status s = os_error("cannot create map", path);
+    ::unlink(tmp.c_str());
+    return s;
+  }
+  if (Status s = fsync_directory(path); !s.ok()) return s;
+  Map empty;
+  ReadReport report;
+  return open(path, empty, report, out);
+}
+
+Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapFile& out) {
+  // A temp file is a snapshot that crashed before its rename: the map file
+  // is still the whole truth, so the temp goes.
+  std::string removed;
+  const std::string tmp = snapshot_temp_path(path);
+  if (::unlink(tmp.c_str()) == 0)
+    removed = "removed " + tmp + ", left by a snapshot interrupted before its rename";
+  else if (errno != ENOENT)
+    return os_error("cannot remove stale snapshot temp file", tmp);
+
+  MapFile f;
+  f.fd_ = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC);
+  if (f.fd_ < 0) return os_error("cannot open map for writing", path);
+  if (::flock(f.fd_, LOCK_EX | LOCK_NB) != 0) return os_error("map is already open for writing by another process:", path);
+  f.path_ = path;
+
+  std::vector<uint8_t> bytes;
+  if (Status s = read_all(path, bytes); !s.ok()) return s;
+  Map replayed;
+  uint64_t bad = 0;
+  if (Status s = scan(path, bytes, replayed, report, false, bad); !s.ok()) return s;
+  if (report.torn_tail) {
+    if (::ftruncate(f.fd_, static_cast<off_t>(report.valid_bytes)) != 0 || ::fdatasync(f.fd_) != 0)
+      return os_error("cannot truncate the torn tail of", path);
+  }
+  if (!removed.empty()) report.note = report.note.empty() ? removed : report.note + "; " + removed;
+  f.epoch_ = report.header.epoch;
+  f.next_seq_ = report.records + 1;
+  f.durable_seq_ = report.records;
+  f.durable_size_ = report.valid_bytes;
+  map = std::move(replayed);
+  out = std::move(f);
+  return {};
+}
+
+Status MapFile::append(RecordType type, std::span<const uint8_t> payload, uint8_t flags) {
+  if (fd_ < 0) return {"map file is not open"};
+  if (payload.size() > kMaxRecordPayload)
+    return {path_ + ": a " + name(type) + " record of " + std::to_string(payload.size()) + " bytes is over the limit"};
+  encode_record(pending_, next_seq_++, durable_seq_, epoch_tag(epoch_), type, flags, payload);
+  return {};
+}
+
+Status MapFile::sync() {
+  if (fd_ < 0) return {"map file is not open"};
+  if (pending_.empty()) return {};
+  if (Status s = write_all(fd_, pending_.data(), pending_.size(), path_); !s.ok()) {
+    // Cut a partial write back off, so the next sync appends after the
+    // last durable record instead of after garbage.
+    if (::ftruncate(fd_, static_cast<off_t>(durable_size_)) != 0) close();
+    s.message = at(path_, durable_size_) + s.message;
+    return s;
+  }
+  if (::fdatasync(fd_) != 0) {
+    // After a failed fdatasync the page cache may have dropped the data
+    // (Linux marks it clean): nothing can be promised any more.
+    Status s = os_error("cannot fdatasync", path_);
+    close();
+    return s;
+  }
+  durable_size_ += pending_.size();
+  durable_seq_ = next_seq_ - 1;
+  pending_.clear();
+  return {};
+}
+
+}  // namespace mapstore

@@ -1,0 +1,334 @@
+// Payload layouts of the journal's records, field by field (README.md has
+// them as tables). Counts are u32, strings u16 length + bytes, floats IEEE
+// little-endian; only the descriptor of a marker's kind is stored, and a
+// colour histogram only by its non-zero bins (most of the 960 are empty).
+#include "map_store/records.hpp"
+
+#include <cmath>
+
+#include "bytes.hpp"
+
+namespace mapstore {
+
+using detail::ByteReader;
+using detail::ByteWriter;
+
+const char* name(RecordType t) {
+  switch (t) {
+    case RecordType::KeyScene: return "key_scene";
+    case RecordType::Append: return "append";
+    case RecordType::Split: return "split";
+    case RecordType::Location: return "location";
+    case RecordType::Place: return "place";
+    case RecordType::Sequence: return "sequence";
+  }
+  return "unknown";
+}
+
+bool known_record_type(uint8_t t) { return t >= 1 && t <= 6; }
+
+namespace {
+
+constexpr std::size_t kSampleBytes = 8 + 4 * 4;
+
+void put_string(ByteWriter& w, const std::string& s) {
+  const auto n = static_cast<uint16_t>(std::min<std::size_t>(s.size(), UINT16_MAX));
+  w.put(n);
+  w.bytes(s.data(), n);
+}
+
+std::string get_string(ByteReader& r) {
+  const auto n = r.get<uint16_t>();
+  std::string s(r.ok() ? n : 0, '\0');
+  r.bytes(s.data(), s.size());
+  return s;
+}
+
+void put_ids(ByteWriter& w, const std::vector<uint32_t>& ids) {
+  w.put(static_cast<uint32_t>(ids.size()));
+  w.bytes(ids.data(), ids.size() * sizeof(uint32_t));
+}
+
+std::vector<uint32_t> get_ids(ByteReader& r) {
+  std::vector<uint32_t> ids(r.count(sizeof(uint32_t)));
+  r.bytes(ids.data(), ids.size() * sizeof(uint32_t));
+  return ids;
+}
+
+void put_trail(ByteWriter& w, std::span<const OdometrySample> trail) {
+  w.put(static_cast<uint32_t>(trail.size()));
+  for (const auto& s : trail) {
+    w.put(s.t_s);
+    w.put(s.x_m);
+    w.put(s.y_m);
+    w.put(s.steer_rad);
+    w.put(s.turret_rad);
+  }
+}
+
+Trail get_trail(ByteReader& r) {
+  Trail t(r.count(kSampleBytes));
+  for (auto& s : t) {
+    s.t_s = r.get<double>();
+    s.x_m = r.get<float>();
+    s.y_m = r.get<float>();
+    s.steer_rad = r.get<float>();
+    s.turret_rad = r.get<float>();
+  }
+  return t;
+}
+
+void put_marker(ByteWriter& w, const Marker& m) {
+  w.put(m.id);
+  w.put(m.kind);
+  for (const auto& c : m.corners) {
+    w.put(c.x);
+    w.put(c.y);
+  }
+  switch (m.kind) {
+    case MarkerKind::SsdPatch:
+      w.put(m.patch.side);
+      w.put(static_cast<uint32_t>(m.patch.pixels.size()));
+      w.bytes(m.patch.pixels.data(), m.patch.pixels.size());
+      break;
+    case MarkerKind::ColourPatch: {
+      const auto& c = m.colour;
+      w.put(c.hue_bins);
+      w.put(c.saturation_bins);
+      w.put(c.area_px);
+      w.put(static_cast<uint32_t>(c.histogram.size()));
+      uint32_t nonzero = 0;
+      for (float v : c.histogram) nonzero += v != 0.0f;
+      w.put(nonzero);
+      for (std::size_t i = 0; i < c.histogram.size(); ++i) {
+        if (c.histogram[i] == 0.0f) continue;
+        w.put(static_cast<uint32_t>(i));
+        w.put(c.histogram[i]);
+      }
+      break;
+    }
+    case MarkerKind::Rectangle:
+      w.put(m.rectangle.aspect);
+      w.put(m.rectangle.interior_mean);
+      w.put(m.rectangle.interior_stddev);
+      w.put(m.rectangle.edge_contrast);
+      break;
+  }
+  w.put(static_cast<uint8_t>(m.depth.known));
+  if (m.depth.known) {
+    w.put(m.depth.depth_m);
+    w.put(m.depth.depth_var);
+    w.put(m.depth.height_m);
+    w.put(m.depth.height_var);
+  }
+}
+
+bool get_marker(ByteReader& r, Marker& m) {
+  m.id = r.get<uint32_t>();
+  const auto kind = r.get<uint8_t>();
+  if (kind > static_cast<uint8_t>(MarkerKind::Rectangle)) return false;
+  m.kind = static_cast<MarkerKind>(kind);
+  for (auto& c : m.corners) {
+    c.x = r.get<float>();
+    c.y = r.get<float>();
+  }
+  switch (m.kind) {
+    case MarkerKind::SsdPatch: {
+      m.patch.side = r.get<uint16_t>();
+      m.patch.pixels.resize(r.count(1));
+      r.bytes(m.patch.pixels.data(), m.patch.pixels.size());
+      if (m.patch.pixels.size() != std::size_t{m.patch.side} * m.patch.side) return false;
+      break;
+    }
+    case MarkerKind::ColourPatch: {
+      auto& c = m.colour;
+      c.hue_bins = r.get<uint16_t>();
+      c.saturation_bins = r.get<uint16_t>();
+      c.area_px = r.get<float>();
+      const auto bins = r.get<uint32_t>();
+      if (bins != uint32_t{c.hue_bins} * c.saturation_bins) return false;
+      const auto nonzero = r.count(8);
+      if (nonzero > bins) return false;
+      c.histogram.assign(bins, 0.0f);
+      for (uint32_t k = 0; k < nonzero && r.ok(); ++k) {
+        const auto i = r.get<uint32_t>();
+        const auto v = r.get<float>();
+        if (i >= bins) return false;
+        c.histogram[i] = v;
+      }
+      break;
+    }
+    case MarkerKind::Rectangle:
+      m.rectangle.aspect = r.get<float>();
+      m.rectangle.interior_mean = r.get<float>();
+      m.rectangle.interior_stddev = r.get<float>();
+      m.rectangle.edge_contrast = r.get<float>();
+      break;
+  }
+  const auto known = r.get<uint8_t>();
+  if (known > 1) return false;
+  m.depth.known = known == 1;
+  if (m.depth.known) {
+    m.depth.depth_m = r.get<float>();
+    m.depth.depth_var = r.get<float>();
+    m.depth.height_m = r.get<float>();
+    m.depth.height_var = r.get<float>();
+  }
+  return r.ok();
+}
+
+template <typename Body>
+std::size_t encode_with(std::span<uint8_t> out, Body&& body) {
+  ByteWriter w(out);
+  body(w);
+  return w.size();
+}
+
+std::string malformed(RecordType t, const ByteReader& r) {
+  return std::string("malformed ") + name(t) + " payload (at payload byte " + std::to_string(r.pos()) + ")";
+}
+
+}  // namespace
+
+std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool append,
+                             std::span<const OdometrySample> trail) {
+  return encode_with(out, [&](ByteWriter& w) {
+    w.put(k.id);
+    w.put(k.sequence);
+    w.put(k.frame.seq);
+    w.put(k.frame.stamp_s);
+    put_string(w, k.frame.file);
+    w.put(k.pose.x_m);
+    w.put(k.pose.y_m);
+    w.put(k.pose.steer_rad);
+    w.put(k.pose.turret_rad);
+    w.put(k.reason);
+    w.put(static_cast<uint8_t>(k.servoable));
+    w.put(static_cast<uint32_t>(k.markers.size()));
+    for (const auto& m : k.markers) put_marker(w, m);
+    w.put(k.thumbnail.width);
+    w.put(k.thumbnail.height);
+    w.put(static_cast<uint32_t>(k.thumbnail.pixels.size()));
+    w.bytes(k.thumbnail.pixels.data(), k.thumbnail.pixels.size());
+    w.put(static_cast<uint8_t>(append));
+    put_trail(w, trail);
+  });
+}
+
+std::size_t encode_append(std::span<uint8_t> out, uint32_t sequence, uint32_t key_scene,
+                          std::span<const OdometrySample> trail) {
+  return encode_with(out, [&](ByteWriter& w) {
+    w.put(sequence);
+    w.put(key_scene);
+    put_trail(w, trail);
+  });
+}
+
+std::size_t encode_split(std::span<uint8_t> out, uint32_t sequence, uint32_t index, uint32_t new_sequence) {
+  return encode_with(out, [&](ByteWriter& w) {
+    w.put(sequence);
+    w.put(index);
+    w.put(new_sequence);
+  });
+}
+
+std::size_t encode_location(std::span<uint8_t> out, const Location& l) {
+  return encode_with(out, [&](ByteWriter& w) {
+    w.put(l.id);
+    w.put(l.kind);
+    put_ids(w, l.key_scenes);
+  });
+}
+
+std::size_t encode_place(std::span<uint8_t> out, const Place& p) {
+  return encode_with(out, [&](ByteWriter& w) {
+    put_string(w, p.name);
+    w.put(p.key_scene);
+  });
+}
+
+std::size_t encode_sequence(std::span<uint8_t> out, const Sequence& s) {
+  return encode_with(out, [&](ByteWriter& w) {
+    w.put(s.id);
+    put_ids(w, s.key_scenes);
+    w.put(static_cast<uint32_t>(s.trails.size()));
+    for (const auto& t : s.trails) put_trail(w, t);
+  });
+}
+
+std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> payload) {
+  ByteReader r(payload);
+  switch (type) {
+    case RecordType::KeyScene: {
+      KeyScene k;
+      k.id = r.get<uint32_t>();
+      k.sequence = r.get<uint32_t>();
+      k.frame.seq = r.get<uint64_t>();
+      k.frame.stamp_s = r.get<double>();
+      k.frame.file = get_string(r);
+      k.pose.x_m = r.get<double>();
+      k.pose.y_m = r.get<double>();
+      k.pose.steer_rad = r.get<double>();
+      k.pose.turret_rad = r.get<double>();
+      const auto reason = r.get<uint8_t>();
+      const auto servoable = r.get<uint8_t>();
+      if (reason > static_cast<uint8_t>(Reason::End) || servoable > 1) return malformed(type, r);
+      k.reason = static_cast<Reason>(reason);
+      k.servoable = servoable == 1;
+      k.markers.resize(r.count(1 + 4 + 32 + 1));
+      for (auto& m : k.markers)
+        if (!get_marker(r, m)) return malformed(type, r);
+      k.thumbnail.width = r.get<uint16_t>();
+      k.thumbnail.height = r.get<uint16_t>();
+      k.thumbnail.pixels.resize(r.count(1));
+      r.bytes(k.thumbnail.pixels.data(), k.thumbnail.pixels.size());
+      if (k.thumbnail.pixels.size() != std::size_t{k.thumbnail.width} * k.thumbnail.height) return malformed(type, r);
+      const auto append = r.get<uint8_t>();
+      const Trail trail = get_trail(r);
+      if (append > 1 || !r.done()) return malformed(type, r);
+      return map.add_key_scene(std::move(k), append == 1, trail);
+    }
+    case RecordType::Append: {
+      const auto seq = r.get<uint32_t>();
+      const auto key = r.get<uint32_t>();
+      const Trail trail = get_trail(r);
+      if (!r.done()) return malformed(type, r);
+      return map.append(seq, key, trail);
+    }
+    case RecordType::Split: {
+      const auto seq = r.get<uint32_t>();
+      const auto index = r.get<uint32_t>();
+      const auto new_seq = r.get<uint32_t>();
+      if (!r.done()) return malformed(type, r);
+      return map.split(seq, index, new_seq);
+    }
+    case RecordType::Location: {
+      Location l;
+      l.id = r.get<uint32_t>();
+      const auto kind = r.get<uint8_t>();
+      l.key_scenes = get_ids(r);
+      if (kind > static_cast<uint8_t>(LocationKind::Both) || !r.done()) return malformed(type, r);
+      l.kind = static_cast<LocationKind>(kind);
+      return map.put_location(std::move(l));
+    }
+    case RecordType::Place: {
+      Place p;
+      p.name = get_string(r);
+      p.key_scene = r.get<uint32_t>();
+      if (!r.done()) return malformed(type, r);
+      return map.put_place(std::move(p));
+    }
+    case RecordType::Sequence: {
+      Sequence s;
+      s.id = r.get<uint32_t>();
+      s.key_scenes = get_ids(r);
+      s.trails.resize(r.count(4));
+      for (auto& t : s.trails) t = get_trail(r);
+      if (!r.done()) return malformed(type, r);
+      return map.put_sequence(std::move(s));
+    }
+  }
+  return "unknown record type " + std::to_string(static_cast<int>(type));
+}
+
+}  // namespace mapstore
