@@ -1,5 +1,6 @@
 # rt: real-time primitives with no robot knowledge.
 add_library(navd_rt STATIC
+  src/clock.cpp
   src/frame_pool.cpp
   src/heartbeat.cpp
   src/periodic_loop.cpp

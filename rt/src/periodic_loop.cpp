@@ -2,20 +2,12 @@
 #include "rt/periodic_loop.hpp"
 
 #include <algorithm>
-#include <cerrno>
+#include <stdexcept>
+#include <string>
 
 #include "rt/clock.hpp"
 
 namespace rt {
-
-int sleep_until(int64_t deadline_ns) {
-  const timespec ts = to_timespec(deadline_ns);
-  int rc = 0;
-  do {
-    rc = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr);
-  } while (rc == EINTR);
-  return rc;
-}
 
 void LatencyHistogram::add(int64_t ns) noexcept {
   const int64_t us = ns < 0 ? 0 : ns / kNsPerUs;
@@ -50,27 +42,29 @@ void LatencyHistogram::clear() noexcept {
   count_ = 0;
 }
 
-PeriodicLoop::PeriodicLoop(int64_t period_ns, int publish_every, int64_t spin_ns)
-    : period_ns_(period_ns),
+PeriodicLoop::PeriodicLoop(int64_t period_ns, int publish_every, int64_t spin_ns, Clock& clock)
+    : clock_(clock),
+      period_ns_(period_ns),
       publish_every_(publish_every < 1 ? 1 : publish_every),
       spin_ns_(std::clamp<int64_t>(spin_ns, 0, period_ns / 2)) {
+  if (period_ns <= 0) throw std::invalid_argument("PeriodicLoop period must be positive, got " + std::to_string(period_ns) + " ns");
   stats_.period_s = static_cast<double>(period_ns) / kNsPerSec;
 }
 
 void PeriodicLoop::start() noexcept {
-  start_ns_ = now_ns();
+  start_ns_ = clock_.now_ns();
   next_deadline_ns_ = start_ns_ + period_ns_;
 }
 
 int64_t PeriodicLoop::wait() noexcept {
   if (spin_ns_ > 0) {
-    sleep_until(next_deadline_ns_ - spin_ns_);
-    while (now_ns() < next_deadline_ns_) {
+    clock_.sleep_until(next_deadline_ns_ - spin_ns_);
+    while (clock_.now_ns() < next_deadline_ns_) {
     }
   } else {
-    sleep_until(next_deadline_ns_);
+    clock_.sleep_until(next_deadline_ns_);
   }
-  woke_ns_ = now_ns();
+  woke_ns_ = clock_.now_ns();
   const int64_t latency = woke_ns_ - next_deadline_ns_;
   stats_.wake.add(latency);
   wake_hist_.add(latency);
@@ -78,7 +72,7 @@ int64_t PeriodicLoop::wait() noexcept {
 }
 
 void PeriodicLoop::end_cycle() noexcept {
-  const int64_t done = now_ns();
+  const int64_t done = clock_.now_ns();
   stats_.exec.add(done - woke_ns_);
   ++stats_.cycles;
   next_deadline_ns_ += period_ns_;
@@ -92,11 +86,12 @@ void PeriodicLoop::end_cycle() noexcept {
 }
 
 void PeriodicLoop::publish() noexcept {
-  stats_.elapsed_s = static_cast<double>(now_ns() - start_ns_) / kNsPerSec;
+  const int64_t now = clock_.now_ns();
+  stats_.elapsed_s = static_cast<double>(now - start_ns_) / kNsPerSec;
   // A bin's upper edge can lie above the largest sample: clamp to it.
   stats_.wake_p50_ns = std::min(wake_hist_.percentile_ns(0.50), stats_.wake.max_ns);
   stats_.wake_p99_ns = std::min(wake_hist_.percentile_ns(0.99), stats_.wake.max_ns);
-  published_.publish(stats_, now_ns());
+  published_.publish(stats_, now);
 }
 
 }  // namespace rt

@@ -2,13 +2,15 @@
 // CLOCK_MONOTONIC). A late cycle never triggers a burst of catch-up cycles:
 // missed deadlines are skipped and counted, as in ros2_control's sleeping
 // policies. Statistics are kept in constant memory and published through a
-// latest-value buffer to whoever reports them.
+// latest-value buffer to whoever reports them. Time comes from an injected
+// Clock (the real one by default), so the counting is testable exactly.
 #pragma once
 
 #include <atomic>
 #include <cstdint>
 #include <string>
 
+#include "rt/clock.hpp"
 #include "rt/latest_value.hpp"
 #include "rt/loop_stats.hpp"
 
@@ -19,8 +21,9 @@ class PeriodicLoop {
   // spin_ns > 0: sleep until that long before each deadline, then spin on
   // the clock to it. On machines whose idle wake-up is slow (virtual CPUs
   // that halt to the host) this trades spin_ns of CPU per cycle for wake
-  // latency; 0 sleeps all the way.
-  explicit PeriodicLoop(int64_t period_ns, int publish_every = 10, int64_t spin_ns = 0);
+  // latency; 0 sleeps all the way. `clock` must outlive the loop.
+  explicit PeriodicLoop(int64_t period_ns, int publish_every = 10, int64_t spin_ns = 0,
+                        Clock& clock = Clock::real());
 
   // Sets the first deadline one period from now.
   void start() noexcept;
@@ -49,6 +52,7 @@ class PeriodicLoop {
   void publish() noexcept;
 
  private:
+  Clock& clock_;
   int64_t period_ns_;
   int publish_every_;
   int64_t spin_ns_;
