@@ -17,3 +17,10 @@ target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen
 add_executable(navd navd_main.cpp)
 target_compile_definitions(navd PRIVATE NAVD_VERSION="${PROJECT_VERSION}")
 target_link_libraries(navd PRIVATE navd_pipeline)
+
+# The teach journal's writer thread, a library of its own so that the map
+# store's tests and navmap link it without the vision stack.
+add_library(navd_map_journal STATIC src/map_journal.cpp)
+target_include_directories(navd_map_journal PUBLIC include)
+target_link_libraries(navd_map_journal PUBLIC navd_rt navd_map_store)
+target_link_libraries(navd_pipeline PUBLIC navd_map_journal)
