@@ -3,6 +3,8 @@
 #include <doctest/doctest.h>
 
 #include <atomic>
+#include <cstdint>
+#include <set>
 #include <thread>
 
 #include "rt/latest_value.hpp"
@@ -70,4 +72,21 @@ TEST_CASE("two threads: values are never torn and sequence numbers only grow") {
   CHECK(ok);
   CHECK(last_seq == kWrites);
   CHECK(seen + skipped == kWrites);
+}
+
+TEST_CASE("the three slots are on cache lines of their own, so writer and reader never share one") {
+  rt::LatestValue<int> lv;
+  std::set<std::uintptr_t> slots;
+  slots.insert(reinterpret_cast<std::uintptr_t>(lv.read().item));
+  for (int i = 1; i <= 4; ++i) {
+    lv.publish(i, i);
+    slots.insert(reinterpret_cast<std::uintptr_t>(lv.read().item));
+  }
+  REQUIRE(slots.size() == 3);
+  std::uintptr_t prev = 0;
+  for (std::uintptr_t a : slots) {
+    CHECK(a % rt::kCacheLine == 0);
+    if (prev != 0) CHECK(a - prev >= rt::kCacheLine);
+    prev = a;
+  }
 }

@@ -2,6 +2,8 @@
 // lifetimes, and the full/empty edges.
 #include <doctest/doctest.h>
 
+#include <cstdint>
+#include <stdexcept>
 #include <thread>
 #include <vector>
 
@@ -58,6 +60,24 @@ TEST_CASE("full ring refuses the push past capacity, then accepts after a pop") 
 }
 
 TEST_CASE("capacity zero is rejected") { CHECK_THROWS_AS(rt::SpscRing<int>(0), std::invalid_argument); }
+
+TEST_CASE("a capacity whose slot count would wrap around size_t is refused, not allocated short") {
+  constexpr std::size_t kMax = SIZE_MAX;
+  CHECK_THROWS_AS(rt::SpscRing<int>{kMax}, std::length_error);      // capacity + 1 wraps to 0
+  CHECK_THROWS_AS(rt::SpscRing<int>{kMax - 1}, std::length_error);  // + padding wraps
+  CHECK_THROWS_AS(rt::SpscRing<int>{kMax / sizeof(int)}, std::length_error);  // bytes wrap
+  CHECK_THROWS_WITH_AS(rt::SpscRing<double>{kMax / 2}, doctest::Contains("exceeds the largest possible"),
+                       std::length_error);
+}
+
+TEST_CASE("the consumer's operations cannot throw") {
+  rt::SpscRing<Tracked> r(2);
+  static_assert(noexcept(r.pop()));
+  static_assert(noexcept(r.front()));
+  Tracked out(0);
+  static_assert(noexcept(r.try_pop(out)));
+  CHECK(r.empty());
+}
 
 TEST_CASE("each element is constructed and destroyed exactly once, including those left in the ring") {
   Tracked::live = 0;

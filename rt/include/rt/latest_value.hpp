@@ -4,10 +4,15 @@
 // reader can tell fresh from stale and count the values it never saw.
 // Three slots: the writer owns one, the reader owns one, the third ("middle")
 // is swapped atomically with a "new data" bit, as in boost's spsc_value.
+// Each slot, the shared index, and each side's private state sit on cache
+// lines of their own, so the writer filling its slot never invalidates the
+// line the reader is reading.
 #pragma once
 
 #include <atomic>
 #include <cstdint>
+
+#include "rt/cache_line.hpp"
 
 namespace rt {
 
@@ -33,15 +38,13 @@ class LatestValue {
 
   // Writer side.
   void publish(const T& value, int64_t stamp_ns) noexcept {
-    Stamped<T>& slot = slots_[write_idx_];
+    Stamped<T>& slot = slots_[write_idx_].item;
     slot.value = value;
     slot.seq = ++published_;
     slot.stamp_ns = stamp_ns;
     const uint8_t old = middle_.exchange(static_cast<uint8_t>(write_idx_ | kFresh), std::memory_order_acq_rel);
     write_idx_ = old & kIndexMask;
   }
-
-  uint64_t published() const noexcept { return published_; }
 
   // Reader side.
   Read read() noexcept {
@@ -51,7 +54,7 @@ class LatestValue {
       read_idx_ = old & kIndexMask;
       fresh = true;
     }
-    const Stamped<T>& item = slots_[read_idx_];
+    const Stamped<T>& item = slots_[read_idx_].item;
     uint64_t skipped = 0;
     if (fresh) {
       skipped = item.seq - last_seq_ - 1;
@@ -64,12 +67,16 @@ class LatestValue {
   static constexpr uint8_t kFresh = 0x4;
   static constexpr uint8_t kIndexMask = 0x3;
 
-  Stamped<T> slots_[3];
-  alignas(64) std::atomic<uint8_t> middle_{1};
-  alignas(64) uint8_t write_idx_ = 0;
-  uint64_t published_ = 0;
-  alignas(64) uint8_t read_idx_ = 2;
-  uint64_t last_seq_ = 0;
+  struct alignas(kCacheLine) Slot {
+    Stamped<T> item;
+  };
+
+  Slot slots_[3];
+  alignas(kCacheLine) std::atomic<uint8_t> middle_{1};
+  alignas(kCacheLine) uint8_t write_idx_ = 0;
+  uint64_t published_ = 0;  // writer only
+  alignas(kCacheLine) uint8_t read_idx_ = 2;
+  uint64_t last_seq_ = 0;  // reader only
 };
 
 }  // namespace rt

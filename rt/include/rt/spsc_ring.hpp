@@ -10,23 +10,27 @@
 #include <atomic>
 #include <cassert>
 #include <cstddef>
+#include <limits>
 #include <memory>
 #include <new>
 #include <stdexcept>
+#include <string>
 #include <type_traits>
 #include <utility>
 
-namespace rt {
+#include "rt/cache_line.hpp"
 
-// 128, not 64: x86 prefetches cache lines in adjacent pairs, so two indices
-// 64 bytes apart can still share traffic (crossbeam and folly pad to 128).
-inline constexpr std::size_t kCacheLine = 128;
+namespace rt {
 
 template <typename T>
 class SpscRing {
+  // pop(), try_pop() and the destructor are noexcept and destroy elements.
+  static_assert(std::is_nothrow_destructible_v<T>, "SpscRing<T>: T must be nothrow-destructible");
+
  public:
-  explicit SpscRing(std::size_t capacity) : slots_count_(capacity + 1) {
-    if (capacity < 1) throw std::invalid_argument("SpscRing capacity must be at least 1");
+  // Throws std::invalid_argument for 0 and std::length_error when the slots
+  // could not be counted in a size_t (the allocation would wrap).
+  explicit SpscRing(std::size_t capacity) : slots_count_(slots_for(capacity)) {
     // One slot stays empty to tell full from empty; padding keeps the first
     // and last slot off the cache lines of neighbouring heap objects.
     slots_ = std::allocator<T>().allocate(slots_count_ + 2 * kPadding);
@@ -105,6 +109,17 @@ class SpscRing {
 
  private:
   static constexpr std::size_t kPadding = (kCacheLine - 1) / sizeof(T) + 1;
+
+  static std::size_t slots_for(std::size_t capacity) {
+    if (capacity < 1) throw std::invalid_argument("SpscRing capacity must be at least 1");
+    // capacity + 1 slots and the padding at both ends, of sizeof(T) bytes each.
+    constexpr std::size_t kMaxCapacity = std::numeric_limits<std::size_t>::max() / sizeof(T) - 2 * kPadding - 1;
+    if (capacity > kMaxCapacity) {
+      throw std::length_error("SpscRing capacity " + std::to_string(capacity) + " exceeds the largest possible, " +
+                              std::to_string(kMaxCapacity));
+    }
+    return capacity + 1;
+  }
 
   const std::size_t slots_count_;
   T* slots_ = nullptr;
