@@ -312,7 +312,10 @@ Status read_map(const std::string& path, Map& map, ReadReport& report) {
   std::vector<uint8_t> bytes;
   if (Status s = read_all(path, bytes); !s.ok()) return s;
   uint64_t bad = 0;
-  return scan(path, bytes, map, report, false, bad);
+  Map replayed;
+  Status s = scan(path, bytes, replayed, report, false, bad);
+  if (s.ok()) map = std::move(replayed);
+  return s;
 }
 
 CheckResult check_map(const std::string& path) {

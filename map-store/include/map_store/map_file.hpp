@@ -54,8 +54,9 @@ struct ReadReport {
   std::string note;         // the one log line about a torn tail or a removed temp file
 };
 
-// Reads a map without changing anything on disk (navmap, tests). A torn tail
-// is reported in `report` and left in the file.
+// Reads a map without changing anything on disk (navmap, tests): `map` is
+// replaced by the file's on success. A torn tail is reported in `report`
+// and left in the file.
 Status read_map(const std::string& path, Map& map, ReadReport& report);
 
 // Verifies every byte: a torn tail is also a failure here. On failure
