@@ -25,6 +25,9 @@ thread_local bool g_counting = false;
 thread_local std::size_t g_allocations = 0;
 }  // namespace
 
+// GCC sees malloc'ed memory reach free() through the replaced operators and
+// warns of a mismatch that replacing both sides makes impossible.
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void* operator new(std::size_t n) {
   if (g_counting) ++g_allocations;
   if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
