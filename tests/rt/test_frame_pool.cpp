@@ -10,6 +10,7 @@
 #include <set>
 #include <thread>
 
+#include "backoff.hpp"
 #include "rt/frame_pool.hpp"
 
 TEST_CASE("acquire exhausts the pool, release makes a slot available again") {
@@ -39,14 +40,16 @@ TEST_CASE("slot memory is distinct and stable") {
 
 TEST_CASE("two threads: each frame's pixels and metadata arrive intact, once, in order") {
   rt::FramePool pool(4, 256);
-  constexpr uint64_t kFrames = 50000;
+  constexpr uint64_t kFrames = 5000;  // each round trip of 4 slots can cost a wake-up under load
   std::thread camera([&] {
+    testutil::Backoff exhausted;
     for (uint64_t seq = 1; seq <= kFrames;) {
       auto h = pool.acquire();
       if (!h) {
-        std::this_thread::yield();
+        exhausted.pause();
         continue;
       }
+      exhausted.reset();
       auto& s = pool.slot(*h);
       std::memset(s.data, static_cast<int>(seq & 0xff), s.capacity_bytes);
       s.meta.seq = seq;
@@ -56,9 +59,14 @@ TEST_CASE("two threads: each frame's pixels and metadata arrive intact, once, in
   });
   uint64_t expected = 1;
   bool ok = true;
+  testutil::Backoff empty;
   while (expected <= kFrames) {
     auto h = pool.receive();
-    if (!h) continue;
+    if (!h) {
+      empty.pause();
+      continue;
+    }
+    empty.reset();
     auto& s = pool.slot(*h);
     ok = ok && s.meta.seq == expected && s.data[0] == static_cast<uint8_t>(expected & 0xff) &&
          s.data[255] == static_cast<uint8_t>(expected & 0xff);

@@ -7,6 +7,7 @@
 #include <set>
 #include <thread>
 
+#include "backoff.hpp"
 #include "rt/latest_value.hpp"
 
 namespace {
@@ -56,6 +57,7 @@ TEST_CASE("two threads: values are never torn and sequence numbers only grow") {
   uint64_t seen = 0;
   uint64_t skipped = 0;
   bool ok = true;
+  testutil::Backoff stale;
   for (;;) {
     const bool finished = done.load();
     auto r = lv.read();
@@ -65,8 +67,12 @@ TEST_CASE("two threads: values are never torn and sequence numbers only grow") {
       last_seq = r.item->seq;
       ++seen;
       skipped += r.skipped;
+      stale.reset();
+    } else if (finished) {
+      break;
+    } else {
+      stale.pause();
     }
-    if (finished && !r.fresh) break;
   }
   writer.join();
   CHECK(ok);

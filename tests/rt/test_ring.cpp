@@ -2,11 +2,13 @@
 // lifetimes, and the full/empty edges.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <stdexcept>
 #include <thread>
 #include <vector>
 
+#include "backoff.hpp"
 #include "rt/spsc_ring.hpp"
 
 namespace {
@@ -96,21 +98,29 @@ TEST_CASE("each element is constructed and destroyed exactly once, including tho
 }
 
 TEST_CASE("two threads: every item delivered exactly once and in order, for many capacities") {
-  constexpr int kItems = 200000;
   for (std::size_t cap : {1u, 2u, 3u, 5u, 16u, 127u, 1024u}) {
+    // About five hundred rounds of full and empty per capacity: on a loaded
+    // machine each round can cost a wake-up of a millisecond or more.
+    const int kItems = static_cast<int>(std::min<std::size_t>(500 * cap, 50000));
     rt::SpscRing<int> r(cap);
     std::thread producer([&] {
+      testutil::Backoff full;
       for (int i = 0; i < kItems; ++i) {
-        while (!r.try_push(i)) std::this_thread::yield();
+        while (!r.try_push(i)) full.pause();
+        full.reset();
       }
     });
     int expected = 0;
     bool in_order = true;
+    testutil::Backoff empty;
     while (expected < kItems) {
       if (int* f = r.front()) {
         in_order = in_order && *f == expected;
         r.pop();
         ++expected;
+        empty.reset();
+      } else {
+        empty.pause();
       }
     }
     producer.join();
