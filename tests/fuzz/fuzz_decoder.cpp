@@ -1,6 +1,8 @@
 // libFuzzer target: the Nomad 200 streaming decoder and state decoder on
-// arbitrary bytes in arbitrary chunks. Run under ASan/UBSan, any read outside
-// the decoder's buffer or the payload aborts.
+// arbitrary bytes in arbitrary chunks. Run under ASan/UBSan (built to abort
+// on undefined behaviour), any read outside the decoder's buffer or the
+// payload aborts; a broken invariant traps. libFuzzer reserves non-zero
+// return values, so every input returns 0.
 #include <cstddef>
 #include <cstdint>
 
@@ -33,5 +35,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
     if (decoder.buffered() >= nomad::kMaxFrame) __builtin_trap();  // never more than one partial frame held
     pos += n;
   }
-  return frames > size ? 1 : 0;
+  if (frames > size) __builtin_trap();  // every frame consumed at least one input byte
+  return 0;
 }
