@@ -20,6 +20,7 @@ PolicyOutcome apply_thread_policy(const ThreadPolicy& policy) {
     out.named = pthread_setname_np(self, name.c_str()) == 0;
   }
   if (policy.cpu >= 0) {
+    // glibc's CPU_SET ignores a CPU beyond the set; the empty set is then refused.
     cpu_set_t set;
     CPU_ZERO(&set);
     CPU_SET(policy.cpu, &set);
@@ -33,7 +34,7 @@ PolicyOutcome apply_thread_policy(const ThreadPolicy& policy) {
     const int rc = pthread_setschedparam(self, SCHED_FIFO, &param);
     out.fifo = rc == 0;
     if (rc != 0) {
-      out.warning += "SCHED_FIFO priority " + std::to_string(policy.fifo_priority) + " not permitted (" +
+      out.warning += "SCHED_FIFO priority " + std::to_string(policy.fifo_priority) + " refused (" +
                      std::strerror(rc) + "): normal scheduling; ";
     }
   }
