@@ -1,7 +1,9 @@
 // Logging from real-time threads without blocking or allocating: a thread
 // formats a fixed-size event into its own SPSC ring; a logger thread drains
 // every channel into spdlog (or any sink). A full ring drops the event and
-// counts it; the producer never waits.
+// counts it; the producer never waits. Each event carries the monotonic time
+// it was logged at (stamp_ns), not the time it was drained, which can be a
+// drain period later: sinks print it with rt::to_wall_clock (rt/clock.hpp).
 #pragma once
 
 #include <atomic>
@@ -32,7 +34,8 @@ class LogChannel {
   bool log(LogLevel level, const char* fmt, ...) noexcept __attribute__((format(printf, 3, 4)));
   uint64_t dropped() const noexcept { return dropped_.load(std::memory_order_relaxed); }
 
-  // Consumer (the logger thread).
+  // Consumer (the logger thread): sink(source, event) for each event, oldest
+  // first.
   template <typename Sink>
   std::size_t drain(Sink&& sink) {
     std::size_t n = 0;
