@@ -5,6 +5,7 @@ add_library(navd_fio STATIC
   src/nomad_driver.cpp
   src/nomad_protocol.cpp
   src/serial_port.cpp
+  src/source_support.cpp
   src/stream_source.cpp
   src/synthetic_source.cpp)
 target_include_directories(navd_fio PUBLIC include)
