@@ -3,6 +3,8 @@
 
 #include <fcntl.h>
 #include <poll.h>
+#include <sys/file.h>
+#include <sys/ioctl.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -29,6 +31,16 @@ int remaining_ms(int64_t deadline_ns) {
   return left <= 0 ? 0 : static_cast<int>((left + rt::kNsPerMs - 1) / rt::kNsPerMs);
 }
 
+rt::Error busy(const std::string& path) { return rt::make_error(path + ": busy: another process has it open", EBUSY); }
+
+// Gives up exclusive use before closing: the simulator holds its pty's far
+// end open, and TIOCEXCL outlives our descriptor while any other one is open,
+// which would refuse our own reconnection.
+void release(int fd) {
+  ::ioctl(fd, TIOCNXCL);
+  ::close(fd);
+}
+
 }  // namespace
 
 SerialPort::~SerialPort() { close(); }
@@ -39,12 +51,30 @@ rt::Status SerialPort::open(const std::string& path, int baud) {
   if (!baud_constant(baud, speed))
     return rt::make_error(path + ": baud " + std::to_string(baud) + " not supported (4800, 9600, 19200, 38400)");
   const int fd = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
-  if (fd < 0) return rt::make_error(path + ": cannot open: " + std::strerror(errno), errno);
+  if (fd < 0) {
+    const int e = errno;
+    if (e == EBUSY) return busy(path);
+    return rt::make_error(path + ": cannot open: " + std::strerror(e), e);
+  }
   termios tio{};
   if (tcgetattr(fd, &tio) != 0) {
     const int e = errno;
     ::close(fd);
     return rt::make_error(path + ": not a serial line (tcgetattr: " + std::strerror(e) + ")", e);
+  }
+  // Two programs driving one robot interleave their packets. flock() keeps
+  // out any other SerialPort, in any process, even as root; TIOCEXCL keeps
+  // out every other program that opens the line (except with CAP_SYS_ADMIN).
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int e = errno;
+    ::close(fd);
+    if (e == EWOULDBLOCK) return busy(path);
+    return rt::make_error(path + ": cannot lock: " + std::strerror(e), e);
+  }
+  if (::ioctl(fd, TIOCEXCL) != 0) {
+    const int e = errno;
+    ::close(fd);
+    return rt::make_error(path + ": cannot take exclusive use (TIOCEXCL: " + std::strerror(e) + ")", e);
   }
   // Raw 8N1, receiver on, modem lines ignored, no flow control.
   tio.c_iflag = 0;
@@ -57,7 +87,7 @@ rt::Status SerialPort::open(const std::string& path, int baud) {
   cfsetospeed(&tio, speed);
   if (tcsetattr(fd, TCSANOW, &tio) != 0) {
     const int e = errno;
-    ::close(fd);
+    release(fd);
     return rt::make_error(path + ": cannot set raw 8N1 at " + std::to_string(baud) + ": " + std::strerror(e), e);
   }
   tcflush(fd, TCIOFLUSH);
@@ -68,7 +98,7 @@ rt::Status SerialPort::open(const std::string& path, int baud) {
 }
 
 void SerialPort::close() {
-  if (fd_ >= 0) ::close(fd_);
+  if (fd_ >= 0) release(fd_);
   fd_ = -1;
 }
 
@@ -82,15 +112,14 @@ IoResult SerialPort::write_all(const uint8_t* data, std::size_t n, int timeout_m
       done += static_cast<std::size_t>(w);
       continue;
     }
-    if (w < 0 && errno == EINTR) continue;
-    if (w < 0 && errno != EAGAIN) {
-      const int e = errno;
-      return {e == EIO ? IoResult::HangUp : IoResult::Error, done, e};
-    }
+    const int we = w < 0 ? errno : EAGAIN;  // nothing written: wait for room
+    if (we == EINTR) continue;
+    if (we != EAGAIN) return {we == EIO ? IoResult::HangUp : IoResult::Error, done, we};
     pollfd p{fd_, POLLOUT, 0};
     const int rc = ::poll(&p, 1, remaining_ms(deadline));
+    const int pe = rc < 0 ? errno : 0;
     if (rc == 0) return {IoResult::Timeout, done, 0};
-    if (rc < 0 && errno != EINTR) return {IoResult::Error, done, errno};
+    if (rc < 0 && pe != EINTR) return {IoResult::Error, done, pe};
     if (rc > 0 && (p.revents & (POLLHUP | POLLERR))) return {IoResult::HangUp, done, EIO};
   }
   return {IoResult::Ok, done, 0};
@@ -103,15 +132,17 @@ IoResult SerialPort::read_some(uint8_t* out, std::size_t cap, int timeout_ms) {
     pollfd p{fd_, POLLIN, 0};
     const int rc = ::poll(&p, 1, remaining_ms(deadline));
     if (rc < 0) {
-      if (errno == EINTR) continue;
-      return {IoResult::Error, 0, errno};
+      const int e = errno;
+      if (e == EINTR) continue;
+      return {IoResult::Error, 0, e};
     }
     if (rc == 0) return {IoResult::Timeout, 0, 0};
     if (p.revents & POLLIN) {
       const ssize_t r = ::read(fd_, out, cap);
       if (r > 0) return {IoResult::Ok, static_cast<std::size_t>(r), 0};
-      if (r < 0 && (errno == EINTR || errno == EAGAIN)) continue;
-      if (r < 0) return {errno == EIO ? IoResult::HangUp : IoResult::Error, 0, errno};
+      const int e = r < 0 ? errno : 0;
+      if (e == EINTR || e == EAGAIN) continue;
+      if (r < 0) return {e == EIO ? IoResult::HangUp : IoResult::Error, 0, e};
       return {IoResult::HangUp, 0, EIO};  // end of file: the other side is gone
     }
     if (p.revents & (POLLHUP | POLLERR | POLLNVAL)) return {IoResult::HangUp, 0, EIO};

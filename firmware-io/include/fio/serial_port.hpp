@@ -28,7 +28,10 @@ class SerialPort {
   SerialPort(const SerialPort&) = delete;
   SerialPort& operator=(const SerialPort&) = delete;
 
-  // Supported: 4800, 9600, 19200, 38400.
+  // Supported: 4800, 9600, 19200, 38400. Takes the line for this port alone
+  // (flock, and TIOCEXCL until close): a line another SerialPort or another
+  // program holds is refused as "<path>: busy: another process has it open",
+  // code EBUSY. TIOCEXCL does not stop root; the flock stops every SerialPort.
   rt::Status open(const std::string& path, int baud);
   void close();
   bool is_open() const { return fd_ >= 0; }
