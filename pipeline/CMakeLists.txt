@@ -24,3 +24,11 @@ add_library(navd_map_journal STATIC src/map_journal.cpp)
 target_include_directories(navd_map_journal PUBLIC include)
 target_link_libraries(navd_map_journal PUBLIC navd_rt navd_map_store)
 target_link_libraries(navd_pipeline PUBLIC navd_map_journal)
+
+# The control socket's protocol and server (CONTROL.md), a library of their
+# own so that navctl links them without the vision stack.
+find_package(nlohmann_json 3 REQUIRED)
+add_library(navd_control STATIC src/control_protocol.cpp src/control_server.cpp)
+target_include_directories(navd_control PUBLIC include)
+target_link_libraries(navd_control PUBLIC navd_rt nlohmann_json::nlohmann_json)
+target_link_libraries(navd_pipeline PUBLIC navd_control)
