@@ -24,9 +24,8 @@ namespace fio {
 namespace {
 
 std::string size_refusal(const std::string& where, int width, int height, const CameraSpec& spec) {
-  return where + ": frames are " + std::to_string(width) + "x" + std::to_string(height) +
-         ", not the configured camera size " + std::to_string(spec.width) + "x" + std::to_string(spec.height) +
-         " (camera.width, camera.height)";
+  return where + ": frames are " + std::to_string(width) + "x" + std::to_string(height) + ", configured " +
+         std::to_string(spec.width) + "x" + std::to_string(spec.height) + " (camera.width/height)";
 }
 
 class V4l2Source final : public CameraSource {
@@ -212,7 +211,8 @@ class SequenceSource final : public CameraSource {
   }
 
   GrabStatus end() {
-    error_.set(detail::error_key(21), [&] { return path_ + ": the recording ended after " + std::to_string(seq_) + " frames"; });
+    error_.set(detail::error_key(21),
+               [&] { return path_ + ": the recording ended after " + std::to_string(seq_) + " frames"; });
     return GrabStatus::End;
   }
 

@@ -40,7 +40,7 @@ std::size_t frame_bytes(const CameraSpec& spec) {
 bool slot_fits(const CameraSpec& spec, const rt::FrameSlot& slot, std::string_view where, ErrorText& error) {
   if (frame_bytes(spec) <= slot.capacity_bytes) return true;
   error.set(error_key(1, 0, 0, slot.capacity_bytes), [&] {
-    return std::string(where) + ": a frame-pool slot of " + std::to_string(slot.capacity_bytes) + " bytes cannot hold a " +
+    return std::string(where) + ": frame-pool slot of " + std::to_string(slot.capacity_bytes) + " bytes < one " +
            describe_frame(spec.width, spec.height, spec.format) + " frame";
   });
   return false;
@@ -60,8 +60,8 @@ GrabStatus store_frame(const cv::Mat& image, const CameraSpec& spec, rt::FrameSl
   if (image.cols != spec.width || image.rows != spec.height) {
     error.set(error_key(3, static_cast<uint64_t>(image.cols), static_cast<uint64_t>(image.rows)), [&] {
       return std::string(where) + ": frame is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
-             ", not the configured camera size " + std::to_string(spec.width) + "x" + std::to_string(spec.height) +
-             " (camera.width, camera.height)";
+             ", configured " + std::to_string(spec.width) + "x" + std::to_string(spec.height) +
+             " (camera.width/height)";
     });
     return GrabStatus::Failed;
   }

@@ -48,12 +48,13 @@ class StreamSource final : public CameraSource {
           read_into(head_buf_ + header_got_, stream::kHeaderBytes - header_got_, header_got_, deadline);
       if (st != GrabStatus::Frame) return st;
       if (!stream::decode(head_buf_, header_))
-        return fail(detail::error_key(kBadHeader), [&] { return path_ + ": not a nomad-sim frame stream (bad header)"; });
+        return fail(detail::error_key(kBadHeader),
+                    [&] { return path_ + ": not a nomad-sim frame stream (bad header)"; });
       if (header_.width != spec_.width || header_.height != spec_.height)
         return fail(detail::error_key(kWrongSize, header_.width, header_.height), [&] {
-          return path_ + ": the simulator streams " + std::to_string(header_.width) + "x" +
-                 std::to_string(header_.height) + " frames, not the configured camera size " +
-                 std::to_string(spec_.width) + "x" + std::to_string(spec_.height) + " (camera.width, camera.height)";
+          return path_ + ": the simulator sends " + std::to_string(header_.width) + "x" +
+                 std::to_string(header_.height) + " frames, configured " + std::to_string(spec_.width) + "x" +
+                 std::to_string(spec_.height) + " (camera.width/height)";
         });
       payload_got_ = 0;
       torn_ = false;

@@ -263,6 +263,9 @@ Status scan(const std::string& path, std::span<const uint8_t> file, Map& map, Re
               "): " + e};
     }
     ++rep.records;
+    const bool commit = v.type == static_cast<uint8_t>(RecordType::Commit);
+    rep.vouched_seq = std::max({rep.vouched_seq, v.durable_seq, commit ? v.seq : 0,
+                                std::min(rep.records, rep.header.snapshot_records)});
     off += v.total;
   }
   rep.valid_bytes = off;
@@ -352,6 +355,7 @@ MapFile& MapFile::operator=(MapFile&& o) noexcept {
     next_seq_ = o.next_seq_;
     durable_seq_ = o.durable_seq_;
     durable_size_ = o.durable_size_;
+    vouched_seq_ = o.vouched_seq_;
     pending_ = std::move(o.pending_);
   }
   return *this;
@@ -407,6 +411,7 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
   f.next_seq_ = report.records + 1;
   f.durable_seq_ = report.records;
   f.durable_size_ = report.valid_bytes;
+  f.vouched_seq_ = report.vouched_seq;
   map = std::move(replayed);
   out = std::move(f);
   return {};
@@ -416,8 +421,17 @@ Status MapFile::append(RecordType type, std::span<const uint8_t> payload, uint8_
   if (fd_ < 0) return {"map file is not open"};
   if (payload.size() > kMaxRecordPayload)
     return {path_ + ": a " + name(type) + " record of " + std::to_string(payload.size()) + " bytes is over the limit"};
+  // A Commit needs no one to vouch for it: losing it loses no edit.
+  vouched_seq_ = type == RecordType::Commit ? next_seq_ : durable_seq_;
   encode_record(pending_, next_seq_++, durable_seq_, epoch_tag(epoch_), type, flags, payload);
   return {};
+}
+
+Status MapFile::seal() {
+  if (Status s = sync(); !s.ok()) return s;
+  if (vouched_seq_ >= durable_seq_) return {};
+  if (Status s = append(RecordType::Commit, {}); !s.ok()) return s;
+  return sync();
 }
 
 Status MapFile::sync() {

@@ -21,11 +21,12 @@ const char* name(RecordType t) {
     case RecordType::Location: return "location";
     case RecordType::Place: return "place";
     case RecordType::Sequence: return "sequence";
+    case RecordType::Commit: return "commit";
   }
   return "unknown";
 }
 
-bool known_record_type(uint8_t t) { return t >= 1 && t <= 6; }
+bool known_record_type(uint8_t t) { return t >= 1 && t <= 7; }
 
 namespace {
 
@@ -327,6 +328,8 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
       if (!r.done()) return malformed(type, r);
       return map.put_sequence(std::move(s));
     }
+    case RecordType::Commit:
+      return payload.empty() ? "" : malformed(type, r);
   }
   return "unknown record type " + std::to_string(static_cast<int>(type));
 }

@@ -114,6 +114,8 @@ MapJournalStats MapJournal::stats() const noexcept {
 void MapJournal::run() {
   std::vector<Pending> batch;
   batch.reserve(config_.slots);
+  int64_t last_write_ns = 0;
+  bool sealed = true;
   for (;;) {
     // Read before draining: a stop seen here comes after every push that
     // close()'s caller made, so the drain below still finds them.
@@ -124,6 +126,10 @@ void MapJournal::run() {
     }
     if (batch.empty()) {
       if (stopping) return;
+      if (!sealed && rt::now_ns() - last_write_ns >= config_.seal_after_ns) {
+        if (mapstore::Status s = file_.seal(); !s.ok()) fail(s.message);
+        sealed = true;
+      }
       rt::sleep_until(rt::now_ns() + config_.poll_ns);
       continue;
     }
@@ -146,18 +152,26 @@ void MapJournal::run() {
       int64_t worst = max_latency_ns_.load(std::memory_order_relaxed);
       for (const Pending& p : batch) worst = std::max(worst, now - p.pushed_ns);
       max_latency_ns_.store(worst, std::memory_order_relaxed);
-    } else if (!failed()) {
-      error_ = s.message;
-      failed_.store(true, std::memory_order_release);
+    } else {
+      fail(s.message);
     }
+    last_write_ns = rt::now_ns();
+    sealed = false;
     batch.clear();
   }
+}
+
+void MapJournal::fail(const std::string& message) {
+  if (failed()) return;
+  error_ = message;
+  failed_.store(true, std::memory_order_release);
 }
 
 rt::Status MapJournal::close() {
   if (writer_.joinable()) {
     stop_.store(true, std::memory_order_release);
     writer_.join();
+    if (mapstore::Status s = file_.seal(); !s.ok()) fail(s.message);
     file_ = mapstore::MapFile{};
   }
   if (failed()) return rt::make_error(error_);

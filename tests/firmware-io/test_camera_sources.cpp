@@ -188,7 +188,7 @@ TEST_CASE("the synthetic source renders the configured size in grey and in BGR")
 
   SlotBuffer small(64 * 48);  // holds grey, not BGR
   CHECK(c->grab(small.slot, 100) == GrabStatus::Failed);
-  CHECK(c->last_error() == "synthetic camera: a frame-pool slot of 3072 bytes cannot hold a 64x48 BGR frame");
+  CHECK(c->last_error() == "synthetic camera: frame-pool slot of 3072 bytes < one 64x48 BGR frame");
 }
 
 TEST_CASE("paced sources restart their schedule after a late grab instead of bursting") {
@@ -228,8 +228,7 @@ TEST_CASE("the ViSP mire-2 sequence replays every image, in name order, then end
   CHECK(src->last_error() == dir + ": the recording ended after " + std::to_string(expected) + " frames");
 
   auto wrong = fio::make_sequence_source(dir, {640, 480, 0.0});
-  CHECK(open_error(*wrong) == dir + "/image.0001.pgm: frames are 384x288, not the configured camera size 640x480 "
-                                    "(camera.width, camera.height)");
+  CHECK(open_error(*wrong) == dir + "/image.0001.pgm: frames are 384x288, configured 640x480 (camera.width/height)");
 }
 
 TEST_CASE("a sequence of grey and colour images comes out in the configured format") {
@@ -266,8 +265,7 @@ TEST_CASE("a sequence with unreadable or wrongly sized images: open refuses the 
   CHECK(src->grab(buf.slot, 100) == GrabStatus::Failed);
   CHECK(src->last_error() == dir / "f2.png: not a readable image");
   CHECK(src->grab(buf.slot, 100) == GrabStatus::Failed);
-  CHECK(src->last_error() == dir / "f3.pgm: frame is 20x10, not the configured camera size 40x30 "
-                                    "(camera.width, camera.height)");
+  CHECK(src->last_error() == dir / "f3.pgm: frame is 20x10, configured 40x30 (camera.width/height)");
   CHECK(src->grab(buf.slot, 100) == GrabStatus::Frame);
   CHECK(buf.slot.meta.seq == 2);
   CHECK(buf.bytes[0] == 5);
@@ -305,8 +303,7 @@ TEST_CASE("an opencv-doc video replays as a sequence, in grey and in BGR, and mu
   CHECK(cv::norm(back, g.image(), cv::NORM_INF) == 0);  // frame 50 of each, converted as OpenCV converts
 
   auto wrong = fio::make_sequence_source(video, {640, 480, 0.0});
-  CHECK(open_error(*wrong) == video + ": frames are 768x576, not the configured camera size 640x480 "
-                                      "(camera.width, camera.height)");
+  CHECK(open_error(*wrong) == video + ": frames are 768x576, configured 640x480 (camera.width/height)");
 }
 
 TEST_CASE("a recording directory's other files are ignored; pacing follows fps; a small slot is refused") {
@@ -327,7 +324,7 @@ TEST_CASE("a recording directory's other files are ignored; pacing follows fps; 
   auto again = fio::make_sequence_source(dir.path, {60, 40, 0.0});
   REQUIRE(again->open().ok());
   CHECK(again->grab(tiny.slot, 100) == GrabStatus::Failed);
-  CHECK(again->last_error() == dir.path + ": a frame-pool slot of 10 bytes cannot hold a 60x40 grey frame");
+  CHECK(again->last_error() == dir.path + ": frame-pool slot of 10 bytes < one 60x40 grey frame");
 
   auto missing = fio::make_sequence_source("/nonexistent/run", {60, 40, 0.0});
   CHECK(open_error(*missing) == "/nonexistent/run: no such directory or video file");
@@ -345,8 +342,7 @@ TEST_CASE("the stream source converts grey and colour streams to the configured 
     check_converted(*src, want, {grey, colour});
     SlotBuffer buf(16 * 8 * 3);
     CHECK(src->grab(buf.slot, 1000) == GrabStatus::Failed);
-    CHECK(src->last_error() == path + ": the simulator streams 8x8 frames, not the configured camera size 16x8 "
-                                      "(camera.width, camera.height)");
+    CHECK(src->last_error() == path + ": the simulator sends 8x8 frames, configured 16x8 (camera.width/height)");
   }
 }
 

@@ -127,6 +127,7 @@ TEST_CASE("journal: edits reach the file in order, durable, and replay to the sa
   REQUIRE(again->close().ok());
   REQUIRE(mapstore::read_map(path, on_disk, r).ok());
   CHECK(on_disk == expected);
+  CHECK(r.vouched_seq == r.records);  // closed sealed: damage anywhere would be refused
 }
 
 TEST_CASE("journal: close() writes everything pushed before it") {

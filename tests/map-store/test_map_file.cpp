@@ -414,3 +414,49 @@ TEST_CASE("map file: damage anywhere in a snapshot is refused, even in its last 
   CHECK_FALSE(s.ok());
   CHECK(contains(s.message, "payload checksum mismatch (it was durable"));
 }
+
+TEST_CASE("map file: once sealed, damage even in the last batch is refused, not cut off") {
+  TempDir dir;
+  const std::string path = dir.file("sealed.navmap");
+  MapFile f;
+  REQUIRE(MapFile::create(path, f).ok());
+  const uint64_t first = f.size();
+  for (uint32_t id = 1; id <= 3; ++id)
+    REQUIRE(f.append(RecordType::KeyScene, mapstore::encoded([&](std::span<uint8_t> o) {
+                       return mapstore::encode_key_scene(o, small_key_scene(id, 1), true, {});
+                     })).ok());
+  REQUIRE(f.sync().ok());
+  const auto unsealed = fixtures::read_bytes(path);
+  REQUIRE(f.seal().ok());
+  const uint64_t sealed_size = f.size();
+  REQUIRE(f.seal().ok());  // nothing new to vouch for: no second Commit
+  CHECK(f.size() == sealed_size);
+  f = MapFile{};
+  const auto sealed = fixtures::read_bytes(path);
+  REQUIRE(sealed.size() > unsealed.size());
+
+  for (const auto* bytes : {&unsealed, &sealed}) {
+    auto damaged = *bytes;
+    damaged[first + 50] ^= 0x04;  // inside record 1, written in the same batch as 2 and 3
+    const std::string copy = dir.file("copy.navmap");
+    fixtures::write_bytes(copy, damaged);
+    Map m;
+    ReadReport r;
+    const auto s = mapstore::read_map(copy, m, r);
+    if (bytes == &unsealed) {
+      // Nothing yet says the batch was durable: as after a crash mid-write.
+      REQUIRE(s.ok());
+      CHECK(r.torn_tail);
+      CHECK(r.records == 0);
+    } else {
+      CHECK(contains(s.message, copy + ": byte " + std::to_string(first) + ": record 1: "));
+      CHECK(contains(s.message, "it was durable"));
+    }
+  }
+  Map m;
+  ReadReport r;
+  REQUIRE(mapstore::read_map(path, m, r).ok());
+  CHECK(r.records == 4);
+  CHECK(r.vouched_seq == 4);
+  CHECK(m.key_scenes.size() == 3);
+}

@@ -50,6 +50,7 @@ struct ReadReport {
   uint64_t records = 0;     // records that verified and were applied
   uint64_t valid_bytes = 0; // header + those records
   uint64_t file_bytes = 0;
+  uint64_t vouched_seq = 0; // records 1..vouched_seq are in the snapshot, vouched for by a later record, or commits
   bool torn_tail = false;   // bytes after valid_bytes were never durable and are dropped
   std::string note;         // the one log line about a torn tail or a removed temp file
 };
@@ -98,6 +99,11 @@ class MapFile {
   // Writes what append() queued and fdatasyncs it: on success every record
   // appended so far is durable.
   Status sync();
+  // When records were synced that no later record vouches for yet, appends
+  // a Commit record that does and syncs it: afterwards damage anywhere in
+  // the file is refused instead of being cut off as a torn tail. For clean
+  // closes and idle moments; costs one more fdatasync.
+  Status seal();
 
   bool is_open() const { return fd_ >= 0; }
   const std::string& path() const { return path_; }
@@ -114,6 +120,7 @@ class MapFile {
   uint64_t next_seq_ = 1;
   uint64_t durable_seq_ = 0;
   uint64_t durable_size_ = 0;
+  uint64_t vouched_seq_ = 0;  // as ReadReport::vouched_seq, for what this writer wrote too
   std::vector<uint8_t> pending_;
 };
 

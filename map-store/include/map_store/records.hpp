@@ -22,6 +22,10 @@ enum class RecordType : uint8_t {
   Location = 4,  // Map::put_location
   Place = 5,     // Map::put_place
   Sequence = 6,  // Map::put_sequence (snapshots)
+  // No edit: its header's durable_seq vouches for the records before it, so
+  // that damage to the last batch written is not mistaken for a torn write
+  // (MapFile::seal). Empty payload.
+  Commit = 7,
 };
 const char* name(RecordType t);
 bool known_record_type(uint8_t t);

@@ -27,6 +27,10 @@ struct MapJournalConfig {
   std::size_t slots = 16;               // records in flight between the loop and the disk
   std::size_t slot_bytes = 256 * 1024;  // the largest record payload the loop may hand over
   int64_t poll_ns = 5'000'000;          // the writer's idle poll
+  // Idle this long after a write, the writer seals the file (one small
+  // Commit record and fdatasync), so that the last batch, too, is vouched
+  // for and any later damage to it is refused rather than cut off.
+  int64_t seal_after_ns = 200'000'000;
 };
 
 struct MapJournalStats {
@@ -67,8 +71,8 @@ class MapJournal {
   std::string error() const;  // the writer's first error, once failed()
   MapJournalStats stats() const noexcept;
 
-  // Writes and syncs everything queued, stops the writer and closes the
-  // file; the first I/O error, if there was one. Not from the producer.
+  // Writes, syncs and seals everything queued, stops the writer and closes
+  // the file; the first I/O error, if there was one. Not from the producer.
   rt::Status close();
 
  private:
@@ -84,6 +88,7 @@ class MapJournal {
   template <typename Encode>
   uint64_t push(mapstore::RecordType type, Encode&& encode) noexcept;
   void run();
+  void fail(const std::string& message);  // writer side: keeps the first error
 
   mapstore::MapFile file_;
   const MapJournalConfig config_;

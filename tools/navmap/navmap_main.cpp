@@ -1,0 +1,95 @@
+// navmap: the operator's and engineer's window onto a map file. `info`
+// (human or --json), `check` (verify every record; exit 1 naming the first
+// bad one), `export --dot` (the graph of sequences, locations and places).
+// Reads only: a torn tail is reported, never cut off here.
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+#include <iostream>
+#include <string>
+
+#include "map_report.hpp"
+#include "map_store/map_file.hpp"
+
+namespace {
+
+// Reads `path`; false (with the reason on stderr) when it cannot be read.
+bool load(const std::string& path, mapstore::Map& map, mapstore::ReadReport& report) {
+  const mapstore::Status s = mapstore::read_map(path, map, report);
+  if (!s.ok()) {
+    std::cerr << "navmap: " << s.message << "\n";
+    return false;
+  }
+  if (!report.note.empty()) std::cerr << "navmap: " << report.note << "\n";
+  return true;
+}
+
+int info(const std::string& path, bool json) {
+  mapstore::Map map;
+  mapstore::ReadReport report;
+  if (!load(path, map, report)) return 1;
+  if (json)
+    std::cout << navmap::info_json(path, map, report).dump(2) << "\n";
+  else
+    std::cout << navmap::info_text(path, map, report);
+  return 0;
+}
+
+int check(const std::string& path, bool json) {
+  const mapstore::CheckResult c = mapstore::check_map(path);
+  if (json) {
+    nlohmann::json j = {{"map", path}, {"ok", c.status.ok()}, {"records", c.report.records},
+                        {"bytes", c.report.file_bytes}};
+    j["bad_offset"] = c.status.ok() ? nlohmann::json(nullptr) : nlohmann::json(c.bad_offset);
+    j["error"] = c.status.ok() ? nlohmann::json(nullptr) : nlohmann::json(c.status.message);
+    std::cout << j.dump(2) << "\n";
+  } else if (c.status.ok()) {
+    std::cout << path << ": ok, " << c.report.records << " records, " << c.report.file_bytes << " bytes\n";
+  } else {
+    std::cout << path << ": first bad record at byte " << c.bad_offset << "\n";
+    std::cerr << "navmap: " << c.status.message << "\n";
+  }
+  return c.status.ok() ? 0 : 1;
+}
+
+int export_dot(const std::string& path) {
+  mapstore::Map map;
+  mapstore::ReadReport report;
+  if (!load(path, map, report)) return 1;
+  std::cout << navmap::dot_graph(map);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"navmap: inspect, verify and export navd map files"};
+  app.require_subcommand(1);
+  std::string path;
+  bool json = false, dot = false;
+
+  auto* info_cmd = app.add_subcommand("info", "Key scenes, sequences, locations and places of a map");
+  info_cmd->add_option("MAP", path, "Map file")->required();
+  info_cmd->add_flag("--json", json, "One JSON object (CONTRACTS.md, navmap info)");
+
+  auto* check_cmd = app.add_subcommand(
+      "check", "Verify every record: exit 0 when all verify, else 1 and the byte offset of the first bad record");
+  check_cmd->add_option("MAP", path, "Map file")->required();
+  check_cmd->add_flag("--json", json, "One JSON object: ok, records, bytes, bad_offset, error");
+
+  auto* export_cmd = app.add_subcommand("export", "Export a map for other tools");
+  export_cmd->add_flag("--dot", dot, "Graphviz graph of the map on standard output")->required();
+  export_cmd->add_option("MAP", path, "Map file")->required();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);
+    return 2;
+  }
+  if (info_cmd->parsed()) return info(path, json);
+  if (check_cmd->parsed()) return check(path, json);
+  return export_dot(path);
+}
