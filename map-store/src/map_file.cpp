@@ -332,14 +332,24 @@ CheckResult check_map(const std::string& path) {
 }
 
 Status write_snapshot(const std::string& path, const Map& map) {
-  const std::string tmp = snapshot_temp_path(path);
-  if (Status s = write_new_file(tmp, snapshot_bytes(map, random_epoch())); !s.ok()) return s;
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    Status s = os_error("cannot rename snapshot over", path);
-    ::unlink(tmp.c_str());
+  // A writer's appends would go on into the replaced file and be lost:
+  // refuse while one holds the map (its lock is the MapFile's flock).
+  const int held = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (held < 0 && errno != ENOENT) return os_error("cannot open map", path);
+  if (held >= 0 && ::flock(held, LOCK_EX | LOCK_NB) != 0) {
+    Status s = os_error("cannot snapshot a map open for writing:", path);
+    ::close(held);
     return s;
   }
-  return fsync_directory(path);
+  const std::string tmp = snapshot_temp_path(path);
+  Status s = write_new_file(tmp, snapshot_bytes(map, random_epoch()));
+  if (s.ok() && ::rename(tmp.c_str(), path.c_str()) != 0) {
+    s = os_error("cannot rename snapshot over", path);
+    ::unlink(tmp.c_str());
+  }
+  if (s.ok()) s = fsync_directory(path);
+  if (held >= 0) ::close(held);
+  return s;
 }
 
 MapFile::~MapFile() { close(); }

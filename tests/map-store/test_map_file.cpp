@@ -109,7 +109,7 @@ TEST_CASE("map file: a journal replays to the map it recorded, and reopening app
   CHECK(mapstore::check_map(j.path).status.ok());
 }
 
-TEST_CASE("map file: create refuses an existing file, and a second writer is refused") {
+TEST_CASE("map file: create refuses an existing file; a second writer and a snapshot under a writer are refused") {
   TempDir dir;
   const Journal j = write_journal(dir);
   MapFile f;
@@ -125,6 +125,11 @@ TEST_CASE("map file: create refuses an existing file, and a second writer is ref
   const auto busy = MapFile::open(j.path, m, r, second);
   CHECK_FALSE(busy.ok());
   CHECK(contains(busy.message, "already open for writing"));
+  // Nor may a snapshot replace the file under the writer's appends.
+  const auto snap = mapstore::write_snapshot(j.path, m);
+  CHECK(contains(snap.message, "cannot snapshot a map open for writing: " + j.path));
+  first = MapFile{};
+  CHECK(mapstore::write_snapshot(j.path, m).ok());
 }
 
 TEST_CASE("map file: a torn last record, cut at every byte, is truncated with a message and all before it kept") {

@@ -71,7 +71,8 @@ CheckResult check_map(const std::string& path);
 
 // Writes `map` as a new snapshot: temp file, fsync, rename over `path`,
 // fsync of the directory. A crash at any point leaves either the old file or
-// the new one. Any journal appended to the old file is superseded.
+// the new one. Any journal appended to the old file is superseded. Refused
+// while a MapFile holds the map open for appending.
 Status write_snapshot(const std::string& path, const Map& map);
 
 // The temporary a snapshot is written to before its rename.
