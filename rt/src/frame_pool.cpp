@@ -3,13 +3,33 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
+#include <stdexcept>
+#include <string>
 
 namespace rt {
+
+namespace {
+
+// The pool's total size, refusing what a size_t or a Handle cannot count.
+std::size_t storage_bytes(std::size_t slots, std::size_t bytes_per_slot) {
+  if (slots < 1) throw std::invalid_argument("FramePool needs at least one slot");
+  if (slots > std::numeric_limits<FramePool::Handle>::max()) {
+    throw std::length_error("FramePool: " + std::to_string(slots) + " slots cannot be numbered by a handle");
+  }
+  if (bytes_per_slot != 0 && slots > std::numeric_limits<std::size_t>::max() / bytes_per_slot) {
+    throw std::length_error("FramePool: " + std::to_string(slots) + " slots of " + std::to_string(bytes_per_slot) +
+                            " bytes exceed the address space");
+  }
+  return slots * bytes_per_slot;
+}
+
+}  // namespace
 
 FramePool::FramePool(std::size_t slots, std::size_t bytes_per_slot)
     : slots_count_(slots),
       bytes_per_slot_(bytes_per_slot),
-      storage_(new uint8_t[slots * bytes_per_slot]()),
+      storage_(new uint8_t[storage_bytes(slots, bytes_per_slot)]()),
       slot_(new FrameSlot[slots]),
       owner_(new std::atomic<uint8_t>[slots]),
       free_(slots),

@@ -8,6 +8,7 @@
 #include <csignal>
 #include <cstring>
 #include <set>
+#include <stdexcept>
 #include <thread>
 
 #include "backoff.hpp"
@@ -28,6 +29,14 @@ TEST_CASE("acquire exhausts the pool, release makes a slot available again") {
   REQUIRE(r.has_value());
   pool.release(*r);
   CHECK(pool.acquire().has_value());
+}
+
+TEST_CASE("a pool whose size would wrap, or whose slots a handle cannot number, is refused") {
+  CHECK_THROWS_AS(rt::FramePool(0, 64), std::invalid_argument);
+  CHECK_THROWS_AS(rt::FramePool(std::size_t{1} << 33, 1), std::length_error);  // handles are 32-bit
+  // 2^31 slots of 2^33 bytes is 2^64 bytes: the product wraps to 0.
+  CHECK_THROWS_WITH_AS(rt::FramePool(std::size_t{1} << 31, std::size_t{1} << 33),
+                       doctest::Contains("exceed the address space"), std::length_error);
 }
 
 TEST_CASE("slot memory is distinct and stable") {

@@ -38,6 +38,8 @@ class FramePool {
  public:
   using Handle = uint32_t;
 
+  // Throws std::invalid_argument for no slots and std::length_error when
+  // the slots cannot be numbered or their bytes counted.
   FramePool(std::size_t slots, std::size_t bytes_per_slot);
   FramePool(const FramePool&) = delete;
   FramePool& operator=(const FramePool&) = delete;
