@@ -11,11 +11,11 @@
 // one image size. Where the size is known up front (V4L2 after negotiation,
 // a video file, a directory's first image) open() refuses instead.
 //
-// Once warm, grab() does not allocate: not while frames flow (the V4L2
-// source excepted: OpenCV's capture may; PNG and JPEG sequences decode
-// through OpenCV, which allocates; PGM sequences and the stream do not), and
-// not while a source keeps failing the same way (the message is built when
-// the failure changes).
+// Once warm, grab() does not allocate, neither while frames flow nor while a
+// source keeps failing the same way (its message is built when the failure
+// changes), except inside OpenCV's decoders: V4L2 capture, video files and
+// PNG or JPEG sequences allocate there; the synthetic source, the stream and
+// PGM sequences (read directly) do not.
 #pragma once
 
 #include <cstdint>
