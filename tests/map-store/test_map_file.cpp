@@ -77,6 +77,12 @@ void rewrite_header(std::vector<uint8_t>& file, uint32_t version, uint32_t compa
 
 bool contains(const std::string& s, const std::string& part) { return s.find(part) != std::string::npos; }
 
+// Writes a (damaged) copy and reads it back as a map.
+mapstore::Status read_copy(const std::string& copy, const std::vector<uint8_t>& bytes, Map& m, ReadReport& r) {
+  fixtures::write_bytes(copy, bytes);
+  return mapstore::read_map(copy, m, r);
+}
+
 }  // namespace
 
 TEST_CASE("map file: a journal replays to the map it recorded, and reopening appends after it") {
@@ -227,10 +233,9 @@ TEST_CASE("map file: a flipped bit in the header is refused at byte 0 to 63") {
     CAPTURE(at);
     auto damaged = j.bytes;
     damaged[at] ^= 0x10;
-    fixtures::write_bytes(copy, damaged);
     Map m;
     ReadReport r;
-    const auto s = mapstore::read_map(copy, m, r);
+    const auto s = read_copy(copy, damaged, m, r);
     CHECK_FALSE(s.ok());
     CHECK(contains(s.message, copy + ": byte "));
   }
@@ -282,10 +287,9 @@ TEST_CASE("map file: a record from another epoch is not replayed") {
     file.insert(file.end(), a.bytes.begin() + static_cast<std::ptrdiff_t>(a.offsets[1]),
                 a.bytes.begin() + static_cast<std::ptrdiff_t>(a.offsets[3]));
     const std::string copy = dir.file("middle.navmap");
-    fixtures::write_bytes(copy, file);
     Map m;
     ReadReport r;
-    const auto s = mapstore::read_map(copy, m, r);
+    const auto s = read_copy(copy, file, m, r);
     CHECK_FALSE(s.ok());
     CHECK(contains(s.message, copy + ": byte " + std::to_string(a.offsets[1]) + ": record 2: record from another epoch"));
   }
@@ -412,10 +416,9 @@ TEST_CASE("map file: damage anywhere in a snapshot is refused, even in its last 
   auto file = fixtures::read_bytes(j.path);
   file[file.size() - 1] ^= 0x01;
   const std::string copy = dir.file("snap.navmap");
-  fixtures::write_bytes(copy, file);
   Map m;
   ReadReport r;
-  const auto s = mapstore::read_map(copy, m, r);
+  const auto s = read_copy(copy, file, m, r);
   CHECK_FALSE(s.ok());
   CHECK(contains(s.message, "payload checksum mismatch (it was durable"));
 }
@@ -444,10 +447,9 @@ TEST_CASE("map file: once sealed, damage even in the last batch is refused, not 
     auto damaged = *bytes;
     damaged[first + 50] ^= 0x04;  // inside record 1, written in the same batch as 2 and 3
     const std::string copy = dir.file("copy.navmap");
-    fixtures::write_bytes(copy, damaged);
     Map m;
     ReadReport r;
-    const auto s = mapstore::read_map(copy, m, r);
+    const auto s = read_copy(copy, damaged, m, r);
     if (bytes == &unsealed) {
       // Nothing yet says the batch was durable: as after a crash mid-write.
       REQUIRE(s.ok());

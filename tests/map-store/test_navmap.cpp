@@ -51,6 +51,15 @@ std::string write_map(const TempDir& dir) {
   return path;
 }
 
+// A copy of `path` with the bits of `mask` flipped at byte `at`.
+std::string damaged_copy(const TempDir& dir, const std::string& path, std::size_t at, uint8_t mask) {
+  auto bytes = fixtures::read_bytes(path);
+  bytes[at] ^= mask;
+  const std::string damaged = dir.file("damaged.navmap");
+  fixtures::write_bytes(damaged, bytes);
+  return damaged;
+}
+
 }  // namespace
 
 TEST_CASE("navmap info --json: the contract's keys, with the map's content") {
@@ -95,10 +104,7 @@ TEST_CASE("navmap info: a human summary; a missing or damaged map is an error na
   CHECK(missing.code == 1);
   CHECK(missing.err.find(dir.file("none.navmap")) != std::string::npos);
 
-  auto bytes = fixtures::read_bytes(path);
-  bytes[mapstore::kFileHeaderBytes + 40] ^= 0x01;
-  const std::string damaged = dir.file("damaged.navmap");
-  fixtures::write_bytes(damaged, bytes);
+  const std::string damaged = damaged_copy(dir, path, mapstore::kFileHeaderBytes + 40, 0x01);
   const Run bad = navmap({"info", damaged});
   CHECK(bad.code == 1);
   CHECK(bad.err.find(damaged + ": byte 64: record 1") != std::string::npos);
@@ -111,16 +117,13 @@ TEST_CASE("navmap check: 0 on a good map; 1 and the first bad record's offset on
   CHECK(good.code == 0);
   CHECK(good.out.find(": ok, 7 records") != std::string::npos);
 
-  const auto bytes = fixtures::read_bytes(path);
-  auto flipped = bytes;
-  flipped[mapstore::kFileHeaderBytes + 100] ^= 0x80;
-  const std::string damaged = dir.file("damaged.navmap");
-  fixtures::write_bytes(damaged, flipped);
+  const std::string damaged = damaged_copy(dir, path, mapstore::kFileHeaderBytes + 100, 0x80);
   const Run bad = navmap({"check", damaged});
   CHECK(bad.code == 1);
   CHECK(bad.out == damaged + ": first bad record at byte 64\n");
   CHECK(bad.err.find("payload checksum mismatch") != std::string::npos);
 
+  const auto bytes = fixtures::read_bytes(path);
   const std::string torn = dir.file("torn.navmap");
   fixtures::write_bytes(torn, {bytes.begin(), bytes.end() - 3});
   const Run cut = navmap({"check", torn, "--json"});
