@@ -24,6 +24,8 @@ add_library(navd_map_journal STATIC src/map_journal.cpp)
 target_include_directories(navd_map_journal PUBLIC include)
 target_link_libraries(navd_map_journal PUBLIC navd_rt navd_map_store)
 target_link_libraries(navd_pipeline PUBLIC navd_map_journal)
+# Teaching: the scene-change rule and the Figure 1 map builder.
+target_sources(navd_pipeline PRIVATE src/teacher.cpp)
 
 # The control socket's protocol and server (CONTROL.md), a library of their
 # own so that navctl links them without the vision stack.

@@ -1,3 +1,4 @@
 navd_test(test_pipeline test_config.cpp test_daemon.cpp test_markers.cpp)
 target_link_libraries(test_pipeline PRIVATE navd_pipeline navd_sim)
 target_compile_definitions(test_pipeline PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_sources(test_pipeline PRIVATE test_teacher.cpp)

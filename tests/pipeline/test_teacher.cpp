@@ -1,0 +1,337 @@
+// Teaching on synthetic scene streams: the scene-change rule with hysteresis,
+// and the Figure 1 builder branch by branch (unfamiliar append, convergence
+// with a split, a loop back onto the sequence being recorded, the oracle's
+// accept and reject, auto-confirm, familiar following, divergence, MARK,
+// stop), with the sink receiving exactly the edits that rebuild the map.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <initializer_list>
+
+#include "pipeline/teacher.hpp"
+
+namespace {
+
+using mapstore::Reason;
+using pipeline::MapBuilder;
+using pipeline::Scene;
+using pipeline::ViewedScene;
+
+// A marker's appearance is its id modulo 1000: a later run sees the same
+// things under new tracking ids (run * 1000 + appearance).
+pipeline::Marker marker(uint32_t id, bool tracked = true) {
+  pipeline::Marker m;
+  m.id = id;
+  m.kind = pipeline::MarkerKind::Rectangle;
+  m.state.tracked = tracked;
+  m.state.position = {static_cast<float>(id % 1000), 10.0f};
+  m.state.corners = {{{0, 0}, {10, 0}, {10, 10}, {0, 10}}};
+  m.descriptor.aspect = 1.0f;
+  return m;
+}
+
+Scene scene_of(std::initializer_list<uint32_t> ids) {
+  Scene s;
+  for (uint32_t id : ids) s.markers.push_back(marker(id));
+  return s;
+}
+
+ViewedScene viewed(std::initializer_list<uint32_t> ids, uint64_t frame = 0) {
+  ViewedScene v;
+  v.scene = scene_of(ids);
+  v.frame_seq = frame;
+  v.file = std::string("f").append(std::to_string(frame)).append(".png");
+  v.pose = {0.1 * frame, 0.0, 0.0, 0.0};
+  return v;
+}
+
+// Shared appearances over the larger scene: equivalent from one half.
+pipeline::Equivalence by_appearance(const Scene& a, const Scene& b) {
+  std::size_t shared = 0;
+  for (const auto& x : a.markers)
+    for (const auto& y : b.markers) shared += x.id % 1000 == y.id % 1000;
+  const std::size_t n = std::max(a.markers.size(), b.markers.size());
+  pipeline::Equivalence e;
+  e.score = n == 0 ? 0.0f : static_cast<float>(shared) / static_cast<float>(n);
+  e.equivalent = e.score >= 0.5f;
+  return e;
+}
+
+// Replays the edits it receives onto its own map: the journal's view.
+class ReplayingSink : public pipeline::MapEditSink {
+ public:
+  explicit ReplayingSink(mapstore::Map start = {}) : map(std::move(start)) {}
+  void key_scene(const mapstore::KeyScene& k, bool append, std::span<const mapstore::OdometrySample> t) override {
+    CHECK(map.add_key_scene(k, append, t).empty());
+  }
+  void append(uint32_t s, uint32_t k, std::span<const mapstore::OdometrySample> t) override {
+    CHECK(map.append(s, k, t).empty());
+  }
+  void split(uint32_t s, uint32_t i, uint32_t n) override { CHECK(map.split(s, i, n).empty()); }
+  void location(const mapstore::Location& l) override { CHECK(map.put_location(l).empty()); }
+  void place(const mapstore::Place& p) override { CHECK(map.put_place(p).empty()); }
+  mapstore::Map map;
+};
+
+std::vector<uint32_t> keys(const mapstore::Map& m, uint32_t seq) {
+  const auto* s = m.sequence(seq);
+  return s == nullptr ? std::vector<uint32_t>{} : s->key_scenes;
+}
+
+// First run: five key scenes whose markers are appearances 1..5.
+mapstore::Map first_run() {
+  mapstore::Map map;
+  MapBuilder b(map, nullptr, {}, by_appearance);
+  for (uint32_t a = 1; a <= 5; ++a) b.scene_change(viewed({1000 + a}, a), Reason::Appeared);
+  b.stop(viewed({1005}, 6));
+  return map;
+}
+
+}  // namespace
+
+TEST_CASE("teach selector: a marker appears only after N stable frames; the current scene is recorded") {
+  pipeline::TeachConfig c;
+  c.appear_frames = 3;
+  pipeline::KeySceneSelector sel(c);
+  pipeline::TeachFrame f;
+  // Flicker: tracked twice, then gone.
+  for (uint64_t i = 1; i <= 2; ++i) {
+    f.seq = i;
+    CHECK(sel.step(scene_of({7}), f).empty());
+  }
+  f.seq = 3;
+  CHECK(sel.step(Scene{}, f).empty());
+  // Stable: appears on its third frame.
+  for (uint64_t i = 4; i <= 5; ++i) {
+    f.seq = i;
+    CHECK(sel.step(scene_of({7}), f).empty());
+  }
+  f.seq = 6;
+  f.file = "six.png";
+  f.pose = {1.5, 2.5, 0.1, 0.2};
+  const auto ch = sel.step(scene_of({7}), f);
+  REQUIRE(ch.size() == 1);
+  CHECK(ch[0].reason == Reason::Appeared);
+  CHECK(ch[0].viewed->frame_seq == 6);
+  CHECK(ch[0].viewed->file == "six.png");
+  CHECK(ch[0].viewed->pose == mapstore::Pose{1.5, 2.5, 0.1, 0.2});
+  REQUIRE(ch[0].viewed->scene.markers.size() == 1);
+  CHECK(ch[0].viewed->scene.markers[0].id == 7);
+}
+
+TEST_CASE("teach selector: a marker lost for fewer than M frames has not disappeared; after M, the last scene holding it is recorded") {
+  pipeline::TeachConfig c;
+  c.appear_frames = 1;
+  c.disappear_frames = 3;
+  pipeline::KeySceneSelector sel(c);
+  pipeline::TeachFrame f;
+  f.seq = 1;
+  REQUIRE(sel.step(scene_of({1, 2}), f).size() == 1);  // both appear at once: one change
+  // 2 flickers out for two frames and returns: nothing.
+  for (uint64_t i = 2; i <= 3; ++i) {
+    f.seq = i;
+    CHECK(sel.step(scene_of({1}), f).empty());
+  }
+  f.seq = 4;
+  CHECK(sel.step(scene_of({1, 2}), f).empty());
+  // Untracked counts as lost: 2 is gone for good after frame 5.
+  Scene lost = scene_of({1, 2});
+  lost.markers[1].state.tracked = false;
+  for (uint64_t i = 5; i <= 6; ++i) {
+    f.seq = i;
+    CHECK(sel.step(lost, f).empty());
+  }
+  f.seq = 7;
+  const auto ch = sel.step(lost, f);
+  REQUIRE(ch.size() == 1);
+  CHECK(ch[0].reason == Reason::Disappeared);
+  CHECK(ch[0].viewed->frame_seq == 4);  // the last frame that still held 2
+  CHECK(ch[0].viewed->scene.markers.size() == 2);
+  CHECK(sel.current().scene.markers.size() == 1);
+}
+
+TEST_CASE("teach builder: unfamiliar, every scene change is appended to S_new; stop ends it") {
+  mapstore::Map map;
+  ReplayingSink sink;
+  MapBuilder b(map, &sink, {}, by_appearance);
+  b.odometry(0.0, {0.0, 0, 0, 0});
+  b.scene_change(viewed({1}, 1), Reason::Appeared);
+  for (int i = 1; i <= 10; ++i) b.odometry(0.1 * i, {0.06 * i, 0, 0, 0});  // every other one kept
+  b.scene_change(viewed({2}, 2), Reason::Disappeared);
+  b.stop(viewed({3}, 3));
+  CHECK_FALSE(b.familiar());
+  CHECK(keys(map, 1) == std::vector<uint32_t>{1, 2, 3});
+  CHECK(map.key_scene(1)->reason == Reason::Start);
+  CHECK(map.key_scene(2)->reason == Reason::Disappeared);
+  CHECK(map.key_scene(3)->reason == Reason::End);
+  CHECK(map.key_scene(2)->frame.file == "f2.png");
+  CHECK(map.key_scene(2)->servoable);  // one rectangle is enough
+  REQUIRE(map.sequence(1)->trails.size() == 2);
+  CHECK(map.sequence(1)->trails[0].size() == 5);
+  CHECK(sink.map == map);
+}
+
+TEST_CASE("teach builder: convergence onto another sequence is proposed, confirmed, and splits it") {
+  mapstore::Map map = first_run();
+  ReplayingSink sink(map);
+  MapBuilder b(map, &sink, {}, by_appearance);
+  b.scene_change(viewed({2009}, 1), Reason::Appeared);  // new ground: key scene 7 of sequence 2
+  CHECK_FALSE(b.proposal().has_value());
+  b.scene_change(viewed({2003}, 2), Reason::Appeared);  // looks like key scene 3
+  REQUIRE(b.proposal().has_value());
+  CHECK(b.proposal()->viewed == 8);
+  CHECK(b.proposal()->candidate == 3);
+  CHECK(b.proposal()->score == doctest::Approx(1.0));
+  CHECK_FALSE(b.familiar());  // nothing merges until the operator says so
+  b.confirm();
+  CHECK(b.familiar());
+  CHECK(b.possible() == std::vector<uint32_t>{4});
+  CHECK(keys(map, 1) == std::vector<uint32_t>{1, 2, 3});
+  CHECK(keys(map, 3) == std::vector<uint32_t>{3, 4, 5, 6});
+  CHECK(keys(map, 2) == std::vector<uint32_t>{7, 8});
+  REQUIRE(map.locations.size() == 1);
+  CHECK(map.locations[0].kind == mapstore::LocationKind::Convergence);
+  CHECK(map.locations[0].key_scenes == std::vector<uint32_t>{3, 8});
+  CHECK(sink.map == map);
+}
+
+TEST_CASE("teach builder: a rejected proposal merges nothing; auto-confirm merges at its score") {
+  SUBCASE("reject") {
+    mapstore::Map map = first_run();
+    MapBuilder b(map, nullptr, {}, by_appearance);
+    b.scene_change(viewed({2003}, 1), Reason::Appeared);
+    REQUIRE(b.proposal().has_value());
+    b.reject();
+    CHECK_FALSE(b.proposal().has_value());
+    b.scene_change(viewed({2009}, 2), Reason::Appeared);
+    CHECK_FALSE(b.familiar());
+    CHECK(map.locations.empty());
+    CHECK(keys(map, 2) == std::vector<uint32_t>{7, 8});
+  }
+  SUBCASE("unanswered: the next scene change replaces it") {
+    mapstore::Map map = first_run();
+    MapBuilder b(map, nullptr, {}, by_appearance);
+    b.scene_change(viewed({2003}, 1), Reason::Appeared);
+    b.scene_change(viewed({2009}, 2), Reason::Appeared);
+    CHECK_FALSE(b.proposal().has_value());
+    CHECK(map.locations.empty());
+  }
+  SUBCASE("auto-confirm") {
+    mapstore::Map map = first_run();
+    pipeline::TeachConfig c;
+    c.auto_confirm_score = 0.9;
+    MapBuilder b(map, nullptr, c, by_appearance);
+    b.scene_change(viewed({2003, 2009}, 1), Reason::Appeared);  // score 0.5: proposed only
+    CHECK_FALSE(b.familiar());
+    CHECK(b.proposal().has_value());
+    b.scene_change(viewed({2004}, 2), Reason::Appeared);  // score 1.0: merged unasked
+    CHECK(b.familiar());
+    CHECK(map.locations.size() == 1);
+  }
+}
+
+TEST_CASE("teach builder: a loop back onto the sequence being recorded splits it at the matched scene") {
+  mapstore::Map map;
+  ReplayingSink sink;
+  MapBuilder b(map, &sink, {}, by_appearance);
+  for (uint32_t a = 1; a <= 5; ++a) b.scene_change(viewed({1000 + a}, a), Reason::Appeared);
+  // Too recent to be a loop: no proposal for the scene just seen.
+  b.scene_change(viewed({1005, 1105}, 6), Reason::Appeared);
+  CHECK_FALSE(b.proposal().has_value());
+  b.scene_change(viewed({2002}, 7), Reason::Appeared);  // back at key scene 2
+  REQUIRE(b.proposal().has_value());
+  CHECK(b.proposal()->candidate == 2);
+  b.confirm();
+  CHECK(keys(map, 1) == std::vector<uint32_t>{1, 2});
+  CHECK(keys(map, 2) == std::vector<uint32_t>{2, 3, 4, 5, 6, 7});
+  CHECK(map.locations[0].key_scenes == std::vector<uint32_t>{2, 7});
+  CHECK(b.possible() == std::vector<uint32_t>{3});
+  CHECK(sink.map == map);
+}
+
+TEST_CASE("teach builder: familiar, matching scene changes follow the sequence and record nothing") {
+  mapstore::Map map = first_run();
+  pipeline::TeachConfig c;
+  c.auto_confirm_score = 0.9;
+  MapBuilder b(map, nullptr, c, by_appearance);
+  b.scene_change(viewed({2002}, 1), Reason::Appeared);
+  REQUIRE(b.familiar());
+  const std::size_t recorded = map.key_scenes.size();
+  b.scene_change(viewed({2003}, 2), Reason::Appeared);  // P = {3}: s_i = 3
+  CHECK(b.possible() == std::vector<uint32_t>{4});
+  b.scene_change(viewed({2003, 2077}, 3), Reason::Appeared);  // still s_i: an event the first run did not have
+  CHECK(b.possible() == std::vector<uint32_t>{4});
+  b.scene_change(viewed({2004}, 4), Reason::Disappeared);
+  CHECK(b.possible() == std::vector<uint32_t>{5});
+  CHECK(b.familiar());
+  CHECK(map.key_scenes.size() == recorded);
+}
+
+TEST_CASE("teach builder: divergence splits the followed sequence, marks a location and starts S_new = (s_i, s_viewed)") {
+  mapstore::Map map = first_run();
+  ReplayingSink sink(map);
+  pipeline::TeachConfig c;
+  c.auto_confirm_score = 0.9;
+  MapBuilder b(map, &sink, c, by_appearance);
+  b.scene_change(viewed({2002}, 1), Reason::Appeared);  // converge on 2 (key scene 7 of sequence 2)
+  b.scene_change(viewed({2003}, 2), Reason::Appeared);  // follow to 3
+  b.scene_change(viewed({2042}, 3), Reason::Appeared);  // somewhere new: diverge after 3
+  CHECK_FALSE(b.familiar());
+  CHECK(keys(map, 1) == std::vector<uint32_t>{1, 2});
+  CHECK(keys(map, 3) == std::vector<uint32_t>{2, 3});
+  CHECK(keys(map, 4) == std::vector<uint32_t>{3, 4, 5, 6});
+  CHECK(keys(map, 5) == std::vector<uint32_t>{3, 8});
+  const auto at3 = std::find_if(map.locations.begin(), map.locations.end(), [](const mapstore::Location& l) {
+    return l.key_scenes == std::vector<uint32_t>{3};
+  });
+  REQUIRE(at3 != map.locations.end());
+  CHECK(at3->kind == mapstore::LocationKind::Divergence);
+  CHECK(b.recording() == 5);
+  CHECK(sink.map == map);
+}
+
+TEST_CASE("teach builder: MARK names a new key scene when unfamiliar, the matched one when familiar") {
+  mapstore::Map map = first_run();
+  pipeline::TeachConfig c;
+  c.auto_confirm_score = 0.9;
+  MapBuilder b(map, nullptr, c, by_appearance);
+  b.mark("dock", viewed({2050}, 1));
+  REQUIRE(map.place("dock") != nullptr);
+  const auto* dock = map.key_scene(map.place("dock")->key_scene);
+  CHECK(dock->reason == Reason::Mark);
+  CHECK(dock->frame.seq == 1);
+  b.scene_change(viewed({2004}, 2), Reason::Appeared);
+  REQUIRE(b.familiar());
+  b.mark("office", viewed({2004}, 3));
+  CHECK(map.place("office")->key_scene == 4);
+}
+
+TEST_CASE("teach markers: the stored form keeps what re-finds a marker") {
+  pipeline::Marker m;
+  m.id = 12;
+  m.kind = pipeline::MarkerKind::SsdPatch;
+  cv::Mat grey(21, 21, CV_8U);
+  cv::randu(grey, 0, 255);
+  cv::Scalar mean, sd;
+  grey.convertTo(m.descriptor.patch, CV_32F);
+  cv::meanStdDev(m.descriptor.patch, mean, sd);
+  m.descriptor.patch = (m.descriptor.patch - mean[0]) / sd[0];
+  m.state.position = {50, 60};
+  m.state.size = 21;
+  const auto stored = pipeline::to_stored(m);
+  CHECK(stored.patch.side == 21);
+  CHECK(stored.corners[0] == mapstore::Point2{39.5f, 49.5f});
+  const auto back = pipeline::from_stored(stored);
+  CHECK(back.state.position.x == doctest::Approx(50));
+  CHECK(pipeline::descriptor_similarity(m, back) > 0.99);
+
+  pipeline::Marker c;
+  c.kind = pipeline::MarkerKind::ColourPatch;
+  c.descriptor.hs_histogram = cv::Mat::zeros(30, 32, CV_32F);
+  c.descriptor.hs_histogram.at<float>(3, 4) = 1.0f;
+  c.descriptor.area_px = 300;
+  const auto cs = pipeline::to_stored(c);
+  CHECK(cs.colour.hue_bins == 30);
+  CHECK(cs.colour.histogram[3 * 32 + 4] == 1.0f);
+  CHECK(pipeline::descriptor_similarity(c, pipeline::from_stored(cs)) == doctest::Approx(1.0));
+}
