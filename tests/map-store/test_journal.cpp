@@ -265,3 +265,29 @@ TEST_CASE("journal: durability latency and bytes per key scene (measured, not as
           ms[kScenes * 99 / 100], " ms, max ", ms.back(), " ms; ", bytes, " bytes per key scene (",
           k.markers.size(), " markers, ", k.thumbnail.pixels.size(), "-byte thumbnail, 10 odometry samples)");
 }
+
+TEST_CASE("journal sink: after the first refused edit nothing more is forwarded, so the file stays a consistent prefix") {
+  TempDir dir;
+  const std::string path = dir.file("prefix.navmap");
+  Map map;
+  std::string note;
+  pipeline::MapJournalConfig config;
+  config.slot_bytes = 4096;  // the sample key scenes do not fit
+  auto j = open_journal(path, map, note, config);
+  pipeline::JournalSink sink(*j);
+  auto small = fixtures::sample_key_scene(1, 1);
+  small.markers.resize(1);
+  small.thumbnail = {};
+  sink.key_scene(small, true, {});
+  CHECK(sink.last_ticket() == 1);
+  sink.key_scene(fixtures::sample_key_scene(2, 1), true, {});  // refused: too big
+  CHECK(sink.stalled());
+  sink.place({"after", 2});  // names the refused key scene: must not reach the file
+  sink.place({"before", 1});
+  CHECK(sink.last_ticket() == 1);
+  REQUIRE(j->close().ok());
+  mapstore::ReadReport r;
+  REQUIRE(mapstore::read_map(path, map, r).ok());
+  CHECK(map.key_scenes.size() == 1);
+  CHECK(map.places.empty());
+}

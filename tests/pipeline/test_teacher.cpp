@@ -5,9 +5,14 @@
 // stop), with the sink receiving exactly the edits that rebuild the map.
 #include <doctest/doctest.h>
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <filesystem>
 #include <initializer_list>
 
+#include "map_store/map_file.hpp"
+#include "pipeline/map_journal.hpp"
 #include "pipeline/teacher.hpp"
 
 namespace {
@@ -334,4 +339,48 @@ TEST_CASE("teach markers: the stored form keeps what re-finds a marker") {
   CHECK(cs.colour.hue_bins == 30);
   CHECK(cs.colour.histogram[3 * 32 + 4] == 1.0f);
   CHECK(pipeline::descriptor_similarity(c, pipeline::from_stored(cs)) == doctest::Approx(1.0));
+}
+
+TEST_CASE("teach builder through the journal: two sessions on one map file replay to the builder's map") {
+  const auto dir = std::filesystem::temp_directory_path() / ("navd-teach-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string path = (dir / "taught.navmap").string();
+  pipeline::TeachConfig c;
+  c.auto_confirm_score = 0.9;
+  mapstore::Map expected;
+  for (int session = 1; session <= 2; ++session) {
+    CAPTURE(session);
+    mapstore::Map map;
+    std::string note;
+    auto opened = pipeline::MapJournal::open(path, map, note);
+    REQUIRE(opened.ok());
+    CHECK(map == expected);  // the first session starts from nothing, the second from the first
+    pipeline::JournalSink sink(*opened.value());
+    MapBuilder b(map, &sink, c, by_appearance);
+    const uint32_t run = static_cast<uint32_t>(session) * 1000;
+    if (session == 1) {
+      for (uint32_t a = 1; a <= 5; ++a) {
+        b.odometry(a, {0.5 * a, 0, 0, 0});
+        b.scene_change(viewed({run + a}, a), Reason::Appeared);
+      }
+      b.mark("end of corridor", viewed({run + 5}, 6));
+    } else {
+      b.scene_change(viewed({run + 50}, 1), Reason::Appeared);  // new ground
+      b.scene_change(viewed({run + 2}, 2), Reason::Appeared);   // converge on key scene 2
+      b.scene_change(viewed({run + 3}, 3), Reason::Appeared);   // follow
+      b.scene_change(viewed({run + 60}, 4), Reason::Appeared);  // diverge after 3
+      b.stop(viewed({run + 61}, 5));
+    }
+    CHECK_FALSE(sink.stalled());
+    REQUIRE(opened.value()->close().ok());
+    expected = map;
+  }
+  mapstore::Map on_disk;
+  mapstore::ReadReport r;
+  REQUIRE(mapstore::read_map(path, on_disk, r).ok());
+  CHECK(on_disk == expected);
+  CHECK(expected.locations.size() == 2);
+  CHECK(expected.place("end of corridor") != nullptr);
+  CHECK(mapstore::check_map(path).status.ok());
+  std::filesystem::remove_all(dir);
 }

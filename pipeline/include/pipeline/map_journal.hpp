@@ -18,6 +18,7 @@
 #include <thread>
 
 #include "map_store/map_file.hpp"
+#include "pipeline/map_edit_sink.hpp"
 #include "rt/result.hpp"
 #include "rt/spsc_ring.hpp"
 
@@ -106,6 +107,47 @@ class MapJournal {
   std::atomic<bool> stop_{false};
   std::string error_;  // written by the writer before failed_ is set
   std::thread writer_;
+};
+
+// The map builder's edits into the journal, from the tracking loop. An edit
+// the journal refuses (every slot in flight, or larger than a slot) stops
+// the forwarding: later edits may name what was refused, and a file whose
+// replay met such a reference would be refused whole, so the file stays a
+// consistent prefix of the session instead. stalled() says so; the map in
+// memory is complete, and a snapshot of it (after close) saves everything.
+class JournalSink final : public MapEditSink {
+ public:
+  explicit JournalSink(MapJournal& journal) : journal_(journal) {}
+  void key_scene(const mapstore::KeyScene& k, bool append, std::span<const mapstore::OdometrySample> trail) override {
+    if (!stalled_) note(journal_.key_scene(k, append, trail));
+  }
+  void append(uint32_t sequence, uint32_t key_scene, std::span<const mapstore::OdometrySample> trail) override {
+    if (!stalled_) note(journal_.append(sequence, key_scene, trail));
+  }
+  void split(uint32_t sequence, uint32_t index, uint32_t new_sequence) override {
+    if (!stalled_) note(journal_.split(sequence, index, new_sequence));
+  }
+  void location(const mapstore::Location& l) override {
+    if (!stalled_) note(journal_.location(l));
+  }
+  void place(const mapstore::Place& p) override {
+    if (!stalled_) note(journal_.place(p));
+  }
+  // The journal ticket of the last edit handed over (durable once
+  // MapJournal::durable() reaches it), and whether forwarding stopped.
+  uint64_t last_ticket() const noexcept { return last_ticket_; }
+  bool stalled() const noexcept { return stalled_; }
+
+ private:
+  void note(uint64_t ticket) noexcept {
+    if (ticket == 0)
+      stalled_ = true;
+    else
+      last_ticket_ = ticket;
+  }
+  MapJournal& journal_;
+  uint64_t last_ticket_ = 0;
+  bool stalled_ = false;
 };
 
 }  // namespace pipeline

@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "map_store/model.hpp"
+#include "pipeline/map_edit_sink.hpp"
 #include "pipeline/scene.hpp"
 
 namespace pipeline {
@@ -91,17 +92,6 @@ class KeySceneSelector {
   uint64_t frames_ = 0;
   uint64_t last_emitted_frame_ = 0;  // frame count (from 1) of the last scene recorded
   std::array<Change, 2> changes_{};
-};
-
-// Where every map edit goes besides the builder's Map; navd's is the journal.
-class MapEditSink {
- public:
-  virtual ~MapEditSink() = default;
-  virtual void key_scene(const mapstore::KeyScene& k, bool append, std::span<const mapstore::OdometrySample> trail) = 0;
-  virtual void append(uint32_t sequence, uint32_t key_scene, std::span<const mapstore::OdometrySample> trail) = 0;
-  virtual void split(uint32_t sequence, uint32_t index, uint32_t new_sequence) = 0;
-  virtual void location(const mapstore::Location& l) = 0;
-  virtual void place(const mapstore::Place& p) = 0;
 };
 
 // s_viewed = s_i: a score in 0..1 and whether it counts (pipeline::equivalent by default).
