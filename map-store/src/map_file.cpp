@@ -311,14 +311,18 @@ std::vector<uint8_t> snapshot_bytes(const Map& map, uint64_t epoch) {
 
 std::string snapshot_temp_path(const std::string& path) { return path + ".tmp"; }
 
+Status parse_map(const std::string& name, std::span<const uint8_t> bytes, Map& map, ReadReport& report) {
+  uint64_t bad = 0;
+  Map replayed;
+  Status s = scan(name, bytes, replayed, report, false, bad);
+  if (s.ok()) map = std::move(replayed);
+  return s;
+}
+
 Status read_map(const std::string& path, Map& map, ReadReport& report) {
   std::vector<uint8_t> bytes;
   if (Status s = read_all(path, bytes); !s.ok()) return s;
-  uint64_t bad = 0;
-  Map replayed;
-  Status s = scan(path, bytes, replayed, report, false, bad);
-  if (s.ok()) map = std::move(replayed);
-  return s;
+  return parse_map(path, bytes, map, report);
 }
 
 CheckResult check_map(const std::string& path) {

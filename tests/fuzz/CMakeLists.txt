@@ -14,3 +14,10 @@ target_include_directories(fuzz_control PRIVATE ${PROJECT_SOURCE_DIR}/pipeline/i
 target_link_libraries(fuzz_control PRIVATE nlohmann_json::nlohmann_json)
 target_compile_options(fuzz_control PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)
 target_link_options(fuzz_control PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)
+
+# The map file reader and every record decoder (map-store/README.md).
+file(GLOB NAVD_MAP_STORE_SOURCES ${PROJECT_SOURCE_DIR}/map-store/src/*.cpp)
+add_executable(fuzz_map_reader fuzz_map_reader.cpp ${NAVD_MAP_STORE_SOURCES})
+target_include_directories(fuzz_map_reader PRIVATE ${PROJECT_SOURCE_DIR}/map-store/include)
+target_compile_options(fuzz_map_reader PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)
+target_link_options(fuzz_map_reader PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)

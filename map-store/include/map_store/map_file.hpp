@@ -59,6 +59,8 @@ struct ReadReport {
 // replaced by the file's on success. A torn tail is reported in `report`
 // and left in the file.
 Status read_map(const std::string& path, Map& map, ReadReport& report);
+// The same over bytes already in memory; `name` stands for the file in messages.
+Status parse_map(const std::string& name, std::span<const uint8_t> bytes, Map& map, ReadReport& report);
 
 // Verifies every byte: a torn tail is also a failure here. On failure
 // `bad_offset` is the offset of the first bad record (or 0 for the header).
