@@ -1,4 +1,5 @@
 # pipeline: the navigation itself and the daemon that runs it.
+add_subdirectory(yaml)
 add_library(navd_pipeline STATIC
   src/config.cpp
   src/daemon.cpp
@@ -9,10 +10,9 @@ add_library(navd_pipeline STATIC
   src/colour_tracker.cpp
   src/scene.cpp
   src/marker_search.cpp
-  src/rectangle_tracker.cpp
-  src/yaml_file.cpp)
+  src/rectangle_tracker.cpp)
 target_include_directories(navd_pipeline PUBLIC include)
-target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
+target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio navd_yaml ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
 
 add_executable(navd navd_main.cpp)
 target_compile_definitions(navd PRIVATE NAVD_VERSION="${PROJECT_VERSION}")

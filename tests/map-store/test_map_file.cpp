@@ -4,6 +4,7 @@
 // foreign, future and stale files are told apart from good ones.
 #include <doctest/doctest.h>
 
+#include <chrono>
 #include <cstring>
 
 #include "map_fixtures.hpp"
@@ -466,4 +467,24 @@ TEST_CASE("map file: once sealed, damage even in the last batch is refused, not 
   CHECK(r.records == 4);
   CHECK(r.vouched_seq == 4);
   CHECK(m.key_scenes.size() == 3);
+}
+
+TEST_CASE("map file: opening a 1 km map (measured, not asserted)") {
+  // One key scene a metre, the tests' key scene with ten odometry samples
+  // between neighbours: about what a corridor route costs.
+  TempDir dir;
+  const std::string path = dir.file("1km.navmap");
+  Map map;
+  for (uint32_t id = 1; id <= 1000; ++id)
+    REQUIRE(map.add_key_scene(fixtures::sample_key_scene(id, 1), true,
+                              id == 1 ? mapstore::Trail{} : fixtures::sample_trail(id, 10))
+                .empty());
+  REQUIRE(mapstore::write_snapshot(path, map).ok());
+  Map opened;
+  mapstore::ReadReport r;
+  const auto t0 = std::chrono::steady_clock::now();
+  REQUIRE(mapstore::read_map(path, opened, r).ok());
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  CHECK(opened == map);
+  MESSAGE("1 km map (1000 key scenes, ", fixtures::file_size(path), " bytes): opened in ", ms, " ms");
 }

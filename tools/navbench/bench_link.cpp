@@ -21,15 +21,13 @@ std::string sibling(const std::string& name) {
   return (std::filesystem::read_symlink("/proc/self/exe").parent_path() / name).string();
 }
 
-}  // namespace
+struct Options {
+  int baud = 9600;
+  double seconds = 5;
+};
 
-int bench_link(const Args& args, bool json) {
-  const int baud = static_cast<int>(args.number("--baud", 9600));
-  const double seconds = args.number("--seconds", 5);
-  if (baud != 4800 && baud != 9600 && baud != 19200 && baud != 38400) {
-    std::fprintf(stderr, "navbench link: --baud must be 4800, 9600, 19200 or 38400\n");
-    return 2;
-  }
+int run(const Options& opt, bool json) {
+  const auto& [baud, seconds] = opt;
   tools::ChildProcess sim(sibling("nomad-sim"), {"--baud", std::to_string(baud)});
   const std::string line = sim.read_line(5000);
   if (line.rfind("pty: ", 0) != 0) {
@@ -85,6 +83,17 @@ int bench_link(const Args& args, bool json) {
   rep.add("baud", baud);
   rep.print(json);
   return 0;
+}
+
+}  // namespace
+
+Runner add_link(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--baud", opt->baud, "line rate: 4800, 9600, 19200 or 38400 (default 9600)")
+      ->check(tools::whole_in(4800, 38400).description(""))
+      ->check(CLI::IsMember({4800, 9600, 19200, 38400}));
+  sub.add_option("--seconds", opt->seconds, "how long (default 5)")->check(tools::real_in(0.1, 3600));
+  return [opt](bool json) { return run(*opt, json); };
 }
 
 }  // namespace navbench

@@ -11,17 +11,16 @@
 #include "rt/thread_policy.hpp"
 
 namespace navbench {
+namespace {
 
-int bench_loop(const Args& args, bool json) {
-  const double hz = args.number("--hz", 100);
-  const double seconds = args.number("--seconds", 10);
-  const bool want_fifo = !args.has("--no-fifo");
-  const bool load = args.has("--load");
-  const double spin_us = args.number("--spin-us", 0);
-  if (hz <= 0 || hz > 100000 || seconds <= 0) {
-    std::fprintf(stderr, "navbench loop: --hz must be in (0, 100000] and --seconds positive\n");
-    return 2;
-  }
+struct Options {
+  double hz = 100, seconds = 10, spin_us = 0;
+  bool no_fifo = false, load = false;
+};
+
+int run(const Options& opt, bool json) {
+  const auto& [hz, seconds, spin_us, no_fifo, load] = opt;
+  const bool want_fifo = !no_fifo;
   std::atomic<bool> stop_hogs{false};
   std::vector<std::thread> hogs;
   if (load) {
@@ -72,6 +71,19 @@ int bench_loop(const Args& args, bool json) {
   if (!policy.warning.empty()) rep.note("note: " + policy.warning);
   rep.print(json);
   return 0;
+}
+
+}  // namespace
+
+Runner add_loop(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--hz", opt->hz, "loop rate (default 100)")->check(tools::real_in(0.01, 100000));
+  sub.add_option("--seconds", opt->seconds, "how long (default 10)")->check(tools::real_in(0.01, 86400));
+  sub.add_flag("--no-fifo", opt->no_fifo, "normal scheduling instead of SCHED_FIFO 80");
+  sub.add_flag("--load", opt->load, "a CPU hog on every core");
+  sub.add_option("--spin-us", opt->spin_us, "spin the last U us before each deadline (default 0)")
+      ->check(tools::real_in(0, 1e6));
+  return [opt](bool json) { return run(*opt, json); };
 }
 
 }  // namespace navbench

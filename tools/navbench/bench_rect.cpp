@@ -9,7 +9,6 @@
 
 #include <algorithm>
 #include <filesystem>
-#include <sstream>
 
 #include "benches.hpp"
 #include "labelled_set.hpp"
@@ -104,10 +103,15 @@ std::vector<Quad> quads(const std::vector<pipeline::FoundRectangle>& r) {
   return q;
 }
 
-}  // namespace
+struct Options {
+  int frames = 20;
+  std::vector<std::string> images;
+  bool raw = false;
+  uint64_t seed = sim::LabelledSetConfig{}.seed;
+};
 
-int bench_rect(const Args& args, bool json) {
-  const int per_world = static_cast<int>(args.number("--frames", 20));
+int run(const Options& opt, bool json) {
+  const int per_world = opt.frames;
   rt::apply_thread_policy({"bench-rect", 0, 0});
   const std::string dir = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds";
   std::vector<std::string> worlds;
@@ -116,7 +120,7 @@ int bench_rect(const Args& args, bool json) {
   std::sort(worlds.begin(), worlds.end());
   sim::LabelledSetConfig lc;
   lc.frames_per_world = per_world;
-  lc.seed = static_cast<uint64_t>(args.number("--seed", static_cast<double>(lc.seed)));
+  lc.seed = opt.seed;
   std::string error;
   const auto set = sim::make_labelled_set(worlds, sim::CameraModel{}, lc, error);
   if (set.empty()) {
@@ -125,7 +129,7 @@ int bench_rect(const Args& args, bool json) {
   }
   pipeline::RectangleFinder finder;
   const sim::CameraModel cam;
-  if (!args.has("--raw")) finder.set_calibration(cam.K, cam.dist, cv::Size(cam.width, cam.height));
+  if (!opt.raw) finder.set_calibration(cam.K, cam.dist, cv::Size(cam.width, cam.height));
   Score whole, window, peer;
   for (const auto& f : set) {
     int64_t t0 = rt::now_ns();
@@ -168,10 +172,8 @@ int bench_rect(const Args& args, bool json) {
   rep.add("frames", static_cast<double>(set.size()));
 
   // Detections in given images, for people and for scripts.
-  std::ostringstream images;
-  images << "[";
-  bool first = true;
-  for (const std::string& path : args.list("--images")) {
+  nlohmann::ordered_json images = nlohmann::ordered_json::array();
+  for (const std::string& path : opt.images) {
     const cv::Mat img = cv::imread(path, cv::IMREAD_GRAYSCALE);
     pipeline::RectangleFinder plain;  // given images come without a calibration
     if (img.empty()) {
@@ -181,22 +183,30 @@ int bench_rect(const Args& args, bool json) {
     const int64_t t0 = rt::now_ns();
     const auto found = plain.find(img);
     const double ms = (rt::now_ns() - t0) / 1e6;
-    images << (first ? "" : ", ") << "{\"path\": " << json_escape(path) << ", \"ms\": " << ms << ", \"rectangles\": [";
-    for (std::size_t i = 0; i < found.size(); ++i) {
-      images << (i ? ", " : "") << "{\"corners\": [";
-      for (int k = 0; k < 4; ++k)
-        images << (k ? ", " : "") << "[" << found[i].corners[static_cast<std::size_t>(k)].x << ", "
-               << found[i].corners[static_cast<std::size_t>(k)].y << "]";
-      images << "], \"confidence\": " << found[i].confidence << "}";
+    nlohmann::ordered_json rects = nlohmann::ordered_json::array();
+    for (const auto& f : found) {
+      nlohmann::ordered_json corners = nlohmann::ordered_json::array();
+      for (const auto& c : f.corners) corners.push_back({c.x, c.y});
+      rects.push_back({{"corners", corners}, {"confidence", f.confidence}});
     }
-    images << "]}";
-    first = false;
+    images.push_back({{"path", path}, {"ms", ms}, {"rectangles", rects}});
     rep.note(path + ": " + std::to_string(found.size()) + " rectangles in " + std::to_string(ms) + " ms");
   }
-  images << "]";
-  rep.add_json("images", images.str());
+  rep.add_json("images", std::move(images));
   rep.print(json);
   return 0;
+}
+
+}  // namespace
+
+Runner add_rect(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--frames", opt->frames, "labelled frames per world (default 20)")->check(tools::whole_in(1, 100000));
+  sub.add_option("--images", opt->images, "also report the detections in these images (PATH...)");
+  sub.add_flag("--raw", opt->raw, "without the camera calibration");
+  sub.add_option("--seed", opt->seed, "another labelled set (default " + std::to_string(opt->seed) + ")")
+      ->check(tools::whole_in(0, 4294967295));
+  return [opt](bool json) { return run(*opt, json); };
 }
 
 }  // namespace navbench

@@ -12,11 +12,16 @@
 #include "rt/thread_policy.hpp"
 
 namespace navbench {
+namespace {
 
-int bench_render(const Args& args, bool json) {
-  const std::string dir = args.text("--worlds", NAVD_SOURCE_DIR "/tools/nomad-sim/worlds");
-  const std::string cam_path = args.text("--camera", NAVD_SOURCE_DIR "/tools/nomad-sim/cameras/nomad-camera.yaml");
-  const int frames = static_cast<int>(args.number("--frames", 300));
+struct Options {
+  std::string worlds = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds";
+  std::string camera = NAVD_SOURCE_DIR "/tools/nomad-sim/cameras/nomad-camera.yaml";
+  int frames = 300;
+};
+
+int run(const Options& opt, bool json) {
+  const auto& [dir, cam_path, frames] = opt;
   auto cam = sim::load_camera(cam_path);
   if (!cam) {
     std::fprintf(stderr, "navbench render: %s\n", cam.error().message.c_str());
@@ -68,6 +73,17 @@ int bench_render(const Args& args, bool json) {
   rep.add("frames", grey_n + colour_n);
   rep.print(json);
   return 0;
+}
+
+}  // namespace
+
+Runner add_render(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--worlds", opt->worlds, "a directory of world files (default: the shipped worlds)")
+      ->check(CLI::ExistingDirectory);
+  sub.add_option("--camera", opt->camera, "calibration YAML (default: the shipped turret camera)");
+  sub.add_option("--frames", opt->frames, "frames per world and pass (default 300)")->check(tools::whole_in(1, 1000000));
+  return [opt](bool json) { return run(*opt, json); };
 }
 
 }  // namespace navbench

@@ -108,11 +108,13 @@ std::pair<double, double> measure(uint64_t items, uint64_t trips, int repeats) {
   return {tp[tp.size() / 2], lat[lat.size() / 2]};
 }
 
-}  // namespace
+struct Options {
+  uint64_t items = 20000000;
+  int repeats = 5;
+};
 
-int bench_ring(const Args& args, bool json) {
-  const auto items = static_cast<uint64_t>(args.number("--items", 2e7));
-  const int repeats = static_cast<int>(args.number("--repeats", 5));
+int run(const Options& opt, bool json) {
+  const auto& [items, repeats] = opt;
   const uint64_t trips = 200000;
   // Interleave the peers within each repeat so drifts in machine load hit all alike.
   std::vector<double> o_tp, b_tp, m_tp, o_l, b_l, m_l;
@@ -142,6 +144,15 @@ int bench_ring(const Args& args, bool json) {
   rep.add("cpus", static_cast<double>(std::thread::hardware_concurrency()));
   rep.print(json);
   return 0;
+}
+
+}  // namespace
+
+Runner add_ring(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--items", opt->items, "items per measurement (default 20000000)")->check(tools::whole_in(1, 100000000000));
+  sub.add_option("--repeats", opt->repeats, "measurements; the median is reported (default 5)")->check(tools::whole_in(1, 1000));
+  return [opt](bool json) { return run(*opt, json); };
 }
 
 }  // namespace navbench

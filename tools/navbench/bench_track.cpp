@@ -30,16 +30,18 @@ struct Run {
   long steps = 0;       // patch-frames attempted
   long lost = 0;        // patch-frames reported failed (or diverged)
   std::vector<double> errors;  // where scored
-  double ms_per_patch() const { return steps ? 1e3 * seconds / steps : 0; }
+  // Over an empty set these are NaN, which the report writes as null: no
+  // patch tracked is not a perfect score.
+  double ms_per_patch() const { return steps ? 1e3 * seconds / static_cast<double>(steps) : NAN; }
   double err() const {
     double s = 0;
     for (double e : errors) s += e;
-    return errors.empty() ? 0 : s / static_cast<double>(errors.size());
+    return errors.empty() ? NAN : s / static_cast<double>(errors.size());
   }
   double median_err() const {
     std::vector<double> v = errors;
     std::sort(v.begin(), v.end());
-    return v.empty() ? 0 : v[v.size() / 2];
+    return v.empty() ? NAN : v[v.size() / 2];
   }
 };
 
@@ -111,7 +113,7 @@ Track run_lk(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>&
   std::vector<uchar> status;
   std::vector<float> err;
   std::vector<bool> alive(pts.size(), true);
-  for (std::size_t f = 1; f < frames.size(); ++f) {
+  for (std::size_t f = 1; f < frames.size() && !pts.empty(); ++f) {  // LK asserts on no points
     const int64_t t0 = rt::now_ns();
     cv::calcOpticalFlowPyrLK(frames[f - 1], frames[f], cur, next, status, err, cv::Size(kPatch, kPatch), 2);
     run.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
@@ -164,12 +166,15 @@ std::vector<cv::Mat> read_sequence(const std::string& dir, int max_frames) {
   return frames;
 }
 
-}  // namespace
+struct Options {
+  std::string sequence;
+  int frames = 60, patches = 20;
+};
 
-int bench_track(const Args& args, bool json) {
+int run(const Options& opt, bool json) {
   rt::apply_thread_policy({"bench-track", 0, 0});
-  const int n_frames = static_cast<int>(args.number("--frames", 60));
-  const int n_patches = static_cast<int>(args.number("--patches", 20));
+  const int n_frames = opt.frames;
+  const int n_patches = opt.patches;
   // Rendered: forward down the corridor at 0.5 m/s, 30 fps, the turret
   // sweeping +-15 degrees; truth from the simulator's projection.
   auto world = sim::load_world(NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/corridor.yaml");
@@ -209,14 +214,14 @@ int bench_track(const Args& args, bool json) {
     rep.add(who + "_ms_per_patch", r.ms_per_patch(), "ms");
     rep.add(who + "_err_px", r.err(), "px");
     rep.add(who + "_median_err_px", r.median_err(), "px");
-    rep.add(who + "_lost", r.steps ? static_cast<double>(r.lost) / r.steps : 0.0);
+    rep.add(who + "_lost", r.steps ? static_cast<double>(r.lost) / static_cast<double>(r.steps) : NAN);
   };
   add("ours", ours);
   add("visp", visp);
   add("lk", lk);
   rep.add("speedup_vs_visp", visp.ms_per_patch() / std::max(1e-9, ours.ms_per_patch()), "x");
 
-  const std::string seq = args.text("--sequence", "");
+  const std::string& seq = opt.sequence;
   if (!seq.empty()) {
     const auto real = read_sequence(seq, n_frames);
     if (real.size() < 3) {
@@ -250,6 +255,17 @@ int bench_track(const Args& args, bool json) {
   }
   rep.print(json);
   return 0;
+}
+
+}  // namespace
+
+Runner add_track(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--sequence", opt->sequence, "also a recorded sequence (a directory of images), scored forward-backward")
+      ->check(CLI::ExistingDirectory);
+  sub.add_option("--frames", opt->frames, "frames, rendered and of the sequence (default 60)")->check(tools::whole_in(3, 100000));
+  sub.add_option("--patches", opt->patches, "patches (default 20)")->check(tools::whole_in(1, 1000));
+  return [opt](bool json) { return run(*opt, json); };
 }
 
 }  // namespace navbench

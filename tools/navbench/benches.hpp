@@ -1,20 +1,24 @@
-// The navbench subcommands; each prints one Report and returns an exit code.
+// The navbench subcommands. Each adds its flags to its CLI11 subcommand and
+// returns how to run it once the command line is parsed; a run prints one
+// Report and returns the exit code.
 #pragma once
 
 #include <cstdio>
+#include <functional>
+#include <memory>
 
-#include "cli_args.hpp"
+#include "cli.hpp"
 #include "report.hpp"
 
 namespace navbench {
 
-using tools::Args;
+using Runner = std::function<int(bool json)>;
 
-int bench_ring(const Args& args, bool json);
-int bench_loop(const Args& args, bool json);
-int bench_link(const Args& args, bool json);
-int bench_render(const Args& args, bool json);
-int bench_rect(const Args& args, bool json);
-int bench_track(const Args& args, bool json);
+Runner add_ring(CLI::App& sub);
+Runner add_loop(CLI::App& sub);
+Runner add_link(CLI::App& sub);
+Runner add_render(CLI::App& sub);
+Runner add_rect(CLI::App& sub);
+Runner add_track(CLI::App& sub);
 
 }  // namespace navbench

@@ -144,13 +144,14 @@ Recorder::~Recorder() {
   if (poses_) std::fclose(poses_);
 }
 
-void Recorder::write(const cv::Mat& frame, uint64_t seq, int64_t stamp_ns, const std::string& pose_json) {
+void Recorder::write(const cv::Mat& frame, uint64_t seq, int64_t stamp_ns, const nlohmann::ordered_json& pose) {
   char name[64];
   std::snprintf(name, sizeof name, "frame_%06llu.%s", static_cast<unsigned long long>(seq),
                 frame.channels() == 1 ? "pgm" : "png");
   cv::imwrite(dir_ + "/" + name, frame, {cv::IMWRITE_PNG_COMPRESSION, 1});
-  std::fprintf(poses_, "{\"frame\": %llu, \"file\": \"%s\", \"stamp_ns\": %lld, %s}\n",
-               static_cast<unsigned long long>(seq), name, static_cast<long long>(stamp_ns), pose_json.c_str());
+  nlohmann::ordered_json line = {{"frame", seq}, {"file", name}, {"stamp_ns", stamp_ns}};
+  line.update(pose);
+  std::fprintf(poses_, "%s\n", line.dump().c_str());
   std::fflush(poses_);
 }
 

@@ -5,6 +5,7 @@
 // and counted.
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include <atomic>
@@ -52,7 +53,8 @@ class Recorder {
  public:
   rt::Status open(const std::string& dir);
   ~Recorder();
-  void write(const cv::Mat& frame, uint64_t seq, int64_t stamp_ns, const std::string& pose_json);
+  // One poses.jsonl line: frame, file and stamp_ns, then the fields of pose.
+  void write(const cv::Mat& frame, uint64_t seq, int64_t stamp_ns, const nlohmann::ordered_json& pose);
   bool enabled() const { return poses_ != nullptr; }
 
  private:

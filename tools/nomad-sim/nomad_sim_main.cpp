@@ -16,10 +16,11 @@
 #include <string>
 #include <thread>
 
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "camera_stream.hpp"
-#include "cli_args.hpp"
+#include "cli.hpp"
 #include "fio/nomad_protocol.hpp"
 #include "pty_link.hpp"
 #include "renderer.hpp"
@@ -31,56 +32,122 @@ namespace {
 
 namespace nomad = fio::nomad;
 
-constexpr const char* kUsage = R"(usage: nomad-sim [flags]
-
-A simulated Nomad 200 that speaks the robot side of the host protocol on a
+constexpr const char* kAbout = R"(A simulated Nomad 200 that speaks the robot side of the host protocol on a
 pty. First line of standard output: "pty: /dev/pts/N" (printed again, with a
 new N, after an injected hang-up). With --world it also renders what the
 turret camera sees and serves the frames on a Unix socket, announced on the
-second line as "camera: PATH". Runs until SIGTERM/SIGINT or --duration.
+second line as "camera: PATH". Runs until SIGTERM/SIGINT or --duration.)";
 
-line:
-  --baud B            emulated line rate: each byte takes 10/B s (default 9600;
-                      0 = no emulation, bytes go as fast as the pty takes them)
-  --link PATH         also make a symlink PATH -> the pty (follows hang-ups)
-robot:
-  --start-x M         start position x in metres (default 0)
-  --start-y M         start position y in metres (default 0)
-  --start-heading DEG start steering and turret heading (default 0)
-  --odom-noise F      odometry distance noise, metres per sqrt(metre) (default 0)
-  --odom-slip F       wheel slip: odometry reads (1+F) x the true distance (default 0)
-  --seed N            random seed for noise and faults (default 1)
-world and camera:
-  --world FILE        a world file (tools/nomad-sim/worlds/); walls stop the
-                      robot and set its bumper bits; the start pose comes from
-                      the world unless --start-* is given
-  --camera FILE       OpenCV calibration YAML with the turret mount
-                      (default: the built-in 640x480 turret camera)
-  --camera-socket P   where frames are served (default /tmp/nomad-sim-PID.camera)
-  --fps F             frames per second (default 30)
-  --colour            stream BGR frames instead of grey
-  --supersample K     render at K x K samples per pixel (default 1)
-  --noise SIGMA       Gaussian sensor noise, grey levels (default 0)
-  --blur SIGMA        defocus blur, pixels (default 0)
-  --exposure-drift F  gain swings by +-F over 8 s (default 0)
-  --drop-frames P     drop each frame with probability P (default 0)
-  --snapshot FILE     render the start view (colour) to FILE and exit
-  --record DIR        write every frame (frame_NNNNNN.pgm/.png) and its ground
-                      truth and odometry (poses.jsonl) to DIR
-ground truth:
-  --truth FILE        write one JSON line per tick: t, x, y, steer, turret (rad),
-                      v, vs, vr, odom_x, odom_y, timed_out
-  --truth-hz H        ticks per second of the truth log (default 50)
-faults:
-  --drop-bytes P      lose each reply byte with probability P
-  --flip-bits P       flip one bit of each reply byte with probability P
-  --delay-ms D        delay every reply by D ms
-  --hangup-at S       close the pty S seconds after start ...
-  --hangup-for S      ... and bring it back S seconds later (default 1)
-other:
-  --duration S        exit after S seconds
-  --help              this text
-)";
+struct Options {
+  sim::RobotModelConfig robot;
+  sim::Faults faults;
+  sim::SensorEffectsConfig effects;
+  int baud = 9600;
+  double duration = 0.0, truth_hz = 50.0, fps = 30.0;
+  int supersample = 1;
+  bool colour = false;
+  double start_heading_deg = 0.0;
+  std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir, snapshot;
+  bool start_given = false;  // any --start-*: overrides the world's start pose
+};
+
+// Fills opt from argv; returns the exit code when nomad-sim should not run.
+std::optional<int> parse_command_line(int argc, char** argv, Options& opt) {
+  CLI::App app(kAbout, "nomad-sim");
+  std::string group;
+  auto add = [&](const char* name, auto& value, const char* type, const char* help) {
+    return app.add_option(name, value, help)->type_name(type)->group(group);
+  };
+  auto& mc = opt.robot;
+  auto& faults = opt.faults;
+  group = "line";
+  add("--baud", opt.baud, "B", "emulated line rate: each byte takes 10/B s (default 9600;\n0 = no emulation, bytes go as fast as the pty takes them)")
+      ->check(tools::whole_in(0, 4000000));
+  add("--link", opt.link_path, "PATH", "also make a symlink PATH -> the pty (follows hang-ups)");
+  group = "robot";
+  const std::vector<CLI::Option*> start = {
+      add("--start-x", mc.start_x_m, "M", "start position x in metres (default 0)")->check(tools::real_in(-1e4, 1e4)),
+      add("--start-y", mc.start_y_m, "M", "start position y in metres (default 0)")->check(tools::real_in(-1e4, 1e4)),
+      add("--start-heading", opt.start_heading_deg, "DEG", "start steering and turret heading (default 0)")
+          ->check(tools::real_in(-360, 360))};
+  add("--odom-noise", mc.odom_noise, "F", "odometry distance noise, metres per sqrt(metre)\n(default 0)")
+      ->check(tools::real_in(0, 1));
+  add("--odom-slip", mc.odom_slip, "F", "wheel slip: odometry reads (1+F) x the true distance\n(default 0)")
+      ->check(tools::real_in(-0.5, 0.5));
+  add("--seed", mc.seed, "N", "random seed for noise and faults (default 1)")->check(tools::whole_in(0, 4294967295));
+  group = "world and camera";
+  add("--world", opt.world_path, "FILE", "a world file (tools/nomad-sim/worlds/); walls stop the\n"
+      "robot and set its bumper bits; the start pose comes from\nthe world unless --start-* is given");
+  add("--camera", opt.camera_path, "FILE", "OpenCV calibration YAML with the turret mount\n"
+      "(default: the built-in 640x480 turret camera)");
+  add("--camera-socket", opt.socket_path, "P", "where frames are served (default /tmp/nomad-sim-PID.camera)");
+  add("--fps", opt.fps, "F", "frames per second (default 30)")->check(tools::real_in(0.1, 1000));
+  app.add_flag("--colour", opt.colour, "stream BGR frames instead of grey")->group(group);
+  add("--supersample", opt.supersample, "K", "render at K x K samples per pixel (default 1)")->check(tools::whole_in(1, 4));
+  add("--noise", opt.effects.noise_sigma, "SIGMA", "Gaussian sensor noise, grey levels (default 0)")
+      ->check(tools::real_in(0, 255));
+  add("--blur", opt.effects.blur_sigma, "SIGMA", "defocus blur, pixels (default 0)")->check(tools::real_in(0, 50));
+  add("--exposure-drift", opt.effects.exposure_drift, "F", "gain swings by +-F over 8 s (default 0)")
+      ->check(tools::real_in(0, 1));
+  add("--drop-frames", opt.effects.drop_probability, "P", "drop each frame with probability P (default 0)")
+      ->check(tools::real_in(0, 1));
+  add("--snapshot", opt.snapshot, "FILE", "render the start view (colour) to FILE and exit");
+  add("--record", opt.record_dir, "DIR", "write every frame (frame_NNNNNN.pgm/.png) and its ground\n"
+      "truth and odometry (poses.jsonl) to DIR");
+  group = "ground truth";
+  add("--truth", opt.truth_path, "FILE", "write one JSON line per tick: t, x, y, steer, turret (rad),\n"
+      "v, vs, vr, odom_x, odom_y, timed_out, bumpers");
+  add("--truth-hz", opt.truth_hz, "H", "ticks per second of the truth log (default 50)")->check(tools::real_in(0.1, 10000));
+  group = "faults";
+  add("--drop-bytes", faults.drop_bytes, "P", "lose each reply byte with probability P")->check(tools::real_in(0, 1));
+  add("--flip-bits", faults.flip_bits, "P", "flip one bit of each reply byte with probability P")
+      ->check(tools::real_in(0, 1));
+  add("--delay-ms", faults.delay_ms, "D", "delay every reply by D ms")->check(tools::whole_in(0, 60000));
+  add("--hangup-at", faults.hangup_at_s, "S", "close the pty S seconds after start ...")->check(tools::real_in(0, 1e6));
+  add("--hangup-for", faults.hangup_for_s, "S", "... and bring it back S seconds later (default 1)")
+      ->check(tools::real_in(0, 1e6));
+  group = "other";
+  add("--duration", opt.duration, "S", "exit after S seconds (default 0: until signalled)")
+      ->check(tools::real_in(0, 1e9));
+  app.set_help_flag("-h,--help", "this text")->group(group);
+  if (auto code = tools::parse(app, argc, argv)) return code;
+  if (opt.socket_path.empty()) opt.socket_path = "/tmp/nomad-sim-" + std::to_string(getpid()) + ".camera";
+  mc.start_heading_rad = opt.start_heading_deg * std::numbers::pi / 180.0;
+  opt.effects.seed = mc.seed + 31;
+  for (const CLI::Option* o : start) opt.start_given = opt.start_given || o->count() > 0;
+  return std::nullopt;
+}
+
+// Rounds to a fixed number of decimals so that the logs carry the precision
+// that means something, not the float's noise.
+double fixed(double v, int decimals) {
+  const double scale = std::pow(10.0, decimals);
+  return std::round(v * scale) / scale;
+}
+
+nlohmann::ordered_json truth_line(const sim::Truth& t) {
+  return {{"t", fixed(t.t, 4)},           {"x", fixed(t.x_m, 6)},          {"y", fixed(t.y_m, 6)},
+          {"steer", fixed(t.steer_rad, 6)}, {"turret", fixed(t.turret_rad, 6)}, {"v", fixed(t.v_trans_mps, 6)},
+          {"vs", fixed(t.v_steer_radps, 6)}, {"vr", fixed(t.v_turret_radps, 6)}, {"odom_x", fixed(t.odom_x_m, 6)},
+          {"odom_y", fixed(t.odom_y_m, 6)}, {"timed_out", t.timed_out},     {"bumpers", t.bumpers}};
+}
+
+// A recorded frame's ground truth and odometry (poses.jsonl, after the
+// recorder's frame, file and stamp_ns).
+nlohmann::ordered_json pose_line(const sim::Truth& t, const sim::CameraPose& pose) {
+  nlohmann::ordered_json R = nlohmann::ordered_json::array();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R.push_back(fixed(pose.R_wc(r, c), 9));
+  return {{"t", fixed(t.t, 4)},
+          {"x", fixed(t.x_m, 6)},
+          {"y", fixed(t.y_m, 6)},
+          {"steer", fixed(t.steer_rad, 6)},
+          {"turret", fixed(t.turret_rad, 6)},
+          {"camera_position", {fixed(pose.position[0], 6), fixed(pose.position[1], 6), fixed(pose.position[2], 6)}},
+          {"R_wc", R},
+          {"odom_x", fixed(t.odom_x_m, 6)},
+          {"odom_y", fixed(t.odom_y_m, 6)}};
+}
 
 std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop = true; }
@@ -90,98 +157,39 @@ double seconds_since(int64_t start) { return static_cast<double>(rt::now_ns() - 
 }  // namespace
 
 int main(int argc, char** argv) {
-  tools::Args args(argc, argv, 1);
-  if (args.has("--help")) {
-    std::fputs(kUsage, stdout);
-    return 0;
-  }
-  const std::string bad = args.unknown({"--baud", "--link", "--start-x", "--start-y", "--start-heading", "--odom-noise",
-                                        "--odom-slip", "--seed", "--truth", "--truth-hz", "--drop-bytes", "--flip-bits",
-                                        "--delay-ms", "--hangup-at", "--hangup-for", "--duration", "--world",
-                                        "--camera", "--camera-socket", "--fps", "--colour", "--supersample",
-                                        "--noise", "--blur", "--exposure-drift", "--drop-frames", "--record",
-                                        "--snapshot"});
-  if (!bad.empty()) {
-    std::fprintf(stderr, "nomad-sim: unknown flag '%s' (see nomad-sim --help)\n", bad.c_str());
-    return 2;
-  }
-  sim::RobotModelConfig mc;
-  sim::Faults faults;
-  int baud = 9600;
-  double duration = 0.0, truth_hz = 50.0;
-  std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir;
-  double fps = 30.0;
-  int supersample = 1;
-  sim::SensorEffectsConfig effects_cfg;
-  try {
-    world_path = args.text("--world", "");
-    camera_path = args.text("--camera", "");
-    socket_path = args.text("--camera-socket", "/tmp/nomad-sim-" + std::to_string(getpid()) + ".camera");
-    record_dir = args.text("--record", "");
-    fps = args.number("--fps", 30.0);
-    supersample = static_cast<int>(args.number("--supersample", 1));
-    effects_cfg.noise_sigma = args.number("--noise", 0.0);
-    effects_cfg.blur_sigma = args.number("--blur", 0.0);
-    effects_cfg.exposure_drift = args.number("--exposure-drift", 0.0);
-    effects_cfg.drop_probability = args.number("--drop-frames", 0.0);
-    baud = static_cast<int>(args.number("--baud", 9600));
-    link_path = args.text("--link", "");
-    mc.start_x_m = args.number("--start-x", 0.0);
-    mc.start_y_m = args.number("--start-y", 0.0);
-    mc.start_heading_rad = args.number("--start-heading", 0.0) * std::numbers::pi / 180.0;
-    mc.odom_noise = args.number("--odom-noise", 0.0);
-    mc.odom_slip = args.number("--odom-slip", 0.0);
-    mc.seed = static_cast<uint64_t>(args.number("--seed", 1));
-    truth_path = args.text("--truth", "");
-    truth_hz = args.number("--truth-hz", 50.0);
-    faults.drop_bytes = args.number("--drop-bytes", 0.0);
-    faults.flip_bits = args.number("--flip-bits", 0.0);
-    faults.delay_ms = static_cast<int>(args.number("--delay-ms", 0));
-    faults.hangup_at_s = args.number("--hangup-at", 0.0);
-    faults.hangup_for_s = args.number("--hangup-for", 1.0);
-    duration = args.number("--duration", 0.0);
-    effects_cfg.seed = mc.seed + 31;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "nomad-sim: %s\n", e.what());
-    return 2;
-  }
-  if (baud < 0 || truth_hz <= 0 || faults.drop_bytes < 0 || faults.drop_bytes > 1 || faults.flip_bits < 0 ||
-      faults.flip_bits > 1 || faults.delay_ms < 0) {
-    std::fprintf(stderr, "nomad-sim: --baud >= 0, --truth-hz > 0, probabilities in [0, 1], --delay-ms >= 0\n");
-    return 2;
-  }
-  if (fps <= 0 || fps > 1000 || supersample < 1 || supersample > 4 || effects_cfg.drop_probability < 0 ||
-      effects_cfg.drop_probability > 1) {
-    std::fprintf(stderr, "nomad-sim: --fps in (0, 1000], --supersample 1..4, --drop-frames in [0, 1]\n");
-    return 2;
-  }
+  Options opt;
+  if (auto code = parse_command_line(argc, argv, opt)) return *code;
+  sim::RobotModelConfig& mc = opt.robot;
+  const sim::Faults& faults = opt.faults;
   std::optional<sim::World> world;
   sim::CameraModel camera;
-  if (!world_path.empty()) {
-    auto w = sim::load_world(world_path);
+  if (!opt.world_path.empty()) {
+    auto w = sim::load_world(opt.world_path);
     if (!w) {
       std::fprintf(stderr, "nomad-sim: %s\n", w.error().message.c_str());
       return 1;
     }
     world = std::move(*w);
-    if (!camera_path.empty()) {
-      auto c = sim::load_camera(camera_path);
+    if (!opt.camera_path.empty()) {
+      auto c = sim::load_camera(opt.camera_path);
       if (!c) {
         std::fprintf(stderr, "nomad-sim: %s\n", c.error().message.c_str());
         return 1;
       }
       camera = *c;
     }
-    if (!args.has("--start-x")) mc.start_x_m = world->start_x;
-    if (!args.has("--start-y")) mc.start_y_m = world->start_y;
-    if (!args.has("--start-heading")) mc.start_heading_rad = world->start_heading_rad;
+    if (!opt.start_given) {
+      mc.start_x_m = world->start_x;
+      mc.start_y_m = world->start_y;
+      mc.start_heading_rad = world->start_heading_rad;
+    }
   }
-  if (const std::string snap = args.text("--snapshot", ""); !snap.empty()) {
+  if (const std::string& snap = opt.snapshot; !snap.empty()) {
     if (!world) {
       std::fprintf(stderr, "nomad-sim: --snapshot needs --world\n");
       return 2;
     }
-    sim::Renderer renderer(*world, camera, std::max(2, supersample));
+    sim::Renderer renderer(*world, camera, std::max(2, opt.supersample));
     cv::Mat frame(camera.height, camera.width, CV_8UC3);
     renderer.render(sim::camera_pose(camera, mc.start_x_m, mc.start_y_m, mc.start_heading_rad), frame);
     if (!cv::imwrite(snap, frame)) {
@@ -192,15 +200,15 @@ int main(int argc, char** argv) {
     return 0;
   }
   FILE* truth = nullptr;
-  if (!truth_path.empty() && !(truth = std::fopen(truth_path.c_str(), "w"))) {
-    std::perror(("nomad-sim: " + truth_path).c_str());
+  if (!opt.truth_path.empty() && !(truth = std::fopen(opt.truth_path.c_str(), "w"))) {
+    std::perror(("nomad-sim: " + opt.truth_path).c_str());
     return 1;
   }
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
   std::signal(SIGPIPE, SIG_IGN);
 
-  sim::PtyLink link(baud, faults, mc.seed + 17, link_path);
+  sim::PtyLink link(opt.baud, faults, mc.seed + 17, opt.link_path);
   std::string error;
   const std::string pty = link.open(error);
   if (pty.empty()) {
@@ -221,25 +229,25 @@ int main(int argc, char** argv) {
     std::vector<sim::RobotModel::Segment> segments;
     for (const auto& w : world->walls) segments.push_back({w.a.x, w.a.y, w.b.x, w.b.y});
     model.set_walls(std::move(segments));
-    if (auto st = stream.listen(socket_path); !st) {
+    if (auto st = stream.listen(opt.socket_path); !st) {
       std::fprintf(stderr, "nomad-sim: %s\n", st.error().message.c_str());
       return 1;
     }
-    if (!record_dir.empty()) {
-      if (auto st = recorder.open(record_dir); !st) {
+    if (!opt.record_dir.empty()) {
+      if (auto st = recorder.open(opt.record_dir); !st) {
         std::fprintf(stderr, "nomad-sim: %s\n", st.error().message.c_str());
         return 1;
       }
     }
-    std::printf("camera: %s\n", socket_path.c_str());
+    std::printf("camera: %s\n", opt.socket_path.c_str());
     std::fflush(stdout);
     std::fprintf(stderr, "nomad-sim: world '%s' (%zu walls, %zu markers), camera %dx%d at %.1f fps\n",
-                 world->name.c_str(), world->walls.size(), world->overlays.size(), camera.width, camera.height, fps);
+                 world->name.c_str(), world->walls.size(), world->overlays.size(), camera.width, camera.height, opt.fps);
     render = std::thread([&] {
-      sim::Renderer renderer(*world, camera, supersample);
-      sim::SensorEffects effects(effects_cfg);
-      cv::Mat frame(camera.height, camera.width, args.has("--colour") ? CV_8UC3 : CV_8UC1);
-      const int64_t period = static_cast<int64_t>(rt::kNsPerSec / fps);
+      sim::Renderer renderer(*world, camera, opt.supersample);
+      sim::SensorEffects effects(opt.effects);
+      cv::Mat frame(camera.height, camera.width, opt.colour ? CV_8UC3 : CV_8UC1);
+      const int64_t period = static_cast<int64_t>(rt::kNsPerSec / opt.fps);
       int64_t next = rt::now_ns();
       uint64_t seq = 0;
       while (!g_stop) {
@@ -257,25 +265,14 @@ int main(int argc, char** argv) {
         ++seq;
         if (!effects.apply(frame, t.t)) continue;
         stream.offer(frame, seq, stamp);
-        if (recorder.enabled()) {
-          char pose_json[512];
-          const auto& R = pose.R_wc;
-          std::snprintf(pose_json, sizeof pose_json,
-                        "\"t\": %.4f, \"x\": %.6f, \"y\": %.6f, \"steer\": %.6f, \"turret\": %.6f, "
-                        "\"camera_position\": [%.6f, %.6f, %.6f], \"R_wc\": [%.9f, %.9f, %.9f, %.9f, %.9f, %.9f, "
-                        "%.9f, %.9f, %.9f], \"odom_x\": %.6f, \"odom_y\": %.6f",
-                        t.t, t.x_m, t.y_m, t.steer_rad, t.turret_rad, pose.position[0], pose.position[1],
-                        pose.position[2], R(0, 0), R(0, 1), R(0, 2), R(1, 0), R(1, 1), R(1, 2), R(2, 0), R(2, 1),
-                        R(2, 2), t.odom_x_m, t.odom_y_m);
-          recorder.write(frame, seq, stamp, pose_json);
-        }
+        if (recorder.enabled()) recorder.write(frame, seq, stamp, pose_line(t, pose));
       }
     });
   }
 
   // Physics and ground truth, independent of the host's command rate.
   std::thread physics([&] {
-    const int64_t period = static_cast<int64_t>(rt::kNsPerSec / truth_hz);
+    const int64_t period = static_cast<int64_t>(rt::kNsPerSec / opt.truth_hz);
     int64_t next = start;
     uint64_t timeouts_seen = 0;
     while (!g_stop) {
@@ -295,11 +292,7 @@ int main(int argc, char** argv) {
         timeouts_seen = timeouts;
       }
       if (truth) {
-        std::fprintf(truth,
-                     "{\"t\": %.4f, \"x\": %.6f, \"y\": %.6f, \"steer\": %.6f, \"turret\": %.6f, \"v\": %.6f, "
-                     "\"vs\": %.6f, \"vr\": %.6f, \"odom_x\": %.6f, \"odom_y\": %.6f, \"timed_out\": %s}\n",
-                     t.t, t.x_m, t.y_m, t.steer_rad, t.turret_rad, t.v_trans_mps, t.v_steer_radps, t.v_turret_radps,
-                     t.odom_x_m, t.odom_y_m, t.timed_out ? "true" : "false");
+        std::fprintf(truth, "%s\n", truth_line(t).dump().c_str());
         std::fflush(truth);
       }
     }
@@ -310,7 +303,7 @@ int main(int argc, char** argv) {
   bool hung_up = false;
   while (!g_stop) {
     const double now = seconds_since(start);
-    if (duration > 0 && now >= duration) break;
+    if (opt.duration > 0 && now >= opt.duration) break;
     if (faults.hangup_at_s > 0 && !hung_up && now >= faults.hangup_at_s) {
       std::fprintf(stderr, "nomad-sim: injected hang-up for %.2f s\n", faults.hangup_for_s);
       link.close();

@@ -310,6 +310,7 @@ Truth RobotModel::truth() const {
   tr.odom_x_m = odom_x_;
   tr.odom_y_m = odom_y_;
   tr.timed_out = timed_out_;
+  tr.bumpers = bumpers_;
   return tr;
 }
 

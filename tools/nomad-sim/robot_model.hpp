@@ -32,6 +32,7 @@ struct Truth {
   double v_trans_mps = 0.0, v_steer_radps = 0.0, v_turret_radps = 0.0;
   double odom_x_m = 0.0, odom_y_m = 0.0;     // what odometry believes
   bool timed_out = false;                     // stopped by the motion timeout
+  uint32_t bumpers = 0;  // bit i: the bumper 18 x i degrees counter-clockwise of the base's start heading is closed
 };
 
 // What the serial side must do with a command.

@@ -1,4 +1,4 @@
-// open_yaml: see pipeline/yaml_file.hpp.
+// open_yaml: see yaml/include/pipeline/yaml_file.hpp.
 #include "pipeline/yaml_file.hpp"
 
 #include <cerrno>
