@@ -15,8 +15,16 @@ namespace {
 constexpr double kTenthInchPerMeter = 1.0 / 0.00254;
 constexpr double kTenthDegPerRad = 1800.0 / std::numbers::pi;
 
-int to_tenth_in(double m) { return static_cast<int>(std::lround(m * kTenthInchPerMeter)); }
-int to_tenth_deg(double rad) { return static_cast<int>(std::lround(rad * kTenthDegPerRad)); }
+// Every float that becomes a wire integer passes here: bounded to the
+// protocol's 16-bit range first, so lround never sees a value it cannot
+// represent. Callers refuse non-finite values before this point; 0 is the
+// safe answer if one ever slips through.
+int to_wire(double v) {
+  if (!std::isfinite(v)) return 0;
+  return static_cast<int>(std::lround(std::clamp(v, -32767.0, 32767.0)));
+}
+int to_tenth_in(double m) { return to_wire(m * kTenthInchPerMeter); }
+int to_tenth_deg(double rad) { return to_wire(rad * kTenthDegPerRad); }
 
 // Moves `current` toward `target` by at most max_step.
 double slew(double current, double target, double max_step) {
@@ -25,9 +33,36 @@ double slew(double current, double target, double max_step) {
 
 constexpr int64_t kMinBackoffNs = 100 * rt::kNsPerMs;
 constexpr int64_t kMaxBackoffNs = 5 * rt::kNsPerSec;
-constexpr int kFailuresBeforeReconnect = 3;
 
 }  // namespace
+
+const Velocity& CommandShaper::shape(const Velocity& target, int64_t now_ns) {
+  const double dt = last_ns_ == 0 ? 0.0 : static_cast<double>(now_ns - last_ns_) / rt::kNsPerSec;
+  last_ns_ = now_ns;
+  // A long gap (a stalled caller) must not license a jump to full speed.
+  const double step = std::clamp(dt, 0.0, 0.5);
+  current_.trans_mps = slew(current_.trans_mps, std::clamp(target.trans_mps, -config_.max_trans_mps, config_.max_trans_mps),
+                            config_.max_trans_accel * step);
+  current_.steer_radps =
+      slew(current_.steer_radps, std::clamp(target.steer_radps, -config_.max_steer_radps, config_.max_steer_radps),
+           config_.max_steer_accel * step);
+  current_.turret_radps =
+      slew(current_.turret_radps, std::clamp(target.turret_radps, -config_.max_turret_radps, config_.max_turret_radps),
+           config_.max_turret_accel * step);
+  return current_;
+}
+
+double exchange_wire_seconds(const DriverConfig& config) {
+  const std::size_t command = nomad::vm(0, 0, 0).size + nomad::kOverhead;
+  const std::size_t reply = nomad::state_packet(nomad::kVm, nomad::State{}, config.mask).size + nomad::kOverhead;
+  return static_cast<double>(command + reply) * 10.0 / config.baud;
+}
+
+int64_t ReconnectBackoff::failed(int64_t now_ns) {
+  delay_ns_ = delay_ns_ == 0 ? kMinBackoffNs : std::min(kMaxBackoffNs, delay_ns_ * 2);
+  next_ns_ = now_ns + delay_ns_;
+  return delay_ns_;
+}
 
 const char* link_status_name(LinkStatus s) {
   switch (s) {
@@ -37,6 +72,8 @@ const char* link_status_name(LinkStatus s) {
     case LinkStatus::HangUp: return "hang-up";
     case LinkStatus::IoError: return "i/o error";
     case LinkStatus::NotConnected: return "not connected";
+    case LinkStatus::BadReply: return "bad reply";
+    case LinkStatus::Rejected: return "command rejected";
   }
   return "?";
 }
@@ -66,6 +103,11 @@ void NomadDriver::set_error(const char* what, int err) {
 rt::Status NomadDriver::connect(const std::string& path) {
   path_ = path;
   connected_ = false;
+  if (config_.motion_timeout_s < 1 || config_.motion_timeout_s > 255) {
+    std::snprintf(last_error_, sizeof last_error_, "motion timeout must be 1 to 255 whole seconds, got %d",
+                  config_.motion_timeout_s);
+    return rt::make_error(last_error_);
+  }
   rt::Status opened = port_.open(path, config_.baud);
   if (!opened) {
     std::snprintf(last_error_, sizeof last_error_, "%s", opened.error().message.c_str());
@@ -74,36 +116,42 @@ rt::Status NomadDriver::connect(const std::string& path) {
   decoder_.reset();
   unwrap_primed_ = false;
   connected_ = true;
-  // Connect handshake: ct answers with the first state; the handshake
-  // allows the library's generous 1 s per reply.
-  const int handshake_ms = std::max(1000, config_.reply_timeout_ms);
+  // Connect handshake: ct answers with the first state. Every step is
+  // idempotent, so a step whose reply was lost on a noisy line is sent
+  // again (up to kHandshakeTries) rather than failing the whole connect;
+  // each try allows a few reply timeouts, at least 300 ms.
+  constexpr int kHandshakeTries = 4;
+  const int handshake_ms = std::max(300, 4 * config_.reply_timeout_ms);
   const struct {
     nomad::Packet packet;
     const char* what;
   } steps[] = {
       {nomad::ct(config_.mask), "sensor mask (ct)"},
-      {nomad::conf_tm(static_cast<uint8_t>(std::clamp(std::lround(config_.motion_timeout_s), 0L, 255L))),
-       "motion timeout (conf_tm)"},
+      {nomad::conf_tm(static_cast<uint8_t>(config_.motion_timeout_s)), "motion timeout (conf_tm)"},
       {nomad::ac(static_cast<unsigned>(to_tenth_in(config_.max_trans_accel)),
                  static_cast<unsigned>(to_tenth_deg(config_.max_steer_accel)),
                  static_cast<unsigned>(to_tenth_deg(config_.max_turret_accel))),
        "accelerations (ac)"},
   };
   for (const auto& step : steps) {
-    const LinkStatus st = exchange(step.packet, handshake_ms);
+    LinkStatus st = LinkStatus::Ok;
+    for (int attempt = 0; attempt < kHandshakeTries; ++attempt) {
+      st = exchange(step.packet, handshake_ms);
+      if (st == LinkStatus::Ok || st == LinkStatus::HangUp || st == LinkStatus::NotConnected) break;
+    }
     if (st != LinkStatus::Ok) {
-      char msg[200];
-      std::snprintf(msg, sizeof msg, "%s: handshake failed at %s: %s", path.c_str(), step.what, link_status_name(st));
+      char msg[sizeof last_error_ + 200];
+      std::snprintf(msg, sizeof msg, "%s: handshake failed at %s: %s (%s)", path.c_str(), step.what,
+                    link_status_name(st), last_error_);
       connected_ = false;
       port_.close();
-      std::snprintf(last_error_, sizeof last_error_, "%s", msg);
+      const std::size_t n = std::min(std::strlen(msg), sizeof last_error_ - 1);
+      std::memcpy(last_error_, msg, n);
+      last_error_[n] = '\0';
       return rt::make_error(msg);
     }
   }
-  cmd_trans_ = cmd_steer_ = cmd_turret_ = 0.0;
-  last_drive_ns_ = 0;
-  consecutive_failures_ = 0;
-  backoff_ns_ = 0;
+  shaper_.reset();
   return rt::Ok{};
 }
 
@@ -112,11 +160,15 @@ void NomadDriver::disconnect() {
   port_.close();
 }
 
-void NomadDriver::absorb_state(const nomad::Packet& reply) {
+bool NomadDriver::absorb_state(const nomad::Packet& reply) {
   nomad::State raw = state_.raw;
   if (!nomad::decode_state(reply.payload.data(), reply.size, config_.mask, raw)) {
-    ++counters_.unexpected_replies;
-    return;
+    ++counters_.bad_replies;
+    std::snprintf(last_error_, sizeof last_error_,
+                  "%s: %s reply carries a %u-byte state, which does not match the sensor mask sent with ct "
+                  "(is the robot configured for another mask?)",
+                  path_.c_str(), nomad::op_name(reply.type), static_cast<unsigned>(reply.size));
+    return false;
   }
   if (!unwrap_primed_) {
     ux_.reset(raw.x);
@@ -140,6 +192,7 @@ void NomadDriver::absorb_state(const nomad::Packet& reply) {
   state_.motor_volts = nomad::motor_volts(raw.motor_voltage_raw);
   ++state_.seq;
   state_.stamp_ns = rt::now_ns();
+  return true;
 }
 
 LinkStatus NomadDriver::exchange(const nomad::Packet& command, int timeout_ms) {
@@ -161,7 +214,6 @@ LinkStatus NomadDriver::exchange(const nomad::Packet& command, int timeout_ms) {
     } else if (st == LinkStatus::IoError) {
       ++counters_.io_errors;
     }
-    ++consecutive_failures_;
     return st;
   };
   const IoResult w = port_.write_all(frame, n, timeout_ms);
@@ -175,10 +227,12 @@ LinkStatus NomadDriver::exchange(const nomad::Packet& command, int timeout_ms) {
     if (done) return;
     if (p.type == nomad::kNak) {
       ++counters_.naks;
+      std::snprintf(last_error_, sizeof last_error_, "%s: the robot refused %s (NAK)", path_.c_str(),
+                    nomad::op_name(command.type));
       result = LinkStatus::Nak;
       done = true;
     } else if (p.type == command.type) {
-      absorb_state(p);
+      if (!absorb_state(p)) result = LinkStatus::BadReply;
       done = true;
     } else {
       ++counters_.unexpected_replies;
@@ -199,33 +253,32 @@ LinkStatus NomadDriver::exchange(const nomad::Packet& command, int timeout_ms) {
     decoder_.feed(buf, r.bytes, on_frame, on_reject);
   }
   ++counters_.exchanges;
-  consecutive_failures_ = 0;
   return result;
 }
 
 LinkStatus NomadDriver::drive(double trans_mps, double steer_radps, double turret_radps, int64_t now_ns) {
-  const double dt = last_drive_ns_ == 0 ? 0.0 : static_cast<double>(now_ns - last_drive_ns_) / rt::kNsPerSec;
-  last_drive_ns_ = now_ns;
-  const double t = std::clamp(trans_mps, -config_.max_trans_mps, config_.max_trans_mps);
-  const double s = std::clamp(steer_radps, -config_.max_steer_radps, config_.max_steer_radps);
-  const double r = std::clamp(turret_radps, -config_.max_turret_radps, config_.max_turret_radps);
+  if (!std::isfinite(trans_mps) || !std::isfinite(steer_radps) || !std::isfinite(turret_radps)) {
+    ++counters_.rejected_commands;
+    const LinkStatus st = stop();
+    if (st != LinkStatus::Ok) return st;
+    std::snprintf(last_error_, sizeof last_error_, "non-finite velocity command (%g, %g, %g) refused; robot stopped",
+                  trans_mps, steer_radps, turret_radps);
+    return LinkStatus::Rejected;
+  }
   // The host-side slew keeps commands continuous; the robot also applies
   // the accelerations sent with ac at connect.
-  const double step = std::min(dt, 0.5);
-  cmd_trans_ = slew(cmd_trans_, t, config_.max_trans_accel * step);
-  cmd_steer_ = slew(cmd_steer_, s, config_.max_steer_accel * step);
-  cmd_turret_ = slew(cmd_turret_, r, config_.max_turret_accel * step);
-  return exchange(nomad::vm(to_tenth_in(cmd_trans_), to_tenth_deg(cmd_steer_), to_tenth_deg(cmd_turret_)),
+  const Velocity& v = shaper_.shape({trans_mps, steer_radps, turret_radps}, now_ns);
+  return exchange(nomad::vm(to_tenth_in(v.trans_mps), to_tenth_deg(v.steer_radps), to_tenth_deg(v.turret_radps)),
                   config_.reply_timeout_ms);
 }
 
 LinkStatus NomadDriver::stop() {
-  cmd_trans_ = cmd_steer_ = cmd_turret_ = 0.0;
+  shaper_.reset();
   return exchange(nomad::st(), config_.reply_timeout_ms);
 }
 
 LinkStatus NomadDriver::limp() {
-  cmd_trans_ = cmd_steer_ = cmd_turret_ = 0.0;
+  shaper_.reset();
   return exchange(nomad::lp(), config_.reply_timeout_ms);
 }
 
@@ -236,20 +289,6 @@ LinkStatus NomadDriver::define_position(double x_m, double y_m) {
   // instead of reading the jump as motion.
   unwrap_primed_ = false;
   return exchange(nomad::dp(to_tenth_in(x_m), to_tenth_in(y_m)), config_.reply_timeout_ms);
-}
-
-// Runs on the servo thread only after a fault; connect() builds its error
-// message with std::string, the one allocation on this path.
-bool NomadDriver::reconnect_if_due(int64_t now_ns) {
-  if (connected() && consecutive_failures_ < kFailuresBeforeReconnect) return false;
-  if (now_ns < next_reconnect_ns_) return false;
-  backoff_ns_ = backoff_ns_ == 0 ? kMinBackoffNs : std::min(kMaxBackoffNs, backoff_ns_ * 2);
-  next_reconnect_ns_ = now_ns + backoff_ns_;
-  port_.close();
-  connected_ = false;
-  if (!connect(path_)) return false;
-  ++counters_.reconnects;
-  return true;
 }
 
 }  // namespace fio

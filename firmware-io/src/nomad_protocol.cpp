@@ -41,7 +41,9 @@ int wrap_angle(int64_t v) {
 }
 
 uint16_t to_sign_magnitude(int value) {
-  const int mag = std::min(32767, value < 0 ? -value : value);
+  // Widened before negating: -INT_MIN does not fit an int.
+  const int64_t wide = value;
+  const int mag = static_cast<int>(std::min<int64_t>(32767, wide < 0 ? -wide : wide));
   return static_cast<uint16_t>(mag | (value < 0 ? 0x8000 : 0));
 }
 

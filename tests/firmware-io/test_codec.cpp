@@ -2,6 +2,7 @@
 // round trips of every command and of state packets under many masks.
 #include <doctest/doctest.h>
 
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -42,6 +43,9 @@ TEST_CASE("sign-magnitude integers") {
   CHECK(nomad::to_sign_magnitude(32767) == 0x7fff);
   CHECK(nomad::to_sign_magnitude(-32767) == 0xffff);
   CHECK(nomad::to_sign_magnitude(40000) == 0x7fff);   // clamped, never wraps
+  // INT_MIN cannot be negated as an int: it must clamp, not overflow (UB).
+  CHECK(nomad::to_sign_magnitude(std::numeric_limits<int>::min()) == 0xffff);
+  CHECK(nomad::to_sign_magnitude(std::numeric_limits<int>::max()) == 0x7fff);
   CHECK(nomad::to_sign_magnitude(-40000) == 0xffff);
   CHECK(nomad::from_sign_magnitude(0x8000) == 0);     // negative zero
   for (int v = -32767; v <= 32767; v += 97) CHECK(nomad::from_sign_magnitude(nomad::to_sign_magnitude(v)) == v);
