@@ -1,8 +1,7 @@
 %YAML:1.0
 # navd's default configuration. Every key is checked: an unknown key or a
 # value out of range stops navd with a message naming the key and this file.
-# Comments go on lines of their own: OpenCV's YAML reader keeps a trailing
-# comment as part of an unquoted string.
+# A key may appear once; a comment may follow a value after a space.
 camera:
   # synthetic | v4l2 | sequence | sim
   source: synthetic
@@ -17,7 +16,11 @@ camera:
   height: 480
   fps: 30
   pool_slots: 8
+  # no frame for this long is a stalled camera: a moving robot stops
   stall_timeout_s: 1.0
+  # the capture thread's CPU (-1: any) and SCHED_FIFO priority (0: normal)
+  cpu: -1
+  fifo_priority: 50
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
 # spin_us: spin that long before each deadline instead of sleeping (for
 # machines whose idle wake-up is slow; costs that much CPU per cycle).
@@ -31,8 +34,11 @@ predictor:
   cpu: -1
   fifo_priority: 40
   spin_us: 0
+# servo.rate_hz is left out on purpose: navd then picks the fastest of 20,
+# 15, 10 or 5 Hz at which one exchange (vm command plus state reply, 10 bits
+# a byte at robot.baud) fills at most 65% of the period: 10 Hz at 9600 baud
+# with the sonars, 20 Hz at 38400. A rate the line cannot carry is refused.
 servo:
-  rate_hz: 20
   cpu: -1
   fifo_priority: 70
   spin_us: 0
@@ -40,11 +46,26 @@ robot:
   # e.g. /dev/ttyS0; empty = dry run without a robot
   port: ""
   baud: 9600
-  motion_timeout_s: 2.0
+  # the robot's own stop (conf_tm) when navd falls silent: whole seconds >= 1
+  motion_timeout_s: 2
   max_trans_mps: 0.508
   max_steer_radps: 0.785
   max_turret_radps: 0.785
+  max_trans_accel: 0.762
+  max_steer_accel: 1.57
+  max_turret_accel: 1.57
+  # robot.reply_timeout_ms is left out: the wire time plus 20 ms (or 30%)
+  # the tracking loop's command older than this stops the robot (< motion timeout)
   command_stale_s: 0.5
+  # no good exchange for this long: link lost, fault latched (< motion timeout);
+  # single losses only lower the link quality (status) and are ridden out
+  link_lost_s: 1.5
+  # hold while a sonar sees something within obstacle_margin_m + v^2/2a in the
+  # direction of travel; resume after obstacle_clear_s clear. The sonars
+  # lengthen the state packet (see servo.rate_hz above).
+  sonar_hold: true
+  obstacle_margin_m: 0.35
+  obstacle_clear_s: 1.0
 control:
   socket: /run/navd/control.sock
 log:

@@ -7,9 +7,11 @@
 
 #include <opencv2/core.hpp>
 
+#include <cassert>
 #include <cmath>
 #include <functional>
 #include <map>
+#include <set>
 #include <vector>
 
 namespace pipeline {
@@ -114,53 +116,127 @@ std::vector<Key> schema(NavdConfig& c) {
   k.push_back(real_key("camera.fps", &c.camera.fps, 0.1, 500.0));
   k.push_back(int_key("camera.pool_slots", &c.camera.pool_slots, 2, 256));
   k.push_back(real_key("camera.stall_timeout_s", &c.camera.stall_timeout_s, 0.01, 60.0));
+  k.push_back(int_key("camera.cpu", &c.camera.cpu, -1, 1023));
+  k.push_back(int_key("camera.fifo_priority", &c.camera.fifo_priority, 0, 99));
   loop_keys(k, "tracking", c.tracking);
   loop_keys(k, "predictor", c.predictor);
   loop_keys(k, "servo", c.servo);
+  fio::DriverConfig& link = c.robot.link;
   k.push_back(string_key("robot.port", &c.robot.port));
-  k.push_back({"robot.baud", [&c](const cv::FileNode& n) -> std::string {
+  k.push_back({"robot.baud", [&link](const cv::FileNode& n) -> std::string {
                  if (!n.isInt()) return "must be an integer, got " + type_name(n);
                  const int b = n;
                  if (b != 4800 && b != 9600 && b != 19200 && b != 38400)
                    return "must be 4800, 9600, 19200 or 38400, got " + std::to_string(b);
-                 c.robot.baud = b;
+                 link.baud = b;
                  return {};
                }});
-  k.push_back(real_key("robot.motion_timeout_s", &c.robot.motion_timeout_s, 0.0, 255.0));
-  k.push_back(real_key("robot.max_trans_mps", &c.robot.max_trans_mps, 0.0, 0.6));
-  k.push_back(real_key("robot.max_steer_radps", &c.robot.max_steer_radps, 0.0, 1.6));
-  k.push_back(real_key("robot.max_turret_radps", &c.robot.max_turret_radps, 0.0, 1.6));
+  // Whole seconds: conf_tm has no fractions, and 0 would switch the robot's
+  // own motion timeout off.
+  k.push_back(int_key("robot.motion_timeout_s", &link.motion_timeout_s, 1, 255));
+  k.push_back(real_key("robot.max_trans_mps", &link.max_trans_mps, 0.0, 0.6));
+  k.push_back(real_key("robot.max_steer_radps", &link.max_steer_radps, 0.0, 1.6));
+  k.push_back(real_key("robot.max_turret_radps", &link.max_turret_radps, 0.0, 1.6));
+  k.push_back(real_key("robot.max_trans_accel", &link.max_trans_accel, 0.05, 2.0));
+  k.push_back(real_key("robot.max_steer_accel", &link.max_steer_accel, 0.05, 6.0));
+  k.push_back(real_key("robot.max_turret_accel", &link.max_turret_accel, 0.05, 6.0));
+  k.push_back(int_key("robot.reply_timeout_ms", &link.reply_timeout_ms, 10, 1000));
   k.push_back(real_key("robot.command_stale_s", &c.robot.command_stale_s, 0.01, 10.0));
+  k.push_back(real_key("robot.link_lost_s", &c.robot.link_lost_s, 0.05, 10.0));
+  k.push_back(bool_key("robot.sonar_hold", &c.robot.sonar_hold));
+  k.push_back(real_key("robot.obstacle_margin_m", &c.robot.obstacle_margin_m, 0.05, 3.0));
+  k.push_back(real_key("robot.obstacle_clear_s", &c.robot.obstacle_clear_s, 0.0, 30.0));
   k.push_back(string_key("control.socket", &c.control_socket));
   k.push_back(choice_key("log.level", &c.log_level, {"debug", "info", "warn", "error"}));
   k.push_back(bool_key("lock_memory", &c.lock_memory));
   return k;
 }
 
-// Walks the file's maps, checking every leaf against the schema.
+bool is_section(const std::string& path, const std::map<std::string, Key*>& by_path) {
+  const auto it = by_path.lower_bound(path + ".");
+  return it != by_path.end() && it->first.rfind(path + ".", 0) == 0;
+}
+
+// Walks the file's maps, checking every leaf against the schema; `given`
+// collects the keys the file sets, for the defaults that depend on others.
 std::string walk(const cv::FileNode& node, const std::string& prefix, const std::map<std::string, Key*>& by_path,
-                 const std::string& file) {
+                 const std::string& file, std::set<std::string>& given) {
   for (const std::string& name : node.keys()) {
     const std::string path = prefix.empty() ? name : prefix + "." + name;
     const cv::FileNode child = node[name];
     auto it = by_path.find(path);
     if (it == by_path.end()) {
-      if (child.isMap()) {
-        const std::string err = walk(child, path, by_path, file);
+      const bool section = is_section(path, by_path);
+      if (child.isMap() && section) {
+        const std::string err = walk(child, path, by_path, file, given);
         if (!err.empty()) return err;
         continue;
       }
+      if (section) return file + ": key '" + path + "' must be a section of keys, got " + type_name(child);
       return file + ": unknown key '" + path + "'";
     }
     const std::string err = it->second->read(child);
     if (!err.empty()) return file + ": key '" + path + "' " + err;
+    given.insert(path);
   }
+  return {};
+}
+
+std::string fmt(double v) { return cv::format("%g", v); }
+
+// Fills the defaults that follow from other keys, then refuses combinations
+// that are unsafe even though each key is in range; both keys are named.
+std::string finish(NavdConfig& c, const std::set<std::string>& given) {
+  RobotConfig& r = c.robot;
+  r.link.mask.sonar = r.sonar_hold ? 0xffff : 0;
+  const double wire_s = fio::exchange_wire_seconds(r.link);
+  if (!given.count("robot.reply_timeout_ms")) r.link.reply_timeout_ms = reply_timeout_for(r.link);
+  if (!given.count("servo.rate_hz")) c.servo.rate_hz = servo_rate_for(r.link);
+  const std::string& f = c.file;
+  const double period_s = 1.0 / c.servo.rate_hz;
+  if (wire_s > 0.8 * period_s)
+    return f + ": key 'servo.rate_hz' (" + fmt(c.servo.rate_hz) + " Hz) is too fast for key 'robot.baud' (" +
+           std::to_string(r.link.baud) + "): one exchange takes " + fmt(std::round(wire_s * 1e4) / 10) +
+           " ms of the " + fmt(std::round(period_s * 1e4) / 10) + " ms period" +
+           (r.sonar_hold ? " with the sonars in the state packet (key 'robot.sonar_hold')" : "");
+  if (r.link.reply_timeout_ms < wire_s * 1000)
+    return f + ": key 'robot.reply_timeout_ms' (" + std::to_string(r.link.reply_timeout_ms) +
+           " ms) is shorter than one exchange on the wire at key 'robot.baud' (" + fmt(std::round(wire_s * 1e4) / 10) +
+           " ms)";
+  const double timeout = r.link.motion_timeout_s;
+  if (r.command_stale_s >= timeout)
+    return f + ": key 'robot.command_stale_s' (" + fmt(r.command_stale_s) +
+           " s) must be shorter than key 'robot.motion_timeout_s' (" + fmt(timeout) +
+           " s): a stale command would keep the robot moving until the robot's own timeout";
+  if (r.link_lost_s >= timeout)
+    return f + ": key 'robot.link_lost_s' (" + fmt(r.link_lost_s) +
+           " s) must be shorter than key 'robot.motion_timeout_s' (" + fmt(timeout) + " s)";
+  if (r.link.reply_timeout_ms / 1000.0 >= r.link_lost_s)
+    return f + ": key 'robot.reply_timeout_ms' (" + std::to_string(r.link.reply_timeout_ms) +
+           " ms) must be shorter than key 'robot.link_lost_s' (" + fmt(r.link_lost_s) + " s)";
   return {};
 }
 
 }  // namespace
 
-NavdConfig default_config() { return NavdConfig{}; }
+double servo_rate_for(const fio::DriverConfig& link) {
+  const double wire_s = fio::exchange_wire_seconds(link);
+  for (const double hz : {20.0, 15.0, 10.0})
+    if (wire_s <= 0.65 / hz) return hz;
+  return 5.0;
+}
+
+int reply_timeout_for(const fio::DriverConfig& link) {
+  const double wire_ms = fio::exchange_wire_seconds(link) * 1000.0;
+  return static_cast<int>(std::ceil(wire_ms + std::max(20.0, 0.3 * wire_ms)));
+}
+
+NavdConfig default_config() {
+  NavdConfig c;
+  const std::string err = finish(c, {});
+  assert(err.empty());
+  return c;
+}
 
 rt::Result<NavdConfig> load_config(const std::string& path) {
   NavdConfig c;
@@ -172,7 +248,9 @@ rt::Result<NavdConfig> load_config(const std::string& path) {
   std::vector<Key> keys = schema(c);
   std::map<std::string, Key*> by_path;
   for (auto& k : keys) by_path[k.path] = &k;
-  const std::string err = walk(root, "", by_path, path);
+  std::set<std::string> given;
+  std::string err = walk(root, "", by_path, path, given);
+  if (err.empty()) err = finish(c, given);
   if (!err.empty()) return rt::make_error(err);
   return c;
 }

@@ -34,7 +34,10 @@ TEST_CASE("the shipped systemd/navd.yaml is valid and matches the defaults") {
   CHECK(r->camera.source == d.camera.source);
   CHECK(r->tracking.rate_hz == d.tracking.rate_hz);
   CHECK(r->servo.fifo_priority == d.servo.fifo_priority);
-  CHECK(r->robot.baud == d.robot.baud);
+  CHECK(r->robot.link.baud == d.robot.link.baud);
+  CHECK(r->robot.link.motion_timeout_s == d.robot.link.motion_timeout_s);
+  CHECK(r->servo.rate_hz == d.servo.rate_hz);
+  CHECK(r->robot.link.reply_timeout_ms == d.robot.link.reply_timeout_ms);
   CHECK(r->control_socket == d.control_socket);
 }
 
@@ -44,7 +47,7 @@ TEST_CASE("values in range are read") {
   unlink(path.c_str());
   REQUIRE(r.ok());
   CHECK(r->tracking.rate_hz == 15.5);
-  CHECK(r->robot.baud == 38400);
+  CHECK(r->robot.link.baud == 38400);
   CHECK_FALSE(r->lock_memory);
 }
 
@@ -65,7 +68,100 @@ TEST_CASE("errors name the key and the file") {
                                                      "sim, got 'webcam'") != std::string::npos);
   CHECK(error_of("camera:\n  width: 64.5\n").find("key 'camera.width' must be an integer") != std::string::npos);
   CHECK(error_of("lock_memory: maybe\n").find("key 'lock_memory' must be true or false") != std::string::npos);
-  CHECK(error_of("camera: 3\n").find("unknown key 'camera'") != std::string::npos);
+  CHECK(error_of("camera: 3\n").find("key 'camera' must be a section of keys, got integer") != std::string::npos);
+  CHECK(error_of("robot: fast\n").find("key 'robot' must be a section of keys, got string 'fast'") !=
+        std::string::npos);
+  CHECK(error_of("bogus: 3\n").find("unknown key 'bogus'") != std::string::npos);
+}
+
+TEST_CASE("the motion timeout is whole seconds of at least 1: a fraction would switch the robot's own stop off") {
+  CHECK(error_of("robot:\n  motion_timeout_s: 0.4\n").find("key 'robot.motion_timeout_s' must be an integer") !=
+        std::string::npos);
+  CHECK(error_of("robot:\n  motion_timeout_s: 0\n").find("key 'robot.motion_timeout_s' must be in [1, 255], got 0") !=
+        std::string::npos);
+  const std::string path = write_yaml("robot:\n  motion_timeout_s: 3\n");
+  auto r = pipeline::load_config(path);
+  unlink(path.c_str());
+  REQUIRE(r.ok());
+  CHECK(r->robot.link.motion_timeout_s == 3);
+}
+
+TEST_CASE("the servo rate and reply timeout follow the baud rate and the state packet's sensors") {
+  const auto d = pipeline::default_config();
+  // 9600 baud with the sonars: one exchange is about 60 ms on the wire.
+  CHECK(d.robot.link.baud == 9600);
+  CHECK(d.robot.link.mask.sonar == 0xffff);
+  const double wire = fio::exchange_wire_seconds(d.robot.link);
+  CHECK(wire == doctest::Approx(0.0604).epsilon(0.02));
+  CHECK(d.servo.rate_hz == 10.0);
+  CHECK(wire <= 0.65 / d.servo.rate_hz);
+  CHECK(d.robot.link.reply_timeout_ms > wire * 1000);
+  auto load = [](const std::string& body) {
+    const std::string path = write_yaml(body);
+    auto r = pipeline::load_config(path);
+    unlink(path.c_str());
+    REQUIRE_MESSAGE(r.ok(), r.error().message);
+    return *r;
+  };
+  CHECK(load("robot:\n  baud: 38400\n").servo.rate_hz == 20.0);
+  CHECK(load("robot:\n  sonar_hold: false\n").servo.rate_hz == 10.0);
+  CHECK(load("robot:\n  baud: 4800\n").servo.rate_hz == 5.0);
+  CHECK(load("servo:\n  rate_hz: 12\nrobot:\n  baud: 9600\n").servo.rate_hz == 12.0);
+  CHECK(load("robot:\n  reply_timeout_ms: 150\n").robot.link.reply_timeout_ms == 150);
+  // A rate the line cannot carry is refused, naming both keys.
+  const std::string e = error_of("servo:\n  rate_hz: 20\nrobot:\n  baud: 9600\n");
+  CHECK(e.find("key 'servo.rate_hz' (20 Hz) is too fast for key 'robot.baud' (9600)") != std::string::npos);
+  CHECK(error_of("robot:\n  reply_timeout_ms: 30\n").find("key 'robot.reply_timeout_ms' (30 ms) is shorter than one "
+                                                           "exchange on the wire at key 'robot.baud'") !=
+        std::string::npos);
+}
+
+TEST_CASE("unsafe combinations are refused with both keys named") {
+  CHECK(error_of("robot:\n  command_stale_s: 10\n  motion_timeout_s: 2\n")
+            .find("key 'robot.command_stale_s' (10 s) must be shorter than key 'robot.motion_timeout_s' (2 s)") !=
+        std::string::npos);
+  CHECK(error_of("robot:\n  link_lost_s: 3\n  motion_timeout_s: 2\n")
+            .find("key 'robot.link_lost_s' (3 s) must be shorter than key 'robot.motion_timeout_s' (2 s)") !=
+        std::string::npos);
+  CHECK(error_of("robot:\n  link_lost_s: 0.1\n  reply_timeout_ms: 200\n")
+            .find("key 'robot.reply_timeout_ms' (200 ms) must be shorter than key 'robot.link_lost_s' (0.1 s)") !=
+        std::string::npos);
+}
+
+TEST_CASE("bad input the YAML reader would let through is refused, naming the file, the line and the key") {
+  CHECK(error_of("camera:\n  width: 99999999999\n").find(":3: key 'camera.width': 99999999999 is out of range") !=
+        std::string::npos);
+  CHECK(error_of("camera:\n  width: 320\n  width: 640\n").find(":4: duplicate key 'camera.width'") !=
+        std::string::npos);
+  CHECK(error_of("camera:\n  width: 320\ncamera:\n  height: 240\n").find(":4: duplicate key 'camera'") !=
+        std::string::npos);
+  // The same key name in different sections is no duplicate.
+  CHECK(error_of("tracking:\n  rate_hz: 30\npredictor:\n  rate_hz: 10\n") == "(accepted)");
+  {
+    // A trailing comment is a comment, not part of the value.
+    const std::string path = write_yaml("robot:\n  port: /dev/ttyS0 # the robot\ncamera:\n  device: \"a # b\"\n");
+    auto r = pipeline::load_config(path);
+    unlink(path.c_str());
+    REQUIRE_MESSAGE(r.ok(), r.error().message);
+    CHECK(r->robot.port == "/dev/ttyS0");
+    CHECK(r->camera.device == "a # b");
+  }
+  for (const std::string& body : {std::string(""), std::string("\n# only a comment\n")}) {
+    const std::string path = "/tmp/navd-test-empty-" + std::to_string(getpid()) + ".yaml";
+    std::ofstream(path) << body;
+    auto r = pipeline::load_config(path);
+    unlink(path.c_str());
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.error().message == path + ": is empty (no keys)");
+  }
+  {
+    const std::string path = "/tmp/navd-test-binary-" + std::to_string(getpid()) + ".yaml";
+    std::ofstream(path, std::ios::binary) << std::string("\x7f" "ELF\x02\x01\x01\x00\x00", 9);
+    auto r = pipeline::load_config(path);
+    unlink(path.c_str());
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.error().message == path + ": not a YAML text file (byte 0x7f at offset 0)");
+  }
 }
 
 TEST_CASE("a missing or unparsable file is an error naming it") {

@@ -5,12 +5,13 @@
 
 #include <string>
 
+#include "fio/nomad_driver.hpp"
 #include "rt/result.hpp"
 
 namespace pipeline {
 
 struct LoopConfig {
-  double rate_hz = 10.0;
+  double rate_hz = 10.0;  // servo: 0 = chosen from the baud rate and sensor mask (servo_rate_for)
   int cpu = -1;           // -1: any CPU
   int fifo_priority = 0;  // 0: normal scheduling
   int spin_us = 0;        // spin this long before each deadline instead of sleeping (see rt::PeriodicLoop)
@@ -26,16 +27,22 @@ struct CameraConfig {
   double fps = 30.0;
   int pool_slots = 8;
   double stall_timeout_s = 1.0;
+  int cpu = -1;            // the capture thread's scheduling, as a loop's
+  int fifo_priority = 50;
 };
 
+// The robot: the driver's own settings (one struct, read straight from
+// robot.*) plus what the servo stage does with them.
 struct RobotConfig {
   std::string port;  // serial device or pty; empty = dry run, no robot
-  int baud = 9600;
-  double motion_timeout_s = 2.0;
-  double max_trans_mps = 0.508;   // 20 in/s
-  double max_steer_radps = 0.785; // 45 deg/s
-  double max_turret_radps = 0.785;
+  fio::DriverConfig link;         // baud, motion timeout, limits, reply timeout, sensor mask
   double command_stale_s = 0.5;   // servo stops when the tracking loop's command is older than this
+  // No good exchange for this long: the link is lost (latched). The robot
+  // coasts on its last command meanwhile, as it would on single losses.
+  double link_lost_s = 1.5;
+  bool sonar_hold = true;         // hold while the sonars see an obstacle within the stopping distance
+  double obstacle_margin_m = 0.35;
+  double obstacle_clear_s = 1.0;  // resume only after the way has been clear this long
 };
 
 struct NavdConfig {
@@ -43,7 +50,7 @@ struct NavdConfig {
   CameraConfig camera;
   LoopConfig tracking{30.0, -1, 60};
   LoopConfig predictor{10.0, -1, 40};
-  LoopConfig servo{20.0, -1, 70};
+  LoopConfig servo{0.0, -1, 70};
   RobotConfig robot;
   std::string control_socket = "/run/navd/control.sock";
   std::string log_level = "info";
@@ -56,5 +63,13 @@ rt::Result<NavdConfig> load_config(const std::string& path);
 // The configuration with every default: what navd runs with when no file is
 // given (dry run: synthetic camera, no robot).
 NavdConfig default_config();
+
+// The servo rate for a line: the fastest of 20, 15, 10 or 5 Hz at which one
+// exchange (fio::exchange_wire_seconds) fills at most 65% of the period, so
+// a robot's processing time and one retry still fit.
+double servo_rate_for(const fio::DriverConfig& link);
+// The reply timeout for a line: the wire time plus 20 ms (or 30%, if more)
+// for the robot to answer.
+int reply_timeout_for(const fio::DriverConfig& link);
 
 }  // namespace pipeline
