@@ -3,6 +3,7 @@ add_subdirectory(yaml)
 add_library(navd_pipeline STATIC
   src/config.cpp
   src/daemon.cpp
+  src/operator_control.cpp
   src/navigator.cpp
   src/marker.cpp
   src/rectangle_finder.cpp
@@ -16,7 +17,7 @@ target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio navd_yaml ${OpenCV_L
 
 add_executable(navd navd_main.cpp)
 target_compile_definitions(navd PRIVATE NAVD_VERSION="${PROJECT_VERSION}")
-target_link_libraries(navd PRIVATE navd_pipeline)
+target_link_libraries(navd PRIVATE navd_pipeline CLI11::CLI11)
 
 # The teach journal's writer thread, a library of its own so that the map
 # store's tests and navmap link it without the vision stack.

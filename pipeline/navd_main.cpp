@@ -4,6 +4,10 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -13,62 +17,58 @@
 #include "fio/camera_source.hpp"
 #include "fio/nomad_driver.hpp"
 #include "pipeline/config.hpp"
+#include "pipeline/control_server.hpp"
 #include "pipeline/daemon.hpp"
+#include "pipeline/operator_control.hpp"
 #include "rt/clock.hpp"
 
 namespace {
 
-constexpr const char* kUsage = R"(usage: navd [--config FILE] [--duration SECONDS] [--check-config]
+constexpr const char* kDescription = R"(navd drives a Nomad 200 by vision-only teach-and-repeat navigation.
 
-navd drives a Nomad 200 by vision-only teach-and-repeat navigation.
+Without --config: a dry run (synthetic camera, no robot). robot.port in the
+configuration names the Nomad 200's serial line (or nomad-sim's pty). On exit
+navd prints its loop statistics (wake latency, execution time, overruns) to
+standard output. Logs go to standard error.)";
 
-options:
-  --config FILE        YAML configuration (see systemd/navd.yaml); without it,
-                       a dry run: synthetic camera, no robot. robot.port
-                       names the Nomad 200's serial line (or nomad-sim's pty)
-  --duration SECONDS   stop by itself after SECONDS (default: run until
-                       SIGTERM/SIGINT)
-  --check-config       validate the configuration and exit (0 = valid)
-  --help               this text
-  --version            print the version
-
-On exit navd prints its loop statistics (wake latency, execution time,
-overruns) to standard output. Logs go to standard error.
-)";
-
-int usage_error(const std::string& what) {
-  std::fprintf(stderr, "navd: %s\n(try navd --help)\n", what.c_str());
-  return 2;
-}
+// --duration is converted to nanoseconds: beyond this it would overflow.
+constexpr double kMaxDurationS = 1e8;
 
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Signals are taken synchronously by the control thread; block them from the
+  // first instruction, before any thread starts, so every thread inherits the mask.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   std::string config_path;
   double duration_s = 0.0;
   bool check_only = false;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h") {
-      std::fputs(kUsage, stdout);
-      return 0;
-    } else if (a == "--version") {
-      std::printf("navd %s\n", NAVD_VERSION);
-      return 0;
-    } else if (a == "--config") {
-      if (++i >= argc) return usage_error("--config needs a file");
-      config_path = argv[i];
-    } else if (a == "--duration") {
-      if (++i >= argc) return usage_error("--duration needs a number of seconds");
-      char* end = nullptr;
-      duration_s = std::strtod(argv[i], &end);
-      if (end == argv[i] || *end != '\0' || duration_s < 0)
-        return usage_error(std::string("--duration: '") + argv[i] + "' is not a non-negative number");
-    } else if (a == "--check-config") {
-      check_only = true;
-    } else {
-      return usage_error("unknown argument '" + a + "'");
-    }
+  CLI::App app{kDescription, "navd"};
+  app.set_version_flag("--version", std::string("navd ") + NAVD_VERSION);
+  app.add_option("--config", config_path, "YAML configuration (see systemd/navd.yaml)")->check(CLI::ExistingFile);
+  app.add_option("--duration", duration_s, "stop by itself after SECONDS (default: until SIGTERM/SIGINT)")
+      ->type_name("SECONDS")
+      ->check(CLI::Validator(
+          [](const std::string& text) -> std::string {
+            char* end = nullptr;
+            const double v = std::strtod(text.c_str(), &end);
+            if (end == text.c_str() || *end != '\0' || !std::isfinite(v) || v < 0 || v > kMaxDurationS)
+              return "must be a number of seconds from 0 to " + std::to_string(static_cast<long>(kMaxDurationS)) +
+                     ", got '" + text + "'";
+            return {};
+          },
+          "SECONDS", "finite"));
+  app.add_flag("--check-config", check_only, "validate the configuration and exit (0 = valid)");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    if (e.get_exit_code() == 0) return app.exit(e);
+    std::fprintf(stderr, "navd: %s\n(try navd --help)\n", e.what());
+    return 2;
   }
 
   spdlog::set_default_logger(spdlog::stderr_color_mt("navd"));
@@ -102,51 +102,63 @@ int main(int argc, char** argv) {
   else if (cc.source == "sequence") camera = fio::make_sequence_source(cc.device, spec);
   else camera = fio::make_stream_source(cc.device, spec);
   std::unique_ptr<fio::NomadDriver> robot;
-  if (!config.robot.port.empty()) {
-    fio::DriverConfig dc;
-    dc.baud = config.robot.baud;
-    dc.motion_timeout_s = config.robot.motion_timeout_s;
-    dc.max_trans_mps = config.robot.max_trans_mps;
-    dc.max_steer_radps = config.robot.max_steer_radps;
-    dc.max_turret_radps = config.robot.max_turret_radps;
-    robot = std::make_unique<fio::NomadDriver>(dc);
-  }
-
-  // Signals are taken synchronously by the control thread; block them before
-  // any thread starts so every thread inherits the mask.
-  sigset_t signals;
-  sigemptyset(&signals);
-  sigaddset(&signals, SIGTERM);
-  sigaddset(&signals, SIGINT);
-  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  if (!config.robot.port.empty()) robot = std::make_unique<fio::NomadDriver>(config.robot.link);
 
   pipeline::Daemon daemon(config, std::move(camera), std::make_unique<pipeline::HoldStillNavigator>(),
                           std::move(robot));
+  // The operator's socket. With a configuration it must open (an operator
+  // would otherwise have no way in); a dry run without one goes on without.
+  pipeline::control::ControlServer control;
+  control.set_log([](std::string_view line) { spdlog::warn("control: {}", line); });
+  if (auto opened = control.open(config.control_socket); !opened) {
+    const std::string what = (config.file.empty() ? std::string("(defaults)") : config.file) +
+                             ": key 'control.socket': " + opened.error().message;
+    if (!config.file.empty()) {
+      std::fprintf(stderr, "navd: %s\n", what.c_str());
+      return 1;
+    }
+    spdlog::warn("{}; dry run goes on without a control socket", what);
+  } else {
+    if (!opened->empty()) spdlog::info("control: {}", *opened);
+    spdlog::info("control: listening on {}", config.control_socket);
+  }
   if (auto st = daemon.start(); !st) {
     spdlog::error("start-up failed: {}", st.error().message);
     return 1;
   }
   spdlog::info("navd {} running ({}){}", NAVD_VERSION, config_path.empty() ? "dry run" : config_path,
-               duration_s > 0 ? " for " + std::to_string(duration_s) + " s" : "");
+               duration_s > 0 ? fmt::format(" for {:g} s", duration_s) : "");
 
   const int64_t started = rt::now_ns();
   const int64_t tick_ns = daemon.supervise_period_ns();
   int64_t next_tick = started + tick_ns;
+  const timespec no_wait{};
+  const auto handler = [&daemon](const pipeline::control::ControlRequest& q) {
+    return pipeline::handle_request(daemon, q);
+  };
   for (;;) {
     const int64_t now = rt::now_ns();
     if (duration_s > 0 && now - started >= static_cast<int64_t>(duration_s * rt::kNsPerSec)) break;
-    const timespec wait = rt::to_timespec(std::max<int64_t>(0, next_tick - now));
-    const int sig = sigtimedwait(&signals, nullptr, &wait);
+    // The control thread waits on the socket; signals are looked at between
+    // waits, which are short enough that SIGTERM is taken within 50 ms.
+    const int wait_ms = static_cast<int>(std::clamp<int64_t>((next_tick - now) / rt::kNsPerMs, 0, 50));
+    if (control.is_open()) {
+      if (auto st = control.poll_once(wait_ms, handler); !st) spdlog::error("control: {}", st.error().message);
+    } else {
+      rt::sleep_until(now + wait_ms * rt::kNsPerMs);
+    }
+    const int sig = sigtimedwait(&signals, nullptr, &no_wait);
     if (sig == SIGTERM || sig == SIGINT) {
       spdlog::info("{}: stopping", strsignal(sig));
       break;
     }
     if (rt::now_ns() >= next_tick) {
       daemon.supervise();
-      next_tick += tick_ns;
+      next_tick = std::max(next_tick + tick_ns, rt::now_ns());
     }
   }
   daemon.stop();
+  control.close();
   std::fputs(daemon.stats_table().c_str(), stdout);
   return 0;
 }

@@ -10,7 +10,12 @@ NavigatorOutput HoldStillNavigator::on_frame(const cv::Mat& frame, uint64_t fram
   NavigatorOutput out;
   out.command.hold = true;
   out.command.frame_seq = frame_seq;
-  const cv::Moments m = cv::moments(frame, false);
+  const cv::Mat* grey = &frame;
+  if (frame.channels() == 3) {
+    cv::cvtColor(frame, grey_, cv::COLOR_BGR2GRAY);
+    grey = &grey_;
+  }
+  const cv::Moments m = cv::moments(*grey, false);
   if (m.m00 > 0) {
     out.points.count = 1;
     out.points.x[0] = static_cast<float>(m.m10 / m.m00);

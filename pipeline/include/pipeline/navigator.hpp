@@ -24,11 +24,14 @@ class Navigator {
 
 // Dry-run navigator: keeps the robot still and reports the brightness
 // centroid as its single tracked point. Stands in until the marker trackers
-// exist; it never commands motion.
+// exist; it never commands motion. Takes grey or BGR frames.
 class HoldStillNavigator final : public Navigator {
  public:
   NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
                            const OdometrySample& odometry, int64_t now_ns) override;
+
+ private:
+  cv::Mat grey_;  // reused: no allocation per frame once warm
 };
 
 }  // namespace pipeline
