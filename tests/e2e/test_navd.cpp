@@ -43,7 +43,12 @@ TEST_CASE("navd speaks the systemd notify protocol: READY first, WATCHDOG while 
 
 TEST_CASE("SIGTERM stops navd in order and it prints its loop statistics") {
   testutil::ChildProcess navd(testutil::bin("navd"), {});
-  usleep(700 * 1000);
+  // Signal once it runs: loading its libraries alone can take most of a
+  // second on a loaded machine, and until main() blocks SIGTERM it kills.
+  for (int i = 0; i < 200 && navd.err().find("running") == std::string::npos; ++i) {
+    usleep(50 * 1000);
+    navd.drain();
+  }
   navd.signal(SIGTERM);
   REQUIRE(navd.wait(5000) == 0);
   CHECK(navd.err().find("stopping") != std::string::npos);
@@ -55,12 +60,24 @@ TEST_CASE("bad command lines and configurations fail with a message naming what 
   {
     testutil::ChildProcess p(testutil::bin("navd"), {"--bogus"});
     CHECK(p.wait(5000) == 2);
-    CHECK(p.err().find("unknown argument '--bogus'") != std::string::npos);
+    CHECK(p.err().find("navd: The following argument was not expected: --bogus") != std::string::npos);
   }
   {
     testutil::ChildProcess p(testutil::bin("navd"), {"--duration", "soon"});
     CHECK(p.wait(5000) == 2);
-    CHECK(p.err().find("'soon' is not a non-negative number") != std::string::npos);
+    CHECK(p.err().find("--duration: must be a number of seconds from 0 to 100000000, got 'soon'") !=
+          std::string::npos);
+  }
+  // Values whose conversion to nanoseconds would be undefined are refused.
+  for (const char* bad : {"nan", "inf", "1e300", "-1"}) {
+    testutil::ChildProcess p(testutil::bin("navd"), {"--duration", bad});
+    CHECK(p.wait(5000) == 2);
+    CHECK(p.err().find(std::string("got '") + bad + "'") != std::string::npos);
+  }
+  {
+    // A flag's value is never taken from the next flag.
+    testutil::ChildProcess p(testutil::bin("navd"), {"--config", "--check-config"});
+    CHECK(p.wait(5000) == 2);
   }
   {
     const std::string cfg = "/tmp/navd-e2e-bad-" + std::to_string(getpid()) + ".yaml";
@@ -73,6 +90,7 @@ TEST_CASE("bad command lines and configurations fail with a message naming what 
   {
     testutil::ChildProcess p(testutil::bin("navd"), {"--help"});
     CHECK(p.wait(5000) == 0);
-    CHECK(p.out().find("--config FILE") != std::string::npos);
+    CHECK(p.out().find("--config") != std::string::npos);
+    CHECK(p.out().find("--duration SECONDS") != std::string::npos);
   }
 }

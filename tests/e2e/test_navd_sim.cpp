@@ -1,6 +1,7 @@
 // navd driving nomad-sim over a real pty, as two processes: the servo stage
-// exchanges with the robot every cycle, survives a hang-up by reconnecting,
-// stops the robot on shutdown, and refuses a robot port that is not there.
+// exchanges with the robot every cycle, survives a hang-up by reconnecting
+// (the loss latched as a fault), stops the robot on shutdown, and keeps trying
+// a robot port that is not there, saying why.
 #include <doctest/doctest.h>
 
 #include <unistd.h>
@@ -20,8 +21,19 @@ std::string config_for(const std::string& port, const std::string& tag, const st
   f << "%YAML:1.0\ncamera:\n";
   if (camera_socket.empty()) f << "  width: 160\n  height: 120\n";
   else f << "  source: sim\n  device: \"" << camera_socket << "\"\n  stall_timeout_s: 0.4\n";
-  f << "robot:\n  port: \"" << port << "\"\n  baud: 38400\n  motion_timeout_s: 1.0\nlock_memory: false\n";
+  f << "robot:\n  port: \"" << port << "\"\n  baud: 38400\n  motion_timeout_s: 2\ncontrol:\n  socket: /tmp/navd-e2e-"
+    << tag << "-" << getpid() << ".sock\nlock_memory: false\n";
   return path;
+}
+
+// Reads navd's stderr until `what` appears or timeout_ms passes.
+bool wait_for_log(testutil::ChildProcess& p, const std::string& what, int timeout_ms) {
+  for (int waited = 0; waited < timeout_ms; waited += 50) {
+    p.drain();
+    if (p.err().find(what) != std::string::npos) return true;
+    usleep(50 * 1000);
+  }
+  return false;
 }
 
 unsigned long long counter(const std::string& text, const std::string& what) {
@@ -41,9 +53,9 @@ TEST_CASE("navd's servo stage drives nomad-sim and rides out a hang-up") {
   testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "5"});
   REQUIRE(navd.wait(15000) == 0);
   INFO("navd stdout:\n" << navd.out() << "\nnavd stderr:\n" << navd.err());
-  CHECK(navd.err().find("robot: connected on " + link) != std::string::npos);
-  CHECK(navd.err().find("robot link: hang-up") != std::string::npos);
-  CHECK(navd.err().find("robot link: reconnected") != std::string::npos);
+  CHECK(navd.err().find("robot link: connected on " + link) != std::string::npos);
+  CHECK(navd.err().find("FAULT (link lost): robot link lost: hang-up") != std::string::npos);
+  CHECK(navd.err().find("after the loss") != std::string::npos);
   CHECK(navd.err().find("robot stopped for shutdown: ok") != std::string::npos);
   CHECK(counter(navd.out(), "exchanges") > 40);
   CHECK(counter(navd.out(), "reconnects") >= 1);
@@ -53,16 +65,19 @@ TEST_CASE("navd's servo stage drives nomad-sim and rides out a hang-up") {
   unlink(cfg.c_str());
 }
 
-TEST_CASE("a robot port that is not there stops navd at start with the key, the file and the reason") {
+TEST_CASE("a robot port that is not there: navd keeps trying, saying why, and stops cleanly") {
+  // Under systemd a robot switched on after navd must simply be found.
   const std::string cfg = config_for("/dev/nonexistent-nomad", "noport");
-  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg});
-  CHECK(navd.wait(5000) == 1);
-  CHECK(navd.err().find(cfg + ": key 'robot.port': /dev/nonexistent-nomad: cannot open: No such file or directory") !=
-        std::string::npos);
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "1.5"});
+  CHECK(navd.wait(8000) == 0);
+  CHECK(navd.err().find("robot link: connect attempt 1 failed: /dev/nonexistent-nomad: cannot open: No such file or "
+                        "directory; next attempt in 0.1 s") != std::string::npos);
+  CHECK(navd.err().find("robot link: connect attempt 3 failed") != std::string::npos);
+  CHECK(navd.err().find("robot stop for shutdown not sent: the link is down") != std::string::npos);
   unlink(cfg.c_str());
 }
 
-TEST_CASE("navd sees through nomad-sim's camera; a frozen simulator is a camera stall and a link fault, both recovered") {
+TEST_CASE("navd sees through nomad-sim's camera; a frozen simulator is a camera stall and a degraded link, both recovered") {
   const std::string link = "/tmp/navd-e2e-pty2-" + std::to_string(getpid());
   const std::string cam = "/tmp/navd-e2e-cam-" + std::to_string(getpid());
   testutil::ChildProcess sim(testutil::bin("nomad-sim"),
@@ -71,8 +86,11 @@ TEST_CASE("navd sees through nomad-sim's camera; a frozen simulator is a camera 
   REQUIRE(sim.read_line(5000).rfind("pty: ", 0) == 0);
   REQUIRE(sim.read_line(5000) == "camera: " + cam);
   const std::string cfg = config_for(link, "simcam", cam);
-  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "5"});
-  usleep(1500 * 1000);
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "6"});
+  // Freeze only once navd is connected and seeing (start-up takes a while on
+  // a loaded machine), and long enough after that for the link to be judged.
+  REQUIRE(wait_for_log(navd, "robot link: connected", 8000));
+  usleep(800 * 1000);
   sim.signal(SIGSTOP);  // the whole simulator freezes: no frames, no replies
   usleep(1200 * 1000);
   sim.signal(SIGCONT);
@@ -81,7 +99,11 @@ TEST_CASE("navd sees through nomad-sim's camera; a frozen simulator is a camera 
   CHECK(navd.err().find("camera: nomad-sim stream " + cam) != std::string::npos);
   CHECK(navd.err().find("camera stalled") != std::string::npos);
   CHECK(navd.err().find("camera recovered") != std::string::npos);
-  CHECK(navd.err().find("robot link: timeout") != std::string::npos);
+  // 1.2 s of silence is under robot.link_lost_s (1.5 s): a degraded link,
+  // logged as it starts and ends, not a lost one.
+  CHECK(navd.err().find("robot link degraded") != std::string::npos);
+  CHECK(navd.err().find("robot link recovered") != std::string::npos);
+  CHECK(navd.err().find("FAULT") == std::string::npos);
   CHECK(counter(navd.out(), "frames used") > 50);
   CHECK(counter(navd.out(), "stalls") >= 1);
   sim.signal(SIGTERM);

@@ -88,13 +88,16 @@ int ChildProcess::wait(int timeout_ms) {
     if (std::chrono::steady_clock::now() > end) return -1;
     pump(10);
   }
-  // Drain what is left in the pipes.
-  for (int i = 0; i < 100; ++i) {
+  drain();
+  return WIFEXITED(status_) ? WEXITSTATUS(status_) : 128 + WTERMSIG(status_);
+}
+
+void ChildProcess::drain() {
+  for (int i = 0; i < 1000; ++i) {
     const std::size_t before = out_.size() + err_.size();
     pump(0);
     if (out_.size() + err_.size() == before) break;
   }
-  return WIFEXITED(status_) ? WEXITSTATUS(status_) : 128 + WTERMSIG(status_);
 }
 
 const std::string& ChildProcess::out() { return out_; }

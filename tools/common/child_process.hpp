@@ -26,7 +26,10 @@ class ChildProcess {
   // Reads whatever stdout has so far, up to the first newline when wanted
   // (waiting up to timeout_ms for it).
   std::string read_line(int timeout_ms);
-  const std::string& out();  // everything read from stdout so far (after wait)
+  // Reads whatever the child has written so far, without waiting; a test
+  // that watches a long-running child calls it so the pipes never fill.
+  void drain();
+  const std::string& out();  // everything read from stdout so far (after wait or drain)
   const std::string& err();
 
  private:
