@@ -176,10 +176,7 @@ rt::Status ControlServer::poll_once(int timeout_ms, const Handler& handler) {
     const short ev = fds[i + 1].revents;
     if (!c.read_closed && (ev & (POLLIN | POLLHUP | POLLERR))) read_from(c, handler);
     if (!c.dead) flush(c);
-    if (!c.dead && c.read_closed && c.out.empty()) {
-      note("control client " + std::to_string(c.number) + " disconnected");
-      c.dead = true;
-    }
+    if (c.read_closed && c.out.empty()) c.dead = true;
   }
   for (std::size_t i = 0; i < clients_.size();) {
     if (clients_[i]->dead) {
@@ -214,7 +211,6 @@ void ControlServer::accept_clients() {
     auto c = std::make_unique<Client>();
     c->fd = fd;
     c->number = next_client_++;
-    note("control client " + std::to_string(c->number) + " connected");
     clients_.push_back(std::move(c));
   }
 }

@@ -1,4 +1,7 @@
-navd_test(test_pipeline test_config.cpp test_daemon.cpp test_markers.cpp)
+navd_test(test_pipeline test_config.cpp test_daemon.cpp test_markers.cpp test_control.cpp)
 target_link_libraries(test_pipeline PRIVATE navd_pipeline navd_sim)
 target_compile_definitions(test_pipeline PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# test_control runs the real navctl.
+target_link_libraries(test_pipeline PRIVATE navd_testutil util)
+add_dependencies(test_pipeline navctl)
 target_sources(test_pipeline PRIVATE test_teacher.cpp)

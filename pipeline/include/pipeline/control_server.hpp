@@ -24,8 +24,10 @@ namespace pipeline::control {
 class ControlServer {
  public:
   using Handler = std::function<Reply(const ControlRequest&)>;
-  // One line per event worth an operator's attention: a client came or went,
-  // a request was refused as malformed, a client was dropped.
+  // One line per event worth an operator's attention: a request refused as
+  // malformed, a client dropped or hanging up mid-line, too many clients.
+  // Clients that come and go in order are not logged: navctl connects for
+  // every command.
   using LogSink = std::function<void(std::string_view)>;
 
   static constexpr std::size_t kMaxClients = 16;
