@@ -44,7 +44,8 @@ PolicyOutcome apply_thread_policy(const ThreadPolicy& policy) {
 
 std::string lock_memory() {
   if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) return {};
-  return std::string("mlockall failed (") + std::strerror(errno) + "): pages may be swapped out";
+  const int err = errno;  // before building the message, which may allocate
+  return std::string("mlockall failed (") + std::strerror(err) + "): pages may be swapped out";
 }
 
 bool first_rt_warning() {
