@@ -200,8 +200,10 @@ TEST_CASE("navbench track --json: an error over an empty set is null, never 0") 
   }
   const auto j = navbench_json({"track", "--frames", "3", "--patches", "2", "--sequence", dir, "--json"});
   check_keys(j, {"ours_ms_per_patch", "visp_ms_per_patch", "lk_ms_per_patch", "ours_err_px", "visp_err_px",
-                 "lk_err_px", "ours_fb_err_px", "visp_fb_err_px", "lk_fb_err_px"});
-  for (const char* key : {"ours_fb_err_px", "visp_fb_err_px", "lk_fb_err_px", "lk_seq_ms_per_patch"})
+                 "lk_err_px", "ours_fb_err_px", "visp_fb_err_px", "lk_fb_err_px", "ours_seq_ms_per_patch",
+                 "visp_seq_ms_per_patch", "lk_seq_ms_per_patch", "ours_seq_tracked", "visp_seq_tracked",
+                 "lk_seq_tracked"});
+  for (const char* key : {"ours_fb_err_px", "visp_fb_err_px", "lk_fb_err_px", "lk_seq_ms_per_patch", "lk_seq_tracked"})
     CHECK_MESSAGE(j.at(key).is_null(), key);
   std::filesystem::remove_all(dir);
 }

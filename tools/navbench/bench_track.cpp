@@ -33,6 +33,7 @@ struct Run {
   // Over an empty set these are NaN, which the report writes as null: no
   // patch tracked is not a perfect score.
   double ms_per_patch() const { return steps ? 1e3 * seconds / static_cast<double>(steps) : NAN; }
+  double lost_fraction() const { return steps ? static_cast<double>(lost) / static_cast<double>(steps) : NAN; }
   double err() const {
     double s = 0;
     for (double e : errors) s += e;
@@ -214,7 +215,7 @@ int run(const Options& opt, bool json) {
     rep.add(who + "_ms_per_patch", r.ms_per_patch(), "ms");
     rep.add(who + "_err_px", r.err(), "px");
     rep.add(who + "_median_err_px", r.median_err(), "px");
-    rep.add(who + "_lost", r.steps ? static_cast<double>(r.lost) / static_cast<double>(r.steps) : NAN);
+    rep.add(who + "_lost", r.lost_fraction());
   };
   add("ours", ours);
   add("visp", visp);
@@ -252,6 +253,9 @@ int run(const Options& opt, bool json) {
     rep.add("ours_seq_ms_per_patch", o.ms_per_patch(), "ms");
     rep.add("visp_seq_ms_per_patch", v.ms_per_patch(), "ms");
     rep.add("lk_seq_ms_per_patch", l.ms_per_patch(), "ms");
+    rep.add("ours_seq_tracked", 1.0 - o.lost_fraction(), "of the patch-frames");
+    rep.add("visp_seq_tracked", 1.0 - v.lost_fraction(), "of the patch-frames");
+    rep.add("lk_seq_tracked", 1.0 - l.lost_fraction(), "of the patch-frames");
   }
   rep.print(json);
   return 0;
