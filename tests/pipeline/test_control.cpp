@@ -480,11 +480,11 @@ TEST_CASE_FIXTURE(Served, "navctl drive --for renews the drive every 0.1 s, then
   CHECK(seen.back().trans == 0.0);
 }
 
-TEST_CASE_FIXTURE(Served, "navctl drive --for, interrupted: a zero drive still ends it, exit 130") {
+TEST_CASE_FIXTURE(Served, "navctl drive --for, terminated: a zero drive still ends it, exit 128 + SIGTERM") {
   testutil::ChildProcess p(testutil::bin("navctl"), {"--socket", sock, "drive", "--trans", "0.2", "--for", "60"});
   CHECK(eventually([&] { return server.navd.requests().size() >= 3; }));
-  p.signal(SIGINT);
-  CHECK(p.wait(10000) == 128 + SIGINT);
+  p.signal(SIGTERM);
+  CHECK(p.wait(10000) == 128 + SIGTERM);
   const auto seen = server.navd.requests();
   CHECK(seen.size() < 100);
   CHECK(seen.front().trans == 0.2);

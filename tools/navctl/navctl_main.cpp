@@ -34,7 +34,7 @@ constexpr int kReplyTimeoutMs = 5000;
 constexpr double kRenewS = 0.1;  // well inside navd's deadman
 
 volatile std::sig_atomic_t g_interrupted = 0;
-void on_signal(int) { g_interrupted = 1; }
+void on_signal(int sig) { g_interrupted = sig; }
 
 // SIGINT and SIGTERM end a drive loop cleanly (zero drive, terminal
 // restored) instead of killing navctl mid-drive; no SA_RESTART, so a
@@ -208,12 +208,15 @@ int report(const Reply& reply, const Output& out) {
   return kExitRefused;
 }
 
+// navd could not be reached or stopped answering: say so, exit 3.
+int unreachable(const Connection& conn) {
+  std::fprintf(stderr, "%s\n", conn.error().c_str());
+  return kExitNoNavd;
+}
+
 int one_request(Connection& conn, const ctl::ControlRequest& request, const Output& out) {
   const auto reply = conn.exchange(request);
-  if (!reply) {
-    std::fprintf(stderr, "%s\n", conn.error().c_str());
-    return kExitNoNavd;
-  }
+  if (!reply) return unreachable(conn);
   return report(*reply, out);
 }
 
@@ -242,15 +245,11 @@ void sleep_until(timespec& next, double period_s) {
 }
 
 // The zero drive that ends every renewed drive, reported like any reply.
-int stop_driving(Connection& conn, const Output& out, int code_so_far) {
+int stop_driving(Connection& conn, const Output& out) {
   const auto reply = conn.exchange(drive_request(0, 0, 0));
-  if (!reply) {
-    std::fprintf(stderr, "%s\n", conn.error().c_str());
-    return kExitNoNavd;
-  }
+  if (!reply) return unreachable(conn);
   const int code = report(*reply, out);
-  if (code_so_far != 0) return code_so_far;
-  return g_interrupted ? 128 + SIGINT : code;
+  return g_interrupted ? 128 + g_interrupted : code;
 }
 
 // drive --for: the same drive renewed every 0.1 s for that long.
@@ -261,14 +260,11 @@ int drive_for(Connection& conn, const ctl::ControlRequest& drive, double seconds
   const long renewals = std::lround(seconds / kRenewS);
   for (long i = 0; i < renewals && !g_interrupted; ++i) {
     const auto reply = conn.exchange(drive);
-    if (!reply) {
-      std::fprintf(stderr, "%s\n", conn.error().c_str());
-      return kExitNoNavd;
-    }
+    if (!reply) return unreachable(conn);
     if (!(*reply)["ok"].get<bool>()) return report(*reply, out);
     sleep_until(next, kRenewS);
   }
-  return stop_driving(conn, out, 0);
+  return stop_driving(conn, out);
 }
 
 // The terminal in raw mode (no line buffering, no echo) for as long as this
@@ -353,8 +349,8 @@ int drive_keys(Connection& conn, const Output& out) {
     while (!keys.quit && !g_interrupted) {
       const auto reply = conn.exchange(drive_request(keys.trans, keys.steer, keys.turret));
       if (!reply) {
-        std::fprintf(stderr, "\n%s\n", conn.error().c_str());
-        return kExitNoNavd;
+        std::fputs("\n", stderr);  // off the status line
+        return unreachable(conn);
       }
       const std::string state =
           (*reply)["ok"].get<bool>() ? "driving" : "refused: " + reply->value("error", std::string("no reason"));
@@ -377,7 +373,7 @@ int drive_keys(Connection& conn, const Output& out) {
     }
     std::printf("\n");
   }
-  return stop_driving(conn, out, 0);
+  return stop_driving(conn, out);
 }
 
 const CLI::Validator kPlaceName(
@@ -459,10 +455,7 @@ int main(int argc, char** argv) {
   req.name.assign(name);
 
   Connection conn(socket_path);
-  if (!conn.connect()) {
-    std::fprintf(stderr, "%s\n", conn.error().c_str());
-    return kExitNoNavd;
-  }
+  if (!conn.connect()) return unreachable(conn);
   if (req.command == C::drive && keys) return drive_keys(conn, out);
   if (req.command == C::drive && for_s > 0) return drive_for(conn, req, for_s, out);
   return one_request(conn, req, out);
