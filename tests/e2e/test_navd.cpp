@@ -88,6 +88,20 @@ TEST_CASE("bad command lines and configurations fail with a message naming what 
     unlink(cfg.c_str());
   }
   {
+    // A serial wait as long as half the watchdog interval would let a slow
+    // robot make systemd restart navd: refused at start, naming both.
+    const std::string cfg = "/tmp/navd-e2e-wd-" + std::to_string(getpid()) + ".yaml";
+    std::ofstream(cfg) << "%YAML:1.0\nrobot:\n  port: /dev/null\n  reply_timeout_ms: 600\ncontrol:\n  socket: " << cfg
+                       << ".sock\n";
+    testutil::NotifyListener sock("wd");
+    testutil::ChildProcess p(testutil::bin("navd"), {"--config", cfg},
+                             {{"NOTIFY_SOCKET", sock.path()}, {"WATCHDOG_USEC", "1000000"}});
+    CHECK(p.wait(5000) == 1);
+    CHECK(p.err().find("key 'robot.reply_timeout_ms' (600 ms) must be under half the systemd watchdog interval "
+                       "(WatchdogSec, 1000 ms)") != std::string::npos);
+    unlink(cfg.c_str());
+  }
+  {
     testutil::ChildProcess p(testutil::bin("navd"), {"--help"});
     CHECK(p.wait(5000) == 0);
     CHECK(p.out().find("--config") != std::string::npos);

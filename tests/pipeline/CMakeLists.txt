@@ -1,4 +1,5 @@
-navd_test(test_pipeline test_config.cpp test_daemon.cpp test_markers.cpp test_control.cpp)
+navd_test(test_pipeline test_config.cpp test_daemon.cpp test_markers.cpp test_control.cpp test_rt_paths.cpp
+          ../common/alloc_counter.cpp)
 target_link_libraries(test_pipeline PRIVATE navd_pipeline navd_sim)
 target_compile_definitions(test_pipeline PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # test_control runs the real navctl.

@@ -235,3 +235,23 @@ TEST_CASE("teleop: a drive moves the robot, the 0.5 s deadman stops it, and bad 
   CHECK(d.stop_motion().empty());
   CHECK(eventually(d, [](const auto& s) { return !s.servo.moving; }, 500ms));
 }
+
+TEST_CASE("a real-time thread silent for longer than the motion timeout latches a stall fault") {
+  pipeline::NavdConfig c = small_config();
+  c.robot.link.motion_timeout_s = 1;
+  Rig rig(c);
+  pipeline::Daemon& d = *rig.daemon;
+  REQUIRE(eventually(d, moving, 3000ms));
+  rig.nav->dawdle_ms = 1600;  // the tracking loop stalls inside its navigator
+  REQUIRE(eventually(d, [](const auto& s) { return s.state == "fault"; }, 3000ms));
+  const pipeline::DaemonStatus s = d.status();
+  CHECK(s.servo.fault == pipeline::Fault::Stall);
+  CHECK(std::string(s.servo.fault_reason).find("the tracking thread made no progress") != std::string::npos);
+  CHECK_FALSE(s.servo.moving);
+  // Back to normal, the fault stays until the operator clears it.
+  std::this_thread::sleep_for(800ms);
+  CHECK(d.status().state == "fault");
+  CHECK_FALSE(d.status().servo.moving);
+  CHECK(d.clear().empty());
+  CHECK(eventually(d, moving, 3000ms));
+}
