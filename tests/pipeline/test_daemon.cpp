@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "daemon_config.hpp"
 #include "pipeline/daemon.hpp"
 #include "rt/clock.hpp"
 
@@ -20,18 +21,6 @@ namespace {
 
 using namespace std::chrono_literals;
 
-pipeline::NavdConfig small_config() {
-  pipeline::NavdConfig c = pipeline::default_config();
-  c.camera.width = 160;
-  c.camera.height = 120;
-  c.camera.fps = 50;
-  c.camera.stall_timeout_s = 0.3;
-  c.tracking.rate_hz = 50;
-  c.servo.rate_hz = 20;
-  c.lock_memory = false;
-  c.camera.fifo_priority = c.tracking.fifo_priority = c.predictor.fifo_priority = c.servo.fifo_priority = 0;
-  return c;
-}
 
 // Drives forward at `speed` on every frame; can be told to dawdle (its
 // command then goes stale), to answer NaN, or to throw.
@@ -93,7 +82,7 @@ struct Rig {
   CommandNavigator* nav;
   SwitchableCamera* cam;
   std::unique_ptr<pipeline::Daemon> daemon;
-  explicit Rig(pipeline::NavdConfig c = small_config(), rt::PixelFormat f = rt::PixelFormat::Gray8) {
+  explicit Rig(pipeline::NavdConfig c = testutil::small_daemon_config(), rt::PixelFormat f = rt::PixelFormat::Gray8) {
     auto n = std::make_unique<CommandNavigator>();
     auto k = std::make_unique<SwitchableCamera>(f);
     nav = n.get();
@@ -109,7 +98,7 @@ bool moving(const pipeline::DaemonStatus& s) { return s.servo.moving; }
 }  // namespace
 
 TEST_CASE("dry run: all four threads cycle and frames reach the tracking loop") {
-  pipeline::Daemon d(small_config(), fio::make_synthetic_source({160, 120, 50.0}),
+  pipeline::Daemon d(testutil::small_daemon_config(), fio::make_synthetic_source({160, 120, 50.0}),
                      std::make_unique<pipeline::HoldStillNavigator>());
   REQUIRE(d.start().ok());
   // On a loaded machine a thread may take a moment to start: allow a few
@@ -201,11 +190,11 @@ TEST_CASE("a thread that throws is caught at its boundary: the stage fails visib
 
 TEST_CASE("BGR frames reach the navigator as three-channel images, and the hold-still navigator takes them") {
   {
-    Rig rig(small_config(), rt::PixelFormat::Bgr8);
+    Rig rig(testutil::small_daemon_config(), rt::PixelFormat::Bgr8);
     REQUIRE(eventually(*rig.daemon, moving, 3000ms));
     CHECK(rig.nav->channels == 3);
   }
-  pipeline::NavdConfig c = small_config();
+  pipeline::NavdConfig c = testutil::small_daemon_config();
   c.camera.format = "bgr";
   pipeline::Daemon d(c, fio::make_synthetic_source({160, 120, 50.0, rt::PixelFormat::Bgr8}),
                      std::make_unique<pipeline::HoldStillNavigator>());
@@ -216,7 +205,7 @@ TEST_CASE("BGR frames reach the navigator as three-channel images, and the hold-
 }
 
 TEST_CASE("teleop: a drive moves the robot, the 0.5 s deadman stops it, and bad drives are refused") {
-  pipeline::Daemon d(small_config(), fio::make_synthetic_source({160, 120, 50.0}),
+  pipeline::Daemon d(testutil::small_daemon_config(), fio::make_synthetic_source({160, 120, 50.0}),
                      std::make_unique<pipeline::HoldStillNavigator>());
   REQUIRE(d.start().ok());
   CHECK(d.drive(0.3, 0.0, 0.0).empty());
@@ -237,7 +226,7 @@ TEST_CASE("teleop: a drive moves the robot, the 0.5 s deadman stops it, and bad 
 }
 
 TEST_CASE("a real-time thread silent for longer than the motion timeout latches a stall fault") {
-  pipeline::NavdConfig c = small_config();
+  pipeline::NavdConfig c = testutil::small_daemon_config();
   c.robot.link.motion_timeout_s = 1;
   Rig rig(c);
   pipeline::Daemon& d = *rig.daemon;

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "alloc_counter.hpp"
+#include "daemon_config.hpp"
 #include "pipeline/daemon.hpp"
 #include "test_paths.hpp"
 
@@ -28,16 +29,6 @@ void allocate_some(int n) {
   }
 }
 
-pipeline::NavdConfig rt_config() {
-  pipeline::NavdConfig c = pipeline::default_config();
-  c.camera.width = 160;
-  c.camera.height = 120;
-  c.camera.fps = 50;
-  c.tracking.rate_hz = 50;
-  c.lock_memory = false;
-  c.camera.fifo_priority = c.tracking.fifo_priority = c.predictor.fifo_priority = c.servo.fifo_priority = 0;
-  return c;
-}
 
 // Drives for `seconds`, renewing the teleop command as an operator would,
 // and returns the allocations the two real-time threads made meanwhile.
@@ -72,7 +63,7 @@ TEST_CASE("the counter sees allocations of the threads it is asked about, and on
 
 TEST_CASE("dry run: the tracking loop and the servo thread do not allocate while the robot drives") {
   if (!testutil::alloc_counting_available()) return;
-  pipeline::Daemon d(rt_config(), fio::make_synthetic_source({160, 120, 50.0}),
+  pipeline::Daemon d(testutil::small_daemon_config(), fio::make_synthetic_source({160, 120, 50.0}),
                      std::make_unique<pipeline::HoldStillNavigator>());
   REQUIRE(d.start().ok());
   const uint64_t n = allocations_while_driving(d, 2.0);
@@ -86,7 +77,7 @@ TEST_CASE("against nomad-sim over a pty: the servo thread's exchanges do not all
   testutil::ChildProcess sim(testutil::bin("nomad-sim"), {"--baud", "38400"});
   const std::string line = sim.read_line(5000);
   REQUIRE(line.rfind("pty: ", 0) == 0);
-  pipeline::NavdConfig c = rt_config();
+  pipeline::NavdConfig c = testutil::small_daemon_config();
   c.robot.port = line.substr(5);
   c.robot.link.baud = 38400;
   c.robot.sonar_hold = false;

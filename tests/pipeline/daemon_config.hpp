@@ -1,0 +1,23 @@
+// The configuration the in-process daemon tests run with: a small synthetic
+// camera at 50 fps, no real-time scheduling or memory locking (tests run as
+// ordinary processes, several at once).
+#pragma once
+
+#include "pipeline/config.hpp"
+
+namespace testutil {
+
+inline pipeline::NavdConfig small_daemon_config() {
+  pipeline::NavdConfig c = pipeline::default_config();
+  c.camera.width = 160;
+  c.camera.height = 120;
+  c.camera.fps = 50;
+  c.camera.stall_timeout_s = 0.3;
+  c.tracking.rate_hz = 50;
+  c.servo.rate_hz = 20;
+  c.lock_memory = false;
+  c.camera.fifo_priority = c.tracking.fifo_priority = c.predictor.fifo_priority = c.servo.fifo_priority = 0;
+  return c;
+}
+
+}  // namespace testutil
