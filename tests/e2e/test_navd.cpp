@@ -3,6 +3,7 @@
 // errors for bad command lines and configurations.
 #include <doctest/doctest.h>
 
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <csignal>
@@ -39,6 +40,38 @@ TEST_CASE("navd speaks the systemd notify protocol: READY first, WATCHDOG while 
   CHECK(watchdogs >= 4);
   CHECK(statuses >= 4);
   CHECK(navd.out().find("tracking") != std::string::npos);
+}
+
+TEST_CASE("a quiet camera with a long stall timeout does not hold back the watchdog") {
+  // One frame every 5 s and camera.stall_timeout_s 8: the capture thread must
+  // still beat often enough for WATCHDOG=1 at every 0.5 s tick.
+  const std::string dir = "/tmp/navd-e2e-slowcam-" + std::to_string(getpid());
+  mkdir(dir.c_str(), 0755);
+  for (const char* name : {"a.pgm", "b.pgm"}) {
+    std::ofstream f(dir + "/" + name, std::ios::binary);
+    f << "P5\n160 120\n255\n" << std::string(160 * 120, '\x80');
+  }
+  const std::string cfg = dir + "/navd.yaml";
+  std::ofstream(cfg) << "%YAML:1.0\ncamera:\n  source: sequence\n  device: " << dir
+                     << "\n  width: 160\n  height: 120\n  fps: 0.2\n  stall_timeout_s: 8\ncontrol:\n  socket: " << dir
+                     << "/control.sock\nlock_memory: false\n";
+  testutil::NotifyListener sock("slowcam");
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "3.5"},
+                              {{"NOTIFY_SOCKET", sock.path()}, {"WATCHDOG_USEC", "1000000"}});
+  std::vector<std::string> msgs;
+  int rc = -1;
+  for (int i = 0; i < 300 && rc == -1; ++i) {
+    rc = navd.wait(50);
+    for (auto& m : sock.drain()) msgs.push_back(m);
+  }
+  REQUIRE(rc == 0);
+  int watchdogs = 0;
+  for (const auto& m : msgs) watchdogs += m == "WATCHDOG=1";
+  INFO(navd.err());
+  CHECK(watchdogs >= 5);  // 3.5 s at 0.5 s ticks: about 7
+  CHECK(navd.err().find("made no progress") == std::string::npos);
+  for (const char* name : {"a.pgm", "b.pgm", "navd.yaml"}) unlink((dir + "/" + name).c_str());
+  rmdir(dir.c_str());
 }
 
 TEST_CASE("SIGTERM stops navd in order and it prints its loop statistics") {
