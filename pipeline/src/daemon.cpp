@@ -627,6 +627,7 @@ void Daemon::link_thread() {
   fio::ReconnectBackoff backoff;
   int attempt = 0;
   bool ever = false;
+  bool holding = true;  // the link thread owns the driver at start
   int64_t down_since = rt::now_ns();
   while (!stop_link_.load(std::memory_order_relaxed)) {
     if (link_owner_.load(std::memory_order_acquire) != kLinkOwns) {
@@ -634,11 +635,13 @@ void Daemon::link_thread() {
       continue;
     }
     const int64_t now = rt::now_ns();
-    if (robot_->connected()) {
-      robot_->disconnect();
+    if (!holding) {
+      // Handed back by the servo thread: the link was lost.
+      holding = true;
       down_since = now;
       attempt = 0;
-      spdlog::warn("robot link: down ({}); reconnecting", robot_->last_error());
+      spdlog::warn("robot link: lost ({}); reconnecting", robot_->last_error());
+      robot_->disconnect();
     }
     if (!backoff.due(now)) {
       rt::sleep_until(now + 20 * rt::kNsPerMs);
@@ -654,6 +657,7 @@ void Daemon::link_thread() {
                    config_.robot.port, config_.robot.link.baud, attempt, seconds(rt::now_ns() - down_since),
                    ever ? "the loss" : "start", config_.robot.link.motion_timeout_s);
       ever = true;
+      holding = false;
       link_owner_.store(kServoOwns, std::memory_order_release);
     } else {
       const int64_t wait = backoff.failed(rt::now_ns());

@@ -139,12 +139,16 @@ double stopped_at(const std::vector<TruthLine>& log, double from) {
 
 TEST_CASE("hang-up while driving: reported, the robot stops by its motion timeout, the fault latches until clear") {
   Rig rig("hangup");
-  rig.start_sim({"--hangup-at", "3.0", "--hangup-for", "1.5"});
+  // The hang-up comes at simulator time 4.0 s; on a loaded machine navd and
+  // navctl may take a while to start, so the drive must be up to speed first.
+  rig.start_sim({"--hangup-at", "4.0", "--hangup-for", "1.5"});
   rig.start_navd();
-  auto op = rig.drive_for(0.3, 8.0);
-  // After the hang-up (simulator time 3.0 s) the robot coasts on its last
-  // command until conf_tm (2 s) stops it.
-  REQUIRE(Rig::until([&] { return rig.sim_time() > 4.6; }, 10000));
+  auto op = rig.drive_for(0.3, 9.0);
+  REQUIRE(Rig::until([&] { return !rig.truth_log().empty() && rig.truth_log().back().v > 0.25; }, 10000));
+  REQUIRE_MESSAGE(rig.sim_time() < 4.0, "navd and navctl took too long to start: no drive before the hang-up");
+  // After the hang-up the robot coasts on its last command until conf_tm
+  // (2 s) stops it.
+  REQUIRE(Rig::until([&] { return rig.sim_time() > 5.6; }, 10000));
   REQUIRE(Rig::until([&] { return rig.status().value("state", "") == "fault"; }, 6000));
   const nlohmann::json s = rig.status();
   CHECK(s["fault"].get<std::string>().find("link lost") != std::string::npos);
@@ -158,11 +162,11 @@ TEST_CASE("hang-up while driving: reported, the robot stops by its motion timeou
   CHECK(out.find("fault is latched") != std::string::npos);
   std::this_thread::sleep_for(700ms);
   const auto log = rig.truth_log();
-  const double stop = stopped_at(log, 3.0);
-  MESSAGE("hang-up at 3.0 s, robot at rest at " << stop << " s (motion timeout 2 s)");
-  CHECK(max_speed_between(log, 2.0, 2.9) > 0.25);  // it was driving
-  CHECK(stop > 3.0);
-  CHECK(stop <= 3.0 + 2.0 + 0.5);  // motion timeout plus braking at 0.762 m/s^2
+  const double stop = stopped_at(log, 4.0);
+  MESSAGE("hang-up at 4.0 s, robot at rest at " << stop << " s (motion timeout 2 s)");
+  CHECK(max_speed_between(log, 3.5, 3.99) > 0.25);  // it was driving
+  CHECK(stop > 4.0);
+  CHECK(stop <= 4.0 + 2.0 + 0.5);  // motion timeout plus braking at 0.762 m/s^2
   CHECK(max_speed_between(log, stop, log.back().t) < 1e-6);
   // clear, then the operator drives again.
   CHECK(rig.navctl({"clear"}) == 0);
@@ -215,8 +219,8 @@ TEST_CASE("navd frozen (SIGSTOP) while driving: the robot's own timeout stops it
   Rig rig("freeze");
   rig.start_sim({});
   rig.start_navd();
-  auto op = rig.drive_for(0.3, 9.0);
-  REQUIRE(Rig::until([&] { return rig.sim_time() > 2.5; }, 8000));
+  auto op = rig.drive_for(0.3, 12.0);
+  REQUIRE(Rig::until([&] { return !rig.truth_log().empty() && rig.truth_log().back().v > 0.25; }, 10000));
   const double frozen_at = rig.sim_time();
   rig.navd->signal(SIGSTOP);
   std::this_thread::sleep_for(3000ms);
