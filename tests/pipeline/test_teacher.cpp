@@ -83,6 +83,13 @@ std::vector<uint32_t> keys(const mapstore::Map& m, uint32_t seq) {
   return s == nullptr ? std::vector<uint32_t>{} : s->key_scenes;
 }
 
+// Merges a convergence unasked from a score of 0.9 (teach.auto_confirm_score).
+pipeline::TeachConfig auto_confirming() {
+  pipeline::TeachConfig c;
+  c.auto_confirm_score = 0.9;
+  return c;
+}
+
 // First run: five key scenes whose markers are appearances 1..5.
 mapstore::Map first_run() {
   mapstore::Map map;
@@ -223,9 +230,7 @@ TEST_CASE("teach builder: a rejected proposal merges nothing; auto-confirm merge
   }
   SUBCASE("auto-confirm") {
     mapstore::Map map = first_run();
-    pipeline::TeachConfig c;
-    c.auto_confirm_score = 0.9;
-    MapBuilder b(map, nullptr, c, by_appearance);
+    MapBuilder b(map, nullptr, auto_confirming(), by_appearance);
     b.scene_change(viewed({2003, 2009}, 1), Reason::Appeared);  // score 0.5: proposed only
     CHECK_FALSE(b.familiar());
     CHECK(b.proposal().has_value());
@@ -256,8 +261,7 @@ TEST_CASE("teach builder: a loop back onto the sequence being recorded splits it
 
 TEST_CASE("teach builder: familiar, matching scene changes follow the sequence and record nothing") {
   mapstore::Map map = first_run();
-  pipeline::TeachConfig c;
-  c.auto_confirm_score = 0.9;
+  const pipeline::TeachConfig c = auto_confirming();
   MapBuilder b(map, nullptr, c, by_appearance);
   b.scene_change(viewed({2002}, 1), Reason::Appeared);
   REQUIRE(b.familiar());
@@ -275,8 +279,7 @@ TEST_CASE("teach builder: familiar, matching scene changes follow the sequence a
 TEST_CASE("teach builder: divergence splits the followed sequence, marks a location and starts S_new = (s_i, s_viewed)") {
   mapstore::Map map = first_run();
   ReplayingSink sink(map);
-  pipeline::TeachConfig c;
-  c.auto_confirm_score = 0.9;
+  const pipeline::TeachConfig c = auto_confirming();
   MapBuilder b(map, &sink, c, by_appearance);
   b.scene_change(viewed({2002}, 1), Reason::Appeared);  // converge on 2 (key scene 7 of sequence 2)
   b.scene_change(viewed({2003}, 2), Reason::Appeared);  // follow to 3
@@ -297,8 +300,7 @@ TEST_CASE("teach builder: divergence splits the followed sequence, marks a locat
 
 TEST_CASE("teach builder: MARK names a new key scene when unfamiliar, the matched one when familiar") {
   mapstore::Map map = first_run();
-  pipeline::TeachConfig c;
-  c.auto_confirm_score = 0.9;
+  const pipeline::TeachConfig c = auto_confirming();
   MapBuilder b(map, nullptr, c, by_appearance);
   b.mark("dock", viewed({2050}, 1));
   REQUIRE(map.place("dock") != nullptr);
@@ -345,8 +347,7 @@ TEST_CASE("teach builder through the journal: two sessions on one map file repla
   const auto dir = std::filesystem::temp_directory_path() / ("navd-teach-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   const std::string path = (dir / "taught.navmap").string();
-  pipeline::TeachConfig c;
-  c.auto_confirm_score = 0.9;
+  const pipeline::TeachConfig c = auto_confirming();
   mapstore::Map expected;
   for (int session = 1; session <= 2; ++session) {
     CAPTURE(session);
