@@ -46,8 +46,10 @@ rt::Status ensure_parent(const std::string& path) {
     if (!S_ISDIR(st.st_mode)) return rt::make_error("control socket directory " + dir + " is not a directory");
     return rt::Ok{};
   }
-  if (::mkdir(dir.c_str(), 0755) != 0)
-    return os_error("cannot create the control socket's directory " + dir, "mkdir", errno);
+  if (::mkdir(dir.c_str(), 0755) != 0) {
+    const int err = errno;  // saved before any message is built
+    return os_error("cannot create the control socket's directory " + dir, "mkdir", err);
+  }
   return rt::Ok{};
 }
 
@@ -60,9 +62,11 @@ std::string apply_group(const std::string& path, const std::string& group) {
   const int rc = ::getgrnam_r(group.c_str(), &entry, buf, sizeof buf, &found);
   if (rc != 0 || found == nullptr)
     return "group '" + group + "' does not exist; " + path + " keeps navd's own group (mode 0660)";
-  if (::chown(path.c_str(), static_cast<uid_t>(-1), found->gr_gid) != 0)
-    return "could not give " + path + " to group '" + group + "' (" + errno_text("chown", errno) +
+  if (::chown(path.c_str(), static_cast<uid_t>(-1), found->gr_gid) != 0) {
+    const int err = errno;
+    return "could not give " + path + " to group '" + group + "' (" + errno_text("chown", err) +
            "); it keeps navd's own group (mode 0660)";
+  }
   return {};
 }
 
@@ -104,13 +108,18 @@ rt::Result<std::string> ControlServer::open(const std::string& path, const std::
     const int probe = probe_listener(addr);
     if (probe == 0) return rt::make_error("another navd is listening on " + path);
     if (probe != ECONNREFUSED) return os_error("cannot tell whether " + path + " is in use", "connect", probe);
-    if (::unlink(path.c_str()) != 0 && errno != ENOENT)
-      return os_error("cannot remove the stale socket " + path, "unlink", errno);
+    if (::unlink(path.c_str()) != 0 && errno != ENOENT) {
+      const int err = errno;
+      return os_error("cannot remove the stale socket " + path, "unlink", err);
+    }
     append_note(notes, "replaced a stale socket file nobody listened on");
   }
 
   const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
-  if (fd < 0) return os_error("cannot create the control socket", "socket", errno);
+  if (fd < 0) {
+    const int err = errno;
+    return os_error("cannot create the control socket", "socket", err);
+  }
   if (::bind(fd, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) != 0) {
     const int err = errno;
     ::close(fd);
@@ -164,8 +173,9 @@ rt::Status ControlServer::poll_once(int timeout_ms, const Handler& handler) {
   }
   const int n = ::poll(fds.data(), fds.size(), timeout_ms);
   if (n < 0) {
-    if (errno == EINTR) return rt::Ok{};
-    return rt::make_error("control socket: " + errno_text("poll", errno), errno);
+    const int err = errno;
+    if (err == EINTR) return rt::Ok{};
+    return rt::make_error("control socket: " + errno_text("poll", err), err);
   }
   // Clients accepted now join the vector after the ones polled, so the
   // indices of fds stay those of clients_.
@@ -195,8 +205,9 @@ void ControlServer::accept_clients() {
     if (fd < 0) {
       // EAGAIN: no more waiting. Anything else (EMFILE, a client gone
       // before accept) leaves the listener usable; try again next time.
-      if (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR && errno != ECONNABORTED)
-        note("control socket: " + errno_text("accept", errno));
+      const int err = errno;
+      if (err != EAGAIN && err != EWOULDBLOCK && err != EINTR && err != ECONNABORTED)
+        note("control socket: " + errno_text("accept", err));
       return;
     }
     if (clients_.size() >= kMaxClients) {
@@ -240,9 +251,10 @@ void ControlServer::read_from(Client& c, const Handler& handler) {
         note("control client " + std::to_string(c.number) + " hung up mid-line; the unfinished request is ignored");
       return;
     }
-    if (errno == EINTR) continue;
-    if (errno != EAGAIN && errno != EWOULDBLOCK) {
-      note("control client " + std::to_string(c.number) + " dropped (" + errno_text("recv", errno) + ")");
+    const int err = errno;
+    if (err == EINTR) continue;
+    if (err != EAGAIN && err != EWOULDBLOCK) {
+      note("control client " + std::to_string(c.number) + " dropped (" + errno_text("recv", err) + ")");
       c.dead = true;
     }
     return;
@@ -281,9 +293,10 @@ void ControlServer::flush(Client& c) {
       sent += static_cast<std::size_t>(n);
       continue;
     }
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK) {
-      note("control client " + std::to_string(c.number) + " dropped (" + errno_text("send", errno) + ")");
+    const int err = n < 0 ? errno : 0;
+    if (err == EINTR) continue;
+    if (n < 0 && err != EAGAIN && err != EWOULDBLOCK) {
+      note("control client " + std::to_string(c.number) + " dropped (" + errno_text("send", err) + ")");
       c.dead = true;
     }
     break;

@@ -40,8 +40,10 @@ rt::Status CameraStream::listen(const std::string& path) {
   addr.sun_family = AF_UNIX;
   path.copy(addr.sun_path, sizeof(addr.sun_path) - 1);
   if (listen_fd_ < 0 || bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 ||
-      ::listen(listen_fd_, 1) != 0)
-    return rt::make_error(path + ": cannot listen: " + std::strerror(errno), errno);
+      ::listen(listen_fd_, 1) != 0) {
+    const int err = errno;  // before the message is built: that may allocate
+    return rt::make_error(path + ": cannot listen: " + std::strerror(err), err);
+  }
   thread_ = std::thread([this] { writer(); });
   return rt::Ok{};
 }
@@ -136,7 +138,10 @@ rt::Status Recorder::open(const std::string& dir) {
   if (ec) return rt::make_error(dir + ": cannot create: " + ec.message());
   dir_ = dir;
   poses_ = std::fopen((dir + "/poses.jsonl").c_str(), "w");
-  if (!poses_) return rt::make_error(dir + "/poses.jsonl: " + std::strerror(errno), errno);
+  if (!poses_) {
+    const int err = errno;
+    return rt::make_error(dir + "/poses.jsonl: " + std::strerror(err), err);
+  }
   return rt::Ok{};
 }
 

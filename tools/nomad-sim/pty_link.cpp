@@ -23,17 +23,20 @@ std::string PtyLink::open(std::string& error) {
   close();
   master_ = posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
   if (master_ < 0 || grantpt(master_) != 0 || unlockpt(master_) != 0) {
-    error = std::string("cannot create a pty: ") + std::strerror(errno);
+    const int err = errno;  // saved before the message is built
+    error = std::string("cannot create a pty: ") + std::strerror(err);
     return {};
   }
   char name[128];
   if (ptsname_r(master_, name, sizeof name) != 0) {
-    error = std::string("ptsname: ") + std::strerror(errno);
+    const int err = errno;  // saved before the message is built
+    error = std::string("ptsname: ") + std::strerror(err);
     return {};
   }
   slave_ = ::open(name, O_RDWR | O_NOCTTY | O_CLOEXEC);
   if (slave_ < 0) {
-    error = std::string(name) + ": " + std::strerror(errno);
+    const int err = errno;  // saved before the message is built
+    error = std::string(name) + ": " + std::strerror(err);
     return {};
   }
   // Raw on both ends: no echo of our replies back at us, no line editing.
@@ -45,7 +48,8 @@ std::string PtyLink::open(std::string& error) {
   if (!link_path_.empty()) {
     unlink(link_path_.c_str());
     if (symlink(name, link_path_.c_str()) != 0) {
-      error = link_path_ + ": cannot create symlink: " + std::strerror(errno);
+      const int err = errno;  // saved before the message is built
+      error = link_path_ + ": cannot create symlink: " + std::strerror(err);
       return {};
     }
   }
