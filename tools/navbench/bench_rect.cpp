@@ -3,12 +3,18 @@
 // windowed around each true rectangle, beside the paper's figures and beside
 // OpenCV's classic "squares" detector (thresholds and Canny, contours,
 // approxPolyDP, convex quadrilaterals with near-right angles) on the same
-// frames. With --images, also the detections in each given image.
+// frames. The set labels every fully visible rectangle at any slant with a
+// grey step of at least 8 levels, half the views along a wall, and is scored
+// per class (facing, oblique, low contrast) with the detections that match no
+// rectangle of the world counted as false; --paper-labels gives the old set
+// (the paper's tolerances, a step of 15). With --images, also the detections
+// in each given image.
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <filesystem>
+#include <limits>
 
 #include "benches.hpp"
 #include "labelled_set.hpp"
@@ -69,32 +75,65 @@ double corner_error(const sim::LabelledRectangle& truth, const Quad& q) {
 
 constexpr double kMatchPx = 3.0;
 constexpr double kLoosePx = 8.0;  // "found somewhere there", whatever the corner accuracy
+constexpr double kLowContrast = 15.0;  // grey levels: the old set's floor
+
+constexpr double kNone = std::numeric_limits<double>::quiet_NaN();  // JSON null: a figure over an empty set
+
+// Recall and corner error over one set of labels.
+struct Tally {
+  int truths = 0, found = 0, found_loose = 0;
+  double corner_err_sum = 0;
+  void add(double best) {
+    ++truths;
+    if (best <= kMatchPx) {
+      ++found;
+      corner_err_sum += best;
+    }
+    found_loose += best <= kLoosePx;
+  }
+  double recall() const { return truths ? static_cast<double>(found) / truths : kNone; }
+  double loose_recall() const { return truths ? static_cast<double>(found_loose) / truths : kNone; }
+  double corner_err() const { return found ? corner_err_sum / found : kNone; }
+};
+
+enum Class { kFacing, kOblique, kFaint, kClasses };
+const char* const kClassName[kClasses] = {"facing", "oblique", "low_contrast"};
+
+Class class_of(const sim::LabelledRectangle& r) {
+  if (r.contrast < kLowContrast) return kFaint;
+  return r.facing ? kFacing : kOblique;
+}
 
 struct Score {
   std::vector<double> ms;
-  int truths = 0, found = 0, found_loose = 0;
-  double corner_err_sum = 0;
+  Tally all, per_class[kClasses];
+  int frames = 0, false_detections = 0;
   void add(const std::vector<sim::LabelledRectangle>& truths_in, const std::vector<Quad>& dets, double t_ms) {
     ms.push_back(t_ms);
     for (const auto& t : truths_in) {
-      ++truths;
       double best = 1e9;
       for (const auto& d : dets) best = std::min(best, corner_error(t, d));
-      if (best <= kMatchPx) {
-        ++found;
-        corner_err_sum += best;
-      }
-      found_loose += best <= kLoosePx;
+      all.add(best);
+      per_class[class_of(t)].add(best);
+    }
+  }
+  // Whole frames only: a detection near no rectangle of the world, labelled
+  // or not, is false.
+  void add_false(const sim::LabelledFrame& f, const std::vector<Quad>& dets) {
+    ++frames;
+    for (const auto& d : dets) {
+      bool real = false;
+      for (const auto* list : {&f.rectangles, &f.unlabelled})
+        for (const auto& t : *list) real = real || corner_error(t, d) <= kLoosePx;
+      false_detections += !real;
     }
   }
   double median_ms() const {
     std::vector<double> v = ms;
     std::sort(v.begin(), v.end());
-    return v.empty() ? 0 : v[v.size() / 2];
+    return v.empty() ? kNone : v[v.size() / 2];
   }
-  double recall() const { return truths ? static_cast<double>(found) / truths : 0; }
-  double loose_recall() const { return truths ? static_cast<double>(found_loose) / truths : 0; }
-  double corner_err() const { return found ? corner_err_sum / found : 0; }
+  double false_per_frame() const { return frames ? static_cast<double>(false_detections) / frames : kNone; }
 };
 
 std::vector<Quad> quads(const std::vector<pipeline::FoundRectangle>& r) {
@@ -107,6 +146,7 @@ struct Options {
   int frames = 20;
   std::vector<std::string> images;
   bool raw = false;
+  bool paper_labels = false;
   uint64_t seed = sim::LabelledSetConfig{}.seed;
 };
 
@@ -121,6 +161,12 @@ int run(const Options& opt, bool json) {
   sim::LabelledSetConfig lc;
   lc.frames_per_world = per_world;
   lc.seed = opt.seed;
+  if (!opt.paper_labels) {
+    lc.vertical_tolerance_deg = 90.0;
+    lc.horizontal_tolerance_deg = 90.0;
+    lc.min_contrast = 8.0;
+    lc.along_wall_fraction = 0.5;
+  }
   std::string error;
   const auto set = sim::make_labelled_set(worlds, sim::CameraModel{}, lc, error);
   if (set.empty()) {
@@ -136,9 +182,11 @@ int run(const Options& opt, bool json) {
     const auto& found = finder.find(f.grey);
     const double ms = (rt::now_ns() - t0) / 1e6;
     whole.add(f.rectangles, quads(found), ms);
+    whole.add_false(f, quads(found));
     t0 = rt::now_ns();
     const auto sq = opencv_squares(f.grey, 400.0);
     peer.add(f.rectangles, sq, (rt::now_ns() - t0) / 1e6);
+    peer.add_false(f, sq);
     // Windowed: a window around each true rectangle, as a prediction with
     // a margin of half its size would give.
     for (const auto& r : f.rectangles) {
@@ -151,24 +199,34 @@ int run(const Options& opt, bool json) {
       window.add({r}, quads(w), (rt::now_ns() - t0) / 1e6);
     }
   }
-  Report rep("rect: " + std::to_string(set.size()) + " rendered 640x480 frames, " + std::to_string(whole.truths) +
-             " labelled rectangles (match: every corner within " + std::to_string(static_cast<int>(kMatchPx)) + " px)");
+  Report rep("rect: " + std::to_string(set.size()) + " rendered 640x480 frames, " + std::to_string(whole.all.truths) +
+             " labelled rectangles (" + (opt.paper_labels ? "paper's tolerances, step >= 15" : "any slant, step >= 8") +
+             "; match: every corner within " + std::to_string(static_cast<int>(kMatchPx)) + " px)");
   rep.add("median_ms", whole.median_ms(), "ms (whole image)");
-  rep.add("recall", whole.recall());
-  rep.add("corner_err_px", whole.corner_err(), "px (matched)");
+  rep.add("recall", whole.all.recall());
+  rep.add("corner_err_px", whole.all.corner_err(), "px (matched)");
+  for (int c = 0; c < kClasses; ++c) {
+    const std::string name = kClassName[c];
+    rep.add("recall_" + name, whole.per_class[c].recall());
+    rep.add("corner_err_" + name + "_px", whole.per_class[c].corner_err(), "px (matched)");
+    rep.add("labelled_" + name, whole.per_class[c].truths);
+  }
+  rep.add("false_per_frame", whole.false_per_frame(), "(matching no rectangle of the world within 8 px)");
   rep.add("window_median_ms", window.median_ms(), "ms (window around the prediction)");
-  rep.add("window_recall", window.recall());
+  rep.add("window_recall", window.all.recall());
   rep.add("opencv_median_ms", peer.median_ms(), "ms (OpenCV squares)");
-  rep.add("opencv_recall", peer.recall());
-  rep.add("opencv_corner_err_px", peer.corner_err(), "px");
-  rep.add("recall_8px", whole.loose_recall());
-  rep.add("opencv_recall_8px", peer.loose_recall());
+  rep.add("opencv_recall", peer.all.recall());
+  rep.add("opencv_corner_err_px", peer.all.corner_err(), "px");
+  for (int c = 0; c < kClasses; ++c) rep.add(std::string("opencv_recall_") + kClassName[c], peer.per_class[c].recall());
+  rep.add("opencv_false_per_frame", peer.false_per_frame());
+  rep.add("recall_8px", whole.all.loose_recall());
+  rep.add("opencv_recall_8px", peer.all.loose_recall());
   rep.add("speedup_vs_opencv", peer.median_ms() / std::max(1e-9, whole.median_ms()), "x");
   rep.add("paper_whole_image_mean_s", 29.0, "s (11 of 20 runs found within 60 s)");
   rep.add("paper_window_mean_s", 12.0, "s (300x300 window, 20 of 20)");
   rep.add("speedup_vs_paper_whole", 29000.0 / std::max(1e-9, whole.median_ms()), "x");
   rep.add("speedup_vs_paper_window", 12000.0 / std::max(1e-9, window.median_ms()), "x");
-  rep.add("labelled_rectangles", whole.truths);
+  rep.add("labelled_rectangles", whole.all.truths);
   rep.add("frames", static_cast<double>(set.size()));
 
   // Detections in given images, for people and for scripts.
@@ -204,6 +262,8 @@ Runner add_rect(CLI::App& sub) {
   sub.add_option("--frames", opt->frames, "labelled frames per world (default 20)")->check(tools::whole_in(1, 100000));
   sub.add_option("--images", opt->images, "also report the detections in these images (PATH...)");
   sub.add_flag("--raw", opt->raw, "without the camera calibration");
+  sub.add_flag("--paper-labels", opt->paper_labels,
+               "label only rectangles within the paper's tolerances with a grey step of 15 (the old set)");
   sub.add_option("--seed", opt->seed, "another labelled set (default " + std::to_string(opt->seed) + ")")
       ->check(tools::whole_in(0, 4294967295));
   return [opt](bool json) { return run(*opt, json); };

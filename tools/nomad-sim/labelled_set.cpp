@@ -12,12 +12,19 @@
 namespace sim {
 namespace {
 
-bool side_ok(cv::Point2d a, cv::Point2d b, bool vertical, const LabelledSetConfig& c) {
+// Angle of a side from the image axis it should follow, in degrees.
+double slant_deg(cv::Point2d a, cv::Point2d b, bool vertical) {
   const cv::Point2d d = b - a;
-  const double len = std::hypot(d.x, d.y);
-  if (len < c.min_side_px) return false;
-  const double angle = std::atan2(vertical ? std::abs(d.x) : std::abs(d.y), vertical ? std::abs(d.y) : std::abs(d.x));
-  return angle <= (vertical ? c.vertical_tolerance_deg : c.horizontal_tolerance_deg) * std::numbers::pi / 180.0;
+  return std::atan2(vertical ? std::abs(d.x) : std::abs(d.y), vertical ? std::abs(d.y) : std::abs(d.x)) * 180.0 /
+         std::numbers::pi;
+}
+
+// Whether every side is long enough and within the tolerances (TL, TR, BR, BL).
+bool sides_within(const std::array<cv::Point2d, 4>& c, int min_side_px, double vertical_deg, double horizontal_deg) {
+  for (int i = 0; i < 4; ++i)
+    if (cv::norm(c[static_cast<std::size_t>((i + 1) % 4)] - c[static_cast<std::size_t>(i)]) < min_side_px) return false;
+  return slant_deg(c[0], c[1], false) <= horizontal_deg && slant_deg(c[3], c[2], false) <= horizontal_deg &&
+         slant_deg(c[0], c[3], true) <= vertical_deg && slant_deg(c[1], c[2], true) <= vertical_deg;
 }
 
 // Grey-level step across a side: mean |inside - outside| 3 px either side
@@ -61,9 +68,18 @@ std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& wor
       y1 = std::max({y1, w.a.y, w.b.y});
     }
     std::uniform_real_distribution<double> ux(x0, x1), uy(y0, y1), uyaw(-std::numbers::pi, std::numbers::pi);
+    std::uniform_real_distribution<double> u01(0.0, 1.0), near_wall(-15.0 * std::numbers::pi / 180.0,
+                                                                    15.0 * std::numbers::pi / 180.0);
+    std::uniform_int_distribution<std::size_t> any_wall(0, world.walls.size() - 1);
     int made = 0;
     for (int attempt = 0; attempt < config.frames_per_world * 200 && made < config.frames_per_world; ++attempt) {
-      const double x = ux(rng), y = uy(rng), yaw = uyaw(rng);
+      const double x = ux(rng), y = uy(rng);
+      double yaw = uyaw(rng);
+      // Drawn only when asked for, so the default set stays what it was.
+      if (config.along_wall_fraction > 0 && u01(rng) < config.along_wall_fraction) {
+        const Wall& w = world.walls[any_wall(rng)];
+        yaw = std::atan2(w.dir.y, w.dir.x) + (u01(rng) < 0.5 ? 0.0 : std::numbers::pi) + near_wall(rng);
+      }
       // Inside the building, clear of walls: every direction ends at a wall,
       // none closer than the robot's radius plus a margin.
       bool inside = true;
@@ -80,18 +96,19 @@ std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& wor
         const Wall& wall = world.walls[static_cast<std::size_t>(o.wall)];
         const double cx = f.pose.position[0] - wall.a.x, cy = f.pose.position[1] - wall.a.y;
         if ((wall.dir.x * cy - wall.dir.y * cx > 0 ? 1 : -1) != o.side) continue;
-        const bool flat = o.kind == OverlayKind::ColourPatch || o.border_m > 0;
         for (int pass = 0; pass < 2; ++pass) {
           // Outer outline always; the inner one where a border frames
-          // flat content (door windows), whose edge is a real edge.
-          if (pass == 1 && !(o.border_m > 0 && o.kind == OverlayKind::Rectangle && flat && o.bgr.rows > 0)) continue;
+          // content: labelled when flat (door windows), whose edge is a real
+          // edge, only listed when it is a photograph.
+          if (pass == 1 && !(o.border_m > 0 && o.kind == OverlayKind::Rectangle && o.bgr.rows > 0)) continue;
+          bool photograph = false;
           if (pass == 1) {
             const cv::Scalar sd = [&] {
               cv::Scalar m, s;
               cv::meanStdDev(o.gray(cv::Rect(o.gray.cols / 4, o.gray.rows / 4, o.gray.cols / 2, o.gray.rows / 2)), m, s);
               return s;
             }();
-            if (sd[0] > 2.0) continue;  // a photograph inside: its edge depends on the picture
+            photograph = sd[0] > 2.0;  // its edge depends on the picture: never labelled
           }
           const auto corners = pass == 0 ? world.corners(o) : world.inner_corners(o);
           LabelledRectangle r;
@@ -103,11 +120,10 @@ std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& wor
             if (visible) r.corners[static_cast<std::size_t>(i)] = *px;
           }
           if (!visible) continue;
-          const auto& c = r.corners;
-          if (!side_ok(c[0], c[1], false, config) || !side_ok(c[3], c[2], false, config) ||
-              !side_ok(c[0], c[3], true, config) || !side_ok(c[1], c[2], true, config))
-            continue;
-          f.rectangles.push_back(r);
+          r.facing = sides_within(r.corners, config.min_side_px, config.facing_vertical_deg, config.facing_horizontal_deg);
+          const bool labelled = !photograph && sides_within(r.corners, config.min_side_px, config.vertical_tolerance_deg,
+                                                            config.horizontal_tolerance_deg);
+          (labelled ? f.rectangles : f.unlabelled).push_back(r);
         }
       }
       if (f.rectangles.empty()) continue;
@@ -117,13 +133,14 @@ std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& wor
       // A rectangle is labelled only where the grey image shows its outline:
       // a yellow sign on a pale wall has no grey edge to find.
       std::vector<LabelledRectangle> seen;
-      for (const auto& r : f.rectangles) {
+      for (auto& r : f.rectangles) {
         const cv::Point2d centre = (r.corners[0] + r.corners[1] + r.corners[2] + r.corners[3]) * 0.25;
         double weakest = 1e9;
         for (int i = 0; i < 4; ++i)
           weakest = std::min(weakest, side_contrast(f.grey, r.corners[static_cast<std::size_t>(i)],
                                                     r.corners[static_cast<std::size_t>((i + 1) % 4)], centre));
-        if (weakest >= config.min_contrast) seen.push_back(r);
+        r.contrast = weakest;
+        (weakest >= config.min_contrast ? seen : f.unlabelled).push_back(r);
       }
       f.rectangles.swap(seen);
       if (f.rectangles.empty()) continue;

@@ -1,8 +1,12 @@
 // A labelled set for the marker finders: frames rendered from random poses
-// inside the shipped worlds, each with the ground-truth image corners of every
-// rectangle in view that fits the paper's definition (four corners visible,
-// sides of at least min_side_px, two near-vertical and two near-horizontal
-// sides) and whose outline the grey image actually shows. Deterministic for a
+// inside the shipped worlds (some looking along a wall, as down a corridor),
+// each with the ground-truth image corners of every rectangle in view whose
+// four corners are visible, whose sides are at least min_side_px and within
+// the label tolerances, and whose outline the grey image actually shows.
+// Each label says whether it fits the paper's definition (facing) and its
+// weakest grey step, so a benchmark can score the finder per class, and each
+// frame lists the world's other rectangles in view so that a detection of a
+// real but unlabelled rectangle is not counted as false. Deterministic for a
 // seed.
 #pragma once
 
@@ -19,6 +23,8 @@ namespace sim {
 struct LabelledRectangle {
   std::array<cv::Point2d, 4> corners;  // TL, TR, BR, BL
   std::string name;
+  bool facing = true;     // sides within the paper's tolerances (facing_*_deg)
+  double contrast = 0.0;  // grey step across its weakest side
 };
 
 struct LabelledFrame {
@@ -27,10 +33,14 @@ struct LabelledFrame {
   cv::Mat grey;
   cv::Mat colour;
   std::vector<LabelledRectangle> rectangles;
+  // The world's other rectangles with four corners in view: too small, too
+  // slanted or too faint to label, or the edge of a photograph's content.
+  std::vector<LabelledRectangle> unlabelled;
 };
 
-// The label tolerances are the definition's; a finder accepts a few degrees
-// more so that measurement noise on a rectangle at the limit does not decide.
+// The default label tolerances are the definition's (a finder accepts a few
+// degrees more so that measurement noise on a rectangle at the limit does
+// not decide); 90 labels every slant.
 struct LabelledSetConfig {
   int frames_per_world = 20;
   int min_side_px = 20;
@@ -38,6 +48,12 @@ struct LabelledSetConfig {
   double horizontal_tolerance_deg = 35.0;
   int supersample = 2;
   double min_contrast = 15.0;  // grey levels across every side
+  // The paper's definition, for LabelledRectangle::facing.
+  double facing_vertical_deg = 12.0;
+  double facing_horizontal_deg = 35.0;
+  // Fraction of frames looking along a wall (±15°), as down a corridor; the
+  // others look in a uniformly random direction.
+  double along_wall_fraction = 0.0;
   uint64_t seed = 1996;
 };
 
