@@ -3,13 +3,23 @@
 // pyramid) and OpenCV's calcOpticalFlowPyrLK, on the same patches and the
 // same frames: a rendered drive down the corridor scored against the
 // simulator's ground truth, and any real sequence given with --sequence
-// scored by forward-backward error. Time per patch per frame includes each
-// method's own image pyramid.
+// scored by forward-backward error.
+//
+// Fairness: every tracker has a failure signal and is scored on its own
+// tracked patch-frames and on the subset all of them hold; a patch a
+// tracker rejects at init is lost on every frame; ViSP, which cannot report
+// a wrong lock, is put through our own test (NCC of the warped template);
+// LK gets a forward-backward check. Each method's pyramid is built once per
+// frame where its API allows (ViSP builds its own on every call: it is timed
+// both through its API and fed a crop around its patch). Time per patch is
+// the frame's tracking time over the patches actually tracked in it.
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
 #include <algorithm>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <numbers>
 
@@ -24,129 +34,197 @@ namespace navbench {
 namespace {
 
 constexpr int kPatch = 21;
+constexpr double kBadPx = 3.0;     // an error over this is a wrong lock
+constexpr double kMinNcc = 0.8;    // ours: SsdTrackerConfig::min_ncc
+constexpr double kLkFbPx = 1.0;    // LK: forward-backward distance over this is a failure
+constexpr int kVispLevels = 4;     // its best here: with 3, diverged locks pass the NCC test (1.8 px mean)
+constexpr int kVispCrop = 96;      // covers the patch at ViSP's coarsest level plus the motion
 
-struct Run {
-  double seconds = 0;   // tracking time, all patches, all frames
-  long steps = 0;       // patch-frames attempted
-  long lost = 0;        // patch-frames reported failed (or diverged)
-  std::vector<double> errors;  // where scored
-  // Over an empty set these are NaN, which the report writes as null: no
-  // patch tracked is not a perfect score.
-  double ms_per_patch() const { return steps ? 1e3 * seconds / static_cast<double>(steps) : NAN; }
-  double lost_fraction() const { return steps ? static_cast<double>(lost) / static_cast<double>(steps) : NAN; }
-  double err() const {
-    double s = 0;
-    for (double e : errors) s += e;
-    return errors.empty() ? NAN : s / static_cast<double>(errors.size());
-  }
-  double median_err() const {
-    std::vector<double> v = errors;
-    std::sort(v.begin(), v.end());
-    return v.empty() ? NAN : v[v.size() / 2];
-  }
+// [frame][patch]: where a method puts each patch, NaN when it has lost it.
+using Track = std::vector<std::vector<cv::Point2f>>;
+
+struct Timing {
+  double seconds = 0;  // tracking time, pyramids included
+  long tracked = 0;    // patch-frames attempted (patch alive at the frame's start)
+  double ms_per_patch() const { return tracked ? 1e3 * seconds / static_cast<double>(tracked) : NAN; }
 };
 
-// A tracker method over a sequence of frames: init on frame 0, then one
-// position per patch per later frame (NaN when lost).
-using Track = std::vector<std::vector<cv::Point2f>>;  // [frame][patch]
+Track blank(std::size_t frames, const std::vector<cv::Point2f>& pts) {
+  Track out(frames, std::vector<cv::Point2f>(pts.size(), cv::Point2f(NAN, NAN)));
+  out[0] = pts;
+  return out;
+}
 
-Track run_ours(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>& pts, Run& run) {
+bool lost(cv::Point2f p) { return std::isnan(p.x); }
+
+Track run_ours(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>& pts, Timing& tm) {
   pipeline::ImagePyramid pyr;
   pyr.build(frames[0], 3);
   std::vector<pipeline::SsdPatchTracker> trackers(pts.size(), pipeline::SsdPatchTracker({kPatch}));
-  std::vector<bool> alive(pts.size());
-  for (std::size_t i = 0; i < pts.size(); ++i) alive[i] = trackers[i].init(pyr, pts[i]);
-  Track out(frames.size(), std::vector<cv::Point2f>(pts.size(), cv::Point2f(NAN, NAN)));
-  out[0] = pts;
+  std::vector<char> alive(pts.size());
+  Track out = blank(frames.size(), pts);
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    alive[i] = trackers[i].init(pyr, pts[i]);
+    if (!alive[i]) out[0][i] = cv::Point2f(NAN, NAN);  // rejected at init: lost throughout
+  }
   for (std::size_t f = 1; f < frames.size(); ++f) {
+    if (std::none_of(alive.begin(), alive.end(), [](char a) { return a; })) break;
     const int64_t t0 = rt::now_ns();
     pyr.build(frames[f], 3);
     for (std::size_t i = 0; i < pts.size(); ++i) {
       if (!alive[i]) continue;
+      ++tm.tracked;
       const auto r = trackers[i].track(pyr);
-      ++run.steps;
-      if (!r.ok) {
-        alive[i] = false;
-        ++run.lost;
-        continue;
-      }
-      out[f][i] = r.centre;
+      if (r.ok) out[f][i] = r.centre;
+      else alive[i] = false;
     }
-    run.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
+    tm.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
   }
   return out;
 }
 
-Track run_visp(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>& pts, Run& run) {
+// Our own failure test put to a peer: the correlation of the acquisition
+// template with the current image under the peer's similarity warp.
+double warped_ncc(const cv::Mat& ref, cv::Point2f origin, const cv::Mat& cur, const VispPose& p) {
+  const double h = kPatch / 2.0;
+  if (p.centre.x - h < 0 || p.centre.y - h < 0 || p.centre.x + h > cur.cols - 1 || p.centre.y + h > cur.rows - 1)
+    return 0.0;
+  cv::Mat tmpl, warped, score;
+  cv::getRectSubPix(ref, cv::Size(kPatch, kPatch), origin, tmpl, CV_32F);
+  const double sc = p.scale * std::cos(p.angle), ss = p.scale * std::sin(p.angle);
+  // Output pixel (x, y) samples centre + sR (x - h, y - h).
+  const cv::Matx23d M(sc, -ss, p.centre.x - sc * h + ss * h, ss, sc, p.centre.y - ss * h - sc * h);
+  cv::warpAffine(cur, warped, M, cv::Size(kPatch, kPatch), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+  warped.convertTo(warped, CV_32F);
+  cv::matchTemplate(warped, tmpl, score, cv::TM_CCOEFF_NORMED);
+  return score.at<float>(0, 0);
+}
+
+Track run_visp(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>& pts, bool crop, Timing& tm) {
   VispFrame frame;
   frame.set(frames[0]);
   std::vector<std::unique_ptr<VispSsdTracker>> t;
-  std::vector<bool> alive(pts.size(), true);
+  std::vector<char> alive(pts.size(), 1);
   for (const auto& p : pts) {
-    t.push_back(std::make_unique<VispSsdTracker>(kPatch));
+    t.push_back(std::make_unique<VispSsdTracker>(kPatch, kVispLevels));
     t.back()->init(frame, p);
   }
-  Track out(frames.size(), std::vector<cv::Point2f>(pts.size(), cv::Point2f(NAN, NAN)));
-  out[0] = pts;
+  Track out = blank(frames.size(), pts);
   for (std::size_t f = 1; f < frames.size(); ++f) {
+    if (std::none_of(alive.begin(), alive.end(), [](char a) { return a; })) break;
     const int64_t t0 = rt::now_ns();
-    frame.set(frames[f]);
+    if (!crop) frame.set(frames[f]);
     for (std::size_t i = 0; i < pts.size(); ++i) {
       if (!alive[i]) continue;
-      ++run.steps;
-      cv::Point2f c;
-      if (!t[i]->track(frame, c)) {
-        alive[i] = false;
-        ++run.lost;
-        continue;
-      }
-      out[f][i] = c;
+      ++tm.tracked;
+      VispPose pose;
+      const bool ok = crop ? t[i]->track_crop(frames[f], kVispCrop, pose) : t[i]->track(frame, pose);
+      if (ok && warped_ncc(frames[0], pts[i], frames[f], pose) >= kMinNcc) out[f][i] = pose.centre;
+      else alive[i] = false;
     }
-    run.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
+    tm.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
   }
   return out;
 }
 
-Track run_lk(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>& pts, Run& run) {
-  Track out(frames.size(), std::vector<cv::Point2f>(pts.size(), cv::Point2f(NAN, NAN)));
-  out[0] = pts;
-  std::vector<cv::Point2f> cur = pts, next;
-  std::vector<uchar> status;
+// Frame to frame, as LK is used; one pyramid per frame, shared by the
+// forward and the backward flow.
+Track run_lk(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>& pts, int max_level, Timing& tm) {
+  const cv::Size win(kPatch, kPatch);
+  Track out = blank(frames.size(), pts);
+  std::vector<cv::Mat> prev_pyr, cur_pyr;
+  cv::buildOpticalFlowPyramid(frames[0], prev_pyr, win, max_level);
+  std::vector<std::size_t> live(pts.size());
+  for (std::size_t i = 0; i < pts.size(); ++i) live[i] = i;
+  std::vector<cv::Point2f> from, to, back;
+  std::vector<uchar> st_fwd, st_back;
   std::vector<float> err;
-  std::vector<bool> alive(pts.size(), true);
-  for (std::size_t f = 1; f < frames.size() && !pts.empty(); ++f) {  // LK asserts on no points
+  for (std::size_t f = 1; f < frames.size() && !live.empty(); ++f) {  // LK asserts on no points
     const int64_t t0 = rt::now_ns();
-    cv::calcOpticalFlowPyrLK(frames[f - 1], frames[f], cur, next, status, err, cv::Size(kPatch, kPatch), 2);
-    run.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
-    for (std::size_t i = 0; i < pts.size(); ++i) {
-      if (!alive[i]) continue;
-      ++run.steps;
-      if (!status[i]) {
-        alive[i] = false;
-        ++run.lost;
-        continue;
-      }
-      out[f][i] = next[i];
+    from.clear();
+    for (std::size_t i : live) from.push_back(out[f - 1][i]);
+    cv::buildOpticalFlowPyramid(frames[f], cur_pyr, win, max_level);
+    cv::calcOpticalFlowPyrLK(prev_pyr, cur_pyr, from, to, st_fwd, err, win, max_level);
+    cv::calcOpticalFlowPyrLK(cur_pyr, prev_pyr, to, back, st_back, err, win, max_level);
+    tm.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
+    tm.tracked += static_cast<long>(live.size());
+    std::vector<std::size_t> still;
+    for (std::size_t k = 0; k < live.size(); ++k) {
+      if (!st_fwd[k] || !st_back[k] || cv::norm(back[k] - from[k]) > kLkFbPx) continue;
+      out[f][live[k]] = to[k];
+      still.push_back(live[k]);
     }
-    cur = next;
+    live.swap(still);
+    std::swap(prev_pyr, cur_pyr);
   }
   return out;
 }
 
-void score_truth(const Track& tr, const std::vector<std::vector<cv::Point2f>>& truth, Run& run) {
-  for (std::size_t f = 1; f < tr.size(); ++f)
-    for (std::size_t i = 0; i < tr[f].size(); ++i) {
-      if (std::isnan(tr[f][i].x) || std::isnan(truth[f][i].x)) continue;
-      run.errors.push_back(cv::norm(tr[f][i] - truth[f][i]));
-    }
+struct Method {
+  std::string key;
+  std::function<Track(const std::vector<cv::Mat>&, const std::vector<cv::Point2f>&, Timing&)> run;
+};
+
+std::vector<Method> methods() {
+  using Frames = const std::vector<cv::Mat>&;
+  using Pts = const std::vector<cv::Point2f>&;
+  return {
+      {"ours", [](Frames f, Pts p, Timing& t) { return run_ours(f, p, t); }},
+      {"visp", [](Frames f, Pts p, Timing& t) { return run_visp(f, p, false, t); }},
+      {"visp_crop", [](Frames f, Pts p, Timing& t) { return run_visp(f, p, true, t); }},
+      {"lk", [](Frames f, Pts p, Timing& t) { return run_lk(f, p, 3, t); }},
+      {"lk_max2", [](Frames f, Pts p, Timing& t) { return run_lk(f, p, 2, t); }},
+  };
 }
 
-// Forward then backward: the distance between where a patch started and
-// where tracking it there and back again brings it.
-void score_forward_backward(const Track& fwd, const Track& bwd, Run& run) {
-  for (std::size_t i = 0; i < fwd[0].size(); ++i) {
-    if (std::isnan(bwd.back()[i].x) || std::isnan(fwd.back()[i].x)) continue;
-    run.errors.push_back(cv::norm(bwd.back()[i] - fwd[0][i]));
+// Error figures over a set of patch-frames; NaN (null) over an empty set.
+void add_errors(Report& rep, const std::string& prefix, std::vector<double> e, const std::string& unit) {
+  std::sort(e.begin(), e.end());
+  const auto n = static_cast<double>(e.size());
+  double sum = 0, over = 0;
+  for (double v : e) sum += v, over += v > kBadPx;
+  const auto at = [&](double q) { return e.empty() ? NAN : e[static_cast<std::size_t>(q * (n - 1) + 0.5)]; };
+  rep.add(prefix + "_n", n, unit);
+  rep.add(prefix + "_err_px", e.empty() ? NAN : sum / n, "px");
+  rep.add(prefix + "_median_err_px", at(0.5), "px");
+  rep.add(prefix + "_p90_err_px", at(0.9), "px");
+  rep.add(prefix + "_over3px", e.empty() ? NAN : over / n, "of those");
+}
+
+// Of every patch-frame after the first (init rejections included), or of
+// those where `in_view` has the patch, the fraction the method still holds.
+double tracked_fraction(const Track& t, const Track* in_view = nullptr) {
+  long held = 0, all = 0;
+  for (std::size_t f = 1; f < t.size(); ++f)
+    for (std::size_t i = 0; i < t[f].size(); ++i) {
+      if (in_view && lost((*in_view)[f][i])) continue;
+      ++all;
+      held += !lost(t[f][i]);
+    }
+  return all ? static_cast<double>(held) / static_cast<double>(all) : NAN;
+}
+
+// Per tracker, the errors on its own scored patch-frames and on those every
+// tracker holds. err(m, f, i) is NaN where unscored.
+using ErrorOf = std::function<double(std::size_t, std::size_t, std::size_t)>;
+void add_scored(Report& rep, const std::vector<Method>& ms, const std::string& suffix, const ErrorOf& err,
+                std::size_t frames, std::size_t patches, const std::string& unit) {
+  std::vector<std::vector<double>> own(ms.size()), common(ms.size());
+  std::vector<double> e(ms.size());
+  for (std::size_t f = 0; f < frames; ++f)
+    for (std::size_t i = 0; i < patches; ++i) {
+      bool all = true;
+      for (std::size_t m = 0; m < ms.size(); ++m) {
+        e[m] = err(m, f, i);
+        all = all && !std::isnan(e[m]);
+        if (!std::isnan(e[m])) own[m].push_back(e[m]);
+      }
+      if (all)
+        for (std::size_t m = 0; m < ms.size(); ++m) common[m].push_back(e[m]);
+    }
+  for (std::size_t m = 0; m < ms.size(); ++m) {
+    add_errors(rep, ms[m].key + suffix, own[m], unit);
+    add_errors(rep, ms[m].key + suffix + "_common", common[m], unit);
   }
 }
 
@@ -196,31 +274,39 @@ int run(const Options& opt, bool json) {
     frames.push_back(g);
   }
   const auto pts = pipeline::select_patches(frames[0], n_patches, kPatch, 30.0);
-  std::vector<std::vector<cv::Point2f>> truth(frames.size(), std::vector<cv::Point2f>(pts.size(), cv::Point2f(NAN, NAN)));
+  Track truth = blank(frames.size(), pts);
   for (std::size_t i = 0; i < pts.size(); ++i) {
     const auto w = renderer.backproject(poses[0], pts[i]);
     if (!w) continue;
     for (std::size_t f = 0; f < frames.size(); ++f)
       if (const auto px = renderer.project(poses[f], *w)) truth[f][i] = cv::Point2f(*px);
   }
-  Run ours, visp, lk;
-  score_truth(run_ours(frames, pts, ours), truth, ours);
-  score_truth(run_visp(frames, pts, visp), truth, visp);
-  score_truth(run_lk(frames, pts, lk), truth, lk);
+  const auto ms = methods();
+  std::vector<Track> tracks;
+  std::vector<Timing> times(ms.size());
+  for (std::size_t m = 0; m < ms.size(); ++m) tracks.push_back(ms[m].run(frames, pts, times[m]));
 
   Report rep("track: " + std::to_string(pts.size()) + " patches of " + std::to_string(kPatch) + "x" +
              std::to_string(kPatch) + " px over " + std::to_string(frames.size()) +
-             " rendered corridor frames (ground truth); mean error where tracked");
-  auto add = [&](const std::string& who, const Run& r) {
-    rep.add(who + "_ms_per_patch", r.ms_per_patch(), "ms");
-    rep.add(who + "_err_px", r.err(), "px");
-    rep.add(who + "_median_err_px", r.median_err(), "px");
-    rep.add(who + "_lost", r.lost_fraction());
-  };
-  add("ours", ours);
-  add("visp", visp);
-  add("lk", lk);
-  rep.add("speedup_vs_visp", visp.ms_per_patch() / std::max(1e-9, ours.ms_per_patch()), "x");
+             " rendered corridor frames (ground truth); errors where tracked, and on the patch-frames all hold");
+  rep.note("lk: OpenCV maxLevel 3, lk_max2: maxLevel 2, both failed when forward-backward > " +
+           std::to_string(static_cast<int>(kLkFbPx)) + " px; visp: its API on the whole frame, visp_crop: fed a " +
+           std::to_string(kVispCrop) + " px crop; ViSP failed when NCC < 0.8 as ours");
+  for (std::size_t m = 0; m < ms.size(); ++m) {
+    rep.add(ms[m].key + "_ms_per_patch", times[m].ms_per_patch(), "ms");
+    rep.add(ms[m].key + "_tracked", tracked_fraction(tracks[m]), "of the patch-frames");
+    rep.add(ms[m].key + "_lost", 1.0 - tracked_fraction(tracks[m]), "of the patch-frames");
+    rep.add(ms[m].key + "_tracked_in_view", tracked_fraction(tracks[m], &truth), "of the patch-frames in view");
+  }
+  add_scored(rep, ms, "",
+             [&](std::size_t m, std::size_t f, std::size_t i) {
+               const cv::Point2f p = tracks[m][f][i], q = truth[f][i];
+               return f == 0 || lost(p) || lost(q) ? NAN : cv::norm(p - q);
+             },
+             frames.size(), pts.size(), "patch-frames");
+  rep.add("speedup_vs_visp", times[1].ms_per_patch() / std::max(1e-9, times[0].ms_per_patch()), "x");
+  rep.add("speedup_vs_visp_crop", times[2].ms_per_patch() / std::max(1e-9, times[0].ms_per_patch()), "x");
+  rep.add("ours_time_vs_lk", times[0].ms_per_patch() / std::max(1e-9, times[3].ms_per_patch()), "x (target <= 2)");
 
   const std::string& seq = opt.sequence;
   if (!seq.empty()) {
@@ -229,33 +315,32 @@ int run(const Options& opt, bool json) {
       std::fprintf(stderr, "navbench track: %s: fewer than 3 images\n", seq.c_str());
       return 1;
     }
-    std::vector<cv::Mat> back(real.rbegin(), real.rend());
+    const std::vector<cv::Mat> back(real.rbegin(), real.rend());
     const auto rp = pipeline::select_patches(real[0], n_patches, kPatch, 20.0);
-    Run o, v, l;
-    const Track of = run_ours(real, rp, o);
-    const Track vf = run_visp(real, rp, v);
-    const Track lf = run_lk(real, rp, l);
-    auto ends = [](const Track& t, const std::vector<cv::Point2f>& fallback) {
-      std::vector<cv::Point2f> e = t.back();
-      for (std::size_t i = 0; i < e.size(); ++i)
-        if (std::isnan(e[i].x)) e[i] = fallback[i];  // lost: the backward run starts but is not scored
-      return e;
-    };
-    Run ob, vb, lb;
-    score_forward_backward(of, run_ours(back, ends(of, rp), ob), o);
-    score_forward_backward(vf, run_visp(back, ends(vf, rp), vb), v);
-    score_forward_backward(lf, run_lk(back, ends(lf, rp), lb), l);
+    // Forward, then backward from where each method ended (a patch lost
+    // forward is run back from its start but not scored).
+    std::vector<Track> fwd, bwd;
+    std::vector<Timing> ft(ms.size()), bt(ms.size());
+    for (std::size_t m = 0; m < ms.size(); ++m) {
+      fwd.push_back(ms[m].run(real, rp, ft[m]));
+      std::vector<cv::Point2f> ends = fwd.back().back();
+      for (std::size_t i = 0; i < ends.size(); ++i)
+        if (lost(ends[i])) ends[i] = rp[i];
+      bwd.push_back(ms[m].run(back, ends, bt[m]));
+    }
     rep.add("sequence", seq);
     rep.add("sequence_frames", static_cast<double>(real.size()));
-    rep.add("ours_fb_err_px", o.err(), "px (forward-backward)");
-    rep.add("visp_fb_err_px", v.err(), "px");
-    rep.add("lk_fb_err_px", l.err(), "px");
-    rep.add("ours_seq_ms_per_patch", o.ms_per_patch(), "ms");
-    rep.add("visp_seq_ms_per_patch", v.ms_per_patch(), "ms");
-    rep.add("lk_seq_ms_per_patch", l.ms_per_patch(), "ms");
-    rep.add("ours_seq_tracked", 1.0 - o.lost_fraction(), "of the patch-frames");
-    rep.add("visp_seq_tracked", 1.0 - v.lost_fraction(), "of the patch-frames");
-    rep.add("lk_seq_tracked", 1.0 - l.lost_fraction(), "of the patch-frames");
+    for (std::size_t m = 0; m < ms.size(); ++m) {
+      rep.add(ms[m].key + "_seq_ms_per_patch", ft[m].ms_per_patch(), "ms (forward)");
+      rep.add(ms[m].key + "_seq_tracked", tracked_fraction(fwd[m]), "of the patch-frames (forward)");
+    }
+    // Forward-backward: one error per patch held both ways.
+    add_scored(rep, ms, "_fb",
+               [&](std::size_t m, std::size_t, std::size_t i) {
+                 const cv::Point2f e = fwd[m].back()[i], b = bwd[m].back()[i];
+                 return lost(e) || lost(b) ? NAN : cv::norm(b - rp[i]);
+               },
+               1, rp.size(), "patches (held both ways)");
   }
   rep.print(json);
   return 0;

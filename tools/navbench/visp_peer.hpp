@@ -22,18 +22,32 @@ class VispFrame {
   std::unique_ptr<Impl> impl_;
 };
 
+// Where the tracked patch is: the image of its acquisition centre, and the
+// similarity warp's scale and rotation (radians).
+struct VispPose {
+  cv::Point2f centre;
+  float scale = 1.0f;
+  float angle = 0.0f;
+};
+
 // vpTemplateTrackerSSDInverseCompositional with a similarity warp
 // (vpTemplateTrackerWarpSRT) on a square patch, with its own pyramid.
 class VispSsdTracker {
  public:
-  explicit VispSsdTracker(int patch);
+  VispSsdTracker(int patch, int levels);
   ~VispSsdTracker();
   void init(VispFrame& frame, cv::Point2f centre);
-  // False when ViSP reports divergence or throws.
-  bool track(VispFrame& frame, cv::Point2f& centre);
+  // Through ViSP's API on the whole frame, as a user calls it. False when
+  // ViSP reports divergence or throws.
+  bool track(VispFrame& frame, VispPose& pose);
+  // The same tracker fed only a side x side crop of `grey` around its last
+  // position: ViSP 3.5 copies, pyramids and blurs the whole image it is given
+  // on every call, so this is its cost without that image-wide work.
+  bool track_crop(const cv::Mat& grey, int side, VispPose& pose);
 
  private:
   struct Impl;
+  bool pose(VispPose& pose) const;
   std::unique_ptr<Impl> impl_;
   int patch_;
 };
