@@ -13,6 +13,10 @@ namespace pipeline {
 namespace {
 
 constexpr double kMaxRms = 0.9;  // px: a chain further from its line is not a straight edge
+// The per-pixel direction test is this much looser than the fitted line's:
+// along a slanted edge the per-pixel gradient direction scatters by ±12°.
+constexpr double kPixelSlackDeg = 20.0;
+constexpr double kPixelMaxDeg = 75.0;
 
 double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
 
@@ -26,7 +30,9 @@ bool RectangleFinder::Segment::fit() {
   // Residual sum of squares of s - (a t + b).
   const double rss = sss - 2 * a * sts - 2 * b * ss + a * a * stt + 2 * a * b * st + n * b * b;
   strength = sg / n;
-  return rss / n <= kMaxRms * kMaxRms;
+  // Distance across the line, not along the s axis: a steep line's points
+  // lie further from it in s than they are from it.
+  return rss / n / (1 + a * a) <= kMaxRms * kMaxRms;
 }
 
 float FoundRectangle::aspect() const {
@@ -66,10 +72,11 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey) {
   return find(grey, cv::Rect(0, 0, grey.cols, grey.rows));
 }
 
-// Edge chains across rows: a pixel is an edge point when its gradient along
-// the row (primary) is strong, dominates the other component within the
-// tolerance, and is a local maximum along the row. Points link to a chain
-// ending one row up (or two, bridging a one-row gap) within one pixel.
+// Edge chains across rows: a pixel is an edge point when its gradient is
+// strong, points along the row (primary) within a loose tolerance, and is a
+// local maximum along the row. Points link to the chain ending one row up (or
+// two, bridging a one-row gap) whose course, continued, passes nearest them,
+// so chains follow steep edges. Only the fitted line must meet `tan_tol`.
 // `transposed` says the rows are image columns (the horizontal-edge pass);
 // points are stored in absolute, undistorted image coordinates.
 void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, double tan_tol, bool transposed,
@@ -77,7 +84,8 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   const int rows = primary.rows, cols = primary.cols;
   const int threshold = config_.edge_threshold;
   // The direction test in integers, scaled by 1024: |other| * 1024 <= |primary| * tan.
-  const int tan_q = static_cast<int>(std::lround(tan_tol * 1024.0));
+  const double pixel_deg = std::min(kPixelMaxDeg, std::atan(tan_tol) * 180.0 / std::numbers::pi + kPixelSlackDeg);
+  const int tan_q = static_cast<int>(std::lround(std::tan(deg2rad(pixel_deg)) * 1024.0));
   chains_.clear();
   points_.clear();
   prev_.assign(static_cast<std::size_t>(cols), -1);
@@ -90,8 +98,11 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
     for (int x = 1; x < cols - 1; ++x) {
       const int v = p[x];
       const int mag = v < 0 ? -v : v;
-      if (mag < threshold) continue;
       const int other = s[x] < 0 ? -s[x] : s[x];
+      // |gradient| within 12% (max + min / 2): a slanted edge is as strong
+      // as an upright one of the same step.
+      const int full = std::max(mag, other) + std::min(mag, other) / 2;
+      if (full < threshold) continue;
       if (other * 1024 > mag * tan_q) continue;
       // Only a neighbour of the same sign can suppress: the two edges of a
       // thin dark border have opposite signs and both must survive.
@@ -101,30 +112,37 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       const double denom = l - 2.0 * mag + r;
       const double sub = denom < 0 ? 0.5 * (l - r) / denom : 0.0;
       const int sign = v > 0 ? 1 : -1;
+      const float here = static_cast<float>(x + sub);
+      // A young chain has no course yet: it may take a step of up to 2.5 px
+      // (an edge at 68° from the row direction).
       int id = -1;
-      for (int dx : {0, -1, 1}) {
-        const int c = prev_[static_cast<std::size_t>(x + dx)];
-        if (c >= 0 && chains_[static_cast<std::size_t>(c)].sign == sign &&
-            chains_[static_cast<std::size_t>(c)].last_row == y - 1) {
-          id = c;
-          break;
-        }
-      }
-      if (id < 0)
-        for (int dx : {0, -1, 1, -2, 2}) {
+      float best = 0;
+      for (int back = 1; back <= 2; ++back) {
+        const std::vector<int>& row = back == 1 ? prev_ : prev2_;
+        for (int dx = -(2 + back); dx <= 2 + back; ++dx) {
           const int xx = x + dx;
           if (xx < 0 || xx >= cols) continue;
-          const int c = prev2_[static_cast<std::size_t>(xx)];
-          if (c >= 0 && chains_[static_cast<std::size_t>(c)].sign == sign &&
-              chains_[static_cast<std::size_t>(c)].last_row == y - 2) {
+          const int c = row[static_cast<std::size_t>(xx)];
+          if (c < 0) continue;
+          const Chain& ch = chains_[static_cast<std::size_t>(c)];
+          if (ch.sign != sign || ch.last_row != y - back) continue;
+          const float miss = std::abs(here - (ch.last_s + ch.slope * static_cast<float>(back)));
+          const float allowed = ch.count >= 3 ? 1.0f + 0.5f * static_cast<float>(back - 1) : 2.5f * static_cast<float>(back);
+          if (miss <= allowed && (id < 0 || miss < best)) {
             id = c;
-            break;
+            best = miss;
           }
         }
+        if (id >= 0) break;
+      }
       if (id < 0) {
         id = static_cast<int>(chains_.size());
         chains_.emplace_back();
         chains_.back().sign = sign;
+      } else {
+        Chain& ch = chains_[static_cast<std::size_t>(id)];
+        const float step = (here - ch.last_s) / static_cast<float>(y - ch.last_row);
+        ch.slope = ch.count == 1 ? step : 0.6f * ch.slope + 0.4f * step;
       }
       // Absolute raw position, then undistorted (interpolated along the
       // sub-pixel axis).
@@ -143,8 +161,9 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       const double t = transposed ? ux : uy, sv = transposed ? uy : ux;
       Chain& ch = chains_[static_cast<std::size_t>(id)];
       ch.last_row = y;
+      ch.last_s = here;
       ++ch.count;
-      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(mag)});
+      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(full)});
       cur_[static_cast<std::size_t>(x)] = id;
     }
     std::swap(prev2_, prev_);
@@ -174,7 +193,8 @@ void RectangleFinder::split(const EdgePoint* p, int n, int sign, double tan_tol,
   const EdgePoint& b = p[n - 1];
   const double dt = b.t - a.t;
   int worst = -1;
-  double worst_dev = 1.2;
+  // Across the chord, not along s.
+  double worst_dev = std::abs(dt) > 1e-6 ? 1.2 * std::hypot(1.0, (b.s - a.s) / dt) : 1.2;
   if (std::abs(dt) > 1e-6) {
     for (int i = 1; i < n - 1; ++i) {
       const double chord = a.s + (p[i].t - a.t) / dt * (b.s - a.s);
@@ -251,6 +271,21 @@ void RectangleFinder::merge(std::vector<Segment>& segs) {
   segs.resize(k);
 }
 
+// Steep horizontal sides of one rectangle on a vertical wall, seen by a level
+// camera, meet at a vanishing point on the horizon, beyond the shorter
+// vertical side (the one further away). Quads inside photographs and chance
+// alignments of texture rarely do.
+bool RectangleFinder::on_wall_plane(const Segment& top, const Segment& bottom, const cv::Point2d (&q)[4]) const {
+  const double da = top.a - bottom.a;
+  if (std::abs(da) < 1e-6) return false;  // parallel: the vanishing point is not on the horizon
+  const double x = (bottom.b - top.b) / da, y = top.a * x + top.b;
+  const double left_h = q[3].y - q[0].y, right_h = q[2].y - q[1].y;
+  const bool beyond = right_h < left_h ? x > std::max(q[1].x, q[2].x) : x < std::min(q[0].x, q[3].x);
+  const double centre_x = 0.25 * (q[0].x + q[1].x + q[2].x + q[3].x);
+  const double allowed = config_.horizon_tolerance_px + config_.horizon_tolerance_fraction * std::abs(x - centre_x);
+  return beyond && std::abs(y - horizon_y_) <= allowed;
+}
+
 void RectangleFinder::assemble() {
   results_.clear();
   const double gap = config_.corner_gap_px;
@@ -272,6 +307,7 @@ void RectangleFinder::assemble() {
   // A little under the nominal minimum: corners are estimates, and a side
   // measured at 19.9 px is a 20 px side.
   const double min_side = config_.min_side_px - 0.5;
+  const double strict_tan = std::tan(deg2rad(config_.horizontal_tolerance_deg));
   const std::size_t nv = vertical_.size(), nh = horizontal_.size();
   // Every L-junction once: which corner of a rectangle each (vertical,
   // horizontal) pair can be. Crossing lines can be all four.
@@ -319,6 +355,8 @@ void RectangleFinder::assemble() {
           const double cov = std::min({coverage(L, tl.y, bl.y), coverage(R, tr.y, br.y), coverage(T, tl.x, tr.x),
                                        coverage(B, bl.x, br.x)});
           if (cov < config_.min_coverage) continue;
+          const cv::Point2d q[4] = {tl, tr, br, bl};
+          if (std::max(std::abs(T.a), std::abs(B.a)) > strict_tan && !on_wall_plane(T, B, q)) continue;
           FoundRectangle f;
           f.corners = {distort(tl), distort(tr), distort(br), distort(bl)};
           // Polarity by majority: a rectangle on a mottled wall can be darker
@@ -359,11 +397,15 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, cv
   horizontal_.clear();
   if (window.width < config_.min_side_px || window.height < config_.min_side_px) return results_;
   CV_Assert(!calibrated_ || undistorted_.size() == grey.size());
+  // Undistorted, the horizon of a camera tilted down by t is f tan(t) above
+  // the principal point; without a calibration, the image centre's row.
+  horizon_y_ = calibrated_ ? K_(1, 2) - K_(1, 1) * std::tan(deg2rad(config_.camera_tilt_deg)) : 0.5 * (grey.rows - 1);
   cv::spatialGradient(grey(window), gx_, gy_);
   extract(gx_, gy_, std::tan(deg2rad(config_.vertical_tolerance_deg)), false, window.tl(), vertical_);
   cv::transpose(gx_, gxt_);
   cv::transpose(gy_, gyt_);
-  extract(gyt_, gxt_, std::tan(deg2rad(config_.horizontal_tolerance_deg)), true, window.tl(), horizontal_);
+  const double horizontal_deg = std::max(config_.horizontal_tolerance_deg, config_.oblique_horizontal_deg);
+  extract(gyt_, gxt_, std::tan(deg2rad(horizontal_deg)), true, window.tl(), horizontal_);
   merge(vertical_);
   merge(horizontal_);
   const double min_len = config_.min_side_px * config_.min_coverage;

@@ -6,3 +6,5 @@ target_compile_definitions(test_pipeline PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOUR
 target_link_libraries(test_pipeline PRIVATE navd_testutil util)
 add_dependencies(test_pipeline navctl)
 target_sources(test_pipeline PRIVATE test_teacher.cpp)
+target_sources(test_pipeline PRIVATE test_rectangles_oblique.cpp)
+target_sources(test_pipeline PRIVATE test_ssd_approach.cpp)

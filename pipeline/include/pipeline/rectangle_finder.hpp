@@ -3,8 +3,13 @@
 // four corners, as the paper defines them, with sub-pixel corners from line
 // fits and a confidence. Edges are classified from the image gradient,
 // non-maximum suppressed, linked into straight chains, merged where collinear,
-// and joined at L-shaped corners into quadrilaterals. Works on the whole image or a window around a
-// predicted position. Scratch buffers are kept between calls.
+// and joined at L-shaped corners into quadrilaterals. A rectangle on a side
+// wall seen by a level camera keeps its vertical sides vertical while its
+// horizontal sides converge on the horizon: such sides are accepted at steeper
+// slants when their two lines meet near the horizon on the side the rectangle
+// recedes to. The direction tolerances apply to the fitted lines; the per-pixel
+// test is loose. Works on the whole image or a window around a predicted
+// position. Scratch buffers are kept between calls.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -18,6 +23,14 @@ struct RectangleFinderConfig {
   int min_side_px = 20;
   double vertical_tolerance_deg = 15.0;    // camera tilt, lens distortion
   double horizontal_tolerance_deg = 40.0;  // perspective of rectangles on side walls
+  // Steeper horizontal sides, up to this, when both share a vanishing point
+  // on the horizon (a rectangle on a wall receding from the camera).
+  double oblique_horizontal_deg = 65.0;
+  // How far from the horizon the vanishing point may be: this plus a
+  // fraction of its distance from the rectangle (slope errors grow with it).
+  double horizon_tolerance_px = 10.0;
+  double horizon_tolerance_fraction = 0.05;
+  double camera_tilt_deg = 0.0;  // positive: looking down (the horizon is above the image centre)
   int edge_threshold = 40;                 // |Sobel 3x3| (4x the grey step of an ideal edge)
   double corner_gap_px = 12.0;              // how far a side's edge may stop short of its corner
   double min_coverage = 0.6;               // fraction of each side that must be edge
@@ -66,6 +79,7 @@ class RectangleFinder {
  private:
   void extract(const cv::Mat& primary, const cv::Mat& secondary, double tan_tol, bool transposed, cv::Point origin,
                std::vector<Segment>& out);
+  bool on_wall_plane(const Segment& top, const Segment& bottom, const cv::Point2d (&q)[4]) const;
   void merge(std::vector<Segment>& segs);
   void assemble();
   cv::Point2f distort(const cv::Point2d& undistorted) const;
@@ -78,6 +92,7 @@ class RectangleFinder {
     int sign = 0;
     int last_row = -1;
     int count = 0;
+    float last_s = 0, slope = 0;  // across-axis position (raw) and its change per row, to follow steep chains
   };
   struct EdgePoint {
     int chain;
@@ -87,6 +102,7 @@ class RectangleFinder {
   void split(const EdgePoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const;
   std::vector<EdgePoint> points_, sorted_;
   std::vector<int> chain_start_;
+  double horizon_y_ = 0.0;  // undistorted image row of the horizon
   bool calibrated_ = false;
   cv::Matx33d K_;
   cv::Vec<double, 5> dist_;

@@ -1,0 +1,86 @@
+// The rectangle finder under perspective: a rectangle on a side wall seen
+// down a corridor, whose horizontal sides slant past the strict tolerance but
+// meet on the horizon, is found; quads whose steep sides share no vanishing
+// point on the horizon (as inside a photograph) are not.
+#include <doctest/doctest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include <array>
+#include <cmath>
+#include <numbers>
+#include <vector>
+
+#include "pipeline/rectangle_finder.hpp"
+
+namespace {
+
+// An uncalibrated finder puts the horizon on the image centre's row: the
+// principal point of this pinhole camera.
+constexpr double kF = 520.0, kCx = 319.5, kCy = 239.5;
+
+cv::Point2d project(double x, double y, double z) { return {kCx + kF * x / z, kCy + kF * y / z}; }
+
+// A dark quad (TL, TR, BR, BL) on a pale wall, anti-aliased (drawn 4x, averaged).
+cv::Mat draw(const std::array<cv::Point2d, 4>& q) {
+  constexpr int kSs = 4;
+  cv::Mat big(480 * kSs, 640 * kSs, CV_8UC1, cv::Scalar(170));
+  std::vector<cv::Point> pts;
+  for (const auto& c : q) pts.emplace_back(cvRound((c.x + 0.5) * kSs - 0.5), cvRound((c.y + 0.5) * kSs - 0.5));
+  cv::fillConvexPoly(big, pts, cv::Scalar(60));
+  cv::Mat grey;
+  cv::resize(big, grey, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
+  return grey;
+}
+
+double worst_corner(const std::array<cv::Point2d, 4>& truth, const pipeline::FoundRectangle& f) {
+  double worst = 0;
+  for (int i = 0; i < 4; ++i)
+    worst = std::max(worst, cv::norm(cv::Point2d(f.corners[static_cast<std::size_t>(i)]) - truth[static_cast<std::size_t>(i)]));
+  return worst;
+}
+
+double best_match(pipeline::RectangleFinder& finder, const cv::Mat& grey, const std::array<cv::Point2d, 4>& truth) {
+  double best = 1e9;
+  for (const auto& f : finder.find(grey)) best = std::min(best, worst_corner(truth, f));
+  return best;
+}
+
+double slant_deg(cv::Point2d a, cv::Point2d b) { return std::atan2(std::abs(b.y - a.y), std::abs(b.x - a.x)) * 180.0 / std::numbers::pi; }
+
+}  // namespace
+
+TEST_CASE("a rectangle on a side wall at a 55 degree slant is found, and only through the wall-plane test") {
+  // A poster on the right-hand wall (x = 0.42 m), 2 to 3 m ahead, from 0.6 m
+  // above the camera to 0.45 m below it.
+  const std::array<cv::Point2d, 4> truth = {project(0.42, -0.6, 3.0), project(0.42, -0.6, 2.0),
+                                            project(0.42, 0.45, 2.0), project(0.42, 0.45, 3.0)};
+  REQUIRE(slant_deg(truth[0], truth[1]) >= 55.0 - 1e-9);
+  REQUIRE(slant_deg(truth[3], truth[2]) > 40.0);
+  const cv::Mat grey = draw(truth);
+  pipeline::RectangleFinder finder;
+  CHECK(best_match(finder, grey, truth) <= 1.5);
+  pipeline::RectangleFinderConfig strict;
+  strict.oblique_horizontal_deg = strict.horizontal_tolerance_deg;
+  pipeline::RectangleFinder strict_finder(strict);
+  CHECK(best_match(strict_finder, grey, truth) > 3.0);
+}
+
+TEST_CASE("quads whose steep horizontal sides share no vanishing point on the horizon are rejected") {
+  pipeline::RectangleFinder finder;
+  SUBCASE("parallel sides at 55 degrees: the vanishing point is at infinity") {
+    const double rise = 40.0 * std::tan(55.0 * std::numbers::pi / 180.0);
+    const std::array<cv::Point2d, 4> quad = {cv::Point2d(400, 150), cv::Point2d(440, 150 - rise),
+                                             cv::Point2d(440, 330 - rise), cv::Point2d(400, 330)};
+    CHECK(finder.find(draw(quad)).empty());
+  }
+  SUBCASE("sides meeting 390 px above the horizon") {
+    // Lines through (700, -150): the top at 45 degrees, the bottom at 58.
+    const cv::Point2d vp(700, -150);
+    auto on = [&](cv::Point2d p, double x) { return cv::Point2d(x, vp.y + (p.y - vp.y) * (x - vp.x) / (p.x - vp.x)); };
+    const cv::Point2d tl(400, 150), bl(400, 330);
+    const std::array<cv::Point2d, 4> quad = {tl, on(tl, 440), on(bl, 440), bl};
+    REQUIRE(slant_deg(quad[3], quad[2]) > 55.0);
+    CHECK(finder.find(draw(quad)).empty());
+  }
+}
