@@ -152,6 +152,11 @@ TEST_CASE("hang-up while driving: reported, the robot stops by its motion timeou
   REQUIRE(Rig::until([&] { return rig.status().value("state", "") == "fault"; }, 6000));
   const nlohmann::json s = rig.status();
   CHECK(s["fault"].get<std::string>().find("link lost") != std::string::npos);
+  // While the link is down no odometry is invented: its sequence stands still.
+  std::this_thread::sleep_for(200ms);
+  const nlohmann::json later = rig.status();
+  if (!s.value("link_up", true) && !later.value("link_up", true))
+    CHECK(later["odometry"]["seq"] == s["odometry"]["seq"]);
   // The line is back: navd reconnects, but the robot stays stopped.
   REQUIRE_MESSAGE(Rig::until([&] { return rig.status().value("link_up", false); }, 8000), rig.navd_log());
   CHECK(rig.status().value("state", "") == "fault");
