@@ -133,7 +133,17 @@ std::vector<Key> schema(NavdConfig& c) {
                }});
   // Whole seconds: conf_tm has no fractions, and 0 would switch the robot's
   // own motion timeout off.
-  k.push_back(int_key("robot.motion_timeout_s", &link.motion_timeout_s, 1, 255));
+  k.push_back({"robot.motion_timeout_s", [&link](const cv::FileNode& n) -> std::string {
+                 const double v = n.isInt() || n.isReal() ? static_cast<double>(n) : std::nan("");
+                 if (!std::isfinite(v) || v != std::floor(v))
+                   return "must be a whole number of seconds (conf_tm has no fractions), got " + type_name(n) +
+                          (n.isReal() ? " " + cv::format("%g", v) : "");
+                 if (v < 1 || v > 255)
+                   return "must be in [1, 255] seconds (0 would switch the robot's own timeout off), got " +
+                          cv::format("%g", v);
+                 link.motion_timeout_s = static_cast<int>(v);
+                 return {};
+               }});
   k.push_back(real_key("robot.max_trans_mps", &link.max_trans_mps, 0.0, 0.6));
   k.push_back(real_key("robot.max_steer_radps", &link.max_steer_radps, 0.0, 1.6));
   k.push_back(real_key("robot.max_turret_radps", &link.max_turret_radps, 0.0, 1.6));

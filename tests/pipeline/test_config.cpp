@@ -75,10 +75,12 @@ TEST_CASE("errors name the key and the file") {
 }
 
 TEST_CASE("the motion timeout is whole seconds of at least 1: a fraction would switch the robot's own stop off") {
-  CHECK(error_of("robot:\n  motion_timeout_s: 0.4\n").find("key 'robot.motion_timeout_s' must be an integer") !=
+  CHECK(error_of("robot:\n  motion_timeout_s: 0.4\n")
+            .find("key 'robot.motion_timeout_s' must be a whole number of seconds (conf_tm has no fractions), got "
+                  "number 0.4") != std::string::npos);
+  CHECK(error_of("robot:\n  motion_timeout_s: 0\n").find("key 'robot.motion_timeout_s' must be in [1, 255] seconds") !=
         std::string::npos);
-  CHECK(error_of("robot:\n  motion_timeout_s: 0\n").find("key 'robot.motion_timeout_s' must be in [1, 255], got 0") !=
-        std::string::npos);
+  CHECK(error_of("robot:\n  motion_timeout_s: 2.0\n") == "(accepted)");
   const std::string path = write_yaml("robot:\n  motion_timeout_s: 3\n");
   auto r = pipeline::load_config(path);
   unlink(path.c_str());

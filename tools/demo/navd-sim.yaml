@@ -8,7 +8,7 @@ camera:
 robot:
   port: /tmp/navd-demo/robot.pty
   baud: 38400
-  motion_timeout_s: 2.0
+  motion_timeout_s: 2
 control:
   socket: /tmp/navd-demo/control.sock
 lock_memory: false
