@@ -14,20 +14,28 @@
 #include "notify_listener.hpp"
 #include "test_paths.hpp"
 
+namespace {
+
+// Runs navd to its end while reading its notifications, as systemd does: a
+// unix datagram queue holds only a few messages and a full one blocks the
+// sender. Returns navd's exit code; the messages land in msgs.
+int run_notified(testutil::ChildProcess& navd, testutil::NotifyListener& sock, std::vector<std::string>& msgs) {
+  int rc = -1;
+  for (int i = 0; i < 400 && rc == -1; ++i) {
+    rc = navd.wait(50);
+    for (auto& m : sock.drain()) msgs.push_back(m);
+  }
+  return rc;
+}
+
+}  // namespace
 
 TEST_CASE("navd speaks the systemd notify protocol: READY first, WATCHDOG while healthy, STOPPING last") {
   testutil::NotifyListener sock("e2e");
   testutil::ChildProcess navd(testutil::bin("navd"), {"--duration", "1.5"},
                               {{"NOTIFY_SOCKET", sock.path()}, {"WATCHDOG_USEC", "400000"}});
-  // Read while navd runs, as systemd does: a unix datagram queue holds only
-  // a few messages and a full one blocks the sender.
   std::vector<std::string> msgs;
-  int rc = -1;
-  for (int i = 0; i < 200 && rc == -1; ++i) {
-    rc = navd.wait(50);
-    for (auto& m : sock.drain()) msgs.push_back(m);
-  }
-  REQUIRE(rc == 0);
+  REQUIRE(run_notified(navd, sock, msgs) == 0);
   REQUIRE(!msgs.empty());
   CHECK(msgs.front() == "READY=1");
   CHECK(msgs.back() == "STOPPING=1");
@@ -59,12 +67,7 @@ TEST_CASE("a quiet camera with a long stall timeout does not hold back the watch
   testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "3.5"},
                               {{"NOTIFY_SOCKET", sock.path()}, {"WATCHDOG_USEC", "1000000"}});
   std::vector<std::string> msgs;
-  int rc = -1;
-  for (int i = 0; i < 300 && rc == -1; ++i) {
-    rc = navd.wait(50);
-    for (auto& m : sock.drain()) msgs.push_back(m);
-  }
-  REQUIRE(rc == 0);
+  REQUIRE(run_notified(navd, sock, msgs) == 0);
   int watchdogs = 0;
   for (const auto& m : msgs) watchdogs += m == "WATCHDOG=1";
   INFO(navd.err());

@@ -25,6 +25,15 @@ std::string error_of(const std::string& body) {
   return r.ok() ? std::string("(accepted)") : r.error().message;
 }
 
+// Loads a configuration that must be valid.
+pipeline::NavdConfig loaded(const std::string& body) {
+  const std::string path = write_yaml(body);
+  auto r = pipeline::load_config(path);
+  unlink(path.c_str());
+  REQUIRE_MESSAGE(r.ok(), r.error().message);
+  return *r;
+}
+
 }  // namespace
 
 TEST_CASE("the shipped systemd/navd.yaml is valid and matches the defaults") {
@@ -80,12 +89,8 @@ TEST_CASE("the motion timeout is whole seconds of at least 1: a fraction would s
                   "number 0.4") != std::string::npos);
   CHECK(error_of("robot:\n  motion_timeout_s: 0\n").find("key 'robot.motion_timeout_s' must be in [1, 255] seconds") !=
         std::string::npos);
-  CHECK(error_of("robot:\n  motion_timeout_s: 2.0\n") == "(accepted)");
-  const std::string path = write_yaml("robot:\n  motion_timeout_s: 3\n");
-  auto r = pipeline::load_config(path);
-  unlink(path.c_str());
-  REQUIRE(r.ok());
-  CHECK(r->robot.link.motion_timeout_s == 3);
+  CHECK(loaded("robot:\n  motion_timeout_s: 2.0\n").robot.link.motion_timeout_s == 2);
+  CHECK(loaded("robot:\n  motion_timeout_s: 3\n").robot.link.motion_timeout_s == 3);
 }
 
 TEST_CASE("the servo rate and reply timeout follow the baud rate and the state packet's sensors") {
@@ -98,18 +103,11 @@ TEST_CASE("the servo rate and reply timeout follow the baud rate and the state p
   CHECK(d.servo.rate_hz == 10.0);
   CHECK(wire <= 0.65 / d.servo.rate_hz);
   CHECK(d.robot.link.reply_timeout_ms > wire * 1000);
-  auto load = [](const std::string& body) {
-    const std::string path = write_yaml(body);
-    auto r = pipeline::load_config(path);
-    unlink(path.c_str());
-    REQUIRE_MESSAGE(r.ok(), r.error().message);
-    return *r;
-  };
-  CHECK(load("robot:\n  baud: 38400\n").servo.rate_hz == 20.0);
-  CHECK(load("robot:\n  sonar_hold: false\n").servo.rate_hz == 10.0);
-  CHECK(load("robot:\n  baud: 4800\n").servo.rate_hz == 5.0);
-  CHECK(load("servo:\n  rate_hz: 12\nrobot:\n  baud: 9600\n").servo.rate_hz == 12.0);
-  CHECK(load("robot:\n  reply_timeout_ms: 150\n").robot.link.reply_timeout_ms == 150);
+  CHECK(loaded("robot:\n  baud: 38400\n").servo.rate_hz == 20.0);
+  CHECK(loaded("robot:\n  sonar_hold: false\n").servo.rate_hz == 10.0);
+  CHECK(loaded("robot:\n  baud: 4800\n").servo.rate_hz == 5.0);
+  CHECK(loaded("servo:\n  rate_hz: 12\nrobot:\n  baud: 9600\n").servo.rate_hz == 12.0);
+  CHECK(loaded("robot:\n  reply_timeout_ms: 150\n").robot.link.reply_timeout_ms == 150);
   // A rate the line cannot carry is refused, naming both keys.
   const std::string e = error_of("servo:\n  rate_hz: 20\nrobot:\n  baud: 9600\n");
   CHECK(e.find("key 'servo.rate_hz' (20 Hz) is too fast for key 'robot.baud' (9600)") != std::string::npos);
@@ -141,12 +139,9 @@ TEST_CASE("bad input the YAML reader would let through is refused, naming the fi
   CHECK(error_of("tracking:\n  rate_hz: 30\npredictor:\n  rate_hz: 10\n") == "(accepted)");
   {
     // A trailing comment is a comment, not part of the value.
-    const std::string path = write_yaml("robot:\n  port: /dev/ttyS0 # the robot\ncamera:\n  device: \"a # b\"\n");
-    auto r = pipeline::load_config(path);
-    unlink(path.c_str());
-    REQUIRE_MESSAGE(r.ok(), r.error().message);
-    CHECK(r->robot.port == "/dev/ttyS0");
-    CHECK(r->camera.device == "a # b");
+    const auto c = loaded("robot:\n  port: /dev/ttyS0 # the robot\ncamera:\n  device: \"a # b\"\n");
+    CHECK(c.robot.port == "/dev/ttyS0");
+    CHECK(c.camera.device == "a # b");
   }
   for (const std::string& body : {std::string(""), std::string("\n# only a comment\n")}) {
     const std::string path = "/tmp/navd-test-empty-" + std::to_string(getpid()) + ".yaml";
