@@ -13,10 +13,12 @@ namespace pipeline {
 namespace {
 
 constexpr double kMaxRms = 0.9;  // px: a chain further from its line is not a straight edge
-// The per-pixel direction test is this much looser than the fitted line's:
-// along a slanted edge the per-pixel gradient direction scatters by ±12°.
-constexpr double kPixelSlackDeg = 20.0;
-constexpr double kPixelMaxDeg = 75.0;
+// The per-pixel direction test is this much looser than the fitted line's
+// (along a slanted edge the per-pixel gradient direction scatters by ±12°),
+// up to a limit: looser still admits texture that costs time and finds
+// nothing (measured in navbench rect).
+constexpr double kPixelSlackDeg = 10.0;
+constexpr double kPixelMaxDeg = 65.0;
 
 double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
 
@@ -72,9 +74,9 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey) {
   return find(grey, cv::Rect(0, 0, grey.cols, grey.rows));
 }
 
-// Edge chains across rows: a pixel is an edge point when its gradient is
-// strong, points along the row (primary) within a loose tolerance, and is a
-// local maximum along the row. Points link to the chain ending one row up (or
+// Edge chains across rows: a pixel is an edge point when its gradient along
+// the row (primary) is strong, dominates the other component within a loose
+// tolerance, and is a local maximum along the row. Points link to the chain ending one row up (or
 // two, bridging a one-row gap) whose course, continued, passes nearest them,
 // so chains follow steep edges. Only the fitted line must meet `tan_tol`.
 // `transposed` says the rows are image columns (the horizontal-edge pass);
@@ -98,11 +100,8 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
     for (int x = 1; x < cols - 1; ++x) {
       const int v = p[x];
       const int mag = v < 0 ? -v : v;
+      if (mag < threshold) continue;
       const int other = s[x] < 0 ? -s[x] : s[x];
-      // |gradient| within 12% (max + min / 2): a slanted edge is as strong
-      // as an upright one of the same step.
-      const int full = std::max(mag, other) + std::min(mag, other) / 2;
-      if (full < threshold) continue;
       if (other * 1024 > mag * tan_q) continue;
       // Only a neighbour of the same sign can suppress: the two edges of a
       // thin dark border have opposite signs and both must survive.
@@ -163,7 +162,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       ch.last_row = y;
       ch.last_s = here;
       ++ch.count;
-      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(full)});
+      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(mag)});
       cur_[static_cast<std::size_t>(x)] = id;
     }
     std::swap(prev2_, prev_);

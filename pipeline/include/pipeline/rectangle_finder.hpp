@@ -21,7 +21,9 @@ namespace pipeline {
 
 struct RectangleFinderConfig {
   int min_side_px = 20;
-  double vertical_tolerance_deg = 15.0;    // camera tilt, lens distortion
+  // Of the fitted line, after undistortion: vertical sides of a rectangle
+  // on a wall stay vertical for a level camera; this covers a little tilt.
+  double vertical_tolerance_deg = 10.0;
   double horizontal_tolerance_deg = 40.0;  // perspective of rectangles on side walls
   // Steeper horizontal sides, up to this, when both share a vanishing point
   // on the horizon (a rectangle on a wall receding from the camera).
