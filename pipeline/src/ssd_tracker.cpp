@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 namespace pipeline {
 namespace {
@@ -34,65 +35,78 @@ SsdPatchTracker::SsdPatchTracker(SsdTrackerConfig config) : config_(config) {
   if (config_.patch % 2 == 0) ++config_.patch;
 }
 
-bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
-  const int n = config_.patch, half = n / 2;
-  const int levels = std::min(config_.levels, pyr.levels());
-  levels_.assign(static_cast<std::size_t>(levels), {});
+bool SsdPatchTracker::take_template(const ImagePyramid& pyr, cv::Point2f centre, int levels, std::vector<Level>& out) {
+  const int n = config_.patch, half = n / 2, side = n + 2;
+  const auto nn = static_cast<std::size_t>(n * n);
+  if (out.size() != static_cast<std::size_t>(levels)) out.assign(static_cast<std::size_t>(levels), {});
+  window_.resize(static_cast<std::size_t>(side * side));
   for (int l = 0; l < levels; ++l) {
     const cv::Mat& img = pyr.level(l);
     const float s = 1.0f / static_cast<float>(1 << l);
     const cv::Point2f c(centre.x * s, centre.y * s);
     if (c.x - half - 2 < 0 || c.y - half - 2 < 0 || c.x + half + 2 > img.cols - 1 || c.y + half + 2 > img.rows - 1)
       return false;
-    cv::Mat patch;
-    cv::getRectSubPix(img, cv::Size(n + 2, n + 2), c, patch, CV_32F);
-    Level& L = levels_[static_cast<std::size_t>(l)];
-    L.t.reserve(static_cast<std::size_t>(n * n));
+    // (n + 2)^2 samples: the template and a one-pixel rim for its gradients.
+    for (int y = 0; y < side; ++y)
+      for (int x = 0; x < side; ++x)
+        window_[static_cast<std::size_t>(y * side + x)] =
+            sample(img, c.x + static_cast<float>(x - 1 - half), c.y + static_cast<float>(y - 1 - half));
+    const auto at = [&](int x, int y) { return window_[static_cast<std::size_t>(y * side + x)]; };
+    Level& L = out[static_cast<std::size_t>(l)];
+    L.t.resize(nn), L.gx.resize(nn), L.gy.resize(nn), L.x.resize(nn), L.y.resize(nn);
+    std::size_t i = 0;
     for (int y = 1; y <= n; ++y)
-      for (int x = 1; x <= n; ++x) {
-        L.t.push_back(patch.at<float>(y, x));
-        L.gx.push_back(0.5f * (patch.at<float>(y, x + 1) - patch.at<float>(y, x - 1)));
-        L.gy.push_back(0.5f * (patch.at<float>(y + 1, x) - patch.at<float>(y - 1, x)));
-        L.x.push_back(static_cast<float>(x - 1 - half));
-        L.y.push_back(static_cast<float>(y - 1 - half));
+      for (int x = 1; x <= n; ++x, ++i) {
+        L.t[i] = at(x, y);
+        L.gx[i] = 0.5f * (at(x + 1, y) - at(x - 1, y));
+        L.gy[i] = 0.5f * (at(x, y + 1) - at(x, y - 1));
+        L.x[i] = static_cast<float>(x - 1 - half);
+        L.y[i] = static_cast<float>(y - 1 - half);
       }
     if (l == 0) {
       // Texture: the smaller eigenvalue of the structure tensor, per pixel.
       double sxx = 0, sxy = 0, syy = 0;
-      for (std::size_t i = 0; i < L.t.size(); ++i) {
-        sxx += L.gx[i] * L.gx[i];
-        sxy += L.gx[i] * L.gy[i];
-        syy += L.gy[i] * L.gy[i];
+      for (std::size_t k = 0; k < nn; ++k) {
+        sxx += L.gx[k] * L.gx[k];
+        sxy += L.gx[k] * L.gy[k];
+        syy += L.gy[k] * L.gy[k];
       }
       const double tr = (sxx + syy) / 2, det = sxx * syy - sxy * sxy;
-      const double min_eig = (tr - std::sqrt(std::max(0.0, tr * tr - det))) / static_cast<double>(L.t.size());
+      const double min_eig = (tr - std::sqrt(std::max(0.0, tr * tr - det))) / static_cast<double>(nn);
       if (min_eig < 4.0) return false;  // about a 2-grey-level gradient in every direction
-      descriptor_ = normalised_patch(img, centre, n);
     }
   }
+  return true;
+}
+
+bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
+  const int levels = std::min(config_.levels, pyr.levels());
+  if (!take_template(pyr, centre, levels, levels_)) {
+    levels_.clear();
+    return false;
+  }
+  descriptor_ = normalised_patch(pyr.level(0), centre, config_.patch);
+  first_ = drift_ = levels_[0];
+  retaken_ = levels_;
   origin_ = centre;
-  c_x_ = centre.x;
-  c_y_ = centre.y;
-  a_ = b_ = gain_ = bias_ = 0.0;
-  residual_.resize(static_cast<std::size_t>(n * n));
+  w_ = {centre.x, centre.y, 0, 0, 0, 0};
+  base_a_ = base_b_ = 0.0;
+  residual_.resize(first_.t.size());
   weight_.resize(residual_.size());
   scratch_.resize(residual_.size());
   return true;
 }
 
-cv::Point2f SsdPatchTracker::centre() const { return {static_cast<float>(c_x_), static_cast<float>(c_y_)}; }
+cv::Point2f SsdPatchTracker::centre() const { return {static_cast<float>(w_.c_x), static_cast<float>(w_.c_y)}; }
 
-// Gauss-Newton on one level; the warp lives in level-0 units between levels.
-bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
-  const Level& L = levels_[static_cast<std::size_t>(l)];
+bool SsdPatchTracker::align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations) {
   const std::size_t n = L.t.size();
-  const double s = 1.0 / static_cast<double>(1 << l);
   for (int it = 0; it < config_.max_iterations; ++it) {
     ++iterations;
-    const float a00 = static_cast<float>(1 + a_), a01 = static_cast<float>(-b_);
-    const float a10 = static_cast<float>(b_), a11 = static_cast<float>(1 + a_);
-    const float cx = static_cast<float>(c_x_ * s), cy = static_cast<float>(c_y_ * s);
-    const float g1 = static_cast<float>(1 + gain_), bias = static_cast<float>(bias_);
+    const float a00 = static_cast<float>(1 + w.a), a01 = static_cast<float>(-w.b);
+    const float a10 = static_cast<float>(w.b), a11 = static_cast<float>(1 + w.a);
+    const float cx = static_cast<float>(w.c_x * s), cy = static_cast<float>(w.c_y * s);
+    const float g1 = static_cast<float>(1 + w.gain), bias = static_cast<float>(w.bias);
     std::size_t valid = 0;
     for (std::size_t i = 0; i < n; ++i) {
       const float u = cx + a00 * L.x[i] + a01 * L.y[i];
@@ -117,11 +131,11 @@ bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
     for (std::size_t i = 0; i < n; ++i) {
       if (weight_[i] == 0.0f) continue;
       const float e = residual_[i];
-      const float w = std::abs(e) <= clip ? 1.0f : clip / std::abs(e);
+      const float wt = std::abs(e) <= clip ? 1.0f : clip / std::abs(e);
       const float gx = g1 * L.gx[i], gy = g1 * L.gy[i];
       const float J[6] = {gx, gy, gx * L.x[i] + gy * L.y[i], -gx * L.y[i] + gy * L.x[i], L.t[i], 1.0f};
       for (int r = 0; r < 6; ++r) {
-        const float wj = w * J[r];
+        const float wj = wt * J[r];
         rhs[r] += wj * e;
         for (int c = r; c < 6; ++c) H[r][c] += wj * J[c];
       }
@@ -133,7 +147,7 @@ bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
     // rotation, scale and contrast are estimated at full resolution. (A gain
     // estimated while still misaligned would shrink the template toward
     // flat, and with it the translation signal.)
-    if (l > 0)
+    if (!full)
       for (int k : {2, 3, 4}) {
         for (int c = 0; c < 6; ++c) H[k][c] = H[c][k] = 0.0;
         H[k][k] = 1.0;
@@ -148,17 +162,17 @@ bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
     const double da = std::clamp(d[2], -0.1, 0.1), db = std::clamp(d[3], -0.1, 0.1);
     const double det = (1 + da) * (1 + da) + db * db;
     const double i00 = (1 + da) / det, i01 = db / det;  // dA^-1 = [[i00, i01], [-i01, i00]]
-    const double A00 = 1 + a_, A10 = b_;
+    const double A00 = 1 + w.a, A10 = w.b;
     const double n00 = A00 * i00 + A10 * i01;  // (A dA^-1) keeps the similarity form
     const double n10 = A10 * i00 - A00 * i01;
-    const double ccx = c_x_ * s - (n00 * d[0] - n10 * d[1]);
-    const double ccy = c_y_ * s - (n10 * d[0] + n00 * d[1]);
-    c_x_ = ccx / s;
-    c_y_ = ccy / s;
-    a_ = n00 - 1;
-    b_ = n10;
-    gain_ = std::clamp(gain_ + d[4], -0.5, 1.0);
-    bias_ += d[5];
+    const double ccx = w.c_x * s - (n00 * d[0] - n10 * d[1]);
+    const double ccy = w.c_y * s - (n10 * d[0] + n00 * d[1]);
+    w.c_x = ccx / s;
+    w.c_y = ccy / s;
+    w.a = n00 - 1;
+    w.b = n10;
+    w.gain = std::clamp(w.gain + d[4], -0.5, 1.0);
+    w.bias += d[5];
     if (std::abs(d[0]) < config_.epsilon_px && std::abs(d[1]) < config_.epsilon_px && std::abs(da) < 1e-4 &&
         std::abs(db) < 1e-4)
       break;
@@ -166,9 +180,45 @@ bool SsdPatchTracker::align_level(const cv::Mat& img, int l, int& iterations) {
   return true;
 }
 
+// The whole similarity from the first template to the image, as (a, b): the
+// current one composed with the current template's own (2-D similarities
+// multiply as complex numbers, and commute).
+std::pair<double, double> SsdPatchTracker::total() const {
+  return {(1 + w_.a) * (1 + base_a_) - w_.b * base_b_ - 1, (1 + w_.a) * base_b_ + w_.b * (1 + base_a_)};
+}
+
+bool SsdPatchTracker::update_template(const ImagePyramid& pyr, int& iterations) {
+  const auto [ta, tb] = total();
+  const double scale = std::hypot(1 + ta, tb);
+  const int li = std::clamp(static_cast<int>(std::lround(std::log2(scale))), 0, pyr.levels() - 1);
+  // The first template in level-li units: coordinates shrink by 2^li, its
+  // gradients (per coordinate unit) grow by as much.
+  const float k = 1.0f / static_cast<float>(1 << li);
+  for (std::size_t i = 0; i < first_.t.size(); ++i) {
+    drift_.x[i] = first_.x[i] * k;
+    drift_.y[i] = first_.y[i] * k;
+    drift_.gx[i] = first_.gx[i] / k;
+    drift_.gy[i] = first_.gy[i] / k;
+  }
+  Warp w{w_.c_x, w_.c_y, ta, tb, 0, 0};
+  if (!align(drift_, pyr.level(li), static_cast<double>(k), true, w, iterations)) return false;
+  const double corrected = std::hypot(1 + w.a, w.b);
+  if (std::hypot(w.c_x - w_.c_x, w.c_y - w_.c_y) > config_.drift_px ||
+      std::abs(corrected / scale - 1.0) > config_.drift_scale)
+    return false;  // the two disagree: the current template may have drifted, keep it
+  const int levels = std::min(config_.levels, pyr.levels());
+  const cv::Point2f c(static_cast<float>(w.c_x), static_cast<float>(w.c_y));
+  if (!take_template(pyr, c, levels, retaken_)) return false;
+  levels_.swap(retaken_);
+  base_a_ = w.a;
+  base_b_ = w.b;
+  w_ = {w.c_x, w.c_y, 0, 0, 0, 0};
+  return true;
+}
+
 SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr, cv::Point2f predicted) {
-  c_x_ = predicted.x;
-  c_y_ = predicted.y;
+  w_.c_x = predicted.x;
+  w_.c_y = predicted.y;
   return track(pyr);
 }
 
@@ -180,23 +230,21 @@ SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
   }
   const int levels = std::min(static_cast<int>(levels_.size()), pyr.levels());
   for (int l = levels - 1; l >= 0; --l) {
-    if (!align_level(pyr.level(l), l, r.iterations)) {
+    if (!align(levels_[static_cast<std::size_t>(l)], pyr.level(l), 1.0 / static_cast<double>(1 << l), l == 0, w_,
+               r.iterations)) {
       r.failure = "patch left the image";
       r.centre = centre();
       return r;
     }
   }
-  r.centre = centre();
-  r.scale = static_cast<float>(std::hypot(1 + a_, b_));
-  r.angle = static_cast<float>(std::atan2(b_, 1 + a_));
   // Correlation of the aligned image patch with the template.
   const Level& L = levels_[0];
   const cv::Mat& img = pyr.level(0);
   double si = 0, st = 0, sii = 0, stt = 0, sit = 0;
   int m = 0;
   for (std::size_t i = 0; i < L.t.size(); ++i) {
-    const float u = static_cast<float>(c_x_ + (1 + a_) * L.x[i] - b_ * L.y[i]);
-    const float v = static_cast<float>(c_y_ + b_ * L.x[i] + (1 + a_) * L.y[i]);
+    const float u = static_cast<float>(w_.c_x + (1 + w_.a) * L.x[i] - w_.b * L.y[i]);
+    const float v = static_cast<float>(w_.c_y + w_.b * L.x[i] + (1 + w_.a) * L.y[i]);
     const float I = sample(img, u, v);
     if (I < 0) continue;
     si += I, st += L.t[i], sii += I * I, stt += L.t[i] * L.t[i], sit += I * L.t[i];
@@ -204,6 +252,14 @@ SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
   }
   const double cov = sit - si * st / m, vi = sii - si * si / m, vt = stt - st * st / m;
   r.ncc = vi > 1e-6 && vt > 1e-6 ? static_cast<float>(cov / std::sqrt(vi * vt)) : 0.0f;
+  const double own = std::hypot(1 + w_.a, w_.b);
+  if (r.ncc >= config_.min_ncc && config_.update_scale > 1.0 &&
+      (own > config_.update_scale || own < 1.0 / config_.update_scale))
+    r.updated = update_template(pyr, r.iterations);
+  r.centre = centre();
+  const auto [ta, tb] = total();
+  r.scale = static_cast<float>(std::hypot(1 + ta, tb));
+  r.angle = static_cast<float>(std::atan2(tb, 1 + ta));
   if (r.scale > config_.max_scale || r.scale < 1.0 / config_.max_scale) r.failure = "scale out of bounds";
   else if (std::abs(r.angle) > config_.max_rotation_rad) r.failure = "rotation out of bounds";
   else if (r.ncc < config_.min_ncc) r.failure = "correlation too low";

@@ -7,10 +7,21 @@
 // once per patch; only the residual weights change between iterations. A
 // failure signal (low correlation, scale or rotation out of bounds, patch off
 // the image, no convergence) says when a marker is lost.
+//
+// As the robot approaches a patch its image grows; a fixed 21 px template
+// then samples ever fewer image pixels and is lost past a small scale
+// change. The template is therefore re-taken from the image whenever its own
+// scale has changed by update_scale, with the drift correction of Matthews,
+// Ishikawa and Baker (2004, "The template update problem"): the pose reached
+// with the current template is refined against the FIRST template, on the
+// pyramid level where that template's scale is near 1, and the template is
+// re-taken there only when the two agree; otherwise the current template is
+// kept. Position, scale and rotation stay relative to the acquisition.
 #pragma once
 
 #include <opencv2/core.hpp>
 
+#include <utility>
 #include <vector>
 
 namespace pipeline {
@@ -34,7 +45,10 @@ struct SsdTrackerConfig {
   double epsilon_px = 0.01;   // convergence: update below this (and tiny rotation/scale)
   double huber_sigmas = 2.0;  // residuals beyond this many robust sigmas are down-weighted
   double min_ncc = 0.8;       // correlation of the aligned patch below this is a failure
-  double max_scale = 1.6;     // scale change since acquisition beyond this (or 1/this) is a failure
+  double max_scale = 3.5;     // scale change since acquisition beyond this (or 1/this) is a failure
+  double update_scale = 1.25; // re-take the template when its own scale passes this (or 1/this); 0: never
+  double drift_px = 1.0;      // ... if the first template agrees within this (level-0 px)
+  double drift_scale = 0.03;  // ... and this relative scale
   double max_rotation_rad = 0.6;
   double max_outside = 0.25;  // fraction of template pixels falling off the image
 };
@@ -46,6 +60,7 @@ struct SsdTrackResult {
   float angle = 0.0f;
   float ncc = 0.0f;
   int iterations = 0;
+  bool updated = false;      // the template was re-taken on this frame
   const char* failure = "";  // why not ok
 };
 
@@ -72,16 +87,31 @@ class SsdPatchTracker {
     std::vector<float> gx, gy;           // template gradients
     std::vector<float> x, y;             // template coordinates relative to the centre
   };
-  bool align_level(const cv::Mat& img, int l, int& iterations);
+  // Image = c s + A x on an image level of scale s (level-0 pixels: s = 1),
+  // A = [[1+a, -b], [b, 1+a]], x a template coordinate; I = (1 + gain) T + bias.
+  struct Warp {
+    double c_x = 0, c_y = 0, a = 0, b = 0, gain = 0, bias = 0;
+  };
+  // Samples the template around `centre`, every level; false near the border
+  // or without texture. Allocates only when `out` is not yet sized.
+  bool take_template(const ImagePyramid& pyr, cv::Point2f centre, int levels, std::vector<Level>& out);
+  // Gauss-Newton for one template level on one image level; `full` also
+  // estimates rotation, scale and contrast.
+  bool align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations);
+  // Drift-corrected template update (see the top of this file).
+  bool update_template(const ImagePyramid& pyr, int& iterations);
+  std::pair<double, double> total() const;
 
   SsdTrackerConfig config_;
-  std::vector<Level> levels_;
+  std::vector<Level> levels_;  // the current template
+  Level first_;                // the level-0 template at acquisition
+  Level drift_;                // first_ rescaled to an image level, for drift correction
+  std::vector<Level> retaken_;
   cv::Mat descriptor_;
   cv::Point2f origin_;   // centre at acquisition, level 0
-  // Warp, level-0 pixels: image = c + A x, A = [[1+a, -b], [b, 1+a]].
-  double c_x_ = 0, c_y_ = 0, a_ = 0, b_ = 0;
-  double gain_ = 0, bias_ = 0;  // photometric: I = (1 + gain) T + bias
-  std::vector<float> residual_, weight_, scratch_;
+  Warp w_;               // relative to the current template
+  double base_a_ = 0, base_b_ = 0;  // the current template's own similarity to the first, as a, b
+  std::vector<float> residual_, weight_, scratch_, window_;
 };
 
 // A square grey patch around `centre` (sub-pixel), zero mean and unit

@@ -1,0 +1,123 @@
+// SSD patches through a rendered 3 m approach toward a wall (a poster at the
+// end of a short corridor, from 4.5 m to 1.5 m: its image grows 3x). With
+// the drift-corrected template update a patch stays tracked while it is in
+// view, where the simulator's truth says; with the template fixed it is lost
+// once its scale leaves the tracker's reach.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+
+#include "pipeline/ssd_tracker.hpp"
+#include <unistd.h>
+
+#include "renderer.hpp"
+
+namespace {
+
+// The corridor's walls and a photograph on the wall the robot drives at.
+constexpr const char* kWorld = R"(%YAML:1.0
+name: approach
+ceiling_height: 2.6
+start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
+floor: { pattern: checker, colour: [95, 100, 105], colour2: [120, 125, 130], scale_m: 1.0 }
+ceiling: { colour: [215, 215, 210] }
+walls:
+  - { name: north, from: [-1.0, 1.2], to: [6.0, 1.2], surface: { pattern: noise, colour: [165, 175, 180], scale_m: 1.5 } }
+  - { name: south, from: [-1.0, -1.2], to: [6.0, -1.2], surface: { pattern: noise, colour: [160, 170, 175], scale_m: 1.5 } }
+  - { name: end, from: [6.0, -1.2], to: [6.0, 1.2], surface: { pattern: noise, colour: [150, 160, 165], scale_m: 1.5 } }
+  - { name: west, from: [-1.0, 1.2], to: [-1.0, -1.2], surface: { colour: [150, 150, 150] } }
+rectangles:
+  - { name: poster, wall: end, side: left, u: 0.6, z: 0.75, width: 1.2, height: 0.9, image: /usr/share/doc/opencv-doc/examples/data/building.jpg, border_m: 0.03, border_colour: [25, 25, 25] }
+)";
+
+struct Approach {
+  long in_view = 0;   // patch-frames whose window (scaled) lies inside the image
+  long tracked = 0;   // of those, tracked
+  std::vector<double> err;
+  double max_scale = 0;
+};
+
+Approach approach(const pipeline::SsdTrackerConfig& config) {
+  const auto path = std::filesystem::temp_directory_path() / ("navd-approach-" + std::to_string(::getpid()) + ".yaml");
+  std::ofstream(path) << kWorld;
+  auto world = sim::load_world(path.string());
+  std::filesystem::remove(path);
+  REQUIRE(world.ok());
+  const sim::CameraModel cam;
+  sim::Renderer r(*world, cam, 2);
+  // The camera 0.12 m ahead of the robot centre; the wall at x = 6.
+  const double start_x = 6.0 - 4.5 - cam.mount_forward_m, step = 0.025;
+  const int n = 121;
+  const auto pose = [&](int f) { return sim::camera_pose(cam, start_x + step * f, 0.0, 0.0); };
+  cv::Mat frame(cam.height, cam.width, CV_8UC1);
+  r.render(pose(0), frame);
+  const auto pts = pipeline::select_patches(frame, 12, config.patch, 15.0, cv::Rect(250, 170, 140, 120));
+  REQUIRE(pts.size() >= 6);
+  std::vector<cv::Point3d> world_pts;
+  std::vector<pipeline::SsdPatchTracker> trackers(pts.size(), pipeline::SsdPatchTracker(config));
+  std::vector<cv::Point2f> prev(pts), cur(pts);
+  std::vector<char> alive(pts.size());
+  pipeline::ImagePyramid pyr;
+  pyr.build(frame, 3);
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const auto w = r.backproject(pose(0), pts[i]);
+    REQUIRE(w);
+    world_pts.push_back(*w);
+    alive[i] = trackers[i].init(pyr, pts[i]);
+  }
+  Approach out;
+  for (int f = 1; f < n; ++f) {
+    r.render(pose(f), frame);
+    pyr.build(frame, 3);
+    const double scale = 4.5 / (4.5 - step * f);
+    const double half = scale * config.patch / 2.0;
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+      const auto truth = r.project(pose(f), world_pts[i]);
+      const bool in_view = truth && truth->x - half >= 0 && truth->y - half >= 0 && truth->x + half <= cam.width - 1 &&
+                           truth->y + half <= cam.height - 1;
+      out.in_view += in_view;
+      if (!alive[i]) continue;
+      // Seeded by constant image velocity, as the tracking loop seeds it.
+      const auto res = trackers[i].track(pyr, cur[i] + (cur[i] - prev[i]));
+      prev[i] = cur[i];
+      cur[i] = res.centre;
+      alive[i] = res.ok;
+      if (!res.ok || !in_view) continue;
+      ++out.tracked;
+      out.max_scale = std::max(out.max_scale, static_cast<double>(res.scale));
+      out.err.push_back(cv::norm(cv::Point2d(res.centre) - *truth));
+    }
+  }
+  return out;
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? NAN : v[v.size() / 2];
+}
+
+}  // namespace
+
+TEST_CASE("SSD patches stay tracked through a 3x approach with the drift-corrected template update") {
+  const Approach a = approach({});
+  REQUIRE(a.in_view > 0);
+  const double fraction = static_cast<double>(a.tracked) / static_cast<double>(a.in_view);
+  const double worst = a.err.empty() ? NAN : *std::max_element(a.err.begin(), a.err.end());
+  MESSAGE("tracked a fraction " << fraction << " of " << a.in_view << " in-view patch-frames, up to scale " << a.max_scale
+                     << "; median error " << median(a.err) << " px, worst " << worst << " px");
+  CHECK(fraction >= 0.9);
+  CHECK(a.max_scale > 2.5);
+  CHECK(median(a.err) < 0.5);
+  CHECK(worst < 3.0);
+}
+
+TEST_CASE("without the template update the same patches are lost as they loom") {
+  pipeline::SsdTrackerConfig fixed;
+  fixed.update_scale = 0.0;
+  fixed.max_scale = 1.6;
+  const Approach a = approach(fixed);
+  REQUIRE(a.in_view > 0);
+  CHECK(static_cast<double>(a.tracked) / static_cast<double>(a.in_view) < 0.6);
+}
