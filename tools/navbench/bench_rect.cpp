@@ -76,6 +76,9 @@ double corner_error(const sim::LabelledRectangle& truth, const Quad& q) {
 constexpr double kMatchPx = 3.0;
 constexpr double kLoosePx = 8.0;  // "found somewhere there", whatever the corner accuracy
 constexpr double kLowContrast = 15.0;  // grey levels: the old set's floor
+// A false detection this close to a rectangle of the world mixes its
+// outlines (a frame's outer edge with its inner one) rather than inventing one.
+constexpr double kNearPx = 25.0;
 
 constexpr double kNone = std::numeric_limits<double>::quiet_NaN();  // JSON null: a figure over an empty set
 
@@ -107,7 +110,7 @@ Class class_of(const sim::LabelledRectangle& r) {
 struct Score {
   std::vector<double> ms;
   Tally all, per_class[kClasses];
-  int frames = 0, false_detections = 0;
+  int frames = 0, false_detections = 0, false_near = 0;
   void add(const std::vector<sim::LabelledRectangle>& truths_in, const std::vector<Quad>& dets, double t_ms) {
     ms.push_back(t_ms);
     for (const auto& t : truths_in) {
@@ -122,10 +125,11 @@ struct Score {
   void add_false(const sim::LabelledFrame& f, const std::vector<Quad>& dets) {
     ++frames;
     for (const auto& d : dets) {
-      bool real = false;
+      double best = 1e9;
       for (const auto* list : {&f.rectangles, &f.unlabelled})
-        for (const auto& t : *list) real = real || corner_error(t, d) <= kLoosePx;
-      false_detections += !real;
+        for (const auto& t : *list) best = std::min(best, corner_error(t, d));
+      false_detections += best > kLoosePx;
+      false_near += best > kLoosePx && best <= kNearPx;
     }
   }
   double median_ms() const {
@@ -134,6 +138,7 @@ struct Score {
     return v.empty() ? kNone : v[v.size() / 2];
   }
   double false_per_frame() const { return frames ? static_cast<double>(false_detections) / frames : kNone; }
+  double false_near_per_frame() const { return frames ? static_cast<double>(false_near) / frames : kNone; }
 };
 
 std::vector<Quad> quads(const std::vector<pipeline::FoundRectangle>& r) {
@@ -212,6 +217,7 @@ int run(const Options& opt, bool json) {
     rep.add("labelled_" + name, whole.per_class[c].truths);
   }
   rep.add("false_per_frame", whole.false_per_frame(), "(matching no rectangle of the world within 8 px)");
+  rep.add("false_near_per_frame", whole.false_near_per_frame(), "(of which within 25 px of one: mixed outlines)");
   rep.add("window_median_ms", window.median_ms(), "ms (window around the prediction)");
   rep.add("window_recall", window.all.recall());
   rep.add("opencv_median_ms", peer.median_ms(), "ms (OpenCV squares)");
