@@ -91,6 +91,7 @@ bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
   origin_ = centre;
   w_ = {centre.x, centre.y, 0, 0, 0, 0};
   base_a_ = base_b_ = 0.0;
+  last_scale_ = 1.0;
   residual_.resize(first_.t.size());
   weight_.resize(residual_.size());
   scratch_.resize(residual_.size());
@@ -98,6 +99,23 @@ bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
 }
 
 cv::Point2f SsdPatchTracker::centre() const { return {static_cast<float>(w_.c_x), static_cast<float>(w_.c_y)}; }
+
+// Correlation of the image under the warp with the template.
+double SsdPatchTracker::correlation(const Level& L, const cv::Mat& img, double s, const Warp& w) const {
+  double si = 0, st = 0, sii = 0, stt = 0, sit = 0;
+  int m = 0;
+  for (std::size_t i = 0; i < L.t.size(); ++i) {
+    const float u = static_cast<float>(w.c_x * s + (1 + w.a) * L.x[i] - w.b * L.y[i]);
+    const float v = static_cast<float>(w.c_y * s + w.b * L.x[i] + (1 + w.a) * L.y[i]);
+    const float I = sample(img, u, v);
+    if (I < 0) continue;
+    si += I, st += L.t[i], sii += I * I, stt += L.t[i] * L.t[i], sit += I * L.t[i];
+    ++m;
+  }
+  if (m == 0) return 0.0;
+  const double cov = sit - si * st / m, vi = sii - si * si / m, vt = stt - st * st / m;
+  return vi > 1e-6 && vt > 1e-6 ? cov / std::sqrt(vi * vt) : 0.0;
+}
 
 bool SsdPatchTracker::align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations) {
   const std::size_t n = L.t.size();
@@ -206,6 +224,7 @@ bool SsdPatchTracker::update_template(const ImagePyramid& pyr, int& iterations) 
   if (std::hypot(w.c_x - w_.c_x, w.c_y - w_.c_y) > config_.drift_px ||
       std::abs(corrected / scale - 1.0) > config_.drift_scale)
     return false;  // the two disagree: the current template may have drifted, keep it
+  if (correlation(drift_, pyr.level(li), static_cast<double>(k), w) < config_.min_ncc) return false;
   const int levels = std::min(config_.levels, pyr.levels());
   const cv::Point2f c(static_cast<float>(w.c_x), static_cast<float>(w.c_y));
   if (!take_template(pyr, c, levels, retaken_)) return false;
@@ -237,21 +256,7 @@ SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
       return r;
     }
   }
-  // Correlation of the aligned image patch with the template.
-  const Level& L = levels_[0];
-  const cv::Mat& img = pyr.level(0);
-  double si = 0, st = 0, sii = 0, stt = 0, sit = 0;
-  int m = 0;
-  for (std::size_t i = 0; i < L.t.size(); ++i) {
-    const float u = static_cast<float>(w_.c_x + (1 + w_.a) * L.x[i] - w_.b * L.y[i]);
-    const float v = static_cast<float>(w_.c_y + w_.b * L.x[i] + (1 + w_.a) * L.y[i]);
-    const float I = sample(img, u, v);
-    if (I < 0) continue;
-    si += I, st += L.t[i], sii += I * I, stt += L.t[i] * L.t[i], sit += I * L.t[i];
-    ++m;
-  }
-  const double cov = sit - si * st / m, vi = sii - si * si / m, vt = stt - st * st / m;
-  r.ncc = vi > 1e-6 && vt > 1e-6 ? static_cast<float>(cov / std::sqrt(vi * vt)) : 0.0f;
+  r.ncc = static_cast<float>(correlation(levels_[0], pyr.level(0), 1.0, w_));
   const double own = std::hypot(1 + w_.a, w_.b);
   if (r.ncc >= config_.min_ncc && config_.update_scale > 1.0 &&
       (own > config_.update_scale || own < 1.0 / config_.update_scale))
@@ -260,7 +265,12 @@ SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
   const auto [ta, tb] = total();
   r.scale = static_cast<float>(std::hypot(1 + ta, tb));
   r.angle = static_cast<float>(std::atan2(tb, 1 + ta));
-  if (r.scale > config_.max_scale || r.scale < 1.0 / config_.max_scale) r.failure = "scale out of bounds";
+  const bool own_bound = config_.update_scale > 1.0 && (own > config_.max_template_scale || own < 1.0 / config_.max_template_scale);
+  const double step = r.scale / last_scale_;
+  last_scale_ = r.scale;
+  if (r.scale > config_.max_scale || r.scale < 1.0 / config_.max_scale || (own_bound && !r.updated) ||
+      step > config_.max_scale_step || step < 1.0 / config_.max_scale_step)
+    r.failure = "scale out of bounds";
   else if (std::abs(r.angle) > config_.max_rotation_rad) r.failure = "rotation out of bounds";
   else if (r.ncc < config_.min_ncc) r.failure = "correlation too low";
   else r.ok = true;

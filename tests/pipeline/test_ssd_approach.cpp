@@ -39,14 +39,19 @@ struct Approach {
   double max_scale = 0;
 };
 
-Approach approach(const pipeline::SsdTrackerConfig& config) {
+sim::World load() {
   const auto path = std::filesystem::temp_directory_path() / ("navd-approach-" + std::to_string(::getpid()) + ".yaml");
   std::ofstream(path) << kWorld;
   auto world = sim::load_world(path.string());
   std::filesystem::remove(path);
   REQUIRE(world.ok());
+  return *world;
+}
+
+Approach approach(const pipeline::SsdTrackerConfig& config) {
+  const sim::World world = load();
   const sim::CameraModel cam;
-  sim::Renderer r(*world, cam, 2);
+  sim::Renderer r(world, cam, 2);
   // The camera 0.12 m ahead of the robot centre; the wall at x = 6.
   const double start_x = 6.0 - 4.5 - cam.mount_forward_m, step = 0.025;
   const int n = 121;
@@ -120,4 +125,32 @@ TEST_CASE("without the template update the same patches are lost as they loom") 
   const Approach a = approach(fixed);
   REQUIRE(a.in_view > 0);
   CHECK(static_cast<double>(a.tracked) / static_cast<double>(a.in_view) < 0.6);
+}
+
+TEST_CASE("a patch whose scale jumps between two frames is a wrong lock, not an approach") {
+  const sim::World world = load();
+  const sim::CameraModel cam;
+  sim::Renderer r(world, cam, 2);
+  cv::Mat near(cam.height, cam.width, CV_8UC1), far(cam.height, cam.width, CV_8UC1);
+  r.render(sim::camera_pose(cam, 1.5 - cam.mount_forward_m, 0.0, 0.0), far);
+  r.render(sim::camera_pose(cam, 2.1 - cam.mount_forward_m, 0.0, 0.0), near);  // 4.5 m, then 3.9 m: 1.15x
+  pipeline::ImagePyramid pyr;
+  pyr.build(far, 3);
+  const cv::Point2f centre(319.5f, 239.5f);
+  const auto pts = pipeline::select_patches(far, 1, 21, 10.0, cv::Rect(290, 210, 60, 60));
+  REQUIRE(pts.size() == 1);
+  pipeline::SsdTrackerConfig lenient;
+  lenient.max_scale_step = 2.0;
+  pipeline::SsdPatchTracker strict, loose(lenient);
+  REQUIRE(strict.init(pyr, pts[0]));
+  REQUIRE(loose.init(pyr, pts[0]));
+  pyr.build(near, 3);
+  const cv::Point2f seed = centre + (pts[0] - centre) * (4.5f / 3.9f);
+  const auto a = loose.track(pyr, seed);
+  INFO("scale " << a.scale << " ncc " << a.ncc << " " << a.failure);
+  CHECK(a.ok);
+  CHECK(a.scale == doctest::Approx(4.5 / 3.9).epsilon(0.02));
+  const auto b = strict.track(pyr, seed);
+  CHECK_FALSE(b.ok);
+  CHECK(std::string(b.failure) == "scale out of bounds");
 }

@@ -47,6 +47,8 @@ struct SsdTrackerConfig {
   double min_ncc = 0.8;       // correlation of the aligned patch below this is a failure
   double max_scale = 3.5;     // scale change since acquisition beyond this (or 1/this) is a failure
   double update_scale = 1.25; // re-take the template when its own scale passes this (or 1/this); 0: never
+  double max_template_scale = 1.6;  // with updates: a template not re-taken by this scale of its own is lost
+  double max_scale_step = 1.1;      // scale change between two frames beyond this: a wrong lock
   double drift_px = 1.0;      // ... if the first template agrees within this (level-0 px)
   double drift_scale = 0.03;  // ... and this relative scale
   double max_rotation_rad = 0.6;
@@ -98,6 +100,7 @@ class SsdPatchTracker {
   // Gauss-Newton for one template level on one image level; `full` also
   // estimates rotation, scale and contrast.
   bool align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations);
+  double correlation(const Level& L, const cv::Mat& img, double s, const Warp& w) const;
   // Drift-corrected template update (see the top of this file).
   bool update_template(const ImagePyramid& pyr, int& iterations);
   std::pair<double, double> total() const;
@@ -110,7 +113,8 @@ class SsdPatchTracker {
   cv::Mat descriptor_;
   cv::Point2f origin_;   // centre at acquisition, level 0
   Warp w_;               // relative to the current template
-  double base_a_ = 0, base_b_ = 0;  // the current template's own similarity to the first, as a, b
+  double base_a_ = 0, base_b_ = 0;
+  double last_scale_ = 1.0;  // since acquisition, at the last frame  // the current template's own similarity to the first, as a, b
   std::vector<float> residual_, weight_, scratch_, window_;
 };
 
