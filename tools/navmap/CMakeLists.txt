@@ -3,3 +3,8 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 add_executable(navmap navmap_main.cpp map_report.cpp)
 target_link_libraries(navmap PRIVATE navd_map_store CLI11::CLI11 nlohmann_json::nlohmann_json)
+# export --png: the contact sheet, a library of its own so the tests can check its layout.
+add_library(navmap_sheet STATIC contact_sheet.cpp)
+target_include_directories(navmap_sheet PUBLIC .)
+target_link_libraries(navmap_sheet PUBLIC navd_map_store opencv_core opencv_imgproc)
+target_link_libraries(navmap PRIVATE navmap_sheet opencv_imgcodecs)

@@ -1,13 +1,17 @@
 // navmap: the operator's and engineer's window onto a map file. `info`
 // (human or --json), `check` (verify every record; exit 1 naming the first
-// bad one), `export --dot` (the graph of sequences, locations and places).
+// bad one), `export --dot` (the graph of sequences, locations and places),
+// `export --png` (the contact sheet, contact_sheet.hpp).
 // Reads only: a torn tail is reported, never cut off here.
 #include <CLI/CLI.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include <cstdio>
 #include <iostream>
 #include <string>
 
+#include "contact_sheet.hpp"
 #include "map_report.hpp"
 #include "map_store/map_file.hpp"
 
@@ -60,6 +64,44 @@ int export_dot(const std::string& path) {
   return 0;
 }
 
+// The contact sheet as a PNG; the camera file (optional) gives the image
+// size the markers' corners are in.
+int export_png(const std::string& path, const std::string& out, const std::string& camera, int per_row) {
+  mapstore::Map map;
+  mapstore::ReadReport report;
+  if (!load(path, map, report)) return 1;
+  navmap::ContactSheetOptions o;
+  o.title = path;
+  o.tiles_per_row = per_row;
+  if (!camera.empty()) {
+    try {
+      cv::FileStorage fs(camera, cv::FileStorage::READ);
+      if (!fs.isOpened() || fs["image_width"].empty() || fs["image_height"].empty()) {
+        std::cerr << "navmap: " << camera << ": not a calibration file with image_width and image_height\n";
+        return 1;
+      }
+      o.image_width = static_cast<int>(fs["image_width"]);
+      o.image_height = static_cast<int>(fs["image_height"]);
+    } catch (const cv::Exception& e) {
+      std::cerr << "navmap: " << camera << ": " << e.what() << "\n";
+      return 1;
+    }
+  }
+  const navmap::ContactSheet sheet = navmap::contact_sheet(map, o);
+  try {
+    if (!cv::imwrite(out, sheet.image)) {
+      std::cerr << "navmap: " << out << ": could not write the PNG\n";
+      return 1;
+    }
+  } catch (const cv::Exception& e) {
+    std::cerr << "navmap: " << out << ": " << e.what() << "\n";
+    return 1;
+  }
+  std::cout << out << ": " << sheet.image.cols << " x " << sheet.image.rows << ", " << sheet.tiles.size()
+            << " tiles\n";
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -77,9 +119,19 @@ int main(int argc, char** argv) {
   check_cmd->add_option("MAP", path, "Map file")->required();
   check_cmd->add_flag("--json", json, "One JSON object: ok, records, bytes, bad_offset, error");
 
-  auto* export_cmd = app.add_subcommand("export", "Export a map for other tools");
-  export_cmd->add_flag("--dot", dot, "Graphviz graph of the map on standard output")->required();
+  auto* export_cmd = app.add_subcommand("export", "Export a map for other tools: --dot MAP or --png MAP OUT");
+  bool png = false;
+  std::string png_out, png_camera;
+  int per_row = 8;
+  auto* dot_flag = export_cmd->add_flag("--dot", dot, "Graphviz graph of the map on standard output");
+  auto* png_flag = export_cmd->add_flag(
+      "--png", png, "Contact sheet to OUT: every key scene's thumbnail, markers, sequence, locations and places");
+  dot_flag->excludes(png_flag);
   export_cmd->add_option("MAP", path, "Map file")->required();
+  export_cmd->add_option("OUT", png_out, "PNG file to write (with --png)");
+  export_cmd->add_option("--camera", png_camera, "Calibration YAML: the image size of the markers' corners (default 640 x 480)");
+  export_cmd->add_option("--tiles-per-row", per_row, "Key scenes per row before a sequence wraps (default 8)")
+      ->check(CLI::Range(1, 100));
 
   try {
     app.parse(argc, argv);
@@ -91,5 +143,10 @@ int main(int argc, char** argv) {
   }
   if (info_cmd->parsed()) return info(path, json);
   if (check_cmd->parsed()) return check(path, json);
+  if (dot == png || png == png_out.empty()) {
+    std::cerr << "navmap export: give --dot MAP, or --png MAP OUT\n";
+    return 2;
+  }
+  if (png) return export_png(path, png_out, png_camera, per_row);
   return export_dot(path);
 }
