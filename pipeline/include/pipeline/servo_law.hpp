@@ -1,0 +1,122 @@
+// The visual servo law for the Nomad 200's synchro drive (SERVO.md):
+// image-based servoing on the shared markers' level-normalised image error.
+// 1. Camera planar velocity (v_x, v_z, omega_y) = -lambda L+ (s - s*) by
+//    weighted least squares on the 3-DOF interaction matrix
+//        x' = -v_x / Z + x v_z / Z - (1 + x^2) omega_y
+//        y' =            y v_z / Z -  x y     omega_y
+//    with L the mean of the current and the target rows (both at the map's
+//    depths), each point weighted by its depth variance and tracking
+//    residual. The condition number of the column-normalised, weighted L
+//    says how well sideways motion and yaw are separated: markers all at
+//    one depth leave them nearly indistinguishable, and that is flagged.
+// 2. Nomad commands: turret rate omega = -omega_y; translation along the
+//    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
+//    chosen within +-90 degrees of the wheels' current direction (backing
+//    up instead of swinging the wheels round); the steering rate drives the
+//    wheels towards phi*, and the speed is scaled by cos(phi* - phi), zero
+//    beyond a misalignment bound, because moving while the wheels point
+//    elsewhere pushes the camera the wrong way. Everything within the
+//    driver's limits and the taught speed bound; the whole camera velocity
+//    is scaled together so its direction survives the limits.
+// 3. Tolerances: a via-point is passed once the error is under a coarse
+//    tolerance; the last key scene of a leg is converged to a fine one, with
+//    a final phase that slows down (SERVO.md's budget: 2 cm and 0.5 degrees
+//    need about half a pixel).
+// Allocation-free: the rows are folded into 3x3 normal equations as they come.
+#pragma once
+
+#include <cstdint>
+#include <span>
+
+#include "fio/nomad_driver.hpp"
+#include "pipeline/messages.hpp"
+
+namespace pipeline {
+
+// One tracked point of the marker set (a rectangle gives four): where it is
+// now and where the target key scene has it, both level-normalised
+// (undistorted, tilt removed: x right, y down, over the focal length), the
+// map's depth along the target camera's optical axis, and its weight.
+struct ServoPoint {
+  double x = 0.0, y = 0.0;
+  double x_goal = 0.0, y_goal = 0.0;
+  double depth_m = 0.0;
+  double weight = 1.0;
+};
+
+// The weight of a point from the map's depth variance and the tracker's
+// residual: inverse variance of its image error in pixels, where a relative
+// depth error of one sigma counts as `depth_px` pixels.
+double servo_weight(double depth_m, double depth_var, double residual_px, double depth_px = 2.0);
+
+struct CameraVelocity {
+  double v_x = 0.0, v_z = 0.0, omega_y = 0.0;  // m/s, m/s, rad/s in the camera frame
+};
+
+struct ServoLawConfig {
+  double gain = 0.7;                 // lambda, 1/s
+  double focal_px = 520.0;           // to report and judge errors in pixels
+  double mount_forward_m = 0.12;     // d: camera centre ahead of the turret axis
+  double steer_gain = 3.0;           // 1/s towards the wanted steering direction
+  double max_misalign_rad = 1.047;   // no translation while the wheels are this far off (60 degrees)
+  double min_steer_speed_mps = 0.004;  // below this wanted speed the wheels hold their direction
+  double max_condition = 25.0;       // above this the marker set is ill-conditioned
+  double via_tolerance_px = 8.0;     // RMS error at which a via-point is passed
+  double fine_tolerance_px = 0.4;    // RMS error at which the last key scene is reached
+  int settle_frames = 5;             // ... held for this many frames
+  double final_phase_px = 15.0;      // the slowing final phase starts under this RMS error
+  double final_max_trans_mps = 0.06;
+  double final_max_turret_radps = 0.06;
+  fio::DriverConfig limits;          // max_trans_mps, max_steer_radps, max_turret_radps
+};
+
+struct ServoSolution {
+  bool ok = false;
+  CameraVelocity camera;  // the wanted camera velocity, before limits
+  double condition = 0.0;
+  bool ill_conditioned = false;
+  double rms_px = 0.0;  // weighted RMS image error, pixels
+  double max_px = 0.0;
+  int points = 0;
+  const char* failure = "";
+};
+
+// Step 1 alone: the camera velocity for the points.
+ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const ServoLawConfig& config);
+
+// The robot's own angles, as odometry reports them (one frame for both).
+struct DriveAngles {
+  double steer_rad = 0.0, turret_rad = 0.0;
+};
+
+// Step 2 alone: a camera velocity to Nomad commands within the limits.
+// `speed_bound_mps` bounds the translation (the taught speed) and
+// `turret_bound_radps` the turret, both within the driver's limits.
+VelocityCommand to_nomad(const CameraVelocity& u, const DriveAngles& at, double speed_bound_mps,
+                         double turret_bound_radps, const ServoLawConfig& config);
+
+// The camera velocity the commands produce (SERVO.md's forward kinematics).
+CameraVelocity camera_velocity(double trans_mps, double turret_radps, const DriveAngles& at, double mount_forward_m);
+
+struct ServoOutput {
+  VelocityCommand command;
+  ServoSolution solution;
+  bool passed = false;   // via-point: under the coarse tolerance
+  bool reached = false;  // final: under the fine tolerance for settle_frames
+};
+
+// Steps 1-3 per frame for one target; reset() when the target changes.
+class ServoLaw {
+ public:
+  explicit ServoLaw(ServoLawConfig config = {}) : config_(config) {}
+  ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
+                   double speed_bound_mps);
+  void reset() { settled_ = 0; }
+  const ServoLawConfig& config() const { return config_; }
+
+ private:
+  ServoLawConfig config_;
+  int settled_ = 0;
+};
+
+}  // namespace pipeline
