@@ -1,5 +1,11 @@
 # pipeline: the navigation itself and the daemon that runs it.
 add_subdirectory(yaml)
+# The camera model (intrinsics, distortion, mount, level rectification), a
+# library of its own so that the simulator's renderer shares it without
+# linking the vision stack.
+add_library(navd_camera STATIC src/camera_model.cpp)
+target_include_directories(navd_camera PUBLIC include)
+target_link_libraries(navd_camera PUBLIC navd_yaml navd_rt opencv_core)
 add_library(navd_pipeline STATIC
   src/config.cpp
   src/daemon.cpp
@@ -13,7 +19,7 @@ add_library(navd_pipeline STATIC
   src/marker_search.cpp
   src/rectangle_tracker.cpp)
 target_include_directories(navd_pipeline PUBLIC include)
-target_link_libraries(navd_pipeline PUBLIC navd_rt navd_fio navd_yaml ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
+target_link_libraries(navd_pipeline PUBLIC navd_camera navd_rt navd_fio navd_yaml ${OpenCV_LIBS} Eigen3::Eigen spdlog::spdlog)
 
 add_executable(navd navd_main.cpp)
 target_compile_definitions(navd PRIVATE NAVD_VERSION="${PROJECT_VERSION}")

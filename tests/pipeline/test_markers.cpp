@@ -84,10 +84,10 @@ TEST_CASE("rectangle finder on rendered frames: recall and sub-pixel corners aga
   lc.frames_per_world = 10;
   std::string error;
   const auto set = sim::make_labelled_set({kWorlds + "corridor.yaml", kWorlds + "l_corner.yaml", kWorlds + "building_loop.yaml"},
-                                          sim::CameraModel{}, lc, error);
+                                          pipeline::CameraModel{}, lc, error);
   REQUIRE_MESSAGE(!set.empty(), error);
   pipeline::RectangleFinder finder;
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   finder.set_calibration(cam.K, cam.dist, cv::Size(cam.width, cam.height));
   int truths = 0, found = 0;
   double err_sum = 0;
@@ -113,7 +113,7 @@ TEST_CASE("rectangle finder on rendered frames: recall and sub-pixel corners aga
 TEST_CASE("windowed search finds the rectangle in its window and nothing of it outside") {
   auto world = sim::load_world(kWorlds + "corridor.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(*world, cam, 2);
   const auto pose = sim::camera_pose(cam, 1.8, 0.4, -0.7);  // facing door-window-1
   cv::Mat grey(cam.height, cam.width, CV_8UC1);
@@ -168,7 +168,7 @@ TEST_CASE("windows of a real building photograph (opencv-doc building.jpg), corn
 TEST_CASE("SSD tracking of rendered motion agrees with the simulator's ground truth") {
   auto world = sim::load_world(kWorlds + "corridor.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(*world, cam, 2);
   std::vector<sim::CameraPose> poses;
   std::vector<cv::Mat> frames;
@@ -256,7 +256,7 @@ TEST_CASE("SSD failure signal: occlusion, leaving the image, and an untextured p
 TEST_CASE("colour-patch tracking follows a simulated sign and fails when it is gone") {
   auto world = sim::load_world(kWorlds + "corridor.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(*world, cam);
   const sim::Overlay* sign = nullptr;
   for (const auto& o : world->overlays)
@@ -348,7 +348,7 @@ TEST_CASE("scene events: markers appearing and disappearing") {
 TEST_CASE("scene equivalence: the same place from a nearby pose is equivalent, another place is not") {
   auto world = sim::load_world(kWorlds + "corridor.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(*world, cam);
   auto scene_at = [&](double x, double y, double yaw) {
     cv::Mat bgr(cam.height, cam.width, CV_8UC3), grey;
@@ -385,7 +385,7 @@ TEST_CASE("scene equivalence: the same place from a nearby pose is equivalent, a
 TEST_CASE("a rectangle is tracked frame to frame, lost when covered, and re-found after it moved") {
   auto world = sim::load_world(kWorlds + "corridor.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(*world, cam, 2);
   const sim::Overlay* door = nullptr;
   for (const auto& o : world->overlays)

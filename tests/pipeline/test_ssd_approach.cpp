@@ -50,7 +50,7 @@ sim::World load() {
 
 Approach approach(const pipeline::SsdTrackerConfig& config) {
   const sim::World world = load();
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(world, cam, 2);
   // The camera 0.12 m ahead of the robot centre; the wall at x = 6.
   const double start_x = 6.0 - 4.5 - cam.mount_forward_m, step = 0.025;
@@ -129,7 +129,7 @@ TEST_CASE("without the template update the same patches are lost as they loom") 
 
 TEST_CASE("a patch whose scale jumps between two frames is a wrong lock, not an approach") {
   const sim::World world = load();
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(world, cam, 2);
   cv::Mat near(cam.height, cam.width, CV_8UC1), far(cam.height, cam.width, CV_8UC1);
   r.render(sim::camera_pose(cam, 1.5 - cam.mount_forward_m, 0.0, 0.0), far);

@@ -51,7 +51,7 @@ TEST_CASE("every shipped world loads") {
 TEST_CASE("rendered poster corners land where the ground-truth projection says, within 0.5 px") {
   auto world = sim::load_world(kWorlds + "corridor.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;  // the shipped calibration, with its distortion
+  const pipeline::CameraModel cam;  // the shipped calibration, with its distortion
   sim::Renderer renderer(*world, cam, 4);
   // The inner corners of door-window frames (a flat bright frame around flat
   // dark glass) from several places, each window off the image centre so the
@@ -92,7 +92,7 @@ TEST_CASE("rendered poster corners land where the ground-truth projection says, 
 TEST_CASE("projection says 'not visible' behind the camera, outside the image and behind walls") {
   auto world = sim::load_world(kWorlds + "l_corner.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(*world, cam);
   const sim::CameraPose pose = sim::camera_pose(cam, 0.0, 0.0, 0.0);
   // The far-end notice is round the corner, hidden by the inner wall.
@@ -110,7 +110,7 @@ TEST_CASE("projection says 'not visible' behind the camera, outside the image an
 TEST_CASE("rendering is deterministic, and so are the sensor effects for a seed") {
   auto world = sim::load_world(kWorlds + "building_loop.yaml");
   REQUIRE(world.ok());
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer r(*world, cam);
   const sim::CameraPose pose = sim::camera_pose(cam, 0.3, 0.1, 0.2);
   cv::Mat a(cam.height, cam.width, CV_8UC3), b(cam.height, cam.width, CV_8UC3);

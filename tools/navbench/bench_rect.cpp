@@ -173,13 +173,13 @@ int run(const Options& opt, bool json) {
     lc.along_wall_fraction = 0.5;
   }
   std::string error;
-  const auto set = sim::make_labelled_set(worlds, sim::CameraModel{}, lc, error);
+  const auto set = sim::make_labelled_set(worlds, pipeline::CameraModel{}, lc, error);
   if (set.empty()) {
     std::fprintf(stderr, "navbench rect: no labelled frames: %s\n", error.c_str());
     return 1;
   }
   pipeline::RectangleFinder finder;
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   if (!opt.raw) finder.set_calibration(cam.K, cam.dist, cv::Size(cam.width, cam.height));
   Score whole, window, peer;
   for (const auto& f : set) {

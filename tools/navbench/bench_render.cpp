@@ -22,7 +22,7 @@ struct Options {
 
 int run(const Options& opt, bool json) {
   const auto& [dir, cam_path, frames] = opt;
-  auto cam = sim::load_camera(cam_path);
+  auto cam = pipeline::load_camera(cam_path);
   if (!cam) {
     std::fprintf(stderr, "navbench render: %s\n", cam.error().message.c_str());
     return 1;

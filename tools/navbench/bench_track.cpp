@@ -261,7 +261,7 @@ int run(const Options& opt, bool json) {
     std::fprintf(stderr, "navbench track: %s\n", world.error().message.c_str());
     return 1;
   }
-  const sim::CameraModel cam;
+  const pipeline::CameraModel cam;
   sim::Renderer renderer(*world, cam, 2);
   std::vector<cv::Mat> frames;
   std::vector<sim::CameraPose> poses;

@@ -48,7 +48,7 @@ double side_contrast(const cv::Mat& grey, cv::Point2d a, cv::Point2d b, cv::Poin
 
 }  // namespace
 
-std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& worlds, const CameraModel& camera,
+std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& worlds, const pipeline::CameraModel& camera,
                                              const LabelledSetConfig& config, std::string& error) {
   std::vector<LabelledFrame> out;
   std::mt19937_64 rng(config.seed);

@@ -59,7 +59,7 @@ struct LabelledSetConfig {
 
 // Worlds: the world files to draw from. Frames with no labelled rectangle are
 // skipped (the count per world is of frames that have at least one).
-std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& worlds, const CameraModel& camera,
+std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& worlds, const pipeline::CameraModel& camera,
                                              const LabelledSetConfig& config, std::string& error);
 
 }  // namespace sim

@@ -162,7 +162,7 @@ int main(int argc, char** argv) {
   sim::RobotModelConfig& mc = opt.robot;
   const sim::Faults& faults = opt.faults;
   std::optional<sim::World> world;
-  sim::CameraModel camera;
+  pipeline::CameraModel camera;
   if (!opt.world_path.empty()) {
     auto w = sim::load_world(opt.world_path);
     if (!w) {
@@ -171,7 +171,7 @@ int main(int argc, char** argv) {
     }
     world = std::move(*w);
     if (!opt.camera_path.empty()) {
-      auto c = sim::load_camera(opt.camera_path);
+      auto c = pipeline::load_camera(opt.camera_path);
       if (!c) {
         std::fprintf(stderr, "nomad-sim: %s\n", c.error().message.c_str());
         return 1;

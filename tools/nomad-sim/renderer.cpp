@@ -65,7 +65,7 @@ const cv::Mat& texture(const Overlay& o) {
 
 }  // namespace
 
-Renderer::Renderer(const World& world, const CameraModel& camera, int supersample)
+Renderer::Renderer(const World& world, const pipeline::CameraModel& camera, int supersample)
     : world_(world), camera_(camera), ss_(std::max(1, supersample)) {
   w_ = camera.width * ss_;
   h_ = camera.height * ss_;

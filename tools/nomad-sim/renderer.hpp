@@ -24,7 +24,7 @@ struct Hit {
 
 class Renderer {
  public:
-  Renderer(const World& world, const CameraModel& camera, int supersample = 1);
+  Renderer(const World& world, const pipeline::CameraModel& camera, int supersample = 1);
 
   // out: CV_8UC1 (grey) or CV_8UC3 (BGR), camera.width x camera.height.
   void render(const CameraPose& pose, cv::Mat& out);
@@ -40,14 +40,14 @@ class Renderer {
   Hit cast(double x, double y, double angle) const;
 
   const World& world() const { return world_; }
-  const CameraModel& camera() const { return camera_; }
+  const pipeline::CameraModel& camera() const { return camera_; }
 
  private:
   template <int C>
   void render_channels(const CameraPose& pose, cv::Mat& target);
 
   const World& world_;
-  CameraModel camera_;
+  pipeline::CameraModel camera_;
   int ss_;
   int w_, h_;  // internal (supersampled) size
   // Per internal pixel, in the turret frame: azimuth as cos/sin, and the
