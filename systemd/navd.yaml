@@ -21,6 +21,22 @@ camera:
   # the capture thread's CPU (-1: any) and SCHED_FIFO priority (0: normal)
   cpu: -1
   fifo_priority: 50
+  # OpenCV calibration YAML with the turret mount (mount_height_m,
+  # mount_forward_m, tilt_deg); empty: the Nomad camera's nominal values
+  calibration: ""
+# The map store: one file, journaled as teaching happens (systemd's
+# StateDirectory)
+map:
+  file: /var/lib/navd/map.navmap
+# Teaching: a marker appears after appear_frames tracked frames and
+# disappears after disappear_frames lost ones (flicker makes no key scene);
+# a convergence the map builder proposes merges only when the operator
+# confirms it (navctl junction accept), or unasked at or above
+# auto_confirm_score (off: never)
+teach:
+  appear_frames: 3
+  disappear_frames: 3
+  auto_confirm_score: off
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
 # spin_us: spin that long before each deadline instead of sleeping (for
 # machines whose idle wake-up is slow; costs that much CPU per cycle).

@@ -99,6 +99,8 @@ void loop_keys(std::vector<Key>& keys, const std::string& name, LoopConfig& c) {
   keys.push_back(int_key(name + ".spin_us", &c.spin_us, 0, 10000));
 }
 
+std::string fmt(double v) { return cv::format("%g", v); }
+
 std::vector<Key> schema(NavdConfig& c) {
   std::vector<Key> k;
   k.push_back(choice_key("camera.source", &c.camera.source, {"synthetic", "v4l2", "sequence", "sim"}));
@@ -118,6 +120,18 @@ std::vector<Key> schema(NavdConfig& c) {
   k.push_back(real_key("camera.stall_timeout_s", &c.camera.stall_timeout_s, 0.01, 60.0));
   k.push_back(int_key("camera.cpu", &c.camera.cpu, -1, 1023));
   k.push_back(int_key("camera.fifo_priority", &c.camera.fifo_priority, 0, 99));
+  k.push_back(string_key("camera.calibration", &c.camera.calibration));
+  k.push_back(string_key("map.file", &c.map.file));
+  k.push_back(int_key("teach.appear_frames", &c.teach.appear_frames, 1, 100));
+  k.push_back(int_key("teach.disappear_frames", &c.teach.disappear_frames, 1, 100));
+  k.push_back({"teach.auto_confirm_score", [&c](const cv::FileNode& n) -> std::string {
+                 if (n.isString() && static_cast<std::string>(n) == "off") return c.teach.auto_confirm_score = -1, std::string{};
+                 if (!n.isReal() && !n.isInt()) return "must be a score in [0, 1] or off, got " + type_name(n);
+                 const double v = n;
+                 if (!std::isfinite(v) || v < 0 || v > 1) return "must be a score in [0, 1] or off, got " + fmt(v);
+                 c.teach.auto_confirm_score = v;
+                 return {};
+               }});
   loop_keys(k, "tracking", c.tracking);
   loop_keys(k, "predictor", c.predictor);
   loop_keys(k, "servo", c.servo);
@@ -191,8 +205,6 @@ std::string walk(const cv::FileNode& node, const std::string& prefix, const std:
   }
   return {};
 }
-
-std::string fmt(double v) { return cv::format("%g", v); }
 
 // Fills the defaults that follow from other keys, then refuses combinations
 // that are unsafe even though each key is in range; both keys are named.

@@ -116,6 +116,7 @@ Daemon::Daemon(NavdConfig config, std::unique_ptr<fio::CameraSource> camera, std
       robot_(std::move(robot)),
       pool_(static_cast<std::size_t>(config_.camera.pool_slots), frame_bytes(config_.camera)),
       odometry_(64),
+      mode_requests_(16),
       tracking_loop_(period_of(config_.tracking.rate_hz), 10, config_.tracking.spin_us * rt::kNsPerUs),
       predictor_loop_(period_of(config_.predictor.rate_hz), 10, config_.predictor.spin_us * rt::kNsPerUs),
       servo_loop_(period_of(config_.servo.rate_hz > 0 ? config_.servo.rate_hz : servo_rate_for(config_.robot.link)),
@@ -280,10 +281,25 @@ void Daemon::tracking_thread() {
   apply_policy("navd-tracking", config_.tracking.cpu, config_.tracking.fifo_priority, tracking_log_);
   TrackingStats stats;
   OdometrySample odom;
+  ModeRequest request;
+  ModeReply reply;
+  NavigatorStatus nav;
   const bool ok = guarded("tracking", tracking_log_, [&] {
+    navigator_->status(nav);
+    nav_status_.publish(nav, rt::now_ns());
     tracking_loop_.run(stop_tracking_, [&](int64_t deadline) {
       tracking_beat_.beat();
       while (odometry_.try_pop(odom)) {
+      }
+      // Requests are answered even while no frame comes (a stalled camera
+      // must not keep STOP from the navigator).
+      while (mode_requests_.try_pop(request)) {
+        reply = ModeReply{};
+        reply.ticket = request.ticket;
+        navigator_->request(request, reply, deadline);
+        mode_reply_.publish(reply, rt::now_ns());
+        navigator_->status(nav);
+        nav_status_.publish(nav, rt::now_ns());
       }
       // Use the newest frame; older ones are released unprocessed so the
       // loop always works on the present.
@@ -311,6 +327,8 @@ void Daemon::tracking_thread() {
             navigator_->on_frame(frame, slot.meta.seq, prediction_.read().item->value, odom, deadline);
         command_.publish(out.command, rt::now_ns());
         points_.publish(out.points, rt::now_ns());
+        navigator_->status(nav);
+        nav_status_.publish(nav, rt::now_ns());
         ++stats.frames_used;
       }
       tracking_stats_.publish(stats, rt::now_ns());
@@ -687,6 +705,7 @@ void Daemon::logger_thread() {
 
 void Daemon::refresh_published() {
   last_servo_ = servo_stats_.read().item->value;
+  last_nav_ = nav_status_.read().item->value;
   last_capture_ = capture_stats_.read().item->value;
   last_tracking_ = tracking_stats_.read().item->value;
   last_loops_[0] = tracking_loop_.published().read().item->value;
@@ -696,6 +715,17 @@ void Daemon::refresh_published() {
 
 std::vector<std::string> Daemon::supervise() {
   auto stalled = supervisor_->tick();
+  // A latched fault ends teaching or repeating (ARCHITECTURE.md: any state
+  // -> fault -> idle only by clear or STOP); the servo has already stopped
+  // the robot.
+  refresh_published();
+  if (last_servo_.fault != Fault::None && last_nav_.mode != NavigatorStatus::Idle) {
+    ModeRequest q;
+    q.kind = ModeRequest::Stop;
+    std::snprintf(q.reason, sizeof q.reason, "fault: %s", fault_name(last_servo_.fault));
+    const std::string r = navigate(q);
+    if (!r.empty()) spdlog::error("navigator did not stop on the fault: {}", r);
+  }
   for (const auto& s : stalled) spdlog::warn("thread '{}' made no progress since the last check", s);
   // A servo loop well under its rate (replies slower than the period) is
   // said once when it starts and once when it ends.
@@ -727,6 +757,8 @@ std::string Daemon::drive(double trans_mps, double steer_radps, double turret_ra
     return fmt::format("refused: a fault is latched ({}: {}); `clear` it first", fault_name(last_servo_.fault),
                        last_servo_.fault_reason);
   if (last_servo_.failed) return "refused: the servo stage has failed; restart navd";
+  if (last_nav_.mode == NavigatorStatus::Repeat || last_nav_.mode == NavigatorStatus::Blocked)
+    return "refused: repeating a route (the servo law drives); `stop` first";
   teleop_.publish(VelocityCommand{trans_mps, steer_radps, turret_radps, false, 0}, rt::now_ns());
   return {};
 }
@@ -748,6 +780,13 @@ std::string Daemon::wait_for_clear(uint64_t request) {
 std::string Daemon::stop_motion() {
   teleop_.publish(VelocityCommand{}, rt::now_ns());
   refresh_published();
+  if (last_nav_.mode != NavigatorStatus::Idle) {
+    ModeRequest q;
+    q.kind = ModeRequest::Stop;
+    std::snprintf(q.reason, sizeof q.reason, "operator STOP");
+    const std::string r = navigate(q);
+    if (!r.empty()) spdlog::error("STOP: the navigator did not answer: {}", r);
+  }
   if (last_servo_.fault == Fault::None) return {};
   // STOP always stops; it also acknowledges the fault when its cause is
   // gone (a fault whose cause lasts stays latched and shows in status).
@@ -765,13 +804,42 @@ std::string Daemon::clear() {
   return wait_for_clear(req);
 }
 
+std::string Daemon::navigate(const ModeRequest& request) {
+  refresh_published();
+  if (request.kind != ModeRequest::Stop) {
+    if (last_servo_.fault != Fault::None)
+      return fmt::format("refused: a fault is latched ({}: {}); `clear` it first", fault_name(last_servo_.fault),
+                         last_servo_.fault_reason);
+    if (last_servo_.failed || last_tracking_.failed) return "refused: a stage has failed; restart navd";
+  }
+  ModeRequest q = request;
+  q.ticket = ++next_ticket_;
+  if (!mode_requests_.try_push(q)) return "refused: the tracking loop is not taking requests (busy or stalled)";
+  // A request waits for at most a few tracking periods; the loop answers
+  // between frames.
+  const int64_t wait_ns = 20 * tracking_loop_.period_ns() + 500 * rt::kNsPerMs;
+  const int64_t until = rt::now_ns() + wait_ns;
+  while (rt::now_ns() < until) {
+    const auto r = mode_reply_.read();
+    if (r.item->value.ticket >= q.ticket) {
+      refresh_published();
+      return r.item->value.ok ? std::string() : std::string(r.item->value.reason);
+    }
+    rt::sleep_until(rt::now_ns() + 2 * rt::kNsPerMs);
+  }
+  return fmt::format("refused: the tracking loop did not answer within {} ms", wait_ns / rt::kNsPerMs);
+}
+
 DaemonStatus Daemon::status() {
   refresh_published();
   DaemonStatus d;
   d.servo = last_servo_;
   d.camera = last_capture_;
   d.tracking = last_tracking_;
-  d.state = last_servo_.fault != Fault::None ? "fault" : "idle";
+  d.navigator = last_nav_;
+  d.map_name = map_name_;
+  static constexpr const char* kModes[] = {"idle", "teach", "repeat", "blocked"};
+  d.state = last_servo_.fault != Fault::None ? "fault" : kModes[last_nav_.mode];
   d.tracking_hz = last_loops_[0].rate_hz();
   d.predictor_hz = last_loops_[1].rate_hz();
   d.servo_hz = last_loops_[2].rate_hz();

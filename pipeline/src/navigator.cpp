@@ -3,7 +3,18 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <cstdio>
+
 namespace pipeline {
+
+void Navigator::request(const ModeRequest& request, ModeReply& reply, int64_t) {
+  reply.ok = request.kind == ModeRequest::Stop;  // stopping is always possible: nothing moves
+  if (!reply.ok)
+    std::snprintf(reply.reason, sizeof reply.reason,
+                  "not available: this navd runs without a map (it can neither teach nor repeat)");
+}
+
+void Navigator::status(NavigatorStatus& out) const { out = NavigatorStatus{}; }
 
 NavigatorOutput HoldStillNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction&,
                                              const OdometrySample&, int64_t) {

@@ -1,6 +1,7 @@
 // handle_request: see pipeline/operator_control.hpp.
 #include "pipeline/operator_control.hpp"
 
+#include <algorithm>
 #include <string>
 
 namespace pipeline {
@@ -28,13 +29,27 @@ nlohmann::ordered_json hold_names(uint32_t holds) {
 
 control::Reply status_reply(const DaemonStatus& d) {
   const ServoStats& v = d.servo;
+  const NavigatorStatus& n = d.navigator;
   control::StatusReport r;
-  r.state = v.fault != Fault::None ? control::OperatorState::fault : control::OperatorState::idle;
+  static constexpr control::OperatorState kStates[] = {control::OperatorState::idle, control::OperatorState::teach,
+                                                       control::OperatorState::repeat, control::OperatorState::blocked};
+  r.state = v.fault != Fault::None ? control::OperatorState::fault : kStates[n.mode];
+  r.map = d.map_name;
+  r.key_scenes = n.key_scenes;
+  r.place = n.place;
+  r.goal = n.goal;
   r.link_up = v.link_up;
   r.camera_ok = !d.camera.stalled && !d.camera.failed;
   if (v.fault != Fault::None) r.fault = std::string(fault_name(v.fault)) + ": " + v.fault_reason;
   r.link_quality = v.link_quality;
   control::Reply j = control::status_reply(r);
+  j["durable_key_scenes"] = n.durable_key_scenes;
+  j["key_scene"] = n.current_key_scene ? nlohmann::ordered_json(n.current_key_scene) : nlohmann::ordered_json(nullptr);
+  j["markers"] = n.markers;
+  j["servoable"] = n.servoable;
+  j["junction"] = n.proposal ? nlohmann::ordered_json{{"key_scene", n.proposal_key_scene}, {"score", n.proposal_score}}
+                             : nlohmann::ordered_json(nullptr);
+  j["note"] = n.note[0] ? nlohmann::ordered_json(n.note) : nlohmann::ordered_json(nullptr);
   j["dry_run"] = d.dry_run;
   j["moving"] = v.moving;
   j["teleop"] = v.teleop;
@@ -69,11 +84,29 @@ control::Reply handle_request(Daemon& daemon, const control::ControlRequest& q) 
     case Command::teach:
     case Command::mark:
     case Command::junction:
-    case Command::repeat:
+    case Command::repeat: {
+      ModeRequest m;
+      using control::Action;
+      if (q.command == Command::teach) m.kind = q.action == Action::start ? ModeRequest::TeachStart : ModeRequest::TeachStop;
+      if (q.command == Command::mark) m.kind = ModeRequest::Mark;
+      if (q.command == Command::junction)
+        m.kind = q.action == Action::accept ? ModeRequest::JunctionAccept : ModeRequest::JunctionReject;
+      if (q.command == Command::repeat) m.kind = ModeRequest::Repeat;
+      const std::string_view name = q.name.view();
+      name.copy(m.name, std::min(name.size(), sizeof m.name - 1));
+      return answer(daemon.navigate(m));
+    }
+    case Command::maps: {
+      const DaemonStatus d = daemon.status();
+      control::Reply j = control::ok_reply();
+      auto maps = nlohmann::ordered_json::array();
+      if (!d.map_name.empty())
+        maps.push_back({{"map", d.map_name}, {"key_scenes", d.navigator.key_scenes}, {"open", true}});
+      j["maps"] = maps;
+      return j;
+    }
     case Command::where:
-    case Command::maps:
-      return control::refusal(std::string(control::command_name(q.command)) +
-                              ": not available: this navd cannot teach or repeat routes yet");
+      return control::refusal("where: not available: relocalisation is not wired into navd yet");
   }
   return control::refusal("unknown command");
 }

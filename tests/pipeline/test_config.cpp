@@ -171,3 +171,19 @@ TEST_CASE("a missing or unparsable file is an error naming it") {
   CHECK(bad.error().message.rfind(path + ":", 0) == 0);
   unlink(path.c_str());
 }
+
+TEST_CASE("the map file and teaching keys are read, and bad values refused by name") {
+  const auto c = loaded("map:\n  file: /tmp/x.navmap\nteach:\n  appear_frames: 5\n  auto_confirm_score: 0.9\n");
+  CHECK(c.map.file == "/tmp/x.navmap");
+  CHECK(c.teach.appear_frames == 5);
+  CHECK(c.teach.disappear_frames == 3);
+  CHECK(c.teach.auto_confirm_score == doctest::Approx(0.9));
+  CHECK(loaded("teach:\n  auto_confirm_score: off\n").teach.auto_confirm_score < 0);
+  CHECK(pipeline::default_config().teach.auto_confirm_score < 0);  // the operator confirms, by default
+  CHECK(error_of("teach:\n  auto_confirm_score: 1.5\n").find("key 'teach.auto_confirm_score' must be a score") !=
+        std::string::npos);
+  CHECK(error_of("teach:\n  auto_confirm_score: maybe\n").find("key 'teach.auto_confirm_score'") != std::string::npos);
+  CHECK(error_of("teach:\n  appear_frames: 0\n").find("key 'teach.appear_frames' must be in [1, 100]") !=
+        std::string::npos);
+  CHECK(error_of("map:\n  file: 3\n").find("key 'map.file' must be a string") != std::string::npos);
+}

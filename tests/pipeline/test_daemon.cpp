@@ -65,16 +65,7 @@ class SwitchableCamera final : public fio::CameraSource {
   std::unique_ptr<fio::CameraSource> inner_;
 };
 
-// Polls the daemon's status until pred holds or `within` passes.
-bool eventually(pipeline::Daemon& d, const std::function<bool(const pipeline::DaemonStatus&)>& pred,
-                std::chrono::milliseconds within) {
-  const auto until = std::chrono::steady_clock::now() + within;
-  while (std::chrono::steady_clock::now() < until) {
-    if (pred(d.status())) return true;
-    std::this_thread::sleep_for(10ms);
-  }
-  return pred(d.status());
-}
+using testutil::eventually;
 
 double odometry_x(pipeline::Daemon& d) { return d.status().servo.odometry.x_m; }
 

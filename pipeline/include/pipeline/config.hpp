@@ -29,6 +29,9 @@ struct CameraConfig {
   double stall_timeout_s = 1.0;
   int cpu = -1;            // the capture thread's scheduling, as a loop's
   int fifo_priority = 50;
+  // The camera's calibration (OpenCV layout plus the turret mount); empty:
+  // the Nomad camera's nominal values.
+  std::string calibration;
 };
 
 // The robot: the driver's own settings (one struct, read straight from
@@ -45,9 +48,24 @@ struct RobotConfig {
   double obstacle_clear_s = 1.0;  // resume only after the way has been clear this long
 };
 
+// The map store and how teaching fills it.
+struct MapConfig {
+  std::string file = "/var/lib/navd/map.navmap";  // systemd's StateDirectory
+};
+
+struct TeachKeys {
+  int appear_frames = 3;     // consecutive tracked frames before a marker appears
+  int disappear_frames = 3;  // consecutive lost frames before it disappears
+  // A proposed convergence at or above this score merges without the
+  // operator's confirmation; negative: never (the default).
+  double auto_confirm_score = -1.0;
+};
+
 struct NavdConfig {
   std::string file;  // where it came from, for messages
   CameraConfig camera;
+  MapConfig map;
+  TeachKeys teach;
   LoopConfig tracking{30.0, -1, 60};
   LoopConfig predictor{10.0, -1, 40};
   LoopConfig servo{0.0, -1, 70};

@@ -112,7 +112,9 @@ struct ServoStats {
 
 // What the control thread tells an operator (navctl status, STATUS=).
 struct DaemonStatus {
-  std::string state;  // idle | fault (teach, repeat, blocked come with teaching)
+  std::string state;  // idle | teach | repeat | blocked | fault
+  NavigatorStatus navigator;
+  std::string map_name;  // the open map's file, or empty
   ServoStats servo;
   CaptureStats camera;
   TrackingStats tracking;
@@ -149,7 +151,13 @@ class Daemon {
   std::string stop_motion();
   // Acknowledges a latched fault; refused while its cause lasts (link down).
   std::string clear();
+  // Asks the navigator (on the tracking loop) to teach, mark, accept or
+  // reject a junction, repeat or stop, and waits for its answer. A latched
+  // fault refuses everything but Stop.
+  std::string navigate(const ModeRequest& request);
   DaemonStatus status();
+  // The map file the navigator works on (for status); empty: none.
+  void set_map_name(std::string name) { map_name_ = std::move(name); }
 
   std::string status_line();
   std::string stats_table();
@@ -194,6 +202,12 @@ class Daemon {
   rt::LatestValue<TrackingStats> tracking_stats_;
   rt::LatestValue<ServoStats> servo_stats_;
   std::atomic<uint64_t> clear_requests_{0};
+  rt::SpscRing<ModeRequest> mode_requests_;      // control thread -> tracking loop
+  rt::LatestValue<ModeReply> mode_reply_;        // tracking loop -> control thread
+  rt::LatestValue<NavigatorStatus> nav_status_;  // tracking loop -> control thread
+  uint64_t next_ticket_ = 0;                     // control thread only
+  std::string map_name_;
+  NavigatorStatus last_nav_;
   std::atomic<bool> capture_stalled_{false};
   std::atomic<const char*> failed_stage_{nullptr};  // the first thread body that threw
 

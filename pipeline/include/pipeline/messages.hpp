@@ -4,6 +4,7 @@
 // through rt rings and latest-value buffers without allocation.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 
 namespace pipeline {
@@ -49,6 +50,48 @@ struct OdometrySample {
   double turret_rad = 0.0;
   uint64_t seq = 0;
   int64_t stamp_ns = 0;
+};
+
+}  // namespace pipeline
+
+namespace pipeline {
+
+inline constexpr std::size_t kNameChars = 64;  // place names (control::kMaxNameBytes)
+
+// control thread -> tracking loop (ring): what the operator asks of the
+// navigator. The tracking loop answers each with a ModeReply.
+struct ModeRequest {
+  enum Kind : uint8_t { TeachStart, TeachStop, Mark, JunctionAccept, JunctionReject, Repeat, Stop };
+  Kind kind = Stop;
+  char name[kNameChars + 1] = {};  // Mark: the place (empty: place-N); Repeat: the goal (empty: the last route's end)
+  char reason[96] = {};            // Stop: why (operator, fault ...), for the log and status
+  uint64_t ticket = 0;
+};
+
+// tracking loop -> control thread (latest value): the answer to one request.
+struct ModeReply {
+  uint64_t ticket = 0;
+  bool ok = false;
+  char reason[160] = {};  // refused: why, one line
+};
+
+// tracking loop -> control thread (latest value): what the navigator is doing.
+struct NavigatorStatus {
+  enum Mode : uint8_t { Idle, Teach, Repeat, Blocked } mode = Idle;
+  bool has_map = false;
+  uint32_t key_scenes = 0;  // in the map
+  uint32_t durable_key_scenes = 0;
+  uint32_t current_key_scene = 0;  // 0: none
+  char place[kNameChars + 1] = {};  // the last place marked or reached
+  char goal[kNameChars + 1] = {};   // repeat's goal
+  bool proposal = false;            // a convergence waits for the operator
+  uint32_t proposal_key_scene = 0;
+  float proposal_score = 0.0f;
+  int markers = 0;  // tracked now
+  bool servoable = false;
+  char note[160] = {};  // the last transition and its reason
+  uint64_t transitions = 0;
+  uint64_t frame_seq = 0;
 };
 
 }  // namespace pipeline

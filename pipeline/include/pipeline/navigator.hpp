@@ -1,7 +1,8 @@
 // The tracking loop's per-frame work, kept single-threaded and deterministic
 // (time is passed in): given a frame, the latest prediction and odometry, it
 // produces the velocity command and the tracked points. The marker trackers,
-// scenes, map building and servoing plug in here.
+// scenes, map building and servoing plug in here, and the operator's
+// requests (teach, mark, repeat, stop) reach it between frames.
 #pragma once
 
 #include <opencv2/core/mat.hpp>
@@ -20,6 +21,13 @@ class Navigator {
   virtual ~Navigator() = default;
   virtual NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
                                    const OdometrySample& odometry, int64_t now_ns) = 0;
+  // An operator's request, on the tracking loop between frames: fill
+  // `reply` (ok, or a one-line reason with the state left unchanged).
+  // The default navigator can neither teach nor repeat.
+  virtual void request(const ModeRequest& request, ModeReply& reply, int64_t now_ns);
+  // What it is doing, for status; called on the tracking loop after each
+  // frame and request.
+  virtual void status(NavigatorStatus& out) const;
 };
 
 // Dry-run navigator: keeps the robot still and reports the brightness
