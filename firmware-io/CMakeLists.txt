@@ -1,7 +1,8 @@
 # firmware-io: everything that touches hardware (serial link, Nomad 200
-# protocol and driver, camera sources).
+# protocol and driver, camera sources, operator input).
 add_library(navd_fio STATIC
   src/capture_sources.cpp
+  src/input_device.cpp
   src/nomad_driver.cpp
   src/nomad_protocol.cpp
   src/serial_port.cpp
