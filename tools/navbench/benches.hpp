@@ -20,5 +20,6 @@ Runner add_link(CLI::App& sub);
 Runner add_render(CLI::App& sub);
 Runner add_rect(CLI::App& sub);
 Runner add_track(CLI::App& sub);
+Runner add_map(CLI::App& sub);
 
 }  // namespace navbench

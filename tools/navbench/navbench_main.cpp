@@ -29,6 +29,10 @@ constexpr Subcommand kSubcommands[] = {
      "SSD patch tracker beside ViSP's SSD inverse-compositional tracker and\n"
      "OpenCV LK, same patches and frames: rendered (ground truth), and\n--sequence DIR (forward-backward)",
      navbench::add_track},
+    {"map",
+     "map store: bytes per key scene and per metre of each world's taught\n"
+     "route, journal push-to-durable latency, opening a synthetic 1 km map",
+     navbench::add_map},
 };
 
 }  // namespace

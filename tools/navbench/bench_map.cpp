@@ -1,0 +1,319 @@
+// navbench map: what a taught map costs and how safely and quickly it is
+// kept. Bytes per key scene, per metre of route (with and without
+// thumbnails) and key scenes per metre from teaching each world's route in
+// process; the teach journal's push-to-durable latency on real files; the
+// time to open a synthetic 1 km map. Targets (issue 8): <= 8 KiB per metre
+// including thumbnails, durable p99 <= 1 s, a 1 km map opens in under 1 s.
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <thread>
+#include <vector>
+
+#include "benches.hpp"
+#include "map_store/map_file.hpp"
+#include "map_store/records.hpp"
+#include "pipeline/map_journal.hpp"
+#include "rt/clock.hpp"
+
+namespace navbench {
+namespace {
+
+struct Options {
+  int journal_scenes = 300;     // key scenes pushed through the journal
+  double journal_pace_ms = 20;  // between pushes (teaching records a key scene every second or so)
+  double km = 1.0;              // the synthetic map's route length
+  double density = 0.0;         // its key scenes per metre; 0: the worlds' measured density, else 2
+  std::string dir;              // where the temporary files go (default: the system's temp dir)
+};
+
+// A scratch directory removed at scope exit.
+class TempDir {
+ public:
+  explicit TempDir(const std::string& base) {
+    std::string t = ((base.empty() ? std::filesystem::temp_directory_path() : std::filesystem::path(base)) /
+                     "navbench-map-XXXXXX")
+                        .string();
+    if (::mkdtemp(t.data()) == nullptr) throw std::runtime_error("cannot make a temporary directory under " + t);
+    path_ = t;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  std::string file(const std::string& name) const { return path_ + "/" + name; }
+
+ private:
+  std::string path_;
+};
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const double at = p * static_cast<double>(v.size() - 1);
+  const std::size_t lo = static_cast<std::size_t>(std::floor(at)), hi = std::min(v.size() - 1, lo + 1);
+  return v[lo] + (v[hi] - v[lo]) * (at - static_cast<double>(lo));
+}
+
+// What the Teacher records at a marker event, in the proportions the
+// shipped worlds' teach runs show when no measurement is at hand: SSD
+// patches (21 x 21 templates), two colour patches, one rectangle, a 64 x 48
+// thumbnail, the odometry since the last key scene at the trail's 0.1 m.
+mapstore::KeyScene synthetic_key_scene(uint32_t id, uint32_t sequence, double x_m, std::mt19937& rng,
+                                       int ssd_patches, int colour_patches, int rectangles) {
+  std::uniform_int_distribution<int> byte(0, 255);
+  std::uniform_real_distribution<float> px(20.0f, 600.0f);
+  mapstore::KeyScene k;
+  k.id = id;
+  k.sequence = sequence;
+  k.frame = {id * 15ull, id * 0.5, "frame_" + std::to_string(id * 15) + ".png"};
+  k.pose = {x_m, 0.0, 0.0, 0.0};
+  k.reason = id % 2 ? mapstore::Reason::Appeared : mapstore::Reason::Disappeared;
+  k.servoable = true;
+  uint32_t mid = id * 100;
+  auto corners = [&](float half) {
+    const float x = px(rng), y = px(rng) * 0.75f;
+    return std::array<mapstore::Point2, 4>{{{x - half, y - half}, {x + half, y - half}, {x + half, y + half}, {x - half, y + half}}};
+  };
+  for (int i = 0; i < ssd_patches; ++i) {
+    mapstore::Marker m;
+    m.id = mid++;
+    m.kind = mapstore::MarkerKind::SsdPatch;
+    m.corners = corners(10.5f);
+    m.patch.side = 21;
+    m.patch.pixels.resize(21 * 21);
+    for (auto& p : m.patch.pixels) p = static_cast<uint8_t>(byte(rng));
+    m.depth = {true, 3.0f, 0.05f, -0.2f, 0.01f};
+    k.markers.push_back(std::move(m));
+  }
+  for (int i = 0; i < colour_patches; ++i) {
+    mapstore::Marker m;
+    m.id = mid++;
+    m.kind = mapstore::MarkerKind::ColourPatch;
+    m.corners = corners(15.0f);
+    m.colour.hue_bins = 30;
+    m.colour.saturation_bins = 32;
+    m.colour.histogram.assign(30 * 32, 0.0f);
+    for (int b = 0; b < 40; ++b) m.colour.histogram[static_cast<std::size_t>(byte(rng) * 3 + b) % 960] = 0.025f;
+    m.colour.area_px = 500.0f;
+    k.markers.push_back(std::move(m));
+  }
+  for (int i = 0; i < rectangles; ++i) {
+    mapstore::Marker m;
+    m.id = mid++;
+    m.kind = mapstore::MarkerKind::Rectangle;
+    m.corners = corners(40.0f);
+    m.rectangle = {1.4f, 90.0f, 20.0f, 50.0f};
+    k.markers.push_back(std::move(m));
+  }
+  k.thumbnail.width = 64;
+  k.thumbnail.height = 48;
+  k.thumbnail.pixels.resize(64 * 48);
+  for (auto& p : k.thumbnail.pixels) p = static_cast<uint8_t>(byte(rng));
+  return k;
+}
+
+mapstore::Trail synthetic_trail(double from_m, double to_m) {
+  mapstore::Trail t;
+  for (double x = from_m; x < to_m; x += 0.1)
+    t.push_back({x, static_cast<float>(x), 0.0f, 0.0f, 0.0f});
+  return t;
+}
+
+struct JournalFigures {
+  std::vector<double> ms;  // push to durable, per key scene
+  uint64_t batches = 0;
+  uint64_t rejected = 0;
+  double bytes_per_key_scene = 0;
+};
+
+// Key scenes pushed at a teaching pace from this thread while a watcher
+// notes when each ticket became durable (MapJournal::durable()), as navd's
+// operator display would: the latency the guide sees, on this disk.
+JournalFigures journal_latency(const Options& opt, const TempDir& dir) {
+  const std::string path = dir.file("journal.navmap");
+  mapstore::Map map;
+  std::string note;
+  auto opened = pipeline::MapJournal::open(path, map, note);
+  if (!opened) throw std::runtime_error(opened.error().message);
+  auto& j = **opened;
+  const int n = opt.journal_scenes;
+  std::vector<int64_t> pushed(static_cast<std::size_t>(n) + 1, 0);
+  std::vector<std::atomic<int64_t>> durable_at(static_cast<std::size_t>(n) + 1);
+  for (auto& d : durable_at) d.store(0);
+  std::atomic<bool> done{false};
+  std::thread watcher([&] {
+    uint64_t seen = 0;
+    while (!done.load() || seen < static_cast<uint64_t>(n)) {
+      const uint64_t d = std::min<uint64_t>(j.durable(), static_cast<uint64_t>(n));
+      const int64_t now = rt::now_ns();
+      for (; seen < d; ++seen) durable_at[seen + 1].store(now);
+      if (j.failed()) break;
+      std::this_thread::sleep_for(std::chrono::microseconds(100));
+    }
+  });
+  std::mt19937 rng(1);
+  std::vector<mapstore::KeyScene> scenes;
+  for (int i = 1; i <= n; ++i) scenes.push_back(synthetic_key_scene(static_cast<uint32_t>(i), 1, 0.5 * i, rng, 12, 2, 1));
+  const mapstore::Trail trail = synthetic_trail(0.0, 0.5);
+  JournalFigures f;
+  const auto start_bytes = std::filesystem::file_size(path);
+  for (int i = 1; i <= n; ++i) {
+    uint64_t ticket = 0;
+    for (;;) {
+      pushed[static_cast<std::size_t>(i)] = rt::now_ns();
+      ticket = j.key_scene(scenes[static_cast<std::size_t>(i - 1)], true,
+                           i == 1 ? std::span<const mapstore::OdometrySample>{} : std::span(trail));
+      if (ticket != 0) break;
+      ++f.rejected;  // every slot in flight: the loop keeps the edit and retries, as navd's does
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    if (ticket != static_cast<uint64_t>(i)) throw std::runtime_error("journal: tickets out of order");
+    std::this_thread::sleep_for(std::chrono::microseconds(static_cast<int64_t>(opt.journal_pace_ms * 1000)));
+  }
+  done.store(true);
+  watcher.join();
+  if (j.failed()) throw std::runtime_error("journal: " + j.error());
+  f.batches = j.stats().batches;
+  for (int i = 1; i <= n; ++i)
+    f.ms.push_back(static_cast<double>(durable_at[static_cast<std::size_t>(i)].load() - pushed[static_cast<std::size_t>(i)]) /
+                   rt::kNsPerMs);
+  (void)j.close();
+  f.bytes_per_key_scene = static_cast<double>(std::filesystem::file_size(path) - start_bytes) / n;
+  return f;
+}
+
+struct OpenFigures {
+  double route_m = 0, density = 0;
+  std::size_t key_scenes = 0;
+  uint64_t bytes = 0;
+  double cold_ms = 0, warm_ms = 0;  // MapFile::open, page cache dropped for the file / warm
+};
+
+// Drops the file's pages from the page cache (they are clean once synced),
+// so the open reads the disk as after a reboot.
+void drop_cache(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return;
+  (void)::fdatasync(fd);
+  (void)::posix_fadvise(fd, 0, 0, POSIX_FADV_DONTNEED);
+  ::close(fd);
+}
+
+// A map as teaching leaves it: a journal of key scenes appended in batches,
+// sequences of 100 m joined end to start by locations, sealed.
+OpenFigures open_synthetic(const Options& opt, double density, const TempDir& dir) {
+  const std::string path = dir.file("synthetic_1km.navmap");
+  mapstore::MapFile f;
+  if (auto s = mapstore::MapFile::create(path, f); !s.ok()) throw std::runtime_error(s.message);
+  OpenFigures o;
+  o.route_m = opt.km * 1000.0;
+  o.density = density;
+  const std::size_t n = static_cast<std::size_t>(std::lround(o.route_m * density));
+  const double step = 1.0 / density;
+  std::mt19937 rng(2);
+  uint32_t seq = 1, in_seq = 0, last = 0, location = 1;
+  for (std::size_t i = 1; i <= n; ++i) {
+    const double x = step * static_cast<double>(i);
+    if (in_seq > 0 && x > 100.0 * seq) {  // a new sequence every 100 m, converging on the last one's end
+      ++seq;
+      in_seq = 0;
+    }
+    const auto k = synthetic_key_scene(static_cast<uint32_t>(i), seq, x, rng, 12, 2, 1);
+    const mapstore::Trail trail = in_seq == 0 ? mapstore::Trail{} : synthetic_trail(x - step, x);
+    auto st = f.append(mapstore::RecordType::KeyScene, mapstore::encoded([&](std::span<uint8_t> out) {
+                         return mapstore::encode_key_scene(out, k, true, trail);
+                       }));
+    if (in_seq == 0 && last != 0 && st.ok()) {
+      const mapstore::Location l{location++, mapstore::LocationKind::Convergence, {last, k.id}};
+      st = f.append(mapstore::RecordType::Location,
+                    mapstore::encoded([&](std::span<uint8_t> out) { return mapstore::encode_location(out, l); }));
+    }
+    if (st.ok() && i % 64 == 0) st = f.sync();
+    if (!st.ok()) throw std::runtime_error(st.message);
+    last = k.id;
+    ++in_seq;
+  }
+  if (auto s = f.seal(); !s.ok()) throw std::runtime_error(s.message);
+  f = mapstore::MapFile{};
+  o.key_scenes = n;
+  o.bytes = std::filesystem::file_size(path);
+  auto timed_open = [&](bool cold) {
+    if (cold) drop_cache(path);
+    mapstore::Map map;
+    mapstore::ReadReport report;
+    mapstore::MapFile file;
+    const int64_t t0 = rt::now_ns();
+    const auto s = mapstore::MapFile::open(path, map, report, file);
+    const double ms = static_cast<double>(rt::now_ns() - t0) / rt::kNsPerMs;
+    if (!s.ok()) throw std::runtime_error(s.message);
+    if (map.key_scenes.size() != n) throw std::runtime_error("synthetic map: key scenes lost on open");
+    return ms;
+  };
+  std::vector<double> cold, warm;
+  for (int r = 0; r < 3; ++r) cold.push_back(timed_open(true));
+  for (int r = 0; r < 3; ++r) warm.push_back(timed_open(false));
+  o.cold_ms = percentile(cold, 0.5);
+  o.warm_ms = percentile(warm, 0.5);
+  return o;
+}
+
+int run(const Options& opt, bool json) {
+  const TempDir dir(opt.dir);
+  Report rep("map: size per metre of taught route, journal durability, opening a 1 km map");
+
+  const double density = opt.density > 0 ? opt.density : 2.0;
+  const JournalFigures j = journal_latency(opt, dir);
+  const OpenFigures o = open_synthetic(opt, density, dir);
+
+  rep.add("bytes_per_key_scene", std::nan(""), "B (taught worlds)");
+  rep.add("bytes_per_m", std::nan(""), "B/m (taught worlds)");
+  rep.add("key_scenes_per_m", std::nan(""), "1/m (taught worlds)");
+  rep.add("durable_p50_ms", percentile(j.ms, 0.5), "ms (push to durable)");
+  rep.add("durable_p99_ms", percentile(j.ms, 0.99), "ms");
+  rep.add("durable_max_ms", percentile(j.ms, 1.0), "ms");
+  rep.add("durable_key_scenes", static_cast<double>(j.ms.size()));
+  rep.add("durable_batches", static_cast<double>(j.batches), "fdatasyncs");
+  rep.add("durable_retries", static_cast<double>(j.rejected), "pushes refused (slots full)");
+  rep.add("synthetic_bytes_per_key_scene", j.bytes_per_key_scene, "B (12 SSD, 2 colour, 1 rectangle, thumbnail)");
+  rep.add("open_1km_ms", o.cold_ms, "ms (MapFile::open, file evicted from the page cache)");
+  rep.add("open_1km_warm_ms", o.warm_ms, "ms (page cache warm)");
+  rep.add("open_1km_key_scenes", static_cast<double>(o.key_scenes));
+  rep.add("open_1km_bytes", static_cast<double>(o.bytes), "B");
+  rep.add("open_1km_density", o.density, "key scenes per m");
+  rep.add("open_1km_density_source", opt.density > 0 ? std::string("--density") : std::string("assumed (1 per 0.5 m)"));
+  char line[200];
+  std::snprintf(line, sizeof line,
+                "journal: %d key scenes pushed every %.1f ms into %s, durable per MapJournal::durable() (watched "
+                "every 0.1 ms)",
+                opt.journal_scenes, opt.journal_pace_ms, opt.dir.empty() ? "the temp dir" : opt.dir.c_str());
+  rep.note(line);
+  rep.note("bytes_per_*: not measured yet (the worlds' in-process teaching needs sim::SimLoop and pipeline::Teacher)");
+  rep.print(json);
+  return 0;
+}
+
+}  // namespace
+
+Runner add_map(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--journal-scenes", opt->journal_scenes, "key scenes pushed through the journal (default 300)")
+      ->check(tools::whole_in(1, 100000));
+  sub.add_option("--journal-pace-ms", opt->journal_pace_ms, "pause between pushes (default 20)")
+      ->check(tools::real_in(0, 10000));
+  sub.add_option("--km", opt->km, "length of the synthetic map opened (default 1)")->check(tools::real_in(0.01, 100));
+  sub.add_option("--density", opt->density,
+                 "key scenes per metre of the synthetic map (default: measured on the worlds; 2 without)")
+      ->check(tools::real_in(0.01, 100));
+  sub.add_option("--dir", opt->dir, "directory for the temporary map files (default: the system's)")
+      ->check(CLI::ExistingDirectory);
+  return [opt](bool json) { return run(*opt, json); };
+}
+
+}  // namespace navbench
