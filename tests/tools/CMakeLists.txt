@@ -1,4 +1,4 @@
-navd_test(test_tools test_nomad_sim.cpp test_tool_cli.cpp test_tool_json.cpp)
+navd_test(test_tools test_nomad_sim.cpp test_tool_cli.cpp test_tool_json.cpp test_sim_loop.cpp test_guide.cpp)
 target_link_libraries(test_tools PRIVATE navd_sim navd_testutil)
 target_compile_definitions(test_tools PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(test_tools nomad-sim)

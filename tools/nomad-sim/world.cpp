@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <map>
@@ -190,7 +191,97 @@ Overlay make_overlay(const cv::FileNode& n, const std::string& where, const std:
   return o;
 }
 
+// Distance between segments ab and cd (zero when they cross).
+double segment_distance(cv::Point2d a, cv::Point2d b, cv::Point2d c, cv::Point2d d) {
+  auto cross = [](cv::Point2d u, cv::Point2d v) { return u.x * v.y - u.y * v.x; };
+  const double d1 = cross(b - a, c - a), d2 = cross(b - a, d - a), d3 = cross(d - c, a - c), d4 = cross(d - c, b - c);
+  if (((d1 > 0) != (d2 > 0)) && ((d3 > 0) != (d4 > 0))) return 0.0;
+  auto to_segment = [](cv::Point2d p, cv::Point2d s0, cv::Point2d s1) {
+    const cv::Point2d e = s1 - s0;
+    const double len2 = e.dot(e);
+    const double f = len2 > 0 ? std::clamp((p - s0).dot(e) / len2, 0.0, 1.0) : 0.0;
+    return cv::norm(p - (s0 + f * e));
+  };
+  return std::min({to_segment(a, c, d), to_segment(b, c, d), to_segment(c, a, b), to_segment(d, a, b)});
+}
+
+// The robot body's radius plus a margin a guide can hold to.
+constexpr double kRouteClearance = 0.235 + 0.25;
+
+Route make_route(const cv::FileNode& n, const std::string& where, const World& world) {
+  if (!n.isMap()) fail(where, "must be a map (name, start, speed_mps, waypoints, marks)");
+  Route r;
+  r.name = text(n, "name", where, "", true);
+  r.start_x = world.start_x;
+  r.start_y = world.start_y;
+  r.start_heading_rad = world.start_heading_rad;
+  const cv::FileNode start = n["start"];
+  if (!start.empty()) {
+    r.start_x = number(start, "x", where + ".start", 0.0, true);
+    r.start_y = number(start, "y", where + ".start", 0.0, true);
+    r.start_heading_rad = number(start, "heading_deg", where + ".start", 0.0, false, -360, 360) * std::numbers::pi / 180;
+  }
+  r.speed_mps = number(n, "speed_mps", where, 0.3, false, 0.05, 0.508);
+  const cv::FileNode wps = n["waypoints"];
+  if (wps.empty() || !wps.isSeq() || wps.size() == 0) fail(where + ".waypoints", "must be a non-empty list");
+  for (std::size_t i = 0; i < wps.size(); ++i) {
+    const cv::FileNode w = wps[static_cast<int>(i)];
+    const std::string at = where + ".waypoints[" + std::to_string(i) + "]";
+    RouteWaypoint wp;
+    if (w.isSeq()) {
+      if (w.size() != 2 || !(w[0].isReal() || w[0].isInt()) || !(w[1].isReal() || w[1].isInt()))
+        fail(at, "must be [x, y] in metres or { at: [x, y], turret_deg: D }");
+      wp.at = {static_cast<double>(w[0]), static_cast<double>(w[1])};
+    } else if (w.isMap()) {
+      wp.at = point(w, "at", at);
+      if (!w["turret_deg"].empty()) wp.turret_rad = number(w, "turret_deg", at, 0.0, true, -360, 360) * std::numbers::pi / 180;
+    } else {
+      fail(at, "must be [x, y] in metres or { at: [x, y], turret_deg: D }");
+    }
+    const cv::Point2d from = r.waypoints.empty() ? cv::Point2d(r.start_x, r.start_y) : r.waypoints.back().at;
+    if (cv::norm(wp.at - from) < 0.05) fail(at, "is on the previous waypoint (or the start)");
+    for (const Wall& wall : world.walls)
+      if (segment_distance(from, wp.at, wall.a, wall.b) < kRouteClearance)
+        fail(at, "the way here passes within " + std::to_string(kRouteClearance) + " m of wall '" + wall.name + "'");
+    r.waypoints.push_back(wp);
+  }
+  const cv::FileNode marks = n["marks"];
+  if (!marks.empty()) {
+    if (!marks.isSeq()) fail(where + ".marks", "must be a list of { name: PLACE, waypoint: K }");
+    for (std::size_t i = 0; i < marks.size(); ++i) {
+      const cv::FileNode m = marks[static_cast<int>(i)];
+      const std::string at = where + ".marks[" + std::to_string(i) + "]";
+      const std::string name = text(m, "name", at, "", true);
+      if (name.empty()) fail(at + ".name", "must not be empty");
+      const double k = number(m, "waypoint", at, 0, true, 0, static_cast<double>(r.waypoints.size() - 1));
+      if (k != std::floor(k)) fail(at + ".waypoint", "must be a waypoint index");
+      for (const RouteWaypoint& wp : r.waypoints)
+        if (wp.mark == name) fail(at + ".name", "place '" + name + "' is marked twice");
+      std::string& slot = r.waypoints[static_cast<std::size_t>(k)].mark;
+      if (!slot.empty()) fail(at + ".waypoint", "waypoint already marks '" + slot + "'");
+      slot = name;
+    }
+  }
+  return r;
+}
+
 }  // namespace
+
+double Route::length_m() const {
+  double len = 0.0;
+  cv::Point2d from(start_x, start_y);
+  for (const RouteWaypoint& w : waypoints) {
+    len += cv::norm(w.at - from);
+    from = w.at;
+  }
+  return len;
+}
+
+const Route* World::route(const std::string& route_name) const {
+  for (const Route& r : routes)
+    if (r.name == route_name) return &r;
+  return nullptr;
+}
 
 std::array<cv::Point3d, 4> World::corners(const Overlay& o) const {
   const Wall& w = walls[static_cast<std::size_t>(o.wall)];
@@ -254,6 +345,16 @@ rt::Result<World> load_world(const std::string& path) {
         world.overlays.push_back(make_overlay(list[static_cast<int>(i)],
                                               path + ": " + key + "[" + std::to_string(i) + "]", path, by_name,
                                               world.walls, kind));
+    }
+    const cv::FileNode routes = root["routes"];
+    if (!routes.empty()) {
+      if (!routes.isSeq()) fail(path + ": routes", "must be a list");
+      for (std::size_t i = 0; i < routes.size(); ++i) {
+        const std::string where = path + ": routes[" + std::to_string(i) + "]";
+        Route r = make_route(routes[static_cast<int>(i)], where, world);
+        if (world.route(r.name)) fail(where + ".name", "duplicate route name '" + r.name + "'");
+        world.routes.push_back(std::move(r));
+      }
     }
   } catch (const LoadError& e) {
     return rt::make_error(e.message);

@@ -2,13 +2,14 @@
 // height and a surface (flat colour, tiled photograph, or procedural pattern);
 // rectangles (door windows, posters, frames) and colour patches sit on one
 // side of a wall; floor and ceiling have surfaces of their own; the robot's
-// start pose is part of the world. Read from YAML through cv::FileStorage,
-// with errors that name the file and the entry.
+// start pose and the routes a guide drives are part of the world. Read from
+// YAML through cv::FileStorage, with errors that name the file and the entry.
 #pragma once
 
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -50,6 +51,25 @@ struct Overlay {
   cv::Mat gray;
 };
 
+// A route through the world for the simulated human guide (guide.hpp): a
+// start pose, then waypoints joined by straight segments. A waypoint may
+// give the turret's heading (world frame) held on the way to it (default:
+// along the travel); a marked waypoint is a place: the guide stops there and
+// presses MARK with its name.
+struct RouteWaypoint {
+  cv::Point2d at;
+  std::optional<double> turret_rad;
+  std::string mark;  // empty: not a place
+};
+
+struct Route {
+  std::string name;
+  double start_x = 0.0, start_y = 0.0, start_heading_rad = 0.0;
+  double speed_mps = 0.3;
+  std::vector<RouteWaypoint> waypoints;
+  double length_m() const;  // start to the last waypoint along the segments
+};
+
 struct World {
   std::string name;
   std::string file;
@@ -59,7 +79,9 @@ struct World {
   Surface ceiling;
   double ceiling_height = 2.6;
   double start_x = 0.0, start_y = 0.0, start_heading_rad = 0.0;
+  std::vector<Route> routes;
 
+  const Route* route(const std::string& name) const;  // nullptr when there is none
   // An overlay's corners in world coordinates, in order around it as seen
   // from the front: top-left, top-right, bottom-right, bottom-left.
   std::array<cv::Point3d, 4> corners(const Overlay& o) const;

@@ -87,3 +87,30 @@ patches:
   - { name: sign-room3-1, wall: room3-1, side: right, u: 1.80, z: 1.8, width: 0.25, height: 0.25, colour: [40, 180, 40] }
   - { name: sign-room3-2, wall: room3-2, side: right, u: 2.80, z: 1.8, width: 0.25, height: 0.25, colour: [200, 60, 20] }
   - { name: sign-room3-3, wall: room3-3, side: right, u: 1.80, z: 1.8, width: 0.25, height: 0.25, colour: [20, 200, 220] }
+# The guide's routes (tools/nomad-sim/guide.hpp). Corridor centre lines: the
+# loop at y = 0 and 12, x = 0 and 16; the middle corridors at x = 8 and
+# y = 6, crossing at (8, 6). `loop` goes round counter-clockwise and, back
+# at its start, turns east again and drives on over its own first metres:
+# teaching meets its start again (a convergence). `shortcut` starts on the
+# loop, follows it east, leaves it north through the middle corridor at
+# (8, 0) (a divergence) and rejoins it westbound at (8, 12) (a convergence
+# with `loop`). Waypoints are [x, y] or { at: [x, y], turret_deg: D }; marks
+# name a waypoint by its index.
+routes:
+  - name: loop
+    start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
+    speed_mps: 0.45
+    waypoints: [[8.0, 0.0], [16.0, 0.0], [16.0, 6.0], [16.0, 12.0], [8.0, 12.0], [0.0, 12.0], [0.0, 6.0], [0.0, 0.0], [3.0, 0.0]]
+    marks:
+      - { name: mail-room, waypoint: 0 }
+      - { name: east-hall, waypoint: 2 }
+      - { name: library, waypoint: 4 }
+      - { name: west-hall, waypoint: 6 }
+      - { name: home, waypoint: 8 }
+  - name: shortcut
+    start: { x: 3.0, y: 0.0, heading_deg: 0.0 }
+    speed_mps: 0.45
+    waypoints: [[8.0, 0.0], [8.0, 6.0], [8.0, 12.0], [3.0, 12.0]]
+    marks:
+      - { name: crossing, waypoint: 1 }
+      - { name: reading-room, waypoint: 3 }

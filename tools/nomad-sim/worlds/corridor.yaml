@@ -24,3 +24,17 @@ patches:
   - { name: red-sign, wall: north, side: right, u: 5.5, z: 1.8, width: 0.25, height: 0.25, colour: [30, 30, 210] }
   - { name: green-sign, wall: south, side: left, u: 7.0, z: 1.7, width: 0.25, height: 0.25, colour: [40, 180, 40] }
   - { name: blue-sign, wall: north, side: right, u: 10.0, z: 1.75, width: 0.25, height: 0.25, colour: [200, 60, 20] }
+# The guide's route (tools/nomad-sim/guide.hpp): down the middle of the
+# corridor, looking ahead; it stops at each marked waypoint to press MARK.
+# Waypoints are [x, y] or { at: [x, y], turret_deg: D } (the turret's world
+# heading on the way there; default: along the travel); marks name a
+# waypoint by its index.
+routes:
+  - name: main
+    start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
+    speed_mps: 0.4
+    waypoints: [[2.0, 0.0], [5.0, 0.0], [10.0, 0.0], [15.0, 0.0], [19.0, 0.0]]
+    marks:
+      - { name: lab-door, waypoint: 1 }
+      - { name: kitchen, waypoint: 2 }
+      - { name: corridor-end, waypoint: 4 }

@@ -24,3 +24,17 @@ rectangles:
 patches:
   - { name: red-sign, wall: inner-south, side: right, u: 6.0, z: 1.8, width: 0.25, height: 0.25, colour: [30, 30, 210] }
   - { name: green-sign, wall: outer, side: left, u: 2.5, z: 1.7, width: 0.25, height: 0.25, colour: [40, 180, 40] }
+# The guide's route (tools/nomad-sim/guide.hpp): down the first leg, a stop
+# at the corner to steer and turn the turret through 90 degrees, up the
+# second leg. Waypoints are [x, y] or { at: [x, y], turret_deg: D }; marks
+# name a waypoint by its index.
+routes:
+  - name: main
+    start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
+    speed_mps: 0.4
+    waypoints: [[4.0, 0.0], [8.8, 0.0], [8.8, 5.0], [8.8, 10.5]]
+    marks:
+      - { name: door-a, waypoint: 0 }
+      - { name: corner, waypoint: 1 }
+      - { name: door-b, waypoint: 2 }
+      - { name: far-end, waypoint: 3 }

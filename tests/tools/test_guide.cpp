@@ -1,0 +1,170 @@
+// The simulated guide and the worlds' routes: every route is driven to its
+// end in simulated time through SimLoop (the driver's limits, the robot's
+// walls) without touching a wall, pressing MARK at each named place while
+// standing on it; route errors in a world file name the file and the entry.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <fstream>
+#include <numbers>
+#include <string>
+#include <vector>
+
+#include <unistd.h>
+
+#include "guide.hpp"
+#include "sim_loop.hpp"
+
+namespace {
+
+const std::string kWorlds = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/";
+
+double wall_clearance(const sim::World& w, double x, double y) {
+  double best = 1e9;
+  for (const sim::Wall& wall : w.walls) {
+    const cv::Point2d p(x, y), e = wall.b - wall.a;
+    const double f = std::clamp((p - wall.a).dot(e) / e.dot(e), 0.0, 1.0);
+    best = std::min(best, cv::norm(p - (wall.a + f * e)));
+  }
+  return best;
+}
+
+struct Drive {
+  std::vector<std::string> marks;
+  std::vector<cv::Point2d> mark_at;
+  std::vector<double> mark_turret;
+  bool done = false;
+  double t = 0.0;
+  double min_clearance = 1e9;
+  uint64_t contacts = 0;
+  bool within_limits = true;
+  cv::Point2d end;
+};
+
+Drive drive(const sim::World& world, const sim::Route& route) {
+  sim::SimLoopConfig c;
+  c.camera_hz = 0;
+  c.servo_hz = 10;
+  c.robot.start_x_m = route.start_x;
+  c.robot.start_y_m = route.start_y;
+  c.robot.start_heading_rad = route.start_heading_rad;
+  sim::SimLoop loop(world, pipeline::CameraModel{}, c);
+  sim::Guide guide(route, c.driver);
+  Drive d;
+  while (!d.done && loop.t() < 900.0) {
+    loop.step();
+    const sim::Truth t = loop.truth().robot;
+    d.min_clearance = std::min(d.min_clearance, wall_clearance(world, t.x_m, t.y_m));
+    if (!loop.servo_tick()) continue;
+    const sim::GuideCommand g = guide.update(t.x_m, t.y_m, t.steer_rad, t.turret_rad, loop.t());
+    d.within_limits = d.within_limits && std::abs(g.trans_mps) <= c.driver.max_trans_mps &&
+                      std::abs(g.steer_radps) <= c.driver.max_steer_radps &&
+                      std::abs(g.turret_radps) <= c.driver.max_turret_radps;
+    loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
+    if (!g.mark.empty()) {
+      d.marks.emplace_back(g.mark);
+      d.mark_at.emplace_back(t.x_m, t.y_m);
+      d.mark_turret.push_back(t.turret_rad);
+    }
+    d.done = g.done;
+  }
+  d.t = loop.t();
+  d.contacts = loop.contacts();
+  d.end = {loop.truth().robot.x_m, loop.truth().robot.y_m};
+  return d;
+}
+
+void check_route(const std::string& file, const std::string& name) {
+  auto w = sim::load_world(kWorlds + file);
+  REQUIRE_MESSAGE(w.ok(), (w.ok() ? std::string() : w.error().message));
+  const sim::Route* route = w->route(name);
+  REQUIRE(route);
+  const Drive d = drive(*w, *route);
+  INFO(file << " route " << name << ": " << d.t << " s simulated");
+  CHECK(d.done);
+  CHECK(d.contacts == 0);
+  CHECK(d.within_limits);
+  CHECK(d.min_clearance > 0.235 + 0.5);  // corridors are 2.4 m wide: the guide keeps to the middle
+  std::vector<std::string> want;
+  std::vector<const sim::RouteWaypoint*> places;
+  for (const auto& wp : route->waypoints)
+    if (!wp.mark.empty()) {
+      want.push_back(wp.mark);
+      places.push_back(&wp);
+    }
+  CHECK(d.marks == want);
+  for (std::size_t i = 0; i < std::min(d.marks.size(), places.size()); ++i) {
+    INFO("place " << d.marks[i]);
+    CHECK(cv::norm(d.mark_at[i] - places[i]->at) < 0.03);  // standing on the place when MARK is pressed
+  }
+  CHECK(cv::norm(d.end - route->waypoints.back().at) < 0.03);
+}
+
+}  // namespace
+
+TEST_CASE("guide: the corridor's route, to its end without touching a wall, MARKs at its places") {
+  check_route("corridor.yaml", "main");
+}
+
+TEST_CASE("guide: l_corner's route round the 90-degree corner") { check_route("l_corner.yaml", "main"); }
+
+TEST_CASE("guide: building_loop's loop comes back over its own start, and the shortcut through the middle") {
+  check_route("building_loop.yaml", "loop");
+  check_route("building_loop.yaml", "shortcut");
+  auto w = sim::load_world(kWorlds + "building_loop.yaml");
+  REQUIRE(w.ok());
+  const sim::Route& loop = *w->route("loop");
+  const sim::Route& shortcut = *w->route("shortcut");
+  // The loop ends on its own first segment, heading as it started.
+  const auto& end = loop.waypoints.back().at;
+  CHECK(end.y == doctest::Approx(loop.start_y));
+  CHECK(end.x > loop.start_x);
+  CHECK(loop.waypoints[loop.waypoints.size() - 2].at == cv::Point2d(loop.start_x, loop.start_y));
+  // The shortcut starts on the loop and ends on it, beyond where it left.
+  CHECK(shortcut.start_y == doctest::Approx(0.0));
+  CHECK(shortcut.waypoints.back().at.y == doctest::Approx(12.0));
+}
+
+TEST_CASE("guide: the turret looks along the travel by default, or where a waypoint says") {
+  auto w = sim::load_world(kWorlds + "l_corner.yaml");
+  REQUIRE(w.ok());
+  sim::Route r = *w->route("main");
+  const Drive plain = drive(*w, r);
+  REQUIRE(plain.mark_turret.size() == 4);
+  CHECK(plain.mark_turret[0] == doctest::Approx(0.0).epsilon(0.02));               // first leg: east
+  CHECK(plain.mark_turret[3] == doctest::Approx(std::numbers::pi / 2).epsilon(0.02));  // second leg: north
+  r.waypoints[0].turret_rad = 0.5;  // looking 29 degrees left on the way to door-a
+  const Drive turned = drive(*w, r);
+  REQUIRE(turned.mark_turret.size() == 4);
+  CHECK(turned.mark_turret[0] == doctest::Approx(0.5).epsilon(0.02));
+  CHECK(turned.done);
+}
+
+TEST_CASE("guide: route errors in a world file name the file and the entry") {
+  char dir[] = "/tmp/navd-guide-XXXXXX";
+  REQUIRE(mkdtemp(dir));
+  const std::string path = std::string(dir) + "/w.yaml";
+  auto load = [&](const std::string& routes) {
+    std::ofstream(path) << "%YAML:1.0\nwalls:\n"
+                           "  - { name: north, from: [-1, 1.2], to: [20, 1.2] }\n"
+                           "  - { name: south, from: [-1, -1.2], to: [20, -1.2] }\n"
+                        << routes;
+    auto w = sim::load_world(path);
+    return w.ok() ? std::string() : w.error().message;
+  };
+  CHECK(load("routes:\n  - { name: a, waypoints: [[5, 0], [10, 0]] }\n").empty());
+  const std::string into_wall = load("routes:\n  - { name: a, waypoints: [[5, 0], [10, 1.0]] }\n");
+  CHECK(into_wall.find(path + ": routes[0].waypoints[1]") != std::string::npos);
+  CHECK(into_wall.find("north") != std::string::npos);
+  const std::string bad_mark = load("routes:\n  - { name: a, waypoints: [[5, 0]], marks: [{ name: x, waypoint: 3 }] }\n");
+  CHECK(bad_mark.find(path + ": routes[0].marks[0].waypoint") != std::string::npos);
+  const std::string no_name = load("routes:\n  - { waypoints: [[5, 0]] }\n");
+  CHECK(no_name.find("routes[0]") != std::string::npos);
+  CHECK(no_name.find("name") != std::string::npos);
+  const std::string bad_point = load("routes:\n  - { name: a, waypoints: [[5, 0, 1]] }\n");
+  CHECK(bad_point.find("routes[0].waypoints[0]") != std::string::npos);
+  const std::string twice = load("routes:\n  - { name: a, waypoints: [[5, 0]] }\n  - { name: a, waypoints: [[6, 0]] }\n");
+  CHECK(twice.find("routes[1].name") != std::string::npos);
+  std::remove(path.c_str());
+  rmdir(dir);
+}
