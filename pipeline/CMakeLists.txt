@@ -41,3 +41,5 @@ add_library(navd_control STATIC src/control_protocol.cpp src/control_server.cpp)
 target_include_directories(navd_control PUBLIC include)
 target_link_libraries(navd_control PUBLIC navd_rt nlohmann_json::nlohmann_json)
 target_link_libraries(navd_pipeline PUBLIC navd_control)
+# Repeating: the planner and greedy schedule, the servo law.
+target_sources(navd_pipeline PRIVATE src/planner.cpp src/servo_law.cpp)
