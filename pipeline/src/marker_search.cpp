@@ -58,6 +58,10 @@ Marker describe_colour_patch(const cv::Mat& bgr, cv::Rect box, const ColourTrack
   m.descriptor.area_px = static_cast<float>(box.area());
   m.state.position = cv::Point2f(box.x + box.width / 2.0f, box.y + box.height / 2.0f);
   m.state.size = std::sqrt(static_cast<float>(box.area()));
+  // The blob's box, so that a tracker can start from its real shape.
+  const auto x0 = static_cast<float>(box.x), y0 = static_cast<float>(box.y);
+  const auto x1 = static_cast<float>(box.x + box.width), y1 = static_cast<float>(box.y + box.height);
+  m.state.corners = {{{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}}};
   m.state.confidence = 1.0f;
   m.state.tracked = true;
   return m;

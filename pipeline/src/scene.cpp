@@ -17,18 +17,22 @@ const Marker* Scene::find(uint32_t id) const {
 }
 
 bool supports_servoing(const Scene& s, const SceneConfig& c) {
-  std::vector<cv::Point2f> pts;
+  // Principal spreads of the point set from its 2x2 covariance in closed
+  // form (what cv::PCA gives, without its allocations: this runs per frame).
+  double n = 0, sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
   for (const auto& m : s.markers) {
     if (!m.state.tracked) continue;
     if (m.kind == MarkerKind::Rectangle) return true;
-    pts.push_back(m.state.position);
+    const double x = m.state.position.x, y = m.state.position.y;
+    n += 1, sx += x, sy += y, sxx += x * x, syy += y * y, sxy += x * y;
   }
-  if (static_cast<int>(pts.size()) < c.min_points) return false;
-  // Principal spreads of the point set: both must be large enough.
-  cv::Mat data(static_cast<int>(pts.size()), 2, CV_32F, pts.data());
-  cv::PCA pca(data, cv::noArray(), cv::PCA::DATA_AS_ROW);
-  const double major = std::sqrt(std::max(0.0f, pca.eigenvalues.at<float>(0)));
-  const double minor = std::sqrt(std::max(0.0f, pca.eigenvalues.at<float>(1)));
+  if (n < c.min_points) return false;
+  const double mx = sx / n, my = sy / n;
+  const double cxx = sxx / n - mx * mx, cyy = syy / n - my * my, cxy = sxy / n - mx * my;
+  const double half_trace = 0.5 * (cxx + cyy);
+  const double root = std::sqrt(std::max(0.0, 0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy));
+  const double major = std::sqrt(std::max(0.0, half_trace + root));
+  const double minor = std::sqrt(std::max(0.0, half_trace - root));
   return major >= c.min_extent_px && minor >= c.min_spread_px;
 }
 

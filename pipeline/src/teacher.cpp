@@ -160,7 +160,10 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   k.pose = viewed.pose;
   k.reason = first && reason != Reason::Mark ? Reason::Start : reason;
   k.servoable = supports_servoing(viewed.scene, config_.scene);
-  for (const auto& m : viewed.scene.markers) k.markers.push_back(to_stored(m));
+  for (const auto& m : viewed.scene.markers) {
+    k.markers.push_back(to_stored(m));
+    if (depth_) k.markers.back().depth = depth_(m, viewed);
+  }
   if (!viewed.thumbnail.empty() && viewed.thumbnail.isContinuous()) {
     k.thumbnail.width = static_cast<uint16_t>(viewed.thumbnail.cols);
     k.thumbnail.height = static_cast<uint16_t>(viewed.thumbnail.rows);
@@ -316,6 +319,489 @@ void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
 void MapBuilder::stop(const ViewedScene& viewed) {
   if (!familiar_) record(viewed, Reason::End);
   proposal_.reset();
+}
+
+// ---------------------------------------------------------------- depth
+
+FloorCamera floor_camera(const mapstore::Pose& odometry, double mount_forward_m) {
+  const double h = odometry.turret_rad;
+  return {odometry.x_m + mount_forward_m * std::cos(h), odometry.y_m + mount_forward_m * std::sin(h), h};
+}
+
+namespace {
+
+struct RayMeet {
+  bool ok = false;
+  double depth = 0.0, height = 0.0;  // along b's axis; above the cameras (up positive)
+  double parallax = 0.0;             // angle between the rays, radians
+};
+
+// The level ray (u, v) of camera c on the floor: forward plus u times right.
+cv::Vec2d floor_ray(const FloorCamera& c, double u) {
+  const double ch = std::cos(c.heading_rad), sh = std::sin(c.heading_rad);
+  return {ch + u * sh, sh - u * ch};
+}
+
+double cross(const cv::Vec2d& p, const cv::Vec2d& q) { return p[0] * q[1] - p[1] * q[0]; }
+
+RayMeet meet(const FloorCamera& ca, cv::Point2d a, const FloorCamera& cb, cv::Point2d b) {
+  RayMeet r;
+  const cv::Vec2d da = floor_ray(ca, a.x), db = floor_ray(cb, b.x);
+  const cv::Vec2d ab(cb.x_m - ca.x_m, cb.y_m - ca.y_m);
+  const double den = cross(da, db);
+  r.parallax = std::abs(std::atan2(den, da.dot(db)));
+  if (std::abs(den) < 1e-12) return r;
+  // ca + s da = cb + t db; each ray's forward component is 1, so s and t
+  // are the depths along the two optical axes.
+  const double s = cross(ab, db) / den, t = cross(ab, da) / den;
+  if (!(s > 0.0) || !(t > 0.0)) return r;
+  r.ok = true;
+  r.depth = t;
+  r.height = -0.5 * (a.y * s + b.y * t);  // level y is down
+  return r;
+}
+
+}  // namespace
+
+mapstore::DepthEstimate triangulate(const FloorCamera& ca, cv::Point2d a, const FloorCamera& cb, cv::Point2d b,
+                                    double focal_px, const DepthConfig& config) {
+  mapstore::DepthEstimate d;
+  if (!std::isfinite(a.x + a.y + b.x + b.y) || !(focal_px > 0.0)) return d;
+  if (std::hypot(cb.x_m - ca.x_m, cb.y_m - ca.y_m) < config.min_baseline_m) return d;
+  const RayMeet m = meet(ca, a, cb, b);
+  if (!m.ok || m.parallax < config.min_parallax_deg * CV_PI / 180.0) return d;
+  // First-order propagation of independent pixel noise on the four level
+  // coordinates, by central differences.
+  const double sigma = config.pixel_sigma_px / focal_px, e = sigma;
+  double var_depth = 0.0, var_height = 0.0;
+  for (int k = 0; k < 4; ++k) {
+    cv::Point2d ap = a, am = a, bp = b, bm = b;
+    double* plus[] = {&ap.x, &ap.y, &bp.x, &bp.y};
+    double* minus[] = {&am.x, &am.y, &bm.x, &bm.y};
+    *plus[k] += e;
+    *minus[k] -= e;
+    const RayMeet p = meet(ca, ap, cb, bp), q = meet(ca, am, cb, bm);
+    if (!p.ok || !q.ok) return d;  // within noise of meeting behind a camera
+    const double jd = (p.depth - q.depth) / (2 * e), jh = (p.height - q.height) / (2 * e);
+    var_depth += jd * jd * sigma * sigma;
+    var_height += jh * jh * sigma * sigma;
+  }
+  if (std::sqrt(var_depth) > config.max_relative_sd * m.depth) return d;
+  d.known = true;
+  d.depth_m = static_cast<float>(m.depth);
+  d.depth_var = static_cast<float>(var_depth);
+  d.height_m = static_cast<float>(m.height);
+  d.height_var = static_cast<float>(var_height);
+  return d;
+}
+
+// ---------------------------------------------------------------- teacher
+
+namespace {
+
+MarkerSearchConfig patch_search_config(const TeacherConfig& c) {
+  MarkerSearchConfig s = c.search;
+  s.max_rectangles = 0;
+  s.max_colour_patches = 0;
+  s.max_patches = c.patches_per_cell;
+  s.patch = c.ssd.patch;
+  s.patch_spacing_px = c.min_separation_px;
+  return s;
+}
+
+MarkerSearchConfig landmark_search_config(const TeacherConfig& c) {
+  MarkerSearchConfig s = c.search;
+  s.max_patches = 0;
+  s.colour = c.colour;
+  return s;
+}
+
+RectangleFinderConfig finder_config(const TeacherConfig& c, const CameraModel& cam) {
+  RectangleFinderConfig f = c.search.rectangles;
+  f.camera_tilt_deg = cam.tilt_rad * 180.0 / CV_PI;
+  return f;
+}
+
+FoundRectangle found_of(const Marker& m) {
+  FoundRectangle f;
+  f.corners = m.state.corners;
+  f.confidence = m.state.confidence;
+  f.contrast = m.descriptor.edge_contrast;
+  return f;
+}
+
+bool inside_quad(const std::array<cv::Point2f, 4>& q, cv::Point2f p) {
+  int sign = 0;
+  for (int i = 0; i < 4; ++i) {
+    const cv::Point2f e = q[(i + 1) % 4] - q[i], d = p - q[i];
+    const int s = e.x * d.y - e.y * d.x >= 0 ? 1 : -1;
+    if (sign != 0 && s != sign) return false;
+    sign = s;
+  }
+  return true;
+}
+
+cv::Rect box_of(const std::array<cv::Point2f, 4>& q) {
+  float x0 = q[0].x, x1 = q[0].x, y0 = q[0].y, y1 = q[0].y;
+  for (const auto& p : q) {
+    x0 = std::min(x0, p.x), x1 = std::max(x1, p.x);
+    y0 = std::min(y0, p.y), y1 = std::max(y1, p.y);
+  }
+  return {cvFloor(x0), cvFloor(y0), cvCeil(x1) - cvFloor(x0) + 1, cvCeil(y1) - cvFloor(y0) + 1};
+}
+
+}  // namespace
+
+Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camera, const TeacherConfig& config,
+                 SceneMatcher matcher)
+    : config_(config),
+      camera_(camera),
+      builder_(map, sink, config.teach, std::move(matcher)),
+      selector_(config.teach),
+      finder_(finder_config(config, camera)),
+      patch_search_(patch_search_config(config)),
+      landmark_search_(landmark_search_config(config)) {
+  const cv::Size size(camera_.width, camera_.height);
+  finder_.set_calibration(camera_.K, camera_.dist, size);
+  landmark_search_.set_calibration(camera_.K, camera_.dist, size);
+  for (const auto& k : map.key_scenes)
+    for (const auto& m : k.markers) next_marker_id_ = std::max(next_marker_id_, m.id + 1);
+  patches_.reserve(static_cast<std::size_t>(config_.max_patches));
+  for (int i = 0; i < config_.max_patches; ++i) patches_.push_back(PatchSlot{false, {}, SsdPatchTracker(config_.ssd), {}});
+  rectangles_.reserve(static_cast<std::size_t>(config_.max_rectangles));
+  for (int i = 0; i < config_.max_rectangles; ++i) rectangles_.emplace_back(finder_, config_.rectangle);
+  colours_.reserve(static_cast<std::size_t>(config_.max_colour_patches));
+  for (int i = 0; i < config_.max_colour_patches; ++i)
+    colours_.push_back(ColourSlot{false, {}, ColourPatchTracker(config_.colour), {}});
+  retired_.resize(static_cast<std::size_t>(2 * (config_.max_patches + config_.max_rectangles + config_.max_colour_patches)));
+  cell_wait_.assign(static_cast<std::size_t>(config_.grid_cols * config_.grid_rows), 0);
+  scene_.markers.reserve(patches_.size() + rectangles_.size() + colours_.size());
+  recorded_.reserve(16);
+  builder_.set_depth_source([this](const Marker& m, const ViewedScene& v) { return depth_of(m, v); });
+}
+
+Teacher::Sighting Teacher::sighting(uint32_t id, const FloorCamera& cam, const MarkerState& st) const {
+  Sighting s;
+  s.id = id;
+  s.camera = cam;
+  s.point = camera_.level(st.position);
+  for (std::size_t i = 0; i < 4; ++i) s.corners[i] = camera_.level(st.corners[i]);
+  return s;
+}
+
+void Teacher::retire(const Sighting& s) {
+  retired_[retired_head_] = s;
+  retired_head_ = (retired_head_ + 1) % retired_.size();
+}
+
+const Teacher::Sighting* Teacher::first_sighting(uint32_t id) const {
+  for (const auto& p : patches_)
+    if (p.active && p.marker.id == id) return &p.first;
+  for (const auto& r : rectangles_)
+    if (r.active && r.marker.id == id) return &r.first;
+  for (const auto& c : colours_)
+    if (c.active && c.marker.id == id) return &c.first;
+  for (const auto& s : retired_)
+    if (s.id == id) return &s;
+  return nullptr;
+}
+
+mapstore::DepthEstimate Teacher::depth_of(const Marker& m, const ViewedScene& viewed) const {
+  const Sighting* first = first_sighting(m.id);
+  if (first == nullptr) return {};
+  const FloorCamera cam = floor_camera(viewed.pose, camera_.mount_forward_m);
+  const double f = camera_.focal_px();
+  if (m.kind != MarkerKind::Rectangle)
+    return triangulate(first->camera, first->point, cam, camera_.level(m.state.position), f, config_.depth);
+  // A rectangle: its corners are points; it stores the mean of those that
+  // are observable (the variance of a mean of independent estimates).
+  mapstore::DepthEstimate sum;
+  int n = 0;
+  for (std::size_t i = 0; i < 4; ++i) {
+    const auto d = triangulate(first->camera, first->corners[i], cam, camera_.level(m.state.corners[i]), f, config_.depth);
+    if (!d.known) continue;
+    sum.depth_m += d.depth_m, sum.depth_var += d.depth_var, sum.height_m += d.height_m, sum.height_var += d.height_var;
+    ++n;
+  }
+  if (n < 2) return {};
+  const float k = 1.0f / static_cast<float>(n);
+  return {true, sum.depth_m * k, sum.depth_var * k * k, sum.height_m * k, sum.height_var * k * k};
+}
+
+bool Teacher::near_point_marker(cv::Point2f p) const {
+  const double r2 = config_.min_separation_px * config_.min_separation_px;
+  for (const auto& s : patches_) {
+    if (!s.active) continue;
+    const cv::Point2f d = s.marker.state.position - p;
+    if (d.dot(d) < r2) return true;
+  }
+  return false;
+}
+
+void Teacher::track(const cv::Mat& grey, const cv::Mat& bgr) {
+  for (auto& s : patches_) {
+    if (!s.active) continue;
+    const SsdTrackResult r = s.tracker.track(pyramid_);
+    if (!r.ok) {
+      s.active = false;
+      retire(s.first);
+      ++out_.lost;
+      continue;
+    }
+    auto& st = s.marker.state;
+    st.position = r.centre;
+    st.size = static_cast<float>(config_.ssd.patch) * r.scale;
+    st.angle = r.angle;
+    st.confidence = r.ncc;
+  }
+  // Two patches that slid onto one spot are one: the younger goes.
+  const double r2 = 0.25 * config_.min_separation_px * config_.min_separation_px;
+  for (auto& a : patches_)
+    for (auto& b : patches_) {
+      if (!a.active || !b.active || a.marker.id >= b.marker.id) continue;
+      const cv::Point2f d = a.marker.state.position - b.marker.state.position;
+      if (d.dot(d) < r2) {
+        b.active = false;
+        retire(b.first);
+        ++out_.lost;
+      }
+    }
+  for (auto& s : rectangles_) {
+    if (!s.active) continue;
+    const RectangleTrackResult r = s.tracker.track(grey);
+    if (r.ok) {
+      const uint32_t id = s.marker.id;
+      s.marker = s.tracker.marker();
+      s.marker.id = id;
+      s.marker.state.tracked = true;
+      s.lost = 0;
+    } else if (++s.lost > config_.teach.disappear_frames) {
+      s.active = false;
+      retire(s.first);
+      ++out_.lost;
+    } else {
+      s.marker.state.tracked = false;
+    }
+  }
+  for (auto& s : colours_) {
+    if (!s.active) continue;
+    if (bgr.empty()) {
+      s.active = false;
+      retire(s.first);
+      ++out_.lost;
+      continue;
+    }
+    const ColourTrackResult r = s.tracker.track(bgr);
+    if (!r.ok) {
+      s.active = false;
+      retire(s.first);
+      ++out_.lost;
+      continue;
+    }
+    auto& st = s.marker.state;
+    st.position = r.box.center;
+    st.size = std::sqrt(std::max(0.0f, r.box.size.area()));
+    const cv::Rect w = s.tracker.window();
+    st.corners = {{{static_cast<float>(w.x), static_cast<float>(w.y)},
+                   {static_cast<float>(w.x + w.width), static_cast<float>(w.y)},
+                   {static_cast<float>(w.x + w.width), static_cast<float>(w.y + w.height)},
+                   {static_cast<float>(w.x), static_cast<float>(w.y + w.height)}}};
+    st.confidence = r.support;
+  }
+}
+
+void Teacher::gather() {
+  scene_.markers.clear();
+  auto& pts = out_.points;
+  pts.count = 0;
+  const auto add_point = [&pts](cv::Point2f p) {
+    if (pts.count == TrackedPoints::kMax) return;
+    pts.x[pts.count] = p.x;
+    pts.y[pts.count] = p.y;
+    ++pts.count;
+  };
+  out_.patches = out_.rectangles = out_.colour_patches = 0;
+  for (const auto& s : patches_)
+    if (s.active) {
+      scene_.markers.push_back(s.marker);
+      add_point(s.marker.state.position);
+      ++out_.patches;
+    }
+  for (const auto& s : colours_)
+    if (s.active) {
+      scene_.markers.push_back(s.marker);
+      add_point(s.marker.state.position);
+      ++out_.colour_patches;
+    }
+  for (const auto& s : rectangles_)
+    if (s.active && s.marker.state.tracked) {
+      scene_.markers.push_back(s.marker);
+      for (const auto& c : s.marker.state.corners) add_point(c);
+      ++out_.rectangles;
+    }
+  out_.servoable = supports_servoing(scene_, config_.teach.scene);
+}
+
+void Teacher::acquire(const cv::Mat& grey, const cv::Mat& bgr, const FloorCamera& cam) {
+  const bool starved = !out_.servoable;
+  // Point markers, in the cells that hold none.
+  if (starved || out_.patches < config_.refill_below) acquire_points(grey, cam, starved);
+  acquire_landmarks(grey, bgr, cam, starved);
+}
+
+void Teacher::acquire_points(const cv::Mat& grey, const FloorCamera& cam, bool starved) {
+  const int cols = config_.grid_cols, rows = config_.grid_rows;
+  for (int cy = 0; cy < rows; ++cy)
+    for (int cx = 0; cx < cols; ++cx) {
+      const std::size_t cell = static_cast<std::size_t>(cy * cols + cx);
+      const cv::Rect box(cx * grey.cols / cols, cy * grey.rows / rows, (cx + 1) * grey.cols / cols - cx * grey.cols / cols,
+                         (cy + 1) * grey.rows / rows - cy * grey.rows / rows);
+      bool held = false;
+      for (const auto& s : patches_) held |= s.active && box.contains(s.marker.state.position);
+      if (held) continue;
+      if (frames_ < cell_wait_[cell] && !starved) continue;
+      int taken = 0;
+      for (const Marker& found : patch_search_.search(grey, cv::Mat(), box)) {
+        if (found.kind != MarkerKind::SsdPatch || near_point_marker(found.state.position)) continue;
+        auto slot = std::find_if(patches_.begin(), patches_.end(), [](const PatchSlot& s) { return !s.active; });
+        if (slot == patches_.end()) break;
+        if (!slot->tracker.init(pyramid_, found.state.position)) continue;
+        slot->active = true;
+        slot->marker.id = next_marker_id_++;
+        slot->marker.kind = MarkerKind::SsdPatch;
+        slot->marker.descriptor.patch = slot->tracker.descriptor();
+        auto& st = slot->marker.state;
+        st.position = found.state.position;
+        st.size = static_cast<float>(config_.ssd.patch);
+        st.angle = 0.0f;
+        st.confidence = 1.0f;
+        st.tracked = true;
+        slot->first = sighting(slot->marker.id, cam, st);
+        ++taken;
+        ++out_.acquired;
+      }
+      cell_wait_[cell] = taken == 0 ? frames_ + static_cast<uint64_t>(config_.cell_retry_frames) : 0;
+    }
+}
+
+void Teacher::acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const FloorCamera& cam, bool starved) {
+  // Rectangles and colour patches, in the whole image now and then.
+  if (!starved && config_.landmark_period > 1 && frames_ % static_cast<uint64_t>(config_.landmark_period) != 1)
+    return;
+  const bool rect_free = std::any_of(rectangles_.begin(), rectangles_.end(), [](const auto& s) { return !s.active; });
+  const bool colour_free =
+      !bgr.empty() && std::any_of(colours_.begin(), colours_.end(), [](const auto& s) { return !s.active; });
+  if (!rect_free && !colour_free) return;
+  for (const Marker& found : landmark_search_.search(grey, colour_free ? bgr : cv::Mat())) {
+    if (found.kind == MarkerKind::Rectangle) {
+      const bool known = std::any_of(rectangles_.begin(), rectangles_.end(), [&](const RectangleSlot& s) {
+        return s.active && inside_quad(s.marker.state.corners, found.state.position);
+      });
+      auto slot = std::find_if(rectangles_.begin(), rectangles_.end(), [](const auto& s) { return !s.active; });
+      if (known || slot == rectangles_.end()) continue;
+      slot->tracker.init(grey, found_of(found));
+      slot->active = true;
+      slot->lost = 0;
+      slot->marker = slot->tracker.marker();
+      slot->marker.id = next_marker_id_++;
+      slot->marker.state.tracked = true;
+      slot->first = sighting(slot->marker.id, cam, slot->marker.state);
+      ++out_.acquired;
+    } else if (found.kind == MarkerKind::ColourPatch) {
+      const bool known = std::any_of(colours_.begin(), colours_.end(), [&](const ColourSlot& s) {
+        return s.active && box_of(s.marker.state.corners).contains(found.state.position);
+      });
+      auto slot = std::find_if(colours_.begin(), colours_.end(), [](const auto& s) { return !s.active; });
+      if (known || slot == colours_.end()) continue;
+      const cv::Rect box = box_of(found.state.corners);
+      if (!slot->tracker.init(bgr, box)) continue;
+      slot->active = true;
+      slot->marker = found;
+      slot->marker.id = next_marker_id_++;
+      slot->first = sighting(slot->marker.id, cam, slot->marker.state);
+      ++out_.acquired;
+    }
+  }
+}
+
+void Teacher::begin_step() {
+  recorded_.clear();
+  out_.recorded = {};
+}
+
+void Teacher::note_recorded(std::size_t before) {
+  const auto& keys = builder_.map().key_scenes;
+  for (std::size_t i = before; i < keys.size(); ++i) recorded_.push_back(keys[i].id);
+}
+
+void Teacher::finish_step() {
+  out_.proposal = builder_.proposal();
+  out_.recorded = {recorded_.data(), recorded_.size()};
+  out_.scene = &scene_;
+}
+
+const TeachStep& Teacher::step(const cv::Mat& grey, const cv::Mat& bgr, TeachFrame frame) {
+  CV_Assert(grey.type() == CV_8UC1);
+  begin_step();
+  ++frames_;
+  out_.acquired = out_.lost = 0;
+  const FloorCamera cam = floor_camera(frame.pose, camera_.mount_forward_m);
+  pyramid_.build(grey, config_.ssd.levels);
+  track(grey, bgr);
+  gather();
+  acquire(grey, bgr, cam);
+  if (out_.acquired > 0) gather();
+  out_.points.frame_seq = frame.seq;
+  scene_.frame_seq = frame.seq;
+
+  const std::size_t before = builder_.map().key_scenes.size();
+  builder_.odometry(frame.stamp_s, frame.pose);
+  frame.grey = &grey;
+  for (const auto& change : selector_.step(scene_, frame)) builder_.scene_change(*change.viewed, change.reason);
+  note_recorded(before);
+  finish_step();
+  return out_;
+}
+
+const TeachStep& Teacher::mark(const std::string& name) {
+  begin_step();
+  const std::size_t before = builder_.map().key_scenes.size();
+  builder_.mark(name, selector_.current());
+  note_recorded(before);
+  finish_step();
+  return out_;
+}
+
+const TeachStep& Teacher::junction() {
+  begin_step();
+  const std::size_t before = builder_.map().key_scenes.size();
+  builder_.scene_change(selector_.current(), Reason::Junction);
+  note_recorded(before);
+  finish_step();
+  return out_;
+}
+
+const TeachStep& Teacher::stop() {
+  begin_step();
+  const std::size_t before = builder_.map().key_scenes.size();
+  builder_.stop(selector_.current());
+  note_recorded(before);
+  finish_step();
+  return out_;
+}
+
+const TeachStep& Teacher::confirm() {
+  begin_step();
+  builder_.confirm();
+  finish_step();
+  return out_;
+}
+
+const TeachStep& Teacher::reject() {
+  begin_step();
+  builder_.reject();
+  finish_step();
+  return out_;
 }
 
 // ---------------------------------------------------------------- markers

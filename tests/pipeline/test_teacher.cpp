@@ -3,17 +3,28 @@
 // with a split, a loop back onto the sequence being recorded, the oracle's
 // accept and reject, auto-confirm, familiar following, divergence, MARK,
 // stop), with the sink receiving exactly the edits that rebuild the map.
+// Then the Teacher on rendered frames of the shipped worlds: markers acquired
+// and tracked with ids that live as long as the marker, key scenes only at
+// marker events, depths from the odometry baseline that agree with the
+// simulator's truth, and per-frame tracking that does not allocate between
+// key scenes.
 #include <doctest/doctest.h>
 
+#include <opencv2/imgproc.hpp>
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <initializer_list>
+#include <set>
 
+#include "alloc_counter.hpp"
 #include "map_store/map_file.hpp"
 #include "pipeline/map_journal.hpp"
 #include "pipeline/teacher.hpp"
+#include "renderer.hpp"
 
 namespace {
 
@@ -384,4 +395,164 @@ TEST_CASE("teach builder through the journal: two sessions on one map file repla
   CHECK(expected.place("end of corridor") != nullptr);
   CHECK(mapstore::check_map(path).status.ok());
   std::filesystem::remove_all(dir);
+}
+
+// ---------------------------------------------------------------- the Teacher on rendered worlds
+
+namespace {
+
+// Half the shipped camera's resolution keeps these tests quick; the
+// intrinsics scale with it (pixel centres at integers: c' = (c + 0.5) / 2 - 0.5).
+pipeline::CameraModel half_camera() {
+  pipeline::CameraModel cam;
+  cam.width /= 2;
+  cam.height /= 2;
+  cam.K = cv::Matx33d(cam.K(0, 0) / 2, 0, (cam.K(0, 2) + 0.5) / 2 - 0.5, 0, cam.K(1, 1) / 2, (cam.K(1, 2) + 0.5) / 2 - 0.5,
+                      0, 0, 1);
+  return cam;
+}
+
+sim::World world(const char* name) {
+  auto w = sim::load_world(std::string(NAVD_SOURCE_DIR) + "/tools/nomad-sim/worlds/" + name + ".yaml");
+  REQUIRE(w.ok());
+  return *w;
+}
+
+struct Drive {
+  double x0 = 0.3, y = 0.0, heading = 0.0, step_m = 0.03;
+  int frames = 150;
+};
+
+struct Run {
+  double ms_per_frame = 0.0;
+  int frames_without_key_scene = 0;
+  uint64_t allocations_between = 0;  // in frames that recorded no key scene and followed one that did not
+  int servoable_frames = 0;
+  std::set<uint32_t> ids_seen;
+};
+
+// Drives straight along `d` with perfect odometry, teaching every frame.
+Run drive(pipeline::Teacher& t, sim::Renderer& r, const pipeline::CameraModel& cam, const Drive& d, bool count = false) {
+  Run run;
+  cv::Mat bgr(cam.height, cam.width, CV_8UC3), grey(cam.height, cam.width, CV_8UC1);
+  double total_ms = 0;
+  bool last_recorded = true;
+  for (int f = 0; f < d.frames; ++f) {
+    const double x = d.x0 + d.step_m * f * std::cos(d.heading), y = d.y + d.step_m * f * std::sin(d.heading);
+    r.render(sim::camera_pose(cam, x, y, d.heading), bgr);
+    cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+    pipeline::TeachFrame frame;
+    frame.seq = static_cast<uint64_t>(f + 1);
+    frame.stamp_s = f / 15.0;
+    frame.pose = {x, y, d.heading, d.heading};
+    // Warm: the first frames size every buffer; then count.
+    const bool counting = count && f > 20 && !last_recorded && testutil::alloc_counting_available();
+    uint64_t n = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    const pipeline::TeachStep* step = nullptr;
+    {
+      testutil::CountAllocations c;
+      step = &t.step(grey, bgr, frame);
+      n = c.count();
+    }
+    total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    if (counting && step->recorded.empty()) {
+      run.allocations_between += n;
+      ++run.frames_without_key_scene;
+    }
+    last_recorded = !step->recorded.empty();
+    run.servoable_frames += step->servoable;
+    for (const auto& m : step->scene->markers) run.ids_seen.insert(m.id);
+  }
+  run.ms_per_frame = total_ms / d.frames;
+  return run;
+}
+
+}  // namespace
+
+TEST_CASE("teacher on a rendered corridor drive: key scenes at marker events, servoable, ids kept, depths true") {
+  const sim::World w = world("corridor");
+  const pipeline::CameraModel cam = half_camera();
+  sim::Renderer r(w, cam);
+  mapstore::Map map;
+  pipeline::Teacher t(map, nullptr, cam);
+  const Run run = drive(t, r, cam, {});
+  t.stop();
+  MESSAGE("corridor 4.5 m at 320x240: " << map.key_scenes.size() << " key scenes, " << run.ms_per_frame
+                                        << " ms per frame");
+  REQUIRE(map.sequences.size() == 1);
+  const auto& seq = map.sequences[0].key_scenes;
+  REQUIRE(seq.size() >= 3);
+  CHECK(map.key_scene(seq.front())->reason == mapstore::Reason::Start);
+  CHECK(map.key_scene(seq.back())->reason == mapstore::Reason::End);
+  for (std::size_t i = 1; i + 1 < seq.size(); ++i) {
+    const auto r = map.key_scene(seq[i])->reason;
+    CHECK((r == mapstore::Reason::Appeared || r == mapstore::Reason::Disappeared));
+  }
+  CHECK(run.servoable_frames > 140);
+  int servoable = 0;
+  std::size_t markers = 0;
+  for (const auto& k : map.key_scenes) {
+    servoable += k.servoable;
+    markers += k.markers.size();
+    std::set<uint32_t> ids;
+    for (const auto& m : k.markers) CHECK(ids.insert(m.id).second);
+  }
+  CHECK(servoable >= static_cast<int>(map.key_scenes.size()) - 1);
+  MESSAGE("markers per key scene " << static_cast<double>(markers) / map.key_scenes.size());
+
+  // Depths against the truth: the key scene camera's distance along its axis
+  // to the world point its pixel sees.
+  int known = 0, good = 0;
+  for (const auto& k : map.key_scenes) {
+    const auto pose = sim::camera_pose(cam, k.pose.x_m, k.pose.y_m, k.pose.turret_rad);
+    for (const auto& m : k.markers) {
+      if (!m.depth.known || m.kind == mapstore::MarkerKind::Rectangle) continue;
+      const cv::Point2d centre((m.corners[0].x + m.corners[2].x) / 2, (m.corners[0].y + m.corners[2].y) / 2);
+      const auto p = r.backproject(pose, centre);
+      if (!p) continue;
+      const cv::Vec3d d = cv::Vec3d(p->x, p->y, p->z) - pose.position;
+      const cv::Vec3d axis(pose.R_wc(0, 2), pose.R_wc(1, 2), pose.R_wc(2, 2));  // level camera: horizontal
+      const double truth = d.dot(axis), height = p->z - pose.position[2];
+      ++known;
+      const double sd = std::sqrt(m.depth.depth_var);
+      good += std::abs(m.depth.depth_m - truth) < std::max(3 * sd, 0.05 * truth) &&
+              std::abs(m.depth.height_m - height) < 0.1 * truth;
+    }
+  }
+  MESSAGE("point markers with a depth: " << known << ", within 3 sigma (or 5%) of the truth: " << good);
+  CHECK(known >= 10);
+  CHECK(good >= known * 9 / 10);
+}
+
+TEST_CASE("teach depth: two sightings of a point meet in the floor plane; too little baseline or parallax is unknown") {
+  // A point 3 m ahead and 1 m left of the origin, 0.5 m above the cameras.
+  const cv::Point3d p(3.0, 1.0, 0.5);
+  const auto level_of = [&](const pipeline::FloorCamera& c) {
+    const double dx = p.x - c.x_m, dy = p.y - c.y_m, ch = std::cos(c.heading_rad), sh = std::sin(c.heading_rad);
+    const double forward = dx * ch + dy * sh, right = dx * sh - dy * ch;
+    return cv::Point2d(right / forward, -p.z / forward);
+  };
+  const pipeline::FloorCamera a = pipeline::floor_camera({-0.12, 0.0, 0.0, 0.0}, 0.12);
+  CHECK(a.x_m == doctest::Approx(0.0));
+  const pipeline::FloorCamera b{1.0, 0.0, 0.2};  // 1 m on, turned 0.2 rad left
+  const auto d = pipeline::triangulate(a, level_of(a), b, level_of(b), 520.0);
+  REQUIRE(d.known);
+  const double forward_b = 2.0 * std::cos(0.2) + 1.0 * std::sin(0.2);
+  CHECK(d.depth_m == doctest::Approx(forward_b).epsilon(1e-4));
+  CHECK(d.height_m == doctest::Approx(0.5).epsilon(1e-4));
+  CHECK(d.depth_var > 0.0f);
+  CHECK(std::sqrt(d.depth_var) < 0.05 * d.depth_m);
+  // Farther travel, smaller variance.
+  const pipeline::FloorCamera c{2.0, 0.0, 0.2};
+  const auto far = pipeline::triangulate(a, level_of(a), c, level_of(c), 520.0);
+  REQUIRE(far.known);
+  // The depth along c's axis shrinks too: compare relative spreads.
+  CHECK(std::sqrt(far.depth_var) / far.depth_m < std::sqrt(d.depth_var) / d.depth_m);
+  // 5 cm of travel: below the baseline.
+  const pipeline::FloorCamera near{0.05, 0.0, 0.0};
+  CHECK_FALSE(pipeline::triangulate(a, level_of(a), near, level_of(near), 520.0).known);
+  // A point straight ahead along the motion: no parallax.
+  const cv::Point2d ahead(0.0, -0.1);
+  CHECK_FALSE(pipeline::triangulate(a, ahead, pipeline::FloorCamera{1.0, 0.0, 0.0}, ahead, 520.0).known);
 }

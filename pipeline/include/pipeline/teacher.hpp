@@ -10,6 +10,10 @@
 //   operator unless teach.auto_confirm_score allows), familiar following,
 //   divergence, MARK and stop. Every edit goes to the Map and, in the same
 //   order, to a MapEditSink (navd: the journal).
+// - Teacher runs it all per frame: acquires markers (rectangles, SSD
+//   patches, colour patches) in the image cells that have none, tracks them,
+//   estimates the depth of what it tracks from the odometry baseline, and
+//   feeds the tracked scene through the selector into the builder.
 // Single-threaded and deterministic; time and odometry are passed in.
 #pragma once
 
@@ -24,8 +28,14 @@
 #include <vector>
 
 #include "map_store/model.hpp"
+#include "pipeline/camera_model.hpp"
+#include "pipeline/colour_tracker.hpp"
 #include "pipeline/map_edit_sink.hpp"
+#include "pipeline/marker_search.hpp"
+#include "pipeline/messages.hpp"
+#include "pipeline/rectangle_tracker.hpp"
 #include "pipeline/scene.hpp"
+#include "pipeline/ssd_tracker.hpp"
 
 namespace pipeline {
 
@@ -97,6 +107,10 @@ class KeySceneSelector {
 // s_viewed = s_i: a score in 0..1 and whether it counts (pipeline::equivalent by default).
 using SceneMatcher = std::function<Equivalence(const Scene& viewed, const Scene& key)>;
 
+// The depth the builder stores with a key scene's marker (Teacher: from the
+// odometry baseline); none: every depth is unknown.
+using DepthSource = std::function<mapstore::DepthEstimate(const Marker& m, const ViewedScene& viewed)>;
+
 // A convergence waiting for the operator: the key scene just recorded looks
 // like `candidate`.
 struct Proposal {
@@ -127,6 +141,7 @@ class MapBuilder {
   const std::vector<uint32_t>& possible() const { return possible_; }  // P (when familiar)
   uint32_t recording() const { return s_new_; }  // S_new's id (0 before the first key scene)
   const mapstore::Map& map() const { return map_; }
+  void set_depth_source(DepthSource depth) { depth_ = std::move(depth); }
 
  private:
   uint32_t record(const ViewedScene& viewed, mapstore::Reason reason);
@@ -142,6 +157,7 @@ class MapBuilder {
   MapEditSink* sink_;
   TeachConfig config_;
   SceneMatcher matcher_;
+  DepthSource depth_;
   std::vector<std::pair<uint32_t, Scene>> scenes_;  // every key scene's markers, for matching
   uint32_t s_new_ = 0;
   bool s_new_started_ = false;
@@ -151,6 +167,160 @@ class MapBuilder {
   std::optional<Proposal> proposal_;
   mapstore::Trail trail_;
   uint32_t next_key_scene_ = 1, next_sequence_ = 1, next_location_ = 1;
+};
+
+// ---------------------------------------------------------------- depth
+
+// The camera's planar pose on the floor (CONTRACTS.md, "Planar poses"): the
+// odometry's x, y and turret heading, moved forward by the camera's offset on
+// the turret.
+struct FloorCamera {
+  double x_m = 0.0, y_m = 0.0, heading_rad = 0.0;
+};
+FloorCamera floor_camera(const mapstore::Pose& odometry, double mount_forward_m);
+
+struct DepthConfig {
+  double pixel_sigma_px = 0.5;    // image noise of a tracked point
+  double min_baseline_m = 0.15;   // camera travel between the two sightings
+  double min_parallax_deg = 1.0;  // angle between the two rays
+  double max_relative_sd = 0.3;   // depth standard deviation over depth beyond this: unknown
+};
+
+// A point seen at level coordinates `a` (CameraModel::level) from camera
+// `ca`, and at `b` from `cb`: the two rays meet in the floor plane. Returns
+// the depth along cb's optical axis and the height above cb's centre
+// (metres, up positive; a point below the camera is negative), with their
+// variances from pixel noise (focal_px converts it to level units);
+// `known` is false when the baseline or the parallax is too small, the rays
+// meet behind either camera, or the depth is too uncertain.
+mapstore::DepthEstimate triangulate(const FloorCamera& ca, cv::Point2d a, const FloorCamera& cb, cv::Point2d b,
+                                    double focal_px, const DepthConfig& config = {});
+
+// ---------------------------------------------------------------- teacher
+
+struct TeacherConfig {
+  TeachConfig teach;
+  // Point markers: SSD patches chosen per image cell (patches_per_cell at a
+  // time) in cells that hold no tracked point marker, all at once when fewer
+  // than refill_below are tracked (or C(s) is false): markers that appear
+  // together make one key scene, not one each.
+  int grid_cols = 4, grid_rows = 3;
+  int patches_per_cell = 2;
+  int max_patches = 16;  // SSD patches tracked at once
+  int refill_below = 8;
+  double min_separation_px = 18.0;  // a new point marker this close to a tracked one is not taken
+  int cell_retry_frames = 8;  // a cell where nothing was found is searched again after this many frames
+  // Rectangles and colour patches: searched in the whole image every
+  // landmark_period frames (and on every frame while C(s) is false).
+  int landmark_period = 5;
+  int max_rectangles = 4, max_colour_patches = 4;
+  MarkerSearchConfig search;  // its max_* limit what one search returns
+  SsdTrackerConfig ssd;
+  RectangleTrackerConfig rectangle;
+  ColourTrackerConfig colour;
+  DepthConfig depth;
+};
+
+// What one frame of teaching produced, for the stages after it. Pointers
+// stay valid until the next call on the Teacher.
+struct TeachStep {
+  TrackedPoints points;       // SSD centres, colour centres, then rectangle corners
+  const Scene* scene = nullptr;  // every marker tracked in this frame (appeared or not)
+  bool servoable = false;     // C(scene)
+  int patches = 0, rectangles = 0, colour_patches = 0;  // tracked now
+  int acquired = 0, lost = 0;                          // this frame
+  std::optional<Proposal> proposal;                    // the oracle's pending question
+  std::span<const uint32_t> recorded;                  // key scenes recorded by this call
+};
+
+class Teacher {
+ public:
+  // Continues `map` (empty for a first run) through `sink` (the journal;
+  // may be null). Marker ids continue after the largest in the map.
+  Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camera, const TeacherConfig& config = {},
+          SceneMatcher matcher = {});
+  Teacher(const Teacher&) = delete;  // the builder's depth source points back here
+  Teacher& operator=(const Teacher&) = delete;
+
+  // One frame: grey CV_8UC1 of the camera's size; bgr CV_8UC3 or empty (no
+  // colour patches); frame carries the sequence number, stamp, odometry and
+  // file name (its grey pointer is ignored: the thumbnail is taken from grey).
+  const TeachStep& step(const cv::Mat& grey, const cv::Mat& bgr, TeachFrame frame);
+
+  // The guide's buttons, delegating to the builder on the current scene.
+  const TeachStep& mark(const std::string& name);
+  const TeachStep& junction();
+  const TeachStep& stop();
+  const TeachStep& confirm();
+  const TeachStep& reject();
+  const std::optional<Proposal>& proposal() const { return builder_.proposal(); }
+
+  const MapBuilder& builder() const { return builder_; }
+  const mapstore::Map& map() const { return builder_.map(); }
+  const ViewedScene& current() const { return selector_.current(); }
+  const TeacherConfig& config() const { return config_; }
+  // The depth the builder stores for a marker of `viewed` (see triangulate).
+  mapstore::DepthEstimate depth_of(const Marker& m, const ViewedScene& viewed) const;
+
+ private:
+  struct Sighting {  // a marker's first sighting, for depth
+    uint32_t id = 0;
+    FloorCamera camera;
+    cv::Point2d point;                     // level coordinates of its position
+    std::array<cv::Point2d, 4> corners{};  // and of its corners (rectangles)
+  };
+  struct PatchSlot {
+    bool active = false;
+    Marker marker;
+    SsdPatchTracker tracker;
+    Sighting first;
+  };
+  struct RectangleSlot {
+    RectangleSlot(RectangleFinder& finder, const RectangleTrackerConfig& c) : tracker(finder, c) {}
+    bool active = false;
+    int lost = 0;  // consecutive frames not re-found
+    Marker marker;
+    RectangleTracker tracker;
+    Sighting first;
+  };
+  struct ColourSlot {
+    bool active = false;
+    Marker marker;
+    ColourPatchTracker tracker;
+    Sighting first;
+  };
+
+  void track(const cv::Mat& grey, const cv::Mat& bgr);
+  void acquire(const cv::Mat& grey, const cv::Mat& bgr, const FloorCamera& cam);
+  void acquire_points(const cv::Mat& grey, const FloorCamera& cam, bool starved);
+  void acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const FloorCamera& cam, bool starved);
+  void retire(const Sighting& s);
+  Sighting sighting(uint32_t id, const FloorCamera& cam, const MarkerState& st) const;
+  const Sighting* first_sighting(uint32_t id) const;
+  bool near_point_marker(cv::Point2f p) const;
+  void gather();
+  void begin_step();
+  void note_recorded(std::size_t before);
+  void finish_step();
+
+  TeacherConfig config_;
+  CameraModel camera_;
+  MapBuilder builder_;
+  KeySceneSelector selector_;
+  RectangleFinder finder_;  // shared by the rectangle trackers
+  MarkerSearch patch_search_, landmark_search_;
+  ImagePyramid pyramid_;
+  std::vector<PatchSlot> patches_;
+  std::vector<RectangleSlot> rectangles_;
+  std::vector<ColourSlot> colours_;
+  std::vector<Sighting> retired_;  // ring: first sightings of markers lost lately
+  std::size_t retired_head_ = 0;
+  std::vector<uint64_t> cell_wait_;  // per cell: the frame from which it is searched again
+  Scene scene_;
+  TeachStep out_;
+  std::vector<uint32_t> recorded_;
+  uint64_t frames_ = 0;
+  uint32_t next_marker_id_ = 1;
 };
 
 // Between pipeline markers and the stored form.
