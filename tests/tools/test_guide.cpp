@@ -1,11 +1,14 @@
 // The simulated guide and the worlds' routes: every route is driven to its
 // end in simulated time through SimLoop (the driver's limits, the robot's
 // walls) without touching a wall, pressing MARK at each named place while
-// standing on it; route errors in a world file name the file and the entry.
+// standing on it, with markers in view nearly all the way; route errors in a
+// world file name the file and the entry.
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
+#include <map>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -13,7 +16,10 @@
 #include <unistd.h>
 
 #include "guide.hpp"
+#include "renderer.hpp"
 #include "sim_loop.hpp"
+#include "test_paths.hpp"
+#include "truth_log.hpp"
 
 namespace {
 
@@ -167,4 +173,93 @@ TEST_CASE("guide: route errors in a world file name the file and the entry") {
   CHECK(twice.find("routes[1].name") != std::string::npos);
   std::remove(path.c_str());
   rmdir(dir);
+}
+
+// Ground truth only (no rendering): a marker counts when all four corners
+// project into the image unoccluded.
+TEST_CASE("guide: markers stay in the camera's view along every route") {
+  for (const auto& [file, name] : {std::pair{"corridor.yaml", "main"}, std::pair{"l_corner.yaml", "main"},
+                                   std::pair{"building_loop.yaml", "loop"}, std::pair{"building_loop.yaml", "shortcut"}}) {
+    auto w = sim::load_world(kWorlds + file);
+    REQUIRE(w.ok());
+    const sim::Route& route = *w->route(name);
+    const pipeline::CameraModel camera;
+    const sim::Renderer renderer(*w, camera);
+    sim::SimLoopConfig c;
+    c.camera_hz = 0;
+    c.robot.start_x_m = route.start_x;
+    c.robot.start_y_m = route.start_y;
+    c.robot.start_heading_rad = route.start_heading_rad;
+    sim::SimLoop loop(*w, camera, c);
+    sim::Guide guide(route, c.driver);
+    int ticks = 0, seen = 0, seen2 = 0, worst_gap = 0, gap = 0;
+    while (!guide.done() && loop.t() < 900) {
+      loop.step();
+      const sim::SimTruth t = loop.truth();
+      const sim::GuideCommand g = guide.update(t.robot.x_m, t.robot.y_m, t.robot.steer_rad, t.robot.turret_rad, loop.t());
+      loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
+      int visible = 0;
+      for (const sim::Overlay& o : w->overlays) {
+        bool all = true;
+        for (const auto& p : w->corners(o)) all = all && renderer.project(t.camera, p).has_value();
+        visible += all;
+      }
+      ++ticks;
+      seen += visible > 0;
+      seen2 += visible > 1;
+      gap = visible > 0 ? 0 : gap + 1;
+      worst_gap = std::max(worst_gap, gap);
+    }
+    MESSAGE(std::string(file) << " " << std::string(name) << ": a marker wholly in view " << 100.0 * seen / ticks
+                              << "% of the time, two " << 100.0 * seen2 / ticks << "%, longest without "
+                              << worst_gap / c.servo_hz << " s");
+    // l_corner's corner is the paper's hard case: standing at it, the
+    // poster ahead is too near to be wholly in view while the turret turns.
+    CHECK(seen >= 0.93 * ticks);
+    CHECK(seen2 >= 0.6 * ticks);
+    CHECK(worst_gap / c.servo_hz <= 3.5);
+  }
+}
+
+TEST_CASE("nomad-sim --route --record: the guide's run recorded, MARK on the frames where it was pressed") {
+  const std::string dir = "/tmp/navd-test-guide-record-" + std::to_string(getpid());
+  std::filesystem::remove_all(dir);
+  testutil::ChildProcess sim(testutil::bin("nomad-sim"), {"--world", kWorlds + "l_corner.yaml", "--route", "main",
+                                                          "--record", dir, "--fps", "2", "--odom-noise", "0.01"});
+  REQUIRE(sim.wait(30000) == 0);
+  const auto poses = testutil::read_jsonl(dir + "/poses.jsonl");
+  REQUIRE(poses.size() > 80);  // about 56 s simulated at 2 fps
+  std::vector<std::string> marks;
+  double last_t = -1;
+  for (const auto& p : poses) {
+    for (const char* key : {"frame", "file", "stamp_ns", "t", "x", "y", "steer", "turret", "camera_position", "R_wc",
+                            "odom_x", "odom_y"})
+      CHECK_MESSAGE(p.contains(key), "missing " << key << " in " << p.dump());
+    CHECK(std::filesystem::exists(dir + "/" + p.at("file").get<std::string>()));
+    CHECK(p.at("t").get<double>() > last_t);
+    last_t = p.at("t").get<double>();
+    if (p.contains("mark")) {
+      marks.push_back(p.at("mark").get<std::string>());
+      // Pressed standing on the place: the truth is at the waypoint, the
+      // odometry (noisy) near it.
+      const double x = p.at("x").get<double>(), y = p.at("y").get<double>();
+      const std::map<std::string, cv::Point2d> places = {
+          {"door-a", {4.0, 0.0}}, {"corner", {8.8, 0.0}}, {"door-b", {8.8, 5.0}}, {"far-end", {8.8, 10.5}}};
+      REQUIRE(places.count(marks.back()));
+      CHECK(cv::norm(cv::Point2d(x, y) - places.at(marks.back())) < 0.03);
+      const double ox = p.at("odom_x").get<double>(), oy = p.at("odom_y").get<double>();
+      CHECK(std::hypot(ox - x, oy - y) < 0.2);
+    }
+  }
+  CHECK(marks == std::vector<std::string>{"door-a", "corner", "door-b", "far-end"});
+  const auto& last = poses.back();
+  CHECK(last.at("x").get<double>() == doctest::Approx(8.8).epsilon(0.01));
+  CHECK(last.at("y").get<double>() == doctest::Approx(10.5).epsilon(0.01));
+  // An unknown route is refused, naming the ones there are.
+  testutil::ChildProcess bad(testutil::bin("nomad-sim"),
+                             {"--world", kWorlds + "l_corner.yaml", "--route", "nowhere", "--record", dir + "-bad"});
+  CHECK(bad.wait(10000) == 2);
+  CHECK(bad.err().find("routes: main") != std::string::npos);
+  std::filesystem::remove_all(dir);
+  std::filesystem::remove_all(dir + "-bad");
 }

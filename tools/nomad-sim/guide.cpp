@@ -71,9 +71,11 @@ GuideCommand Guide::update(double x, double y, double steer, double turret, doub
       const RouteWaypoint& w = route_.waypoints[next_];
       if (!w.mark.empty() && !mark_pressed_) {
         mark_pressed_ = true;
+        mark_t_ = t;
         cmd.mark = w.mark;
         return cmd;
       }
+      if (mark_pressed_ && t - mark_t_ < config_.mark_dwell_s) return cmd;
       mark_pressed_ = false;
       if (next_ + 1 >= route_.waypoints.size()) {
         phase_ = Phase::Done;

@@ -5,8 +5,9 @@
 // rotates, SERVO.md "Frames") within the driver's limits. It holds the
 // corridor's centre line with a look-ahead, slows for gentle bends, and at a
 // sharp corner, a place or the end it stops, steers the wheels and turns the
-// turret to the new heading, then goes on. Reaching a marked waypoint it
-// presses MARK with the place's name; after the last, DONE. Deterministic;
+// turret to the new heading, then goes on. Standing on a marked waypoint it
+// presses MARK with the place's name and waits a moment; after the last,
+// DONE. Deterministic;
 // time is passed in; no allocation per update.
 #pragma once
 
@@ -26,6 +27,7 @@ struct GuideConfig {
   double steer_gain = 2.5;        // 1/s: steering rate per radian of steering error
   double turret_gain = 2.5;
   double min_speed_mps = 0.03;    // creeping speed for the last centimetres of a stop
+  double mark_dwell_s = 1.0;      // standing at a place after MARK, as a person would
 };
 
 // One update's answer: the teleop command and, at most one, an event.
@@ -64,6 +66,7 @@ class Guide {
   std::size_t next_ = 0;
   double last_x_ = 0.0, last_y_ = 0.0, last_t_ = -1.0;
   bool mark_pressed_ = false;  // at the current stop
+  double mark_t_ = 0.0;
 };
 
 }  // namespace sim

@@ -2,7 +2,10 @@
 // prints "pty: /dev/pts/N" as the first line of standard output, and serves
 // the robot side of the host protocol on it, with synchro-drive kinematics,
 // noisy odometry, the motion timeout, line-rate emulation, fault injection
-// and a ground-truth log. Logs go to standard error.
+// and a ground-truth log. Logs go to standard error. With --route and
+// --record it instead drives itself along one of the world's routes with the
+// simulated guide, in simulated time (SimLoop), records the run for offline
+// teaching, and exits.
 #include <poll.h>
 #include <unistd.h>
 
@@ -22,11 +25,13 @@
 #include "camera_stream.hpp"
 #include "cli.hpp"
 #include "fio/nomad_protocol.hpp"
+#include "guide.hpp"
 #include "pty_link.hpp"
 #include "renderer.hpp"
 #include "robot_model.hpp"
 #include "rt/clock.hpp"
 #include "sensor_effects.hpp"
+#include "sim_loop.hpp"
 
 namespace {
 
@@ -36,19 +41,24 @@ constexpr const char* kAbout = R"(A simulated Nomad 200 that speaks the robot si
 pty. First line of standard output: "pty: /dev/pts/N" (printed again, with a
 new N, after an injected hang-up). With --world it also renders what the
 turret camera sees and serves the frames on a Unix socket, announced on the
-second line as "camera: PATH". Runs until SIGTERM/SIGINT or --duration.)";
+second line as "camera: PATH". Runs until SIGTERM/SIGINT or --duration.
+With --route NAME --record DIR it serves nothing: the simulated guide drives
+the robot along the world's route NAME in simulated time, as fast as it can
+render, pressing MARK at the route's places; frames and poses.jsonl go to
+DIR, and it exits when the route is done.)";
 
 struct Options {
   sim::RobotModelConfig robot;
   sim::Faults faults;
   sim::SensorEffectsConfig effects;
   int baud = 9600;
-  double duration = 0.0, truth_hz = 50.0, fps = 30.0;
+  double duration = 0.0, truth_hz = 50.0, fps = 30.0, servo_hz = 10.0;
   int supersample = 1;
   bool colour = false;
   double start_heading_deg = 0.0;
-  std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir, snapshot;
-  bool start_given = false;  // any --start-*: overrides the world's start pose
+  std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir, snapshot, route;
+  bool start_given = false;  // any --start-*: overrides the world's (or the route's) start pose
+  bool fps_given = false;
 };
 
 // Fills opt from argv; returns the exit code when nomad-sim should not run.
@@ -81,7 +91,7 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& opt) {
   add("--camera", opt.camera_path, "FILE", "OpenCV calibration YAML with the turret mount\n"
       "(default: the built-in 640x480 turret camera)");
   add("--camera-socket", opt.socket_path, "P", "where frames are served (default /tmp/nomad-sim-PID.camera)");
-  add("--fps", opt.fps, "F", "frames per second (default 30)")->check(tools::real_in(0.1, 1000));
+  CLI::Option* fps = add("--fps", opt.fps, "F", "frames per second (default 30; 15 with --route)")->check(tools::real_in(0.1, 1000));
   app.add_flag("--colour", opt.colour, "stream BGR frames instead of grey")->group(group);
   add("--supersample", opt.supersample, "K", "render at K x K samples per pixel (default 1)")->check(tools::whole_in(1, 4));
   add("--noise", opt.effects.noise_sigma, "SIGMA", "Gaussian sensor noise, grey levels (default 0)")
@@ -94,6 +104,12 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& opt) {
   add("--snapshot", opt.snapshot, "FILE", "render the start view (colour) to FILE and exit");
   add("--record", opt.record_dir, "DIR", "write every frame (frame_NNNNNN.pgm/.png) and its ground\n"
       "truth and odometry (poses.jsonl) to DIR");
+  add("--route", opt.route, "NAME", "with --world and --record: the guide drives the world's\n"
+      "route NAME in simulated time and the run is recorded;\n"
+      "poses.jsonl carries \"mark\": PLACE on the frame where the\n"
+      "guide pressed MARK; exits when the route is done");
+  add("--servo-hz", opt.servo_hz, "H", "with --route: guide commands per simulated second\n(default 10)")
+      ->check(tools::real_in(1, 1000));
   group = "ground truth";
   add("--truth", opt.truth_path, "FILE", "write one JSON line per tick: t, x, y, steer, turret (rad),\n"
       "v, vs, vr, odom_x, odom_y, timed_out, bumpers");
@@ -115,6 +131,7 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& opt) {
   mc.start_heading_rad = opt.start_heading_deg * std::numbers::pi / 180.0;
   opt.effects.seed = mc.seed + 31;
   for (const CLI::Option* o : start) opt.start_given = opt.start_given || o->count() > 0;
+  opt.fps_given = fps->count() > 0;
   return std::nullopt;
 }
 
@@ -154,6 +171,88 @@ void on_signal(int) { g_stop = true; }
 
 double seconds_since(int64_t start) { return static_cast<double>(rt::now_ns() - start) / rt::kNsPerSec; }
 
+// --route: the guide drives the route in simulated time through SimLoop and
+// every delivered frame is recorded; returns the exit code.
+int record_route(const Options& opt, const sim::World& world, const pipeline::CameraModel& camera) {
+  const sim::Route* route = world.route(opt.route);
+  if (!route) {
+    std::string names;
+    for (const sim::Route& r : world.routes) names += (names.empty() ? "" : ", ") + r.name;
+    std::fprintf(stderr, "nomad-sim: %s has no route '%s' (routes: %s)\n", world.file.c_str(), opt.route.c_str(),
+                 names.empty() ? "none" : names.c_str());
+    return 2;
+  }
+  sim::SimLoopConfig config;
+  config.robot = opt.robot;
+  if (!opt.start_given) {
+    config.robot.start_x_m = route->start_x;
+    config.robot.start_y_m = route->start_y;
+    config.robot.start_heading_rad = route->start_heading_rad;
+  }
+  config.effects = opt.effects;
+  config.camera_hz = opt.fps_given ? opt.fps : 15.0;
+  config.servo_hz = opt.servo_hz;
+  config.colour = opt.colour;
+  config.supersample = opt.supersample;
+  sim::Recorder recorder;
+  if (auto st = recorder.open(opt.record_dir); !st) {
+    std::fprintf(stderr, "nomad-sim: %s\n", st.error().message.c_str());
+    return 1;
+  }
+  sim::SimLoop loop(world, camera, config);
+  sim::Guide guide(*route, config.driver);
+  std::fprintf(stderr, "nomad-sim: world '%s', route '%s' (%.1f m), camera %dx%d at %.1f fps, guide at %.1f Hz\n",
+               world.name.c_str(), route->name.c_str(), route->length_m(), camera.width, camera.height,
+               config.camera_hz, config.servo_hz);
+  const int64_t wall_start = rt::now_ns();
+  std::string pending_mark;  // pressed, not yet on a recorded frame
+  uint64_t frames = 0, marks = 0;
+  bool done = false;
+  // Ten minutes of simulated time is far beyond any shipped route.
+  constexpr double kGiveUpS = 1200.0;
+  while (!done && !g_stop && loop.t() < kGiveUpS) {
+    loop.step();
+    const sim::SimTruth truth = loop.truth();
+    if (loop.servo_tick()) {
+      const sim::Truth& r = truth.robot;
+      const sim::GuideCommand g = guide.update(r.x_m, r.y_m, r.steer_rad, r.turret_rad, loop.t());
+      loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
+      if (!g.mark.empty()) {
+        pending_mark = g.mark;
+        ++marks;
+        std::fprintf(stderr, "nomad-sim: t=%.1f s MARK %s at (%.2f, %.2f)\n", loop.t(), pending_mark.c_str(), r.x_m,
+                     r.y_m);
+      }
+      done = g.done;
+    }
+    if (loop.frame_ready()) {
+      // The odometry fields are what navd would read off the wire; x, y,
+      // camera_position and R_wc are the truth, for scoring.
+      const fio::RobotState& odom = loop.odometry();
+      nlohmann::ordered_json line = pose_line(loop.frame_truth().robot, loop.frame_truth().camera);
+      line["t"] = fixed(static_cast<double>(loop.frame_stamp_ns()) * 1e-9, 4);
+      line["steer"] = fixed(odom.steer_rad, 6);
+      line["turret"] = fixed(odom.turret_rad, 6);
+      line["odom_x"] = fixed(odom.x_m, 6);
+      line["odom_y"] = fixed(odom.y_m, 6);
+      if (!pending_mark.empty()) line["mark"] = pending_mark;
+      pending_mark.clear();
+      recorder.write(config.colour ? loop.bgr() : loop.grey(), loop.frame_seq(), loop.frame_stamp_ns(), line);
+      ++frames;
+    }
+  }
+  const double wall = seconds_since(wall_start);
+  std::fprintf(stderr,
+               "nomad-sim: route '%s' %s after %.1f s simulated: %llu frames, %llu marks, %llu bumper contacts; "
+               "%.1f s wall clock (%.0f frames/s)\n",
+               route->name.c_str(), done ? "done" : "NOT done", loop.t(), static_cast<unsigned long long>(frames),
+               static_cast<unsigned long long>(marks), static_cast<unsigned long long>(loop.contacts()), wall,
+               static_cast<double>(frames) / std::max(wall, 1e-9));
+  if (!done) return 1;
+  return loop.contacts() == 0 ? 0 : 1;
+}
+
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -183,6 +282,15 @@ int main(int argc, char** argv) {
       mc.start_y_m = world->start_y;
       mc.start_heading_rad = world->start_heading_rad;
     }
+  }
+  if (!opt.route.empty()) {
+    if (!world || opt.record_dir.empty()) {
+      std::fprintf(stderr, "nomad-sim: --route needs --world and --record\n");
+      return 2;
+    }
+    std::signal(SIGTERM, on_signal);
+    std::signal(SIGINT, on_signal);
+    return record_route(opt, *world, camera);
   }
   if (const std::string& snap = opt.snapshot; !snap.empty()) {
     if (!world) {

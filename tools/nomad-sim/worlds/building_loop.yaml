@@ -70,6 +70,13 @@ rectangles:
   - { name: door-room3-2, wall: room3-2, side: right, u: 3.51, z: 1.1, width: 0.45, height: 0.65, colour: [60, 55, 50], border_m: 0.06, border_colour: [235, 235, 230] }
   - { name: poster-room3-3, wall: room3-3, side: right, u: 0.85, z: 1.0, width: 0.7, height: 0.5, image: /usr/share/doc/opencv-doc/examples/data/home.jpg, border_m: 0.03, border_colour: [25, 25, 25] }
   - { name: door-room3-3, wall: room3-3, side: right, u: 2.18, z: 1.1, width: 0.45, height: 0.65, colour: [60, 55, 50], border_m: 0.06, border_colour: [235, 235, 230] }
+  # Notice boards where the loop's legs (and the middle corridor from the
+  # south) end, so that a robot driving a leg sees a marker ahead to the end.
+  - { name: notice-se, wall: outer-1, side: left, u: 0.8, z: 0.9, width: 0.8, height: 0.6, image: /usr/share/doc/opencv-doc/examples/data/butterfly.jpg, border_m: 0.04, border_colour: [30, 60, 120] }
+  - { name: notice-ne, wall: outer-2, side: left, u: 0.8, z: 0.9, width: 0.8, height: 0.6, image: /usr/share/doc/opencv-doc/examples/data/HappyFish.jpg, border_m: 0.04, border_colour: [30, 60, 120] }
+  - { name: notice-n-middle, wall: outer-2, side: left, u: 8.8, z: 0.9, width: 0.8, height: 0.6, image: /usr/share/doc/opencv-doc/examples/data/aero3.jpg, border_m: 0.04, border_colour: [30, 60, 120] }
+  - { name: notice-nw, wall: outer-3, side: left, u: 0.8, z: 0.9, width: 0.8, height: 0.6, image: /usr/share/doc/opencv-doc/examples/data/blox.jpg, border_m: 0.04, border_colour: [30, 60, 120] }
+  - { name: notice-sw, wall: outer-0, side: left, u: 0.8, z: 0.9, width: 0.8, height: 0.6, image: /usr/share/doc/opencv-doc/examples/data/ellipses.jpg, border_m: 0.04, border_colour: [30, 60, 120] }
 patches:
   - { name: sign-room0-0, wall: room0-0, side: right, u: 2.80, z: 1.8, width: 0.25, height: 0.25, colour: [30, 30, 210] }
   - { name: sign-room0-1, wall: room0-1, side: right, u: 1.80, z: 1.8, width: 0.25, height: 0.25, colour: [40, 180, 40] }
