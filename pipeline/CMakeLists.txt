@@ -43,3 +43,5 @@ target_link_libraries(navd_control PUBLIC navd_rt nlohmann_json::nlohmann_json)
 target_link_libraries(navd_pipeline PUBLIC navd_control)
 # Repeating: the planner and greedy schedule, the servo law.
 target_sources(navd_pipeline PRIVATE src/planner.cpp src/servo_law.cpp)
+# Planar-motion invariance: the predictor (the paper's four-point method and ours).
+target_sources(navd_pipeline PRIVATE src/predictor.cpp)
