@@ -12,6 +12,10 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+# A system daemon: its unit runs /usr/bin/navd (install rules: systemd/).
+if(CMAKE_INSTALL_PREFIX_INITIALIZED_TO_DEFAULT)
+  set(CMAKE_INSTALL_PREFIX /usr CACHE PATH "Install prefix" FORCE)
+endif()
 
 option(NAVD_ASSERTS "Keep assert() in optimised builds (tests rely on it)" ON)
 set(NAVD_SANITIZER "" CACHE STRING "Build with a sanitizer: address, thread or undefined")
