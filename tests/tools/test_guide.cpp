@@ -131,6 +131,19 @@ TEST_CASE("guide: building_loop's loop comes back over its own start, and the sh
   CHECK(shortcut.waypoints.back().at.y == doctest::Approx(12.0));
 }
 
+TEST_CASE("guide: from a start off the line and turned away, it turns first and still stops on every place") {
+  auto w = sim::load_world(kWorlds + "corridor.yaml");
+  REQUIRE(w.ok());
+  sim::Route r = *w->route("main");
+  r.start_y = -0.3;
+  r.start_heading_rad = -0.3;
+  const Drive d = drive(*w, r);
+  CHECK(d.done);
+  CHECK(d.contacts == 0);
+  REQUIRE(d.marks.size() == 3);
+  for (std::size_t i = 0; i < 3; ++i) CHECK(std::abs(d.mark_at[i].y) < 0.03);
+}
+
 TEST_CASE("guide: the turret looks along the travel by default, or where a waypoint says") {
   auto w = sim::load_world(kWorlds + "l_corner.yaml");
   REQUIRE(w.ok());
