@@ -40,6 +40,16 @@ endif()
 set(NAVD_DOC_DIR ${CMAKE_INSTALL_DATADIR}/doc/navd)
 install(FILES ${PROJECT_SOURCE_DIR}/README.md debian/copyright ${CMAKE_CURRENT_BINARY_DIR}/changelog.Debian.gz
         DESTINATION ${NAVD_DOC_DIR})
+# Manual pages (summaries; each binary's --help has every option).
+foreach(page navd.8 navctl.1 navmap.1 nomad-sim.1)
+  string(REGEX REPLACE ".*\\.([0-9])$" "\\1" section ${page})
+  configure_file(man/${page} ${CMAKE_CURRENT_BINARY_DIR}/man/${page} COPYONLY)
+  execute_process(COMMAND gzip -9nf ${CMAKE_CURRENT_BINARY_DIR}/man/${page} RESULT_VARIABLE gzip_rc)
+  if(NOT gzip_rc EQUAL 0)
+    message(FATAL_ERROR "gzip failed on the manual page ${page}")
+  endif()
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/man/${page}.gz DESTINATION ${CMAKE_INSTALL_MANDIR}/man${section})
+endforeach()
 # lintian's notes that do not apply to a package built outside Debian.
 install(FILES debian/lintian-overrides DESTINATION ${CMAKE_INSTALL_DATADIR}/lintian/overrides RENAME navd)
 

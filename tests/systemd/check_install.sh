@@ -29,6 +29,8 @@ files=(
   usr/share/navd/cameras/nomad-camera.yaml
   usr/share/navd/worlds/corridor.yaml usr/share/navd/worlds/l_corner.yaml usr/share/navd/worlds/building_loop.yaml
   usr/share/doc/navd/README.md usr/share/doc/navd/copyright usr/share/doc/navd/changelog.Debian.gz
+  usr/share/man/man8/navd.8.gz usr/share/man/man1/navctl.1.gz usr/share/man/man1/navmap.1.gz
+  usr/share/man/man1/nomad-sim.1.gz
 )
 for f in "${files[@]}"; do [ -f "$root/$f" ] || fail "cmake --install did not install /$f"; done
 for b in navd navctl navmap nomad-sim; do [ -x "$root/usr/bin/$b" ] || fail "/usr/bin/$b is not executable"; done
