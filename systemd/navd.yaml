@@ -87,3 +87,35 @@ control:
 log:
   level: info
 lock_memory: true
+# Operator input: evdev devices, best by their stable names
+# (/dev/input/by-id/usb-...-event-kbd for a button box or keypad,
+# ...-event-joystick for a gamepad; `evtest` shows the codes). Empty: none.
+# Both are read through the whole map, so a button may sit on either; a
+# device that goes away stops teleop and is reopened when it comes back.
+input:
+  device: ""
+  gamepad: ""
+  # a code, a KEY_/BTN_ name (KEY_SPACE, BTN_SOUTH, ...) or none
+  keys:
+    teach: KEY_T
+    mark: KEY_M
+    repeat: KEY_R
+    stop: KEY_SPACE
+    # teleop only while this is held
+    deadman: BTN_TL
+  # full deflection gives `scale` (m/s, rad/s; negative reverses the stick),
+  # nothing inside `deadzone` (a fraction of half the travel); min and max
+  # only for a device that cannot report its range
+  axes:
+    trans:
+      code: ABS_Y
+      scale: -0.3
+      deadzone: 0.15
+    steer:
+      code: ABS_X
+      scale: -0.5
+      deadzone: 0.15
+    turret:
+      code: ABS_RX
+      scale: -0.5
+      deadzone: 0.15

@@ -10,6 +10,7 @@
 #include <cassert>
 #include <cmath>
 #include <functional>
+#include <iterator>
 #include <map>
 #include <set>
 #include <vector>
@@ -101,6 +102,57 @@ void loop_keys(std::vector<Key>& keys, const std::string& name, LoopConfig& c) {
 
 std::string fmt(double v) { return cv::format("%g", v); }
 
+// A key or axis code: a number, a name from fio::input_code_from_name
+// (KEY_SPACE, BTN_TL for keys; ABS_Y for axes), or none (-1: not mapped).
+Key code_key(std::string path, int* dst, bool axis) {
+  return {std::move(path), [dst, axis](const cv::FileNode& n) -> std::string {
+            const int max = axis ? ABS_MAX : KEY_MAX;
+            const char* names = axis ? "an ABS_ name" : "a KEY_ or BTN_ name";
+            if (n.isInt()) {
+              const int v = n;
+              if (v < -1 || v > max)
+                return "must be a code in [0, " + std::to_string(max) + "], " + names + " or none, got " +
+                       std::to_string(v);
+              *dst = v;
+              return {};
+            }
+            if (!n.isString()) return std::string("must be a code, ") + names + " or none, got " + type_name(n);
+            const std::string v = n;
+            if (v == "none") return *dst = -1, std::string{};
+            const bool right_kind = axis ? v.rfind("ABS_", 0) == 0 : v.rfind("KEY_", 0) == 0 || v.rfind("BTN_", 0) == 0;
+            const int code = fio::input_code_from_name(v);
+            if (!right_kind || code < 0)
+              return "must be a code, " + std::string(names) + " or none; '" + v +
+                     "' is not one navd knows (give the number evtest shows)";
+            *dst = code;
+            return {};
+          }};
+}
+
+void input_keys(std::vector<Key>& k, InputConfig& in) {
+  k.push_back(string_key("input.device", &in.device));
+  k.push_back(string_key("input.gamepad", &in.gamepad));
+  fio::InputMap& m = in.map;
+  k.push_back(code_key("input.keys.teach", &m.teach, false));
+  k.push_back(code_key("input.keys.mark", &m.mark, false));
+  k.push_back(code_key("input.keys.repeat", &m.repeat, false));
+  k.push_back(code_key("input.keys.stop", &m.stop, false));
+  k.push_back(code_key("input.keys.deadman", &m.deadman, false));
+  const struct {
+    const char* name;
+    fio::AxisMap* axis;
+    double max_scale;  // the robot's own limits (robot.max_*)
+  } axes[] = {{"trans", &m.trans, 0.6}, {"steer", &m.steer, 1.6}, {"turret", &m.turret, 1.6}};
+  for (const auto& a : axes) {
+    const std::string base = std::string("input.axes.") + a.name;
+    k.push_back(code_key(base + ".code", &a.axis->code, true));
+    k.push_back(real_key(base + ".scale", &a.axis->scale, -a.max_scale, a.max_scale));
+    k.push_back(real_key(base + ".deadzone", &a.axis->deadzone, 0.0, 0.9));
+    k.push_back(int_key(base + ".min", &a.axis->min, -1000000, 1000000));
+    k.push_back(int_key(base + ".max", &a.axis->max, -1000000, 1000000));
+  }
+}
+
 std::vector<Key> schema(NavdConfig& c) {
   std::vector<Key> k;
   k.push_back(choice_key("camera.source", &c.camera.source, {"synthetic", "v4l2", "sequence", "sim"}));
@@ -173,6 +225,7 @@ std::vector<Key> schema(NavdConfig& c) {
   k.push_back(string_key("control.socket", &c.control_socket));
   k.push_back(choice_key("log.level", &c.log_level, {"debug", "info", "warn", "error"}));
   k.push_back(bool_key("lock_memory", &c.lock_memory));
+  input_keys(k, c.input);
   return k;
 }
 
@@ -202,6 +255,44 @@ std::string walk(const cv::FileNode& node, const std::string& prefix, const std:
     const std::string err = it->second->read(child);
     if (!err.empty()) return file + ": key '" + path + "' " + err;
     given.insert(path);
+  }
+  return {};
+}
+
+// One device read twice would double every press; one code for two actions
+// would make STOP do something else too.
+std::string check_input(const NavdConfig& c) {
+  const InputConfig& in = c.input;
+  const std::string& f = c.file;
+  for (const auto& [key, path] : {std::pair{"input.device", &in.device}, std::pair{"input.gamepad", &in.gamepad}})
+    if (!path->empty() && (*path)[0] != '/')
+      return f + ": key '" + key + "' must be an absolute path such as /dev/input/by-id/..., got '" + *path + "'";
+  if (!in.device.empty() && in.device == in.gamepad)
+    return f + ": key 'input.gamepad' names the same device as key 'input.device' (" + in.device +
+           "); give it once: every device is read through the whole key map";
+  const fio::InputMap& m = in.map;
+  const std::pair<const char*, int> keys[] = {{"input.keys.teach", m.teach},
+                                              {"input.keys.mark", m.mark},
+                                              {"input.keys.repeat", m.repeat},
+                                              {"input.keys.stop", m.stop},
+                                              {"input.keys.deadman", m.deadman}};
+  for (std::size_t i = 0; i < std::size(keys); ++i)
+    for (std::size_t j = i + 1; j < std::size(keys); ++j)
+      if (keys[i].second >= 0 && keys[i].second == keys[j].second)
+        return f + ": key '" + keys[j].first + "' has the same code (" + std::to_string(keys[j].second) +
+               ") as key '" + keys[i].first + "'";
+  const std::pair<const char*, const fio::AxisMap*> axes[] = {
+      {"input.axes.trans", &m.trans}, {"input.axes.steer", &m.steer}, {"input.axes.turret", &m.turret}};
+  for (std::size_t i = 0; i < std::size(axes); ++i) {
+    const fio::AxisMap& a = *axes[i].second;
+    const std::string base = axes[i].first;
+    if (a.min >= a.max)
+      return f + ": key '" + base + ".min' (" + std::to_string(a.min) + ") must be below key '" + base + ".max' (" +
+             std::to_string(a.max) + ")";
+    for (std::size_t j = i + 1; j < std::size(axes); ++j)
+      if (a.code >= 0 && a.code == axes[j].second->code)
+        return f + ": key '" + std::string(axes[j].first) + ".code' has the same axis (" + std::to_string(a.code) +
+               ") as key '" + base + ".code'";
   }
   return {};
 }
@@ -236,7 +327,7 @@ std::string finish(NavdConfig& c, const std::set<std::string>& given) {
   if (r.link.reply_timeout_ms / 1000.0 >= r.link_lost_s)
     return f + ": key 'robot.reply_timeout_ms' (" + std::to_string(r.link.reply_timeout_ms) +
            " ms) must be shorter than key 'robot.link_lost_s' (" + fmt(r.link_lost_s) + " s)";
-  return {};
+  return check_input(c);
 }
 
 }  // namespace

@@ -187,3 +187,41 @@ TEST_CASE("the map file and teaching keys are read, and bad values refused by na
         std::string::npos);
   CHECK(error_of("map:\n  file: 3\n").find("key 'map.file' must be a string") != std::string::npos);
 }
+
+TEST_CASE("operator input: paths, key codes by number or name, axes; conflicts refused naming both keys") {
+  const auto d = pipeline::default_config();
+  CHECK_FALSE(d.input.enabled());  // no device configured: no input is read
+  auto shipped = pipeline::load_config(std::string(NAVD_SOURCE_DIR) + "/systemd/navd.yaml");
+  REQUIRE_MESSAGE(shipped.ok(), shipped.error().message);
+  CHECK(shipped->input.map.stop == d.input.map.stop);
+  CHECK(shipped->input.map.deadman == d.input.map.deadman);
+  CHECK(shipped->input.map.trans.code == d.input.map.trans.code);
+  CHECK(shipped->input.map.turret.scale == d.input.map.turret.scale);
+
+  const auto c = loaded(
+      "input:\n  device: /dev/input/by-id/usb-box-event-kbd\n  keys:\n    stop: BTN_EAST\n    teach: 59\n"
+      "    mark: none\n  axes:\n    steer:\n      code: ABS_RX\n      scale: 0.8\n      deadzone: 0.2\n"
+      "    turret:\n      code: none\n      min: 0\n      max: 255\n");
+  CHECK(c.input.enabled());
+  CHECK(c.input.device == "/dev/input/by-id/usb-box-event-kbd");
+  CHECK(c.input.map.stop == BTN_EAST);
+  CHECK(c.input.map.teach == KEY_F1);
+  CHECK(c.input.map.mark == -1);
+  CHECK(c.input.map.steer.code == ABS_RX);
+  CHECK(c.input.map.steer.scale == doctest::Approx(0.8));
+  CHECK(c.input.map.steer.deadzone == doctest::Approx(0.2));
+  CHECK(c.input.map.turret.code == -1);
+  CHECK(c.input.map.turret.max == 255);
+
+  CHECK(error_of("input:\n  keys:\n    stop: KEY_NOPE\n").find("key 'input.keys.stop' must be a code, a KEY_ or BTN_ name or none; 'KEY_NOPE' is not one navd knows") != std::string::npos);
+  CHECK(error_of("input:\n  keys:\n    stop: ABS_X\n").find("key 'input.keys.stop'") != std::string::npos);
+  CHECK(error_of("input:\n  keys:\n    teach: 2000\n").find("key 'input.keys.teach' must be a code in [0, 767]") != std::string::npos);
+  CHECK(error_of("input:\n  axes:\n    trans:\n      code: KEY_T\n").find("key 'input.axes.trans.code'") != std::string::npos);
+  CHECK(error_of("input:\n  axes:\n    trans:\n      scale: 2.0\n").find("key 'input.axes.trans.scale' must be in [-0.6, 0.6]") != std::string::npos);
+  CHECK(error_of("input:\n  keys:\n    mark: KEY_SPACE\n").find("key 'input.keys.stop' has the same code (57) as key 'input.keys.mark'") != std::string::npos);
+  CHECK(error_of("input:\n  axes:\n    turret:\n      code: ABS_Y\n").find("key 'input.axes.turret.code' has the same axis (1) as key 'input.axes.trans.code'") != std::string::npos);
+  CHECK(error_of("input:\n  axes:\n    trans:\n      min: 5\n      max: 5\n").find("key 'input.axes.trans.min' (5) must be below key 'input.axes.trans.max' (5)") != std::string::npos);
+  CHECK(error_of("input:\n  device: event3\n").find("key 'input.device' must be an absolute path") != std::string::npos);
+  CHECK(error_of("input:\n  device: /dev/input/x\n  gamepad: /dev/input/x\n").find("key 'input.gamepad' names the same device as key 'input.device'") != std::string::npos);
+  CHECK(error_of("input:\n  keys: 3\n").find("key 'input.keys' must be a section of keys") != std::string::npos);
+}

@@ -5,6 +5,7 @@
 
 #include <string>
 
+#include "fio/input_device.hpp"
 #include "fio/nomad_driver.hpp"
 #include "rt/result.hpp"
 
@@ -61,6 +62,16 @@ struct TeachKeys {
   double auto_confirm_score = -1.0;
 };
 
+// Operator input (input.*): the button box and the gamepad as evdev paths
+// (/dev/input/by-id/...-event-kbd, ...-event-joystick), both read through
+// one key map, so a button may sit on either. No path: no input is read.
+struct InputConfig {
+  std::string device;   // buttons: TEACH, MARK, REPEAT, STOP
+  std::string gamepad;  // teleop while the deadman is held
+  fio::InputMap map;    // key codes, axes with scale and deadzone
+  bool enabled() const { return !device.empty() || !gamepad.empty(); }
+};
+
 struct NavdConfig {
   std::string file;  // where it came from, for messages
   CameraConfig camera;
@@ -73,6 +84,7 @@ struct NavdConfig {
   std::string control_socket = "/run/navd/control.sock";
   std::string log_level = "info";
   bool lock_memory = true;
+  InputConfig input;
 };
 
 // Loads and validates `path`. Errors read "<file>: key '<a.b>': <what>".
