@@ -45,3 +45,5 @@ target_link_libraries(navd_pipeline PUBLIC navd_control)
 target_sources(navd_pipeline PRIVATE src/planner.cpp src/servo_law.cpp)
 # Planar-motion invariance: the predictor (the paper's four-point method and ours).
 target_sources(navd_pipeline PRIVATE src/predictor.cpp)
+# navd's navigator: the operator states over one map file.
+target_sources(navd_pipeline PRIVATE src/route_navigator.cpp)

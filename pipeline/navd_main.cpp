@@ -20,6 +20,7 @@
 #include "pipeline/control_server.hpp"
 #include "pipeline/daemon.hpp"
 #include "pipeline/operator_control.hpp"
+#include "pipeline/route_navigator.hpp"
 #include "rt/clock.hpp"
 
 namespace {
@@ -33,6 +34,61 @@ standard output. Logs go to standard error.)";
 
 // --duration is converted to nanoseconds: beyond this it would overflow.
 constexpr double kMaxDurationS = 1e8;
+
+// The camera model teaching and repeating work with: the calibration file,
+// which must match the configured frame size, or the Nomad camera's nominal
+// model scaled to that size.
+rt::Result<pipeline::CameraModel> camera_model(const pipeline::NavdConfig& config) {
+  const pipeline::CameraConfig& cc = config.camera;
+  const std::string file = config.file.empty() ? "(defaults)" : config.file;
+  if (cc.calibration.empty()) {
+    pipeline::CameraModel m;
+    const double sx = static_cast<double>(cc.width) / m.width, sy = static_cast<double>(cc.height) / m.height;
+    m.K = cv::Matx33d(m.K(0, 0) * sx, 0, (m.K(0, 2) + 0.5) * sx - 0.5, 0, m.K(1, 1) * sy, (m.K(1, 2) + 0.5) * sy - 0.5,
+                      0, 0, 1);
+    m.width = cc.width;
+    m.height = cc.height;
+    return m;
+  }
+  auto m = pipeline::load_camera(cc.calibration);
+  if (!m) return rt::make_error(file + ": key 'camera.calibration': " + m.error().message);
+  if (m->width != cc.width || m->height != cc.height)
+    return rt::make_error(file + ": key 'camera.calibration' (" + cc.calibration + ") is for " +
+                          std::to_string(m->width) + "x" + std::to_string(m->height) +
+                          " images but keys 'camera.width'/'camera.height' say " + std::to_string(cc.width) + "x" +
+                          std::to_string(cc.height));
+  return m;
+}
+
+// The navigator over the configured map file. With a configuration a map
+// that cannot be opened stops navd (an operator would teach into nothing);
+// a dry run without one goes on holding still.
+rt::Result<std::unique_ptr<pipeline::Navigator>> make_navigator(const pipeline::NavdConfig& config,
+                                                                std::string& map_name) {
+  auto camera = camera_model(config);
+  if (!camera) return camera.error();
+  pipeline::RouteNavigatorConfig rc;
+  rc.map_file = config.map.file;
+  rc.camera = *camera;
+  rc.teacher.teach.appear_frames = config.teach.appear_frames;
+  rc.teacher.teach.disappear_frames = config.teach.disappear_frames;
+  if (config.teach.auto_confirm_score >= 0) rc.teacher.teach.auto_confirm_score = config.teach.auto_confirm_score;
+  std::string recovery;
+  auto nav = pipeline::RouteNavigator::open(rc, recovery);
+  if (!nav) {
+    const std::string what = (config.file.empty() ? std::string("(defaults)") : config.file) +
+                             ": key 'map.file': " + nav.error().message;
+    if (!config.file.empty()) return rt::make_error(what);
+    spdlog::warn("{}; dry run goes on without a map (it can neither teach nor repeat)", what);
+    return std::unique_ptr<pipeline::Navigator>(std::make_unique<pipeline::HoldStillNavigator>());
+  }
+  const mapstore::Map& map = (*nav)->map();
+  spdlog::info("map: {}: {} key scenes, {} sequences, {} locations, {} places", config.map.file,
+               map.key_scenes.size(), map.sequences.size(), map.locations.size(), map.places.size());
+  if (!recovery.empty()) spdlog::warn("map: recovered: {}", recovery);
+  map_name = config.map.file;
+  return std::unique_ptr<pipeline::Navigator>(std::move(*nav));
+}
 
 }  // namespace
 
@@ -104,8 +160,14 @@ int main(int argc, char** argv) {
   std::unique_ptr<fio::NomadDriver> robot;
   if (!config.robot.port.empty()) robot = std::make_unique<fio::NomadDriver>(config.robot.link);
 
-  pipeline::Daemon daemon(config, std::move(camera), std::make_unique<pipeline::HoldStillNavigator>(),
-                          std::move(robot));
+  std::string map_name;
+  auto navigator = make_navigator(config, map_name);
+  if (!navigator) {
+    std::fprintf(stderr, "navd: %s\n", navigator.error().message.c_str());
+    return 1;
+  }
+  pipeline::Daemon daemon(config, std::move(camera), std::move(*navigator), std::move(robot));
+  daemon.set_map_name(map_name);
   // The operator's socket. With a configuration it must open (an operator
   // would otherwise have no way in); a dry run without one goes on without.
   pipeline::control::ControlServer control;

@@ -14,7 +14,7 @@ seconds="${1:-5}"
 world="${2:-tools/nomad-sim/worlds/corridor.yaml}"
 run=/tmp/navd-demo
 mkdir -p "$run"
-rm -f "$run/robot.pty" "$run/camera.sock"
+rm -f "$run/robot.pty" "$run/camera.sock" "$run/map.navmap"
 build/bin/nomad-sim --baud 38400 --link "$run/robot.pty" --world "$world" --camera-socket "$run/camera.sock" \
   --truth "$run/truth.jsonl" > "$run/nomad-sim.out" 2> "$run/nomad-sim.log" &
 sim=$!

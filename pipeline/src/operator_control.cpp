@@ -50,6 +50,7 @@ control::Reply status_reply(const DaemonStatus& d) {
   j["junction"] = n.proposal ? nlohmann::ordered_json{{"key_scene", n.proposal_key_scene}, {"score", n.proposal_score}}
                              : nlohmann::ordered_json(nullptr);
   j["note"] = n.note[0] ? nlohmann::ordered_json(n.note) : nlohmann::ordered_json(nullptr);
+  j["recovery"] = n.recovery[0] ? nlohmann::ordered_json(n.recovery) : nlohmann::ordered_json(nullptr);
   j["dry_run"] = d.dry_run;
   j["moving"] = v.moving;
   j["teleop"] = v.teleop;

@@ -63,7 +63,7 @@ struct Rig {
   void start_navd(const std::string& robot_extra = "", bool wait_link = true) {
     std::ofstream f(config);
     f << "%YAML:1.0\nrobot:\n  port: \"" << link << "\"\n  baud: 38400\n" << robot_extra
-      << "camera:\n  width: 160\n  height: 120\ncontrol:\n  socket: \"" << socket << "\"\nlock_memory: false\n";
+      << "camera:\n  width: 160\n  height: 120\ncontrol:\n  socket: \"" << socket << "\"\nmap:\n  file: \"" << socket << ".navmap\"\nlock_memory: false\n";
     f.close();
     navd = std::make_unique<ChildProcess>(testutil::bin("navd"), std::vector<std::string>{"--config", config});
     if (wait_link) REQUIRE_MESSAGE(until([&] { return status().value("link_up", false); }, 8000), navd_log());

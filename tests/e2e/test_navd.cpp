@@ -62,7 +62,7 @@ TEST_CASE("a quiet camera with a long stall timeout does not hold back the watch
   const std::string cfg = dir + "/navd.yaml";
   std::ofstream(cfg) << "%YAML:1.0\ncamera:\n  source: sequence\n  device: " << dir
                      << "\n  width: 160\n  height: 120\n  fps: 0.2\n  stall_timeout_s: 8\ncontrol:\n  socket: " << dir
-                     << "/control.sock\nlock_memory: false\n";
+                     << "/control.sock\nmap:\n  file: " << dir << "/map.navmap\nlock_memory: false\n";
   testutil::NotifyListener sock("slowcam");
   testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "3.5"},
                               {{"NOTIFY_SOCKET", sock.path()}, {"WATCHDOG_USEC", "1000000"}});
@@ -128,7 +128,7 @@ TEST_CASE("bad command lines and configurations fail with a message naming what 
     // robot make systemd restart navd: refused at start, naming both.
     const std::string cfg = "/tmp/navd-e2e-wd-" + std::to_string(getpid()) + ".yaml";
     std::ofstream(cfg) << "%YAML:1.0\nrobot:\n  port: /dev/null\n  reply_timeout_ms: 600\ncontrol:\n  socket: " << cfg
-                       << ".sock\n";
+                       << ".sock\nmap:\n  file: " << cfg << ".navmap\n";
     testutil::NotifyListener sock("wd");
     testutil::ChildProcess p(testutil::bin("navd"), {"--config", cfg},
                              {{"NOTIFY_SOCKET", sock.path()}, {"WATCHDOG_USEC", "1000000"}});

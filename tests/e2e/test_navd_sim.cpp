@@ -22,7 +22,8 @@ std::string config_for(const std::string& port, const std::string& tag, const st
   if (camera_socket.empty()) f << "  width: 160\n  height: 120\n";
   else f << "  source: sim\n  device: \"" << camera_socket << "\"\n  stall_timeout_s: 0.4\n";
   f << "robot:\n  port: \"" << port << "\"\n  baud: 38400\n  motion_timeout_s: 2\ncontrol:\n  socket: /tmp/navd-e2e-"
-    << tag << "-" << getpid() << ".sock\nlock_memory: false\n";
+    << tag << "-" << getpid() << ".sock\nmap:\n  file: /tmp/navd-e2e-" << tag << "-" << getpid()
+    << ".navmap\nlock_memory: false\n";
   return path;
 }
 

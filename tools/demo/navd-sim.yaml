@@ -11,4 +11,6 @@ robot:
   motion_timeout_s: 2
 control:
   socket: /tmp/navd-demo/control.sock
+map:
+  file: /tmp/navd-demo/map.navmap
 lock_memory: false

@@ -90,6 +90,7 @@ struct NavigatorStatus {
   int markers = 0;  // tracked now
   bool servoable = false;
   char note[160] = {};  // the last transition and its reason
+  char recovery[160] = {};  // what opening the map recovered at start-up (a torn tail, an interrupted teach)
   uint64_t transitions = 0;
   uint64_t frame_seq = 0;
 };

@@ -1,0 +1,227 @@
+// RouteNavigator: see pipeline/route_navigator.hpp.
+#include "pipeline/route_navigator.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cstdarg>
+#include <cstdio>
+#include <cstdlib>
+
+#include "pipeline/planner.hpp"
+#include "rt/clock.hpp"
+
+namespace pipeline {
+namespace {
+
+const char* mode_name(NavigatorStatus::Mode m) {
+  switch (m) {
+    case NavigatorStatus::Idle: return "idle";
+    case NavigatorStatus::Teach: return "teach";
+    case NavigatorStatus::Repeat: return "repeat";
+    case NavigatorStatus::Blocked: return "blocked";
+  }
+  return "?";
+}
+
+void refuse(ModeReply& reply, const char* fmt, ...) __attribute__((format(printf, 2, 3)));
+void refuse(ModeReply& reply, const char* fmt, ...) {
+  reply.ok = false;
+  va_list args;
+  va_start(args, fmt);
+  std::vsnprintf(reply.reason, sizeof reply.reason, fmt, args);
+  va_end(args);
+}
+
+}  // namespace
+
+rt::Result<std::unique_ptr<RouteNavigator>> RouteNavigator::open(const RouteNavigatorConfig& config,
+                                                                 std::string& recovery) {
+  mapstore::Map map;
+  std::string torn;
+  auto journal = MapJournal::open(config.map_file, map, torn, config.journal);
+  if (!journal) return rt::make_error("map '" + config.map_file + "': " + journal.error().message);
+  recovery = torn;
+  // A teach session ends with an End key scene; one that does not was cut
+  // short (a crash, a kill, power): it ends at its last durable key scene,
+  // which is where the file now ends.
+  if (!map.key_scenes.empty() && map.key_scenes.back().reason != mapstore::Reason::End) {
+    const mapstore::KeyScene& k = map.key_scenes.back();
+    if (!recovery.empty()) recovery += "; ";
+    recovery += "the teach session interrupted at key scene " + std::to_string(k.id) + " (sequence " +
+                std::to_string(k.sequence) + ") was closed there";
+  }
+  return std::unique_ptr<RouteNavigator>(new RouteNavigator(config, std::move(*journal), std::move(map), recovery));
+}
+
+RouteNavigator::RouteNavigator(const RouteNavigatorConfig& config, std::unique_ptr<MapJournal> journal,
+                               mapstore::Map map, const std::string& recovery)
+    : config_(config), map_(std::move(map)), journal_(std::move(journal)), sink_(*journal_) {
+  std::snprintf(recovery_, sizeof recovery_, "%s", recovery.c_str());
+  durable_floor_ = static_cast<uint32_t>(map_.key_scenes.size());
+  for (const mapstore::Place& p : map_.places)
+    if (p.name.rfind("place-", 0) == 0) marked_ = std::max(marked_, std::atoi(p.name.c_str() + 6));
+}
+
+RouteNavigator::~RouteNavigator() { (void)close(); }
+
+rt::Status RouteNavigator::close() {
+  if (!journal_) return rt::Ok{};
+  rt::Status st = journal_->close();
+  return st;
+}
+
+void RouteNavigator::note(const char* fmt, ...) {
+  va_list args;
+  va_start(args, fmt);
+  std::vsnprintf(note_, sizeof note_, fmt, args);
+  va_end(args);
+  ++transitions_;
+}
+
+uint32_t RouteNavigator::durable_key_scenes() const {
+  const uint64_t durable = journal_->durable();
+  uint32_t n = durable_floor_;
+  for (std::size_t i = 0; i < pending_n_; ++i)
+    if (pending_[i].first <= durable) n = std::max(n, pending_[i].second);
+  return n;
+}
+
+void RouteNavigator::after_teach_step(const TeachStep& step) {
+  markers_ = step.scene ? static_cast<int>(step.scene->markers.size()) : 0;
+  servoable_ = step.servoable;
+  if (step.recorded.empty()) return;
+  current_key_scene_ = step.recorded.back();
+  // Forget what is already durable, then remember this edit's ticket.
+  const uint32_t now_durable = durable_key_scenes();
+  std::size_t kept = 0;
+  for (std::size_t i = 0; i < pending_n_; ++i)
+    if (pending_[i].second > now_durable) pending_[kept++] = pending_[i];
+  pending_n_ = kept;
+  durable_floor_ = now_durable;
+  if (pending_n_ < pending_.size())
+    pending_[pending_n_++] = {sink_.last_ticket(), static_cast<uint32_t>(map_.key_scenes.size())};
+}
+
+NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction&,
+                                         const OdometrySample& odometry, int64_t now_ns) {
+  NavigatorOutput out;
+  out.command.hold = true;  // teaching: teleop drives; idle: nothing does
+  out.command.frame_seq = frame_seq;
+  out.points.frame_seq = frame_seq;
+  frame_seq_ = frame_seq;
+  if (mode_ != NavigatorStatus::Teach || !teacher_) return out;
+  const cv::Mat* grey = &frame;
+  cv::Mat none;
+  const cv::Mat* bgr = &none;
+  if (frame.channels() == 3) {
+    cv::cvtColor(frame, grey_, cv::COLOR_BGR2GRAY);
+    grey = &grey_;
+    bgr = &frame;
+  }
+  TeachFrame tf;
+  tf.seq = frame_seq;
+  tf.stamp_s = static_cast<double>(now_ns) / rt::kNsPerSec;
+  tf.pose = {odometry.x_m, odometry.y_m, odometry.steer_rad, odometry.turret_rad};
+  const TeachStep& step = teacher_->step(*grey, *bgr, tf);
+  out.points = step.points;
+  out.points.frame_seq = frame_seq;
+  after_teach_step(step);
+  return out;
+}
+
+void RouteNavigator::end_teach(const char* why) {
+  if (!teacher_) return;
+  after_teach_step(teacher_->stop());
+  note("teach -> idle: %s; the map has %zu key scenes", why, map_.key_scenes.size());
+  teacher_.reset();
+  mode_ = NavigatorStatus::Idle;
+}
+
+void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
+  reply.ok = true;
+  switch (q.kind) {
+    case ModeRequest::TeachStart:
+      if (mode_ != NavigatorStatus::Idle)
+        return refuse(reply, "teach start: refused: navd is in %s; `stop` first", mode_name(mode_));
+      if (journal_->failed())
+        return refuse(reply, "teach start: refused: the map file cannot be written (%s)", journal_->error().c_str());
+      teacher_ = std::make_unique<Teacher>(map_, &sink_, config_.camera, config_.teacher);
+      mode_ = NavigatorStatus::Teach;
+      note("idle -> teach: operator; new sequence after %zu key scenes", map_.key_scenes.size());
+      return;
+    case ModeRequest::TeachStop:
+      if (mode_ != NavigatorStatus::Teach) return refuse(reply, "teach stop: refused: not teaching");
+      return end_teach("operator");
+    case ModeRequest::Mark: {
+      if (mode_ != NavigatorStatus::Teach)
+        return refuse(reply, "mark: refused: not teaching (MARK names a place on the route being taught)");
+      char name[kNameChars + 1];
+      if (q.name[0]) std::snprintf(name, sizeof name, "%s", q.name);
+      else std::snprintf(name, sizeof name, "place-%d", marked_ + 1);
+      if (const mapstore::Place* p = map_.place(name))
+        return refuse(reply, "mark: refused: place '%s' already names key scene %u; choose another name", name,
+                      p->key_scene);
+      after_teach_step(teacher_->mark(name));
+      if (!q.name[0]) ++marked_;
+      std::snprintf(place_, sizeof place_, "%s", name);
+      note("teach: marked '%s' at key scene %u", name, current_key_scene_);
+      return;
+    }
+    case ModeRequest::JunctionAccept:
+    case ModeRequest::JunctionReject: {
+      const bool accept = q.kind == ModeRequest::JunctionAccept;
+      if (mode_ != NavigatorStatus::Teach || !teacher_->proposal())
+        return refuse(reply, "junction %s: refused: no junction is proposed", accept ? "accept" : "reject");
+      const Proposal p = *teacher_->proposal();
+      after_teach_step(accept ? teacher_->confirm() : teacher_->reject());
+      note("teach: junction %s: key scene %u %s key scene %u (score %.2f)", accept ? "accepted" : "rejected",
+           p.viewed, accept ? "joins" : "stays apart from", p.candidate, p.score);
+      return;
+    }
+    case ModeRequest::Repeat: {
+      if (mode_ != NavigatorStatus::Idle)
+        return refuse(reply, "repeat: refused: navd is in %s; `stop` first", mode_name(mode_));
+      if (map_.places.empty()) return refuse(reply, "repeat: refused: the map has no places (MARK some while teaching)");
+      if (q.name[0] && !map_.place(q.name)) return refuse(reply, "repeat: refused: the map has no place '%s'", q.name);
+      if (current_key_scene_ == 0)
+        return refuse(reply, "repeat: refused: where the robot is is not known (after a restart: `navctl where`, "
+                             "then confirm)");
+      const Path path = q.name[0] ? plan_path(map_, current_key_scene_, std::string(q.name))
+                                  : plan_path(map_, current_key_scene_, map_.places.back().name);
+      if (!path.ok()) return refuse(reply, "repeat: refused: %s", path.refusal.c_str());
+      return refuse(reply, "repeat: refused: not available yet: the traversal is not wired into navd");
+    }
+    case ModeRequest::Stop:
+      if (mode_ == NavigatorStatus::Teach) return end_teach(q.reason[0] ? q.reason : "stop");
+      if (mode_ != NavigatorStatus::Idle) {
+        note("%s -> idle: %s", mode_name(mode_), q.reason[0] ? q.reason : "stop");
+        mode_ = NavigatorStatus::Idle;
+      }
+      return;
+  }
+  refuse(reply, "unknown request");
+}
+
+void RouteNavigator::status(NavigatorStatus& out) const {
+  out = NavigatorStatus{};
+  out.mode = mode_;
+  out.has_map = true;
+  out.key_scenes = static_cast<uint32_t>(map_.key_scenes.size());
+  out.durable_key_scenes = durable_key_scenes();
+  out.current_key_scene = current_key_scene_;
+  std::snprintf(out.place, sizeof out.place, "%s", place_);
+  if (teacher_ && teacher_->proposal()) {
+    out.proposal = true;
+    out.proposal_key_scene = teacher_->proposal()->candidate;
+    out.proposal_score = teacher_->proposal()->score;
+  }
+  out.markers = markers_;
+  out.servoable = servoable_;
+  std::snprintf(out.note, sizeof out.note, "%s", note_);
+  std::snprintf(out.recovery, sizeof out.recovery, "%s", recovery_);
+  out.transitions = transitions_;
+  out.frame_seq = frame_seq_;
+}
+
+}  // namespace pipeline
