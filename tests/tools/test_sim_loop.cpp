@@ -215,6 +215,22 @@ TEST_CASE("SimLoop: a walking person hides the poster it passes in front of, and
   // Not started yet (it starts at 5 s): nothing drawn.
   CHECK(cv::norm(at_time(2.0, {{person.from, person.to, 5.0, 1.2}}), at_time(2.0, {}), cv::NORM_L1) == 0.0);
   const cv::Mat crossing = at_time(2.0, {person});
+  {
+    // The same person added while the loop runs.
+    sim::SimLoopConfig c;
+    c.camera_hz = 10;
+    c.robot.start_x_m = centre.x;
+    c.robot.start_y_m = -0.3;
+    c.robot.start_heading_rad = std::numbers::pi / 2;
+    sim::SimLoop loop(w, pipeline::CameraModel{}, c);
+    cv::Mat last;
+    while (loop.t() < 2.0 - 1e-9) {
+      loop.step();
+      if (loop.t() >= 1.0 && loop.config().occluders.empty()) loop.add_occluder(person);
+      if (loop.frame_ready()) last = loop.grey().clone();
+    }
+    CHECK(cv::norm(last, crossing, cv::NORM_L1) == 0.0);
+  }
   const cv::Mat reference = at_time(2.0, {});
   REQUIRE(!crossing.empty());
   // The poster's centre (z ~ 1.25 m) shows the person's jacket, not the poster.

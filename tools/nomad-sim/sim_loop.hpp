@@ -69,6 +69,9 @@ class SimLoop {
   // timeout (driver.motion_timeout_s) stops it if none comes.
   const fio::RobotState& command(double trans_mps, double steer_radps, double turret_radps);
   const fio::RobotState& stop();
+  // A person from now on, e.g. placed where the robot is heading (its
+  // start_s is on this loop's clock, like config.occluders').
+  void add_occluder(const Occluder& o) { config_.occluders.push_back(o); }
 
   // Advances to the next event on the fixed timeline: a servo tick, a camera
   // frame, or both at once (tick k at k / servo_hz, frame k at k / camera_hz;
