@@ -144,14 +144,6 @@ Scene key_scene_view(const mapstore::KeyScene& k, const std::vector<uint32_t>* i
 
 namespace {
 
-std::vector<uint32_t> ids_of(const mapstore::KeyScene& k) {
-  std::vector<uint32_t> ids;
-  for (const auto& m : k.markers) ids.push_back(m.id);
-  std::sort(ids.begin(), ids.end());
-  ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
-  return ids;
-}
-
 std::vector<uint32_t> intersect(const std::vector<uint32_t>& a, const std::vector<uint32_t>& b) {
   std::vector<uint32_t> r;
   std::set_intersection(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(r));
@@ -161,6 +153,12 @@ std::vector<uint32_t> intersect(const std::vector<uint32_t>& a, const std::vecto
 }  // namespace
 
 Schedule greedy_schedule(const mapstore::Map& map, const Path& path, const SceneConfig& scene) {
+  ScheduleConfig c;
+  c.scene = scene;
+  return greedy_schedule(map, path, c);
+}
+
+Schedule greedy_schedule(const mapstore::Map& map, const Path& path, const ScheduleConfig& config) {
   Schedule sch;
   if (!path.ok() || path.steps.size() < 2) return sch;
   const std::size_t n = path.steps.size();
@@ -168,10 +166,32 @@ Schedule greedy_schedule(const mapstore::Map& map, const Path& path, const Scene
   std::vector<std::vector<uint32_t>> ids(n);
   for (std::size_t i = 0; i < n; ++i) {
     ks[i] = map.key_scene(path.steps[i].key_scene);
-    if (ks[i] != nullptr) ids[i] = ids_of(*ks[i]);
+    if (ks[i] == nullptr) continue;
+    for (const auto& m : ks[i]->markers)
+      if (config.kinds & (1u << static_cast<unsigned>(m.kind))) ids[i].push_back(m.id);
+    std::sort(ids[i].begin(), ids[i].end());
+    ids[i].erase(std::unique(ids[i].begin(), ids[i].end()), ids[i].end());
   }
-  auto valid_at = [&](std::size_t i, const std::vector<uint32_t>& set) {
-    return !set.empty() && supports_servoing(key_scene_view(*ks[i], &set), scene);
+  auto valid_at = [&](std::size_t i, const std::vector<uint32_t>& set, int min_markers) {
+    return static_cast<int>(set.size()) >= min_markers && supports_servoing(key_scene_view(*ks[i], &set), config.scene);
+  };
+  // The longest reach from i with sets of at least min_markers: the shared
+  // set shrinks as it is carried on, and must stay valid at every key scene
+  // it passes.
+  auto reach_from = [&](std::size_t i, int min_markers, std::vector<uint32_t>& reach_set) {
+    std::vector<uint32_t> set = ids[i];
+    std::size_t reach = i;
+    if (!valid_at(i, set, min_markers)) return reach;
+    for (std::size_t j = i + 1; j < n && !path.steps[j].join; ++j) {
+      std::vector<uint32_t> next = intersect(set, ids[j]);
+      bool ok = true;
+      for (std::size_t k = i; k <= j && ok; ++k) ok = valid_at(k, next, min_markers);
+      if (!ok) break;
+      set = std::move(next);
+      reach = j;
+      reach_set = set;
+    }
+    return reach;
   };
   std::size_t i = 0;
   while (i + 1 < n) {
@@ -180,21 +200,9 @@ Schedule greedy_schedule(const mapstore::Map& map, const Path& path, const Scene
       ++i;
       continue;
     }
-    // The longest reach from i: the shared set shrinks as it is carried on,
-    // and must stay valid at every key scene it passes.
-    std::vector<uint32_t> set = ids[i];
-    std::size_t reach = i;
     std::vector<uint32_t> reach_set;
-    if (valid_at(i, set))
-      for (std::size_t j = i + 1; j < n && !path.steps[j].join; ++j) {
-        std::vector<uint32_t> next = intersect(set, ids[j]);
-        bool ok = true;
-        for (std::size_t k = i; k <= j && ok; ++k) ok = valid_at(k, next);
-        if (!ok) break;
-        set = std::move(next);
-        reach = j;
-        reach_set = set;
-      }
+    std::size_t reach = reach_from(i, std::max(1, config.min_markers), reach_set);
+    if (reach == i && config.min_markers > 1) reach = reach_from(i, 1, reach_set);
     if (reach == i) {
       sch.legs.push_back({Leg::Gap, i, i + 1, {}});
       ++i;

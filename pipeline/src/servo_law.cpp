@@ -4,6 +4,7 @@
 #include <Eigen/Dense>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 
@@ -30,34 +31,102 @@ double servo_weight(double depth_m, double depth_var, double residual_px, double
 ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const ServoLawConfig& c) {
   ServoSolution s;
   s.points = static_cast<int>(points.size());
-  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d b = Eigen::Vector3d::Zero();
-  double wsum = 0.0, esum = 0.0, emax = 0.0;
-  for (const ServoPoint& p : points) {
-    if (!(p.depth_m > 0.0) || !(p.weight > 0.0) || !std::isfinite(p.x + p.y + p.x_goal + p.y_goal)) continue;
-    Eigen::Vector3d rx, ry, gx, gy;
+  // Robust weights per point (iteratively reweighted least squares): a
+  // marker whose error the planar motion cannot explain (a wrong lock, a
+  // point that slid along an edge while teaching) must not steer the robot.
+  constexpr std::size_t kMax = 256;
+  std::array<double, kMax> robust, residual, sorted;
+  robust.fill(1.0);
+  auto usable = [](const ServoPoint& p) {
+    return p.depth_m > 0.0 && p.weight > 0.0 && std::isfinite(p.x + p.y + p.x_goal + p.y_goal);
+  };
+  auto point_rows = [](const ServoPoint& p, Eigen::Vector3d& rx, Eigen::Vector3d& ry) {
+    Eigen::Vector3d gx, gy;
     rows(p.x, p.y, p.depth_m, rx, ry);
     rows(p.x_goal, p.y_goal, p.depth_m, gx, gy);
     rx = 0.5 * (rx + gx);
     ry = 0.5 * (ry + gy);
-    const double ex = p.x - p.x_goal, ey = p.y - p.y_goal;
-    A += p.weight * (rx * rx.transpose() + ry * ry.transpose());
-    b += p.weight * (rx * ex + ry * ey);
-    const double e2 = ex * ex + ey * ey;
-    wsum += p.weight;
-    esum += p.weight * e2;
-    emax = std::max(emax, std::sqrt(e2));
+  };
+  Eigen::Matrix3d A;
+  Eigen::Vector3d b, d;
+  Eigen::Matrix3d An;
+  Eigen::Vector3d delta = Eigen::Vector3d::Zero();
+  const int iterations = std::max(1, c.robust_iterations);
+  for (int it = 0; it < iterations; ++it) {
+    A.setZero();
+    b.setZero();
+    std::size_t i = 0;
+    for (const ServoPoint& p : points) {
+      const double r = i < kMax ? robust[i] : 1.0;
+      ++i;
+      if (!usable(p)) continue;
+      Eigen::Vector3d rx, ry;
+      point_rows(p, rx, ry);
+      const double w = p.weight * r;
+      A += w * (rx * rx.transpose() + ry * ry.transpose());
+      b += w * (rx * (p.x - p.x_goal) + ry * (p.y - p.y_goal));
+    }
+    if (A.trace() <= 0.0) break;
+    d = A.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+    An = d.asDiagonal() * A * d.asDiagonal();
+    // The displacement that explains the error to first order: e = L delta.
+    delta = d.asDiagonal() * An.ldlt().solve(d.asDiagonal() * b);
+    if (it + 1 == iterations || !delta.allFinite()) break;
+    std::size_t n = 0;
+    i = 0;
+    for (const ServoPoint& p : points) {
+      if (i >= kMax) break;
+      residual[i] = 0.0;
+      if (usable(p)) {
+        Eigen::Vector3d rx, ry;
+        point_rows(p, rx, ry);
+        residual[i] = c.focal_px * std::hypot(p.x - p.x_goal - rx.dot(delta), p.y - p.y_goal - ry.dot(delta));
+        sorted[n++] = residual[i];
+      }
+      ++i;
+    }
+    if (n < 4) break;  // too few to tell an outlier from the rest
+    std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.begin() + n);
+    const double scale = std::max(c.robust_floor_px, 1.4826 * sorted[n / 2]) * c.robust_k;
+    for (std::size_t j = 0; j < i; ++j) robust[j] = 1.0 / (1.0 + (residual[j] / scale) * (residual[j] / scale));
   }
-  if (wsum <= 0.0) {
+  double wsum = 0.0, esum = 0.0, emax = 0.0;
+  std::size_t i = 0;
+  for (const ServoPoint& p : points) {
+    const double r = i < kMax ? robust[i] : 1.0;
+    ++i;
+    if (!usable(p)) continue;
+    const double ex = p.x - p.x_goal, ey = p.y - p.y_goal;
+    const double e2 = ex * ex + ey * ey;
+    wsum += p.weight * r;
+    esum += p.weight * r * e2;
+    emax = std::max(emax, std::sqrt(e2));
+    if (r < 0.25) ++s.outliers;
+  }
+  if (wsum <= 0.0 || A.trace() <= 0.0) {
     s.failure = "no usable points";
     return s;
   }
   s.rms_px = c.focal_px * std::sqrt(esum / wsum);
+  // The part of the error a planar motion explains: what servoing can
+  // still remove. The rest is the markers' disagreement with each other.
+  {
+    double m2 = 0.0;
+    std::size_t j = 0;
+    for (const ServoPoint& p : points) {
+      const double r = j < kMax ? robust[j] : 1.0;
+      ++j;
+      if (!usable(p)) continue;
+      Eigen::Vector3d rx, ry;
+      point_rows(p, rx, ry);
+      const double mx = rx.dot(delta), my = ry.dot(delta);
+      m2 += p.weight * r * (mx * mx + my * my);
+    }
+    s.motion_px = delta.allFinite() ? c.focal_px * std::sqrt(m2 / wsum) : s.rms_px;
+  }
   s.max_px = c.focal_px * emax;
   // Conditioning of the column-normalised system: the units of the three
   // columns (1/m, 1/m, 1) must not decide it.
-  const Eigen::Vector3d d = A.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
-  const Eigen::Matrix3d An = d.asDiagonal() * A * d.asDiagonal();
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(An, Eigen::EigenvaluesOnly);
   const double lo = eig.eigenvalues()(0), hi = eig.eigenvalues()(2);
   s.condition = lo > hi * 1e-16 ? std::sqrt(hi / lo) : std::numeric_limits<double>::infinity();
@@ -66,7 +135,7 @@ ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const Se
     s.failure = "the points do not constrain the planar motion";
     return s;
   }
-  const Eigen::Vector3d u = -c.gain * (d.asDiagonal() * An.ldlt().solve(d.asDiagonal() * b));
+  const Eigen::Vector3d u = -c.gain * delta;
   if (!u.allFinite()) {
     s.failure = "singular interaction matrix";
     return s;
@@ -82,16 +151,22 @@ CameraVelocity camera_velocity(double v, double omega, const DriveAngles& at, do
 }
 
 VelocityCommand to_nomad(const CameraVelocity& u, const DriveAngles& at, double speed_bound, double turret_bound,
-                         const ServoLawConfig& c) {
+                         const ServoLawConfig& c, int* direction, double misalign) {
   VelocityCommand cmd;
   double omega = -u.omega_y;
   const double side = u.v_x + c.mount_forward_m * omega;
   double v = std::hypot(u.v_z, side);
   double delta = wrap(at.turret_rad + std::atan2(-side, u.v_z) - at.steer_rad);
-  if (std::abs(delta) > std::numbers::pi / 2) {
+  // Forward when the wheels are within 90 degrees of the wanted direction,
+  // else backward; near 90 degrees the last choice stands.
+  const double margin = direction != nullptr && *direction != 0 ? c.flip_hysteresis_rad : 0.0;
+  const bool backward = direction != nullptr && *direction < 0 ? std::abs(delta) > std::numbers::pi / 2 - margin
+                                                               : std::abs(delta) > std::numbers::pi / 2 + margin;
+  if (backward) {
     delta = wrap(delta + std::numbers::pi);
     v = -v;
   }
+  if (direction != nullptr && std::abs(v) >= c.min_steer_speed_mps) *direction = backward ? -1 : 1;
   const double v_max = std::max(0.0, std::min(speed_bound, c.limits.max_trans_mps));
   const double w_max = std::max(0.0, std::min(turret_bound, c.limits.max_turret_radps));
   double scale = 1.0;
@@ -99,7 +174,7 @@ VelocityCommand to_nomad(const CameraVelocity& u, const DriveAngles& at, double 
   if (std::abs(omega) > w_max) scale = std::min(scale, w_max / std::abs(omega));
   v *= scale;
   omega *= scale;
-  const double cm = std::cos(c.max_misalign_rad);
+  const double cm = std::cos(misalign > 0 ? misalign : c.max_misalign_rad);
   const double align = std::max(0.0, (std::cos(delta) - cm) / (1.0 - cm));
   cmd.trans_mps = v * align;
   cmd.turret_radps = omega;
@@ -118,7 +193,8 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
     settled_ = 0;
     return out;  // hold
   }
-  const double rms = out.solution.rms_px;
+  // Tolerances on the error a planar motion can still remove.
+  const double rms = out.solution.motion_px;
   if (!final_target) {
     out.passed = rms <= config_.via_tolerance_px;
   } else if (rms <= config_.fine_tolerance_px) {
@@ -128,11 +204,13 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
   }
   if (out.reached) return out;  // hold
   double turret_bound = config_.limits.max_turret_radps;
+  double misalign = config_.max_misalign_rad;
   if (final_target && rms < config_.final_phase_px) {
     speed_bound = std::min(speed_bound, config_.final_max_trans_mps);
     turret_bound = config_.final_max_turret_radps;
+    misalign = config_.final_misalign_rad;
   }
-  out.command = to_nomad(out.solution.camera, at, speed_bound, turret_bound, config_);
+  out.command = to_nomad(out.solution.camera, at, speed_bound, turret_bound, config_, &direction_, misalign);
   return out;
 }
 

@@ -174,6 +174,37 @@ TEST_CASE("schedule: fewest handoffs on hand-made paths") {
     CHECK(s.gaps() == 2);
     CHECK(s.handoffs() == 1);
   }
+  SUBCASE("larger sets are preferred where they reach; kinds the repeater cannot track do not count") {
+    Map map;
+    key_scene(map, 1, 1, 1, {1, 2, 3, 4, 5, 6});
+    key_scene(map, 2, 1, 2, {1, 2, 3, 4, 5, 6});
+    key_scene(map, 3, 1, 3, {1, 2, 3, 4});
+    key_scene(map, 4, 1, 4, {1, 2, 3, 4});
+    REQUIRE(map.put_place({"end", 4}) == "");
+    const auto path = pipeline::plan_path(map, 1, "end");
+    CHECK(pipeline::greedy_schedule(map, path).legs.size() == 1);
+    pipeline::ScheduleConfig six;
+    six.min_markers = 6;
+    const auto s = pipeline::greedy_schedule(map, path, six);
+    REQUIRE(s.legs.size() == 2);
+    CHECK(s.legs[0].to == 1);
+    CHECK(s.legs[0].markers.size() == 6);
+    CHECK(s.legs[1].to == 3);
+    CHECK(s.legs[1].markers == std::vector<uint32_t>{1, 2, 3, 4});
+    // Marker 1 a rectangle in every key scene: without rectangles the set is
+    // three points, no longer valid.
+    Map rects = map;
+    for (auto& k : rects.key_scenes)
+      for (auto& m : k.markers)
+        if (m.id == 1) m.kind = mapstore::MarkerKind::Rectangle;
+    pipeline::ScheduleConfig points;
+    points.kinds = 1u << static_cast<unsigned>(mapstore::MarkerKind::SsdPatch);
+    const auto p = pipeline::greedy_schedule(rects, path, points);
+    REQUIRE(p.legs.size() == 3);
+    CHECK(p.legs[0].markers == std::vector<uint32_t>{2, 3, 4, 5, 6});
+    CHECK(p.legs[1].kind == pipeline::Leg::Gap);
+    CHECK(p.legs[2].kind == pipeline::Leg::Gap);
+  }
   SUBCASE("a set is valid only where C holds on its key-scene states") {
     Map map;
     // Four markers, but collinear in key scene 2: C fails there.

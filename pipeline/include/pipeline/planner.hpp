@@ -72,6 +72,15 @@ struct Schedule {
 // optionally only those with ids in `ids` (sorted).
 Scene key_scene_view(const mapstore::KeyScene& k, const std::vector<uint32_t>* ids = nullptr);
 
+// What makes a marker set usable beyond C(s): the repeater tracks some
+// kinds only, and a set of many markers survives an outlier or a lost one.
+struct ScheduleConfig {
+  SceneConfig scene;
+  uint8_t kinds = 0x7;     // bit (1 << MarkerKind): the kinds that count
+  int min_markers = 4;     // a set smaller than this counts only where no larger one reaches the next key scene
+};
+
 Schedule greedy_schedule(const mapstore::Map& map, const Path& path, const SceneConfig& scene = {});
+Schedule greedy_schedule(const mapstore::Map& map, const Path& path, const ScheduleConfig& config);
 
 }  // namespace pipeline

@@ -6,9 +6,11 @@
 //        y' =            y v_z / Z -  x y     omega_y
 //    with L the mean of the current and the target rows (both at the map's
 //    depths), each point weighted by its depth variance and tracking
-//    residual. The condition number of the column-normalised, weighted L
-//    says how well sideways motion and yaw are separated: markers all at
-//    one depth leave them nearly indistinguishable, and that is flagged.
+//    residual, and robustly reweighted (Cauchy) by how far the fitted
+//    planar motion leaves each point from its error. The condition number
+//    of the column-normalised, weighted L says how well sideways motion and
+//    yaw are separated: markers all at one depth leave them nearly
+//    indistinguishable, and that is flagged.
 // 2. Nomad commands: turret rate omega = -omega_y; translation along the
 //    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
 //    chosen within +-90 degrees of the wheels' current direction (backing
@@ -59,8 +61,13 @@ struct ServoLawConfig {
   double mount_forward_m = 0.12;     // d: camera centre ahead of the turret axis
   double steer_gain = 3.0;           // 1/s towards the wanted steering direction
   double max_misalign_rad = 1.047;   // no translation while the wheels are this far off (60 degrees)
+  double final_misalign_rad = 0.35;  // ... in the final phase, where a swinging wheel would undo the last millimetres
+  double flip_hysteresis_rad = 0.35; // the forward/backward choice changes only when the other is this much nearer
   double min_steer_speed_mps = 0.004;  // below this wanted speed the wheels hold their direction
   double max_condition = 25.0;       // above this the marker set is ill-conditioned
+  int robust_iterations = 4;         // reweighted solves (1: plain weighted least squares)
+  double robust_k = 2.5;             // Cauchy weight scale, in robust sigmas of the residual ...
+  double robust_floor_px = 1.0;      // ... which is at least this
   double via_tolerance_px = 8.0;     // RMS error at which a via-point is passed
   double fine_tolerance_px = 0.4;    // RMS error at which the last key scene is reached
   int settle_frames = 5;             // ... held for this many frames
@@ -75,9 +82,14 @@ struct ServoSolution {
   CameraVelocity camera;  // the wanted camera velocity, before limits
   double condition = 0.0;
   bool ill_conditioned = false;
-  double rms_px = 0.0;  // weighted RMS image error, pixels
+  double rms_px = 0.0;  // weighted RMS image error, pixels (robust weights included)
   double max_px = 0.0;
+  // RMS of the error the fitted planar motion explains (L delta), pixels:
+  // the tolerances apply to it, since the rest (markers disagreeing with
+  // each other by a pixel) no motion can remove.
+  double motion_px = 0.0;
   int points = 0;
+  int outliers = 0;     // points the planar motion does not explain (robust weight under 1/4)
   const char* failure = "";
 };
 
@@ -92,8 +104,12 @@ struct DriveAngles {
 // Step 2 alone: a camera velocity to Nomad commands within the limits.
 // `speed_bound_mps` bounds the translation (the taught speed) and
 // `turret_bound_radps` the turret, both within the driver's limits.
+// `direction` (+1 forward, -1 backward, 0 free) is the last choice of the
+// +-90 degree rule, kept unless the other is flip_hysteresis_rad nearer; it
+// is updated. `misalign_rad` replaces max_misalign_rad when positive.
 VelocityCommand to_nomad(const CameraVelocity& u, const DriveAngles& at, double speed_bound_mps,
-                         double turret_bound_radps, const ServoLawConfig& config);
+                         double turret_bound_radps, const ServoLawConfig& config, int* direction = nullptr,
+                         double misalign_rad = 0.0);
 
 // The camera velocity the commands produce (SERVO.md's forward kinematics).
 CameraVelocity camera_velocity(double trans_mps, double turret_radps, const DriveAngles& at, double mount_forward_m);
@@ -111,12 +127,13 @@ class ServoLaw {
   explicit ServoLaw(ServoLawConfig config = {}) : config_(config) {}
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                    double speed_bound_mps);
-  void reset() { settled_ = 0; }
+  void reset() { settled_ = 0, direction_ = 0; }
   const ServoLawConfig& config() const { return config_; }
 
  private:
   ServoLawConfig config_;
   int settled_ = 0;
+  int direction_ = 0;
 };
 
 }  // namespace pipeline

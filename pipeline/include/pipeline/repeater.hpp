@@ -1,0 +1,201 @@
+// The traversal (PAPER.md, "Navigation"): runs a directive, the current key
+// scene to a named place, frame by frame. Single-threaded and deterministic;
+// time and odometry are passed in.
+// - Plan: the path and the greedy fewest-handoff schedule (planner.hpp).
+// - Servo legs: the leg's markers are tracked by SSD patch trackers, each
+//   acquired by a normalised-correlation search for its stored template
+//   around where it should be, then tracked from the live image. The servo
+//   law (servo_law.hpp) drives the error to the target key scene's stored
+//   positions with that scene's depths; the key scenes between are
+//   via-points, passed at a coarse tolerance; the last of the whole path is
+//   converged to the fine one.
+// - Handoffs: near the end of a leg the next leg's markers are searched
+//   while still moving, at their key-scene positions moved by the current
+//   view's offset from the key scene (a window sized by that offset's
+//   spread, generous without one); when the predictions fall outside the
+//   image the turret turns open-loop first. A location join is a handoff:
+//   the other sequence's markers are searched at their positions in the
+//   equivalent key scene. If the next set is not found by the time the leg
+//   has converged, the robot stops and searches (blocked).
+// - Gaps: where no marker set bridges two key scenes, the odometry taught
+//   between them is replayed, anchored where the robot stands and turned by
+//   the turret's difference to the taught one, bounded in distance and time;
+//   then the next set is searched.
+// - Blocking: whenever the tracked set no longer supports servoing (C false),
+//   the robot stops and searches for the lost markers; it never drives blind
+//   beyond the gap bounds, and gives up (failed) after max_blocked_s.
+// Every handoff is logged with its outcome (events()).
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "map_store/model.hpp"
+#include "pipeline/camera_model.hpp"
+#include "pipeline/messages.hpp"
+#include "pipeline/planner.hpp"
+#include "pipeline/scene.hpp"
+#include "pipeline/servo_law.hpp"
+#include "pipeline/ssd_tracker.hpp"
+
+namespace pipeline {
+
+struct RepeatConfig {
+  ServoLawConfig servo;
+  SceneConfig scene;
+  SsdTrackerConfig tracker;
+  double acquire_min_ncc = 0.8;       // a stored template's correlation to accept a find
+  double acquire_window_px = 70.0;    // search radius without a usable prediction
+  double acquire_sigma_floor_px = 4.0;
+  double handoff_start_px = 30.0;     // RMS error at a leg's last key scene from which the next set is sought
+  double handoff_timeout_s = 6.0;     // stopped at a handoff without the next set: a failed handoff
+  double max_blocked_s = 30.0;        // blocked this long in one spell: the traversal fails
+  double reacquire_period_s = 0.4;    // lost markers of the current set are sought again this often
+  double gap_max_m = 3.0;             // odometry replay bounds (distance, time)
+  double gap_max_s = 30.0;
+  double gap_speed_mps = 0.2;
+  double gap_tolerance_m = 0.03;
+  double default_depth_m = 12.0;      // a marker without a depth estimate (too little parallax while teaching: far)
+  double default_depth_var = 36.0;
+  double min_speed_mps = 0.08;        // floor under the taught speed bound
+  double speed_margin = 1.25;         // over the taught speed
+  double max_turret_correction_rad = 0.6;
+  int max_markers = 64;
+  // The schedule: SSD patches are what the repeater tracks; sets of this
+  // many markers are preferred where they reach (an outlier or a lost
+  // marker then leaves enough).
+  int min_set_markers = 6;
+};
+
+enum class RepeatState : uint8_t { Idle, Repeating, Blocked, Arrived, Failed };
+const char* repeat_state_name(RepeatState s);
+
+struct RepeatStatus {
+  RepeatState state = RepeatState::Idle;
+  const char* reason = "";       // why blocked or failed, or what it is doing
+  uint32_t key_scene = 0;        // the last key scene reached
+  uint32_t target = 0;           // the key scene servoed to now
+  uint32_t goal = 0;             // the place's key scene
+  std::size_t leg = 0;
+  double pixel_error = 0.0;      // RMS, to the target
+  double condition = 0.0;
+  int tracked = 0;               // markers of the current set tracked now
+  int handoffs = 0, handoff_failures = 0;
+  double blocked_s = 0.0;        // stopped without a valid marker set, in total
+  double gap_m = 0.0;            // driven open-loop in gaps, in total
+  int turret_corrections = 0;    // open-loop turret turns towards predictions outside the image
+};
+
+struct HandoffEvent {
+  double t_s = 0.0;
+  std::size_t leg = 0;          // the leg handed over to
+  uint32_t key_scene = 0;       // where (the leg's first key scene)
+  Leg::Kind after = Leg::Servo; // what led to it
+  bool ok = false;
+  bool while_moving = false;
+  int acquired = 0;             // markers of the new set found (carried ones included)
+  double waited_s = 0.0;        // stopped while searching
+  const char* outcome = "";
+};
+
+struct RepeatOutput {
+  VelocityCommand command;  // hold unless repeating
+  const RepeatStatus* status = nullptr;
+};
+
+class Repeater {
+ public:
+  Repeater(const mapstore::Map& map, const CameraModel& camera, RepeatConfig config = {});
+
+  // The directive: the robot is viewing `current` (a key scene id); go to
+  // `place`. Empty on success, else why it is refused.
+  std::string start(uint32_t current, const std::string& place);
+  // One camera frame (CV_8UC1) with the odometry of that moment.
+  RepeatOutput step(const cv::Mat& grey, uint64_t frame_seq, const OdometrySample& odometry, double t_s);
+  void stop();
+
+  const RepeatStatus& status() const { return status_; }
+  const std::vector<HandoffEvent>& events() const { return events_; }
+  const Path& path() const { return path_; }
+  const Schedule& schedule() const { return schedule_; }
+  // The last frame's servo points (level coordinates, goal, depth, weight).
+  const std::vector<ServoPoint>& servo_points() const { return points_; }
+
+ private:
+  enum class Mode : uint8_t { Idle, Acquire, Servo, Blocked, Gap, Done };
+  struct Track {
+    uint32_t id = 0;
+    bool live = false;
+    bool wanted = false;  // in the current (or next) set
+    cv::Point2f pos;
+    float residual_px = 0.0f;
+    cv::Mat tmpl;  // the stored template, CV_32F, for searches
+    SsdPatchTracker tracker;
+  };
+  struct Prediction {
+    cv::Point2f shift{0, 0};
+    float sigma = 0.0f;
+    bool known = false;
+  };
+
+  const mapstore::KeyScene& scene_at(std::size_t step) const;
+  const mapstore::Marker* stored(const mapstore::KeyScene& k, uint32_t id) const;
+  void begin_leg(std::size_t leg, double t_s, bool while_moving);
+  std::size_t next_servo_leg(std::size_t after) const;  // legs_.size() when none
+  // The offset of the current view from key scene `k` by the live markers.
+  Prediction offset_from(const mapstore::KeyScene& k) const;
+  // Seeks the markers `ids` (positions in key scene k) not yet live; returns
+  // how many of them are live after it.
+  int acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, const Prediction& p);
+  bool find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radius, cv::Point2f& found) const;
+  Track* track_of(uint32_t id);
+  Track* free_track();
+  bool servoable(const std::vector<uint32_t>& ids);
+  VelocityCommand servo(double t_s);
+  VelocityCommand replay(double t_s);
+  void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
+  void fail(const char* reason);
+  double speed_bound(std::size_t from, std::size_t to) const;
+
+  const mapstore::Map& map_;
+  CameraModel camera_;
+  RepeatConfig config_;
+  ServoLaw law_;
+  Path path_;
+  Schedule schedule_;
+  RepeatStatus status_;
+  std::vector<HandoffEvent> events_;
+
+  Mode mode_ = Mode::Idle;
+  std::size_t leg_ = 0, target_ = 0;  // target_: index into path_.steps
+  double mode_since_s_ = 0.0, last_t_s_ = 0.0, last_search_s_ = -1e9;
+  bool pending_handoff_ = false;      // a handoff's acquisition is under way
+  double handoff_started_s_ = 0.0;
+  Prediction acquire_base_;      // the view's offset when the leg began
+  double acquire_turret_ = 0.0;  // the turret then
+  bool turning_ = false;
+  double turret_goal_ = 0.0;
+  bool handoff_while_moving_ = false;
+  Leg::Kind handoff_after_ = Leg::Servo;
+  bool handoff_failed_logged_ = false;
+
+  // The frame being processed.
+  const cv::Mat* grey_ = nullptr;
+  ImagePyramid pyramid_;
+  OdometrySample odo_;
+
+  std::vector<Track> tracks_;
+  std::vector<ServoPoint> points_;
+  cv::Mat scaled_;  // a stored template at the key scene's scale
+
+  // Gap replay: the taught trail in the current odometry frame.
+  std::vector<cv::Point3d> gap_path_;  // x, y, turret
+  std::size_t gap_next_ = 0;
+  double gap_start_s_ = 0.0, gap_driven_m_ = 0.0;
+  cv::Point2d gap_last_;
+};
+
+}  // namespace pipeline
