@@ -47,3 +47,5 @@ target_sources(navd_pipeline PRIVATE src/planner.cpp src/servo_law.cpp)
 target_sources(navd_pipeline PRIVATE src/predictor.cpp)
 # navd's navigator: the operator states over one map file.
 target_sources(navd_pipeline PRIVATE src/route_navigator.cpp)
+# Relocalisation ("where am I"): the view against every key scene of a map.
+target_sources(navd_pipeline PRIVATE src/relocaliser.cpp src/relocaliser_offset.cpp)

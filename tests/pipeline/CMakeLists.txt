@@ -13,3 +13,5 @@ target_sources(test_pipeline PRIVATE test_planner.cpp test_servo_law.cpp)
 target_sources(test_pipeline PRIVATE test_operator.cpp)
 target_sources(test_pipeline PRIVATE test_predictor.cpp)
 target_sources(test_pipeline PRIVATE test_route_navigator.cpp)
+target_sources(test_pipeline PRIVATE test_relocaliser.cpp)
+add_dependencies(test_pipeline navmap)  # test_relocaliser runs navmap locate

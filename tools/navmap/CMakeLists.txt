@@ -8,3 +8,6 @@ add_library(navmap_sheet STATIC contact_sheet.cpp)
 target_include_directories(navmap_sheet PUBLIC .)
 target_link_libraries(navmap_sheet PUBLIC navd_map_store opencv_core opencv_imgproc)
 target_link_libraries(navmap PRIVATE navmap_sheet opencv_imgcodecs)
+# locate: relocalisation through the pipeline's Relocaliser.
+target_sources(navmap PRIVATE locate.cpp)
+target_link_libraries(navmap PRIVATE navd_pipeline)

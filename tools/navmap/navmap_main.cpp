@@ -1,7 +1,8 @@
 // navmap: the operator's and engineer's window onto a map file. `info`
 // (human or --json), `check` (verify every record; exit 1 naming the first
 // bad one), `export --dot` (the graph of sequences, locations and places),
-// `export --png` (the contact sheet, contact_sheet.hpp).
+// `export --png` (the contact sheet, contact_sheet.hpp), `locate` (where am
+// I, locate.hpp).
 // Reads only: a torn tail is reported, never cut off here.
 #include <CLI/CLI.hpp>
 #include <opencv2/core.hpp>
@@ -12,6 +13,7 @@
 #include <string>
 
 #include "contact_sheet.hpp"
+#include "locate.hpp"
 #include "map_report.hpp"
 #include "map_store/map_file.hpp"
 
@@ -133,6 +135,9 @@ int main(int argc, char** argv) {
   export_cmd->add_option("--tiles-per-row", per_row, "Key scenes per row before a sequence wraps (default 8)")
       ->check(CLI::Range(1, 100));
 
+  navmap::LocateOptions locate_options;
+  auto* locate_cmd = navmap::add_locate_command(app, locate_options);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -143,6 +148,7 @@ int main(int argc, char** argv) {
   }
   if (info_cmd->parsed()) return info(path, json);
   if (check_cmd->parsed()) return check(path, json);
+  if (locate_cmd->parsed()) return navmap::locate(locate_options);
   if (dot == png || png == png_out.empty()) {
     std::cerr << "navmap export: give --dot MAP, or --png MAP OUT\n";
     return 2;
