@@ -19,3 +19,4 @@ target_link_libraries(navbench PRIVATE navd_pipeline navd_sim navd_cli navbench_
 target_compile_definitions(navbench PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(navbench nomad-sim)  # navbench link starts it
 target_sources(navbench PRIVATE bench_map.cpp)
+target_sources(navbench PRIVATE bench_predict.cpp)

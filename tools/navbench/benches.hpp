@@ -21,5 +21,6 @@ Runner add_render(CLI::App& sub);
 Runner add_rect(CLI::App& sub);
 Runner add_track(CLI::App& sub);
 Runner add_map(CLI::App& sub);
+Runner add_predict(CLI::App& sub);
 
 }  // namespace navbench

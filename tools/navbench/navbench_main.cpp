@@ -33,6 +33,11 @@ constexpr Subcommand kSubcommands[] = {
      "map store: bytes per key scene and per metre of each world's taught\n"
      "route, journal push-to-durable latency, opening a synthetic 1 km map",
      navbench::add_map},
+    {"predict",
+     "planar-motion predictor on the paper's protocol in the simulator (SSD\n"
+     "features on rendered frames) beside the paper and its four-point method;\n"
+     "--points FILE: predictions from given observations",
+     navbench::add_predict},
 };
 
 }  // namespace
