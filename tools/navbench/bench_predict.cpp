@@ -41,7 +41,7 @@ constexpr int kPatch = 21;
 
 struct Options {
   std::string points;
-  std::string world = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/predict_lab.yaml";
+  std::string world = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/bench/predict_lab.yaml";
   std::string camera;
   int features = 24, sets = 60;
   double step_m = 0.02, pixel_sigma = 0.5, min_height_px = 10.0;
@@ -484,7 +484,7 @@ Runner add_predict(CLI::App& sub) {
   auto opt = std::make_shared<Options>();
   sub.add_option("--points", opt->points, "predict from the observations in FILE (CONTRACTS.md) instead of the protocol")
       ->check(CLI::ExistingFile);
-  sub.add_option("--world", opt->world, "world file for the protocol (default: worlds/predict_lab.yaml)")->check(CLI::ExistingFile);
+  sub.add_option("--world", opt->world, "world file for the protocol (default: worlds/bench/predict_lab.yaml)")->check(CLI::ExistingFile);
   sub.add_option("--camera", opt->camera, "calibration YAML (default: the shipped turret camera)")->check(CLI::ExistingFile);
   sub.add_option("--features", opt->features, "SSD features selected in the first view (default 24)")->check(tools::whole_in(4, 32));
   sub.add_option("--sets", opt->sets, "random sets of four for the paper's method (default 60)")->check(tools::whole_in(1, 10000));

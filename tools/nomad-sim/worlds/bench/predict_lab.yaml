@@ -3,7 +3,9 @@
 # seen from one end, with a back wall 10 m ahead and two freestanding
 # partitions at 6 m and 7.5 m, posters and textured surfaces at heights well
 # above and below the camera's (1.05 m). The robot starts at the origin
-# facing +x, moves 0.91 m to its left, then 3.05 m forward.
+# facing +x, moves 0.91 m to its left, then 3.05 m forward. A benchmark's
+# scene, kept out of worlds/ itself so that the benchmarks and tests that take
+# every shipped world (rect, render, teaching) do not take it.
 name: predict_lab
 ceiling_height: 2.7
 start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
