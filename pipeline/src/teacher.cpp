@@ -456,11 +456,11 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
                  SceneMatcher matcher)
     : config_(config),
       camera_(camera),
-      builder_(map, sink, config.teach, std::move(matcher)),
-      selector_(config.teach),
-      finder_(finder_config(config, camera)),
-      patch_search_(patch_search_config(config)),
-      landmark_search_(landmark_search_config(config)) {
+      builder_(map, sink, config_.teach, std::move(matcher)),
+      selector_(config_.teach),
+      finder_(finder_config(config_, camera)),
+      patch_search_(patch_search_config(config_)),
+      landmark_search_(landmark_search_config(config_)) {
   const cv::Size size(camera_.width, camera_.height);
   finder_.set_calibration(camera_.K, camera_.dist, size);
   landmark_search_.set_calibration(camera_.K, camera_.dist, size);
@@ -554,6 +554,19 @@ void Teacher::track(const cv::Mat& grey, const cv::Mat& bgr) {
     st.angle = r.angle;
     st.confidence = r.ncc;
   }
+  // Every disappearance makes a key scene: when one point marker is lost,
+  // those about to leave the image go with it, in the same key scene.
+  if (out_.lost > 0 && config_.exit_margin_px > 0)
+    for (auto& s : patches_) {
+      if (!s.active) continue;
+      const cv::Point2f p = s.marker.state.position;
+      const float m = s.marker.state.size / 2 + static_cast<float>(config_.exit_margin_px);
+      if (p.x < m || p.y < m || p.x > static_cast<float>(grey.cols) - m || p.y > static_cast<float>(grey.rows) - m) {
+        s.active = false;
+        retire(s.first);
+        ++out_.lost;
+      }
+    }
   // Two patches that slid onto one spot are one: the younger goes.
   const double r2 = 0.25 * config_.min_separation_px * config_.min_separation_px;
   for (auto& a : patches_)

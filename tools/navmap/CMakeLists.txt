@@ -11,3 +11,6 @@ target_link_libraries(navmap PRIVATE navmap_sheet opencv_imgcodecs)
 # locate: relocalisation through the pipeline's Relocaliser.
 target_sources(navmap PRIVATE locate.cpp)
 target_link_libraries(navmap PRIVATE navd_pipeline)
+# teach: offline teaching through navd's own Teacher and journal.
+target_sources(navmap PRIVATE teach.cpp)
+target_link_libraries(navmap PRIVATE navd_pipeline)

@@ -15,6 +15,7 @@
 #include "contact_sheet.hpp"
 #include "locate.hpp"
 #include "map_report.hpp"
+#include "teach.hpp"
 #include "map_store/map_file.hpp"
 
 namespace {
@@ -138,6 +139,9 @@ int main(int argc, char** argv) {
   navmap::LocateOptions locate_options;
   auto* locate_cmd = navmap::add_locate_command(app, locate_options);
 
+  navmap::TeachOptions teach_options;
+  auto* teach_cmd = navmap::add_teach_command(app, teach_options);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -146,6 +150,7 @@ int main(int argc, char** argv) {
     app.exit(e);
     return 2;
   }
+  if (teach_cmd->parsed()) return navmap::teach(teach_options);
   if (info_cmd->parsed()) return info(path, json);
   if (check_cmd->parsed()) return check(path, json);
   if (locate_cmd->parsed()) return navmap::locate(locate_options);
