@@ -57,6 +57,7 @@ struct SimTruth {
 class SimLoop {
  public:
   // The start pose is config.robot's (copy the world's or a route's into it).
+  // The world must outlive the loop.
   SimLoop(const World& world, const pipeline::CameraModel& camera, SimLoopConfig config);
   SimLoop(const SimLoop&) = delete;  // the shaper holds a reference into config_
   SimLoop& operator=(const SimLoop&) = delete;
