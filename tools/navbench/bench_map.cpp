@@ -17,19 +17,27 @@
 #include <vector>
 
 #include "benches.hpp"
+#include "guide.hpp"
 #include "map_store/map_file.hpp"
 #include "map_store/records.hpp"
+#include "pipeline/camera_model.hpp"
 #include "pipeline/map_journal.hpp"
+#include "pipeline/teacher.hpp"
 #include "rt/clock.hpp"
+#include "sim_loop.hpp"
+#include "world.hpp"
 
 namespace navbench {
 namespace {
 
 struct Options {
+  std::string worlds = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds";
+  std::string camera = NAVD_SOURCE_DIR "/tools/nomad-sim/cameras/nomad-camera.yaml";
+  bool no_worlds = false;       // skip the teaching runs (quick: journal and synthetic map only)
   int journal_scenes = 300;     // key scenes pushed through the journal
   double journal_pace_ms = 20;  // between pushes (teaching records a key scene every second or so)
   double km = 1.0;              // the synthetic map's route length
-  double density = 0.0;         // its key scenes per metre; 0: the worlds' measured density, else 2
+  double density = 0.0;         // its key scenes per metre; 0: the worlds' measured density (2 without)
   std::string dir;              // where the temporary files go (default: the system's temp dir)
 };
 
@@ -61,10 +69,19 @@ double percentile(std::vector<double> v, double p) {
   return v[lo] + (v[hi] - v[lo]) * (at - static_cast<double>(lo));
 }
 
-// What the Teacher records at a marker event, in the proportions the
-// shipped worlds' teach runs show when no measurement is at hand: SSD
-// patches (21 x 21 templates), two colour patches, one rectangle, a 64 x 48
-// thumbnail, the odometry since the last key scene at the trail's 0.1 m.
+// A synthetic key scene's markers: the taught worlds' mean mix when it was
+// measured, else about what the Teacher keeps (16 SSD patches at most).
+struct Mix {
+  int ssd = 12, colour = 2, rectangles = 1;
+  std::string text() const {
+    return std::to_string(ssd) + " SSD, " + std::to_string(colour) + " colour, " + std::to_string(rectangles) +
+           " rectangle, 64 x 48 thumbnail";
+  }
+};
+
+// What the Teacher records at a marker event: SSD patches (21 x 21
+// templates), colour patches, rectangles, a 64 x 48 thumbnail, the odometry
+// since the last key scene at the trail's 0.1 m.
 mapstore::KeyScene synthetic_key_scene(uint32_t id, uint32_t sequence, double x_m, std::mt19937& rng,
                                        int ssd_patches, int colour_patches, int rectangles) {
   std::uniform_int_distribution<int> byte(0, 255);
@@ -136,7 +153,7 @@ struct JournalFigures {
 // Key scenes pushed at a teaching pace from this thread while a watcher
 // notes when each ticket became durable (MapJournal::durable()), as navd's
 // operator display would: the latency the guide sees, on this disk.
-JournalFigures journal_latency(const Options& opt, const TempDir& dir) {
+JournalFigures journal_latency(const Options& opt, const Mix& mix, const TempDir& dir) {
   const std::string path = dir.file("journal.navmap");
   mapstore::Map map;
   std::string note;
@@ -160,7 +177,8 @@ JournalFigures journal_latency(const Options& opt, const TempDir& dir) {
   });
   std::mt19937 rng(1);
   std::vector<mapstore::KeyScene> scenes;
-  for (int i = 1; i <= n; ++i) scenes.push_back(synthetic_key_scene(static_cast<uint32_t>(i), 1, 0.5 * i, rng, 12, 2, 1));
+  for (int i = 1; i <= n; ++i)
+    scenes.push_back(synthetic_key_scene(static_cast<uint32_t>(i), 1, 0.5 * i, rng, mix.ssd, mix.colour, mix.rectangles));
   const mapstore::Trail trail = synthetic_trail(0.0, 0.5);
   JournalFigures f;
   const auto start_bytes = std::filesystem::file_size(path);
@@ -208,7 +226,7 @@ void drop_cache(const std::string& path) {
 
 // A map as teaching leaves it: a journal of key scenes appended in batches,
 // sequences of 100 m joined end to start by locations, sealed.
-OpenFigures open_synthetic(const Options& opt, double density, const TempDir& dir) {
+OpenFigures open_synthetic(const Options& opt, double density, const Mix& mix, const TempDir& dir) {
   const std::string path = dir.file("synthetic_1km.navmap");
   mapstore::MapFile f;
   if (auto s = mapstore::MapFile::create(path, f); !s.ok()) throw std::runtime_error(s.message);
@@ -225,7 +243,7 @@ OpenFigures open_synthetic(const Options& opt, double density, const TempDir& di
       ++seq;
       in_seq = 0;
     }
-    const auto k = synthetic_key_scene(static_cast<uint32_t>(i), seq, x, rng, 12, 2, 1);
+    const auto k = synthetic_key_scene(static_cast<uint32_t>(i), seq, x, rng, mix.ssd, mix.colour, mix.rectangles);
     const mapstore::Trail trail = in_seq == 0 ? mapstore::Trail{} : synthetic_trail(x - step, x);
     auto st = f.append(mapstore::RecordType::KeyScene, mapstore::encoded([&](std::span<uint8_t> out) {
                          return mapstore::encode_key_scene(out, k, true, trail);
@@ -264,37 +282,205 @@ OpenFigures open_synthetic(const Options& opt, double density, const TempDir& di
   return o;
 }
 
+// One route of one world taught in process: the guide drives SimLoop, every
+// frame goes through pipeline::Teacher into the journal (a real file), as
+// navd teaches. Route length from the odometry the teacher was given.
+struct Taught {
+  std::string world, route;
+  double route_m = 0.0;
+  std::size_t key_scenes = 0;
+  uint64_t bytes = 0, thumbnail_bytes = 0;  // file size; thumbnails' pixels and their 8-byte headers
+  double ssd = 0, colour = 0, rectangles = 0;  // markers per key scene, by kind
+  double seconds = 0.0;  // simulated
+  std::string error;
+};
+
+Taught teach(const sim::World& world, const sim::Route& route, const pipeline::CameraModel& cam, const TempDir& dir) {
+  Taught t;
+  t.world = world.name;
+  t.route = route.name;
+  sim::SimLoopConfig sc;
+  sc.robot.start_x_m = route.start_x;
+  sc.robot.start_y_m = route.start_y;
+  sc.robot.start_heading_rad = route.start_heading_rad;
+  sc.robot.odom_noise = 0.005;
+  sc.robot.odom_slip = 0.003;
+  sc.effects.noise_sigma = 1.5;
+  sc.colour = true;
+  sim::SimLoop loop(world, cam, sc);
+  sim::Guide guide(route, loop.config().driver);
+  const std::string path = dir.file(world.name + "-" + route.name + ".navmap");
+  mapstore::Map map;
+  std::string note;
+  auto journal = pipeline::MapJournal::open(path, map, note);
+  if (!journal) {
+    t.error = journal.error().message;
+    return t;
+  }
+  pipeline::JournalSink sink(**journal);
+  pipeline::Teacher teacher(map, &sink, cam);
+  const double limit_s = 60.0 + 4.0 * route.length_m() / std::max(0.05, route.speed_mps);
+  bool have_odom = false, done = false;
+  double last_x = 0.0, last_y = 0.0;
+  while (!done && loop.t() < limit_s) {
+    loop.step();
+    if (loop.frame_ready()) {
+      pipeline::TeachFrame f;
+      f.seq = loop.frame_seq();
+      f.stamp_s = static_cast<double>(loop.frame_stamp_ns()) * 1e-9;
+      const auto& o = loop.odometry();
+      f.pose = {o.x_m, o.y_m, o.steer_rad, o.turret_rad};
+      if (have_odom) t.route_m += std::hypot(o.x_m - last_x, o.y_m - last_y);
+      last_x = o.x_m, last_y = o.y_m, have_odom = true;
+      teacher.step(loop.grey(), loop.bgr(), f);
+    }
+    if (!loop.servo_tick()) continue;
+    const auto tr = loop.truth().robot;
+    const sim::GuideCommand g = guide.update(tr.x_m, tr.y_m, tr.steer_rad, tr.turret_rad, loop.t());
+    if (!g.mark.empty()) teacher.mark(std::string(g.mark));
+    if (g.done) {
+      teacher.stop();
+      done = true;
+      loop.stop();
+    } else {
+      loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
+    }
+  }
+  t.seconds = loop.t();
+  if (!done) t.error = "the guide did not finish the route in " + std::to_string(limit_s) + " s";
+  if (sink.stalled()) t.error = "the journal refused an edit (every slot in flight): the file is a prefix";
+  if (auto st = (*journal)->close(); !st.ok()) t.error = st.error().message;
+  t.bytes = std::filesystem::file_size(path);
+  for (const auto& k : teacher.map().key_scenes) {
+    t.thumbnail_bytes += 8 + k.thumbnail.pixels.size();
+    for (const auto& m : k.markers) {
+      if (m.kind == mapstore::MarkerKind::SsdPatch) ++t.ssd;
+      else if (m.kind == mapstore::MarkerKind::ColourPatch) ++t.colour;
+      else ++t.rectangles;
+    }
+  }
+  t.key_scenes = teacher.map().key_scenes.size();
+  if (t.key_scenes > 0) {
+    t.ssd /= static_cast<double>(t.key_scenes);
+    t.colour /= static_cast<double>(t.key_scenes);
+    t.rectangles /= static_cast<double>(t.key_scenes);
+  }
+  return t;
+}
+
+std::vector<Taught> teach_worlds(const Options& opt, const TempDir& dir) {
+  auto cam = pipeline::load_camera(opt.camera);
+  if (!cam) throw std::runtime_error(cam.error().message);
+  std::vector<std::string> files;
+  for (const auto& e : std::filesystem::directory_iterator(opt.worlds))
+    if (e.path().extension() == ".yaml") files.push_back(e.path().string());
+  std::sort(files.begin(), files.end());
+  std::vector<Taught> out;
+  for (const auto& f : files) {
+    auto world = sim::load_world(f);
+    if (!world) throw std::runtime_error(world.error().message);
+    for (const auto& r : world->routes) {
+      std::fprintf(stderr, "navbench map: teaching %s, route %s ...\n", world->name.c_str(), r.name.c_str());
+      out.push_back(teach(*world, r, *cam, dir));
+      const Taught& t = out.back();
+      std::fprintf(stderr, "navbench map: %s %s: %zu key scenes over %.2f m (odometry), %llu bytes%s%s\n",
+                   t.world.c_str(), t.route.c_str(), t.key_scenes, t.route_m, static_cast<unsigned long long>(t.bytes),
+                   t.error.empty() ? "" : "; ", t.error.c_str());
+    }
+  }
+  return out;
+}
+
 int run(const Options& opt, bool json) {
   const TempDir dir(opt.dir);
   Report rep("map: size per metre of taught route, journal durability, opening a 1 km map");
 
-  const double density = opt.density > 0 ? opt.density : 2.0;
-  const JournalFigures j = journal_latency(opt, dir);
-  const OpenFigures o = open_synthetic(opt, density, dir);
+  const std::vector<Taught> taught = opt.no_worlds ? std::vector<Taught>{} : teach_worlds(opt, dir);
+  // Per route, and the worst (the target is per metre of any route); a
+  // ratio over no route is null.
+  double worst_per_m = std::nan(""), worst_per_m_bare = std::nan(""), worst_per_key = std::nan(""),
+         worst_density = std::nan("");
+  double all_m = 0, all_bytes = 0, all_thumbs = 0, all_keys = 0, ssd = 0, colour = 0, rects = 0;
+  nlohmann::ordered_json routes = nlohmann::ordered_json::array();
+  auto worse = [](double& w, double v) {
+    if (std::isfinite(v) && !(w >= v)) w = v;
+  };
+  for (const auto& t : taught) {
+    const double ok_m = t.route_m > 0 ? t.route_m : std::nan("");
+    const double per_key = t.key_scenes > 0 ? static_cast<double>(t.bytes) / t.key_scenes : std::nan("");
+    const double per_m = t.bytes / ok_m, bare = (t.bytes - t.thumbnail_bytes) / ok_m, density = t.key_scenes / ok_m;
+    nlohmann::ordered_json j = {{"world", t.world}, {"route", t.route}, {"route_m", t.route_m},
+                                {"key_scenes", t.key_scenes}, {"bytes", t.bytes}};
+    auto num = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(nullptr); };
+    j["bytes_per_key_scene"] = num(per_key);
+    j["bytes_per_m"] = num(per_m);
+    j["bytes_per_m_without_thumbnails"] = num(bare);
+    j["key_scenes_per_m"] = num(density);
+    j["markers_per_key_scene"] = {{"ssd", t.ssd}, {"colour", t.colour}, {"rectangle", t.rectangles}};
+    j["error"] = t.error.empty() ? nlohmann::ordered_json(nullptr) : nlohmann::ordered_json(t.error);
+    routes.push_back(std::move(j));
+    if (!t.error.empty()) continue;
+    worse(worst_per_m, per_m);
+    worse(worst_per_m_bare, bare);
+    worse(worst_per_key, per_key);
+    worse(worst_density, density);
+    all_m += t.route_m, all_bytes += static_cast<double>(t.bytes), all_thumbs += static_cast<double>(t.thumbnail_bytes);
+    all_keys += static_cast<double>(t.key_scenes);
+    ssd += t.ssd * t.key_scenes, colour += t.colour * t.key_scenes, rects += t.rectangles * t.key_scenes;
+  }
+  const double measured_density = all_m > 0 ? all_keys / all_m : std::nan("");
+  const double density = opt.density > 0 ? opt.density : std::isfinite(measured_density) ? measured_density : 2.0;
+  const std::string density_source = opt.density > 0 ? "--density"
+                                     : std::isfinite(measured_density) ? "measured on the worlds' routes"
+                                                                       : "assumed (1 per 0.5 m)";
+  // The synthetic key scene: the worlds' mean marker mix when measured.
+  Mix mix;
+  if (all_keys > 0) {
+    mix.ssd = static_cast<int>(std::lround(ssd / all_keys));
+    mix.colour = static_cast<int>(std::lround(colour / all_keys));
+    mix.rectangles = static_cast<int>(std::lround(rects / all_keys));
+  }
+  const JournalFigures j = journal_latency(opt, mix, dir);
+  const OpenFigures o = open_synthetic(opt, density, mix, dir);
 
-  rep.add("bytes_per_key_scene", std::nan(""), "B (taught worlds)");
-  rep.add("bytes_per_m", std::nan(""), "B/m (taught worlds)");
-  rep.add("key_scenes_per_m", std::nan(""), "1/m (taught worlds)");
+  rep.add("bytes_per_key_scene", worst_per_key, "B (worst route)");
+  rep.add("bytes_per_m", worst_per_m, "B/m (worst route; target <= 8192)");
+  rep.add("bytes_per_m_without_thumbnails", worst_per_m_bare, "B/m (worst route)");
+  rep.add("key_scenes_per_m", worst_density, "1/m (worst route)");
+  rep.add("overall_bytes_per_m", all_m > 0 ? all_bytes / all_m : std::nan(""), "B/m (all routes)");
+  rep.add("overall_bytes_per_m_without_thumbnails", all_m > 0 ? (all_bytes - all_thumbs) / all_m : std::nan(""),
+          "B/m (all routes)");
+  rep.add("overall_key_scenes_per_m", measured_density, "1/m (all routes)");
+  rep.add("route_m", all_m > 0 ? all_m : std::nan(""), "m (odometry, all routes)");
+  for (const auto& t : taught) {
+    char line[240];
+    std::snprintf(line, sizeof line, "%s %s: %zu key scenes over %.1f m, %.0f B/m (%.0f without thumbnails), %.2f per m%s%s",
+                  t.world.c_str(), t.route.c_str(), t.key_scenes, t.route_m, t.bytes / t.route_m,
+                  (t.bytes - t.thumbnail_bytes) / t.route_m, t.key_scenes / t.route_m, t.error.empty() ? "" : ": ",
+                  t.error.c_str());
+    rep.note(line);
+  }
+  rep.add_json("routes", routes);
   rep.add("durable_p50_ms", percentile(j.ms, 0.5), "ms (push to durable)");
   rep.add("durable_p99_ms", percentile(j.ms, 0.99), "ms");
   rep.add("durable_max_ms", percentile(j.ms, 1.0), "ms");
   rep.add("durable_key_scenes", static_cast<double>(j.ms.size()));
   rep.add("durable_batches", static_cast<double>(j.batches), "fdatasyncs");
   rep.add("durable_retries", static_cast<double>(j.rejected), "pushes refused (slots full)");
-  rep.add("synthetic_bytes_per_key_scene", j.bytes_per_key_scene, "B (12 SSD, 2 colour, 1 rectangle, thumbnail)");
+  rep.add("synthetic_bytes_per_key_scene", j.bytes_per_key_scene, "B (" + mix.text() + ")");
   rep.add("open_1km_ms", o.cold_ms, "ms (MapFile::open, file evicted from the page cache)");
   rep.add("open_1km_warm_ms", o.warm_ms, "ms (page cache warm)");
   rep.add("open_1km_key_scenes", static_cast<double>(o.key_scenes));
   rep.add("open_1km_bytes", static_cast<double>(o.bytes), "B");
   rep.add("open_1km_density", o.density, "key scenes per m");
-  rep.add("open_1km_density_source", opt.density > 0 ? std::string("--density") : std::string("assumed (1 per 0.5 m)"));
+  rep.add("open_1km_density_source", density_source);
   char line[200];
   std::snprintf(line, sizeof line,
                 "journal: %d key scenes pushed every %.1f ms into %s, durable per MapJournal::durable() (watched "
                 "every 0.1 ms)",
                 opt.journal_scenes, opt.journal_pace_ms, opt.dir.empty() ? "the temp dir" : opt.dir.c_str());
   rep.note(line);
-  rep.note("bytes_per_*: not measured yet (the worlds' in-process teaching needs sim::SimLoop and pipeline::Teacher)");
+  if (opt.no_worlds) rep.note("--no-worlds: bytes_per_* not measured (null)");
   rep.print(json);
   return 0;
 }
@@ -303,6 +489,10 @@ int run(const Options& opt, bool json) {
 
 Runner add_map(CLI::App& sub) {
   auto opt = std::make_shared<Options>();
+  sub.add_option("--worlds", opt->worlds, "a directory of world files whose routes are taught (default: the shipped)")
+      ->check(CLI::ExistingDirectory);
+  sub.add_option("--camera", opt->camera, "calibration YAML (default: the shipped turret camera)");
+  sub.add_flag("--no-worlds", opt->no_worlds, "skip the teaching runs: journal latency and the synthetic map only");
   sub.add_option("--journal-scenes", opt->journal_scenes, "key scenes pushed through the journal (default 300)")
       ->check(tools::whole_in(1, 100000));
   sub.add_option("--journal-pace-ms", opt->journal_pace_ms, "pause between pushes (default 20)")
