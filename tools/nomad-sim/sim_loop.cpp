@@ -163,8 +163,8 @@ SimTruth SimLoop::truth() const {
 }
 
 void SimLoop::render_frame() {
-  frame_truth_ = truth();
-  const CameraPose& pose = frame_truth_.camera;
+  const SimTruth now = truth();
+  const CameraPose& pose = now.camera;
   renderer_.render(pose, frame_);
   for (const Occluder& o : config_.occluders)
     if (const auto at = o.position(t())) draw_occluder(o, *at, pose, frame_);
@@ -177,6 +177,7 @@ void SimLoop::render_frame() {
   } else {
     frame_.copyTo(grey_);
   }
+  frame_truth_ = now;
   frame_stamp_ns_ = t_ns_;
   frame_ready_ = true;
 }
