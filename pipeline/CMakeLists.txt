@@ -46,6 +46,6 @@ target_sources(navd_pipeline PRIVATE src/planner.cpp src/servo_law.cpp)
 # Planar-motion invariance: the predictor (the paper's four-point method and ours).
 target_sources(navd_pipeline PRIVATE src/predictor.cpp)
 # navd's navigator: the operator states over one map file.
-target_sources(navd_pipeline PRIVATE src/route_navigator.cpp)
+target_sources(navd_pipeline PRIVATE src/route_navigator.cpp src/operator_input.cpp)
 # Relocalisation ("where am I"): the view against every key scene of a map.
 target_sources(navd_pipeline PRIVATE src/relocaliser.cpp src/relocaliser_offset.cpp)

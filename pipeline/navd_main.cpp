@@ -20,6 +20,7 @@
 #include "pipeline/control_server.hpp"
 #include "pipeline/daemon.hpp"
 #include "pipeline/operator_control.hpp"
+#include "pipeline/operator_input.hpp"
 #include "pipeline/route_navigator.hpp"
 #include "rt/clock.hpp"
 
@@ -191,6 +192,10 @@ int main(int argc, char** argv) {
   spdlog::info("navd {} running ({}){}", NAVD_VERSION, config_path.empty() ? "dry run" : config_path,
                duration_s > 0 ? fmt::format(" for {:g} s", duration_s) : "");
 
+  pipeline::OperatorInput input(config.input);
+  if (input.enabled())
+    spdlog::info("input: buttons {}, gamepad {}", config.input.device.empty() ? "none" : config.input.device,
+                 config.input.gamepad.empty() ? "none" : config.input.gamepad);
   const int64_t started = rt::now_ns();
   const int64_t tick_ns = daemon.supervise_period_ns();
   int64_t next_tick = started + tick_ns;
@@ -204,11 +209,14 @@ int main(int argc, char** argv) {
     // The control thread waits on the socket; signals are looked at between
     // waits, which are short enough that SIGTERM is taken within 50 ms.
     const int wait_ms = static_cast<int>(std::clamp<int64_t>((next_tick - now) / rt::kNsPerMs, 0, 50));
+    // The wait also ends when a button is pressed, so STOP is acted on at once.
     if (control.is_open()) {
-      if (auto st = control.poll_once(wait_ms, handler); !st) spdlog::error("control: {}", st.error().message);
+      if (auto st = control.poll_once(wait_ms, handler, input.fds()); !st)
+        spdlog::error("control: {}", st.error().message);
     } else {
       rt::sleep_until(now + wait_ms * rt::kNsPerMs);
     }
+    input.step(daemon, rt::now_ns());
     const int sig = sigtimedwait(&signals, nullptr, &no_wait);
     if (sig == SIGTERM || sig == SIGINT) {
       spdlog::info("{}: stopping", strsignal(sig));

@@ -161,16 +161,18 @@ void ControlServer::note(std::string_view what) {
   if (log_) log_(what);
 }
 
-rt::Status ControlServer::poll_once(int timeout_ms, const Handler& handler) {
+rt::Status ControlServer::poll_once(int timeout_ms, const Handler& handler, std::span<const int> wake) {
   if (!is_open()) return rt::make_error("control socket is not open");
   std::vector<pollfd> fds;
-  fds.reserve(clients_.size() + 1);
+  fds.reserve(clients_.size() + 1 + wake.size());
   fds.push_back({listen_fd_, POLLIN, 0});
   for (const auto& c : clients_) {
     short events = c->read_closed ? 0 : POLLIN;
     if (!c->out.empty()) events |= POLLOUT;
     fds.push_back({c->fd, events, 0});
   }
+  for (const int fd : wake)
+    if (fd >= 0) fds.push_back({fd, POLLIN, 0});
   const int n = ::poll(fds.data(), fds.size(), timeout_ms);
   if (n < 0) {
     const int err = errno;

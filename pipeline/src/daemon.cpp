@@ -63,6 +63,7 @@ const char* hold_name(uint32_t bit) {
     case kHoldObstacle: return "obstacle";
     case kHoldBumperContact: return "motion into a closed bumper refused";
     case kHoldBadCommand: return "non-finite command";
+    case kHoldStop: return "STOP";
     default: return nullptr;
   }
 }
@@ -569,7 +570,9 @@ void Daemon::servo_cycle(int64_t deadline, ServoState& s) {
       if (hold) stats.holds |= kHoldObstacle;
     }
   }
-  if (stats.holds & (kHoldCameraStalled | kHoldFault | kHoldBumperContact | kHoldObstacle | kHoldNoCommand)) want = {};
+  if (now < halt_until_ns_.load(std::memory_order_acquire)) stats.holds |= kHoldStop;
+  if (stats.holds & (kHoldCameraStalled | kHoldFault | kHoldBumperContact | kHoldObstacle | kHoldNoCommand | kHoldStop))
+    want = {};
 
   if (robot_) {
     exchange_with_robot(want, now, s);
@@ -777,7 +780,10 @@ std::string Daemon::wait_for_clear(uint64_t request) {
   return {};
 }
 
+void Daemon::halt() noexcept { halt_until_ns_.store(rt::now_ns() + nanos(kStopHoldS), std::memory_order_release); }
+
 std::string Daemon::stop_motion() {
+  halt();
   teleop_.publish(VelocityCommand{}, rt::now_ns());
   refresh_published();
   if (last_nav_.mode != NavigatorStatus::Idle) {
@@ -805,29 +811,39 @@ std::string Daemon::clear() {
 }
 
 std::string Daemon::navigate(const ModeRequest& request) {
+  const ModeReply r = ask(request);
+  return r.ok ? std::string() : std::string(r.reason);
+}
+
+ModeReply Daemon::ask(const ModeRequest& request) {
+  ModeReply refused;
+  auto refuse = [&](const std::string& why) {
+    std::snprintf(refused.reason, sizeof refused.reason, "%s", why.c_str());
+    return refused;
+  };
   refresh_published();
   if (request.kind != ModeRequest::Stop) {
     if (last_servo_.fault != Fault::None)
-      return fmt::format("refused: a fault is latched ({}: {}); `clear` it first", fault_name(last_servo_.fault),
-                         last_servo_.fault_reason);
-    if (last_servo_.failed || last_tracking_.failed) return "refused: a stage has failed; restart navd";
+      return refuse(fmt::format("refused: a fault is latched ({}: {}); `clear` it first", fault_name(last_servo_.fault),
+                                last_servo_.fault_reason));
+    if (last_servo_.failed || last_tracking_.failed) return refuse("refused: a stage has failed; restart navd");
   }
   ModeRequest q = request;
   q.ticket = ++next_ticket_;
-  if (!mode_requests_.try_push(q)) return "refused: the tracking loop is not taking requests (busy or stalled)";
-  // A request waits for at most a few tracking periods; the loop answers
-  // between frames.
-  const int64_t wait_ns = 20 * tracking_loop_.period_ns() + 500 * rt::kNsPerMs;
+  if (!mode_requests_.try_push(q)) return refuse("refused: the tracking loop is not taking requests (busy or stalled)");
+  // A request waits for at most a few tracking periods plus a second (a
+  // relocalisation searches the whole map); the loop answers between frames.
+  const int64_t wait_ns = 20 * tracking_loop_.period_ns() + 1500 * rt::kNsPerMs;
   const int64_t until = rt::now_ns() + wait_ns;
   while (rt::now_ns() < until) {
     const auto r = mode_reply_.read();
     if (r.item->value.ticket >= q.ticket) {
       refresh_published();
-      return r.item->value.ok ? std::string() : std::string(r.item->value.reason);
+      return r.item->value;
     }
     rt::sleep_until(rt::now_ns() + 2 * rt::kNsPerMs);
   }
-  return fmt::format("refused: the tracking loop did not answer within {} ms", wait_ns / rt::kNsPerMs);
+  return refuse(fmt::format("refused: the tracking loop did not answer within {} ms", wait_ns / rt::kNsPerMs));
 }
 
 DaemonStatus Daemon::status() {

@@ -2,6 +2,7 @@
 #include "pipeline/operator_control.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <string>
 
 namespace pipeline {
@@ -18,7 +19,7 @@ nlohmann::ordered_json hold_names(uint32_t holds) {
   } kNames[] = {{kHoldNoCommand, "stale_command"}, {kHoldCameraStalled, "camera_stalled"},
                 {kHoldObstacle, "obstacle"},       {kHoldBumperContact, "bumper_contact"},
                 {kHoldBadCommand, "bad_command"},  {kHoldFault, "fault"},
-                {kHoldLinkDown, "link_down"}};
+                {kHoldLinkDown, "link_down"},      {kHoldStop, "stop"}};
   auto list = nlohmann::ordered_json::array();
   for (const auto& n : kNames)
     if (holds & n.bit) list.push_back(n.name);
@@ -106,8 +107,19 @@ control::Reply handle_request(Daemon& daemon, const control::ControlRequest& q) 
       j["maps"] = maps;
       return j;
     }
-    case Command::where:
-      return control::refusal("where: not available: relocalisation is not wired into navd yet");
+    case Command::where: {
+      ModeRequest m;
+      m.kind = ModeRequest::Where;
+      const ModeReply r = daemon.ask(m);
+      if (!r.ok) return control::refusal(r.reason);
+      const auto metres = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(); };
+      control::Reply j = control::ok_reply();
+      j["key_scene"] = r.key_scene;
+      j["score"] = r.score;
+      j["offset"] = {{"right_m", metres(r.right_m)}, {"forward_m", metres(r.forward_m)}, {"yaw_rad", metres(r.yaw_rad)}};
+      j["confirm"] = "navctl junction accept";
+      return j;
+    }
   }
   return control::refusal("unknown command");
 }

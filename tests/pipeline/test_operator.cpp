@@ -2,19 +2,26 @@
 // reach the navigator on the tracking loop and come back answered; a refused
 // request leaves the state as it was; teleop is refused while the servo law
 // drives; STOP and a latched fault end teaching or repeating, and after the
-// fault is cleared navd is idle and does not move on its own.
+// fault is cleared navd is idle and does not move on its own. The operator's
+// buttons and gamepad (through a FIFO carrying input_event records) do the
+// same: TEACH toggles, MARK names, STOP stops from any state, the gamepad
+// drives only with its deadman held, and a device that goes away stops it.
 #include <doctest/doctest.h>
 
 #include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <functional>
 #include <string>
 #include <thread>
 
 #include "daemon_config.hpp"
+#include "input_fifo.hpp"
 #include "pipeline/daemon.hpp"
 #include "pipeline/operator_control.hpp"
+#include "pipeline/operator_input.hpp"
+#include "rt/clock.hpp"
 
 namespace {
 
@@ -183,4 +190,87 @@ TEST_CASE("a latched fault ends a repeat; after clear navd is idle and does not 
   CHECK(d.status().state == "idle");
   std::this_thread::sleep_for(300ms);
   CHECK_FALSE(d.status().servo.moving);
+}
+
+namespace {
+
+// Steps the operator input (as navd's control thread does) until pred holds.
+bool input_until(pipeline::OperatorInput& input, pipeline::Daemon& d,
+                 const std::function<bool(const pipeline::DaemonStatus&)>& pred, std::chrono::milliseconds within) {
+  const auto until = std::chrono::steady_clock::now() + within;
+  while (std::chrono::steady_clock::now() < until) {
+    input.step(d, rt::now_ns());
+    if (pred(d.status())) return true;
+    std::this_thread::sleep_for(10ms);
+  }
+  return pred(d.status());
+}
+
+}  // namespace
+
+TEST_CASE("buttons: TEACH toggles teaching, MARK names the place, STOP stops a repeat from any state") {
+  Rig rig;
+  pipeline::Daemon& d = *rig.daemon;
+  testutil::Fifo box;
+  pipeline::InputConfig ic;
+  ic.device = box.path;
+  pipeline::OperatorInput input(ic);
+  REQUIRE(input.enabled());
+  input.step(d, rt::now_ns());
+  CHECK(input.fds().size() == 1);
+  box.key(ic.map.teach, 1);
+  box.key(ic.map.teach, 0);
+  REQUIRE(input_until(input, d, [](const pipeline::DaemonStatus& s) { return in(s, "teach"); }, 2000ms));
+  box.key(ic.map.mark, 1);
+  box.key(ic.map.mark, 0);
+  REQUIRE(input_until(input, d, [](const pipeline::DaemonStatus& s) { return s.navigator.place[0] != 0; }, 2000ms));
+  CHECK(std::string(d.status().navigator.place) == "place-1");
+  box.key(ic.map.teach, 1);
+  REQUIRE(input_until(input, d, [](const pipeline::DaemonStatus& s) { return in(s, "idle"); }, 2000ms));
+  // A repeat (by navctl), stopped by the button.
+  REQUIRE(d.navigate(request(ModeRequest::Repeat, "door")) == "");
+  REQUIRE(eventually(d, [](const pipeline::DaemonStatus& s) { return s.servo.moving; }, 3000ms));
+  box.key(ic.map.stop, 1);
+  REQUIRE(input_until(input, d, [](const pipeline::DaemonStatus& s) { return in(s, "idle"); }, 2000ms));
+  CHECK(std::string(d.status().navigator.note) == "stopped: operator STOP");
+  CHECK(eventually(d, [](const pipeline::DaemonStatus& s) { return !s.servo.moving; }, 1000ms));
+  // Garbage on the device is refused and changes nothing.
+  const char junk[] = "not an input_event record at all";
+  box.bytes(junk, sizeof junk);
+  for (int i = 0; i < 5; ++i) input.step(d, rt::now_ns());
+  CHECK(d.status().state == "idle");
+}
+
+TEST_CASE("gamepad: drives while the deadman is held, stops on release and when the device goes away") {
+  Rig rig;
+  pipeline::Daemon& d = *rig.daemon;
+  testutil::Fifo pad;
+  pipeline::InputConfig ic;
+  ic.gamepad = pad.path;
+  pipeline::OperatorInput input(ic);
+  REQUIRE(d.navigate(request(ModeRequest::TeachStart)) == "");
+  input.step(d, rt::now_ns());
+  const auto moving = [](const pipeline::DaemonStatus& s) { return s.servo.moving && s.servo.teleop; };
+  const auto still = [](const pipeline::DaemonStatus& s) { return !s.servo.moving; };
+  // The stick alone does nothing.
+  pad.axis(ic.map.trans.code, -32768);
+  CHECK_FALSE(input_until(input, d, moving, 400ms));
+  pad.key(ic.map.deadman, 1);
+  REQUIRE(input_until(input, d, moving, 2000ms));
+  // Held still, the stick sends nothing: the input renews the drive, so
+  // the robot keeps moving past the 0.5 s deadman.
+  const auto until = std::chrono::steady_clock::now() + 900ms;
+  while (std::chrono::steady_clock::now() < until) {
+    input.step(d, rt::now_ns());
+    std::this_thread::sleep_for(20ms);
+  }
+  CHECK(d.status().servo.moving);
+  pad.key(ic.map.deadman, 0);
+  CHECK(input_until(input, d, still, 2000ms));
+  pad.key(ic.map.deadman, 1);
+  REQUIRE(input_until(input, d, moving, 2000ms));
+  pad.close_writer();  // unplugged
+  CHECK(input_until(input, d, still, 2000ms));
+  // And nothing renews the drive any more: the deadman runs out.
+  CHECK(input_until(input, d, [](const pipeline::DaemonStatus& s) { return !s.servo.teleop; }, 2000ms));
 }

@@ -12,6 +12,7 @@
 #include <cstddef>
 #include <functional>
 #include <memory>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -51,7 +52,9 @@ class ControlServer {
   // clients, reads what they sent, answers every complete request line and
   // writes what it can. Each valid request calls handler once, in order.
   // An error only when poll() itself fails (EINTR is not an error).
-  rt::Status poll_once(int timeout_ms, const Handler& handler);
+  // Readable `wake` descriptors (navd: the operator's input devices) end
+  // the wait early; they are not read here.
+  rt::Status poll_once(int timeout_ms, const Handler& handler, std::span<const int> wake = {});
 
   // Closes every client and unlinks the socket (if it is still ours).
   void close();

@@ -65,7 +65,12 @@ enum Hold : uint32_t {
   kHoldBadCommand = 1u << 4,
   kHoldFault = 1u << 5,          // a latched fault
   kHoldLinkDown = 1u << 6,
+  kHoldStop = 1u << 7,           // STOP (button or navctl stop): held for kStopHoldS
 };
+
+// STOP holds the robot this long whatever the command sources say, so the
+// navigator has time to go idle before its commands count again.
+constexpr double kStopHoldS = 1.0;
 
 // Counters of the capture thread, published for the reporter.
 struct CaptureStats {
@@ -147,14 +152,20 @@ class Daemon {
   // Operator commands, from the control thread. Each returns an empty string
   // when accepted, else a one-line reason (the state is then unchanged).
   std::string drive(double trans_mps, double steer_radps, double turret_radps);
-  // Stops all motion and acknowledges a latched fault whose cause is gone.
+  // Stops all motion and acknowledges a latched fault whose cause is gone;
+  // also ends teaching or repeating.
   std::string stop_motion();
+  // Any thread, at once: the servo holds the robot from its next cycle for
+  // kStopHoldS (the first thing STOP does).
+  void halt() noexcept;
   // Acknowledges a latched fault; refused while its cause lasts (link down).
   std::string clear();
   // Asks the navigator (on the tracking loop) to teach, mark, accept or
   // reject a junction, repeat or stop, and waits for its answer. A latched
   // fault refuses everything but Stop.
   std::string navigate(const ModeRequest& request);
+  // The same, with the navigator's whole answer (where: its proposal).
+  ModeReply ask(const ModeRequest& request);
   DaemonStatus status();
   // The map file the navigator works on (for status); empty: none.
   void set_map_name(std::string name) { map_name_ = std::move(name); }
@@ -202,6 +213,7 @@ class Daemon {
   rt::LatestValue<TrackingStats> tracking_stats_;
   rt::LatestValue<ServoStats> servo_stats_;
   std::atomic<uint64_t> clear_requests_{0};
+  std::atomic<int64_t> halt_until_ns_{0};
   rt::SpscRing<ModeRequest> mode_requests_;      // control thread -> tracking loop
   rt::LatestValue<ModeReply> mode_reply_;        // tracking loop -> control thread
   rt::LatestValue<NavigatorStatus> nav_status_;  // tracking loop -> control thread

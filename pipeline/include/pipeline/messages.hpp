@@ -61,7 +61,9 @@ inline constexpr std::size_t kNameChars = 64;  // place names (control::kMaxName
 // control thread -> tracking loop (ring): what the operator asks of the
 // navigator. The tracking loop answers each with a ModeReply.
 struct ModeRequest {
-  enum Kind : uint8_t { TeachStart, TeachStop, Mark, JunctionAccept, JunctionReject, Repeat, Stop };
+  // Where: relocalise against the map (a proposal the operator confirms
+  // with JunctionAccept).
+  enum Kind : uint8_t { TeachStart, TeachStop, Mark, JunctionAccept, JunctionReject, Repeat, Stop, Where };
   Kind kind = Stop;
   char name[kNameChars + 1] = {};  // Mark: the place (empty: place-N); Repeat: the goal (empty: the last route's end)
   char reason[96] = {};            // Stop: why (operator, fault ...), for the log and status
@@ -73,6 +75,12 @@ struct ModeReply {
   uint64_t ticket = 0;
   bool ok = false;
   char reason[160] = {};  // refused: why, one line
+  // Where: the proposed key scene (0: none equivalent), its score and the
+  // view's planar offset from it (CONTRACTS.md "Planar poses"; NaN where
+  // the depths did not make it observable).
+  uint32_t key_scene = 0;
+  float score = 0.0f;
+  double right_m = 0.0, forward_m = 0.0, yaw_rad = 0.0;
 };
 
 // tracking loop -> control thread (latest value): what the navigator is doing.
