@@ -211,9 +211,11 @@ double median_of(double* v, int n) {
   return v[n / 2];
 }
 
-// Huber: cost and IRLS weight for a whitened residual norm d.
+// Huber and Cauchy: cost and IRLS weight for a whitened residual norm d.
 double huber_cost(double d, double k) { return d <= k ? d * d : 2 * k * d - k * k; }
 double huber_weight(double d, double k) { return d <= k ? 1.0 : k / d; }
+double cauchy_cost(double d, double k) { return k * k * std::log1p(d * d / (k * k)); }
+double cauchy_weight(double d, double k) { return 1.0 / (1.0 + d * d / (k * k)); }
 
 }  // namespace
 
@@ -434,16 +436,17 @@ PredictFailure PlanarPredictor::initialise() {
       const auto& p = in_->prior[best].mean;
       scale = std::max(std::hypot(p.right_m, p.forward_m), 1e-6);
     }
-    motion_[best] = Vec3(-(c * tv.t.x() - s * tv.t.y()) * scale, -(s * tv.t.x() + c * tv.t.y()) * scale, tv.theta);
-    known[best] = true;
-    for (int j = 0; j < n; ++j) {
-      const double h = tv.h[j] * scale;
-      if (std::isfinite(h)) structure_[idx[j]] = Vec3(h * l1[j].x / l1[j].y, h / l1[j].y, h);
-    }
-    // Views with neither a prior nor the two-view solution: resection by
-    // Procrustes on the points whose height gives their ground position.
-    for (int k = 1; k < views_; ++k) {
-      if (known[k]) continue;
+    auto place = [&](double sc) {
+      motion_[best] = Vec3(-(c * tv.t.x() - s * tv.t.y()) * sc, -(s * tv.t.x() + c * tv.t.y()) * sc, tv.theta);
+      for (int j = 0; j < n; ++j) {
+        const double h = tv.h[j] * sc;
+        if (std::isfinite(h)) structure_[idx[j]] = Vec3(h * l1[j].x / l1[j].y, h / l1[j].y, h);
+      }
+    };
+    place(scale);
+    // Resection by Procrustes on the points whose height gives their ground
+    // position in view k.
+    auto resect = [&](int k, Vec3& motion) {
       std::array<Vec2, kPredictMaxPoints> a, b;
       std::array<double, kPredictMaxPoints> w;
       int m = 0;
@@ -455,7 +458,28 @@ PredictFailure PlanarPredictor::initialise() {
         w[m++] = 1.0;
       }
       if (m < 2) return PredictFailure::TooFewPoints;
-      if (!procrustes(a.data(), b.data(), w.data(), m, motion_[k])) return PredictFailure::Degenerate;
+      return procrustes(a.data(), b.data(), w.data(), m, motion) ? PredictFailure::None : PredictFailure::Degenerate;
+    };
+    // The two-view scale is arbitrary; where another view's odometry says how
+    // far it moved, match that view's resected translation to it.
+    if (!in_->prior[best].known) {
+      for (int k = 1; k < views_; ++k) {
+        const MotionPrior& p = in_->prior[k];
+        const double len = std::hypot(p.mean.right_m, p.mean.forward_m);
+        Vec3 m;
+        if (!p.known || !(len > 3 * std::max(p.sigma_right_m, p.sigma_forward_m)) || resect(k, m) != PredictFailure::None)
+          continue;
+        const double here = m.head<2>().norm();
+        if (here > 1e-9) {
+          place(len / here);
+          break;
+        }
+      }
+    }
+    known[best] = true;
+    for (int k = 1; k < views_; ++k) {
+      if (known[k]) continue;
+      if (const PredictFailure f = resect(k, motion_[k]); f != PredictFailure::None) return f;
       known[k] = true;
     }
   }
@@ -490,7 +514,8 @@ double PlanarPredictor::cost(const std::array<Vec3, kPredictMaxViews>& motion,
       const Projected p = project(motion[v], structure[i], false);
       if (!(p.Z > 0)) return std::numeric_limits<double>::infinity();
       const cv::Point2d l = in_->level[v][i];
-      e += huber_cost(std::hypot(l.x - p.u, l.y - p.v) / sigma_level_, k);
+      const double d = std::hypot(l.x - p.u, l.y - p.v) / sigma_level_;
+      e += loss_ == Loss::Huber ? huber_cost(d, k) : cauchy_cost(d, k);
     }
   }
   for (int v = 1; v < views_; ++v) {
@@ -526,7 +551,8 @@ void PlanarPredictor::linearise() {
       const Projected p = project(motion_[v], structure_[i], true);
       const cv::Point2d l = in_->level[v][i];
       const Eigen::Vector2d r(l.x - p.u, l.y - p.v);
-      const double w = huber_weight(r.norm() / sigma_level_, k) * iv;
+      const double d = r.norm() / sigma_level_;
+      const double w = (loss_ == Loss::Huber ? huber_weight(d, k) : cauchy_weight(d, k)) * iv;
       V += w * p.Js.transpose() * p.Js;
       gs += w * p.Js.transpose() * r;
       if (v == 0) continue;
@@ -577,6 +603,57 @@ PredictFailure PlanarPredictor::covariance() {
   cov_mm_.setIdentity(nm, nm);
   ldlt.solveInPlace(cov_mm_);
   return PredictFailure::None;
+}
+
+int PlanarPredictor::minimise() {
+  const int nm = 3 * (views_ - 1);
+  double lambda = 1e-4;
+  double c0 = cost(motion_, structure_);
+  if (!std::isfinite(c0)) return -1;
+  int it = 0;
+  for (; it < config_.max_iterations; ++it) {
+    linearise();
+    bool accepted = false;
+    double c1 = c0;
+    for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
+      S_ = U_;
+      for (int j = 0; j < nm; ++j) S_(j, j) += lambda * (U_(j, j) + 1e-9);
+      bm_ = gm_;
+      for (int i = 0; i < points_; ++i) {
+        if (!active_[i]) continue;
+        Mat3 Vd = V_[i];
+        for (int j = 0; j < 3; ++j) Vd(j, j) += lambda * (V_[i](j, j) + 1e-9);
+        Vinv_[i] = Vd.inverse();
+        S_.noalias() -= W_[i] * Vinv_[i] * W_[i].transpose();
+        bm_.noalias() -= W_[i] * (Vinv_[i] * gs_[i]);
+      }
+      Eigen::LDLT<MatM> ldlt(S_);
+      dm_ = ldlt.solve(bm_);
+      if (!dm_.allFinite()) {
+        lambda *= 10;
+        continue;
+      }
+      trial_motion_ = motion_;
+      for (int v = 1; v < views_; ++v) trial_motion_[v] += dm_.segment<3>(3 * (v - 1));
+      trial_structure_ = structure_;
+      for (int i = 0; i < points_; ++i)
+        if (active_[i]) trial_structure_[i] += Vinv_[i] * (gs_[i] - W_[i].transpose() * dm_);
+      c1 = cost(trial_motion_, trial_structure_);
+      if (c1 <= c0) {
+        accepted = true;
+        motion_ = trial_motion_;
+        structure_ = trial_structure_;
+        lambda = std::max(lambda * 0.1, 1e-12);
+      } else {
+        lambda *= 10;
+      }
+    }
+    if (!accepted) break;
+    const double gain = c0 - c1;
+    c0 = c1;
+    if (gain <= 1e-12 * (1.0 + c0)) break;
+  }
+  return it;
 }
 
 PredictFailure PlanarPredictor::solve(const ViewSet& in, int skip_view, int skip_point) {
@@ -630,55 +707,17 @@ PredictFailure PlanarPredictor::solve(const ViewSet& in, int skip_view, int skip
     anchor_length_ = longest;
   }
 
-  // Levenberg-Marquardt with the structure eliminated (Schur complement).
-  const int nm = 3 * (views_ - 1);
-  double lambda = 1e-4;
-  double c0 = cost(motion_, structure_);
-  if (!std::isfinite(c0)) return failure_ = PredictFailure::BehindCamera;
-  int it = 0;
-  for (; it < config_.max_iterations; ++it) {
-    linearise();
-    bool accepted = false;
-    double c1 = c0;
-    for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
-      S_ = U_;
-      for (int j = 0; j < nm; ++j) S_(j, j) += lambda * (U_(j, j) + 1e-9);
-      bm_ = gm_;
-      for (int i = 0; i < points_; ++i) {
-        if (!active_[i]) continue;
-        Mat3 Vd = V_[i];
-        for (int j = 0; j < 3; ++j) Vd(j, j) += lambda * (V_[i](j, j) + 1e-9);
-        Vinv_[i] = Vd.inverse();
-        S_.noalias() -= W_[i] * Vinv_[i] * W_[i].transpose();
-        bm_.noalias() -= W_[i] * (Vinv_[i] * gs_[i]);
-      }
-      Eigen::LDLT<MatM> ldlt(S_);
-      dm_ = ldlt.solve(bm_);
-      if (!dm_.allFinite()) {
-        lambda *= 10;
-        continue;
-      }
-      trial_motion_ = motion_;
-      for (int v = 1; v < views_; ++v) trial_motion_[v] += dm_.segment<3>(3 * (v - 1));
-      trial_structure_ = structure_;
-      for (int i = 0; i < points_; ++i)
-        if (active_[i]) trial_structure_[i] += Vinv_[i] * (gs_[i] - W_[i].transpose() * dm_);
-      c1 = cost(trial_motion_, trial_structure_);
-      if (c1 <= c0) {
-        accepted = true;
-        motion_ = trial_motion_;
-        structure_ = trial_structure_;
-        lambda = std::max(lambda * 0.1, 1e-12);
-      } else {
-        lambda *= 10;
-      }
-    }
-    if (!accepted) break;
-    const double gain = c0 - c1;
-    c0 = c1;
-    if (gain <= 1e-12 * (1.0 + c0)) break;
-  }
-  iterations_ = it;
+  // Huber first (convex: no wrong basin from a rough start), then Cauchy
+  // from there, which all but ignores a wrong track instead of letting it
+  // pull with a bounded force.
+  loss_ = Loss::Huber;
+  const int it_huber = minimise();
+  if (it_huber < 0) return failure_ = PredictFailure::BehindCamera;
+  loss_ = Loss::Cauchy;
+  const int it_cauchy = minimise();
+  loss_ = Loss::Huber;  // the covariance: inliers at full weight
+  if (it_cauchy < 0) return failure_ = PredictFailure::BehindCamera;
+  iterations_ = it_huber + it_cauchy;
   if (PredictFailure f = covariance(); f != PredictFailure::None) return failure_ = f;
   std::array<double, kPredictMaxPoints> depth;
   int n = 0;
@@ -841,7 +880,9 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
   if (m >= 2 && procrustes(a.data(), b.data(), w.data(), m, init)) motion_ = init;
 
   // Gauss-Newton on the reprojections, each whitened by pixel noise plus its
-  // structure's uncertainty, Huber-weighted, with the odometry prior.
+  // structure's uncertainty, with the odometry prior: Huber, then Cauchy from
+  // the Huber solution (as PlanarPredictor).
+  bool cauchy = false;
   auto evaluate = [&](const Vec3& mo, Mat3* H, Vec3* g) {
     double e = 0;
     if (H) {
@@ -859,9 +900,9 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
       const Eigen::Matrix2d R = sigma_level_ * sigma_level_ * Eigen::Matrix2d::Identity() + p.Js * cs * p.Js.transpose();
       const Eigen::Matrix2d Ri = R.inverse();
       const double d = std::sqrt(std::max(r.dot(Ri * r), 0.0));
-      e += huber_cost(d, k);
+      e += cauchy ? cauchy_cost(d, k) : huber_cost(d, k);
       if (H) {
-        const double wt = huber_weight(d, k);
+        const double wt = cauchy ? cauchy_weight(d, k) : huber_weight(d, k);
         *H += wt * p.Jm.transpose() * Ri * p.Jm;
         *g += wt * p.Jm.transpose() * Ri * r;
       }
@@ -887,7 +928,7 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
     c0 = evaluate(motion_, &H, &g);
     if (!std::isfinite(c0)) return PredictFailure::BehindCamera;
   }
-  for (int it = 0; it < config_.max_iterations; ++it) {
+  for (int it = 0; it < 2 * config_.max_iterations; ++it) {
     Eigen::SelfAdjointEigenSolver<Mat3> eig(H);
     if (!(eig.eigenvalues()[0] > 1e-12 * eig.eigenvalues()[2]))
       return 2 * at_height > used_ ? PredictFailure::PointAtCameraHeight : PredictFailure::Degenerate;
@@ -899,12 +940,19 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
       c1 = evaluate(next, nullptr, nullptr);
       if (c1 <= c0) break;
     }
-    if (!(c1 <= c0)) break;
-    motion_ = next;
-    const double gain = c0 - c1;
+    const bool moved = c1 <= c0;
+    if (moved) motion_ = next;
+    const double gain = moved ? c0 - c1 : 0.0;
     c0 = evaluate(motion_, &H, &g);
-    if (gain <= 1e-12 * (1.0 + c0) || step.norm() * t < 1e-13) break;
+    if (!moved || gain <= 1e-12 * (1.0 + c0) || step.norm() * t < 1e-13 || it + 1 == config_.max_iterations) {
+      if (cauchy) break;
+      cauchy = true;
+      c0 = evaluate(motion_, &H, &g);
+    }
   }
+  // The covariance: inliers at full weight.
+  cauchy = false;
+  evaluate(motion_, &H, &g);
   Eigen::SelfAdjointEigenSolver<Mat3> eig(H);
   if (!(eig.eigenvalues()[0] > 1e-12 * eig.eigenvalues()[2]))
     return 2 * at_height > used_ ? PredictFailure::PointAtCameraHeight : PredictFailure::Degenerate;

@@ -457,3 +457,86 @@ TEST_CASE("predictor: no allocation once warm") {
     CHECK(fresh.count() > 0);
   }
 }
+
+TEST_CASE("predictor: odometry on some views only still gives the metric answer") {
+  std::mt19937 rng(17);
+  const auto views = protocol_views();
+  pipeline::PlanarPredictor ours(config());
+  pipeline::ViewSet vs;
+  pipeline::MotionPrior sigma;
+  double worst = 0, worst_offset = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const auto pts = scene(rng, 6);
+    const int k = 2 + trial % 6;
+    fill(vs, views, k, pts, nullptr, 0.0, &sigma);
+    vs.prior[1].known = false;  // the sideways view without odometry
+    REQUIRE(ours.solve(vs, 2, trial % 6) == PredictFailure::None);
+    CHECK(ours.metric());
+    const auto p = ours.predict(2, trial % 6);
+    REQUIRE(p.ok());
+    worst = std::max(worst, px_error(p.level, see(views[k], pts[static_cast<std::size_t>(trial % 6)])));
+    const auto o = ours.offset(1);
+    worst_offset = std::max({worst_offset, std::abs(o.right_m - views[1].right), std::abs(o.forward_m - views[1].forward)});
+  }
+  CHECK(worst < 1e-4);
+  CHECK(worst_offset < 1e-6);
+}
+
+TEST_CASE("predictor: a wrong track among many barely moves ours (Huber), unlike plain least squares") {
+  std::mt19937 rng(18);
+  const auto views = protocol_views();
+  pipeline::PredictorConfig plain_config = config();
+  plain_config.huber_sigmas = 1e9;
+  pipeline::PlanarPredictor robust(config()), plain(plain_config);
+  pipeline::ViewSet vs;
+  double robust_err = 0, plain_err = 0;
+  int n = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const auto pts = scene(rng, 12);
+    const int k = 2 + trial % 6;
+    fill(vs, views, k, pts, &rng, 0.5, nullptr);
+    // Point 0 locked onto the wrong texture in the predicted view: 25 px off.
+    vs.level[2][0].x += 25.0 / kF;
+    for (int q = 1; q < 12; ++q) {
+      if (robust.solve(vs, 2, q) != PredictFailure::None || plain.solve(vs, 2, q) != PredictFailure::None) continue;
+      const auto a = robust.predict(2, q), b = plain.predict(2, q);
+      if (!a.ok() || !b.ok()) continue;
+      robust_err += px_error(a.level, see(views[k], pts[static_cast<std::size_t>(q)]));
+      plain_err += px_error(b.level, see(views[k], pts[static_cast<std::size_t>(q)]));
+      ++n;
+    }
+  }
+  REQUIRE(n > 400);
+  MESSAGE("one 25 px outlier in 12 points: mean error robust " << robust_err / n << " px, plain " << plain_err / n << " px");
+  CHECK(robust_err < 0.35 * plain_err);
+}
+
+TEST_CASE("predictor: with the map's structure, a wrong track barely moves the offset") {
+  std::mt19937 rng(19);
+  pipeline::PredictorConfig plain_config = config();
+  plain_config.huber_sigmas = 1e9;
+  pipeline::KeyScenePredictor robust(config()), plain(plain_config);
+  pipeline::KnownScene ks;
+  double robust_err = 0, plain_err = 0;
+  int n = 0;
+  for (int trial = 0; trial < 100; ++trial) {
+    const auto pts = scene(rng, 10);
+    const Pose cur{0.2, 1.5, 0.05};
+    ks.reset(10);
+    for (int i = 0; i < 10; ++i) {
+      mapstore::DepthEstimate d{true, static_cast<float>(pts[i].z), 1e-4f, static_cast<float>(-pts[i].h), 1e-5f};
+      ks.point[i] = pipeline::known_point(see({0, 0, 0}, pts[i]), d);
+      if (i < 7) ks.observe(i, noisy(see(cur, pts[i]), rng, 0.5));
+    }
+    ks.level[0].y += 30.0 / kF;  // a wrong lock
+    if (robust.locate(ks) != PredictFailure::None || plain.locate(ks) != PredictFailure::None) continue;
+    for (int i = 7; i < 10; ++i) {
+      robust_err += px_error(robust.predict(i).level, see(cur, pts[i]));
+      plain_err += px_error(plain.predict(i).level, see(cur, pts[i]));
+      ++n;
+    }
+  }
+  REQUIRE(n >= 290);
+  MESSAGE("known structure, one 30 px outlier in 7: mean error robust " << robust_err / n << " px, plain " << plain_err / n << " px");
+  CHECK(robust_err < 0.35 * plain_err);
+}

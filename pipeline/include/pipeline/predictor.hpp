@@ -13,8 +13,9 @@
 //    three of them in a third view give that view's motion by 2-D Procrustes;
 //    the fourth is predicted.
 //  - PlanarPredictor: ours. Every co-visible point over up to eight views; a
-//    joint robust (Huber) least squares over structure and motion (Levenberg-
-//    Marquardt, structure eliminated by its Schur complement), the robot's
+//    joint robust least squares over structure and motion (Levenberg-
+//    Marquardt, structure eliminated by its Schur complement; Huber, then
+//    Cauchy from the Huber solution), the robot's
 //    odometry as a prior on each view's motion (which also fixes the scale),
 //    and a covariance per prediction propagated from motion and structure.
 //  - KeyScenePredictor: structure known from the map (each marker's depth
@@ -159,6 +160,10 @@ class PlanarPredictor {
   using MatM3 = Eigen::Matrix<double, Eigen::Dynamic, 3, 0, kMaxMotion, 3>;
 
   PredictFailure initialise();
+  // Levenberg-Marquardt with the structure eliminated (Schur complement),
+  // under loss_; the iterations taken, or -1 when the start is not in front
+  // of every camera.
+  int minimise();
   double cost(const std::array<Vec3, kPredictMaxViews>& motion, const std::array<Vec3, kPredictMaxPoints>& structure) const;
   // One linearisation at the current estimate, Huber weights from its
   // residuals: the motion block U, the per-point blocks V, W and gradients.
@@ -173,6 +178,7 @@ class PlanarPredictor {
   int views_ = 0, points_ = 0, iterations_ = 0;
   bool metric_ = false, solved_ = false;
   PredictFailure failure_ = PredictFailure::NotConverged;
+  enum class Loss : uint8_t { Huber, Cauchy } loss_ = Loss::Huber;
   int anchor_view_ = -1;
   double anchor_length_ = 0.0, median_depth_ = 1.0, rms_px_ = 0.0;
   std::array<bool, kPredictMaxPoints> active_{};        // in the solve: seen in two views or more
