@@ -30,6 +30,7 @@
 #include "pipeline/predictor.hpp"
 #include "pipeline/ssd_tracker.hpp"
 #include "renderer.hpp"
+#include "rt/clock.hpp"
 #include "rt/thread_policy.hpp"
 
 namespace navbench {
@@ -262,6 +263,8 @@ int run_protocol(const Options& opt, bool json) {
 
   // Ours, every co-visible feature, each predicted in each forward view.
   Scores all;
+  double solve_s = 0;
+  int solves = 0;
   std::vector<int> everyone(static_cast<std::size_t>(n));
   std::iota(everyone.begin(), everyone.end(), 0);
   nlohmann::ordered_json per_view = nlohmann::ordered_json::array();
@@ -269,8 +272,11 @@ int run_protocol(const Options& opt, bool json) {
     fill(k, everyone);
     Scores here;
     for (int q = 0; q < n; ++q) {
+      const int64_t t0 = rt::now_ns();
       const auto f = ours.solve(vs, 2, q);
       const auto p = f == pipeline::PredictFailure::None ? ours.predict(2, q) : pipeline::Prediction{f};
+      solve_s += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
+      ++solves;
       const auto px = p.ok() ? to_pixels(cam, p) : PixelPrediction{};
       if (!px.ok) {
         all.fail(p.ok() ? pipeline::PredictFailure::BehindCamera : p.failure);
@@ -350,6 +356,8 @@ int run_protocol(const Options& opt, bool json) {
   rep.add("baseline_failed", static_cast<double>(paper.failed()));
   rep.add_json("baseline_failures", paper.failures_json());
   add_scores(rep, "ours4_", ours4, true);
+  rep.add("ours_ms_per_solve", solves > 0 ? 1e3 * solve_s / solves : NAN,
+          "ms (" + std::to_string(n) + " points, 3 views: solve and predict, one core)");
   rep.add("paper_err_px", kPaperDist, "px");
   rep.add("paper_err_x_px", kPaperX, "px");
   rep.add("paper_err_y_px", kPaperY, "px");
