@@ -16,6 +16,7 @@
 #include <unistd.h>
 
 #include "guide.hpp"
+#include "plan_plot.hpp"
 #include "renderer.hpp"
 #include "sim_loop.hpp"
 #include "test_paths.hpp"
@@ -275,4 +276,25 @@ TEST_CASE("nomad-sim --route --record: the guide's run recorded, MARK on the fra
   CHECK(bad.err().find("routes: main") != std::string::npos);
   std::filesystem::remove_all(dir);
   std::filesystem::remove_all(dir + "-bad");
+}
+
+TEST_CASE("plan: walls, places and a path where the floor coordinates say") {
+  auto w = sim::load_world(kWorlds + "l_corner.yaml");
+  REQUIRE(w.ok());
+  const sim::Plan plan(*w, {});
+  // The outer wall x = 10 (y -1.2 .. 12), a path up the second leg at x = 8.3.
+  const sim::PlanPath path{{{8.3, 2.0}, {8.3, 9.0}}, cv::Scalar(0, 0, 255), 3, "test path"};
+  const cv::Mat img = plan.draw({path});
+  REQUIRE(img.type() == CV_8UC3);
+  CHECK(img.cols == doctest::Approx((10.0 + 1.0 + 1.2) * 40).epsilon(0.01));  // x -1 .. 10 plus margins
+  CHECK(img.rows == doctest::Approx((12.0 + 1.2 + 1.2) * 40).epsilon(0.01));  // y -1.2 .. 12 plus margins
+  auto px = [&](cv::Point2d floor) {
+    const cv::Point2d p = plan.pixel(floor);
+    return img.at<cv::Vec3b>(static_cast<int>(std::lround(p.y)), static_cast<int>(std::lround(p.x)));
+  };
+  CHECK(px({10.0, 8.0})[1] < 100);                  // wall: dark
+  CHECK(px({8.3, 5.5}) == cv::Vec3b(0, 0, 255));    // the path
+  CHECK(px({9.4, 5.5}) == cv::Vec3b(255, 255, 255));  // open floor
+  CHECK(plan.pixel({-1.0 - 0.6, 12.0 + 0.6}).x == doctest::Approx(0.0));
+  CHECK(plan.pixel({-1.0 - 0.6, 12.0 + 0.6}).y == doctest::Approx(0.0));
 }

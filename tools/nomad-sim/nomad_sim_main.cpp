@@ -26,6 +26,7 @@
 #include "cli.hpp"
 #include "fio/nomad_protocol.hpp"
 #include "guide.hpp"
+#include "plan_plot.hpp"
 #include "pty_link.hpp"
 #include "renderer.hpp"
 #include "robot_model.hpp"
@@ -56,7 +57,7 @@ struct Options {
   int supersample = 1;
   bool colour = false;
   double start_heading_deg = 0.0;
-  std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir, snapshot, route;
+  std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir, snapshot, route, plot;
   bool start_given = false;  // any --start-*: overrides the world's (or the route's) start pose
   bool fps_given = false;
 };
@@ -108,6 +109,8 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& opt) {
       "route NAME in simulated time and the run is recorded;\n"
       "poses.jsonl carries \"mark\": PLACE on the frame where the\n"
       "guide pressed MARK; exits when the route is done");
+  add("--plot", opt.plot, "FILE", "with --route: also draw the plan (walls, markers, routes)\n"
+      "with the robot's true path to FILE (PNG)");
   add("--servo-hz", opt.servo_hz, "H", "with --route: guide commands per simulated second\n(default 10)")
       ->check(tools::real_in(1, 1000));
   group = "ground truth";
@@ -206,6 +209,7 @@ int record_route(const Options& opt, const sim::World& world, const pipeline::Ca
                config.camera_hz, config.servo_hz);
   const int64_t wall_start = rt::now_ns();
   std::string pending_mark;  // pressed, not yet on a recorded frame
+  sim::PlanPath path{{}, cv::Scalar(0, 0, 220), 2, "guided run (truth)"};
   uint64_t frames = 0, marks = 0;
   bool done = false;
   // Ten minutes of simulated time is far beyond any shipped route.
@@ -215,6 +219,7 @@ int record_route(const Options& opt, const sim::World& world, const pipeline::Ca
     const sim::SimTruth truth = loop.truth();
     if (loop.servo_tick()) {
       const sim::Truth& r = truth.robot;
+      if (!opt.plot.empty()) path.points.emplace_back(r.x_m, r.y_m);
       const sim::GuideCommand g = guide.update(r.x_m, r.y_m, r.steer_rad, r.turret_rad, loop.t());
       loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
       if (!g.mark.empty()) {
@@ -248,6 +253,13 @@ int record_route(const Options& opt, const sim::World& world, const pipeline::Ca
                route->name.c_str(), done ? "done" : "NOT done", loop.t(), static_cast<unsigned long long>(frames),
                static_cast<unsigned long long>(marks), static_cast<unsigned long long>(loop.contacts()), wall,
                static_cast<double>(frames) / std::max(wall, 1e-9));
+  if (!opt.plot.empty()) {
+    if (!cv::imwrite(opt.plot, sim::Plan(world).draw({path}))) {
+      std::fprintf(stderr, "nomad-sim: cannot write %s\n", opt.plot.c_str());
+      return 1;
+    }
+    std::fprintf(stderr, "nomad-sim: wrote %s\n", opt.plot.c_str());
+  }
   if (!done) return 1;
   return loop.contacts() == 0 ? 0 : 1;
 }
