@@ -147,7 +147,15 @@ void draw_tile(cv::Mat& sheet, const mapstore::Map& map, const mapstore::KeyScen
     const int w = kFrame / 2 + kFrame * frames++;  // nested when in two locations
     cv::rectangle(sheet, cv::Rect(im.x - w, im.y - w, im.width + 2 * w, im.height + 2 * w), location_colour(l.id),
                   kFrame);
+    // Name the key scenes it joins this one to, so the junction reads from
+    // either tile.
     where += (where.empty() ? "" : ", ") + std::string("L") + std::to_string(l.id) + " " + mapstore::name(l.kind);
+    int others = 0;
+    for (uint32_t id : l.key_scenes) {
+      if (id == k.id) continue;
+      where += others++ == 0 ? " with k" : ", k";
+      where += std::to_string(id);
+    }
   }
   int y = y0 + 2 * kCaptionLine;
   if (!where.empty()) {
