@@ -4,36 +4,61 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <array>
+#include <cmath>
 
 #include "pipeline/ssd_tracker.hpp"
 
 namespace pipeline {
 
-Marker describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id) {
-  Marker m;
+void describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id, Marker& m,
+                        RectangleScratch& scratch) {
   m.id = id;
   m.kind = MarkerKind::Rectangle;
+  m.descriptor.patch.release();
+  m.descriptor.hs_histogram.release();
+  m.descriptor.area_px = 0.0f;
+  m.state = MarkerState{};
   m.state.corners = r.corners;
   m.state.position = r.centre();
-  m.state.size = std::sqrt(static_cast<float>(cv::contourArea(std::vector<cv::Point2f>(r.corners.begin(), r.corners.end()))));
+  double twice_area = 0.0;  // shoelace
+  for (std::size_t i = 0; i < 4; ++i) {
+    const cv::Point2f& a = r.corners[i];
+    const cv::Point2f& b = r.corners[(i + 1) % 4];
+    twice_area += static_cast<double>(a.x) * b.y - static_cast<double>(b.x) * a.y;
+  }
+  m.state.size = static_cast<float>(std::sqrt(std::abs(twice_area) / 2.0));
   m.state.confidence = r.confidence;
   m.state.tracked = true;
   m.descriptor.aspect = r.aspect();
   m.descriptor.edge_contrast = r.contrast;
+  m.descriptor.interior_mean = m.descriptor.interior_stddev = 0.0f;
   // Interior statistics over the quad shrunk by 20% toward its centre, clear
   // of the edges.
-  std::vector<cv::Point> inner;
-  for (const auto& c : r.corners) inner.emplace_back(r.centre() + (c - r.centre()) * 0.8f);
-  const cv::Rect box = cv::boundingRect(inner) & cv::Rect(0, 0, grey.cols, grey.rows);
-  if (box.area() > 0) {
-    cv::Mat mask = cv::Mat::zeros(box.size(), CV_8UC1);
-    for (auto& p : inner) p -= box.tl();
-    cv::fillConvexPoly(mask, inner, cv::Scalar(255));
-    cv::Scalar mean, sd;
-    cv::meanStdDev(grey(box), mean, sd, mask);
-    m.descriptor.interior_mean = static_cast<float>(mean[0]);
-    m.descriptor.interior_stddev = static_cast<float>(sd[0]);
+  std::array<cv::Point, 4> inner;
+  for (std::size_t i = 0; i < 4; ++i) inner[i] = r.centre() + (r.corners[i] - r.centre()) * 0.8f;
+  int x0 = inner[0].x, x1 = inner[0].x, y0 = inner[0].y, y1 = inner[0].y;
+  for (const auto& p : inner) {
+    x0 = std::min(x0, p.x), x1 = std::max(x1, p.x);
+    y0 = std::min(y0, p.y), y1 = std::max(y1, p.y);
   }
+  const cv::Rect box = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1) & cv::Rect(0, 0, grey.cols, grey.rows);
+  if (box.area() <= 0) return;
+  if (scratch.mask.rows < grey.rows || scratch.mask.cols < grey.cols) scratch.mask.create(grey.size(), CV_8UC1);
+  cv::Mat mask = scratch.mask(cv::Rect(0, 0, box.width, box.height));
+  mask.setTo(0);
+  for (auto& p : inner) p -= box.tl();
+  cv::fillConvexPoly(mask, inner.data(), 4, cv::Scalar(255));
+  cv::Scalar mean, sd;
+  cv::meanStdDev(grey(box), mean, sd, mask);
+  m.descriptor.interior_mean = static_cast<float>(mean[0]);
+  m.descriptor.interior_stddev = static_cast<float>(sd[0]);
+}
+
+Marker describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id) {
+  Marker m;
+  RectangleScratch scratch;
+  describe_rectangle(grey, r, id, m, scratch);
   return m;
 }
 
@@ -67,40 +92,249 @@ Marker describe_colour_patch(const cv::Mat& bgr, cv::Rect box, const ColourTrack
   return m;
 }
 
-MarkerSearch::MarkerSearch(MarkerSearchConfig config) : config_(config), finder_(config.rectangles) {}
+MarkerSearch::MarkerSearch(MarkerSearchConfig config) : config_(config), finder_(config.rectangles) {
+  found_.resize(static_cast<std::size_t>(std::max(0, config_.max_rectangles) + std::max(0, config_.max_patches) +
+                                         std::max(0, config_.max_colour_patches)));
+  centres_.reserve(static_cast<std::size_t>(std::max(0, config_.max_patches)));
+  blobs_.reserve(256);
+}
 
-std::vector<Marker> MarkerSearch::search(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window) {
-  if (window.area() == 0) window = cv::Rect(0, 0, grey.cols, grey.rows);
-  window &= cv::Rect(0, 0, grey.cols, grey.rows);
-  std::vector<Marker> out;
-  if (window.area() == 0) return out;
-  const auto& rects = finder_.find(grey, window);
-  for (std::size_t i = 0; i < rects.size() && static_cast<int>(i) < config_.max_rectangles; ++i)
-    out.push_back(describe_rectangle(grey, rects[i], next_id_++));
-  for (const auto& p : select_patches(grey, config_.max_patches, config_.patch, config_.patch_spacing_px, window)) {
-    Marker m = describe_patch(grey, p, config_.patch, next_id_);
-    if (m.state.tracked) {
-      out.push_back(std::move(m));
-      ++next_id_;
+Marker& MarkerSearch::next_slot() {
+  Marker& m = found_[n_++];
+  m.id = next_id_++;
+  return m;
+}
+
+std::span<const cv::Point2f> MarkerSearch::patch_centres(const cv::Mat& grey, cv::Rect roi) {
+  CV_Assert(grey.type() == CV_8UC1);
+  centres_.clear();
+  if (roi.area() == 0) roi = cv::Rect(0, 0, grey.cols, grey.rows);
+  const int margin = config_.patch / 2 + 3;
+  roi &= cv::Rect(margin, margin, grey.cols - 2 * margin, grey.rows - 2 * margin);
+  if (roi.width <= 0 || roi.height <= 0 || config_.max_patches <= 0) return {};
+  // Sobel 3x3 gradient products on the window and 3 px around it (the 7 x 7
+  // block), then box sums: the structure tensor per pixel. The margin keeps
+  // every neighbour inside the image.
+  constexpr int kHalf = 3;
+  const int w = roi.width + 2 * kHalf, h = roi.height + 2 * kHalf;
+  const auto n = static_cast<std::size_t>(w * h);
+  if (gxx_.size() < n) {
+    const auto full = static_cast<std::size_t>((grey.cols + 2 * kHalf) * (grey.rows + 2 * kHalf));
+    gxx_.resize(full), gyy_.resize(full), gxy_.resize(full), score_.resize(full);
+    row_.resize(static_cast<std::size_t>(3 * (grey.cols + 2 * kHalf)));
+    corners_.reserve(full);
+  }
+  for (int y = 0; y < h; ++y) {
+    const int gy0 = roi.y - kHalf + y;
+    const uchar* up = grey.ptr<uchar>(gy0 - 1);
+    const uchar* mid = grey.ptr<uchar>(gy0);
+    const uchar* down = grey.ptr<uchar>(gy0 + 1);
+    for (int x = 0; x < w; ++x) {
+      const int c = roi.x - kHalf + x;
+      const float dx = static_cast<float>((up[c + 1] - up[c - 1]) + 2 * (mid[c + 1] - mid[c - 1]) + (down[c + 1] - down[c - 1]));
+      const float dy = static_cast<float>((down[c - 1] - up[c - 1]) + 2 * (down[c] - up[c]) + (down[c + 1] - up[c + 1]));
+      const auto i = static_cast<std::size_t>(y * w + x);
+      gxx_[i] = dx * dx, gyy_[i] = dy * dy, gxy_[i] = dx * dy;
     }
   }
-  if (!bgr.empty() && config_.max_colour_patches > 0) {
-    cv::Mat hsv, mask, labels, stats, centroids;
-    cv::cvtColor(bgr(window), hsv, cv::COLOR_BGR2HSV);
-    cv::inRange(hsv, cv::Scalar(0, config_.colour_min_saturation, config_.colour.min_value), cv::Scalar(180, 256, 256),
-                mask);
-    const int n = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 8, CV_32S);
-    std::vector<std::pair<int, cv::Rect>> blobs;
-    for (int i = 1; i < n; ++i) {
-      const int area = stats.at<int>(i, cv::CC_STAT_AREA);
-      const cv::Rect box(stats.at<int>(i, cv::CC_STAT_LEFT), stats.at<int>(i, cv::CC_STAT_TOP),
-                         stats.at<int>(i, cv::CC_STAT_WIDTH), stats.at<int>(i, cv::CC_STAT_HEIGHT));
-      if (area >= config_.min_colour_area_px && area >= config_.min_colour_fill * box.area())
-        blobs.emplace_back(area, box + window.tl());
+  // Box sums: along rows in place, then down columns into the score.
+  for (int y = 0; y < h; ++y) {
+    float* rows[3] = {&gxx_[static_cast<std::size_t>(y * w)], &gyy_[static_cast<std::size_t>(y * w)],
+                      &gxy_[static_cast<std::size_t>(y * w)]};
+    for (int k = 0; k < 3; ++k) {
+      float* r = rows[k];
+      float* tmp = &row_[static_cast<std::size_t>(k * w)];
+      float acc = 0;
+      for (int x = 0; x < 2 * kHalf + 1; ++x) acc += r[x];
+      for (int x = kHalf; x < w - kHalf; ++x) {
+        tmp[x] = acc;
+        if (x + kHalf + 1 < w) acc += r[x + kHalf + 1] - r[x - kHalf];
+      }
+      for (int x = kHalf; x < w - kHalf; ++x) r[x] = tmp[x];
     }
-    std::sort(blobs.begin(), blobs.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
-    for (std::size_t i = 0; i < blobs.size() && static_cast<int>(i) < config_.max_colour_patches; ++i)
-      out.push_back(describe_colour_patch(bgr, blobs[i].second, config_.colour, next_id_++));
+  }
+  float best = 0.0f;
+  for (int y = kHalf; y < h - kHalf; ++y)
+    for (int x = kHalf; x < w - kHalf; ++x) {
+      float a = 0, b = 0, c = 0;
+      for (int k = -kHalf; k <= kHalf; ++k) {
+        const auto i = static_cast<std::size_t>((y + k) * w + x);
+        a += gxx_[i], b += gyy_[i], c += gxy_[i];
+      }
+      const float half_trace = 0.5f * (a + b);
+      const float e = half_trace - std::sqrt(0.25f * (a - b) * (a - b) + c * c);
+      score_[static_cast<std::size_t>(y * w + x)] = e;
+      best = std::max(best, e);
+    }
+  if (!(best > 0.0f)) return {};
+  const float threshold = 0.02f * best;
+  corners_.clear();
+  for (int y = kHalf + 1; y < h - kHalf - 1; ++y)
+    for (int x = kHalf + 1; x < w - kHalf - 1; ++x) {
+      const float e = score_[static_cast<std::size_t>(y * w + x)];
+      if (e < threshold) continue;
+      bool peak = true;
+      for (int dy = -1; dy <= 1 && peak; ++dy)
+        for (int dx = -1; dx <= 1; ++dx)
+          if ((dx != 0 || dy != 0) && score_[static_cast<std::size_t>((y + dy) * w + x + dx)] > e) {
+            peak = false;
+            break;
+          }
+      if (peak) corners_.push_back({e, roi.x - kHalf + x, roi.y - kHalf + y});
+    }
+  std::sort(corners_.begin(), corners_.end(), [](const Corner& a, const Corner& b) {
+    return a.score != b.score ? a.score > b.score : (a.y != b.y ? a.y < b.y : a.x < b.x);
+  });
+  const auto spacing2 = static_cast<float>(config_.patch_spacing_px * config_.patch_spacing_px);
+  for (const Corner& c : corners_) {
+    const cv::Point2f p(static_cast<float>(c.x), static_cast<float>(c.y));
+    bool clear = true;
+    for (const auto& q : centres_) {
+      const cv::Point2f d = p - q;
+      if (d.dot(d) < spacing2) {
+        clear = false;
+        break;
+      }
+    }
+    if (!clear) continue;
+    centres_.push_back(p);
+    if (static_cast<int>(centres_.size()) == config_.max_patches) break;
+  }
+  return {centres_.data(), centres_.size()};
+}
+
+void MarkerSearch::find_colour(const cv::Mat& bgr, cv::Rect window) {
+  CV_Assert(bgr.type() == CV_8UC3);
+  if (hsv_.size() != bgr.size()) {
+    hsv_.create(bgr.size(), CV_8UC3);
+    mask_.create(bgr.size(), CV_8UC1);
+    label_.assign(static_cast<std::size_t>(bgr.total()), 0);
+    stack_.resize(static_cast<std::size_t>(bgr.total()));
+  }
+  cv::Mat hsv = hsv_(window), mask = mask_(window);
+  cv::cvtColor(bgr(window), hsv, cv::COLOR_BGR2HSV);
+  // Strongly coloured pixels (cv::inRange would allocate its bounds per call).
+  for (int y = 0; y < window.height; ++y) {
+    const uchar* px = hsv.ptr<uchar>(y);
+    uchar* out = mask.ptr<uchar>(y);
+    for (int x = 0; x < window.width; ++x, px += 3)
+      out[x] = px[1] >= config_.colour_min_saturation && px[2] >= config_.colour.min_value ? 255 : 0;
+  }
+  // Blobs: 8-connected components of the mask by flood fill.
+  const int W = window.width, H = window.height;
+  std::fill(label_.begin(), label_.begin() + static_cast<std::ptrdiff_t>(W * H), 0);
+  blobs_.clear();
+  int next_label = 0;
+  for (int y0 = 0; y0 < H; ++y0)
+    for (int x0 = 0; x0 < W; ++x0) {
+      if (mask.at<uchar>(y0, x0) == 0 || label_[static_cast<std::size_t>(y0 * W + x0)] != 0) continue;
+      ++next_label;
+      std::size_t top = 0;
+      stack_[top++] = y0 * W + x0;
+      label_[static_cast<std::size_t>(y0 * W + x0)] = next_label;
+      int area = 0, bx0 = x0, bx1 = x0, by0 = y0, by1 = y0;
+      while (top > 0) {
+        const int i = stack_[--top], x = i % W, y = i / W;
+        ++area;
+        bx0 = std::min(bx0, x), bx1 = std::max(bx1, x), by0 = std::min(by0, y), by1 = std::max(by1, y);
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int nx = x + dx, ny = y + dy;
+            if (nx < 0 || ny < 0 || nx >= W || ny >= H) continue;
+            const auto j = static_cast<std::size_t>(ny * W + nx);
+            if (label_[j] != 0 || mask.at<uchar>(ny, nx) == 0) continue;
+            label_[j] = next_label;
+            stack_[top++] = static_cast<int>(j);
+          }
+      }
+      const cv::Rect box(bx0 + window.x, by0 + window.y, bx1 - bx0 + 1, by1 - by0 + 1);
+      if (area < config_.min_colour_area_px || area < config_.min_colour_fill * box.area()) continue;
+      if (blobs_.size() < blobs_.capacity()) {
+        blobs_.push_back({area, box});
+      } else {  // keep the largest
+        auto smallest = std::min_element(blobs_.begin(), blobs_.end(), [](const Blob& a, const Blob& b) { return a.area < b.area; });
+        if (smallest->area < area) *smallest = {area, box};
+      }
+    }
+  std::sort(blobs_.begin(), blobs_.end(), [](const Blob& a, const Blob& b) { return a.area > b.area; });
+  const ColourTrackerConfig& c = config_.colour;
+  for (std::size_t i = 0; i < blobs_.size() && static_cast<int>(i) < config_.max_colour_patches; ++i) {
+    const cv::Rect box = blobs_[i].box;
+    Marker& m = next_slot();
+    m.kind = MarkerKind::ColourPatch;
+    m.descriptor.patch.release();
+    m.descriptor.aspect = m.descriptor.interior_mean = m.descriptor.interior_stddev = m.descriptor.edge_contrast = 0.0f;
+    // The hue-saturation histogram of the box's coloured pixels, binned as
+    // cv::calcHist bins uniform ranges (hs_histogram), from the HSV above.
+    cv::Mat& hist = m.descriptor.hs_histogram;
+    hist.create(c.hue_bins, c.saturation_bins, CV_32F);
+    hist.setTo(0);
+    double total = 0;
+    for (int y = box.y; y < box.y + box.height; ++y) {
+      const uchar* px = hsv_.ptr<uchar>(y) + 3 * box.x;
+      for (int x = 0; x < box.width; ++x, px += 3) {
+        if (px[1] < c.min_saturation || px[2] < c.min_value) continue;
+        const int hb = std::min(c.hue_bins - 1, px[0] * c.hue_bins / 180);
+        const int sb = std::min(c.saturation_bins - 1, px[1] * c.saturation_bins / 256);
+        hist.at<float>(hb, sb) += 1.0f;
+        total += 1;
+      }
+    }
+    if (total > 0) hist *= 1.0 / total;
+    m.descriptor.area_px = static_cast<float>(box.area());
+    m.state = MarkerState{};
+    m.state.position = cv::Point2f(box.x + box.width / 2.0f, box.y + box.height / 2.0f);
+    m.state.size = std::sqrt(static_cast<float>(box.area()));
+    const auto x0 = static_cast<float>(box.x), y0 = static_cast<float>(box.y);
+    const auto x1 = static_cast<float>(box.x + box.width), y1 = static_cast<float>(box.y + box.height);
+    m.state.corners = {{{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}}};
+    m.state.confidence = 1.0f;
+    m.state.tracked = true;
+  }
+}
+
+std::span<const Marker> MarkerSearch::find(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window) {
+  n_ = 0;
+  if (window.area() == 0) window = cv::Rect(0, 0, grey.cols, grey.rows);
+  window &= cv::Rect(0, 0, grey.cols, grey.rows);
+  if (window.area() == 0) return {};
+  if (config_.max_rectangles > 0) {
+    const auto& rects = finder_.find(grey, window);
+    for (std::size_t i = 0; i < rects.size() && static_cast<int>(i) < config_.max_rectangles; ++i) {
+      Marker& m = next_slot();
+      describe_rectangle(grey, rects[i], m.id, m, rect_scratch_);
+    }
+  }
+  const int side = config_.patch;
+  for (const cv::Point2f& p : patch_centres(grey, window)) {
+    Marker& m = next_slot();
+    m.kind = MarkerKind::SsdPatch;
+    m.descriptor.hs_histogram.release();
+    m.descriptor.area_px = m.descriptor.aspect = m.descriptor.interior_mean = m.descriptor.interior_stddev =
+        m.descriptor.edge_contrast = 0.0f;
+    // As normalised_patch, into this slot's template.
+    cv::Mat& t = m.descriptor.patch;
+    t.create(side, side, CV_32F);
+    cv::getRectSubPix(grey, cv::Size(side, side), p, t, CV_32F);
+    cv::Scalar mean, sd;
+    cv::meanStdDev(t, mean, sd);
+    t.convertTo(t, CV_32F, 1.0 / std::max(1e-3, sd[0]), -mean[0] / std::max(1e-3, sd[0]));
+    m.state = MarkerState{};
+    m.state.position = p;
+    m.state.size = static_cast<float>(side);
+    m.state.confidence = 1.0f;
+    m.state.tracked = true;
+  }
+  if (!bgr.empty() && config_.max_colour_patches > 0) find_colour(bgr, window);
+  return {found_.data(), n_};
+}
+
+std::vector<Marker> MarkerSearch::search(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window) {
+  std::vector<Marker> out;
+  for (const Marker& f : find(grey, bgr, window)) {
+    Marker& m = out.emplace_back(f);
+    m.descriptor.patch = f.descriptor.patch.clone();
+    m.descriptor.hs_histogram = f.descriptor.hs_histogram.clone();
   }
   return out;
 }

@@ -3,6 +3,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "pipeline/marker_search.hpp"
@@ -14,16 +16,22 @@ RectangleTracker::RectangleTracker(RectangleFinder& finder, RectangleTrackerConf
     : finder_(finder), config_(config) {}
 
 void RectangleTracker::init(const cv::Mat& grey, const FoundRectangle& r) {
-  marker_ = describe_rectangle(grey, r, marker_.id);
+  describe_rectangle(grey, r, marker_.id, marker_, scratch_);
   last_ = r;
   lost_frames_ = 0;
 }
 
 RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, cv::Point2f motion) {
   RectangleTrackResult res;
-  std::vector<cv::Point2f> moved;
-  for (const auto& c : last_.corners) moved.push_back(c + motion);
-  const cv::Rect box = cv::boundingRect(moved);
+  std::array<cv::Point2f, 4> moved;
+  float x0 = 1e9f, y0 = 1e9f, x1 = -1e9f, y1 = -1e9f;
+  for (std::size_t i = 0; i < 4; ++i) {
+    moved[i] = last_.corners[i] + motion;
+    x0 = std::min(x0, moved[i].x), x1 = std::max(x1, moved[i].x);
+    y0 = std::min(y0, moved[i].y), y1 = std::max(y1, moved[i].y);
+  }
+  // cv::boundingRect of the moved corners, without its vector.
+  const cv::Rect box(cvFloor(x0), cvFloor(y0), cvFloor(x1) - cvFloor(x0) + 1, cvFloor(y1) - cvFloor(y0) + 1);
   double margin = config_.margin_px;
   for (int i = 0; i < lost_frames_; ++i) margin = margin * config_.refind_growth + box.width;
   res.window = cv::Rect(box.x - static_cast<int>(margin), box.y - static_cast<int>(margin),
@@ -32,8 +40,8 @@ RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, cv::Point2f mo
   const bool refinding = lost_frames_ > 0;
   double best = 1e9;
   for (const FoundRectangle& f : finder_.find(grey, res.window)) {
-    const Marker candidate = describe_rectangle(grey, f, 0);
-    if (descriptor_similarity(marker_, candidate) < config_.min_look_similarity) continue;
+    describe_rectangle(grey, f, 0, candidate_, scratch_);
+    if (descriptor_similarity(marker_, candidate_) < config_.min_look_similarity) continue;
     double motion_px = 0;
     for (int i = 0; i < 4; ++i) motion_px = std::max(motion_px, cv::norm(f.corners[static_cast<std::size_t>(i)] - moved[static_cast<std::size_t>(i)]));
     // While tracking, the nearest look-alike within the motion bound; when
@@ -55,8 +63,7 @@ RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, cv::Point2f mo
   last_ = res.rect;
   // The look follows the view: aspect and interior drift with perspective
   // as the robot moves, so re-finding compares with the last view.
-  const uint32_t id = marker_.id;
-  marker_ = describe_rectangle(grey, res.rect, id);
+  describe_rectangle(grey, res.rect, marker_.id, marker_, scratch_);
   return res;
 }
 

@@ -14,6 +14,30 @@ using mapstore::Reason;
 
 // ---------------------------------------------------------------- selector
 
+namespace {
+
+// The mean of each output pixel's source box (cv::resize's INTER_AREA for
+// whole ratios), without the buffers resize allocates per call.
+void shrink(const cv::Mat& grey, cv::Mat& out) {
+  CV_Assert(grey.type() == CV_8UC1 && out.type() == CV_8UC1);
+  for (int y = 0; y < out.rows; ++y) {
+    const int y0 = y * grey.rows / out.rows, y1 = std::max(y0 + 1, (y + 1) * grey.rows / out.rows);
+    uchar* o = out.ptr<uchar>(y);
+    for (int x = 0; x < out.cols; ++x) {
+      const int x0 = x * grey.cols / out.cols, x1 = std::max(x0 + 1, (x + 1) * grey.cols / out.cols);
+      unsigned sum = 0;
+      for (int yy = y0; yy < y1; ++yy) {
+        const uchar* p = grey.ptr<uchar>(yy);
+        for (int xx = x0; xx < x1; ++xx) sum += p[xx];
+      }
+      const auto n = static_cast<unsigned>((y1 - y0) * (x1 - x0));
+      o[x] = static_cast<uchar>((sum + n / 2) / n);
+    }
+  }
+}
+
+}  // namespace
+
 KeySceneSelector::KeySceneSelector(const TeachConfig& config) : config_(config) {
   assert(config_.appear_frames >= 1 && config_.disappear_frames >= 1);
   follows_.reserve(config_.max_markers);
@@ -91,7 +115,7 @@ std::span<const KeySceneSelector::Change> KeySceneSelector::step(const Scene& tr
   v.file.assign(frame.file);
   v.pose = frame.pose;
   if (frame.grey != nullptr && !frame.grey->empty())
-    cv::resize(*frame.grey, v.thumbnail, v.thumbnail.size(), 0, 0, cv::INTER_AREA);
+    shrink(*frame.grey, v.thumbnail);
   else
     v.thumbnail.setTo(0);
 
@@ -674,17 +698,18 @@ void Teacher::acquire_points(const cv::Mat& grey, const FloorCamera& cam, bool s
       if (held) continue;
       if (frames_ < cell_wait_[cell] && !starved) continue;
       int taken = 0;
-      for (const Marker& found : patch_search_.search(grey, cv::Mat(), box)) {
-        if (found.kind != MarkerKind::SsdPatch || near_point_marker(found.state.position)) continue;
+      out_.searched = true;
+      for (const cv::Point2f centre : patch_search_.patch_centres(grey, box)) {
+        if (near_point_marker(centre)) continue;
         auto slot = std::find_if(patches_.begin(), patches_.end(), [](const PatchSlot& s) { return !s.active; });
         if (slot == patches_.end()) break;
-        if (!slot->tracker.init(pyramid_, found.state.position)) continue;
+        if (!slot->tracker.init(pyramid_, centre)) continue;
         slot->active = true;
         slot->marker.id = next_marker_id_++;
         slot->marker.kind = MarkerKind::SsdPatch;
         slot->marker.descriptor.patch = slot->tracker.descriptor();
         auto& st = slot->marker.state;
-        st.position = found.state.position;
+        st.position = centre;
         st.size = static_cast<float>(config_.ssd.patch);
         st.angle = 0.0f;
         st.confidence = 1.0f;
@@ -705,7 +730,8 @@ void Teacher::acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const F
   const bool colour_free =
       !bgr.empty() && std::any_of(colours_.begin(), colours_.end(), [](const auto& s) { return !s.active; });
   if (!rect_free && !colour_free) return;
-  for (const Marker& found : landmark_search_.search(grey, colour_free ? bgr : cv::Mat())) {
+  out_.searched = true;
+  for (const Marker& found : landmark_search_.find(grey, colour_free ? bgr : cv::Mat())) {
     if (found.kind == MarkerKind::Rectangle) {
       const bool known = std::any_of(rectangles_.begin(), rectangles_.end(), [&](const RectangleSlot& s) {
         return s.active && inside_quad(s.marker.state.corners, found.state.position);
@@ -730,6 +756,8 @@ void Teacher::acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const F
       if (!slot->tracker.init(bgr, box)) continue;
       slot->active = true;
       slot->marker = found;
+      // The search overwrites its markers next time; key scenes keep this one.
+      slot->marker.descriptor.hs_histogram = found.descriptor.hs_histogram.clone();
       slot->marker.id = next_marker_id_++;
       slot->first = sighting(slot->marker.id, cam, slot->marker.state);
       ++out_.acquired;
@@ -758,6 +786,7 @@ const TeachStep& Teacher::step(const cv::Mat& grey, const cv::Mat& bgr, TeachFra
   begin_step();
   ++frames_;
   out_.acquired = out_.lost = 0;
+  out_.searched = false;
   const FloorCamera cam = floor_camera(frame.pose, camera_.mount_forward_m);
   pyramid_.build(grey, config_.ssd.levels);
   track(grey, bgr);

@@ -17,6 +17,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <initializer_list>
 #include <set>
 
@@ -423,10 +424,19 @@ struct Drive {
   int frames = 150;
 };
 
+// Allocations in frames that recorded no key scene (and followed one that
+// did not: the selector's history then holds no recorded scene's copy).
+struct Allocations {
+  int frames = 0;
+  uint64_t count = 0;
+};
+
 struct Run {
   double ms_per_frame = 0.0;
-  int frames_without_key_scene = 0;
-  uint64_t allocations_between = 0;  // in frames that recorded no key scene and followed one that did not
+  Allocations tracking;   // frames that only tracked
+  Allocations searching;  // frames that also searched for markers and found none
+  Allocations acquiring;  // frames that took new markers
+  int acquired = 0;       // markers taken in those
   int servoable_frames = 0;
   std::set<uint32_t> ids_seen;
 };
@@ -457,8 +467,10 @@ Run drive(pipeline::Teacher& t, sim::Renderer& r, const pipeline::CameraModel& c
     }
     total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     if (counting && step->recorded.empty()) {
-      run.allocations_between += n;
-      ++run.frames_without_key_scene;
+      Allocations& a = step->acquired > 0 ? run.acquiring : step->searched ? run.searching : run.tracking;
+      a.count += n;
+      ++a.frames;
+      run.acquired += step->acquired;
     }
     last_recorded = !step->recorded.empty();
     run.servoable_frames += step->servoable;
@@ -556,3 +568,77 @@ TEST_CASE("teach depth: two sightings of a point meet in the floor plane; too li
   const cv::Point2d ahead(0.0, -0.1);
   CHECK_FALSE(pipeline::triangulate(a, ahead, pipeline::FloorCamera{1.0, 0.0, 0.0}, ahead, 520.0).known);
 }
+
+// Textured walls: SSD patches.
+constexpr const char* kPatchWorld = R"(%YAML:1.0
+name: walls
+ceiling_height: 2.6
+start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
+floor: { pattern: checker, colour: [95, 100, 105], colour2: [120, 125, 130], scale_m: 1.0 }
+ceiling: { colour: [215, 215, 210] }
+walls:
+  - { name: north, from: [-1.0, 1.2], to: [12.0, 1.2], surface: { pattern: noise, colour: [165, 175, 180], scale_m: 1.5 } }
+  - { name: south, from: [-1.0, -1.2], to: [12.0, -1.2], surface: { pattern: noise, colour: [160, 170, 175], scale_m: 1.5 } }
+  - { name: end, from: [12.0, -1.2], to: [12.0, 1.2], surface: { pattern: noise, colour: [150, 160, 165], scale_m: 1.5 } }
+  - { name: west, from: [-1.0, 1.2], to: [-1.0, -1.2], surface: { colour: [150, 150, 150] } }
+)";
+
+TEST_CASE("teacher: once warm, frames between key scenes allocate nothing beyond the image pyramid") {
+  if (!testutil::alloc_counting_available()) return;
+  const auto path = std::filesystem::temp_directory_path() / ("navd-walls-" + std::to_string(::getpid()) + ".yaml");
+  std::ofstream(path) << kPatchWorld;
+  auto loaded = sim::load_world(path.string());
+  std::filesystem::remove(path);
+  REQUIRE(loaded.ok());
+  const sim::World w = *loaded;
+  const pipeline::CameraModel cam = half_camera();
+  sim::Renderer r(w, cam);
+  // What ImagePyramid::build allocates per frame on its own (cv::pyrDown's
+  // buffers; ssd_tracker.cpp): the Teacher's frames may allocate only that.
+  cv::Mat grey(cam.height, cam.width, CV_8UC1);
+  r.render(sim::camera_pose(cam, 1.0, 0.0, 0.0), grey);
+  pipeline::ImagePyramid pyramid;
+  pyramid.build(grey, pipeline::SsdTrackerConfig{}.levels);
+  uint64_t per_build = 0;
+  {
+    testutil::CountAllocations c;
+    pyramid.build(grey, pipeline::SsdTrackerConfig{}.levels);
+    per_build = c.count();
+  }
+  // Rectangles are the finder's and RectangleTracker's (the finder allocates
+  // on windows of a new size): point markers only here.
+  pipeline::TeacherConfig config;
+  config.max_rectangles = config.max_colour_patches = 0;
+  // Search the empty cells on every frame, so that frames which search and
+  // take nothing (every slot full, or nothing clear of the tracked) count too.
+  config.refill_below = config.max_patches + 1;
+  mapstore::Map map;
+  pipeline::Teacher t(map, nullptr, cam, config);
+  const Run run = drive(t, r, cam, {.frames = 120}, true);
+  MESSAGE("pyramid build " << per_build << " per frame; teacher: tracking " << run.tracking.count << " in "
+                           << run.tracking.frames << " frames, searching " << run.searching.count << " in "
+                           << run.searching.frames << " frames, acquiring " << run.acquiring.count << " in "
+                           << run.acquiring.frames << " frames (" << run.acquired << " markers)");
+  REQUIRE(run.tracking.frames > 20);
+  CHECK(run.tracking.count == per_build * static_cast<uint64_t>(run.tracking.frames));
+  REQUIRE(run.searching.frames > 5);
+  CHECK(run.searching.count == per_build * static_cast<uint64_t>(run.searching.frames));
+}
+
+TEST_CASE("teacher on the rendered corridor: what allocates per frame besides the pyramid") {
+  if (!testutil::alloc_counting_available()) return;
+  // Not a check: rectangles (RectangleFinder::find on a window) and colour
+  // patches (ColourPatchTracker::track) still allocate while tracked.
+  const sim::World w = world("corridor");
+  const pipeline::CameraModel cam = half_camera();
+  sim::Renderer r(w, cam);
+  mapstore::Map map;
+  pipeline::Teacher t(map, nullptr, cam);
+  const Run run = drive(t, r, cam, {.frames = 120}, true);
+  MESSAGE("corridor: tracking " << run.tracking.count << " in " << run.tracking.frames << " frames, searching "
+                                << run.searching.count << " in " << run.searching.frames << " frames, acquiring "
+                                << run.acquiring.count << " in " << run.acquiring.frames << " frames ("
+                                << run.acquired << " markers)");
+  CHECK(run.tracking.frames > 0);
+}
+

@@ -6,6 +6,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <span>
 #include <vector>
 
 #include "pipeline/colour_tracker.hpp"
@@ -27,6 +28,11 @@ struct MarkerSearchConfig {
   ColourTrackerConfig colour;
 };
 
+// Scratch for describing a rectangle: a mask sized once to the image.
+struct RectangleScratch {
+  cv::Mat mask;
+};
+
 class MarkerSearch {
  public:
   explicit MarkerSearch(MarkerSearchConfig config = {});
@@ -34,20 +40,55 @@ class MarkerSearch {
     finder_.set_calibration(K, dist, size);
   }
   // grey: CV_8UC1; bgr: CV_8UC3 or empty (no colour patches). An empty
-  // window means the whole image.
+  // window means the whole image. The markers own their descriptors.
   std::vector<Marker> search(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window = cv::Rect());
   // Window of +-3 sigma plus the expected marker size around a prediction.
   std::vector<Marker> search_around(const cv::Mat& grey, const cv::Mat& bgr, cv::Point2f predicted, float sigma_px,
                                     float size_px);
+  // The same search without allocating once warm (the first calls size
+  // every buffer to the image): the markers and their descriptors live in
+  // this object and are overwritten by the next call.
+  std::span<const Marker> find(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window = cv::Rect());
+  // Patch selection only: centres of strong texture (the smaller eigenvalue
+  // of the structure tensor over 7 x 7 Sobel gradients, at least 2% of the
+  // window's strongest, local maxima), strongest first, patch_spacing_px
+  // apart, clear of the border by half a patch; at most max_patches.
+  // Without allocating once warm; valid until the next call.
+  std::span<const cv::Point2f> patch_centres(const cv::Mat& grey, cv::Rect window = cv::Rect());
   const MarkerSearchConfig& config() const { return config_; }
 
  private:
+  struct Corner {
+    float score;
+    int x, y;
+  };
+  struct Blob {
+    int area;
+    cv::Rect box;
+  };
+  Marker& next_slot();
+  void find_colour(const cv::Mat& bgr, cv::Rect window);
+
   MarkerSearchConfig config_;
   RectangleFinder finder_;
   uint32_t next_id_ = 1;
+  std::vector<Marker> found_;  // a pool: found_[0..n_) are this call's
+  std::size_t n_ = 0;
+  RectangleScratch rect_scratch_;
+  // patch_centres: gradients, structure tensor sums, scores, candidates.
+  std::vector<float> gxx_, gyy_, gxy_, row_, score_;
+  std::vector<Corner> corners_;
+  std::vector<cv::Point2f> centres_;
+  // colour: HSV and mask of the image, blob labels and a flood-fill stack.
+  cv::Mat hsv_, mask_;
+  std::vector<int> label_, stack_;
+  std::vector<Blob> blobs_;
 };
 
 Marker describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id);
+// The same into `out`, without allocating once `scratch` is sized.
+void describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id, Marker& out,
+                        RectangleScratch& scratch);
 Marker describe_patch(const cv::Mat& grey, cv::Point2f centre, int size, uint32_t id);
 Marker describe_colour_patch(const cv::Mat& bgr, cv::Rect box, const ColourTrackerConfig& c, uint32_t id);
 

@@ -4,12 +4,14 @@
 // corners moved least and whose look (aspect, interior grey statistics)
 // matches is the rectangle. When none qualifies the rectangle is lost, and
 // the window grows frame by frame, up to the whole image, matching on look
-// alone until it is re-found.
+// alone until it is re-found. No allocation per frame once warm: describing
+// each detection reuses this tracker's marker and scratch.
 #pragma once
 
 #include <opencv2/core.hpp>
 
 #include "pipeline/marker.hpp"
+#include "pipeline/marker_search.hpp"
 #include "pipeline/rectangle_finder.hpp"
 
 namespace pipeline {
@@ -43,6 +45,8 @@ class RectangleTracker {
   Marker marker_;   // descriptor and state from the last frame it was seen in
   FoundRectangle last_;
   int lost_frames_ = 0;
+  Marker candidate_;  // each detection's look, compared with the marker's
+  RectangleScratch scratch_;
 };
 
 }  // namespace pipeline

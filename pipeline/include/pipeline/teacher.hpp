@@ -201,7 +201,11 @@ mapstore::DepthEstimate triangulate(const FloorCamera& ca, cv::Point2d a, const 
 struct TeacherConfig {
   // A marker appears after 8 tracked frames (half a second at 15 fps):
   // patches that die sooner never make key scenes.
-  TeachConfig teach{.appear_frames = 8};
+  TeachConfig teach = [] {
+    TeachConfig t;
+    t.appear_frames = 8;
+    return t;
+  }();
   // Point markers: SSD patches chosen per image cell (patches_per_cell at a
   // time) in cells that hold no tracked point marker, all at once when fewer
   // than refill_below are tracked (or C(s) is false): markers that appear
@@ -237,6 +241,7 @@ struct TeachStep {
   bool servoable = false;     // C(scene)
   int patches = 0, rectangles = 0, colour_patches = 0;  // tracked now
   int acquired = 0, lost = 0;                          // this frame
+  bool searched = false;                               // MarkerSearch ran this frame
   std::optional<Proposal> proposal;                    // the oracle's pending question
   std::span<const uint32_t> recorded;                  // key scenes recorded by this call
 };
