@@ -540,3 +540,21 @@ TEST_CASE("predictor: with the map's structure, a wrong track barely moves the o
   MESSAGE("known structure, one 30 px outlier in 7: mean error robust " << robust_err / n << " px, plain " << plain_err / n << " px");
   CHECK(robust_err < 0.35 * plain_err);
 }
+
+TEST_CASE("predictor: offsets follow CONTRACTS.md's planar poses") {
+  // A key camera at (1, 2) looking along +y: its right is +x.
+  const pipeline::FloorPose key{1.0, 2.0, std::numbers::pi / 2};
+  const auto o = pipeline::offset_between(key, {1.5, 4.0, std::numbers::pi / 2 + 0.2});
+  CHECK(o.right_m == doctest::Approx(0.5));
+  CHECK(o.forward_m == doctest::Approx(2.0));
+  CHECK(o.yaw_rad == doctest::Approx(0.2));  // turned left
+  const auto left = pipeline::offset_between({0, 0, 0}, {0.0, 0.91, 0.0});
+  CHECK(left.right_m == doctest::Approx(-0.91));  // +y is to the left of a camera looking along +x
+  CHECK(left.forward_m == doctest::Approx(0.0).epsilon(1e-12));
+  const auto wrapped = pipeline::offset_between({0, 0, 3.0}, {0, 0, -3.0});
+  CHECK(wrapped.yaw_rad == doctest::Approx(2 * std::numbers::pi - 6.0));
+  const auto p = pipeline::odometry_prior({0, 0, 0}, {3.0, 4.0, 0.0});
+  CHECK(p.known);
+  CHECK(p.sigma_forward_m == doctest::Approx(0.005 + 0.02 * 5.0));
+  CHECK(p.sigma_yaw_rad == doctest::Approx(0.003 + 0.01 * 5.0));
+}
