@@ -279,11 +279,27 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
   const uint32_t id = record(viewed, reason);
   // Unfamiliar: propose the best equivalent key scene anywhere in the map,
   // except the viewed one and the most recent of the sequence being
-  // recorded (a loop needs to have gone somewhere first).
+  // recorded, by count and by the odometry travelled since (a loop needs to
+  // have gone somewhere first; standing at a place is not coming back).
   std::vector<uint32_t> recent;
   if (const auto* s = map_.sequence(s_new_)) {
     const std::size_t n = s->key_scenes.size(), gap = static_cast<std::size_t>(std::max(config_.loop_min_gap, 0)) + 1;
-    recent.assign(s->key_scenes.begin() + static_cast<std::ptrdiff_t>(n - std::min(n, gap)), s->key_scenes.end());
+    std::size_t first = n - std::min(n, gap);
+    double travel = 0.0;
+    for (std::size_t i = n; i-- > 1 && first > 0;) {
+      const auto* a = map_.key_scene(s->key_scenes[i - 1]);
+      const auto* b = map_.key_scene(s->key_scenes[i]);
+      double x = b->pose.x_m, y = b->pose.y_m;
+      const mapstore::Trail& trail = s->trails[i - 1];
+      for (auto it = trail.rbegin(); it != trail.rend(); ++it) {
+        travel += std::hypot(x - it->x_m, y - it->y_m);
+        x = it->x_m, y = it->y_m;
+      }
+      travel += std::hypot(x - a->pose.x_m, y - a->pose.y_m);
+      if (travel >= config_.loop_min_travel_m) break;
+      first = std::min(first, i - 1);
+    }
+    recent.assign(s->key_scenes.begin() + static_cast<std::ptrdiff_t>(first), s->key_scenes.end());
   }
   proposal_.reset();
   for (const auto& [k, scene] : scenes_) {

@@ -25,7 +25,9 @@
 #include "map_store/map_file.hpp"
 #include "pipeline/map_journal.hpp"
 #include "pipeline/teacher.hpp"
+#include "guide.hpp"
 #include "renderer.hpp"
+#include "sim_loop.hpp"
 
 namespace {
 
@@ -642,3 +644,126 @@ TEST_CASE("teacher on the rendered corridor: what allocates per frame besides th
   CHECK(run.tracking.frames > 0);
 }
 
+
+// ---------------------------------------------------------------- the guide's routes
+
+namespace {
+
+// The operator beside the robot: confirms a proposed convergence when the
+// robot truly stands near the candidate key scene (by the simulator's truth
+// of the robot and the candidate's odometry, which is exact here), else
+// rejects it.
+struct Operator {
+  double near_m = 1.5;
+  int confirmed = 0, rejected = 0;
+};
+
+struct RouteRun {
+  int frames = 0;
+  double seconds = 0.0;  // of teaching, wall clock
+  double route_m = 0.0;
+};
+
+// Teaches one route of `w` with the guide in SimLoop (colour frames at
+// `hz`), pressing MARK where the guide does, STOP at the end.
+RouteRun teach_route(pipeline::Teacher& t, const sim::World& w, const std::string& name,
+                     const pipeline::CameraModel& cam, double hz, Operator& op) {
+  const sim::Route* route = w.route(name);
+  REQUIRE(route != nullptr);
+  sim::SimLoopConfig c;
+  c.robot.start_x_m = route->start_x;
+  c.robot.start_y_m = route->start_y;
+  c.robot.start_heading_rad = route->start_heading_rad;
+  c.camera_hz = hz;
+  c.colour = true;
+  sim::SimLoop loop(w, cam, c);
+  sim::Guide guide(*route, c.driver);
+  RouteRun run;
+  std::string mark;
+  std::optional<mapstore::Pose> last;
+  const auto answer = [&](const pipeline::TeachStep& s) {
+    if (!s.proposal) return;
+    const mapstore::KeyScene* k = t.map().key_scene(s.proposal->candidate);
+    REQUIRE(k != nullptr);
+    const sim::Truth truth = loop.truth().robot;
+    if (std::hypot(k->pose.x_m - truth.x_m, k->pose.y_m - truth.y_m) < op.near_m) {
+      ++op.confirmed;
+      t.confirm();
+    } else {
+      ++op.rejected;
+      t.reject();
+    }
+  };
+  bool done = false;
+  while (!done && loop.t() < 900) {
+    loop.step();
+    if (loop.servo_tick()) {
+      const sim::Truth r = loop.truth().robot;
+      const sim::GuideCommand g = guide.update(r.x_m, r.y_m, r.steer_rad, r.turret_rad, loop.t());
+      loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
+      if (!g.mark.empty()) mark = g.mark;
+      done = g.done;
+    }
+    if (!loop.frame_ready()) continue;
+    const fio::RobotState& odo = loop.odometry();
+    pipeline::TeachFrame f;
+    f.seq = loop.frame_seq();
+    f.stamp_s = static_cast<double>(loop.frame_stamp_ns()) * 1e-9;
+    f.pose = {odo.x_m, odo.y_m, odo.steer_rad, odo.turret_rad};
+    if (last) run.route_m += std::hypot(f.pose.x_m - last->x_m, f.pose.y_m - last->y_m);
+    last = f.pose;
+    const auto t0 = std::chrono::steady_clock::now();
+    answer(t.step(loop.grey(), loop.bgr(), f));
+    if (!mark.empty()) {
+      answer(t.mark(mark));
+      mark.clear();
+    }
+    run.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    ++run.frames;
+  }
+  CHECK(done);
+  t.stop();
+  return run;
+}
+
+pipeline::TeacherConfig at_rate(double hz) {
+  pipeline::TeacherConfig c;
+  // Half a second of tracking before a marker appears, as at 15 fps.
+  c.teach.appear_frames = std::max(2, static_cast<int>(std::lround(hz / 2)));
+  c.teach.disappear_frames = std::max(2, static_cast<int>(std::lround(hz / 5)));
+  return c;
+}
+
+}  // namespace
+
+TEST_CASE("teaching the corridor's route: one sequence, every key scene at a marker event, start, MARK or end") {
+  const sim::World w = world("corridor");
+  const pipeline::CameraModel cam = half_camera();
+  constexpr double kHz = 5.0;
+  mapstore::Map map;
+  pipeline::Teacher t(map, nullptr, cam, at_rate(kHz));
+  Operator op;
+  const RouteRun run = teach_route(t, w, "main", cam, kHz, op);
+  std::size_t markers = 0;
+  for (const auto& k : map.key_scenes) markers += k.markers.size();
+  MESSAGE("corridor route: " << run.frames << " frames at " << kHz << " fps, 320x240, " << run.route_m << " m; "
+                             << map.key_scenes.size() << " key scenes, " << map.key_scenes.size() / run.route_m
+                             << " per m, " << static_cast<double>(markers) / map.key_scenes.size()
+                             << " markers each; " << 1000 * run.seconds / run.frames << " ms per frame");
+  REQUIRE(map.sequences.size() == 1);
+  CHECK(map.locations.empty());
+  const auto& seq = map.sequences[0].key_scenes;
+  CHECK(seq.size() == map.key_scenes.size());
+  CHECK(map.key_scene(seq.front())->reason == mapstore::Reason::Start);
+  CHECK(map.key_scene(seq.back())->reason == mapstore::Reason::End);
+  int marks = 0, servoable = 0;
+  for (const auto& k : map.key_scenes) {
+    CHECK(k.reason != mapstore::Reason::Junction);
+    marks += k.reason == mapstore::Reason::Mark;
+    servoable += k.servoable;
+  }
+  CHECK(marks == 3);
+  CHECK(map.places.size() == 3);
+  CHECK(servoable >= static_cast<int>(0.9 * map.key_scenes.size()));
+  CHECK(op.confirmed == 0);  // nothing is proposed on a route that never comes back
+}

@@ -46,6 +46,7 @@ struct TeachConfig {
   double propose_score = 0.3;             // equivalence score at which a convergence is proposed
   std::optional<double> auto_confirm_score;  // teach.auto_confirm_score: merge unasked at or above (default off)
   int loop_min_gap = 3;                   // key scenes of the sequence being recorded too recent to loop back to
+  double loop_min_travel_m = 0.0;         // ... and those less than this travel ago (odometry)
   double odometry_step_m = 0.1;           // subsampling of the odometry trail between key scenes
   int thumbnail_width = 64, thumbnail_height = 48;
   SceneConfig scene;
@@ -201,9 +202,13 @@ mapstore::DepthEstimate triangulate(const FloorCamera& ca, cv::Point2d a, const 
 struct TeacherConfig {
   // A marker appears after 8 tracked frames (half a second at 15 fps):
   // patches that die sooner never make key scenes.
+  // A loop comes back after 4 m at least: nearer key scenes of the sequence
+  // being recorded are never proposed (the guide stopping at a place would
+  // otherwise be asked about the scene it just recorded).
   TeachConfig teach = [] {
     TeachConfig t;
     t.appear_frames = 8;
+    t.loop_min_travel_m = 4.0;
     return t;
   }();
   // Point markers: SSD patches chosen per image cell (patches_per_cell at a
