@@ -42,10 +42,10 @@ target_include_directories(navd_control PUBLIC include)
 target_link_libraries(navd_control PUBLIC navd_rt nlohmann_json::nlohmann_json)
 target_link_libraries(navd_pipeline PUBLIC navd_control)
 # Repeating: the planner and greedy schedule, the servo law.
-target_sources(navd_pipeline PRIVATE src/planner.cpp src/servo_law.cpp)
-# Planar-motion invariance: the predictor (the paper's four-point method and ours).
-target_sources(navd_pipeline PRIVATE src/predictor.cpp)
+target_sources(navd_pipeline PRIVATE src/planner.cpp src/servo_law.cpp src/repeater.cpp)
 # navd's navigator: the operator states over one map file.
 target_sources(navd_pipeline PRIVATE src/route_navigator.cpp src/operator_input.cpp)
 # Relocalisation ("where am I"): the view against every key scene of a map.
 target_sources(navd_pipeline PRIVATE src/relocaliser.cpp src/relocaliser_offset.cpp)
+# Planar-motion invariance: the predictor (the paper's four-point method and ours).
+target_sources(navd_pipeline PRIVATE src/predictor.cpp)

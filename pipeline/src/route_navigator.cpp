@@ -7,8 +7,8 @@
 #include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 
-#include "pipeline/planner.hpp"
 #include "rt/clock.hpp"
 
 namespace pipeline {
@@ -110,24 +110,80 @@ NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_se
   out.command.frame_seq = frame_seq;
   out.points.frame_seq = frame_seq;
   frame_seq_ = frame_seq;
-  if (mode_ != NavigatorStatus::Teach || !teacher_) return out;
-  const cv::Mat* grey = &frame;
-  cv::Mat none;
-  const cv::Mat* bgr = &none;
+  // The last frame is kept (in buffers reused frame to frame) for `where`
+  // and handed to the stage that runs.
   if (frame.channels() == 3) {
     cv::cvtColor(frame, grey_, cv::COLOR_BGR2GRAY);
-    grey = &grey_;
-    bgr = &frame;
+    frame.copyTo(bgr_);
+  } else {
+    frame.copyTo(grey_);
+    bgr_.release();
   }
-  TeachFrame tf;
-  tf.seq = frame_seq;
-  tf.stamp_s = static_cast<double>(now_ns) / rt::kNsPerSec;
-  tf.pose = {odometry.x_m, odometry.y_m, odometry.steer_rad, odometry.turret_rad};
-  const TeachStep& step = teacher_->step(*grey, *bgr, tf);
-  out.points = step.points;
-  out.points.frame_seq = frame_seq;
-  after_teach_step(step);
+  const double t_s = static_cast<double>(now_ns) / rt::kNsPerSec;
+  if (mode_ == NavigatorStatus::Teach && teacher_) {
+    TeachFrame tf;
+    tf.seq = frame_seq;
+    tf.stamp_s = t_s;
+    tf.pose = {odometry.x_m, odometry.y_m, odometry.steer_rad, odometry.turret_rad};
+    const TeachStep& step = teacher_->step(grey_, bgr_, tf);
+    out.points = step.points;
+    out.points.frame_seq = frame_seq;
+    after_teach_step(step);
+  } else if ((mode_ == NavigatorStatus::Repeat || mode_ == NavigatorStatus::Blocked) && repeater_) {
+    const RepeatOutput r = repeater_->step(grey_, frame_seq, odometry, t_s);
+    out.command = r.command;
+    out.command.frame_seq = frame_seq;
+    after_repeat_step(repeater_->status());
+  }
   return out;
+}
+
+void RouteNavigator::after_repeat_step(const RepeatStatus& st) {
+  markers_ = st.tracked;
+  servoable_ = st.state == RepeatState::Repeating;
+  if (st.key_scene) current_key_scene_ = st.key_scene;
+  switch (st.state) {
+    case RepeatState::Repeating:
+      if (mode_ == NavigatorStatus::Blocked) note("blocked -> repeat: %s", st.reason);
+      mode_ = NavigatorStatus::Repeat;
+      break;
+    case RepeatState::Blocked:
+      if (mode_ == NavigatorStatus::Repeat) note("repeat -> blocked: %s", st.reason);
+      mode_ = NavigatorStatus::Blocked;
+      break;
+    case RepeatState::Arrived:
+      current_key_scene_ = st.goal;
+      std::snprintf(place_, sizeof place_, "%s", goal_);
+      note("repeat -> idle: arrived at '%s' (key scene %u, %.2f px, %d handoffs)", goal_, st.goal, st.pixel_error,
+           st.handoffs);
+      mode_ = NavigatorStatus::Idle;
+      break;
+    case RepeatState::Failed:
+    case RepeatState::Idle:
+      note("repeat -> idle: %s", st.reason[0] ? st.reason : "stopped");
+      mode_ = NavigatorStatus::Idle;
+      break;
+  }
+}
+
+void RouteNavigator::where(ModeReply& reply) {
+  if (grey_.empty()) return refuse(reply, "where: refused: no camera frame yet");
+  if (map_.key_scenes.empty()) return refuse(reply, "where: refused: the map is empty (teach a route first)");
+  if (!relocaliser_) relocaliser_ = std::make_unique<Relocaliser>(map_, config_.camera, config_.relocaliser);
+  const Relocalisation r = relocaliser_->locate(grey_, bgr_);
+  if (!r.key_scene) {
+    where_proposal_ = 0;
+    return refuse(reply, "where: no key scene of the map matches this view; drive to a taught place and ask again");
+  }
+  where_proposal_ = *r.key_scene;
+  where_score_ = r.score;
+  reply.key_scene = *r.key_scene;
+  reply.score = r.score;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  reply.right_m = r.offset && r.offset->right_m ? *r.offset->right_m : nan;
+  reply.forward_m = r.offset && r.offset->forward_m ? *r.offset->forward_m : nan;
+  reply.yaw_rad = r.offset ? r.offset->yaw_rad : nan;
+  note("idle: where: key scene %u proposed (score %.2f); `junction accept` confirms it", where_proposal_, r.score);
 }
 
 void RouteNavigator::end_teach(const char* why) {
@@ -171,6 +227,14 @@ void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
     case ModeRequest::JunctionAccept:
     case ModeRequest::JunctionReject: {
       const bool accept = q.kind == ModeRequest::JunctionAccept;
+      if (mode_ == NavigatorStatus::Idle && where_proposal_) {
+        // The operator answers `where`: the robot is (or is not) at that key scene.
+        if (accept) current_key_scene_ = where_proposal_;
+        note("idle: the operator %s key scene %u (score %.2f) as where the robot is",
+             accept ? "confirmed" : "rejected", where_proposal_, where_score_);
+        where_proposal_ = 0;
+        return;
+      }
       if (mode_ != NavigatorStatus::Teach || !teacher_->proposal())
         return refuse(reply, "junction %s: refused: no junction is proposed", accept ? "accept" : "reject");
       const Proposal p = *teacher_->proposal();
@@ -187,14 +251,25 @@ void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
       if (current_key_scene_ == 0)
         return refuse(reply, "repeat: refused: where the robot is is not known (after a restart: `navctl where`, "
                              "then confirm)");
-      const Path path = q.name[0] ? plan_path(map_, current_key_scene_, std::string(q.name))
-                                  : plan_path(map_, current_key_scene_, map_.places.back().name);
-      if (!path.ok()) return refuse(reply, "repeat: refused: %s", path.refusal.c_str());
-      return refuse(reply, "repeat: refused: not available yet: the traversal is not wired into navd");
+      // Default goal: the end of the route taught last (its last place).
+      const std::string goal = q.name[0] ? std::string(q.name) : map_.places.back().name;
+      auto repeater = std::make_unique<Repeater>(map_, config_.camera, config_.repeat);
+      const std::string refused = repeater->start(current_key_scene_, goal);
+      if (!refused.empty()) return refuse(reply, "repeat: refused: %s", refused.c_str());
+      repeater_ = std::move(repeater);
+      std::snprintf(goal_, sizeof goal_, "%s", goal.c_str());
+      where_proposal_ = 0;
+      mode_ = NavigatorStatus::Repeat;
+      note("idle -> repeat: to '%s' from key scene %u", goal_, current_key_scene_);
+      return;
     }
+    case ModeRequest::Where:
+      if (mode_ != NavigatorStatus::Idle) return refuse(reply, "where: refused: navd is in %s", mode_name(mode_));
+      return where(reply);
     case ModeRequest::Stop:
       if (mode_ == NavigatorStatus::Teach) return end_teach(q.reason[0] ? q.reason : "stop");
       if (mode_ != NavigatorStatus::Idle) {
+        if (repeater_) repeater_->stop();
         note("%s -> idle: %s", mode_name(mode_), q.reason[0] ? q.reason : "stop");
         mode_ = NavigatorStatus::Idle;
       }
@@ -211,6 +286,8 @@ void RouteNavigator::status(NavigatorStatus& out) const {
   out.durable_key_scenes = durable_key_scenes();
   out.current_key_scene = current_key_scene_;
   std::snprintf(out.place, sizeof out.place, "%s", place_);
+  if (mode_ == NavigatorStatus::Repeat || mode_ == NavigatorStatus::Blocked)
+    std::snprintf(out.goal, sizeof out.goal, "%s", goal_);
   if (teacher_ && teacher_->proposal()) {
     out.proposal = true;
     out.proposal_key_scene = teacher_->proposal()->candidate;

@@ -20,6 +20,8 @@
 #include "pipeline/camera_model.hpp"
 #include "pipeline/map_journal.hpp"
 #include "pipeline/navigator.hpp"
+#include "pipeline/relocaliser.hpp"
+#include "pipeline/repeater.hpp"
 #include "pipeline/teacher.hpp"
 #include "rt/result.hpp"
 
@@ -29,6 +31,8 @@ struct RouteNavigatorConfig {
   std::string map_file;
   CameraModel camera;
   TeacherConfig teacher;
+  RepeatConfig repeat;
+  RelocaliserConfig relocaliser;
   MapJournalConfig journal;
 };
 
@@ -54,6 +58,8 @@ class RouteNavigator final : public Navigator {
   void note(const char* fmt, ...) __attribute__((format(printf, 2, 3)));
   void after_teach_step(const TeachStep& step);
   void end_teach(const char* why);
+  void after_repeat_step(const RepeatStatus& st);
+  void where(ModeReply& reply);
   uint32_t durable_key_scenes() const;
 
   RouteNavigatorConfig config_;
@@ -61,10 +67,15 @@ class RouteNavigator final : public Navigator {
   std::unique_ptr<MapJournal> journal_;
   JournalSink sink_;
   std::unique_ptr<Teacher> teacher_;
+  std::unique_ptr<Repeater> repeater_;
+  std::unique_ptr<Relocaliser> relocaliser_;
+  uint32_t where_proposal_ = 0;  // a relocalisation waiting for the operator's confirmation
+  float where_score_ = 0.0f;
   NavigatorStatus::Mode mode_ = NavigatorStatus::Idle;
-  cv::Mat grey_, bgr_;  // frames converted for the Teacher, reused
+  cv::Mat grey_, bgr_;  // the last frame (grey, and colour when the camera gives it), reused
   uint32_t current_key_scene_ = 0;
-  char place_[kNameChars + 1] = {};  // the last place marked
+  char place_[kNameChars + 1] = {};  // the last place marked or reached
+  char goal_[kNameChars + 1] = {};
   int marked_ = 0;  // places named place-N so far
   int markers_ = 0;
   bool servoable_ = false;
