@@ -60,7 +60,25 @@ Relocaliser::Relocaliser(const mapstore::Map& map, const CameraModel& camera, Re
         candidates_.emplace_back(m.patch.side, cv::Mat());
     }
     key_scenes_.push_back(std::move(s));
+    const auto& t = k.thumbnail;
+    thumbnails_.push_back(t.width > 0 && t.height > 0 && t.pixels.size() == static_cast<std::size_t>(t.width) * t.height
+                              ? cv::Mat(t.height, t.width, CV_8UC1, const_cast<uint8_t*>(t.pixels.data())).clone()
+                              : cv::Mat());
   }
+}
+
+float Relocaliser::thumbnail_similarity(std::size_t i, const cv::Mat& grey) {
+  const cv::Mat& key = thumbnails_[i];
+  const int m = config_.thumbnail_shift_px;
+  if (key.empty()) return 1.0f;
+  if (key.cols <= 2 * m + 4 || key.rows <= 2 * m + 4) return 1.0f;
+  if (view_thumb_.size() != key.size()) cv::resize(grey, view_thumb_, key.size(), 0, 0, cv::INTER_AREA);
+  // The key thumbnail's centre over every shift of up to m pixels.
+  cv::matchTemplate(view_thumb_, key(cv::Rect(m, m, key.cols - 2 * m, key.rows - 2 * m)), thumb_ncc_,
+                    cv::TM_CCOEFF_NORMED);
+  double best = 0.0;
+  cv::minMaxLoc(thumb_ncc_, nullptr, &best);
+  return static_cast<float>(std::max(0.0, best));
 }
 
 void Relocaliser::find_candidates(const cv::Mat& grey) {
@@ -131,6 +149,7 @@ Relocalisation Relocaliser::locate(const cv::Mat& grey, const cv::Mat& bgr) {
   Scene view;
   std::vector<std::pair<uint32_t, int>> ssd_index;  // stored marker id -> index in view.markers
   find_candidates(grey);
+  view_thumb_.release();
   for (const auto& t : templates_) {
     const auto found = find_template(grey, t);
     if (!found) continue;
@@ -166,8 +185,9 @@ Relocalisation Relocaliser::locate(const cv::Mat& grey, const cv::Mat& bgr) {
     double sim = 0.0;
     for (const auto& mm : eq.matches) sim += mm.similarity;
     const double fraction = static_cast<double>(km.matched) / km.markers;
-    km.score = static_cast<float>(fraction * sim / km.matched);
-    km.equivalent = eq.equivalent && fraction >= config_.min_key_fraction;
+    km.thumbnail_ncc = thumbnail_similarity(i, grey);
+    km.score = static_cast<float>(fraction * sim / km.matched * km.thumbnail_ncc);
+    km.equivalent = eq.equivalent && fraction >= config_.min_key_fraction && km.thumbnail_ncc >= config_.min_thumbnail_ncc;
     out.ranked.push_back(std::move(km));  // matches' `a` are view.markers ids: sub keeps them
   }
   std::stable_sort(out.ranked.begin(), out.ranked.end(), [](const KeySceneMatch& a, const KeySceneMatch& b) {

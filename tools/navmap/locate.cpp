@@ -66,6 +66,8 @@ int locate(const LocateOptions& o) {
     j["key_scene"] = k ? nlohmann::ordered_json(k->id) : nlohmann::ordered_json(nullptr);
     j["frame"] = k ? nlohmann::ordered_json(k->frame.file) : nlohmann::ordered_json(nullptr);
     j["score"] = k ? nlohmann::ordered_json(r.score) : nlohmann::ordered_json(nullptr);
+    j["matched"] = k ? nlohmann::ordered_json(r.ranked.front().matched) : nlohmann::ordered_json(nullptr);
+    j["thumbnail_ncc"] = k ? nlohmann::ordered_json(r.ranked.front().thumbnail_ncc) : nlohmann::ordered_json(nullptr);
     if (k && r.offset) {
       auto metres = [](const std::optional<double>& v) {
         return v ? nlohmann::ordered_json(*v) : nlohmann::ordered_json(nullptr);
@@ -91,6 +93,7 @@ int locate(const LocateOptions& o) {
     for (std::size_t i = k ? 1 : 0; i < r.ranked.size(); ++i) {
       j["runner_up"] = {{"key_scene", r.ranked[i].key_scene},
                         {"score", r.ranked[i].score},
+                        {"thumbnail_ncc", r.ranked[i].thumbnail_ncc},
                         {"equivalent", r.ranked[i].equivalent}};
       break;
     }

@@ -9,6 +9,12 @@
 // key scene is proposed with its score and the view's planar offset from it
 // (CONTRACTS.md, "Planar poses"); no equivalent key scene, no proposal. This
 // only proposes: the operator confirms before a repeat starts from it.
+//
+// Known limit: far-field markers (a corridor's end wall, seen from anywhere
+// along it) and repeated texture make key scenes metres apart equivalent to
+// one view; neither the layout nor the thumbnail tells them apart there, so
+// in a long corridor the proposal may be the wrong key scene (and the
+// operator's confirmation is what stops it).
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -45,6 +51,13 @@ struct RelocaliserConfig {
   // for it to be proposed (equivalence itself also needs its minimum count).
   double min_key_fraction = 0.25;
   EquivalenceConfig equivalence;
+  // The whole view against the key scene's thumbnail (NCC, best over a
+  // small shift): markers on repeated texture (a corridor's wallpaper, a
+  // row of identical door windows) make equivalent layouts metres apart;
+  // the far field of the thumbnail tells those places apart. Below this, the
+  // key scene is not proposed; the score is multiplied by it.
+  double min_thumbnail_ncc = 0.5;
+  int thumbnail_shift_px = 4;  // in thumbnail pixels, each way (about 40 px of a 640-wide view)
   MarkerSearchConfig search;  // rectangles and colour patches in the view (its patch selection is unused)
   // The offset: the planar predictor's KeyScenePredictor (predictor.hpp)
   // over the matched point markers with a known depth.
@@ -70,7 +83,10 @@ struct PlanarOffset {
 
 struct KeySceneMatch {
   uint32_t key_scene = 0;
-  float score = 0.0f;  // found-and-consistent fraction of the key scene's markers x mean similarity, 0..1
+  // Found-and-consistent fraction of the key scene's markers x their mean
+  // similarity x the thumbnail's, 0..1.
+  float score = 0.0f;
+  float thumbnail_ncc = 0.0f;  // 1 when the key scene has no thumbnail
   int matched = 0;     // markers in the consistent set
   int markers = 0;     // markers the key scene has
   bool equivalent = false;
@@ -119,11 +135,13 @@ class Relocaliser {
   std::unique_ptr<OffsetSolver> solver_;
   MarkerSearch search_;
   std::vector<Scene> key_scenes_;     // the map's key scenes as pipeline scenes, in map order
+  std::vector<cv::Mat> thumbnails_;   // their thumbnails (CV_8UC1), empty where none
+  float thumbnail_similarity(std::size_t key_scene, const cv::Mat& grey);
   std::vector<Template> templates_;   // one per distinct SSD marker id
   // Per view: candidate corners and their normalised patches per template side.
   std::vector<cv::Point2f> corners_;
   std::vector<std::pair<int, cv::Mat>> candidates_;
-  cv::Mat scores_, fine_;
+  cv::Mat scores_, fine_, view_thumb_, thumb_ncc_;
 };
 
 }  // namespace pipeline
