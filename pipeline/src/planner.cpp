@@ -211,6 +211,12 @@ Schedule greedy_schedule(const mapstore::Map& map, const Path& path, const Sched
       i = reach;
     }
   }
+  // A path that ends with a gap or a join still converges on the goal's own
+  // markers when they support servoing there.
+  if (sch.legs.back().kind != Leg::Servo && ks[n - 1] != nullptr) {
+    const int need = valid_at(n - 1, ids[n - 1], config.min_markers) ? config.min_markers : 1;
+    if (valid_at(n - 1, ids[n - 1], need)) sch.legs.push_back({Leg::Servo, n - 1, n - 1, ids[n - 1]});
+  }
   return sch;
 }
 

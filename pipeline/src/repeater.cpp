@@ -73,6 +73,7 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   status_.goal = path_.steps.back().key_scene;
   status_.reason = "acquiring the first marker set";
   events_.clear();
+  final_phase_since_s_ = -1.0;
   mode_ = Mode::Acquire;
   leg_ = 0;
   pending_handoff_ = true;  // begin_leg(0) on the first frame
@@ -408,8 +409,18 @@ VelocityCommand Repeater::servo(double t_s) {
   }
   const bool at_leg_end = target_ == L.to;
   const bool final_target = at_leg_end;  // a handoff while moving usually comes first
+  const bool goal = target_ == last_step;
   const std::size_t from = target_ > 0 ? target_ - 1 : 0;
-  const ServoOutput out = law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target, speed_bound(from, target_));
+  // A handoff point needs the next set in view, not the goal's precision;
+  // the goal gets the fine tolerance, loosened only after a long final phase
+  // (markers disagreeing by more than the fine tolerance: said in reason).
+  double tolerance = goal ? 0.0 : config_.handoff_tolerance_px;
+  const bool settling = goal && final_phase_since_s_ >= 0 && t_s - final_phase_since_s_ > config_.goal_settle_s;
+  if (settling) tolerance = config_.goal_loose_px;
+  const ServoOutput out =
+      law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target, speed_bound(from, target_), tolerance);
+  if (goal && final_phase_since_s_ < 0 && out.solution.ok && out.solution.motion_px < config_.servo.final_phase_px)
+    final_phase_since_s_ = t_s;
   status_.pixel_error = out.solution.rms_px;
   status_.condition = out.solution.condition;
   if (!out.solution.ok) {
@@ -449,7 +460,7 @@ VelocityCommand Repeater::servo(double t_s) {
     if (target_ == last_step) {
       mode_ = Mode::Done;
       status_.state = RepeatState::Arrived;
-      status_.reason = "at the goal";
+      status_.reason = settling ? "at the goal, within the loose tolerance" : "at the goal";
       return {};
     }
     handoff_after_ = Leg::Servo;
@@ -556,6 +567,20 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
         Prediction p = offset_from(k);
         if (t_s - mode_since_s_ > config_.handoff_timeout_s) p.known = false;
         status_.tracked = acquire(L.markers, k, p);
+        // The next set may be in view where this one no longer is.
+        const std::size_t next = next_servo_leg(leg_);
+        if (!servoable(L.markers) && next < schedule_.legs.size()) {
+          const Leg& N = schedule_.legs[next];
+          const auto& kn = scene_at(N.from);
+          Prediction q = offset_from(kn);
+          if (t_s - mode_since_s_ > config_.handoff_timeout_s) q.known = false;
+          acquire(N.markers, kn, q);
+          if (servoable(N.markers)) {
+            handoff_after_ = Leg::Servo;
+            begin_leg(next, t_s, false);
+            break;
+          }
+        }
       }
       if (servoable(L.markers)) {
         mode_ = Mode::Servo;

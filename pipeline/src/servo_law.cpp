@@ -178,15 +178,18 @@ VelocityCommand to_nomad(const CameraVelocity& u, const DriveAngles& at, double 
   const double align = std::max(0.0, (std::cos(delta) - cm) / (1.0 - cm));
   cmd.trans_mps = v * align;
   cmd.turret_radps = omega;
+  // The wheels turn as fast as the wanted motion is large: a slow, noisy
+  // wish near the goal must not swing them from side to side.
+  const double urgency = std::min(1.0, std::abs(v) / std::max(1e-6, c.steer_speed_ref_mps));
   cmd.steer_radps = std::abs(v) < c.min_steer_speed_mps
                         ? 0.0
-                        : std::clamp(c.steer_gain * delta, -c.limits.max_steer_radps, c.limits.max_steer_radps);
+                        : urgency * std::clamp(c.steer_gain * delta, -c.limits.max_steer_radps, c.limits.max_steer_radps);
   cmd.hold = false;
   return cmd;
 }
 
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                           double speed_bound) {
+                           double speed_bound, double tolerance_px) {
   ServoOutput out;
   out.solution = solve_camera_velocity(points, config_);
   if (!out.solution.ok) {
@@ -197,7 +200,7 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
   const double rms = out.solution.motion_px;
   if (!final_target) {
     out.passed = rms <= config_.via_tolerance_px;
-  } else if (rms <= config_.fine_tolerance_px) {
+  } else if (rms <= (tolerance_px > 0 ? tolerance_px : config_.fine_tolerance_px)) {
     out.reached = ++settled_ >= config_.settle_frames;
   } else {
     settled_ = 0;

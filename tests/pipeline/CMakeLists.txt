@@ -11,7 +11,10 @@ target_sources(test_pipeline PRIVATE test_ssd_approach.cpp)
 target_sources(test_pipeline PRIVATE test_camera_model.cpp)
 target_sources(test_pipeline PRIVATE test_planner.cpp test_servo_law.cpp)
 target_sources(test_pipeline PRIVATE test_operator.cpp)
+target_sources(test_pipeline PRIVATE test_relocaliser.cpp)
 target_sources(test_pipeline PRIVATE test_predictor.cpp)
 target_sources(test_pipeline PRIVATE test_route_navigator.cpp)
-target_sources(test_pipeline PRIVATE test_relocaliser.cpp)
 add_dependencies(test_pipeline navmap)  # test_relocaliser runs navmap locate
+# The closed loop in simulation, through navbench's harness.
+target_sources(test_pipeline PRIVATE test_repeat.cpp ${PROJECT_SOURCE_DIR}/tools/navbench/repeat_run.cpp)
+target_include_directories(test_pipeline PRIVATE ${PROJECT_SOURCE_DIR}/tools/navbench)

@@ -20,3 +20,5 @@ target_compile_definitions(navbench PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DI
 add_dependencies(navbench nomad-sim)  # navbench link starts it
 target_sources(navbench PRIVATE bench_map.cpp)
 target_sources(navbench PRIVATE bench_predict.cpp)
+# The closed loop in simulation (also compiled into test_pipeline).
+target_sources(navbench PRIVATE bench_repeat.cpp repeat_run.cpp)

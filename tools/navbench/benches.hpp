@@ -22,5 +22,6 @@ Runner add_rect(CLI::App& sub);
 Runner add_track(CLI::App& sub);
 Runner add_map(CLI::App& sub);
 Runner add_predict(CLI::App& sub);
+Runner add_repeat(CLI::App& sub);
 
 }  // namespace navbench

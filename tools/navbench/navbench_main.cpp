@@ -38,6 +38,11 @@ constexpr Subcommand kSubcommands[] = {
      "features on rendered frames) beside the paper and its four-point method;\n"
      "--points FILE: predictions from given observations",
      navbench::add_predict},
+    {"repeat",
+     "the closed loop in simulation: a world's route taught with the guide, then\n"
+     "repeated to every place from perturbed starts (faults on even seeds);\n"
+     "final error against the taught truth, handoffs, blocking; --plot OUT.png",
+     navbench::add_repeat},
 };
 
 }  // namespace

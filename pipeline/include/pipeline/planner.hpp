@@ -10,7 +10,8 @@
 //   states, for the most consecutive key scenes; servo to the last of them
 //   (the ones between are via-points), hand off there, repeat. Where no set
 //   bridges two key scenes the leg is a gap (bounded odometry replay of the
-//   taught trail).
+//   taught trail). A path ending in a gap or a join ends with a Servo leg on
+//   the goal key scene's own markers (from == to) when they are valid there.
 // - A location join is a handoff: the two equivalent key scenes of different
 //   sequences share no marker ids, so the join leg ends one servo leg and the
 //   next starts on the other sequence's markers; the repeater seeds that

@@ -51,6 +51,9 @@ struct RepeatConfig {
   double acquire_window_px = 70.0;    // search radius without a usable prediction
   double acquire_sigma_floor_px = 4.0;
   double handoff_start_px = 30.0;     // RMS error at a leg's last key scene from which the next set is sought
+  double handoff_tolerance_px = 2.0;  // a leg's last key scene (not the goal) counts as reached under this
+  double goal_settle_s = 25.0;        // in the goal's final phase this long: reached under goal_loose_px ...
+  double goal_loose_px = 1.0;         // ... instead of the servo law's fine tolerance
   double handoff_timeout_s = 6.0;     // stopped at a handoff without the next set: a failed handoff
   double max_blocked_s = 30.0;        // blocked this long in one spell: the traversal fails
   double reacquire_period_s = 0.4;    // lost markers of the current set are sought again this often
@@ -172,6 +175,7 @@ class Repeater {
   Mode mode_ = Mode::Idle;
   std::size_t leg_ = 0, target_ = 0;  // target_: index into path_.steps
   double mode_since_s_ = 0.0, last_t_s_ = 0.0, last_search_s_ = -1e9;
+  double final_phase_since_s_ = -1.0;  // when the goal's final phase began (-1: not yet)
   bool pending_handoff_ = false;      // a handoff's acquisition is under way
   double handoff_started_s_ = 0.0;
   Prediction acquire_base_;      // the view's offset when the leg began

@@ -64,6 +64,7 @@ struct ServoLawConfig {
   double final_misalign_rad = 0.35;  // ... in the final phase, where a swinging wheel would undo the last millimetres
   double flip_hysteresis_rad = 0.35; // the forward/backward choice changes only when the other is this much nearer
   double min_steer_speed_mps = 0.004;  // below this wanted speed the wheels hold their direction
+  double steer_speed_ref_mps = 0.03;   // below this wanted speed the steering rate scales down with it
   double max_condition = 25.0;       // above this the marker set is ill-conditioned
   int robust_iterations = 4;         // reweighted solves (1: plain weighted least squares)
   double robust_k = 2.5;             // Cauchy weight scale, in robust sigmas of the residual ...
@@ -125,8 +126,10 @@ struct ServoOutput {
 class ServoLaw {
  public:
   explicit ServoLaw(ServoLawConfig config = {}) : config_(config) {}
+  // `tolerance_px` > 0 replaces fine_tolerance_px for this target (a
+  // handoff point needs less than the goal).
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                   double speed_bound_mps);
+                   double speed_bound_mps, double tolerance_px = 0.0);
   void reset() { settled_ = 0, direction_ = 0; }
   const ServoLawConfig& config() const { return config_; }
 

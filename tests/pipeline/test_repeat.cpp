@@ -1,0 +1,97 @@
+// The Repeater: refusals, blocking instead of driving blind, and the bounded
+// odometry replay across a gap, on hand-made maps and blank views.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <string>
+
+#include "pipeline/repeater.hpp"
+
+namespace {
+
+// A key scene of four SSD markers (spread over the image) with their
+// templates, `x` metres along the floor.
+mapstore::KeyScene key_scene(uint32_t id, double x, uint32_t first_marker) {
+  mapstore::KeyScene k;
+  k.id = id;
+  k.sequence = 1;
+  k.pose.x_m = x;
+  k.frame.stamp_s = x / 0.3;
+  const float at[4][2] = {{100, 100}, {500, 120}, {140, 380}, {520, 360}};
+  for (uint32_t i = 0; i < 4; ++i) {
+    mapstore::Marker m;
+    m.id = first_marker + i;
+    m.kind = mapstore::MarkerKind::SsdPatch;
+    const float cx = at[i][0], cy = at[i][1];
+    m.corners = {{{cx - 10.5f, cy - 10.5f}, {cx + 10.5f, cy - 10.5f}, {cx + 10.5f, cy + 10.5f}, {cx - 10.5f, cy + 10.5f}}};
+    m.patch.side = 21;
+    for (int p = 0; p < 21 * 21; ++p) m.patch.pixels.push_back(static_cast<uint8_t>((p * 37 + i * 11) % 256));
+    k.markers.push_back(m);
+  }
+  return k;
+}
+
+}  // namespace
+
+TEST_CASE("repeater: refusals, and blocking instead of driving blind") {
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  REQUIRE(map.add_key_scene(key_scene(2, 1.0, 1), true, {}) == "");
+  REQUIRE(map.put_place({"end", 2}) == "");
+  pipeline::CameraModel cam;
+  pipeline::Repeater rep(map, cam);
+  CHECK(rep.start(1, "nowhere").find("no place named") != std::string::npos);
+  CHECK(rep.start(7, "end") != "");
+  REQUIRE(rep.start(1, "end") == "");
+  CHECK(rep.schedule().legs.size() == 1);
+  // A blank view: nothing of the set is found, so the robot stays stopped.
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  pipeline::OdometrySample odo;
+  double t = 0.0;
+  bool moved = false;
+  for (int f = 0; f < 200 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += 0.2) {
+    const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
+    moved = moved || !out.command.hold;
+    if (f == 1) CHECK(rep.status().state == pipeline::RepeatState::Blocked);
+  }
+  CHECK_FALSE(moved);
+  CHECK(rep.status().state == pipeline::RepeatState::Failed);
+  CHECK(rep.status().blocked_s > 25.0);
+}
+
+TEST_CASE("repeater: a gap is replayed from the taught odometry, within its bounds, then the robot searches") {
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  // No marker in common with key scene 1: a gap, 1.2 m of taught odometry.
+  const mapstore::Trail trail{{1.0, 0.3f, 0.0f, 0.0f, 0.0f}, {2.0, 0.6f, 0.0f, 0.0f, 0.0f}, {3.0, 0.9f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(key_scene(2, 1.2, 11), true, trail) == "");
+  REQUIRE(map.put_place({"end", 2}) == "");
+  pipeline::CameraModel cam;
+  pipeline::RepeatConfig config;
+  pipeline::Repeater rep(map, cam, config);
+  REQUIRE(rep.start(1, "end") == "");
+  REQUIRE(rep.schedule().legs.size() == 2);
+  CHECK(rep.schedule().legs[0].kind == pipeline::Leg::Gap);
+  CHECK(rep.schedule().legs[1].kind == pipeline::Leg::Servo);  // the goal's own markers
+  // The robot turned 0.1 rad from the taught heading: the replay turns the
+  // trail with it. A kinematic robot follows the commands exactly.
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  pipeline::OdometrySample odo;
+  odo.turret_rad = odo.steer_rad = 0.1;
+  const double dt = 1.0 / 15.0;
+  double t = 0.0, driven = 0.0;
+  for (int f = 0; f < 900 && rep.status().state != pipeline::RepeatState::Blocked; ++f, t += dt) {
+    const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
+    if (out.command.hold) continue;
+    odo.x_m += out.command.trans_mps * std::cos(odo.steer_rad) * dt;
+    odo.y_m += out.command.trans_mps * std::sin(odo.steer_rad) * dt;
+    odo.steer_rad += out.command.steer_radps * dt;
+    odo.turret_rad += out.command.turret_radps * dt;
+    driven += std::abs(out.command.trans_mps) * dt;
+  }
+  CHECK(rep.status().state == pipeline::RepeatState::Blocked);  // searching for the goal's markers
+  CHECK(std::hypot(odo.x_m - 1.2 * std::cos(0.1), odo.y_m - 1.2 * std::sin(0.1)) < 0.05);
+  CHECK(driven <= config.gap_max_m);
+  CHECK(rep.status().gap_m == doctest::Approx(1.2).epsilon(0.05));
+}
+

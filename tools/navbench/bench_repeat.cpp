@@ -1,0 +1,162 @@
+// navbench repeat: the closed loop in simulation (repeat_run.hpp). A world's
+// first route is taught with the guide, then repeated to every place from the
+// route's start perturbed per seed (up to 0.2 m sideways, 5 degrees); every
+// second seed adds a person crossing the view mid-traversal and exposure
+// drift. Final errors against the true camera pose of the place's key scene
+// while teaching; a trajectory plot on request.
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <limits>
+
+#include "benches.hpp"
+#include "map_store/map_file.hpp"
+#include "repeat_run.hpp"
+
+namespace navbench {
+namespace {
+
+struct Options {
+  std::string world;
+  std::string camera = NAVD_SOURCE_DIR "/tools/nomad-sim/cameras/nomad-camera.yaml";
+  int seeds = 20;
+  std::string plot;
+  bool no_faults = false;
+  double camera_hz = 15.0;
+};
+
+double percentile(std::vector<double> v, double q) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(v.begin(), v.end());
+  const double at = q * static_cast<double>(v.size() - 1);
+  const auto i = static_cast<std::size_t>(at);
+  return i + 1 < v.size() ? v[i] + (at - static_cast<double>(i)) * (v[i + 1] - v[i]) : v[i];
+}
+
+void plot(const std::string& path, const sim::World& world, const Taught& taught, const std::vector<GoalRun>& runs) {
+  double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
+  for (const auto& w : world.walls)
+    for (const auto& p : {w.a, w.b}) x0 = std::min(x0, p.x), y0 = std::min(y0, p.y), x1 = std::max(x1, p.x), y1 = std::max(y1, p.y);
+  const double scale = 1400.0 / std::max(1.0, std::max(x1 - x0, y1 - y0));
+  const int margin = 30;
+  const cv::Size size(static_cast<int>((x1 - x0) * scale) + 2 * margin, static_cast<int>((y1 - y0) * scale) + 2 * margin);
+  cv::Mat img(size, CV_8UC3, cv::Scalar(255, 255, 255));
+  auto px = [&](cv::Point2d p) {
+    return cv::Point(static_cast<int>(margin + (p.x - x0) * scale), static_cast<int>(size.height - margin - (p.y - y0) * scale));
+  };
+  for (const auto& w : world.walls) cv::line(img, px(w.a), px(w.b), cv::Scalar(40, 40, 40), 3, cv::LINE_AA);
+  auto polyline = [&](const std::vector<cv::Point2d>& pts, cv::Scalar colour, int width) {
+    for (std::size_t i = 1; i < pts.size(); ++i) cv::line(img, px(pts[i - 1]), px(pts[i]), colour, width, cv::LINE_AA);
+  };
+  for (const auto& r : runs) polyline(r.path, r.reached ? cv::Scalar(200, 120, 30) : cv::Scalar(30, 30, 220), 1);
+  polyline(taught.path, cv::Scalar(40, 170, 40), 2);
+  for (const auto& [name, p] : taught.places) {
+    cv::circle(img, px({p.x_m, p.y_m}), 6, cv::Scalar(0, 140, 255), 2, cv::LINE_AA);
+    cv::putText(img, name, px({p.x_m, p.y_m}) + cv::Point(8, -8), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1,
+                cv::LINE_AA);
+  }
+  cv::putText(img, "green: taught, blue: repeated (reached), red: not reached", {margin, 20}, cv::FONT_HERSHEY_SIMPLEX,
+              0.5, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  cv::imwrite(path, img);
+}
+
+int run(const Options& opt, bool json) {
+  auto world = sim::load_world(opt.world);
+  if (!world) {
+    std::fprintf(stderr, "navbench repeat: %s\n", world.error().message.c_str());
+    return 1;
+  }
+  if (world->routes.empty()) {
+    std::fprintf(stderr, "navbench repeat: %s has no route to teach\n", opt.world.c_str());
+    return 1;
+  }
+  auto cam = pipeline::load_camera(opt.camera);
+  if (!cam) {
+    std::fprintf(stderr, "navbench repeat: %s\n", cam.error().message.c_str());
+    return 1;
+  }
+  LoopConfig config;
+  config.camera = *cam;
+  config.camera_hz = opt.camera_hz;
+  const sim::Route& route = world->routes.front();
+  std::fprintf(stderr, "navbench repeat: teaching %s route %s\n", world->name.c_str(), route.name.c_str());
+  const Taught taught = teach_route(*world, route, config);
+  if (!taught.error.empty()) {
+    std::fprintf(stderr, "navbench repeat: teaching: %s\n", taught.error.c_str());
+    return 1;
+  }
+  const std::string snapshot = (std::filesystem::temp_directory_path() / ("navbench-repeat-" + world->name + ".map")).string();
+  double map_bytes = std::numeric_limits<double>::quiet_NaN();
+  if (mapstore::write_snapshot(snapshot, taught.map).ok()) {
+    map_bytes = static_cast<double>(std::filesystem::file_size(snapshot));
+    std::filesystem::remove(snapshot);
+  }
+  std::vector<GoalRun> runs;
+  std::vector<double> err_cm, err_deg;
+  int reached = 0, handoffs = 0, failures = 0;
+  double blocked = 0.0;
+  for (int seed = 1; seed <= opt.seeds; ++seed) {
+    double side = 0, heading = 0;
+    perturbation(static_cast<uint64_t>(seed), side, heading);
+    Faults faults;
+    if (!opt.no_faults && seed % 2 == 0) faults.occluder = true, faults.exposure_drift = 0.15;
+    for (const auto& [place, truth] : taught.places) {
+      GoalRun r = repeat_to(*world, route, taught, place, config, side, heading, faults, static_cast<uint64_t>(seed));
+      std::fprintf(stderr, "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s%s%s\n",
+                   seed, place.c_str(), r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
+                   r.handoff_failures, r.blocked_s, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
+      reached += r.reached;
+      handoffs += r.handoffs;
+      failures += r.handoff_failures;
+      blocked += r.blocked_s;
+      err_cm.push_back(r.err_cm);
+      err_deg.push_back(r.err_deg);
+      runs.push_back(std::move(r));
+    }
+  }
+  Report rep("repeat: " + world->name + " (" + route.name + "), " + std::to_string(opt.seeds) + " seeds" +
+             (opt.no_faults ? "" : ", faults on even seeds"));
+  rep.add("runs", opt.seeds);
+  rep.add("goals", static_cast<double>(runs.size()));
+  rep.add("goals_reached", reached);
+  rep.add("err_cm_p50", percentile(err_cm, 0.5), "cm");
+  rep.add("err_cm_max", err_cm.empty() ? std::numeric_limits<double>::quiet_NaN() : *std::max_element(err_cm.begin(), err_cm.end()), "cm");
+  rep.add("err_deg_max", err_deg.empty() ? std::numeric_limits<double>::quiet_NaN() : *std::max_element(err_deg.begin(), err_deg.end()), "deg");
+  rep.add("handoffs", handoffs);
+  rep.add("handoff_failures", failures);
+  rep.add("blocked_s", blocked, "s");
+  rep.add("key_scenes", static_cast<double>(taught.map.key_scenes.size()));
+  rep.add("route_m", taught.route_m, "m");
+  rep.add("map_bytes", map_bytes, "bytes");
+  nlohmann::ordered_json goals = nlohmann::ordered_json::array();
+  for (const auto& r : runs)
+    goals.push_back({{"place", r.place}, {"reached", r.reached}, {"err_cm", r.err_cm}, {"err_deg", r.err_deg},
+                     {"handoffs", r.handoffs}, {"handoff_failures", r.handoff_failures}, {"blocked_s", r.blocked_s},
+                     {"reason", r.reason}});
+  rep.add_json("goal_runs", goals);
+  if (!opt.plot.empty()) {
+    plot(opt.plot, *world, taught, runs);
+    rep.add("plot", opt.plot);
+  }
+  rep.print(json);
+  return 0;
+}
+
+}  // namespace
+
+Runner add_repeat(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--world", opt->world, "world file to teach and repeat")->required()->check(CLI::ExistingFile);
+  sub.add_option("--camera", opt->camera, "calibration YAML (default: the shipped turret camera)");
+  sub.add_option("--seeds", opt->seeds, "perturbed starts (default 20)")->check(tools::whole_in(1, 1000));
+  sub.add_option("--plot", opt->plot, "write a trajectory plot PNG (walls, taught path, repeated paths)");
+  sub.add_option("--camera-hz", opt->camera_hz, "camera frame rate (default 15)");
+  sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
+  return [opt](bool json) { return run(*opt, json); };
+}
+
+}  // namespace navbench

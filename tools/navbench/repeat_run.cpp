@@ -1,0 +1,182 @@
+// The closed loop in simulation: see repeat_run.hpp.
+#include "repeat_run.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include "guide.hpp"
+#include "sim_loop.hpp"
+
+namespace navbench {
+
+namespace {
+
+FloorPose floor_pose(const sim::SimTruth& t) {
+  return {t.camera.position[0], t.camera.position[1], t.robot.turret_rad};
+}
+
+pipeline::OdometrySample odometry_of(const fio::RobotState& s) {
+  pipeline::OdometrySample o;
+  o.x_m = s.x_m, o.y_m = s.y_m, o.steer_rad = s.steer_rad, o.turret_rad = s.turret_rad;
+  o.seq = s.seq, o.stamp_ns = s.stamp_ns;
+  return o;
+}
+
+sim::SimLoopConfig loop_config(const LoopConfig& c, double x, double y, double heading, uint64_t seed) {
+  sim::SimLoopConfig sc;
+  sc.robot.start_x_m = x;
+  sc.robot.start_y_m = y;
+  sc.robot.start_heading_rad = heading;
+  sc.robot.odom_noise = c.odom_noise;
+  sc.robot.odom_slip = c.odom_slip;
+  sc.robot.seed = seed;
+  sc.effects.noise_sigma = c.sensor_noise;
+  sc.effects.seed = seed + 1000;
+  sc.camera_hz = c.camera_hz;
+  sc.servo_hz = c.servo_hz;
+  sc.colour = true;
+  return sc;
+}
+
+}  // namespace
+
+pipeline::CameraModel half_camera(pipeline::CameraModel cam) {
+  cam.width /= 2;
+  cam.height /= 2;
+  cam.K = cv::Matx33d(cam.K(0, 0) / 2, 0, (cam.K(0, 2) + 0.5) / 2 - 0.5, 0, cam.K(1, 1) / 2, (cam.K(1, 2) + 0.5) / 2 - 0.5,
+                      0, 0, 1);
+  return cam;
+}
+
+void perturbation(uint64_t seed, double& side_m, double& heading_rad) {
+  std::mt19937_64 rng(seed * 7919 + 17);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  side_m = 0.2 * u(rng);
+  heading_rad = 5.0 * std::numbers::pi / 180.0 * u(rng);
+}
+
+Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config) {
+  Taught out;
+  sim::SimLoop loop(world, config.camera, loop_config(config, route.start_x, route.start_y, route.start_heading_rad, 1));
+  sim::Guide guide(route, loop.config().driver);
+  mapstore::Map map;
+  pipeline::Teacher teacher(map, nullptr, config.camera, config.teacher);
+  std::map<uint64_t, FloorPose> truth_at;  // frame seq -> true camera pose
+  const double limit_s = 60.0 + 4.0 * route.length_m() / std::max(0.05, route.speed_mps);
+  bool done = false;
+  while (!done && loop.t() < limit_s) {
+    loop.step();
+    if (loop.frame_ready()) {
+      pipeline::TeachFrame f;
+      f.seq = loop.frame_seq();
+      f.stamp_s = static_cast<double>(loop.frame_stamp_ns()) * 1e-9;
+      const auto& o = loop.odometry();
+      f.pose = {o.x_m, o.y_m, o.steer_rad, o.turret_rad};
+      teacher.step(loop.grey(), loop.bgr(), f);
+      truth_at[f.seq] = floor_pose(loop.frame_truth());
+      const auto& p = loop.frame_truth().camera.position;
+      out.path.emplace_back(p[0], p[1]);
+    }
+    if (!loop.servo_tick()) continue;
+    const auto tr = loop.truth().robot;
+    const sim::GuideCommand g = guide.update(tr.x_m, tr.y_m, tr.steer_rad, tr.turret_rad, loop.t());
+    if (!g.mark.empty()) teacher.mark(std::string(g.mark));
+    if (g.done) {
+      teacher.stop();
+      done = true;
+      loop.stop();
+      break;
+    }
+    loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
+  }
+  out.seconds = loop.t();
+  if (!done) out.error = "the guide did not finish the route in time";
+  out.map = teacher.map();
+  out.route_m = route.length_m();
+  if (!out.map.key_scenes.empty()) out.start_key_scene = out.map.key_scenes.front().id;
+  for (const auto& p : out.map.places) {
+    const auto* k = out.map.key_scene(p.key_scene);
+    if (k == nullptr) continue;
+    auto it = truth_at.find(k->frame.seq);
+    if (it != truth_at.end()) out.places[p.name] = it->second;
+  }
+  return out;
+}
+
+GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught& taught, const std::string& place,
+                  const LoopConfig& config, double side_m, double heading_rad, const Faults& faults, uint64_t seed) {
+  GoalRun run;
+  run.place = place;
+  const double h = route.start_heading_rad;
+  auto sc = loop_config(config, route.start_x - side_m * std::sin(h), route.start_y + side_m * std::cos(h),
+                        h + heading_rad, seed);
+  sc.effects.exposure_drift = faults.exposure_drift;
+  const auto goal_it = taught.places.find(place);
+  if (goal_it == taught.places.end()) {
+    run.reason = "the place has no taught truth";
+    return run;
+  }
+  const FloorPose goal = goal_it->second;
+  if (faults.occluder) {
+    // Across the taught path, halfway to the place, 1.2 m either side of it,
+    // timed to pass while the robot approaches.
+    const double gx = goal.x_m - route.start_x, gy = goal.y_m - route.start_y;
+    const double len = std::hypot(gx, gy);
+    if (len > 0.5) {
+      const cv::Point2d dir(gx / len, gy / len), perp(-dir.y, dir.x);
+      const cv::Point2d mid(route.start_x + 0.5 * gx, route.start_y + 0.5 * gy);
+      sim::Occluder o;
+      o.from = mid + 1.2 * perp;
+      o.to = mid - 1.2 * perp;
+      o.start_s = std::max(2.0, (0.5 * len - 1.5) / std::max(0.1, route.speed_mps * 0.6));
+      sc.occluders.push_back(o);
+    }
+  }
+  sim::SimLoop loop(world, config.camera, sc);
+  pipeline::Repeater rep(taught.map, config.camera, config.repeat);
+  const std::string refused = rep.start(taught.start_key_scene, place);
+  if (!refused.empty()) {
+    run.reason = refused;
+    return run;
+  }
+  const double limit_s = 90.0 + 6.0 * taught.route_m / std::max(0.05, route.speed_mps);
+  pipeline::VelocityCommand cmd;
+  bool finished = false;
+  while (!finished && loop.t() < limit_s) {
+    loop.step();
+    if (loop.frame_ready()) {
+      const auto out = rep.step(loop.grey(), loop.frame_seq(), odometry_of(loop.odometry()), loop.t());
+      cmd = out.command;
+      const auto& p = loop.frame_truth().camera.position;
+      run.path.emplace_back(p[0], p[1]);
+      finished = out.status->state == pipeline::RepeatState::Arrived || out.status->state == pipeline::RepeatState::Failed;
+    }
+    if (loop.servo_tick()) {
+      if (cmd.hold || finished) loop.command(0.0, 0.0, 0.0);
+      else loop.command(cmd.trans_mps, cmd.steer_radps, cmd.turret_radps);
+    }
+  }
+  // Let the robot come to rest before scoring.
+  for (int i = 0; i < 20; ++i) {
+    loop.step_to_servo_tick();
+    loop.command(0.0, 0.0, 0.0);
+  }
+  const auto& st = rep.status();
+  run.reached = st.state == pipeline::RepeatState::Arrived;
+  run.reason = st.reason;
+  if (!finished) run.reason = "out of time: " + run.reason;
+  run.handoffs = st.handoffs;
+  run.handoff_failures = st.handoff_failures;
+  run.turret_corrections = st.turret_corrections;
+  run.blocked_s = st.blocked_s;
+  run.seconds = loop.t();
+  run.events = rep.events();
+  const FloorPose end = floor_pose(loop.truth());
+  run.err_cm = 100.0 * std::hypot(end.x_m - goal.x_m, end.y_m - goal.y_m);
+  run.err_deg = std::abs(std::remainder(end.heading_rad - goal.heading_rad, 2 * std::numbers::pi)) * 180.0 / std::numbers::pi;
+  return run;
+}
+
+}  // namespace navbench

@@ -1,0 +1,80 @@
+// The closed loop in simulation, in process and deterministic: teach a
+// world's route with the simulated guide (pipeline::Teacher fed by SimLoop's
+// rendered frames and odometry, MARKs from the guide), then repeat to a named
+// place with pipeline::Repeater from the route's start perturbed per seed,
+// optionally with a person crossing the view and exposure drift. Scored
+// against the true camera pose of the place's key scene while teaching.
+// Shared by `navbench repeat` and tests/pipeline/test_repeat.cpp.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "map_store/model.hpp"
+#include "pipeline/camera_model.hpp"
+#include "pipeline/repeater.hpp"
+#include "pipeline/teacher.hpp"
+#include "world.hpp"
+
+namespace navbench {
+
+struct LoopConfig {
+  pipeline::CameraModel camera;
+  double camera_hz = 15.0;
+  double servo_hz = 10.0;
+  double odom_noise = 0.005;   // metres per sqrt(metre)
+  double odom_slip = 0.003;
+  double sensor_noise = 1.5;   // grey levels
+  pipeline::TeacherConfig teacher;
+  pipeline::RepeatConfig repeat;
+};
+
+// The true camera pose on the floor.
+struct FloorPose {
+  double x_m = 0.0, y_m = 0.0, heading_rad = 0.0;
+};
+
+struct Taught {
+  mapstore::Map map;
+  std::map<std::string, FloorPose> places;  // the true camera pose at each place's key scene
+  std::vector<cv::Point2d> path;            // the true camera positions while teaching
+  uint32_t start_key_scene = 0;
+  double route_m = 0.0;
+  double seconds = 0.0;
+  std::string error;  // empty when the route was taught to its end
+};
+
+Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config);
+
+struct Faults {
+  bool occluder = false;        // a person crosses the view mid-traversal
+  double exposure_drift = 0.0;  // fraction of gain swing
+};
+
+struct GoalRun {
+  std::string place;
+  bool reached = false;
+  double err_cm = 0.0, err_deg = 0.0;
+  int handoffs = 0, handoff_failures = 0, turret_corrections = 0;
+  double blocked_s = 0.0, seconds = 0.0;
+  std::string reason;
+  std::vector<cv::Point2d> path;  // the true camera positions
+  std::vector<pipeline::HandoffEvent> events;
+};
+
+// From the route's start, moved `side_m` to the left of its heading and
+// turned by `heading_rad`.
+GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught& taught, const std::string& place,
+                  const LoopConfig& config, double side_m, double heading_rad, const Faults& faults, uint64_t seed);
+
+// The perturbation of seed k: uniform in +-0.2 m sideways, +-5 degrees.
+void perturbation(uint64_t seed, double& side_m, double& heading_rad);
+
+// Half the shipped camera's resolution, intrinsics scaled: quick tests.
+pipeline::CameraModel half_camera(pipeline::CameraModel full);
+
+}  // namespace navbench
