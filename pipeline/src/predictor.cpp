@@ -34,7 +34,7 @@ double wrap(double a) {
 
 struct Projected {
   double u = 0, v = 0, X = 0, Z = 0;
-  Mat23 Jm, Js;  // d(u, v) / d motion, d(u, v) / d structure
+  Mat23 Jm = Mat23::Zero(), Js = Mat23::Zero();  // d(u, v) / d motion, d(u, v) / d structure
 };
 
 Projected project(const Vec3& m, const Vec3& s, bool jacobians) {
@@ -52,6 +52,30 @@ Projected project(const Vec3& m, const Vec3& s, bool jacobians) {
         p.v * sn * iz, -p.v * c * iz, iz;
     p.Jm << -p.Js(0, 0), -p.Js(0, 1), 1.0 + p.u * p.u,  //
         -p.Js(1, 0), -p.Js(1, 1), p.u * p.v;
+  }
+  return p;
+}
+
+// PlanarPredictor's structure is in inverse depth, s = (a, b, rho) with
+// ground position (a, 1) / rho and height b / rho in the reference view: far
+// points then sit in a nearly linear, not a long curved, valley.
+Vec3 ground_of(const Vec3& s) { return Vec3(s[0] / s[2], 1.0 / s[2], s[1] / s[2]); }
+Vec3 inverse_depth_of(const Vec3& g) { return Vec3(g[0] / g[1], g[2] / g[1], 1.0 / g[1]); }
+
+Projected project_inverse_depth(const Vec3& m, const Vec3& s, bool jacobians) {
+  if (!(s[2] > 1e-12)) {
+    Projected behind;
+    behind.Z = -1.0;
+    return behind;
+  }
+  Projected p = project(m, ground_of(s), jacobians);
+  if (jacobians) {
+    const double ir = 1.0 / s[2];
+    Mat3 dg;  // d(x, z, h) / d(a, b, rho)
+    dg << ir, 0.0, -s[0] * ir * ir,  //
+        0.0, 0.0, -ir * ir,          //
+        0.0, ir, -s[1] * ir * ir;
+    p.Js = p.Js * dg;
   }
   return p;
 }
@@ -229,6 +253,7 @@ const char* failure_name(PredictFailure f) {
     case PredictFailure::Degenerate: return "degenerate_configuration";
     case PredictFailure::BehindCamera: return "behind_camera";
     case PredictFailure::UnknownPoint: return "unknown_point";
+    case PredictFailure::Inconsistent: return "inconsistent";
     case PredictFailure::NotConverged: return "not_converged";
   }
   return "unknown";
@@ -244,6 +269,8 @@ const char* describe(PredictFailure f) {
     case PredictFailure::Degenerate: return "degenerate configuration (coincident or collinear points): motion unobservable";
     case PredictFailure::BehindCamera: return "the predicted point is behind the camera";
     case PredictFailure::UnknownPoint: return "no such point or view in the input";
+    case PredictFailure::Inconsistent:
+      return "the observations do not fit one planar motion (mistracked points, or a tilt or roll not rectified)";
     case PredictFailure::NotConverged: return "the estimate did not converge";
   }
   return "unknown";
@@ -383,8 +410,10 @@ bool PlanarPredictor::triangulate(int i) {
   if (n < 2) return false;
   Eigen::SelfAdjointEigenSolver<Mat3> eig(A);
   if (!(eig.eigenvalues()[0] > 1e-12 * eig.eigenvalues()[2])) return false;
-  structure_[i] = A.ldlt().solve(rhs);
-  return structure_[i][1] > 0 || std::abs(structure_[i][1]) < 1e-12;
+  const Vec3 g = A.ldlt().solve(rhs);
+  if (!(g[1] > 1e-9)) return false;  // not ahead of the reference view: no inverse depth
+  structure_[i] = inverse_depth_of(g);
+  return true;
 }
 
 PredictFailure PlanarPredictor::initialise() {
@@ -440,7 +469,7 @@ PredictFailure PlanarPredictor::initialise() {
       motion_[best] = Vec3(-(c * tv.t.x() - s * tv.t.y()) * sc, -(s * tv.t.x() + c * tv.t.y()) * sc, tv.theta);
       for (int j = 0; j < n; ++j) {
         const double h = tv.h[j] * sc;
-        if (std::isfinite(h)) structure_[idx[j]] = Vec3(h * l1[j].x / l1[j].y, h / l1[j].y, h);
+        if (std::isfinite(h) && h / l1[j].y > 0) structure_[idx[j]] = Vec3(l1[j].x, l1[j].y, l1[j].y / h);
       }
     };
     place(scale);
@@ -453,8 +482,9 @@ PredictFailure PlanarPredictor::initialise() {
       for (int j = 0; j < n; ++j) {
         const int i = idx[j];
         if (!seen(k, i) || !std::isfinite(tv.h[j]) || std::abs(in_->level[k][i].y) < vmin) continue;
-        a[m] = structure_[i].head<2>();
-        b[m] = Vec2(in_->level[k][i].x, 1.0) * (structure_[i][2] / in_->level[k][i].y);
+        const Vec3 g = ground_of(structure_[i]);
+        a[m] = g.head<2>();
+        b[m] = Vec2(in_->level[k][i].x, 1.0) * (g[2] / in_->level[k][i].y);
         w[m++] = 1.0;
       }
       if (m < 2) return PredictFailure::TooFewPoints;
@@ -511,7 +541,7 @@ double PlanarPredictor::cost(const std::array<Vec3, kPredictMaxViews>& motion,
     if (!active_[i]) continue;
     for (int v = 0; v < views_; ++v) {
       if (!in_->seen[v][i] || (v == skip_view_ && i == skip_point_)) continue;
-      const Projected p = project(motion[v], structure[i], false);
+      const Projected p = project_inverse_depth(motion[v], structure[i], false);
       if (!(p.Z > 0)) return std::numeric_limits<double>::infinity();
       const cv::Point2d l = in_->level[v][i];
       const double d = std::hypot(l.x - p.u, l.y - p.v) / sigma_level_;
@@ -548,7 +578,7 @@ void PlanarPredictor::linearise() {
     W.setZero(nm, 3);
     for (int v = 0; v < views_; ++v) {
       if (!in_->seen[v][i] || (v == skip_view_ && i == skip_point_)) continue;
-      const Projected p = project(motion_[v], structure_[i], true);
+      const Projected p = project_inverse_depth(motion_[v], structure_[i], true);
       const cv::Point2d l = in_->level[v][i];
       const Eigen::Vector2d r(l.x - p.u, l.y - p.v);
       const double d = r.norm() / sigma_level_;
@@ -648,9 +678,13 @@ int PlanarPredictor::minimise() {
         lambda *= 10;
       }
     }
-    if (!accepted) break;
+    if (!accepted) {
+      last_gain_ = 0.0;
+      break;
+    }
     const double gain = c0 - c1;
     c0 = c1;
+    last_gain_ = gain / (1.0 + c0);
     if (gain <= 1e-12 * (1.0 + c0)) break;
   }
   return it;
@@ -712,12 +746,29 @@ PredictFailure PlanarPredictor::solve(const ViewSet& in, int skip_view, int skip
   // pull with a bounded force.
   loss_ = Loss::Huber;
   const int it_huber = minimise();
-  if (it_huber < 0) return failure_ = PredictFailure::BehindCamera;
+  // A start with a seen point behind its camera: the observations contradict
+  // each other.
+  if (it_huber < 0) return failure_ = PredictFailure::Inconsistent;
   loss_ = Loss::Cauchy;
   const int it_cauchy = minimise();
   loss_ = Loss::Huber;  // the covariance: inliers at full weight
-  if (it_cauchy < 0) return failure_ = PredictFailure::BehindCamera;
+  if (it_cauchy < 0) return failure_ = PredictFailure::Inconsistent;
   iterations_ = it_huber + it_cauchy;
+  // Out of iterations while still gaining: not there yet. (Creeping along a
+  // flat valley at the end, a few points and no odometry, is there enough.)
+  if (it_cauchy >= config_.max_iterations && last_gain_ > 1e-4) return failure_ = PredictFailure::NotConverged;
+  // Most of a view's observations far off the fit: they do not come from one
+  // planar motion (mistracked points, or a tilt or roll not rectified).
+  for (int v = 0; v < views_; ++v) {
+    std::array<double, kPredictMaxPoints> d;
+    int m = 0;
+    for (int i = 0; i < points_; ++i) {
+      if (!active_[i] || !in.seen[v][i] || (v == skip_view && i == skip_point)) continue;
+      const Projected p = project_inverse_depth(motion_[v], structure_[i], false);
+      d[m++] = std::hypot(in.level[v][i].x - p.u, in.level[v][i].y - p.v) / sigma_level_;
+    }
+    if (m > 0 && median_of(d.data(), m) > config_.max_median_residual_sigmas) return failure_ = PredictFailure::Inconsistent;
+  }
   if (PredictFailure f = covariance(); f != PredictFailure::None) return failure_ = f;
   std::array<double, kPredictMaxPoints> depth;
   int n = 0;
@@ -725,10 +776,10 @@ PredictFailure PlanarPredictor::solve(const ViewSet& in, int skip_view, int skip
   int n_obs = 0;
   for (int i = 0; i < points_; ++i) {
     if (!active_[i]) continue;
-    depth[n++] = structure_[i][1];
+    depth[n++] = 1.0 / structure_[i][2];
     for (int v = 0; v < views_; ++v) {
       if (!in.seen[v][i] || (v == skip_view && i == skip_point)) continue;
-      const Projected p = project(motion_[v], structure_[i], false);
+      const Projected p = project_inverse_depth(motion_[v], structure_[i], false);
       residual += (in.level[v][i].x - p.u) * (in.level[v][i].x - p.u) + (in.level[v][i].y - p.v) * (in.level[v][i].y - p.v);
       ++n_obs;
     }
@@ -750,7 +801,7 @@ Prediction PlanarPredictor::predict(int view, int point) const {
     out.failure = low_parallax_[point] ? PredictFailure::BaselineTooShort : PredictFailure::TooFewViews;
     return out;
   }
-  const Projected p = project(motion_[view], structure_[point], true);
+  const Projected p = project_inverse_depth(motion_[view], structure_[point], true);
   out.depth = p.Z;
   if (!(p.Z > config_.min_depth_ratio * median_depth_)) {
     out.failure = PredictFailure::BehindCamera;
@@ -923,10 +974,11 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
   Vec3 g;
   double c0 = evaluate(motion_, &H, &g);
   if (!std::isfinite(c0)) {
-    if (!pr.known) return PredictFailure::BehindCamera;
+    // A seen marker behind the camera at the start: try the odometry's word.
+    if (!pr.known) return PredictFailure::Inconsistent;
     motion_ = Vec3(pr.mean.right_m, pr.mean.forward_m, pr.mean.yaw_rad);
     c0 = evaluate(motion_, &H, &g);
-    if (!std::isfinite(c0)) return PredictFailure::BehindCamera;
+    if (!std::isfinite(c0)) return PredictFailure::Inconsistent;
   }
   for (int it = 0; it < 2 * config_.max_iterations; ++it) {
     Eigen::SelfAdjointEigenSolver<Mat3> eig(H);

@@ -268,6 +268,16 @@ TEST_CASE("predictor: degenerate input gives its reason, never a number") {
     CHECK(ours.predict(2, 2).failure == PredictFailure::BaselineTooShort);
     CHECK(ours.predict(2, 0).ok());
   }
+  SUBCASE("ours: a view whose observations fit no planar motion") {
+    std::mt19937 rng(21);
+    std::uniform_real_distribution<double> anywhere(-0.5, 0.5);
+    std::vector<Point3> many = pts;
+    for (const Point3& p : scene(rng, 6)) many.push_back(p);
+    fill(vs, views, 4, many);
+    for (int i = 0; i < static_cast<int>(many.size()); ++i) vs.level[2][i] = {anywhere(rng), anywhere(rng)};
+    CHECK(ours.solve(vs) == PredictFailure::Inconsistent);
+    CHECK(ours.predict(2, 0).failure == PredictFailure::Inconsistent);
+  }
   SUBCASE("ours: every point at one ground position") {
     const std::vector<Point3> column{{0.5, 7.0, 0.8}, {0.5, 7.0, -0.4}, {0.5, 7.0, 0.3}, {0.5, 7.0, 1.1}};
     fill(vs, views, 4, column);

@@ -52,6 +52,7 @@ enum class PredictFailure : uint8_t {
   Degenerate,           // collinear or coincident points, or motion otherwise unobservable
   BehindCamera,         // the predicted point is not in front of the camera
   UnknownPoint,         // asked about a point or view that is not in the input
+  Inconsistent,         // most observations far off the best fit: not one planar motion
   NotConverged,
 };
 // A short token ("baseline_too_short") for JSON and logs.
@@ -92,6 +93,7 @@ struct PredictorConfig {
   double min_parallax_rad = 0.004;  // a point's rays over its views: below this, the baseline is too short
   double min_depth_ratio = 0.02;  // predicted depth below this times the scene's median: behind the camera
   int max_iterations = 40;
+  double max_median_residual_sigmas = 4.0;  // the fit's median residual beyond this: inconsistent input
 };
 
 struct Prediction {
@@ -181,10 +183,11 @@ class PlanarPredictor {
   enum class Loss : uint8_t { Huber, Cauchy } loss_ = Loss::Huber;
   int anchor_view_ = -1;
   double anchor_length_ = 0.0, median_depth_ = 1.0, rms_px_ = 0.0;
+  double last_gain_ = 0.0;  // of minimise's last iteration, relative to the cost
   std::array<bool, kPredictMaxPoints> active_{};        // in the solve: seen in two views or more
   std::array<bool, kPredictMaxPoints> low_parallax_{};  // left out: its rays barely diverge
   std::array<Vec3, kPredictMaxViews> motion_{}, trial_motion_{};     // right, forward, yaw
-  std::array<Vec3, kPredictMaxPoints> structure_{}, trial_structure_{};  // x, z in view 0; h (down)
+  std::array<Vec3, kPredictMaxPoints> structure_{}, trial_structure_{};  // inverse depth in view 0: (a, b, rho)
   // Normal equations, preallocated at their largest.
   MatM U_, S_, cov_mm_;
   VecM gm_, bm_, dm_;
