@@ -5,7 +5,10 @@
 // and a ground-truth log. Logs go to standard error. With --route and
 // --record it instead drives itself along one of the world's routes with the
 // simulated guide, in simulated time (SimLoop), records the run for offline
-// teaching, and exits.
+// teaching, and exits. With --route and --operate it is the robot as above
+// and also its human guide: it teaches navd the route through navd's control
+// socket in real time (operator_client.hpp). --plot with --paths draws
+// recorded true paths over the world's plan and exits.
 #include <poll.h>
 #include <unistd.h>
 
@@ -26,6 +29,7 @@
 #include "cli.hpp"
 #include "fio/nomad_protocol.hpp"
 #include "guide.hpp"
+#include "operator_client.hpp"
 #include "plan_plot.hpp"
 #include "pty_link.hpp"
 #include "renderer.hpp"
@@ -46,7 +50,14 @@ second line as "camera: PATH". Runs until SIGTERM/SIGINT or --duration.
 With --route NAME --record DIR it serves nothing: the simulated guide drives
 the robot along the world's route NAME in simulated time, as fast as it can
 render, pressing MARK at the route's places; frames and poses.jsonl go to
-DIR, and it exits when the route is done.)";
+DIR, and it exits when the route is done.
+With --route NAME --operate SOCKET it is the live robot above and the guide
+as navd's operator: once navd (on SOCKET) is idle with the link and camera
+up, it teaches the route (teach start, drive, mark, junction answers, teach
+stop) in real time, prints "taught: ..." on standard output and goes on
+serving the robot; a refusal teaching needed ends it with exit status 1.
+With --plot FILE --paths A.jsonl,B.jsonl it draws the world's plan with those
+true paths (truth logs or poses.jsonl: x, y per line) to FILE and exits.)";
 
 struct Options {
   sim::RobotModelConfig robot;
@@ -58,6 +69,8 @@ struct Options {
   bool colour = false;
   double start_heading_deg = 0.0;
   std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir, snapshot, route, plot;
+  std::string operate, marks_out;
+  std::vector<std::string> paths;
   bool start_given = false;  // any --start-*: overrides the world's (or the route's) start pose
   bool fps_given = false;
 };
@@ -108,9 +121,22 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& opt) {
   add("--route", opt.route, "NAME", "with --world and --record: the guide drives the world's\n"
       "route NAME in simulated time and the run is recorded;\n"
       "poses.jsonl carries \"mark\": PLACE on the frame where the\n"
-      "guide pressed MARK; exits when the route is done");
+      "guide pressed MARK; exits when the route is done.\n"
+      "With --world and --operate: the route the guide teaches navd");
   add("--plot", opt.plot, "FILE", "with --route: also draw the plan (walls, markers, routes)\n"
-      "with the robot's true path to FILE (PNG)");
+      "with the robot's true path to FILE (PNG); with --paths:\n"
+      "draw those paths on the plan to FILE and exit");
+  add("--paths", opt.paths, "A,B,...", "with --world and --plot: JSON-lines files of true\n"
+      "positions (x, y: --truth logs, poses.jsonl), drawn in\n"
+      "order (the first thick), labelled by file name")
+      ->delimiter(',');
+  group = "operator";
+  add("--operate", opt.operate, "SOCKET", "with --world and --route: also be the guide that\n"
+      "teaches navd the route through navd's control socket\n"
+      "SOCKET, in real time (teach start, drive at 10 Hz, mark,\n"
+      "junction accept|reject, teach stop)");
+  add("--marks-out", opt.marks_out, "FILE", "with --operate: one JSON line per MARK with the robot's\n"
+      "true pose: place, x, y, steer, turret (rad), t (truth clock)");
   add("--servo-hz", opt.servo_hz, "H", "with --route: guide commands per simulated second\n(default 10)")
       ->check(tools::real_in(1, 1000));
   group = "ground truth";
@@ -264,6 +290,43 @@ int record_route(const Options& opt, const sim::World& world, const pipeline::Ca
   return loop.contacts() == 0 ? 0 : 1;
 }
 
+// --plot with --paths: every file's true path over the plan; the exit code.
+int plot_paths(const Options& opt, const sim::World& world) {
+  // The taught path first and thick, repeated runs over it in turn.
+  static const cv::Scalar kColours[] = {{0, 0, 200},   {220, 120, 0}, {0, 160, 0},    {0, 140, 255},
+                                        {160, 0, 160}, {140, 140, 0}, {80, 80, 220}, {0, 90, 160}};
+  std::vector<sim::PlanPath> paths;
+  for (std::size_t i = 0; i < opt.paths.size(); ++i) {
+    const std::string& file = opt.paths[i];
+    std::FILE* f = std::fopen(file.c_str(), "r");
+    if (!f) {
+      std::perror(("nomad-sim: " + file).c_str());
+      return 1;
+    }
+    std::string label = file.substr(file.find_last_of('/') + 1);
+    label = label.substr(0, label.find('.'));
+    sim::PlanPath path{{}, kColours[i % std::size(kColours)], i == 0 ? 4 : 2, label};
+    char buf[4096];
+    for (int n = 1; std::fgets(buf, sizeof buf, f); ++n) {
+      const auto j = nlohmann::json::parse(buf, nullptr, false);
+      if (!j.is_object() || !j.contains("x") || !j.contains("y") || !j["x"].is_number() || !j["y"].is_number()) {
+        std::fprintf(stderr, "nomad-sim: %s:%d: not a JSON object with numbers x and y\n", file.c_str(), n);
+        std::fclose(f);
+        return 1;
+      }
+      path.points.emplace_back(j["x"].get<double>(), j["y"].get<double>());
+    }
+    std::fclose(f);
+    std::fprintf(stderr, "nomad-sim: %s: %zu points\n", file.c_str(), path.points.size());
+    paths.push_back(std::move(path));
+  }
+  if (!cv::imwrite(opt.plot, sim::Plan(world).draw(paths))) {
+    std::fprintf(stderr, "nomad-sim: cannot write %s\n", opt.plot.c_str());
+    return 1;
+  }
+  std::fprintf(stderr, "nomad-sim: wrote %s\n", opt.plot.c_str());
+  return 0;
+}
 
 }  // namespace
 
@@ -295,14 +358,45 @@ int main(int argc, char** argv) {
       mc.start_heading_rad = world->start_heading_rad;
     }
   }
-  if (!opt.route.empty()) {
+  if (!opt.paths.empty()) {
+    if (!world || opt.plot.empty()) {
+      std::fprintf(stderr, "nomad-sim: --paths needs --world and --plot\n");
+      return 2;
+    }
+    return plot_paths(opt, *world);
+  }
+  const sim::Route* route = nullptr;
+  if (!opt.route.empty() && world) {
+    if (!(route = world->route(opt.route))) {
+      std::string names;
+      for (const sim::Route& r : world->routes) names += (names.empty() ? "" : ", ") + r.name;
+      std::fprintf(stderr, "nomad-sim: %s has no route '%s' (routes: %s)\n", world->file.c_str(), opt.route.c_str(),
+                   names.empty() ? "none" : names.c_str());
+      return 2;
+    }
+  }
+  if (!opt.operate.empty() && !route) {
+    std::fprintf(stderr, "nomad-sim: --operate needs --world and --route\n");
+    return 2;
+  }
+  if (!opt.marks_out.empty() && opt.operate.empty()) {
+    std::fprintf(stderr, "nomad-sim: --marks-out needs --operate\n");
+    return 2;
+  }
+  if (!opt.route.empty() && opt.operate.empty()) {
     if (!world || opt.record_dir.empty()) {
-      std::fprintf(stderr, "nomad-sim: --route needs --world and --record\n");
+      std::fprintf(stderr, "nomad-sim: --route needs --world and --record (or --operate)\n");
       return 2;
     }
     std::signal(SIGTERM, on_signal);
     std::signal(SIGINT, on_signal);
     return record_route(opt, *world, camera);
+  }
+  if (route && !opt.start_given) {
+    // The guide teaches the route from its start.
+    mc.start_x_m = route->start_x;
+    mc.start_y_m = route->start_y;
+    mc.start_heading_rad = route->start_heading_rad;
   }
   if (const std::string& snap = opt.snapshot; !snap.empty()) {
     if (!world) {
@@ -418,6 +512,37 @@ int main(int argc, char** argv) {
     }
   });
 
+  // The guide as navd's operator, beside the robot: it sees the truth.
+  std::atomic<int> operator_exit{0};
+  std::thread guide;
+  if (route) {
+    guide = std::thread([&] {
+      sim::OperatorConfig oc;
+      oc.socket = opt.operate;
+      oc.marks_out = opt.marks_out;
+      sim::Operator op(*route, oc, [&] {
+        std::lock_guard<std::mutex> lock(mu);
+        model.step_to(seconds_since(start));
+        const sim::Truth t = model.truth();
+        return sim::TruePose{t.t, t.x_m, t.y_m, t.steer_rad, t.turret_rad};
+      }, g_stop);
+      const sim::OperatorResult r = op.run();
+      if (!r.ok) {
+        std::fprintf(stderr, "nomad-sim: operator: teaching route '%s' failed: %s\n", route->name.c_str(),
+                     r.error.c_str());
+        operator_exit = 1;
+        g_stop = true;
+        return;
+      }
+      std::printf("taught: route %s, %d marks, %d junctions accepted, %d rejected, %lld key scenes, "
+                  "t %.2f to %.2f s\n", route->name.c_str(), r.marks, r.junctions_accepted, r.junctions_rejected,
+                  static_cast<long long>(r.key_scenes), r.teach_start_t, r.teach_stop_t);
+      std::fflush(stdout);
+      std::fprintf(stderr, "nomad-sim: operator: route '%s' taught (%d refusals on the way); still serving the robot\n",
+                   route->name.c_str(), r.refusals);
+    });
+  }
+
   nomad::Decoder decoder;
   uint64_t commands = 0, naks = 0, rejected = 0;
   bool hung_up = false;
@@ -478,6 +603,7 @@ int main(int argc, char** argv) {
         [&](nomad::Reject, std::size_t) { ++rejected; });
   }
   g_stop = true;
+  if (guide.joinable()) guide.join();
   physics.join();
   if (render.joinable()) render.join();
   if (world)
@@ -488,5 +614,5 @@ int main(int argc, char** argv) {
                static_cast<unsigned long long>(commands), static_cast<unsigned long long>(naks),
                static_cast<unsigned long long>(rejected), static_cast<unsigned long long>(link.bytes_dropped()),
                static_cast<unsigned long long>(link.bytes_flipped()));
-  return 0;
+  return operator_exit;
 }

@@ -1,0 +1,320 @@
+// ControlClient and Operator: see operator_client.hpp.
+#include "operator_client.hpp"
+
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <numbers>
+
+#include "rt/clock.hpp"
+
+namespace sim {
+namespace {
+
+namespace ctl = pipeline::control;
+using ctl::Reply;
+
+ctl::ControlRequest request(ctl::Command c, ctl::Action a = ctl::Action::none) {
+  ctl::ControlRequest q;
+  q.command = c;
+  q.action = a;
+  return q;
+}
+
+std::string text(const Reply& j, const char* key) {
+  if (!j.contains(key) || !j[key].is_string()) return {};
+  return j[key].get<std::string>();
+}
+
+// The request line as logged: without its '\n'.
+std::string shown(const ctl::ControlRequest& q) {
+  std::string line = ctl::request_line(q);
+  if (!line.empty() && line.back() == '\n') line.pop_back();
+  return line;
+}
+
+}  // namespace
+
+ControlClient::~ControlClient() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+bool ControlClient::fail(const std::string& what) {
+  error_ = path_ + ": " + what;
+  return false;
+}
+
+bool ControlClient::connect(const std::string& path) {
+  path_ = path;
+  in_.clear();
+  if (fd_ >= 0) ::close(fd_);
+  fd_ = -1;
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  if (path.size() >= sizeof addr.sun_path) return fail("socket path too long");
+  std::memcpy(addr.sun_path, path.c_str(), path.size() + 1);
+  fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  if (fd_ < 0) return fail(std::string("socket: ") + std::strerror(errno));
+  if (::connect(fd_, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) == 0) return true;
+  const int err = errno;
+  ::close(fd_);
+  fd_ = -1;
+  return fail(std::string("no navd listening (connect: ") + std::strerror(err) + ")");
+}
+
+std::optional<Reply> ControlClient::exchange(const ctl::ControlRequest& q, int timeout_ms) {
+  if (fd_ < 0) {
+    fail("not connected");
+    return std::nullopt;
+  }
+  const std::string line = ctl::request_line(q);
+  for (std::size_t sent = 0; sent < line.size();) {
+    const ssize_t n = ::send(fd_, line.data() + sent, line.size() - sent, MSG_NOSIGNAL);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      fail(std::string("lost the connection to navd (send: ") + std::strerror(errno) + ")");
+      return std::nullopt;
+    }
+    sent += static_cast<std::size_t>(n);
+  }
+  const int64_t deadline = rt::now_ns() + int64_t{timeout_ms} * rt::kNsPerMs;
+  for (;;) {
+    if (const auto nl = in_.find('\n'); nl != std::string::npos) {
+      Reply reply = Reply::parse(in_.substr(0, nl), nullptr, false);
+      in_.erase(0, nl + 1);
+      if (reply.is_discarded() || !reply.is_object() || !reply.contains("ok") || !reply["ok"].is_boolean()) {
+        fail("navd sent a reply that is not a JSON object with \"ok\"");
+        return std::nullopt;
+      }
+      return reply;
+    }
+    const int64_t left_ms = (deadline - rt::now_ns()) / rt::kNsPerMs;
+    if (left_ms <= 0) {
+      fail("no reply from navd within " + std::to_string(timeout_ms) + " ms");
+      return std::nullopt;
+    }
+    pollfd p{fd_, POLLIN, 0};
+    if (::poll(&p, 1, static_cast<int>(left_ms)) <= 0) continue;
+    char buf[4096];
+    const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      fail(n == 0 ? "navd closed the connection" : std::string("lost the connection (recv: ") + std::strerror(errno) + ")");
+      return std::nullopt;
+    }
+    in_.append(buf, static_cast<std::size_t>(n));
+  }
+}
+
+bool been_here_before(const std::vector<TruePose>& path, const TruePose& now, double revisit_m,
+                      double revisit_after_s) {
+  for (const TruePose& p : path) {
+    if (p.t > now.t - revisit_after_s) break;
+    if (std::hypot(p.x - now.x, p.y - now.y) <= revisit_m) return true;
+  }
+  return false;
+}
+
+Operator::Operator(const Route& route, OperatorConfig config, std::function<TruePose()> truth,
+                   const std::atomic<bool>& stop, const fio::DriverConfig& limits)
+    : route_(route), config_(std::move(config)), truth_(std::move(truth)), stop_(stop), limits_(limits) {}
+
+bool Operator::fail(const std::string& why) {
+  result_.ok = false;
+  result_.error = why;
+  std::fprintf(stderr, "nomad-sim: operator: FAILED: %s\n", why.c_str());
+  return false;
+}
+
+std::optional<Reply> Operator::send(const ctl::ControlRequest& q, bool log) {
+  const double t = truth_().t;
+  auto reply = client_.exchange(q);
+  if (!reply) {
+    fail("navd did not answer " + shown(q) + ": " + client_.error());
+    return std::nullopt;
+  }
+  const bool ok = (*reply)["ok"].get<bool>();
+  if (!ok) ++result_.refusals;
+  if (log || !ok)
+    std::fprintf(stderr, "nomad-sim: operator: t=%.2f %s -> %s\n", t, shown(q).c_str(),
+                 ok ? "ok" : ("refused: " + text(*reply, "error")).c_str());
+  return reply;
+}
+
+std::optional<Reply> Operator::status() {
+  auto reply = send(request(ctl::Command::status), false);
+  if (!reply || !(*reply)["ok"].get<bool>()) return reply;
+  // A state or a note navd has not shown before: logged once.
+  const std::string state = text(*reply, "state") + " (" + text(*reply, "note") + ")";
+  if (state != last_state_) {
+    std::fprintf(stderr, "nomad-sim: operator: t=%.2f navd: %s\n", truth_().t, state.c_str());
+    last_state_ = state;
+  }
+  return reply;
+}
+
+void Operator::sleep_until_tick(int64_t& next_ns) const {
+  next_ns += static_cast<int64_t>(rt::kNsPerSec / config_.rate_hz);
+  const int64_t now = rt::now_ns();
+  // Behind by more than a tick (a loaded machine): renew now, do not race.
+  if (next_ns < now - rt::kNsPerSec / 10) next_ns = now;
+  rt::sleep_until(next_ns);
+}
+
+bool Operator::wait_ready() {
+  const int64_t deadline = rt::now_ns() + static_cast<int64_t>(config_.ready_timeout_s * rt::kNsPerSec);
+  bool connected = false;
+  std::string waiting = "no navd on " + config_.socket;
+  while (!stop_ && rt::now_ns() < deadline) {
+    if (!connected && (connected = client_.connect(config_.socket)))
+      std::fprintf(stderr, "nomad-sim: operator: connected to %s\n", config_.socket.c_str());
+    if (connected) {
+      auto st = client_.exchange(request(ctl::Command::status));
+      if (!st) {
+        connected = false;
+        waiting = client_.error();
+      } else if ((*st)["ok"].get<bool>()) {
+        const Reply& j = *st;
+        const bool link = j.value("link_up", false), camera = j.value("camera_ok", false);
+        const std::string state = text(j, "state");
+        if (link && camera && state == "idle") return true;
+        waiting = "navd is " + state + ", link " + (link ? "up" : "down") + ", camera " + (camera ? "ok" : "not ok");
+      }
+    } else {
+      waiting = client_.error();
+    }
+    rt::sleep_until(rt::now_ns() + 200 * rt::kNsPerMs);
+  }
+  if (stop_) return fail("stopped while waiting for navd");
+  return fail("navd not ready (idle, link up, camera ok) within " + std::to_string(config_.ready_timeout_s) +
+              " s: " + waiting);
+}
+
+bool Operator::write_mark(std::string_view place, const TruePose& p) {
+  if (!marks_) return true;
+  nlohmann::ordered_json j = {{"place", place}, {"x", p.x}, {"y", p.y}, {"steer", p.steer}, {"turret", p.turret},
+                              {"t", p.t}};
+  std::fprintf(marks_, "%s\n", j.dump().c_str());
+  std::fflush(marks_);
+  return true;
+}
+
+OperatorResult Operator::run() {
+  result_ = {};
+  if (!config_.marks_out.empty() && !(marks_ = std::fopen(config_.marks_out.c_str(), "w"))) {
+    fail(config_.marks_out + ": " + std::strerror(errno));
+    return result_;
+  }
+  struct Closer {
+    std::FILE*& f;
+    ~Closer() {
+      if (f) std::fclose(f);
+      f = nullptr;
+    }
+  } closer{marks_};
+  if (!wait_ready()) return result_;
+
+  auto needed = [&](const ctl::ControlRequest& q, const char* what) {
+    auto r = send(q);
+    if (!r) return false;
+    if (!(*r)["ok"].get<bool>()) return fail(std::string("navd refused ") + what + ": " + text(*r, "error"));
+    return true;
+  };
+  // A run that ends halfway leaves the robot standing and teaching closed
+  // (the map keeps what was taught).
+  auto abandon = [&]() {
+    client_.exchange(request(ctl::Command::drive));
+    client_.exchange(request(ctl::Command::stop));
+    return result_;
+  };
+
+  if (!needed(request(ctl::Command::teach, ctl::Action::start), "teach start")) return result_;
+  Guide guide(route_, limits_);
+  std::vector<TruePose> path;
+  path.reserve(8192);
+  const TruePose start = truth_();
+  result_.teach_start_t = start.t;
+  std::size_t places = 0;
+  for (const RouteWaypoint& w : route_.waypoints) places += w.mark.empty() ? 0 : 1;
+  std::fprintf(stderr, "nomad-sim: operator: teaching route '%s' (%.1f m, %zu places) from (%.2f, %.2f)\n",
+               route_.name.c_str(), route_.length_m(), places, start.x, start.y);
+  int refused_drives = 0;
+  double last_answer_t = -1e9;
+  int64_t next = rt::now_ns();
+  for (;;) {
+    if (stop_) {
+      fail("stopped before the route was taught");
+      return abandon();
+    }
+    const TruePose p = truth_();
+    path.push_back(p);
+    const GuideCommand g = guide.update(p.x, p.y, p.steer, p.turret, p.t);
+    ctl::ControlRequest drive = request(ctl::Command::drive);
+    drive.trans = g.trans_mps, drive.steer = g.steer_radps, drive.turret = g.turret_radps;
+    auto r = send(drive);
+    if (!r) return abandon();
+    refused_drives = (*r)["ok"].get<bool>() ? 0 : refused_drives + 1;
+    if (refused_drives >= config_.max_refused_drives) {
+      fail("navd refused " + std::to_string(refused_drives) + " drives in a row: " + text(*r, "error"));
+      return abandon();
+    }
+    if (!g.mark.empty()) {
+      ctl::ControlRequest mark = request(ctl::Command::mark);
+      mark.name.assign(g.mark);
+      if (!needed(mark, "mark")) return abandon();
+      write_mark(g.mark, p);
+      ++result_.marks;
+      std::fprintf(stderr, "nomad-sim: operator: t=%.2f marked '%.*s' at (%.3f, %.3f), turret %.2f deg\n", p.t,
+                   static_cast<int>(g.mark.size()), g.mark.data(), p.x, p.y, p.turret * 180.0 / std::numbers::pi);
+    }
+    auto st = status();
+    if (!st) return abandon();
+    if ((*st)["ok"].get<bool>()) {
+      const std::string state = text(*st, "state");
+      if (state != "teach") {
+        fail("navd left teaching: state " + state + " (" + text(*st, "note") +
+             (text(*st, "fault").empty() ? "" : "; fault: " + text(*st, "fault")) + ")");
+        return abandon();
+      }
+      // navd proposes that the route has come back to a place it knows: a
+      // person looks at where the robot is. Answered once; navd clears the
+      // proposal with the answer.
+      if (st->contains("junction") && (*st)["junction"].is_object() && p.t - last_answer_t > 0.5) {
+        const bool accept = been_here_before(path, p, config_.revisit_m, config_.revisit_after_s);
+        std::fprintf(stderr, "nomad-sim: operator: t=%.2f junction proposed (%s) at (%.2f, %.2f): %s\n", p.t,
+                     (*st)["junction"].dump().c_str(), p.x, p.y,
+                     accept ? "the robot has been here before: accept" : "the robot has not been here: reject");
+        auto a = send(request(ctl::Command::junction, accept ? ctl::Action::accept : ctl::Action::reject));
+        if (!a) return abandon();
+        // A proposal withdrawn before the answer arrived is refused: harmless.
+        if ((*a)["ok"].get<bool>()) ++(accept ? result_.junctions_accepted : result_.junctions_rejected);
+        last_answer_t = p.t;
+      }
+    }
+    if (g.done) break;
+    sleep_until_tick(next);
+  }
+  if (!needed(request(ctl::Command::drive), "the last (zero) drive")) return abandon();
+  if (!needed(request(ctl::Command::teach, ctl::Action::stop), "teach stop")) return abandon();
+  result_.teach_stop_t = truth_().t;
+  const int64_t deadline = rt::now_ns() + static_cast<int64_t>(config_.settle_timeout_s * rt::kNsPerSec);
+  while (rt::now_ns() < deadline) {
+    auto st = status();
+    if (!st) return result_;
+    if ((*st)["ok"].get<bool>() && text(*st, "state") == "idle") {
+      result_.key_scenes = st->value("key_scenes", int64_t{0});
+      result_.ok = true;
+      return result_;
+    }
+    rt::sleep_until(rt::now_ns() + 100 * rt::kNsPerMs);
+  }
+  fail("navd not idle within " + std::to_string(config_.settle_timeout_s) + " s of teach stop");
+  return result_;
+}
+
+}  // namespace sim
