@@ -2,20 +2,26 @@
 // rendered corridor frames journals key scenes that are on disk when status
 // says so; a reopened map is the one taught; a teach session cut short (no
 // stop) is closed at its last durable key scene on reopening and status says
-// so; nonsense requests are refused with a reason and change nothing.
+// so; nonsense requests are refused with a reason and change nothing. In the
+// closed loop (SimLoop, in process), a route taught through the navigator's
+// requests is repeated through them: repeat, then idle on arrival.
 #include <doctest/doctest.h>
 
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <map>
 #include <thread>
 
+#include "guide.hpp"
 #include "map_store/map_file.hpp"
 #include "pipeline/route_navigator.hpp"
 #include "renderer.hpp"
+#include "sim_loop.hpp"
 
 namespace {
 
@@ -156,4 +162,113 @@ TEST_CASE("route navigator: a map file that cannot be opened is refused by name"
   nav = pipeline::RouteNavigator::open(config, recovery);
   REQUIRE_FALSE(nav.ok());
   CHECK(nav.error().message.find("garbage.navmap") != std::string::npos);
+}
+
+namespace {
+
+pipeline::OdometrySample odometry_of(const fio::RobotState& r) {
+  pipeline::OdometrySample o;
+  o.x_m = r.x_m;
+  o.y_m = r.y_m;
+  o.steer_rad = r.steer_rad;
+  o.turret_rad = r.turret_rad;
+  o.seq = r.seq;
+  o.stamp_ns = r.stamp_ns;
+  return o;
+}
+
+// The camera at half resolution (quick), intrinsics scaled.
+pipeline::CameraModel half(pipeline::CameraModel c) {
+  c.width /= 2;
+  c.height /= 2;
+  c.K = cv::Matx33d(c.K(0, 0) / 2, 0, (c.K(0, 2) + 0.5) / 2 - 0.5, 0, c.K(1, 1) / 2, (c.K(1, 2) + 0.5) / 2 - 0.5, 0, 0, 1);
+  return c;
+}
+
+}  // namespace
+
+TEST_CASE("route navigator, closed loop: a corridor route taught by requests is repeated by them") {
+  TempDir dir;
+  auto world = sim::load_world(std::string(NAVD_SOURCE_DIR) + "/tools/nomad-sim/worlds/corridor.yaml");
+  REQUIRE(world.ok());
+  // The corridor's first 6 m, two places.
+  sim::Route route;
+  route.name = "short";
+  route.waypoints = {{{3.0, 0.0}, std::nullopt, "first"}, {{6.0, 0.0}, std::nullopt, "second"}};
+  pipeline::RouteNavigatorConfig config;
+  config.map_file = (dir.path / "map.navmap").string();
+  config.camera = half(config.camera);
+  std::string recovery;
+  auto opened = pipeline::RouteNavigator::open(config, recovery);
+  REQUIRE(opened.ok());
+  pipeline::RouteNavigator& nav = **opened;
+  sim::SimLoopConfig sc;
+  sc.camera_hz = 7.5;
+  sc.servo_hz = 10;
+  sim::SimLoop loop(*world, config.camera, sc);
+  sim::Guide guide(route, sc.driver);
+  pipeline::NavigatorOutput out;
+  REQUIRE(ask(nav, ModeRequest::TeachStart).ok);
+  std::map<std::string, cv::Point2d> taught;
+  while (!guide.done() && loop.t() < 120) {
+    loop.step();
+    if (loop.frame_ready())
+      out = nav.on_frame(loop.grey(), loop.frame_seq(), pipeline::Prediction{}, odometry_of(loop.odometry()),
+                         loop.frame_stamp_ns());
+    if (!loop.servo_tick()) continue;
+    const sim::SimTruth t = loop.truth();
+    const sim::GuideCommand g = guide.update(t.robot.x_m, t.robot.y_m, t.robot.steer_rad, t.robot.turret_rad, loop.t());
+    if (!g.mark.empty()) {
+      REQUIRE(ask(nav, ModeRequest::Mark, std::string(g.mark).c_str()).ok);
+      taught[std::string(g.mark)] = {t.camera.position[0], t.camera.position[1]};
+    }
+    loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
+  }
+  REQUIRE(guide.done());
+  REQUIRE(ask(nav, ModeRequest::TeachStop).ok);
+  REQUIRE(taught.size() == 2);
+  MESSAGE("taught: ", nav.map().key_scenes.size(), " key scenes");
+  // Back at the end of the route, the robot is known to be at its last key
+  // scene; repeat to the first place means driving back: refused or driven,
+  // the planner says. Repeat instead from a fresh start: restart the loop.
+  sim::SimLoop again(*world, config.camera, sc);
+  // The navigator knows where the route began only through `where`.
+  for (int i = 0; i < 3; ++i) {
+    again.step();
+    while (!again.frame_ready()) again.step();
+    out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, odometry_of(again.odometry()),
+                       again.frame_stamp_ns());
+  }
+  ModeRequest where;
+  where.kind = ModeRequest::Where;
+  pipeline::ModeReply w;
+  nav.request(where, w, 0);
+  REQUIRE_MESSAGE(w.ok, w.reason);
+  CHECK(w.key_scene != 0);
+  REQUIRE(ask(nav, ModeRequest::JunctionAccept).ok);
+  CHECK(status_of(nav).current_key_scene == w.key_scene);
+  const pipeline::ModeReply r = ask(nav, ModeRequest::Repeat, "second");
+  REQUIRE_MESSAGE(r.ok, r.reason);
+  CHECK(status_of(nav).mode == NavigatorStatus::Repeat);
+  CHECK(std::string(status_of(nav).goal) == "second");
+  while (again.t() < 120) {
+    again.step();
+    if (again.frame_ready())
+      out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, odometry_of(again.odometry()),
+                         again.frame_stamp_ns());
+    if (status_of(nav).mode == NavigatorStatus::Idle) break;
+    if (again.servo_tick()) {
+      if (out.command.hold) again.stop();
+      else again.command(out.command.trans_mps, out.command.steer_radps, out.command.turret_radps);
+    }
+  }
+  const NavigatorStatus s = status_of(nav);
+  INFO(s.note);
+  CHECK(s.mode == NavigatorStatus::Idle);
+  CHECK(std::string(s.note).rfind("repeat -> idle: arrived at 'second'", 0) == 0);
+  CHECK(std::string(s.place) == "second");
+  const cv::Vec3d p = again.truth().camera.position;
+  const double err_cm = 100 * std::hypot(p[0] - taught["second"].x, p[1] - taught["second"].y);
+  MESSAGE("repeat to 'second': ", err_cm, " cm from the taught camera position, ", again.t(), " s simulated");
+  CHECK(err_cm < 2.0);
 }
