@@ -258,6 +258,19 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     float best_score = -1.0f;
     std::vector<uint32_t> candidates = possible_;
     candidates.push_back(s_i_);
+    // A second run makes its key scenes elsewhere than the first: look a
+    // few scene-steps ahead.
+    std::vector<uint32_t> step = possible_;
+    for (int k = 1; k < config_.follow_lookahead; ++k) {
+      std::vector<uint32_t> next;
+      for (uint32_t c : step)
+        for (uint32_t n : successors(c))
+          if (std::find(candidates.begin(), candidates.end(), n) == candidates.end()) {
+            candidates.push_back(n);
+            next.push_back(n);
+          }
+      step.swap(next);
+    }
     for (uint32_t c : candidates) {
       const Scene* key = scene_of(c);
       if (key == nullptr) continue;
@@ -271,9 +284,13 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
       if (*best != s_i_) trail_.clear();
       s_i_ = *best;
       possible_ = successors(s_i_);
+      unmatched_.clear();
       return;
     }
-    diverge(viewed, reason);
+    // Divergence once diverge_after scene changes in a row match nothing:
+    // one unmatched view may only be a poor one of the known sequence.
+    unmatched_.push_back({viewed, reason});
+    if (static_cast<int>(unmatched_.size()) >= std::max(1, config_.diverge_after)) leave_followed();
     return;
   }
   const uint32_t id = record(viewed, reason);
@@ -356,7 +373,15 @@ void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
   if (sink_ != nullptr) sink_->place(p);
 }
 
+void MapBuilder::leave_followed() {
+  std::vector<std::pair<ViewedScene, Reason>> views;
+  views.swap(unmatched_);
+  diverge(views.front().first, views.front().second);
+  for (std::size_t i = 1; i < views.size(); ++i) record(views[i].first, views[i].second);
+}
+
 void MapBuilder::stop(const ViewedScene& viewed) {
+  if (familiar_ && !unmatched_.empty()) leave_followed();  // it had left the sequence
   if (!familiar_) record(viewed, Reason::End);
   proposal_.reset();
 }
@@ -496,7 +521,9 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
                  SceneMatcher matcher)
     : config_(config),
       camera_(camera),
-      builder_(map, sink, config_.teach, std::move(matcher)),
+      builder_(map, sink, config_.teach,
+               matcher ? std::move(matcher)
+                       : SceneMatcher([e = config.equivalence](const Scene& a, const Scene& b) { return equivalent(a, b, e); })),
       selector_(config_.teach),
       finder_(finder_config(config_, camera)),
       patch_search_(patch_search_config(config_)),

@@ -19,6 +19,8 @@
 #include <filesystem>
 #include <fstream>
 #include <initializer_list>
+#include <iomanip>
+#include <sstream>
 #include <set>
 
 #include "alloc_counter.hpp"
@@ -500,8 +502,8 @@ TEST_CASE("teacher on a rendered corridor drive: key scenes at marker events, se
   CHECK(map.key_scene(seq.front())->reason == mapstore::Reason::Start);
   CHECK(map.key_scene(seq.back())->reason == mapstore::Reason::End);
   for (std::size_t i = 1; i + 1 < seq.size(); ++i) {
-    const auto r = map.key_scene(seq[i])->reason;
-    CHECK((r == mapstore::Reason::Appeared || r == mapstore::Reason::Disappeared));
+    const auto why = map.key_scene(seq[i])->reason;
+    CHECK((why == mapstore::Reason::Appeared || why == mapstore::Reason::Disappeared));
   }
   CHECK(run.servoable_frames > 140);
   int servoable = 0;
@@ -656,6 +658,14 @@ namespace {
 struct Operator {
   double near_m = 1.5;
   int confirmed = 0, rejected = 0;
+  // Each session's odometry starts at zero where its route starts: key
+  // scenes from `second_session` on are offset by that route's start.
+  uint32_t second_session = UINT32_MAX;
+  cv::Point2d second_start;
+  cv::Point2d world(const mapstore::KeyScene& k) const {
+    const cv::Point2d p(k.pose.x_m, k.pose.y_m);
+    return k.id >= second_session ? p + second_start : p;
+  }
 };
 
 struct RouteRun {
@@ -686,7 +696,8 @@ RouteRun teach_route(pipeline::Teacher& t, const sim::World& w, const std::strin
     const mapstore::KeyScene* k = t.map().key_scene(s.proposal->candidate);
     REQUIRE(k != nullptr);
     const sim::Truth truth = loop.truth().robot;
-    if (std::hypot(k->pose.x_m - truth.x_m, k->pose.y_m - truth.y_m) < op.near_m) {
+    const cv::Point2d at = op.world(*k);
+    if (std::hypot(at.x - truth.x_m, at.y - truth.y_m) < op.near_m) {
       ++op.confirmed;
       t.confirm();
     } else {
@@ -766,4 +777,114 @@ TEST_CASE("teaching the corridor's route: one sequence, every key scene at a mar
   CHECK(map.places.size() == 3);
   CHECK(servoable >= static_cast<int>(0.9 * map.key_scenes.size()));
   CHECK(op.confirmed == 0);  // nothing is proposed on a route that never comes back
+}
+
+namespace {
+
+std::string describe(const mapstore::Map& map) {
+  std::ostringstream s;
+  s << map.key_scenes.size() << " key scenes; sequences:";
+  for (const auto& q : map.sequences)
+    s << " S" << q.id << "(" << q.key_scenes.front() << ".." << q.key_scenes.back() << ", " << q.key_scenes.size() << ")";
+  s << "; locations (odometry of each session):";
+  for (const auto& l : map.locations) {
+    s << " L" << l.id << " " << mapstore::name(l.kind) << " {";
+    for (uint32_t k : l.key_scenes) {
+      const auto* ks = map.key_scene(k);
+      s << " " << k << "@(" << std::fixed << std::setprecision(2) << ks->pose.x_m << "," << ks->pose.y_m << ")";
+    }
+    s << " }";
+  }
+  return s.str();
+}
+
+// The sequences holding key scene k.
+std::vector<uint32_t> sequences_of(const mapstore::Map& map, uint32_t k) {
+  std::vector<uint32_t> out;
+  for (const auto& s : map.sequences)
+    if (std::find(s.key_scenes.begin(), s.key_scenes.end(), k) != s.key_scenes.end()) out.push_back(s.id);
+  return out;
+}
+
+}  // namespace
+
+namespace {
+
+// A location of `kind` (or both) whose key scenes all lie within `within_m`
+// of `at` in the world.
+const mapstore::Location* location_near(const mapstore::Map& map, const Operator& op, mapstore::LocationKind kind,
+                                        cv::Point2d at, double within_m) {
+  for (const auto& l : map.locations) {
+    if (l.kind != kind && l.kind != mapstore::LocationKind::Both) continue;
+    bool all = true;
+    for (uint32_t k : l.key_scenes) {
+      const cv::Point2d p = op.world(*map.key_scene(k));
+      all = all && std::hypot(p.x - at.x, p.y - at.y) < within_m;
+    }
+    if (all) return &l;
+  }
+  return nullptr;
+}
+
+}  // namespace
+
+TEST_CASE("teaching building_loop: the loop converges at its start once confirmed; the shortcut diverges from it and converges on it again") {
+  const sim::World w = world("building_loop");
+  const pipeline::CameraModel cam = half_camera();
+  constexpr double kHz = 4.0;
+  mapstore::Map map;
+  {
+    pipeline::Teacher t(map, nullptr, cam, at_rate(kHz));
+    Operator op;
+    const RouteRun run = teach_route(t, w, "loop", cam, kHz, op);
+    MESSAGE("loop: " << run.frames << " frames, " << run.route_m << " m, " << 1000 * run.seconds / run.frames
+                     << " ms per frame; operator confirmed " << op.confirmed << ", rejected " << op.rejected << "; "
+                     << describe(map));
+    CHECK(op.confirmed >= 1);
+    CHECK(map.places.size() == 5);
+    // The first convergence joins a key scene of the loop's first metres with
+    // one recorded on coming back, at the same place.
+    REQUIRE_FALSE(map.locations.empty());
+    const mapstore::Location& l = map.locations[0];
+    CHECK(l.kind != mapstore::LocationKind::Divergence);
+    REQUIRE(l.key_scenes.size() == 2);
+    const auto* a = map.key_scene(l.key_scenes[0]);
+    const auto* b = map.key_scene(l.key_scenes[1]);
+    CHECK(std::hypot(a->pose.x_m - b->pose.x_m, a->pose.y_m - b->pose.y_m) < 1.0);
+    CHECK(std::max(a->pose.x_m, b->pose.x_m) < 3.5);
+    CHECK(std::min(a->frame.stamp_s, b->frame.stamp_s) < 30.0);
+    CHECK(std::max(a->frame.stamp_s, b->frame.stamp_s) > 100.0);
+    // The loop's sequence split at the earlier of the two: it ends one part
+    // and starts the other.
+    const uint32_t s_i = a->frame.stamp_s < b->frame.stamp_s ? a->id : b->id;
+    CHECK(sequences_of(map, s_i).size() >= 2);
+    // No location away from the start: the loop's route meets itself only there.
+    for (const auto& loc : map.locations)
+      for (uint32_t k : loc.key_scenes) CHECK(map.key_scene(k)->pose.x_m < 3.5);
+  }
+  // A second session on the same map: the shortcut starts on the loop,
+  // leaves it north at (8, 0) and joins it again westbound at (8, 12).
+  const std::size_t loop_locations = map.locations.size();
+  pipeline::Teacher t(map, nullptr, cam, at_rate(kHz));
+  Operator op;
+  op.second_session = static_cast<uint32_t>(map.key_scenes.size()) + 1;
+  op.second_start = {w.route("shortcut")->start_x, w.route("shortcut")->start_y};
+  const RouteRun run = teach_route(t, w, "shortcut", cam, kHz, op);
+  MESSAGE("shortcut: " << run.frames << " frames, " << run.route_m << " m; operator confirmed " << op.confirmed
+                       << ", rejected " << op.rejected << "; " << describe(map));
+  CHECK(map.locations.size() > loop_locations);
+  // On the loop from its start (3, 0): a convergence there, with the loop.
+  const auto* start = location_near(map, op, mapstore::LocationKind::Convergence, {3.0, 0.0}, 1.5);
+  CHECK(start != nullptr);
+  // Leaving it north at (8, 0): a divergence there.
+  CHECK(location_near(map, op, mapstore::LocationKind::Divergence, {8.0, 0.0}, 1.0) != nullptr);
+  // Turning west at (8, 12) onto the loop's top corridor: a convergence.
+  CHECK(location_near(map, op, mapstore::LocationKind::Convergence, {8.0, 12.0}, 1.0) != nullptr);
+  // Nothing joins the middle corridor, which the loop never saw.
+  for (const auto& l : map.locations)
+    for (uint32_t k : l.key_scenes) {
+      const cv::Point2d p = op.world(*map.key_scene(k));
+      CHECK_FALSE((std::abs(p.x - 8.0) < 0.5 && p.y > 1.5 && p.y < 10.5));
+    }
+  CHECK(map.places.size() == 7);
 }

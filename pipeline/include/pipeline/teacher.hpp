@@ -47,6 +47,8 @@ struct TeachConfig {
   std::optional<double> auto_confirm_score;  // teach.auto_confirm_score: merge unasked at or above (default off)
   int loop_min_gap = 3;                   // key scenes of the sequence being recorded too recent to loop back to
   double loop_min_travel_m = 0.0;         // ... and those less than this travel ago (odometry)
+  int follow_lookahead = 1;               // familiar: scene-steps ahead of s_i a view may match
+  int diverge_after = 1;                  // familiar: unmatched scene changes in a row that diverge
   double odometry_step_m = 0.1;           // subsampling of the odometry trail between key scenes
   int thumbnail_width = 64, thumbnail_height = 48;
   SceneConfig scene;
@@ -148,6 +150,7 @@ class MapBuilder {
   uint32_t record(const ViewedScene& viewed, mapstore::Reason reason);
   void converge(uint32_t viewed, uint32_t s_i);
   void diverge(const ViewedScene& viewed, mapstore::Reason reason);
+  void leave_followed();  // diverge at s_i with the unmatched views
   void split_at(uint32_t key_scene);
   void add_to_location(uint32_t key_scene, std::optional<uint32_t> other, mapstore::LocationKind kind);
   std::vector<uint32_t> successors(uint32_t key_scene) const;
@@ -166,6 +169,7 @@ class MapBuilder {
   uint32_t s_i_ = 0;  // the last matched key scene while familiar
   std::vector<uint32_t> possible_;
   std::optional<Proposal> proposal_;
+  std::vector<std::pair<ViewedScene, mapstore::Reason>> unmatched_;  // familiar: views matching nothing yet
   mapstore::Trail trail_;
   uint32_t next_key_scene_ = 1, next_sequence_ = 1, next_location_ = 1;
 };
@@ -209,6 +213,11 @@ struct TeacherConfig {
     TeachConfig t;
     t.appear_frames = 8;
     t.loop_min_travel_m = 4.0;
+    // Following a taught sequence: its key scenes were made at other
+    // places than this run's, so look three steps ahead, and leave it only
+    // when two scene changes in a row match none of them.
+    t.follow_lookahead = 3;
+    t.diverge_after = 4;
     return t;
   }();
   // Point markers: SSD patches chosen per image cell (patches_per_cell at a
@@ -231,6 +240,15 @@ struct TeacherConfig {
   // landmark_period frames (and on every frame while C(s) is false).
   int landmark_period = 5;
   int max_rectangles = 4, max_colour_patches = 4;
+  // What the builder's proposals ask of two scenes (without `matcher`). A
+  // place seen again is tracked through other patches than the first time,
+  // so fewer are shared than C(s) asks of one scene: three consistent pairs
+  // propose; the operator (or teach.auto_confirm_score) decides.
+  EquivalenceConfig equivalence = [] {
+    EquivalenceConfig e;
+    e.min_matched_markers = 3;
+    return e;
+  }();
   MarkerSearchConfig search;  // its max_* limit what one search returns
   SsdTrackerConfig ssd;
   RectangleTrackerConfig rectangle;
