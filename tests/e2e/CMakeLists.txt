@@ -1,4 +1,4 @@
-navd_test(test_e2e test_navd.cpp test_navd_sim.cpp test_fault_policy.cpp)
+navd_test(test_e2e test_navd.cpp test_navd_sim.cpp test_fault_policy.cpp test_operator.cpp)
 target_link_libraries(test_e2e PRIVATE navd_testutil)
 target_compile_definitions(test_e2e PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # The kill -9 test: navmap teach over a nomad-sim recording, killed 100 times; the map reopened in process.
