@@ -111,13 +111,14 @@ std::optional<Reply> ControlClient::exchange(const ctl::ControlRequest& q, int t
   }
 }
 
-bool been_here_before(const std::vector<TruePose>& path, const TruePose& now, double revisit_m,
+bool junction_is_true(const SceneTruth& scenes, int64_t candidate, const TruePose& now, double revisit_m,
                       double revisit_after_s) {
-  for (const TruePose& p : path) {
-    if (p.t > now.t - revisit_after_s) break;
-    if (std::hypot(p.x - now.x, p.y - now.y) <= revisit_m) return true;
+  const TruePose* then = nullptr;
+  for (int64_t d = 0; d <= 2 && !then; ++d) {
+    if (auto it = scenes.find(candidate - d); it != scenes.end()) then = &it->second;
+    else if (auto jt = scenes.find(candidate + d); jt != scenes.end()) then = &jt->second;
   }
-  return false;
+  return then && then->t < now.t - revisit_after_s && std::hypot(then->x - now.x, then->y - now.y) <= revisit_m;
 }
 
 Operator::Operator(const Route& route, OperatorConfig config, std::function<TruePose()> truth,
@@ -235,8 +236,7 @@ OperatorResult Operator::run() {
 
   if (!needed(request(ctl::Command::teach, ctl::Action::start), "teach start")) return result_;
   Guide guide(route_, limits_);
-  std::vector<TruePose> path;
-  path.reserve(8192);
+  SceneTruth scenes;
   const TruePose start = truth_();
   result_.teach_start_t = start.t;
   std::size_t places = 0;
@@ -252,7 +252,6 @@ OperatorResult Operator::run() {
       return abandon();
     }
     const TruePose p = truth_();
-    path.push_back(p);
     const GuideCommand g = guide.update(p.x, p.y, p.steer, p.turret, p.t);
     ctl::ControlRequest drive = request(ctl::Command::drive);
     drive.trans = g.trans_mps, drive.steer = g.steer_radps, drive.turret = g.turret_radps;
@@ -276,6 +275,8 @@ OperatorResult Operator::run() {
     if (!st) return abandon();
     if ((*st)["ok"].get<bool>()) {
       const std::string state = text(*st, "state");
+      if (st->contains("key_scene") && (*st)["key_scene"].is_number_integer())
+        scenes.emplace((*st)["key_scene"].get<int64_t>(), p);
       if (state != "teach") {
         fail("navd left teaching: state " + state + " (" + text(*st, "note") +
              (text(*st, "fault").empty() ? "" : "; fault: " + text(*st, "fault")) + ")");
@@ -284,11 +285,18 @@ OperatorResult Operator::run() {
       // navd proposes that the route has come back to a place it knows: a
       // person looks at where the robot is. Answered once; navd clears the
       // proposal with the answer.
-      if (st->contains("junction") && (*st)["junction"].is_object() && p.t - last_answer_t > 0.5) {
-        const bool accept = been_here_before(path, p, config_.revisit_m, config_.revisit_after_s);
-        std::fprintf(stderr, "nomad-sim: operator: t=%.2f junction proposed (%s) at (%.2f, %.2f): %s\n", p.t,
-                     (*st)["junction"].dump().c_str(), p.x, p.y,
-                     accept ? "the robot has been here before: accept" : "the robot has not been here: reject");
+      const Reply& junction = st->contains("junction") ? (*st)["junction"] : Reply();
+      if (junction.is_object() && junction.contains("key_scene") && junction["key_scene"].is_number_integer() &&
+          p.t - last_answer_t > 0.5) {
+        const int64_t k = junction["key_scene"].get<int64_t>();
+        const bool accept = junction_is_true(scenes, k, p, config_.revisit_m, config_.revisit_after_s);
+        const auto it = scenes.find(k);
+        char then[96] = "never reported";
+        if (it != scenes.end())
+          std::snprintf(then, sizeof then, "recorded at (%.2f, %.2f), t=%.1f", it->second.x, it->second.y, it->second.t);
+        std::fprintf(stderr, "nomad-sim: operator: t=%.2f junction proposed (%s), key scene %lld %s; robot at (%.2f, "
+                     "%.2f): %s\n", p.t, junction.dump().c_str(), static_cast<long long>(k), then, p.x, p.y,
+                     accept ? "truly back there: accept" : "not there: reject");
         auto a = send(request(ctl::Command::junction, accept ? ctl::Action::accept : ctl::Action::reject));
         if (!a) return abandon();
         // A proposal withdrawn before the answer arrived is refused: harmless.

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <functional>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -60,15 +61,22 @@ struct OperatorConfig {
   double rate_hz = 10.0;             // drive renewals (navd's deadman is 0.5 s)
   double ready_timeout_s = 60.0;     // navd up, idle, link and camera up
   double settle_timeout_s = 10.0;    // teach stop -> idle
-  double revisit_m = 0.5;            // a junction is true when the robot is this near ...
-  double revisit_after_s = 20.0;     // ... where it was more than this long before on the route
+  double revisit_m = 0.5;            // a junction is true when the robot is this near where it was ...
+  double revisit_after_s = 20.0;     // ... at the proposed key scene, more than this long before
   int max_refused_drives = 5;        // in a row: teleop is not getting through
 };
 
-// A person's answer to navd's junction proposal: true when the robot is now
-// within revisit_m of a place on this route's path it passed more than
-// revisit_after_s ago. path: (t, x, y) samples in time order.
-bool been_here_before(const std::vector<TruePose>& path, const TruePose& now, double revisit_m,
+// Where the robot truly was when navd first reported each key scene as its
+// current one (status `key_scene`): what the person beside it remembers of
+// the places navd recorded.
+using SceneTruth = std::map<int64_t, TruePose>;
+
+// A person's answer to navd's proposal that the robot is back at key scene
+// `candidate`: true when the robot is now within revisit_m of where it was
+// when navd recorded that key scene, more than revisit_after_s ago. A key
+// scene never reported is judged by the nearest one reported within two ids
+// of it (key scenes are numbered along the route); none: false.
+bool junction_is_true(const SceneTruth& scenes, int64_t candidate, const TruePose& now, double revisit_m,
                       double revisit_after_s);
 
 struct OperatorResult {
