@@ -1,45 +1,86 @@
 #!/usr/bin/env bash
-# The main job: install, build, then run navd against nomad-sim (a simulated
-# Nomad 200 in the straight-corridor world: the robot on a pty, the turret
-# camera as a rendered frame stream). An operator's teleop drive through
-# navctl moves the robot at 0.3 m/s; navd's status is shown while it drives
-# and after, then navd's loop, camera and link statistics and the distance
-# the simulator's ground truth says the robot covered. Teaching and repeating
-# routes are not built yet.
-# Usage: tools/demo.sh [seconds] [world file]
+# The main job: install, build, then teach and repeat a route in the
+# simulator. nomad-sim is the Nomad 200 in the building_loop world (the robot
+# on a pty, the turret camera as a rendered frame stream, a ground-truth log)
+# and also the person guiding it: through navd's control socket it teaches
+# navd the 59 m `loop` route in real time (teach start, teleop drive, MARK at
+# the five places, an answer to navd's proposal that the loop has come back to
+# its start, teach stop). Then `navctl repeat --to` each place in turn along
+# the loop; each arrival is scored from ground truth against the mark's true
+# pose (position in cm, turret heading in degrees). Writes
+# build/demo/report.json, build/demo/trajectories.png (walls, taught and
+# repeated paths) and build/demo/contact_sheet.png (the map's key scenes).
+# Exit 0 when every place was reached.
+# Usage: tools/demo.sh
+# NAVD_DEMO_BUILD=DIR uses an existing build in DIR instead of running
+# tools/setup.sh (the report then goes to DIR/demo).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-tools/setup.sh
-seconds="${1:-5}"
-world="${2:-tools/nomad-sim/worlds/corridor.yaml}"
-run=/tmp/navd-demo
-mkdir -p "$run"
-rm -f "$run/robot.pty" "$run/camera.sock" "$run/map.navmap"
-build/bin/nomad-sim --baud 38400 --link "$run/robot.pty" --world "$world" --camera-socket "$run/camera.sock" \
-  --truth "$run/truth.jsonl" > "$run/nomad-sim.out" 2> "$run/nomad-sim.log" &
+build="${NAVD_DEMO_BUILD:-build}"
+[ -n "${NAVD_DEMO_BUILD:-}" ] || tools/setup.sh
+bin="$build/bin"
+world=tools/nomad-sim/worlds/building_loop.yaml
+route=loop
+run=/tmp/navd-demo   # the paths tools/demo/navd-sim.yaml names
+out="$build/demo"
+started=$(date +%s)
+
+for b in nomad-sim navd navctl navmap; do
+  [ -x "$bin/$b" ] || { echo "demo: $bin/$b is missing (build first: tools/setup.sh)" >&2; exit 2; }
+done
+command -v python3 >/dev/null || { echo "demo: python3 is needed to score the run" >&2; exit 2; }
+if [ -S "$run/control.sock" ] && "$bin/navctl" --socket "$run/control.sock" status >/dev/null 2>&1; then
+  echo "demo: a navd is already running on $run/control.sock (another demo?); stop it first" >&2
+  exit 2
+fi
+rm -rf "$run" "$out"
+mkdir -p "$run" "$out"
+
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+  for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+fail() {
+  echo "demo: $*" >&2
+  echo "demo: logs: $run/nomad-sim.log, $run/navd.log" >&2
+  exit 1
+}
+
+echo "== nomad-sim: world $world, the guide teaches route '$route' through navd's control socket"
+"$bin/nomad-sim" --baud 38400 --link "$run/robot.pty" --world "$world" --camera-socket "$run/camera.sock" \
+  --truth "$run/truth.jsonl" --route "$route" --operate "$run/control.sock" --marks-out "$run/marks.jsonl" \
+  > "$run/nomad-sim.out" 2> "$run/nomad-sim.log" &
 sim=$!
-trap 'kill $sim 2>/dev/null; wait $sim 2>/dev/null || true' EXIT
-for _ in $(seq 50); do [ -S "$run/camera.sock" ] && [ -e "$run/robot.pty" ] && break; sleep 0.1; done
-build/bin/navd --config tools/demo/navd-sim.yaml --duration "$seconds" &
+pids+=("$sim")
+for _ in $(seq 100); do [ -S "$run/camera.sock" ] && [ -e "$run/robot.pty" ] && break; sleep 0.1; done
+[ -S "$run/camera.sock" ] && [ -e "$run/robot.pty" ] || fail "nomad-sim did not come up: $(tail -n 3 "$run/nomad-sim.log")"
+"$bin/navd" --config tools/demo/navd-sim.yaml > "$run/navd.out" 2> "$run/navd.log" &
 navd=$!
-navctl=(build/bin/navctl --socket "$run/control.sock")
-for _ in $(seq 100); do "${navctl[@]}" --json status 2>/dev/null | grep -q '"link_up":true' && break; sleep 0.1; done
-drive_s=$(awk -v s="$seconds" 'BEGIN { d = s - 2; print (d < 1 ? 1 : d) }')
-echo "== navctl drive --trans 0.3 --steer 0 --turret 0 --for $drive_s =="
-"${navctl[@]}" drive --trans 0.3 --steer 0 --turret 0 --for "$drive_s" || true
-echo "== navctl status =="
-"${navctl[@]}" status || true
-wait $navd
-python3 - "$run/truth.jsonl" <<'PY'
-import json, math, sys
-pts = []
-for line in open(sys.argv[1]):
-    try:
-        j = json.loads(line)
-    except ValueError:
-        continue
-    pts.append((j["x"], j["y"]))
-d = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
-print(f"ground truth: the robot covered {d:.2f} m, now at x {pts[-1][0]:.2f} m, y {pts[-1][1]:.2f} m")
-PY
-echo "nomad-sim: $(head -n 1 "$run/nomad-sim.out"), world $world; log $run/nomad-sim.log, ground truth $run/truth.jsonl"
+pids+=("$navd")
+
+# Teaching: follow the guide's marks and junction answers as they happen.
+shown=0
+for _ in $(seq 600); do
+  grep -q '^taught:' "$run/nomad-sim.out" && break
+  kill -0 "$sim" 2>/dev/null || fail "the guide stopped: $(grep -m1 'FAILED' "$run/nomad-sim.log" || tail -n 3 "$run/nomad-sim.log")"
+  kill -0 "$navd" 2>/dev/null || fail "navd exited: $(tail -n 3 "$run/navd.log")"
+  mapfile -t events < <(grep -E 'operator: .*(marked|junction proposed|navd: )' "$run/nomad-sim.log" || true)
+  for ((i = shown; i < ${#events[@]}; ++i)); do echo "${events[i]#nomad-sim: operator: }"; done
+  shown=${#events[@]}
+  sleep 1
+done
+grep -q '^taught:' "$run/nomad-sim.out" || fail "teaching did not finish within 10 minutes"
+mapfile -t events < <(grep -E 'operator: .*(marked|junction proposed|navd: )' "$run/nomad-sim.log" || true)
+for ((i = shown; i < ${#events[@]}; ++i)); do echo "${events[i]#nomad-sim: operator: }"; done
+echo "== $(grep '^taught:' "$run/nomad-sim.out")"
+
+echo "== repeat to each place"
+set +e
+python3 tools/demo/repeat_and_score.py "$bin" "$run" "$out" "$world"
+scored=$?
+set -e
+echo "== $(( $(date +%s) - started )) s; logs: $run/nomad-sim.log, $run/navd.log; truth $run/truth.jsonl"
+exit "$scored"

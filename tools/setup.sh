@@ -12,6 +12,8 @@ packages=(
   clang libclang-rt-14-dev
   opencv-doc visp-images-data
   libcli11-dev nlohmann-json3-dev
+  # the main job scores its run (tools/demo/repeat_and_score.py)
+  python3
   # the install and package test: systemd-analyze, dpkg-shlibdeps, file
   systemd dpkg-dev file
 )

@@ -1,0 +1,172 @@
+#!/usr/bin/env python3
+"""The repeat half of the main job (tools/demo.sh), after the guide has taught
+navd the route: `navctl repeat --to` each marked place in the order it was
+marked (along the route), waits for navd to be idle again, scores where the
+robot came to rest (nomad-sim's truth log) against the mark's true pose from
+teaching, and writes report.json (CONTRACTS.md, "The main job") with the
+trajectory plot and the map's contact sheet. Standard library only.
+
+Usage: repeat_and_score.py BIN RUN OUT WORLD
+  BIN    the build's bin/ (navctl, nomad-sim, navmap)
+  RUN    navd's and nomad-sim's run directory (control.sock, truth.jsonl,
+         marks.jsonl, map.navmap, nomad-sim.out)
+  OUT    where report.json and the pictures go
+  WORLD  the world file the robot is in
+Exit 0 when every goal was reached, 1 when one was not, 2 when the run could
+not be scored at all.
+"""
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+
+BIN, RUN, OUT, WORLD = sys.argv[1:5]
+SOCKET = os.path.join(RUN, "control.sock")
+TRUTH = os.path.join(RUN, "truth.jsonl")
+
+
+def navctl(*args):
+    """navctl --json ARGS: (exit code, reply object or None, stderr)."""
+    p = subprocess.run([os.path.join(BIN, "navctl"), "--socket", SOCKET, "--json", *args],
+                       capture_output=True, text=True, timeout=30)
+    try:
+        reply = json.loads(p.stdout) if p.stdout.strip() else None
+    except ValueError:
+        reply = None
+    return p.returncode, reply, p.stderr.strip()
+
+
+def status():
+    code, reply, err = navctl("status")
+    if code != 0 or reply is None:
+        raise SystemExit(f"demo: navd does not answer status: {err}")
+    return reply
+
+
+def truth_lines(path=TRUTH):
+    out = []
+    with open(path) as f:
+        for line in f:
+            if not line.endswith("\n"):
+                break  # nomad-sim is still writing it
+            out.append(json.loads(line))
+    return out
+
+
+def last_truth():
+    with open(TRUTH, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        f.seek(max(0, f.tell() - 4096))
+        lines = f.read().decode().splitlines()
+    return json.loads(lines[-2] if len(lines) > 1 else lines[-1])
+
+
+def at_rest(timeout_s=3.0):
+    """The robot's true pose once it stands still (or after timeout_s)."""
+    end = time.monotonic() + timeout_s
+    while True:
+        t = last_truth()
+        if abs(t["v"]) < 1e-4 and abs(t["vr"]) < 1e-4 or time.monotonic() > end:
+            return t
+        time.sleep(0.1)
+
+
+def wrap_deg(a):
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def main():
+    marks = [json.loads(l) for l in open(os.path.join(RUN, "marks.jsonl")) if l.strip()]
+    taught = re.search(r"taught: .* t ([0-9.]+) to ([0-9.]+) s", open(os.path.join(RUN, "nomad-sim.out")).read())
+    if not marks or not taught:
+        print("demo: nothing to repeat: the guide marked no place or did not finish teaching", file=sys.stderr)
+        return 2
+    teach_from, teach_to = float(taught.group(1)), float(taught.group(2))
+    os.makedirs(OUT, exist_ok=True)
+    goals, windows = [], []
+    previous_t = teach_from
+    for k, mark in enumerate(marks, 1):
+        place = mark["place"]
+        # Generous: three times what teaching took between the places, and a minute.
+        timeout_s = max(60.0, 3.0 * (mark["t"] - previous_t))
+        previous_t = mark["t"]
+        start = last_truth()["t"]
+        began = time.monotonic()
+        code, reply, err = navctl("repeat", "--to", place)
+        goal = {"place": place, "reached": False, "err_cm": None, "err_deg": None}
+        if code != 0:
+            goal["note"] = f"repeat refused: {err}"
+            print(f"demo: repeat --to {place}: {err}", file=sys.stderr)
+            goals.append(goal)
+            continue
+        print(f"demo: repeat --to {place} ...", flush=True)
+        seen, note = set(), None
+        while True:
+            s = status()
+            state, note = s["state"], s.get("note")
+            if state != "repeat" and state not in seen:
+                print(f"demo:   {state}: {note}", flush=True)
+            seen.add(state)
+            if state in ("idle", "fault"):
+                break
+            if time.monotonic() - began > timeout_s:
+                navctl("stop")
+                note = f"not idle within {timeout_s:.0f} s (last: {state}, {note}); stopped"
+                break
+            time.sleep(0.25)
+        rest = at_rest()
+        windows.append((k, place, start, rest["t"]))
+        goal["seconds"] = round(time.monotonic() - began, 1)
+        goal["note"] = note
+        if state == "idle" and note and note.startswith(f"repeat -> idle: arrived at '{place}'"):
+            goal["reached"] = True
+            goal["err_cm"] = round(100.0 * math.hypot(rest["x"] - mark["x"], rest["y"] - mark["y"]), 2)
+            goal["err_deg"] = round(abs(wrap_deg(math.degrees(rest["turret"] - mark["turret"]))), 3)
+            goal["at"] = {"x": rest["x"], "y": rest["y"], "turret_deg": round(math.degrees(rest["turret"]), 3)}
+        goals.append(goal)
+        if state == "fault":
+            print(f"demo: navd is in fault ({s.get('fault')}): no more goals", file=sys.stderr)
+            break
+
+    # The paths: teaching, then each repeat, from the one truth log.
+    truth = truth_lines()
+    paths = [os.path.join(OUT, "taught.jsonl")]
+    with open(paths[0], "w") as f:
+        for t in truth:
+            if teach_from <= t["t"] <= teach_to:
+                f.write(json.dumps({"t": t["t"], "x": t["x"], "y": t["y"]}) + "\n")
+    for k, place, t0, t1 in windows:
+        paths.append(os.path.join(OUT, f"repeat-{k}-{place}.jsonl"))
+        with open(paths[-1], "w") as f:
+            for t in truth:
+                if t0 <= t["t"] <= t1:
+                    f.write(json.dumps({"t": t["t"], "x": t["x"], "y": t["y"]}) + "\n")
+    plot = os.path.join(OUT, "trajectories.png")
+    sheet = os.path.join(OUT, "contact_sheet.png")
+    subprocess.run([os.path.join(BIN, "nomad-sim"), "--world", WORLD, "--plot", plot, "--paths", ",".join(paths)],
+                   check=True, stderr=subprocess.DEVNULL)
+    subprocess.run([os.path.join(BIN, "navmap"), "export", "--png", os.path.join(RUN, "map.navmap"), sheet],
+                   check=True, stdout=subprocess.DEVNULL)
+    s = status()
+    report = {"goals": goals, "plot": plot, "contact_sheet": sheet, "world": WORLD,
+              "key_scenes": s.get("key_scenes"), "teach_s": round(teach_to - teach_from, 1)}
+    with open(os.path.join(OUT, "report.json"), "w") as f:
+        json.dump(report, f, indent=2)
+        f.write("\n")
+
+    print(f"\n{'place':<12} {'reached':<8} {'err_cm':>7} {'err_deg':>8} {'seconds':>8}")
+    for g in goals:
+        cm = "-" if g["err_cm"] is None else f"{g['err_cm']:.2f}"
+        deg = "-" if g["err_deg"] is None else f"{g['err_deg']:.3f}"
+        print(f"{g['place']:<12} {'yes' if g['reached'] else 'NO':<8} {cm:>7} {deg:>8} {g.get('seconds', '-'):>8}")
+        if not g["reached"]:
+            print(f"  why: {g.get('note')}")
+    print(f"\nreport {os.path.join(OUT, 'report.json')}\nplot {plot}\ncontact sheet {sheet}")
+    return 0 if goals and all(g["reached"] for g in goals) and len(goals) == len(marks) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
