@@ -244,7 +244,9 @@ bool Repeater::servoable(const std::vector<uint32_t>& ids) {
       m.state.tracked = true;
       s.markers.push_back(std::move(m));
     }
-  return supports_servoing(s, config_.scene);
+  SceneConfig tracked = config_.scene;
+  tracked.min_points = std::min(tracked.min_points, config_.min_tracked_points);
+  return supports_servoing(s, tracked);
 }
 
 void Repeater::record_handoff(double t_s, bool ok, const char* outcome, int acquired) {

@@ -71,6 +71,10 @@ struct RepeatConfig {
   // many markers are preferred where they reach (an outlier or a lost
   // marker then leaves enough).
   int min_set_markers = 6;
+  // While servoing, a set stays usable down to this many tracked points
+  // (three fix the three planar degrees of freedom) before the robot blocks;
+  // the schedule still asks C(s) of the key scenes.
+  int min_tracked_points = 3;
 };
 
 enum class RepeatState : uint8_t { Idle, Repeating, Blocked, Arrived, Failed };
