@@ -22,3 +22,4 @@ target_sources(navbench PRIVATE bench_map.cpp)
 target_sources(navbench PRIVATE bench_predict.cpp)
 # The closed loop in simulation (also compiled into test_pipeline).
 target_sources(navbench PRIVATE bench_repeat.cpp repeat_run.cpp)
+target_sources(navbench PRIVATE bench_step.cpp)

@@ -61,14 +61,6 @@ class TempDir {
   std::string path_;
 };
 
-double percentile(std::vector<double> v, double p) {
-  if (v.empty()) return std::nan("");
-  std::sort(v.begin(), v.end());
-  const double at = p * static_cast<double>(v.size() - 1);
-  const std::size_t lo = static_cast<std::size_t>(std::floor(at)), hi = std::min(v.size() - 1, lo + 1);
-  return v[lo] + (v[hi] - v[lo]) * (at - static_cast<double>(lo));
-}
-
 // A synthetic key scene's markers: the taught worlds' mean mix when it was
 // measured, else about what the Teacher keeps (16 SSD patches at most).
 struct Mix {

@@ -23,5 +23,6 @@ Runner add_track(CLI::App& sub);
 Runner add_map(CLI::App& sub);
 Runner add_predict(CLI::App& sub);
 Runner add_repeat(CLI::App& sub);
+Runner add_step(CLI::App& sub);
 
 }  // namespace navbench

@@ -43,6 +43,11 @@ constexpr Subcommand kSubcommands[] = {
      "repeated to every place from perturbed starts (faults on even seeds);\n"
      "final error against the taught truth, handoffs, blocking; --plot OUT.png",
      navbench::add_repeat},
+    {"step",
+     "the whole tracking-loop step (every tracker, scene update, servo error)\n"
+     "on rendered frames while teaching and repeating a route, p50/p99 against\n"
+     "the camera period, one core",
+     navbench::add_step},
 };
 
 }  // namespace

@@ -2,6 +2,7 @@
 #include "repeat_run.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <numbers>
 #include <random>
@@ -57,6 +58,13 @@ void perturbation(uint64_t seed, double& side_m, double& heading_rad) {
   heading_rad = 5.0 * std::numbers::pi / 180.0 * u(rng);
 }
 
+namespace {
+void note_step(const LoopConfig& config, std::chrono::steady_clock::time_point began) {
+  if (config.step_ms)
+    config.step_ms->push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - began).count());
+}
+}  // namespace
+
 Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config) {
   Taught out;
   sim::SimLoop loop(world, config.camera, loop_config(config, route.start_x, route.start_y, route.start_heading_rad, 1));
@@ -74,7 +82,9 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
       f.stamp_s = static_cast<double>(loop.frame_stamp_ns()) * 1e-9;
       const auto& o = loop.odometry();
       f.pose = {o.x_m, o.y_m, o.steer_rad, o.turret_rad};
+      const auto began = std::chrono::steady_clock::now();
       teacher.step(loop.grey(), loop.bgr(), f);
+      note_step(config, began);
       truth_at[f.seq] = floor_pose(loop.frame_truth());
       const auto& p = loop.frame_truth().camera.position;
       out.path.emplace_back(p[0], p[1]);
@@ -147,7 +157,9 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   while (!finished && loop.t() < limit_s) {
     loop.step();
     if (loop.frame_ready()) {
+      const auto began = std::chrono::steady_clock::now();
       const auto out = rep.step(loop.grey(), loop.frame_seq(), odometry_of(loop.odometry()), loop.t());
+      note_step(config, began);
       cmd = out.command;
       const auto& p = loop.frame_truth().camera.position;
       run.path.emplace_back(p[0], p[1]);

@@ -31,6 +31,10 @@ struct LoopConfig {
   double sensor_noise = 1.5;   // grey levels
   pipeline::TeacherConfig teacher;
   pipeline::RepeatConfig repeat;
+  // When set, the time of every tracking-loop step (Teacher::step or
+  // Repeater::step, one frame each) is appended, in milliseconds
+  // (navbench step).
+  std::vector<double>* step_ms = nullptr;
 };
 
 // The true camera pose on the floor.

@@ -10,6 +10,9 @@
 
 namespace navbench {
 
+// The q-quantile (0..1) by linear interpolation; NaN (null) for no values.
+double percentile(std::vector<double> values, double q);
+
 class Report {
  public:
   explicit Report(std::string title) : title_(std::move(title)) {}

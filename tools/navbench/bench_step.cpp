@@ -1,0 +1,92 @@
+// navbench step: the whole tracking-loop step on rendered frames, against
+// the camera period: teaching (pipeline::Teacher: every tracker, the scene
+// update, key scenes, depth) over a world's route driven by the guide, then
+// repeating (pipeline::Repeater: tracking the marker set, schedule,
+// handoffs, servo error) to the route's last place. One thread, so the
+// figure is what one core does; the simulator's rendering is not counted.
+// Target (issue 10): p99 <= 5 ms per frame.
+#include <cstdio>
+
+#include "benches.hpp"
+#include "repeat_run.hpp"
+
+namespace navbench {
+namespace {
+
+struct Options {
+  std::string world = NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/corridor.yaml";
+  std::string camera = NAVD_SOURCE_DIR "/tools/nomad-sim/cameras/nomad-camera.yaml";
+  double camera_hz = 15.0;
+};
+
+int run(const Options& opt, bool json) {
+  auto world = sim::load_world(opt.world);
+  if (!world) {
+    std::fprintf(stderr, "navbench step: %s\n", world.error().message.c_str());
+    return 1;
+  }
+  if (world->routes.empty()) {
+    std::fprintf(stderr, "navbench step: %s has no route to teach\n", opt.world.c_str());
+    return 1;
+  }
+  auto cam = pipeline::load_camera(opt.camera);
+  if (!cam) {
+    std::fprintf(stderr, "navbench step: %s\n", cam.error().message.c_str());
+    return 1;
+  }
+  LoopConfig config;
+  config.camera = *cam;
+  config.camera_hz = opt.camera_hz;
+  std::vector<double> teach_ms, repeat_ms;
+  const sim::Route& route = world->routes.front();
+  std::fprintf(stderr, "navbench step: teaching %s's route '%s' (%.1f m)...\n", world->name.c_str(), route.name.c_str(),
+               route.length_m());
+  config.step_ms = &teach_ms;
+  const Taught taught = teach_route(*world, route, config);
+  if (!taught.error.empty()) {
+    std::fprintf(stderr, "navbench step: teaching failed: %s\n", taught.error.c_str());
+    return 1;
+  }
+  std::string goal;
+  for (auto it = route.waypoints.rbegin(); it != route.waypoints.rend() && goal.empty(); ++it) goal = it->mark;
+  std::fprintf(stderr, "navbench step: repeating to '%s'...\n", goal.c_str());
+  config.step_ms = &repeat_ms;
+  const GoalRun r = goal.empty() ? GoalRun{} : repeat_to(*world, route, taught, goal, config, 0.0, 0.0, Faults{}, 1);
+  std::vector<double> all = teach_ms;
+  all.insert(all.end(), repeat_ms.begin(), repeat_ms.end());
+
+  Report rep("navbench step: the tracking loop's step per frame on rendered " + std::to_string(config.camera.width) +
+             "x" + std::to_string(config.camera.height) + " frames, one core");
+  rep.add("p50_ms", percentile(all, 0.5), "ms (teach and repeat frames)");
+  rep.add("p99_ms", percentile(all, 0.99), "ms");
+  rep.add("max_ms", percentile(all, 1.0), "ms");
+  rep.add("camera_period_ms", 1000.0 / opt.camera_hz, "ms");
+  rep.add("p99_of_period", percentile(all, 0.99) * opt.camera_hz / 1000.0);
+  rep.add("teach_frames", static_cast<double>(teach_ms.size()));
+  rep.add("teach_p50_ms", percentile(teach_ms, 0.5), "ms");
+  rep.add("teach_p99_ms", percentile(teach_ms, 0.99), "ms");
+  rep.add("repeat_frames", static_cast<double>(repeat_ms.size()));
+  rep.add("repeat_p50_ms", percentile(repeat_ms, 0.5), "ms");
+  rep.add("repeat_p99_ms", percentile(repeat_ms, 0.99), "ms");
+  rep.add_bool("repeat_reached", r.reached);
+  rep.add("key_scenes", static_cast<double>(taught.map.key_scenes.size()));
+  rep.add("target_p99_ms", 5.0, "ms");
+  rep.note("world " + world->name + ", route '" + route.name + "', repeated to '" + goal + "'" +
+           (r.reached ? "" : " (not reached: " + r.reason + ")"));
+  rep.print(json);
+  return 0;
+}
+
+}  // namespace
+
+Runner add_step(CLI::App& sub) {
+  auto opt = std::make_shared<Options>();
+  sub.add_option("--world", opt->world, "world whose first route is taught and repeated (default: the corridor)")
+      ->check(CLI::ExistingFile);
+  sub.add_option("--camera", opt->camera, "calibration YAML (default: the shipped turret camera)");
+  sub.add_option("--camera-hz", opt->camera_hz, "camera frame rate, the period the step is held against (default 15)")
+      ->check(tools::real_in(1, 120));
+  return [opt](bool json) { return run(*opt, json); };
+}
+
+}  // namespace navbench
