@@ -42,14 +42,15 @@ rt::Result<std::unique_ptr<RouteNavigator>> RouteNavigator::open(const RouteNavi
   auto journal = MapJournal::open(config.map_file, map, torn, config.journal);
   if (!journal) return rt::make_error("map '" + config.map_file + "': " + journal.error().message);
   recovery = torn;
-  // A teach session ends with an End key scene; one that does not was cut
-  // short (a crash, a kill, power): it ends at its last durable key scene,
-  // which is where the file now ends.
+  // A teach session stopped while recording ends with an End key scene; one
+  // without was cut short (a crash, a kill, power) and ends at its last
+  // durable key scene, where the file now ends. A session stopped while
+  // following a taught sequence records no End either: the message says so.
   if (!map.key_scenes.empty() && map.key_scenes.back().reason != mapstore::Reason::End) {
     const mapstore::KeyScene& k = map.key_scenes.back();
     if (!recovery.empty()) recovery += "; ";
-    recovery += "the teach session interrupted at key scene " + std::to_string(k.id) + " (sequence " +
-                std::to_string(k.sequence) + ") was closed there";
+    recovery += "the last teach session has no end of its own (interrupted, or stopped on a taught sequence): "
+                "it ends at key scene " + std::to_string(k.id) + " (sequence " + std::to_string(k.sequence) + ")";
   }
   return std::unique_ptr<RouteNavigator>(new RouteNavigator(config, std::move(*journal), std::move(map), recovery));
 }
@@ -90,8 +91,10 @@ uint32_t RouteNavigator::durable_key_scenes() const {
 void RouteNavigator::after_teach_step(const TeachStep& step) {
   markers_ = step.scene ? static_cast<int>(step.scene->markers.size()) : 0;
   servoable_ = step.servoable;
+  // Following a taught sequence records nothing: where the robot is comes
+  // from the builder, not from the last key scene recorded.
+  if (teacher_ && teacher_->builder().viewing() != 0) current_key_scene_ = teacher_->builder().viewing();
   if (step.recorded.empty()) return;
-  current_key_scene_ = step.recorded.back();
   // Forget what is already durable, then remember this edit's ticket.
   const uint32_t now_durable = durable_key_scenes();
   std::size_t kept = 0;
@@ -221,7 +224,8 @@ void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
       after_teach_step(teacher_->mark(name));
       if (!q.name[0]) ++marked_;
       std::snprintf(place_, sizeof place_, "%s", name);
-      note("teach: marked '%s' at key scene %u", name, current_key_scene_);
+      const mapstore::Place* placed = map_.place(name);
+      note("teach: marked '%s' at key scene %u", name, placed ? placed->key_scene : 0u);
       return;
     }
     case ModeRequest::JunctionAccept:

@@ -198,6 +198,7 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
       first ? std::span<const mapstore::OdometrySample>{} : std::span<const mapstore::OdometrySample>(trail_);
   const std::string err = map_.add_key_scene(k, true, trail);
   assert(err.empty() && "the builder made an edit the map refuses");
+  last_recorded_ = k.id;
   (void)err;
   if (sink_ != nullptr) sink_->key_scene(k, true, trail);
   scenes_.emplace_back(k.id, viewed.scene);

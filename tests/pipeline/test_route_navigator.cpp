@@ -140,7 +140,7 @@ TEST_CASE("route navigator: teach down the corridor, mark, stop; the file holds 
   }
   auto nav = pipeline::RouteNavigator::open(config, recovery);
   REQUIRE(nav.ok());
-  CHECK(recovery.find("the teach session interrupted at key scene") != std::string::npos);
+  CHECK(recovery.find("the last teach session has no end of its own") != std::string::npos);
   CHECK(std::string(status_of(**nav).recovery) == recovery.substr(0, 159));
   CHECK(status_of(**nav).current_key_scene == 0);  // never assumed after a restart
   CHECK(std::string(ask(**nav, ModeRequest::Repeat, "poster").reason).find("is not known") != std::string::npos);

@@ -143,6 +143,9 @@ class MapBuilder {
   bool familiar() const { return familiar_; }
   const std::vector<uint32_t>& possible() const { return possible_; }  // P (when familiar)
   uint32_t recording() const { return s_new_; }  // S_new's id (0 before the first key scene)
+  // The key scene the robot is at: while familiar the last one matched on
+  // the followed sequence, else the last one recorded (0: none yet).
+  uint32_t viewing() const { return familiar_ ? s_i_ : last_recorded_; }
   const mapstore::Map& map() const { return map_; }
   void set_depth_source(DepthSource depth) { depth_ = std::move(depth); }
 
@@ -164,6 +167,7 @@ class MapBuilder {
   DepthSource depth_;
   std::vector<std::pair<uint32_t, Scene>> scenes_;  // every key scene's markers, for matching
   uint32_t s_new_ = 0;
+  uint32_t last_recorded_ = 0;
   bool s_new_started_ = false;
   bool familiar_ = false;
   uint32_t s_i_ = 0;  // the last matched key scene while familiar
