@@ -4,14 +4,22 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <utility>
 
 namespace pipeline {
 namespace {
 
+// The accumulation loops run over blocks of this many template pixels, one
+// partial sum per lane, which the compiler turns into SIMD without
+// reassociating floating-point sums.
+constexpr std::size_t kLanes = 8;
+
+std::size_t padded(std::size_t n) { return (n + kLanes - 1) / kLanes * kLanes; }
+
 // Bilinear grey value at (u, v), or a negative number off the image.
-inline float sample(const cv::Mat& img, float u, float v) {
+inline float sample_checked(const cv::Mat& img, float u, float v) {
   if (u < 0.0f || v < 0.0f || u > static_cast<float>(img.cols - 1) || v > static_cast<float>(img.rows - 1)) return -1.0f;
   const int x0 = std::min(static_cast<int>(u), img.cols - 2), y0 = std::min(static_cast<int>(v), img.rows - 2);
   const float wx = u - static_cast<float>(x0), wy = v - static_cast<float>(y0);
@@ -20,6 +28,57 @@ inline float sample(const cv::Mat& img, float u, float v) {
   const float top = r0[0] + wx * (r0[1] - r0[0]);
   const float bot = r1[0] + wx * (r1[1] - r1[0]);
   return top + wy * (bot - top);
+}
+
+// Cholesky solve of the m x m system H[idx][idx] d = b[idx]; d is zero
+// outside idx. False when H is not positive definite there.
+bool solve_spd(const double H[6][6], const double b[6], const int* idx, int m, double d[6]) {
+  double L[6][6] = {}, y[6] = {};
+  for (int r = 0; r < m; ++r) {
+    for (int c = 0; c <= r; ++c) {
+      double v = H[idx[r]][idx[c]];
+      for (int k = 0; k < c; ++k) v -= L[r][k] * L[c][k];
+      if (r == c) {
+        if (!(v > 1e-12)) return false;
+        L[r][r] = std::sqrt(v);
+      } else {
+        L[r][c] = v / L[c][c];
+      }
+    }
+  }
+  for (int r = 0; r < m; ++r) {
+    double v = b[idx[r]];
+    for (int k = 0; k < r; ++k) v -= L[r][k] * y[k];
+    y[r] = v / L[r][r];
+  }
+  for (int k = 0; k < 6; ++k) d[k] = 0.0;
+  for (int r = m - 1; r >= 0; --r) {
+    double v = y[r];
+    for (int k = r + 1; k < m; ++k) v -= L[k][r] * d[idx[k]];
+    d[idx[r]] = v / L[r][r];
+  }
+  return true;
+}
+
+// The median of |r| over n residuals of which `zeros` are placeholders
+// (exactly 0) to leave out, to a quarter of a grey level, which is all a
+// Huber scale needs: counted in a histogram, a few times cheaper than
+// selection. Capped at 64 grey levels.
+float median_abs(const float* r, std::size_t n, std::size_t zeros) {
+  constexpr int kBins = 256;
+  constexpr float kPerLevel = 4.0f;
+  std::array<std::uint16_t, kBins> hist{};
+  for (std::size_t i = 0; i < n; ++i) ++hist[static_cast<std::size_t>(std::min(static_cast<int>(std::abs(r[i]) * kPerLevel), kBins - 1))];
+  hist[0] = static_cast<std::uint16_t>(hist[0] - zeros);
+  const std::size_t half = (n - zeros) / 2;  // the middle one's rank, as nth_element's
+  std::size_t below = 0;
+  for (int b = 0; b < kBins; ++b) {
+    if (below + hist[static_cast<std::size_t>(b)] > half)
+      return (static_cast<float>(b) + (static_cast<float>(half - below) + 0.5f) / hist[static_cast<std::size_t>(b)]) /
+             kPerLevel;
+    below += hist[static_cast<std::size_t>(b)];
+  }
+  return 0.0f;  // n == zeros
 }
 
 }  // namespace
@@ -35,9 +94,38 @@ SsdPatchTracker::SsdPatchTracker(SsdTrackerConfig config) : config_(config) {
   if (config_.patch % 2 == 0) ++config_.patch;
 }
 
+namespace {
+
+// The steepest-descent images that depend on the coordinates, and the
+// constant Hessian, from a level's values and gradients.
+template <class Level>
+void prepare(Level& L) {
+  const int n = L.side, half = n / 2;
+  for (std::size_t k = 0; k < L.count; ++k) {
+    const float x = static_cast<float>(static_cast<int>(k) % n - half) * L.spacing;
+    const float y = static_cast<float>(static_cast<int>(k) / n - half) * L.spacing;
+    L.js[k] = L.gx[k] * x + L.gy[k] * y;
+    L.jr[k] = L.gy[k] * x - L.gx[k] * y;
+  }
+  for (auto& row : L.hessian)
+    for (double& h : row) h = 0.0;
+  L.sum_t = L.sum_tt = 0.0;
+  for (std::size_t k = 0; k < L.count; ++k) {
+    const double J[6] = {L.gx[k], L.gy[k], L.js[k], L.jr[k], L.t[k], 1.0};
+    for (int r = 0; r < 6; ++r)
+      for (int c = r; c < 6; ++c) L.hessian[r][c] += J[r] * J[c];
+    L.sum_t += L.t[k];
+    L.sum_tt += static_cast<double>(L.t[k]) * L.t[k];
+  }
+  for (int r = 0; r < 6; ++r)
+    for (int c = 0; c < r; ++c) L.hessian[r][c] = L.hessian[c][r];
+}
+
+}  // namespace
+
 bool SsdPatchTracker::take_template(const ImagePyramid& pyr, cv::Point2f centre, int levels, std::vector<Level>& out) {
   const int n = config_.patch, half = n / 2, side = n + 2;
-  const auto nn = static_cast<std::size_t>(n * n);
+  const auto nn = static_cast<std::size_t>(n * n), np = padded(nn);
   if (out.size() != static_cast<std::size_t>(levels)) out.assign(static_cast<std::size_t>(levels), {});
   window_.resize(static_cast<std::size_t>(side * side));
   for (int l = 0; l < levels; ++l) {
@@ -50,27 +138,24 @@ bool SsdPatchTracker::take_template(const ImagePyramid& pyr, cv::Point2f centre,
     for (int y = 0; y < side; ++y)
       for (int x = 0; x < side; ++x)
         window_[static_cast<std::size_t>(y * side + x)] =
-            sample(img, c.x + static_cast<float>(x - 1 - half), c.y + static_cast<float>(y - 1 - half));
+            sample_checked(img, c.x + static_cast<float>(x - 1 - half), c.y + static_cast<float>(y - 1 - half));
     const auto at = [&](int x, int y) { return window_[static_cast<std::size_t>(y * side + x)]; };
     Level& L = out[static_cast<std::size_t>(l)];
-    L.t.resize(nn), L.gx.resize(nn), L.gy.resize(nn), L.x.resize(nn), L.y.resize(nn);
+    L.side = n;
+    L.spacing = 1.0f;
+    L.count = nn;
+    for (auto* v : {&L.t, &L.gx, &L.gy, &L.js, &L.jr}) v->assign(np, 0.0f);
     std::size_t i = 0;
     for (int y = 1; y <= n; ++y)
       for (int x = 1; x <= n; ++x, ++i) {
         L.t[i] = at(x, y);
         L.gx[i] = 0.5f * (at(x + 1, y) - at(x - 1, y));
         L.gy[i] = 0.5f * (at(x, y + 1) - at(x, y - 1));
-        L.x[i] = static_cast<float>(x - 1 - half);
-        L.y[i] = static_cast<float>(y - 1 - half);
       }
+    prepare(L);
     if (l == 0) {
       // Texture: the smaller eigenvalue of the structure tensor, per pixel.
-      double sxx = 0, sxy = 0, syy = 0;
-      for (std::size_t k = 0; k < nn; ++k) {
-        sxx += L.gx[k] * L.gx[k];
-        sxy += L.gx[k] * L.gy[k];
-        syy += L.gy[k] * L.gy[k];
-      }
+      const double sxx = L.hessian[0][0], sxy = L.hessian[0][1], syy = L.hessian[1][1];
       const double tr = (sxx + syy) / 2, det = sxx * syy - sxy * sxy;
       const double min_eig = (tr - std::sqrt(std::max(0.0, tr * tr - det))) / static_cast<double>(nn);
       if (min_eig < 4.0) return false;  // about a 2-grey-level gradient in every direction
@@ -92,88 +177,147 @@ bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
   w_ = {centre.x, centre.y, 0, 0, 0, 0};
   base_a_ = base_b_ = 0.0;
   last_scale_ = 1.0;
-  residual_.resize(first_.t.size());
-  weight_.resize(residual_.size());
-  scratch_.resize(residual_.size());
+  const std::size_t np = first_.t.size();
+  samples_.assign(np, 0.0f);
+  residual_.assign(np, 0.0f);
+  outside_.assign(np, 0);
   return true;
 }
 
 cv::Point2f SsdPatchTracker::centre() const { return {static_cast<float>(w_.c_x), static_cast<float>(w_.c_y)}; }
 
-// Correlation of the image under the warp with the template.
-double SsdPatchTracker::correlation(const Level& L, const cv::Mat& img, double s, const Warp& w) const {
-  double si = 0, st = 0, sii = 0, stt = 0, sit = 0;
-  int m = 0;
-  for (std::size_t i = 0; i < L.t.size(); ++i) {
-    const float u = static_cast<float>(w.c_x * s + (1 + w.a) * L.x[i] - w.b * L.y[i]);
-    const float v = static_cast<float>(w.c_y * s + w.b * L.x[i] + (1 + w.a) * L.y[i]);
-    const float I = sample(img, u, v);
-    if (I < 0) continue;
-    si += I, st += L.t[i], sii += I * I, stt += L.t[i] * L.t[i], sit += I * L.t[i];
-    ++m;
+std::size_t SsdPatchTracker::sample(const Level& L, const cv::Mat& img, double s, const Warp& w) {
+  const int n = L.side, half = n / 2;
+  const float a00 = static_cast<float>(1 + w.a) * L.spacing, a10 = static_cast<float>(w.b) * L.spacing;
+  const float cx = static_cast<float>(w.c_x * s), cy = static_cast<float>(w.c_y * s);
+  // Template pixel (x, y) lands on (cx + a00 x - a10 y, cy + a10 x + a00 y).
+  const float h = static_cast<float>(half);
+  const float ru = (std::abs(a00) + std::abs(a10)) * h, rv = ru;  // the warped square's bounding box
+  float* out = samples_.data();
+  outside_count_ = 0;
+  if (cx - ru >= 0.0f && cy - rv >= 0.0f && cx + ru < static_cast<float>(img.cols - 1) - 1e-3f &&
+      cy + rv < static_cast<float>(img.rows - 1) - 1e-3f) {
+    // Wholly on the image: no test per pixel.
+    const uchar* base = img.ptr<uchar>(0);
+    const std::size_t step = img.step[0];
+    for (int y = 0; y < n; ++y) {
+      const float fy = static_cast<float>(y - half);
+      const float u0 = cx - a00 * h - a10 * fy, v0 = cy - a10 * h + a00 * fy;
+      float* row = out + static_cast<std::ptrdiff_t>(y) * n;
+      for (int x = 0; x < n; ++x) {
+        const float u = u0 + a00 * static_cast<float>(x), v = v0 + a10 * static_cast<float>(x);
+        const int xi = static_cast<int>(u), yi = static_cast<int>(v);
+        const float wx = u - static_cast<float>(xi), wy = v - static_cast<float>(yi);
+        const uchar* p = base + static_cast<std::size_t>(yi) * step + static_cast<std::size_t>(xi);
+        const float top = p[0] + wx * static_cast<float>(p[1] - p[0]);
+        const float bot = p[step] + wx * static_cast<float>(p[step + 1] - p[step]);
+        row[x] = top + wy * (bot - top);
+      }
+    }
+    return L.count;
   }
+  for (int y = 0, i = 0; y < n; ++y) {
+    const float fy = static_cast<float>(y - half);
+    for (int x = 0; x < n; ++x, ++i) {
+      const float fx = static_cast<float>(x - half);
+      out[i] = sample_checked(img, cx + a00 * fx - a10 * fy, cy + a10 * fx + a00 * fy);
+      if (out[i] < 0.0f) outside_[outside_count_++] = static_cast<std::uint16_t>(i);
+    }
+  }
+  return L.count - outside_count_;
+}
+
+// Correlation of the image under the warp with the template.
+double SsdPatchTracker::correlation(const Level& L, const cv::Mat& img, double s, const Warp& w) {
+  const std::size_t m = sample(L, img, s, w);
   if (m == 0) return 0.0;
-  const double cov = sit - si * st / m, vi = sii - si * si / m, vt = stt - st * st / m;
+  double si = 0, sii = 0, sit = 0, st = L.sum_t, stt = L.sum_tt;
+  for (std::size_t k = 0; k < outside_count_; ++k) {
+    const float t = L.t[outside_[k]];
+    st -= t, stt -= static_cast<double>(t) * t;
+    samples_[outside_[k]] = 0.0f;
+  }
+  for (std::size_t k = L.count; k < L.t.size(); ++k) samples_[k] = 0.0f;
+  float acc[3][kLanes] = {};
+  for (std::size_t i = 0; i < L.t.size(); i += kLanes)
+    for (std::size_t j = 0; j < kLanes; ++j) {
+      const float I = samples_[i + j];
+      acc[0][j] += I, acc[1][j] += I * I, acc[2][j] += I * L.t[i + j];
+    }
+  for (std::size_t j = 0; j < kLanes; ++j) si += acc[0][j], sii += acc[1][j], sit += acc[2][j];
+  const auto md = static_cast<double>(m);
+  const double cov = sit - si * st / md, vi = sii - si * si / md, vt = stt - st * st / md;
   return vi > 1e-6 && vt > 1e-6 ? cov / std::sqrt(vi * vt) : 0.0;
 }
 
+// Inverse-compositional Gauss-Newton. The Hessian at unit weights and gain
+// is the level's constant one; the gain scales the motion rows and columns,
+// and the robust weights enter as a correction over the few pixels they
+// down-weight (Huber: the weighted residual is the residual clipped), so an
+// iteration costs one pass of sampling and one of six sums.
 bool SsdPatchTracker::align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations) {
-  const std::size_t n = L.t.size();
+  const std::size_t n = L.count, np = L.t.size();
+  // Coarse levels see 2^l times the patch's context, which is rarely one
+  // plane: they only bring the translation (and brightness) close, and
+  // rotation, scale and contrast are estimated at full resolution. (A gain
+  // estimated while still misaligned would shrink the template toward
+  // flat, and with it the translation signal.)
+  static constexpr int kFull[6] = {0, 1, 2, 3, 4, 5}, kCoarse[3] = {0, 1, 5};
+  const int* idx = full ? kFull : kCoarse;
+  const int m = full ? 6 : 3;
+  const double radius = std::sqrt(2.0) * (L.side / 2) * L.spacing;  // a corner's distance from the centre
   for (int it = 0; it < config_.max_iterations; ++it) {
     ++iterations;
-    const float a00 = static_cast<float>(1 + w.a), a01 = static_cast<float>(-w.b);
-    const float a10 = static_cast<float>(w.b), a11 = static_cast<float>(1 + w.a);
-    const float cx = static_cast<float>(w.c_x * s), cy = static_cast<float>(w.c_y * s);
-    const float g1 = static_cast<float>(1 + w.gain), bias = static_cast<float>(w.bias);
-    std::size_t valid = 0;
-    for (std::size_t i = 0; i < n; ++i) {
-      const float u = cx + a00 * L.x[i] + a01 * L.y[i];
-      const float v = cy + a10 * L.x[i] + a11 * L.y[i];
-      const float I = sample(img, u, v);
-      if (I < 0) {
-        weight_[i] = 0.0f;
-        residual_[i] = 0.0f;
-        continue;
-      }
-      residual_[i] = I - g1 * L.t[i] - bias;
-      weight_[i] = 1.0f;
-      scratch_[valid++] = std::abs(residual_[i]);
-    }
+    const std::size_t valid = sample(L, img, s, w);
     if (static_cast<double>(valid) < (1.0 - config_.max_outside) * static_cast<double>(n)) return false;
-    // Robust scale from the median absolute residual; Huber weights beyond.
-    std::nth_element(scratch_.begin(), scratch_.begin() + static_cast<std::ptrdiff_t>(valid / 2),
-                     scratch_.begin() + static_cast<std::ptrdiff_t>(valid));
-    const float sigma = std::max(1.0f, 1.4826f * scratch_[valid / 2]);
+    const float g1 = static_cast<float>(1 + w.gain), bias = static_cast<float>(w.bias);
+    for (std::size_t i = 0; i < np; ++i) residual_[i] = samples_[i] - g1 * L.t[i] - bias;
+    // Off the image and in the padding: no residual.
+    for (std::size_t k = 0; k < outside_count_; ++k) residual_[outside_[k]] = 0.0f;
+    for (std::size_t k = n; k < np; ++k) residual_[k] = 0.0f;
+    // Robust scale from the median absolute residual.
+    const float sigma = std::max(1.0f, 1.4826f * median_abs(residual_.data(), n, outside_count_));
     const float clip = static_cast<float>(config_.huber_sigmas) * sigma;
-    double H[6][6] = {}, rhs[6] = {};
-    for (std::size_t i = 0; i < n; ++i) {
-      if (weight_[i] == 0.0f) continue;
-      const float e = residual_[i];
-      const float wt = std::abs(e) <= clip ? 1.0f : clip / std::abs(e);
-      const float gx = g1 * L.gx[i], gy = g1 * L.gy[i];
-      const float J[6] = {gx, gy, gx * L.x[i] + gy * L.y[i], -gx * L.y[i] + gy * L.x[i], L.t[i], 1.0f};
-      for (int r = 0; r < 6; ++r) {
-        const float wj = wt * J[r];
-        rhs[r] += wj * e;
-        for (int c = r; c < 6; ++c) H[r][c] += wj * J[c];
+    float acc[6][kLanes] = {};
+    for (std::size_t i = 0; i < np; i += kLanes)
+      for (std::size_t j = 0; j < kLanes; ++j) {
+        const std::size_t q = i + j;
+        const float we = std::min(std::max(residual_[q], -clip), clip);
+        acc[0][j] += L.gx[q] * we;
+        acc[1][j] += L.gy[q] * we;
+        acc[2][j] += L.js[q] * we;
+        acc[3][j] += L.jr[q] * we;
+        acc[4][j] += L.t[q] * we;
+        acc[5][j] += we;
+      }
+    double rhs[6] = {};
+    for (int r = 0; r < 6; ++r)
+      for (std::size_t j = 0; j < kLanes; ++j) rhs[r] += acc[r][j];
+    // sum w J J^T = H0 - sum (1 - w) J J^T, over the down-weighted pixels
+    // and (weight 0) those off the image.
+    double H[6][6];
+    std::copy(&L.hessian[0][0], &L.hessian[0][0] + 36, &H[0][0]);
+    const auto remove = [&](std::size_t q, double omega) {
+      const double J[6] = {L.gx[q], L.gy[q], L.js[q], L.jr[q], L.t[q], 1.0};
+      for (int r = 0; r < m; ++r)
+        for (int c = r; c < m; ++c) H[idx[r]][idx[c]] -= omega * J[idx[r]] * J[idx[c]];
+    };
+    for (std::size_t q = 0; q < n; ++q)
+      if (const float e = std::abs(residual_[q]); e > clip) remove(q, 1.0 - clip / e);
+    for (std::size_t k = 0; k < outside_count_; ++k) remove(outside_[k], 1.0);
+    // The gain scales the motion columns of J: J = D J0, D = diag(g, g, g, g, 1, 1).
+    const double g = 1 + w.gain, D[6] = {g, g, g, g, 1.0, 1.0};
+    for (int r = 0; r < m; ++r) {
+      const int a = idx[r];
+      rhs[a] *= D[a];
+      for (int c = r; c < m; ++c) {
+        const int b = idx[c];
+        H[a][b] *= D[a] * D[b];
+        H[b][a] = H[a][b];
       }
     }
-    for (int r = 0; r < 6; ++r)
-      for (int c = 0; c < r; ++c) H[r][c] = H[c][r];
-    // Coarse levels see 2^l times the patch's context, which is rarely one
-    // plane: they only bring the translation (and brightness) close, and
-    // rotation, scale and contrast are estimated at full resolution. (A gain
-    // estimated while still misaligned would shrink the template toward
-    // flat, and with it the translation signal.)
-    if (!full)
-      for (int k : {2, 3, 4}) {
-        for (int c = 0; c < 6; ++c) H[k][c] = H[c][k] = 0.0;
-        H[k][k] = 1.0;
-        rhs[k] = 0.0;
-      }
-    cv::Matx66d Hm(&H[0][0]);
-    cv::Vec6d bv(rhs), d;
-    if (!cv::solve(Hm, bv, d, cv::DECOMP_CHOLESKY)) return false;
+    double d[6];
+    if (!solve_spd(H, rhs, idx, m, d)) return false;
     // Inverse composition: W <- W o dW^-1, with dW(x) = dA x + dt.
     // A Gauss-Newton step far outside the small-motion model is not trusted
     // whole.
@@ -191,9 +335,8 @@ bool SsdPatchTracker::align(const Level& L, const cv::Mat& img, double s, bool f
     w.b = n10;
     w.gain = std::clamp(w.gain + d[4], -0.5, 1.0);
     w.bias += d[5];
-    if (std::abs(d[0]) < config_.epsilon_px && std::abs(d[1]) < config_.epsilon_px && std::abs(da) < 1e-4 &&
-        std::abs(db) < 1e-4)
-      break;
+    // Converged when the update moves no template pixel by more than epsilon.
+    if (std::hypot(d[0], d[1]) + std::hypot(da, db) * radius < config_.epsilon_px) break;
   }
   return true;
 }
@@ -212,12 +355,16 @@ bool SsdPatchTracker::update_template(const ImagePyramid& pyr, int& iterations) 
   // The first template in level-li units: coordinates shrink by 2^li, its
   // gradients (per coordinate unit) grow by as much.
   const float k = 1.0f / static_cast<float>(1 << li);
+  drift_.spacing = k;
   for (std::size_t i = 0; i < first_.t.size(); ++i) {
-    drift_.x[i] = first_.x[i] * k;
-    drift_.y[i] = first_.y[i] * k;
     drift_.gx[i] = first_.gx[i] / k;
     drift_.gy[i] = first_.gy[i] / k;
   }
+  // js and jr do not change (coordinates and gradients scale inversely);
+  // the Hessian's translation rows and columns do.
+  const double f[6] = {1.0 / k, 1.0 / k, 1, 1, 1, 1};
+  for (int r = 0; r < 6; ++r)
+    for (int c = 0; c < 6; ++c) drift_.hessian[r][c] = first_.hessian[r][c] * f[r] * f[c];
   Warp w{w_.c_x, w_.c_y, ta, tb, 0, 0};
   if (!align(drift_, pyr.level(li), static_cast<double>(k), true, w, iterations)) return false;
   const double corrected = std::hypot(1 + w.a, w.b);

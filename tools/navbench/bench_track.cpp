@@ -46,6 +46,7 @@ using Track = std::vector<std::vector<cv::Point2f>>;
 struct Timing {
   double seconds = 0;  // tracking time, pyramids included
   long tracked = 0;    // patch-frames attempted (patch alive at the frame's start)
+  long iterations = 0; // Gauss-Newton iterations, where the method says
   double ms_per_patch() const { return tracked ? 1e3 * seconds / static_cast<double>(tracked) : NAN; }
 };
 
@@ -75,6 +76,7 @@ Track run_ours(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f
       if (!alive[i]) continue;
       ++tm.tracked;
       const auto r = trackers[i].track(pyr);
+      tm.iterations += r.iterations;
       if (r.ok) out[f][i] = r.centre;
       else alive[i] = false;
     }
@@ -228,6 +230,29 @@ void add_scored(Report& rep, const std::vector<Method>& ms, const std::string& s
   }
 }
 
+// On a machine shared with other work one run's time is mostly noise: every
+// method runs `repeat` times, interleaved, and keeps the median time (the
+// tracks are deterministic; the first run's are scored).
+std::vector<Track> run_all(const std::vector<Method>& ms, const std::vector<cv::Mat>& frames,
+                           const std::vector<cv::Point2f>& pts, int repeat, std::vector<Timing>& times) {
+  std::vector<Track> tracks(ms.size());
+  std::vector<std::vector<double>> seconds(ms.size());
+  times.assign(ms.size(), {});
+  for (int r = 0; r < repeat; ++r)
+    for (std::size_t m = 0; m < ms.size(); ++m) {
+      Timing t;
+      Track tr = ms[m].run(frames, pts, t);
+      seconds[m].push_back(t.seconds);
+      if (r == 0) tracks[m] = std::move(tr), times[m] = t;
+    }
+  for (std::size_t m = 0; m < ms.size(); ++m) {
+    auto& v = seconds[m];
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    times[m].seconds = v[v.size() / 2];
+  }
+  return tracks;
+}
+
 std::vector<cv::Mat> read_sequence(const std::string& dir, int max_frames) {
   std::vector<std::string> files;
   for (const auto& e : std::filesystem::directory_iterator(dir)) {
@@ -247,7 +272,7 @@ std::vector<cv::Mat> read_sequence(const std::string& dir, int max_frames) {
 
 struct Options {
   std::string sequence;
-  int frames = 60, patches = 20;
+  int frames = 60, patches = 20, repeat = 1;
 };
 
 int run(const Options& opt, bool json) {
@@ -282,9 +307,8 @@ int run(const Options& opt, bool json) {
       if (const auto px = renderer.project(poses[f], *w)) truth[f][i] = cv::Point2f(*px);
   }
   const auto ms = methods();
-  std::vector<Track> tracks;
-  std::vector<Timing> times(ms.size());
-  for (std::size_t m = 0; m < ms.size(); ++m) tracks.push_back(ms[m].run(frames, pts, times[m]));
+  std::vector<Timing> times;
+  const std::vector<Track> tracks = run_all(ms, frames, pts, opt.repeat, times);
 
   Report rep("track: " + std::to_string(pts.size()) + " patches of " + std::to_string(kPatch) + "x" +
              std::to_string(kPatch) + " px over " + std::to_string(frames.size()) +
@@ -304,6 +328,10 @@ int run(const Options& opt, bool json) {
                return f == 0 || lost(p) || lost(q) ? NAN : cv::norm(p - q);
              },
              frames.size(), pts.size(), "patch-frames");
+  rep.add("ours_iterations_per_patch",
+          times[0].tracked ? static_cast<double>(times[0].iterations) / static_cast<double>(times[0].tracked) : NAN,
+          "Gauss-Newton iterations, all levels");
+  rep.add("time_runs", static_cast<double>(opt.repeat), "runs per method, median time");
   rep.add("speedup_vs_visp", times[1].ms_per_patch() / std::max(1e-9, times[0].ms_per_patch()), "x");
   rep.add("speedup_vs_visp_crop", times[2].ms_per_patch() / std::max(1e-9, times[0].ms_per_patch()), "x");
   rep.add("ours_time_vs_lk", times[0].ms_per_patch() / std::max(1e-9, times[3].ms_per_patch()), "x (target <= 2)");
@@ -354,6 +382,8 @@ Runner add_track(CLI::App& sub) {
       ->check(CLI::ExistingDirectory);
   sub.add_option("--frames", opt->frames, "frames, rendered and of the sequence (default 60)")->check(tools::whole_in(3, 100000));
   sub.add_option("--patches", opt->patches, "patches (default 20)")->check(tools::whole_in(1, 1000));
+  sub.add_option("--repeat", opt->repeat, "runs per method on the rendered set, interleaved; times are medians (default 1)")
+      ->check(tools::whole_in(1, 100));
   return [opt](bool json) { return run(*opt, json); };
 }
 

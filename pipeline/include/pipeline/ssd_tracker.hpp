@@ -21,6 +21,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <cstdint>
 #include <utility>
 #include <vector>
 
@@ -42,7 +43,7 @@ struct SsdTrackerConfig {
   int patch = 21;             // template side in pixels (odd), at every level
   int levels = 3;             // pyramid levels used for tracking
   int max_iterations = 20;    // per level
-  double epsilon_px = 0.01;   // convergence: update below this (and tiny rotation/scale)
+  double epsilon_px = 0.01;   // convergence: no template pixel moved by more than this by an update
   double huber_sigmas = 2.0;  // residuals beyond this many robust sigmas are down-weighted
   double min_ncc = 0.8;       // correlation of the aligned patch below this is a failure
   double max_scale = 3.5;     // scale change since acquisition beyond this (or 1/this) is a failure
@@ -84,10 +85,21 @@ class SsdPatchTracker {
   const SsdTrackerConfig& config() const { return config_; }
 
  private:
+  // One template level, laid out for the Gauss-Newton loop: the arrays hold
+  // the side x side pixels row by row, padded with zeros to a whole number
+  // of SIMD lanes so the accumulation loops need no remainder.
   struct Level {
-    std::vector<float> t;                // template values
-    std::vector<float> gx, gy;           // template gradients
-    std::vector<float> x, y;             // template coordinates relative to the centre
+    int side = 0;            // template side in template pixels
+    float spacing = 1.0f;    // template pixel step in image-level pixels (the first template rescaled: 2^-l)
+    std::size_t count = 0;   // side * side
+    std::vector<float> t;        // template values
+    std::vector<float> gx, gy;   // template gradients (per image-level pixel)
+    std::vector<float> js, jr;   // steepest-descent images for scale and rotation: gx x + gy y, gy x - gx y
+    // Gauss-Newton Hessian at unit weights and gain, J = (gx, gy, js, jr, t, 1):
+    // constant for the inverse-compositional update; robust weights and the
+    // gain enter as corrections (see align()).
+    double hessian[6][6] = {};
+    double sum_t = 0, sum_tt = 0;
   };
   // Image = c s + A x on an image level of scale s (level-0 pixels: s = 1),
   // A = [[1+a, -b], [b, 1+a]], x a template coordinate; I = (1 + gain) T + bias.
@@ -100,7 +112,10 @@ class SsdPatchTracker {
   // Gauss-Newton for one template level on one image level; `full` also
   // estimates rotation, scale and contrast.
   bool align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations);
-  double correlation(const Level& L, const cv::Mat& img, double s, const Warp& w) const;
+  // The image under the warp at every template pixel, into samples_; the
+  // number of pixels on the image (outside_ lists the others).
+  std::size_t sample(const Level& L, const cv::Mat& img, double s, const Warp& w);
+  double correlation(const Level& L, const cv::Mat& img, double s, const Warp& w);
   // Drift-corrected template update (see the top of this file).
   bool update_template(const ImagePyramid& pyr, int& iterations);
   std::pair<double, double> total() const;
@@ -115,7 +130,9 @@ class SsdPatchTracker {
   Warp w_;               // relative to the current template
   double base_a_ = 0, base_b_ = 0;
   double last_scale_ = 1.0;  // since acquisition, at the last frame  // the current template's own similarity to the first, as a, b
-  std::vector<float> residual_, weight_, scratch_, window_;
+  std::vector<float> samples_, residual_, window_;
+  std::vector<std::uint16_t> outside_;  // template pixels off the image at the last sample()
+  std::size_t outside_count_ = 0;
 };
 
 // A square grey patch around `centre` (sub-pixel), zero mean and unit
