@@ -78,6 +78,31 @@ const char* link_status_name(LinkStatus s) {
   return "?";
 }
 
+void StateAbsorber::absorb(const nomad::State& raw, int64_t stamp_ns, RobotState& out) {
+  if (!primed_) {
+    ux_.reset(raw.x);
+    uy_.reset(raw.y);
+    usteer_.reset(raw.steer);
+    uturret_.reset(raw.turret);
+    primed_ = true;
+  }
+  out.raw = raw;
+  out.x_m = static_cast<double>(ux_.update(raw.x)) / kTenthInchPerMeter;
+  out.y_m = static_cast<double>(uy_.update(raw.y)) / kTenthInchPerMeter;
+  out.steer_rad = static_cast<double>(usteer_.update(raw.steer)) / kTenthDegPerRad;
+  out.turret_rad = static_cast<double>(uturret_.update(raw.turret)) / kTenthDegPerRad;
+  out.v_trans_mps = raw.v_trans / kTenthInchPerMeter;
+  out.v_steer_radps = raw.v_steer / kTenthDegPerRad;
+  out.v_turret_radps = raw.v_turret / kTenthDegPerRad;
+  out.bumpers = raw.bumpers;
+  out.motor_status = raw.motor_status;
+  out.clock_ms = raw.clock_ms;
+  out.cpu_volts = nomad::cpu_volts(raw.cpu_voltage_raw);
+  out.motor_volts = nomad::motor_volts(raw.motor_voltage_raw);
+  ++out.seq;
+  out.stamp_ns = stamp_ns;
+}
+
 int64_t Unwrapper::update(int raw) {
   if (!primed_) {
     reset(raw);
@@ -114,7 +139,7 @@ rt::Status NomadDriver::connect(const std::string& path) {
     return opened;
   }
   decoder_.reset();
-  unwrap_primed_ = false;
+  absorber_.reset();
   connected_ = true;
   // Connect handshake: ct answers with the first state. Every step is
   // idempotent, so a step whose reply was lost on a noisy line is sent
@@ -170,28 +195,7 @@ bool NomadDriver::absorb_state(const nomad::Packet& reply) {
                   path_.c_str(), nomad::op_name(reply.type), static_cast<unsigned>(reply.size));
     return false;
   }
-  if (!unwrap_primed_) {
-    ux_.reset(raw.x);
-    uy_.reset(raw.y);
-    usteer_.reset(raw.steer);
-    uturret_.reset(raw.turret);
-    unwrap_primed_ = true;
-  }
-  state_.raw = raw;
-  state_.x_m = static_cast<double>(ux_.update(raw.x)) / kTenthInchPerMeter;
-  state_.y_m = static_cast<double>(uy_.update(raw.y)) / kTenthInchPerMeter;
-  state_.steer_rad = static_cast<double>(usteer_.update(raw.steer)) / kTenthDegPerRad;
-  state_.turret_rad = static_cast<double>(uturret_.update(raw.turret)) / kTenthDegPerRad;
-  state_.v_trans_mps = raw.v_trans / kTenthInchPerMeter;
-  state_.v_steer_radps = raw.v_steer / kTenthDegPerRad;
-  state_.v_turret_radps = raw.v_turret / kTenthDegPerRad;
-  state_.bumpers = raw.bumpers;
-  state_.motor_status = raw.motor_status;
-  state_.clock_ms = raw.clock_ms;
-  state_.cpu_volts = nomad::cpu_volts(raw.cpu_voltage_raw);
-  state_.motor_volts = nomad::motor_volts(raw.motor_voltage_raw);
-  ++state_.seq;
-  state_.stamp_ns = rt::now_ns();
+  absorber_.absorb(raw, rt::now_ns(), state_);
   return true;
 }
 
@@ -287,7 +291,7 @@ LinkStatus NomadDriver::refresh() { return exchange(nomad::gs(), config_.reply_t
 LinkStatus NomadDriver::define_position(double x_m, double y_m) {
   // The reply carries the new position: re-prime the unwrappers on it
   // instead of reading the jump as motion.
-  unwrap_primed_ = false;
+  absorber_.reset();
   return exchange(nomad::dp(to_tenth_in(x_m), to_tenth_in(y_m)), config_.reply_timeout_ms);
 }
 

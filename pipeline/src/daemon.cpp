@@ -461,14 +461,8 @@ void Daemon::exchange_with_robot(const fio::Velocity& want, int64_t now, ServoSt
     servo_log_.log(rt::LogLevel::Info, "bumper released after %.2f s", seconds(after - s.bumper_since));
   }
   stats.bumpers = r.bumpers;
-  OdometrySample& o = stats.odometry;
-  o.x_m = r.x_m;
-  o.y_m = r.y_m;
-  o.steer_rad = r.steer_rad;
-  o.turret_rad = r.turret_rad;
-  o.seq = r.seq;
-  o.stamp_ns = r.stamp_ns;
-  (void)odometry_.try_push(o);
+  stats.odometry = odometry_sample(r);
+  (void)odometry_.try_push(stats.odometry);
 }
 
 void Daemon::servo_cycle(int64_t deadline, ServoState& s) {

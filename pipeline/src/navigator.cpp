@@ -7,6 +7,17 @@
 
 namespace pipeline {
 
+OdometrySample odometry_sample(const fio::RobotState& r) {
+  OdometrySample o;
+  o.x_m = r.x_m;
+  o.y_m = r.y_m;
+  o.steer_rad = r.steer_rad;
+  o.turret_rad = r.turret_rad;
+  o.seq = r.seq;
+  o.stamp_ns = r.stamp_ns;
+  return o;
+}
+
 void Navigator::request(const ModeRequest& request, ModeReply& reply, int64_t) {
   reply.ok = request.kind == ModeRequest::Stop;  // stopping is always possible: nothing moves
   if (!reply.ok)

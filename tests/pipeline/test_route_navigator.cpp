@@ -166,17 +166,6 @@ TEST_CASE("route navigator: a map file that cannot be opened is refused by name"
 
 namespace {
 
-pipeline::OdometrySample odometry_of(const fio::RobotState& r) {
-  pipeline::OdometrySample o;
-  o.x_m = r.x_m;
-  o.y_m = r.y_m;
-  o.steer_rad = r.steer_rad;
-  o.turret_rad = r.turret_rad;
-  o.seq = r.seq;
-  o.stamp_ns = r.stamp_ns;
-  return o;
-}
-
 // The camera at half resolution (quick), intrinsics scaled.
 pipeline::CameraModel half(pipeline::CameraModel c) {
   c.width /= 2;
@@ -213,7 +202,7 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   while (!guide.done() && loop.t() < 120) {
     loop.step();
     if (loop.frame_ready())
-      out = nav.on_frame(loop.grey(), loop.frame_seq(), pipeline::Prediction{}, odometry_of(loop.odometry()),
+      out = nav.on_frame(loop.grey(), loop.frame_seq(), pipeline::Prediction{}, pipeline::odometry_sample(loop.odometry()),
                          loop.frame_stamp_ns());
     if (!loop.servo_tick()) continue;
     const sim::SimTruth t = loop.truth();
@@ -236,7 +225,7 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   for (int i = 0; i < 3; ++i) {
     again.step();
     while (!again.frame_ready()) again.step();
-    out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, odometry_of(again.odometry()),
+    out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, pipeline::odometry_sample(again.odometry()),
                        again.frame_stamp_ns());
   }
   ModeRequest where;
@@ -254,7 +243,7 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   while (again.t() < 120) {
     again.step();
     if (again.frame_ready())
-      out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, odometry_of(again.odometry()),
+      out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, pipeline::odometry_sample(again.odometry()),
                          again.frame_stamp_ns());
     if (status_of(nav).mode == NavigatorStatus::Idle) break;
     if (again.servo_tick()) {

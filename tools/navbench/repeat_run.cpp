@@ -8,6 +8,7 @@
 #include <random>
 
 #include "guide.hpp"
+#include "pipeline/navigator.hpp"
 #include "sim_loop.hpp"
 
 namespace navbench {
@@ -16,13 +17,6 @@ namespace {
 
 FloorPose floor_pose(const sim::SimTruth& t) {
   return {t.camera.position[0], t.camera.position[1], t.robot.turret_rad};
-}
-
-pipeline::OdometrySample odometry_of(const fio::RobotState& s) {
-  pipeline::OdometrySample o;
-  o.x_m = s.x_m, o.y_m = s.y_m, o.steer_rad = s.steer_rad, o.turret_rad = s.turret_rad;
-  o.seq = s.seq, o.stamp_ns = s.stamp_ns;
-  return o;
 }
 
 sim::SimLoopConfig loop_config(const LoopConfig& c, double x, double y, double heading, uint64_t seed) {
@@ -158,7 +152,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
     loop.step();
     if (loop.frame_ready()) {
       const auto began = std::chrono::steady_clock::now();
-      const auto out = rep.step(loop.grey(), loop.frame_seq(), odometry_of(loop.odometry()), loop.t());
+      const auto out = rep.step(loop.grey(), loop.frame_seq(), pipeline::odometry_sample(loop.odometry()), loop.t());
       note_step(config, began);
       cmd = out.command;
       const auto& p = loop.frame_truth().camera.position;

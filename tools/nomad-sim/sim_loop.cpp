@@ -91,28 +91,7 @@ void SimLoop::exchange(const nomad::Packet& command) {
 void SimLoop::absorb(const nomad::Packet& reply) {
   nomad::State raw = state_.raw;
   if (!nomad::decode_state(reply.payload.data(), reply.size, config_.driver.mask, raw)) return;
-  if (!unwrap_primed_) {
-    ux_.reset(raw.x);
-    uy_.reset(raw.y);
-    usteer_.reset(raw.steer);
-    uturret_.reset(raw.turret);
-    unwrap_primed_ = true;
-  }
-  state_.raw = raw;
-  state_.x_m = static_cast<double>(ux_.update(raw.x)) / kTenthInchPerMeter;
-  state_.y_m = static_cast<double>(uy_.update(raw.y)) / kTenthInchPerMeter;
-  state_.steer_rad = static_cast<double>(usteer_.update(raw.steer)) / kTenthDegPerRad;
-  state_.turret_rad = static_cast<double>(uturret_.update(raw.turret)) / kTenthDegPerRad;
-  state_.v_trans_mps = raw.v_trans / kTenthInchPerMeter;
-  state_.v_steer_radps = raw.v_steer / kTenthDegPerRad;
-  state_.v_turret_radps = raw.v_turret / kTenthDegPerRad;
-  state_.bumpers = raw.bumpers;
-  state_.motor_status = raw.motor_status;
-  state_.clock_ms = raw.clock_ms;
-  state_.cpu_volts = nomad::cpu_volts(raw.cpu_voltage_raw);
-  state_.motor_volts = nomad::motor_volts(raw.motor_voltage_raw);
-  ++state_.seq;
-  state_.stamp_ns = t_ns_;
+  absorber_.absorb(raw, t_ns_, state_);
 }
 
 const fio::RobotState& SimLoop::command(double trans_mps, double steer_radps, double turret_radps) {

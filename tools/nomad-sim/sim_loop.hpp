@@ -119,9 +119,7 @@ class SimLoop {
   SensorEffects effects_;
   fio::CommandShaper shaper_;
   fio::nomad::Decoder robot_rx_, host_rx_;
-  fio::Unwrapper ux_{fio::nomad::kPositionPeriod}, uy_{fio::nomad::kPositionPeriod},
-      usteer_{fio::nomad::kAnglePeriod}, uturret_{fio::nomad::kAnglePeriod};
-  bool unwrap_primed_ = false;
+  fio::StateAbsorber absorber_;
   fio::RobotState state_;
   uint32_t last_bumpers_ = 0;
   uint64_t contacts_ = 0, naks_ = 0, frames_rendered_ = 0;

@@ -131,6 +131,21 @@ class Unwrapper {
   bool primed_ = false;
 };
 
+// A decoded state packet into the host's RobotState: positions and angles
+// unwrapped across the counters' wrap, SI units, the state's own sequence
+// number and stamp. The driver and the in-process simulator both use it, so
+// what the pipeline sees is decoded one way.
+class StateAbsorber {
+ public:
+  void absorb(const nomad::State& raw, int64_t stamp_ns, RobotState& out);
+  void reset() { primed_ = false; }
+
+ private:
+  Unwrapper ux_{nomad::kPositionPeriod}, uy_{nomad::kPositionPeriod}, usteer_{nomad::kAnglePeriod},
+      uturret_{nomad::kAnglePeriod};
+  bool primed_ = false;
+};
+
 class NomadDriver {
  public:
   explicit NomadDriver(DriverConfig config);
@@ -167,9 +182,7 @@ class NomadDriver {
   nomad::Decoder decoder_;
   RobotState state_;
   DriverCounters counters_;
-  Unwrapper ux_{nomad::kPositionPeriod}, uy_{nomad::kPositionPeriod}, usteer_{nomad::kAnglePeriod},
-      uturret_{nomad::kAnglePeriod};
-  bool unwrap_primed_ = false;
+  StateAbsorber absorber_;
   CommandShaper shaper_{config_};
   char last_error_[256] = {};
 };

@@ -7,6 +7,7 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include "fio/nomad_driver.hpp"
 #include "pipeline/messages.hpp"
 
 namespace pipeline {
@@ -15,6 +16,10 @@ struct NavigatorOutput {
   VelocityCommand command;
   TrackedPoints points;
 };
+
+// The robot's state as the navigator sees it: odometry with the state's own
+// sequence number and stamp.
+OdometrySample odometry_sample(const fio::RobotState& state);
 
 class Navigator {
  public:
