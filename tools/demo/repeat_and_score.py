@@ -97,6 +97,18 @@ def main():
         began = time.monotonic()
         code, reply, err = navctl("repeat", "--to", place)
         goal = {"place": place, "reached": False, "err_cm": None, "err_deg": None}
+        if code != 0 and "cannot be reached from key scene" in err:
+            # Teaching ended on a branch of the graph: the operator asks navd
+            # where the robot is and confirms its answer, as after a restart.
+            wcode, where, werr = navctl("where")
+            if wcode == 0 and where and where.get("key_scene"):
+                print(f"demo: where: key scene {where['key_scene']} (score {where.get('score', 0):.2f}); "
+                      "the operator confirms it", flush=True)
+                navctl("junction", "accept")
+                goal["relocalised_at"] = where["key_scene"]
+                code, reply, err = navctl("repeat", "--to", place)
+            else:
+                err += f"; where: {werr or 'no proposal'}"
         if code != 0:
             goal["note"] = f"repeat refused: {err}"
             print(f"demo: repeat --to {place}: {err}", file=sys.stderr)
