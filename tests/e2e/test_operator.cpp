@@ -66,7 +66,14 @@ TEST_CASE("nomad-sim --operate teaches navd the corridor route through the contr
   CHECK(status["state"] == "idle");
   CHECK(status["note"].get<std::string>().rfind("teach -> idle: operator", 0) == 0);
   CHECK(sim.err().find("navd: teach (idle -> teach: operator") != std::string::npos);
-  CHECK(sim.err().find("refused") == std::string::npos);
+  // Every refusal navd gave the guide, one line each (none expected).
+  std::string refusals;
+  const std::string& log = sim.err();
+  for (std::size_t at = log.find("-> refused"); at != std::string::npos; at = log.find("-> refused", at + 1)) {
+    const std::size_t begin = log.rfind('\n', at) + 1;  // npos + 1 == 0: the first line
+    refusals += log.substr(begin, log.find('\n', at) - begin) + "\n";
+  }
+  CHECK_MESSAGE(refusals.empty(), "navd refused:\n" << refusals);
 
   // The marks' true poses: where the route's places are.
   const std::vector<nlohmann::json> poses = testutil::read_jsonl(marks);

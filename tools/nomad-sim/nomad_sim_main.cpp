@@ -538,8 +538,9 @@ int main(int argc, char** argv) {
                   "t %.2f to %.2f s\n", route->name.c_str(), r.marks, r.junctions_accepted, r.junctions_rejected,
                   static_cast<long long>(r.key_scenes), r.teach_start_t, r.teach_stop_t);
       std::fflush(stdout);
-      std::fprintf(stderr, "nomad-sim: operator: route '%s' taught (%d refusals on the way); still serving the robot\n",
-                   route->name.c_str(), r.refusals);
+      std::fprintf(stderr, "nomad-sim: operator: route '%s' taught (%d refusals on the way, %d "
+                   "proposals withdrawn before the answer); still serving the robot\n",
+                   route->name.c_str(), r.refusals, r.junctions_withdrawn);
     });
   }
 

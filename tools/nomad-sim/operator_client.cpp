@@ -132,7 +132,7 @@ bool Operator::fail(const std::string& why) {
   return false;
 }
 
-std::optional<Reply> Operator::send(const ctl::ControlRequest& q, bool log) {
+std::optional<Reply> Operator::send(const ctl::ControlRequest& q, bool log, bool answers_proposal) {
   const double t = truth_().t;
   auto reply = client_.exchange(q);
   if (!reply) {
@@ -140,10 +140,12 @@ std::optional<Reply> Operator::send(const ctl::ControlRequest& q, bool log) {
     return std::nullopt;
   }
   const bool ok = (*reply)["ok"].get<bool>();
-  if (!ok) ++result_.refusals;
+  const bool withdrawn = !ok && answers_proposal && text(*reply, "error").find("no junction is proposed") != std::string::npos;
+  if (withdrawn) ++result_.junctions_withdrawn;
+  else if (!ok) ++result_.refusals;
   if (log || !ok)
     std::fprintf(stderr, "nomad-sim: operator: t=%.2f %s -> %s\n", t, shown(q).c_str(),
-                 ok ? "ok" : ("refused: " + text(*reply, "error")).c_str());
+                 ok ? "ok" : withdrawn ? "the proposal was withdrawn before the answer" : ("refused: " + text(*reply, "error")).c_str());
   return reply;
 }
 
@@ -297,9 +299,8 @@ OperatorResult Operator::run() {
         std::fprintf(stderr, "nomad-sim: operator: t=%.2f junction proposed (%s), key scene %lld %s; robot at (%.2f, "
                      "%.2f): %s\n", p.t, junction.dump().c_str(), static_cast<long long>(k), then, p.x, p.y,
                      accept ? "truly back there: accept" : "not there: reject");
-        auto a = send(request(ctl::Command::junction, accept ? ctl::Action::accept : ctl::Action::reject));
+        auto a = send(request(ctl::Command::junction, accept ? ctl::Action::accept : ctl::Action::reject), true, true);
         if (!a) return abandon();
-        // A proposal withdrawn before the answer arrived is refused: harmless.
         if ((*a)["ok"].get<bool>()) ++(accept ? result_.junctions_accepted : result_.junctions_rejected);
         last_answer_t = p.t;
       }

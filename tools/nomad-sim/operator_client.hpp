@@ -82,7 +82,7 @@ bool junction_is_true(const SceneTruth& scenes, int64_t candidate, const TruePos
 struct OperatorResult {
   bool ok = false;
   std::string error;  // why not, one line
-  int marks = 0, junctions_accepted = 0, junctions_rejected = 0, refusals = 0;
+  int marks = 0, junctions_accepted = 0, junctions_rejected = 0, junctions_withdrawn = 0, refusals = 0;
   int64_t key_scenes = 0;  // after teach stop
   double teach_start_t = 0.0, teach_stop_t = 0.0;  // truth clock
 };
@@ -97,8 +97,12 @@ class Operator {
   OperatorResult run();
 
  private:
-  // Sends a request, logging it and a refusal; nullopt when navd is gone.
-  std::optional<pipeline::control::Reply> send(const pipeline::control::ControlRequest& q, bool log = true);
+  // Sends a request, logging it and a refusal; nullopt when navd is gone. An
+  // answer to a junction proposal navd withdrew meanwhile (it proposes and
+  // withdraws as the view changes) is logged as withdrawn, not counted as a
+  // refusal.
+  std::optional<pipeline::control::Reply> send(const pipeline::control::ControlRequest& q, bool log = true,
+                                               bool answers_proposal = false);
   std::optional<pipeline::control::Reply> status();
   bool wait_ready();
   bool fail(const std::string& why);
