@@ -9,7 +9,9 @@
 // and also its human guide: it teaches navd the route through navd's control
 // socket in real time (operator_client.hpp). --plot with --paths draws
 // recorded true paths over the world's plan and exits.
+#include <fcntl.h>
 #include <poll.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -19,6 +21,7 @@
 #include <mutex>
 #include <numbers>
 #include <optional>
+#include <sstream>
 #include <string>
 #include <thread>
 
@@ -56,6 +59,9 @@ as navd's operator: once navd (on SOCKET) is idle with the link and camera
 up, it teaches the route (teach start, drive, mark, junction answers, teach
 stop) in real time, prints "taught: ..." on standard output and goes on
 serving the robot; a refusal teaching needed ends it with exit status 1.
+With --inject FIFO, faults come while it runs: each line written to FIFO
+(`hangup S`, `camera-stall S`, `bumper S`) injects one at once, logged on
+standard error with its time on the truth log's clock.
 With --plot FILE --paths A.jsonl,B.jsonl it draws the world's plan with those
 true paths (truth logs or poses.jsonl: x, y per line) to FILE and exits.)";
 
@@ -69,7 +75,7 @@ struct Options {
   bool colour = false;
   double start_heading_deg = 0.0;
   std::string truth_path, link_path, world_path, camera_path, socket_path, record_dir, snapshot, route, plot;
-  std::string operate, marks_out;
+  std::string operate, marks_out, inject;
   std::vector<std::string> paths;
   bool start_given = false;  // any --start-*: overrides the world's (or the route's) start pose
   bool fps_given = false;
@@ -151,6 +157,11 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& opt) {
   add("--hangup-at", faults.hangup_at_s, "S", "close the pty S seconds after start ...")->check(tools::real_in(0, 1e6));
   add("--hangup-for", faults.hangup_for_s, "S", "... and bring it back S seconds later (default 1)")
       ->check(tools::real_in(0, 1e6));
+  add("--inject", opt.inject, "FIFO", "make FIFO and inject a fault for each line written to it:\n"
+      "hangup S (the pty closed for S s), camera-stall S (no\n"
+      "frames for S s), bumper S (bumper 0 closed for S s while\n"
+      "the robot drives on); logged as 'nomad-sim: injected ...\n"
+      "at t=T s' (T on the truth log's clock)");
   group = "other";
   add("--duration", opt.duration, "S", "exit after S seconds (default 0: until signalled)")
       ->check(tools::real_in(0, 1e9));
@@ -175,7 +186,8 @@ nlohmann::ordered_json truth_line(const sim::Truth& t) {
   return {{"t", fixed(t.t, 4)},           {"x", fixed(t.x_m, 6)},          {"y", fixed(t.y_m, 6)},
           {"steer", fixed(t.steer_rad, 6)}, {"turret", fixed(t.turret_rad, 6)}, {"v", fixed(t.v_trans_mps, 6)},
           {"vs", fixed(t.v_steer_radps, 6)}, {"vr", fixed(t.v_turret_radps, 6)}, {"odom_x", fixed(t.odom_x_m, 6)},
-          {"odom_y", fixed(t.odom_y_m, 6)}, {"timed_out", t.timed_out},     {"bumpers", t.bumpers}};
+          {"odom_y", fixed(t.odom_y_m, 6)}, {"timed_out", t.timed_out},     {"bumpers", t.bumpers},
+          {"cmd_v", fixed(t.cmd_trans_mps, 6)}};
 }
 
 // A recorded frame's ground truth and odometry (poses.jsonl, after the
@@ -435,6 +447,13 @@ int main(int argc, char** argv) {
   sim::RobotModel model(mc);
   std::mutex mu;
   const int64_t start = rt::now_ns();
+  // Lets a test put its own events (a request sent, a thread stopped) on the truth log's clock.
+  std::fprintf(stderr, "nomad-sim: truth clock: t = 0 at CLOCK_MONOTONIC %lld ns\n", static_cast<long long>(start));
+
+  // Injected faults (--inject), set by the injector thread.
+  std::atomic<int64_t> camera_stalled_until_ns{0};
+  std::atomic<double> hangup_request_s{0.0};
+  std::atomic<double> bumper_release_t{-1.0};
 
   sim::CameraStream stream;
   sim::Recorder recorder;
@@ -467,6 +486,7 @@ int main(int argc, char** argv) {
       while (!g_stop) {
         next += period;
         rt::sleep_until(next);
+        if (rt::now_ns() < camera_stalled_until_ns.load()) continue;
         sim::Truth t;
         {
           std::lock_guard<std::mutex> lock(mu);
@@ -497,6 +517,10 @@ int main(int argc, char** argv) {
       {
         std::lock_guard<std::mutex> lock(mu);
         model.step_to(seconds_since(start));
+        if (const double release = bumper_release_t.load(); release >= 0 && model.truth().t >= release) {
+          model.press_bumpers(0);
+          bumper_release_t = -1.0;
+        }
         t = model.truth();
         timeouts = model.motion_timeouts();
       }
@@ -511,6 +535,53 @@ int main(int argc, char** argv) {
       }
     }
   });
+
+  // --inject: one fault per line, at once.
+  std::thread injector;
+  int inject_fd = -1;
+  if (!opt.inject.empty()) {
+    ::unlink(opt.inject.c_str());
+    // Held open for reading and writing: a writer closing it is no end of file.
+    if (::mkfifo(opt.inject.c_str(), 0600) != 0 ||
+        (inject_fd = ::open(opt.inject.c_str(), O_RDWR | O_NONBLOCK | O_CLOEXEC)) < 0) {
+      std::perror(("nomad-sim: --inject " + opt.inject).c_str());
+      return 1;
+    }
+    injector = std::thread([&] {
+      std::string pending;
+      while (!g_stop) {
+        pollfd p{inject_fd, POLLIN, 0};
+        if (poll(&p, 1, 100) <= 0) continue;
+        char buf[256];
+        const ssize_t n = read(inject_fd, buf, sizeof buf);
+        if (n <= 0) continue;
+        pending.append(buf, static_cast<std::size_t>(n));
+        for (std::size_t nl; (nl = pending.find('\n')) != std::string::npos; pending.erase(0, nl + 1)) {
+          std::istringstream line(pending.substr(0, nl));
+          std::string what;
+          double seconds = -1.0;
+          line >> what >> seconds;
+          const double now = seconds_since(start);
+          if (!(seconds > 0 && seconds < 1e6) || (what != "hangup" && what != "camera-stall" && what != "bumper")) {
+            std::fprintf(stderr, "nomad-sim: --inject: ignored '%s' (want: hangup S, camera-stall S or bumper S)\n",
+                         pending.substr(0, nl).c_str());
+            continue;
+          }
+          std::fprintf(stderr, "nomad-sim: injected %s for %.2f s at t=%.4f s\n", what.c_str(), seconds, now);
+          if (what == "hangup") {
+            hangup_request_s = seconds;
+          } else if (what == "camera-stall") {
+            camera_stalled_until_ns = rt::now_ns() + static_cast<int64_t>(seconds * rt::kNsPerSec);
+          } else {
+            std::lock_guard<std::mutex> lock(mu);
+            model.step_to(now);
+            model.press_bumpers(1u);
+            bumper_release_t = now + seconds;
+          }
+        }
+      }
+    });
+  }
 
   // The guide as navd's operator, beside the robot: it sees the truth.
   std::atomic<int> operator_exit{0};
@@ -550,11 +621,13 @@ int main(int argc, char** argv) {
   while (!g_stop) {
     const double now = seconds_since(start);
     if (opt.duration > 0 && now >= opt.duration) break;
-    if (faults.hangup_at_s > 0 && !hung_up && now >= faults.hangup_at_s) {
-      std::fprintf(stderr, "nomad-sim: injected hang-up for %.2f s\n", faults.hangup_for_s);
+    const double injected_hangup_s = hangup_request_s.exchange(0.0);
+    if (injected_hangup_s > 0 || (faults.hangup_at_s > 0 && !hung_up && now >= faults.hangup_at_s)) {
+      const double for_s = injected_hangup_s > 0 ? injected_hangup_s : faults.hangup_for_s;
+      if (injected_hangup_s == 0) std::fprintf(stderr, "nomad-sim: injected hang-up for %.2f s\n", for_s);
       link.close();
-      hung_up = true;
-      rt::sleep_until(rt::now_ns() + static_cast<int64_t>(faults.hangup_for_s * rt::kNsPerSec));
+      hung_up = hung_up || injected_hangup_s == 0;
+      rt::sleep_until(rt::now_ns() + static_cast<int64_t>(for_s * rt::kNsPerSec));
       const std::string again = link.open(error);
       if (again.empty()) {
         std::fprintf(stderr, "nomad-sim: %s\n", error.c_str());
@@ -604,6 +677,11 @@ int main(int argc, char** argv) {
         [&](nomad::Reject, std::size_t) { ++rejected; });
   }
   g_stop = true;
+  if (injector.joinable()) injector.join();
+  if (inject_fd >= 0) {
+    ::close(inject_fd);
+    ::unlink(opt.inject.c_str());
+  }
   if (guide.joinable()) guide.join();
   physics.join();
   if (render.joinable()) render.join();

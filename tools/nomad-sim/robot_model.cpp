@@ -278,7 +278,7 @@ nomad::State RobotModel::raw_state() const {
       s.sonar[static_cast<std::size_t>(i)] = static_cast<uint8_t>(std::clamp(std::lround(inches), 6L, 255L));
     }
   }
-  s.bumpers = bumpers_;
+  s.bumpers = bumpers_ | pressed_;
   s.x = nomad::wrap_position(std::llround(odom_x_ / kMPerTenthIn));
   s.y = nomad::wrap_position(std::llround(odom_y_ / kMPerTenthIn));
   s.steer = nomad::wrap_angle(std::llround((axis_[1].pos - config_.start_heading_rad + steer_offset_) / kRadPerTenthDeg));
@@ -310,7 +310,8 @@ Truth RobotModel::truth() const {
   tr.odom_x_m = odom_x_;
   tr.odom_y_m = odom_y_;
   tr.timed_out = timed_out_;
-  tr.bumpers = bumpers_;
+  tr.bumpers = bumpers_ | pressed_;
+  tr.cmd_trans_mps = axis_[0].mode == Mode::Velocity ? axis_[0].target_vel : 0.0;
   return tr;
 }
 

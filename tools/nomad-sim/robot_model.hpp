@@ -33,6 +33,7 @@ struct Truth {
   double odom_x_m = 0.0, odom_y_m = 0.0;     // what odometry believes
   bool timed_out = false;                     // stopped by the motion timeout
   uint32_t bumpers = 0;  // bit i: the bumper 18 x i degrees counter-clockwise of the base's start heading is closed
+  double cmd_trans_mps = 0.0;  // the translation speed commanded in velocity mode (0 in other modes and after the motion timeout)
 };
 
 // What the serial side must do with a command.
@@ -65,7 +66,11 @@ class RobotModel {
     double ax, ay, bx, by;
   };
   void set_walls(std::vector<Segment> walls, double radius_m = 0.235);
-  uint32_t bumpers() const { return bumpers_; }
+  uint32_t bumpers() const { return bumpers_ | pressed_; }
+  // Bumpers closed from outside (a person's hand, an injected fault), on
+  // top of any wall contact, until released with 0. Motion goes on: the
+  // host must stop it.
+  void press_bumpers(uint32_t bits) { pressed_ = bits; }
 
  private:
   enum class Mode : uint8_t { Velocity, Position, Limp };
@@ -100,6 +105,7 @@ class RobotModel {
   bool timed_out_ = false;
   uint64_t motion_timeouts_ = 0;
   uint32_t bumpers_ = 0;
+  uint32_t pressed_ = 0;
   std::vector<Segment> walls_;
   double radius_ = 0.235;
   double clearance(double x, double y, double& bearing) const;
