@@ -63,6 +63,18 @@ const Place* Map::place(const std::string& n) const {
 
 std::string Map::add_key_scene(KeyScene k, bool append_it, std::span<const OdometrySample> trail) {
   if (key_scene(k.id) != nullptr) return id_text("duplicate key scene", k.id);
+  for (auto& m : k.markers) {
+    if (!m.shared_descriptor) continue;
+    if (m.kind == MarkerKind::Rectangle) return id_text("shared descriptor of rectangle marker", m.id);
+    // A marker's last sighting is nearly always in the last few key scenes.
+    const Marker* earlier = nullptr;
+    for (auto it = key_scenes.rbegin(); it != key_scenes.rend() && earlier == nullptr; ++it)
+      earlier = find_in(it->markers, [&m](const Marker& e) { return e.id == m.id; });
+    if (earlier == nullptr || earlier->kind != m.kind)
+      return id_text("shared descriptor of a marker no earlier key scene holds: marker", m.id);
+    m.patch = earlier->patch;
+    m.colour = earlier->colour;
+  }
   const uint32_t id = k.id, seq = k.sequence;
   key_scenes.push_back(std::move(k));
   if (!append_it) return trail.empty() ? "" : id_text("odometry trail without an append for key scene", id);

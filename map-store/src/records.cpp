@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "bytes.hpp"
+#include "map_store/thumbnail.hpp"
 
 namespace mapstore {
 
@@ -15,6 +16,7 @@ using detail::ByteWriter;
 
 const char* name(RecordType t) {
   switch (t) {
+    case RecordType::KeySceneV1: return "key_scene_v1";
     case RecordType::KeyScene: return "key_scene";
     case RecordType::Append: return "append";
     case RecordType::Split: return "split";
@@ -26,7 +28,7 @@ const char* name(RecordType t) {
   return "unknown";
 }
 
-bool known_record_type(uint8_t t) { return t >= 1 && t <= 7; }
+bool known_record_type(uint8_t t) { return t >= 1 && t <= 8; }
 
 namespace {
 
@@ -79,14 +81,20 @@ Trail get_trail(ByteReader& r) {
   return t;
 }
 
-void put_marker(ByteWriter& w, const Marker& m) {
+// Format 2 adds a flags byte after the kind (0x01: the descriptor is shared,
+// not stored here).
+constexpr uint8_t kMarkerShared = 0x01;
+
+void put_marker(ByteWriter& w, const Marker& m, bool v2) {
   w.put(m.id);
   w.put(m.kind);
+  const bool shared = v2 && m.shared_descriptor && m.kind != MarkerKind::Rectangle;
+  if (v2) w.put(static_cast<uint8_t>(shared ? kMarkerShared : 0));
   for (const auto& c : m.corners) {
     w.put(c.x);
     w.put(c.y);
   }
-  switch (m.kind) {
+  if (!shared) switch (m.kind) {
     case MarkerKind::SsdPatch:
       w.put(m.patch.side);
       w.put(static_cast<uint32_t>(m.patch.pixels.size()));
@@ -124,16 +132,21 @@ void put_marker(ByteWriter& w, const Marker& m) {
   }
 }
 
-bool get_marker(ByteReader& r, Marker& m) {
+bool get_marker(ByteReader& r, Marker& m, bool v2) {
   m.id = r.get<uint32_t>();
   const auto kind = r.get<uint8_t>();
   if (kind > static_cast<uint8_t>(MarkerKind::Rectangle)) return false;
   m.kind = static_cast<MarkerKind>(kind);
+  if (v2) {
+    const auto flags = r.get<uint8_t>();
+    if ((flags & ~kMarkerShared) != 0 || (flags != 0 && m.kind == MarkerKind::Rectangle)) return false;
+    m.shared_descriptor = flags != 0;
+  }
   for (auto& c : m.corners) {
     c.x = r.get<float>();
     c.y = r.get<float>();
   }
-  switch (m.kind) {
+  if (!m.shared_descriptor) switch (m.kind) {  // shared: Map::add_key_scene copies it in
     case MarkerKind::SsdPatch: {
       m.patch.side = r.get<uint16_t>();
       m.patch.pixels.resize(r.count(1));
@@ -191,8 +204,10 @@ std::string malformed(RecordType t, const ByteReader& r) {
 
 }  // namespace
 
-std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool append,
-                             std::span<const OdometrySample> trail) {
+namespace {
+
+std::size_t encode_key_scene_as(std::span<uint8_t> out, const KeyScene& k, bool append,
+                                std::span<const OdometrySample> trail, bool v2) {
   return encode_with(out, [&](ByteWriter& w) {
     w.put(k.id);
     w.put(k.sequence);
@@ -206,14 +221,29 @@ std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool app
     w.put(k.reason);
     w.put(static_cast<uint8_t>(k.servoable));
     w.put(static_cast<uint32_t>(k.markers.size()));
-    for (const auto& m : k.markers) put_marker(w, m);
+    for (const auto& m : k.markers) put_marker(w, m, v2);
     w.put(k.thumbnail.width);
     w.put(k.thumbnail.height);
-    w.put(static_cast<uint32_t>(k.thumbnail.pixels.size()));
-    w.bytes(k.thumbnail.pixels.data(), k.thumbnail.pixels.size());
+    const bool coded = v2 && !k.thumbnail.coded.empty();
+    if (v2) w.put(coded ? ThumbnailCodec::Dct : ThumbnailCodec::Raw);
+    const auto& bytes = coded ? k.thumbnail.coded : k.thumbnail.pixels;
+    w.put(static_cast<uint32_t>(bytes.size()));
+    w.bytes(bytes.data(), bytes.size());
     w.put(static_cast<uint8_t>(append));
     put_trail(w, trail);
   });
+}
+
+}  // namespace
+
+std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool append,
+                             std::span<const OdometrySample> trail) {
+  return encode_key_scene_as(out, k, append, trail, true);
+}
+
+std::size_t encode_key_scene_v1(std::span<uint8_t> out, const KeyScene& k, bool append,
+                                std::span<const OdometrySample> trail) {
+  return encode_key_scene_as(out, k, append, trail, false);
 }
 
 std::size_t encode_append(std::span<uint8_t> out, uint32_t sequence, uint32_t key_scene,
@@ -260,7 +290,9 @@ std::size_t encode_sequence(std::span<uint8_t> out, const Sequence& s) {
 std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> payload) {
   ByteReader r(payload);
   switch (type) {
+    case RecordType::KeySceneV1:
     case RecordType::KeyScene: {
+      const bool v2 = type == RecordType::KeyScene;
       KeyScene k;
       k.id = r.get<uint32_t>();
       k.sequence = r.get<uint32_t>();
@@ -278,12 +310,19 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
       k.servoable = servoable == 1;
       k.markers.resize(r.count(1 + 4 + 32 + 1));
       for (auto& m : k.markers)
-        if (!get_marker(r, m)) return malformed(type, r);
+        if (!get_marker(r, m, v2)) return malformed(type, r);
       k.thumbnail.width = r.get<uint16_t>();
       k.thumbnail.height = r.get<uint16_t>();
-      k.thumbnail.pixels.resize(r.count(1));
-      r.bytes(k.thumbnail.pixels.data(), k.thumbnail.pixels.size());
-      if (k.thumbnail.pixels.size() != std::size_t{k.thumbnail.width} * k.thumbnail.height) return malformed(type, r);
+      const auto codec = v2 ? r.get<uint8_t>() : uint8_t{0};
+      if (codec > static_cast<uint8_t>(ThumbnailCodec::Dct)) return malformed(type, r);
+      auto& bytes = codec == 0 ? k.thumbnail.pixels : k.thumbnail.coded;
+      bytes.resize(r.count(1));
+      r.bytes(bytes.data(), bytes.size());
+      if (!r.ok()) return malformed(type, r);
+      if (codec == 0 && k.thumbnail.pixels.size() != std::size_t{k.thumbnail.width} * k.thumbnail.height)
+        return malformed(type, r);
+      if (codec != 0 && !decode_thumbnail(k.thumbnail.coded, k.thumbnail.width, k.thumbnail.height, k.thumbnail.pixels))
+        return malformed(type, r);
       const auto append = r.get<uint8_t>();
       const Trail trail = get_trail(r);
       if (append > 1 || !r.done()) return malformed(type, r);

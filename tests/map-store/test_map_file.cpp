@@ -24,7 +24,7 @@ using mapstore::RecordType;
 mapstore::KeyScene small_key_scene(uint32_t id, uint32_t sequence) {
   auto k = fixtures::sample_key_scene(id, sequence);
   k.markers = {k.markers[0], k.markers[8], k.markers[10]};
-  k.thumbnail = {8, 6, std::vector<uint8_t>(48, static_cast<uint8_t>(id))};
+  k.thumbnail = {8, 6, std::vector<uint8_t>(48, static_cast<uint8_t>(id)), {}};
   return k;
 }
 
@@ -313,7 +313,7 @@ TEST_CASE("map file: wrong magic, a newer version and unknown incompat flags are
   rewrite_header(file, mapstore::kFormatVersion + 1, 0, 0);
   fixtures::write_bytes(copy, file);
   s = mapstore::read_map(copy, m, r);
-  CHECK(contains(s.message, copy + ": byte 8: map format version 2; this build of navd reads version 1"));
+  CHECK(contains(s.message, copy + ": byte 8: map format version 3; this build of navd reads version 2"));
 
   file = j.bytes;
   rewrite_header(file, mapstore::kFormatVersion, 0, 0x4);

@@ -14,7 +14,8 @@ namespace {
 
 std::size_t thumbnail_bytes(const mapstore::Map& map) {
   std::size_t n = 0;
-  for (const auto& k : map.key_scenes) n += k.thumbnail.pixels.size();
+  // What the file holds: the codec's bytes, or the raw pixels.
+  for (const auto& k : map.key_scenes) n += k.thumbnail.coded.empty() ? k.thumbnail.pixels.size() : k.thumbnail.coded.size();
   return n;
 }
 

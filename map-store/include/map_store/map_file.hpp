@@ -18,7 +18,10 @@
 
 namespace mapstore {
 
-inline constexpr uint32_t kFormatVersion = 1;
+// 2: key scenes as RecordType::KeyScene (shared descriptors, coded
+// thumbnails). Version 1 files are read as ever, and appended to in the new
+// records, which a version-1 reader refuses by type, naming the offset.
+inline constexpr uint32_t kFormatVersion = 2;
 // Header flags: an unknown compat bit may be ignored, an unknown incompat bit
 // means this build cannot read the file. None are defined yet.
 inline constexpr uint32_t kKnownCompatFlags = 0;

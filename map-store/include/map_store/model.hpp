@@ -93,12 +93,20 @@ struct Marker {
   ColourDescriptor colour;
   RectangleDescriptor rectangle;
   DepthEstimate depth;
+  // An SSD or colour marker's descriptor does not change while it is
+  // tracked, so a file stores it once: true says it is the one of the same
+  // marker id in an earlier key scene. Map::add_key_scene copies it in, so a
+  // map in memory always holds every descriptor.
+  bool shared_descriptor = false;
   bool operator==(const Marker&) const = default;
 };
 
 struct Thumbnail {
   uint16_t width = 0, height = 0;
   std::vector<uint8_t> pixels;  // grey, row-major
+  // The file's form (thumbnail.hpp): empty, the pixels are stored raw; else
+  // the codec's bytes, whose decoding `pixels` is.
+  std::vector<uint8_t> coded;
   bool operator==(const Thumbnail&) const = default;
 };
 
@@ -151,7 +159,8 @@ struct Map {
   const Place* place(const std::string& name) const;
 
   // A new key scene; with `append`, also appended to its own sequence with
-  // the odometry that led to it.
+  // the odometry that led to it. Its shared descriptors are copied in from
+  // the latest earlier key scene holding the same marker.
   std::string add_key_scene(KeyScene k, bool append, std::span<const OdometrySample> trail);
   // An existing key scene appended to a sequence (created when new), e.g.
   // the divergence's S_new = (s_i, s_viewed).

@@ -16,7 +16,9 @@
 namespace mapstore {
 
 enum class RecordType : uint8_t {
-  KeyScene = 1,  // Map::add_key_scene
+  // Map::add_key_scene as format 1 wrote it (every descriptor in full, raw
+  // thumbnail pixels): still read, written only by encode_key_scene_v1.
+  KeySceneV1 = 1,
   Append = 2,    // Map::append
   Split = 3,     // Map::split
   Location = 4,  // Map::put_location
@@ -26,12 +28,19 @@ enum class RecordType : uint8_t {
   // that damage to the last batch written is not mistaken for a torn write
   // (MapFile::seal). Empty payload.
   Commit = 7,
+  // Map::add_key_scene (format 2): shared descriptors by reference, the
+  // thumbnail through its codec (thumbnail.hpp).
+  KeyScene = 8,
 };
 const char* name(RecordType t);
 bool known_record_type(uint8_t t);
 
 std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool append,
                              std::span<const OdometrySample> trail);
+// The format-1 layout (RecordType::KeySceneV1), for tests of reading old
+// maps: every descriptor in full, the thumbnail's pixels raw.
+std::size_t encode_key_scene_v1(std::span<uint8_t> out, const KeyScene& k, bool append,
+                                std::span<const OdometrySample> trail);
 std::size_t encode_append(std::span<uint8_t> out, uint32_t sequence, uint32_t key_scene,
                           std::span<const OdometrySample> trail);
 std::size_t encode_split(std::span<uint8_t> out, uint32_t sequence, uint32_t index, uint32_t new_sequence);

@@ -1,0 +1,218 @@
+// The thumbnail codec (see map_store/thumbnail.hpp). Stream: u8 quality,
+// then per 8 x 8 block in raster order: se(DC - previous DC), ue(number of
+// non-zero AC coefficients), and for each ue(zeros before it in zig-zag
+// order), se(level); zero bits pad the last byte. The image is padded to
+// whole blocks by repeating its last row and column.
+#include "map_store/thumbnail.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+
+namespace mapstore {
+
+namespace {
+
+constexpr int kZigZag[64] = {0,  1,  8,  16, 9,  2,  3,  10, 17, 24, 32, 25, 18, 11, 4,  5,  12, 19, 26, 33, 40, 48,
+                             41, 34, 27, 20, 13, 6,  7,  14, 21, 28, 35, 42, 49, 56, 57, 50, 43, 36, 29, 22, 15, 23,
+                             30, 37, 44, 51, 58, 59, 52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63};
+
+// JPEG's luminance table (ITU-T T.81, K.1), row-major.
+constexpr int kLuminance[64] = {16, 11, 10, 16, 24,  40,  51,  61,  12, 12, 14, 19, 26,  58,  60,  55,
+                                14, 13, 16, 24, 40,  57,  69,  56,  14, 17, 22, 29, 51,  87,  80,  62,
+                                18, 22, 37, 56, 68,  109, 103, 77,  24, 35, 55, 64, 81,  104, 113, 92,
+                                49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99};
+
+constexpr int kMaxLevel = 4096;  // far beyond any 8-bit block's coefficient
+
+std::array<int, 64> quant_table(int quality) {
+  quality = std::clamp(quality, 1, 100);
+  const int scale = quality < 50 ? 5000 / quality : 200 - 2 * quality;
+  std::array<int, 64> q{};
+  for (int i = 0; i < 64; ++i) q[i] = std::clamp((kLuminance[i] * scale + 50) / 100, 1, 255);
+  return q;
+}
+
+// c[u][x] = C(u)/2 cos((2x + 1) u pi / 16): F = c f c^T, f = c^T F c.
+const std::array<std::array<double, 8>, 8>& basis() {
+  static const auto c = [] {
+    std::array<std::array<double, 8>, 8> b{};
+    for (int u = 0; u < 8; ++u)
+      for (int x = 0; x < 8; ++x)
+        b[u][x] = (u == 0 ? std::sqrt(0.125) : 0.5) * std::cos((2 * x + 1) * u * 3.14159265358979323846 / 16);
+    return b;
+  }();
+  return c;
+}
+
+class BitWriter {
+ public:
+  explicit BitWriter(std::vector<uint8_t>& out) : out_(out) {}
+  void bit(unsigned b) {
+    if (used_ == 0) out_.push_back(0);
+    if (b) out_.back() |= static_cast<uint8_t>(0x80u >> used_);
+    used_ = (used_ + 1) % 8;
+  }
+  void ue(uint32_t v) {  // exponential-Golomb, order 0
+    const uint32_t x = v + 1;
+    const int n = 31 - __builtin_clz(x);
+    for (int i = 0; i < n; ++i) bit(0);
+    for (int i = n; i >= 0; --i) bit((x >> i) & 1u);
+  }
+  void se(int v) { ue(v > 0 ? 2 * static_cast<uint32_t>(v) - 1 : 2 * static_cast<uint32_t>(-v)); }
+
+ private:
+  std::vector<uint8_t>& out_;
+  int used_ = 0;
+};
+
+class BitReader {
+ public:
+  explicit BitReader(std::span<const uint8_t> in) : in_(in) {}
+  bool bit(unsigned& b) {
+    if (pos_ >= in_.size() * 8) return false;
+    b = (in_[pos_ / 8] >> (7 - pos_ % 8)) & 1u;
+    ++pos_;
+    return true;
+  }
+  bool ue(uint32_t& v) {
+    int n = 0;
+    unsigned b = 0;
+    for (;;) {
+      if (!bit(b)) return false;
+      if (b) break;
+      if (++n > 20) return false;  // no value of this codec needs more
+    }
+    uint32_t x = 1;
+    for (int i = 0; i < n; ++i) {
+      if (!bit(b)) return false;
+      x = (x << 1) | b;
+    }
+    v = x - 1;
+    return true;
+  }
+  bool se(int& v) {
+    uint32_t u = 0;
+    if (!ue(u)) return false;
+    v = u % 2 ? static_cast<int>((u + 1) / 2) : -static_cast<int>(u / 2);
+    return true;
+  }
+  // Only the zero bits padding the last byte remain.
+  bool done() const { return (in_.size() * 8 - pos_) < 8; }
+
+ private:
+  std::span<const uint8_t> in_;
+  std::size_t pos_ = 0;
+};
+
+}  // namespace
+
+void encode_thumbnail(std::span<const uint8_t> pixels, int width, int height, int quality,
+                      std::vector<uint8_t>& coded) {
+  coded.clear();
+  quality = std::clamp(quality, 1, 100);
+  coded.push_back(static_cast<uint8_t>(quality));
+  if (width <= 0 || height <= 0 || pixels.size() != static_cast<std::size_t>(width) * height) return;
+  const auto q = quant_table(quality);
+  const auto& c = basis();
+  BitWriter w(coded);
+  int previous_dc = 0;
+  for (int by = 0; by < height; by += 8)
+    for (int bx = 0; bx < width; bx += 8) {
+      double f[8][8], t[8][8];
+      for (int y = 0; y < 8; ++y)
+        for (int x = 0; x < 8; ++x) {
+          const int sy = std::min(by + y, height - 1), sx = std::min(bx + x, width - 1);
+          f[y][x] = pixels[static_cast<std::size_t>(sy) * width + sx] - 128.0;
+        }
+      for (int u = 0; u < 8; ++u)  // rows: t = c f^T per column, then F = c t^T
+        for (int y = 0; y < 8; ++y) {
+          double s = 0;
+          for (int x = 0; x < 8; ++x) s += c[u][x] * f[y][x];
+          t[u][y] = s;
+        }
+      int level[64];
+      for (int v = 0; v < 8; ++v)
+        for (int u = 0; u < 8; ++u) {
+          double s = 0;
+          for (int y = 0; y < 8; ++y) s += c[v][y] * t[u][y];
+          const int i = v * 8 + u;
+          level[i] = static_cast<int>(std::lround(s / q[i]));
+        }
+      w.se(level[0] - previous_dc);
+      previous_dc = level[0];
+      uint32_t nonzero = 0;
+      for (int k = 1; k < 64; ++k) nonzero += level[kZigZag[k]] != 0;
+      w.ue(nonzero);
+      uint32_t run = 0;
+      for (int k = 1; k < 64; ++k) {
+        const int l = level[kZigZag[k]];
+        if (l == 0) {
+          ++run;
+          continue;
+        }
+        w.ue(run);
+        w.se(l);
+        run = 0;
+      }
+    }
+}
+
+bool decode_thumbnail(std::span<const uint8_t> coded, int width, int height, std::vector<uint8_t>& pixels) {
+  if (coded.empty() || width <= 0 || height <= 0) return false;
+  const int quality = coded[0];
+  if (quality < 1 || quality > 100) return false;
+  const auto q = quant_table(quality);
+  const auto& c = basis();
+  pixels.assign(static_cast<std::size_t>(width) * height, 0);
+  BitReader r(coded.subspan(1));
+  int dc = 0;
+  for (int by = 0; by < height; by += 8)
+    for (int bx = 0; bx < width; bx += 8) {
+      int level[64] = {};
+      int d = 0;
+      if (!r.se(d)) return false;
+      dc += d;
+      if (std::abs(dc) > kMaxLevel) return false;
+      level[0] = dc;
+      uint32_t nonzero = 0;
+      if (!r.ue(nonzero) || nonzero > 63) return false;
+      int k = 0;
+      for (uint32_t n = 0; n < nonzero; ++n) {
+        uint32_t run = 0;
+        int l = 0;
+        if (!r.ue(run) || !r.se(l)) return false;
+        k += static_cast<int>(run) + 1;
+        if (k > 63 || l == 0 || std::abs(l) > kMaxLevel) return false;
+        level[kZigZag[k]] = l;
+      }
+      double F[8][8], t[8][8];
+      for (int i = 0; i < 64; ++i) F[i / 8][i % 8] = static_cast<double>(level[i]) * q[i];
+      for (int v = 0; v < 8; ++v)  // f = c^T F c
+        for (int x = 0; x < 8; ++x) {
+          double s = 0;
+          for (int u = 0; u < 8; ++u) s += F[v][u] * c[u][x];
+          t[v][x] = s;
+        }
+      for (int y = 0; y < 8 && by + y < height; ++y)
+        for (int x = 0; x < 8 && bx + x < width; ++x) {
+          double s = 0;
+          for (int v = 0; v < 8; ++v) s += c[v][y] * t[v][x];
+          pixels[static_cast<std::size_t>(by + y) * width + bx + x] =
+              static_cast<uint8_t>(std::clamp(std::lround(s + 128.0), 0L, 255L));
+        }
+    }
+  return r.done();
+}
+
+void compress_thumbnail(Thumbnail& t, int quality) {
+  if (t.width == 0 || t.height == 0 || t.pixels.size() != std::size_t{t.width} * t.height) return;
+  encode_thumbnail(t.pixels, t.width, t.height, quality, t.coded);
+  std::vector<uint8_t> decoded;
+  if (decode_thumbnail(t.coded, t.width, t.height, decoded))
+    t.pixels.swap(decoded);
+  else
+    t.coded.clear();  // cannot happen for what encode wrote; the raw pixels stay
+}
+
+}  // namespace mapstore

@@ -1,0 +1,174 @@
+// Format 2's compact key scenes: the thumbnail codec (close to the original,
+// a fraction of its size, every damaged stream refused), descriptors stored
+// once per marker and shared by later key scenes, and format-1 key scene
+// records still read.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+
+#include "map_fixtures.hpp"
+#include "map_store/map_file.hpp"
+#include "map_store/records.hpp"
+#include "map_store/thumbnail.hpp"
+
+namespace {
+
+using mapstore::Map;
+using mapstore::RecordType;
+
+// A corridor-like view: a floor-to-ceiling gradient, a dark door, a bright
+// poster with stripes, a little pixel noise.
+std::vector<uint8_t> view(int w, int h) {
+  std::vector<uint8_t> p(static_cast<std::size_t>(w) * h);
+  uint32_t noise = 12345;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      double v = 60 + 120.0 * y / h;
+      if (x > 8 && x < 20 && y > 10 && y < 44) v = 40;
+      if (x > 34 && x < 54 && y > 8 && y < 24) v = (x / 3) % 2 ? 220 : 150;
+      noise = noise * 1664525u + 1013904223u;
+      v += static_cast<double>(noise >> 29) - 3.5;
+      p[static_cast<std::size_t>(y) * w + x] = static_cast<uint8_t>(std::clamp(v, 0.0, 255.0));
+    }
+  return p;
+}
+
+double mean_abs_error(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b) {
+  double e = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) e += std::abs(static_cast<int>(a[i]) - static_cast<int>(b[i]));
+  return e / static_cast<double>(a.size());
+}
+
+template <typename Encode>
+std::string replay(Map& map, RecordType type, Encode&& encode) {
+  const auto payload = mapstore::encoded(encode);
+  return mapstore::apply_record(map, type, payload);
+}
+
+}  // namespace
+
+TEST_CASE("thumbnail codec: a 64 x 48 view in a fraction of its bytes, close to the original; odd sizes too") {
+  for (const auto [w, h] : {std::pair{64, 48}, std::pair{37, 21}}) {
+    const auto raw = view(w, h);
+    std::vector<uint8_t> coded, decoded;
+    mapstore::encode_thumbnail(raw, w, h, mapstore::kThumbnailQuality, coded);
+    REQUIRE(mapstore::decode_thumbnail(coded, w, h, decoded));
+    REQUIRE(decoded.size() == raw.size());
+    const double err = mean_abs_error(raw, decoded);
+    MESSAGE(w << " x " << h << ": " << coded.size() << " bytes of " << raw.size() << ", mean error " << err);
+    CHECK(err < 5.0);
+    CHECK(coded.size() * 3 < raw.size());
+    // Deterministic: the same pixels code to the same bytes.
+    std::vector<uint8_t> again;
+    mapstore::encode_thumbnail(raw, w, h, mapstore::kThumbnailQuality, again);
+    CHECK(again == coded);
+  }
+}
+
+TEST_CASE("thumbnail codec: every truncation, an extra byte, a wrong size and noise are refused or decoded whole") {
+  const auto raw = view(64, 48);
+  std::vector<uint8_t> coded, out;
+  mapstore::encode_thumbnail(raw, 64, 48, 60, coded);
+  for (std::size_t n = 0; n < coded.size(); ++n)
+    CHECK_FALSE(mapstore::decode_thumbnail(std::span<const uint8_t>(coded).first(n), 64, 48, out));
+  auto longer = coded;
+  longer.push_back(0);
+  CHECK_FALSE(mapstore::decode_thumbnail(longer, 64, 48, out));
+  CHECK_FALSE(mapstore::decode_thumbnail(coded, 64, 56, out));  // more blocks than were coded
+  auto bad = coded;
+  bad[0] = 0;  // quality 0
+  CHECK_FALSE(mapstore::decode_thumbnail(bad, 64, 48, out));
+  // Random bytes never crash; when they happen to decode, it is a whole image.
+  uint32_t s = 7;
+  for (int trial = 0; trial < 200; ++trial) {
+    std::vector<uint8_t> junk(1 + trial % 300);
+    for (auto& b : junk) b = static_cast<uint8_t>((s = s * 1103515245u + 12345u) >> 24);
+    junk[0] = 50;
+    if (mapstore::decode_thumbnail(junk, 64, 48, out)) CHECK(out.size() == 64u * 48u);
+  }
+}
+
+TEST_CASE("compact key scenes: shared descriptors and coded thumbnails replay to the live map, in far fewer bytes") {
+  Map live, replayed;
+  std::size_t compact = 0, full = 0;
+  for (uint32_t id = 1; id <= 3; ++id) {
+    auto k = fixtures::sample_key_scene(id, 1);
+    k.thumbnail.pixels = view(64, 48);
+    mapstore::compress_thumbnail(k.thumbnail);
+    const auto thumbnail = k.thumbnail;
+    CHECK(thumbnail.coded.size() * 3 < thumbnail.pixels.size());
+    // From the second key scene on, the first one's SSD and colour markers
+    // are tracked still: their ids again, descriptors shared.
+    if (id > 1)
+      for (auto& m : k.markers) {
+        if (m.kind == mapstore::MarkerKind::Rectangle) continue;
+        m.id -= (id - 1) * 100;
+        m.patch = {};
+        m.colour = {};
+        m.shared_descriptor = true;
+      }
+    const mapstore::Trail trail = id == 1 ? mapstore::Trail{} : fixtures::sample_trail(id);
+    compact += mapstore::encode_key_scene({}, k, true, trail);
+    REQUIRE(live.add_key_scene(k, true, trail).empty());
+    full += mapstore::encode_key_scene_v1({}, live.key_scenes.back(), true, trail);
+    REQUIRE(replay(replayed, RecordType::KeyScene,
+                   [&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, trail); })
+                .empty());
+    // The live map holds every descriptor, as the first key scene stored it.
+    const auto& added = live.key_scenes.back();
+    CHECK(added.markers[0].patch == live.key_scenes.front().markers[0].patch);
+    CHECK(added.markers[8].colour == live.key_scenes.front().markers[8].colour);
+    CHECK(added.thumbnail == thumbnail);
+  }
+  CHECK(replayed == live);
+  MESSAGE("three key scenes: " << compact << " bytes compact, " << full << " as format 1");
+  CHECK(compact * 2 < full);
+
+  // A snapshot of it writes the same compact records and reads back equal.
+  fixtures::TempDir dir;
+  const std::string path = dir.file("compact.navmap");
+  REQUIRE(mapstore::write_snapshot(path, live).ok());
+  Map snap;
+  mapstore::ReadReport report;
+  REQUIRE(mapstore::read_map(path, snap, report).ok());
+  CHECK(snap == live);
+  CHECK(report.header.version == mapstore::kFormatVersion);
+}
+
+TEST_CASE("compact key scenes: a shared descriptor no earlier key scene holds, or of a rectangle, is refused") {
+  Map m;
+  auto k = fixtures::sample_key_scene(1, 1);
+  k.markers[0].shared_descriptor = true;
+  k.markers[0].patch = {};
+  CHECK(replay(m, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); })
+            .find("shared descriptor of a marker no earlier key scene holds: marker 100") != std::string::npos);
+  CHECK(m.key_scenes.empty());
+  auto r = fixtures::sample_key_scene(2, 1);
+  r.markers[10].shared_descriptor = true;  // a rectangle: flagged in the file is malformed
+  auto payload = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, r, true, {}); });
+  // The encoder never writes the flag for a rectangle; set it by hand.
+  const auto p = mapstore::encoded([&](std::span<uint8_t> o) {
+    auto plain = r;
+    plain.markers[10].shared_descriptor = false;
+    return mapstore::encode_key_scene(o, plain, true, {});
+  });
+  CHECK(payload == p);
+  CHECK(m.add_key_scene(r, true, {}) == "shared descriptor of rectangle marker 210");
+}
+
+TEST_CASE("compact key scenes: a format-1 key scene record still replays, every descriptor and raw pixels") {
+  const auto k = fixtures::sample_key_scene(4, 1);
+  Map a, b;
+  REQUIRE(replay(a, RecordType::KeySceneV1, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene_v1(o, k, true, {}); })
+              .empty());
+  REQUIRE(replay(b, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); })
+              .empty());
+  CHECK(a == b);
+  CHECK(a.key_scenes[0] == k);
+  // The two layouts are not interchangeable: read as the other, each is malformed.
+  Map c;
+  CHECK(replay(c, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene_v1(o, k, true, {}); })
+            .find("malformed") != std::string::npos);
+}
