@@ -5,3 +5,5 @@ target_compile_definitions(test_e2e PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DI
 target_sources(test_e2e PRIVATE test_teach_kill.cpp)
 target_link_libraries(test_e2e PRIVATE navd_map_store)
 add_dependencies(test_e2e navmap nomad-sim)
+# Faults while navd teaches and repeats (nomad-sim --inject, truth-clock latencies, kill -9, a stalled thread).
+target_sources(test_e2e PRIVATE test_repeat_faults.cpp)
