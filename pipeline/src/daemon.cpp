@@ -460,9 +460,15 @@ void Daemon::exchange_with_robot(const fio::Velocity& want, int64_t now, ServoSt
   } else if (r.bumpers == 0 && stats.bumpers != 0) {
     servo_log_.log(rt::LogLevel::Info, "bumper released after %.2f s", seconds(after - s.bumper_since));
   }
+  const bool new_contact = r.bumpers != 0 && stats.bumpers == 0;
   stats.bumpers = r.bumpers;
   stats.odometry = odometry_sample(r);
   (void)odometry_.try_push(stats.odometry);
+  // A new contact stops the robot in this cycle when the period has room for
+  // another exchange, not a period later: the stop then reaches the robot
+  // within one servo period of the contact (the reply that showed it came at
+  // most a period after it).
+  if (new_contact && rt::now_ns() + wire_ns + wire_ns / 2 + 5 * rt::kNsPerMs < now + period) (void)robot_->stop();
 }
 
 void Daemon::servo_cycle(int64_t deadline, ServoState& s) {
