@@ -298,6 +298,11 @@ void Daemon::tracking_thread() {
         reply = ModeReply{};
         reply.ticket = request.ticket;
         navigator_->request(request, reply, deadline);
+        if (!reply.pending) mode_reply_.publish(reply, rt::now_ns());
+        navigator_->status(nav);
+        nav_status_.publish(nav, rt::now_ns());
+      }
+      if (navigator_->poll(reply, rt::now_ns())) {
         mode_reply_.publish(reply, rt::now_ns());
         navigator_->status(nav);
         nav_status_.publish(nav, rt::now_ns());
@@ -830,11 +835,14 @@ ModeReply Daemon::ask(const ModeRequest& request) {
   }
   ModeRequest q = request;
   q.ticket = ++next_ticket_;
-  if (!mode_requests_.try_push(q)) return refuse("refused: the tracking loop is not taking requests (busy or stalled)");
-  // A request waits for at most a few tracking periods plus a second (a
-  // relocalisation searches the whole map); the loop answers between frames.
+  // A request waits for at most a few tracking periods plus a second and a
+  // half (a relocalisation searches the whole map, off the loop); an answer
+  // the navigator works out later than a few periods before that is
+  // discarded, so nothing changes after a refusal for lateness.
   const int64_t wait_ns = 20 * tracking_loop_.period_ns() + 1500 * rt::kNsPerMs;
   const int64_t until = rt::now_ns() + wait_ns;
+  q.deadline_ns = until - 4 * tracking_loop_.period_ns();
+  if (!mode_requests_.try_push(q)) return refuse("refused: the tracking loop is not taking requests (busy or stalled)");
   while (rt::now_ns() < until) {
     const auto r = mode_reply_.read();
     if (r.item->value.ticket >= q.ticket) {

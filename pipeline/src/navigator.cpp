@@ -25,6 +25,8 @@ void Navigator::request(const ModeRequest& request, ModeReply& reply, int64_t) {
                   "not available: this navd runs without a map (it can neither teach nor repeat)");
 }
 
+bool Navigator::poll(ModeReply&, int64_t) { return false; }
+
 void Navigator::status(NavigatorStatus& out) const { out = NavigatorStatus{}; }
 
 NavigatorOutput HoldStillNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction&,

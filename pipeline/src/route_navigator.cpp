@@ -62,9 +62,139 @@ RouteNavigator::RouteNavigator(const RouteNavigatorConfig& config, std::unique_p
   durable_floor_ = static_cast<uint32_t>(map_.key_scenes.size());
   for (const mapstore::Place& p : map_.places)
     if (p.name.rfind("place-", 0) == 0) marked_ = std::max(marked_, std::atoi(p.name.c_str() + 6));
+  // A `where`'s view is copied into buffers of the camera's size, made here.
+  job_.grey.create(config_.camera.height, config_.camera.width, CV_8UC1);
+  job_.bgr.create(config_.camera.height, config_.camera.width, CV_8UC3);
+  worker_ = std::thread([this] { work(); });
 }
 
-RouteNavigator::~RouteNavigator() { (void)close(); }
+RouteNavigator::~RouteNavigator() {
+  for (int s = job_state_.load(std::memory_order_acquire); s == Queued; s = job_state_.load(std::memory_order_acquire))
+    job_state_.wait(s, std::memory_order_acquire);
+  job_state_.store(Quit, std::memory_order_release);
+  job_state_.notify_all();
+  worker_.join();
+  (void)close();
+}
+
+void RouteNavigator::work() {
+  for (;;) {
+    int s = job_state_.load(std::memory_order_acquire);
+    while (s != Queued && s != Quit) {
+      job_state_.wait(s, std::memory_order_acquire);
+      s = job_state_.load(std::memory_order_acquire);
+    }
+    if (s == Quit) break;
+    run(job_);
+    job_state_.store(Done, std::memory_order_release);
+    job_state_.notify_all();
+  }
+  job_.retired_teacher.reset();
+  job_.retired_repeater.reset();
+}
+
+void RouteNavigator::run(Job& job) {
+  job.retired_teacher.reset();
+  job.retired_repeater.reset();
+  job.refused[0] = '\0';
+  switch (job.kind) {
+    case Job::None: return;
+    case Job::Teach: job.teacher = std::make_unique<Teacher>(map_, &sink_, config_.camera, config_.teacher); return;
+    case Job::Repeat: {
+      auto repeater = std::make_unique<Repeater>(map_, config_.camera, config_.repeat);
+      const std::string refused = repeater->start(job.current, job.goal);
+      if (!refused.empty()) std::snprintf(job.refused, sizeof job.refused, "repeat: refused: %s", refused.c_str());
+      else job.repeater = std::move(repeater);
+      return;
+    }
+    case Job::Locate: {
+      // Teaching and junctions change the map between `where`s.
+      if (!relocaliser_ || relocaliser_key_scenes_ != map_.key_scenes.size() ||
+          relocaliser_locations_ != map_.locations.size()) {
+        relocaliser_ = std::make_unique<Relocaliser>(map_, config_.camera, config_.relocaliser);
+        relocaliser_key_scenes_ = map_.key_scenes.size();
+        relocaliser_locations_ = map_.locations.size();
+      }
+      const Relocalisation r = relocaliser_->locate(job.grey, job.bgr);
+      job.proposal = r.key_scene ? *r.key_scene : 0;
+      if (!job.proposal) {
+        std::snprintf(job.refused, sizeof job.refused,
+                      "where: no key scene of the map matches this view; drive to a taught place and ask again");
+        return;
+      }
+      job.score = r.score;
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      job.right_m = r.offset && r.offset->right_m ? *r.offset->right_m : nan;
+      job.forward_m = r.offset && r.offset->forward_m ? *r.offset->forward_m : nan;
+      job.yaw_rad = r.offset ? r.offset->yaw_rad : nan;
+      return;
+    }
+  }
+}
+
+void RouteNavigator::queue(Job::Kind kind, const ModeRequest& q, ModeReply& reply) {
+  job_.kind = kind;
+  job_.ticket = q.ticket;
+  job_.deadline_ns = q.deadline_ns;
+  job_cancelled_ = false;
+  job_state_.store(Queued, std::memory_order_release);
+  job_state_.notify_one();
+  reply.pending = true;
+}
+
+bool RouteNavigator::poll(ModeReply& reply, int64_t now_ns) {
+  if (job_state_.load(std::memory_order_acquire) != Done) return false;
+  apply(job_, reply, now_ns);
+  job_state_.store(Free, std::memory_order_release);
+  return true;
+}
+
+void RouteNavigator::apply(Job& job, ModeReply& reply, int64_t now_ns) {
+  static constexpr const char* kWhat[] = {"", "teach start", "repeat", "where"};
+  reply = ModeReply{};
+  reply.ticket = job.ticket;
+  reply.ok = true;
+  const Job::Kind kind = job.kind;
+  job.kind = Job::None;
+  const bool late = job.deadline_ns != 0 && now_ns > job.deadline_ns;
+  if (job_cancelled_ || late) {
+    job.retired_teacher = std::move(job.teacher);
+    job.retired_repeater = std::move(job.repeater);
+    if (kind == Job::Locate) where_proposal_ = 0;
+    return refuse(reply, "%s: refused: %s", kWhat[kind],
+                  job_cancelled_ ? "stopped before it was ready"
+                                 : "working it out took longer than the asker waits; nothing changed");
+  }
+  switch (kind) {
+    case Job::None: return;
+    case Job::Teach:
+      teacher_ = std::move(job.teacher);
+      mode_ = NavigatorStatus::Teach;
+      note("idle -> teach: operator; new sequence after %zu key scenes", map_.key_scenes.size());
+      return;
+    case Job::Repeat:
+      if (job.refused[0]) return refuse(reply, "%s", job.refused);
+      job.retired_repeater = std::move(repeater_);
+      repeater_ = std::move(job.repeater);
+      std::snprintf(goal_, sizeof goal_, "%s", job.goal);
+      where_proposal_ = 0;
+      mode_ = NavigatorStatus::Repeat;
+      note("idle -> repeat: to '%s' from key scene %u", goal_, job.current);
+      return;
+    case Job::Locate:
+      where_proposal_ = job.proposal;
+      if (job.refused[0]) return refuse(reply, "%s", job.refused);
+      where_score_ = job.score;
+      reply.key_scene = job.proposal;
+      reply.score = job.score;
+      reply.right_m = job.right_m;
+      reply.forward_m = job.forward_m;
+      reply.yaw_rad = job.yaw_rad;
+      note("idle: where: key scene %u proposed (score %.2f); `junction accept` confirms it", where_proposal_,
+           job.score);
+      return;
+  }
+}
 
 rt::Status RouteNavigator::close() {
   if (!journal_) return rt::Ok{};
@@ -169,45 +299,28 @@ void RouteNavigator::after_repeat_step(const RepeatStatus& st) {
   }
 }
 
-void RouteNavigator::where(ModeReply& reply) {
-  if (grey_.empty()) return refuse(reply, "where: refused: no camera frame yet");
-  if (map_.key_scenes.empty()) return refuse(reply, "where: refused: the map is empty (teach a route first)");
-  if (!relocaliser_) relocaliser_ = std::make_unique<Relocaliser>(map_, config_.camera, config_.relocaliser);
-  const Relocalisation r = relocaliser_->locate(grey_, bgr_);
-  if (!r.key_scene) {
-    where_proposal_ = 0;
-    return refuse(reply, "where: no key scene of the map matches this view; drive to a taught place and ask again");
-  }
-  where_proposal_ = *r.key_scene;
-  where_score_ = r.score;
-  reply.key_scene = *r.key_scene;
-  reply.score = r.score;
-  const double nan = std::numeric_limits<double>::quiet_NaN();
-  reply.right_m = r.offset && r.offset->right_m ? *r.offset->right_m : nan;
-  reply.forward_m = r.offset && r.offset->forward_m ? *r.offset->forward_m : nan;
-  reply.yaw_rad = r.offset ? r.offset->yaw_rad : nan;
-  note("idle: where: key scene %u proposed (score %.2f); `junction accept` confirms it", where_proposal_, r.score);
-}
-
 void RouteNavigator::end_teach(const char* why) {
   if (!teacher_) return;
   after_teach_step(teacher_->stop());
   note("teach -> idle: %s; the map has %zu key scenes", why, map_.key_scenes.size());
-  teacher_.reset();
+  job_.retired_teacher = std::move(teacher_);  // a Teach job always ran since the last one retired
   mode_ = NavigatorStatus::Idle;
 }
 
 void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
   reply.ok = true;
+  if (job_state_.load(std::memory_order_acquire) != Free) {
+    if (q.kind != ModeRequest::Stop)
+      return refuse(reply, "refused: navd is still working out the last request; ask again, or `stop`");
+    job_cancelled_ = true;
+  }
   switch (q.kind) {
     case ModeRequest::TeachStart:
       if (mode_ != NavigatorStatus::Idle)
         return refuse(reply, "teach start: refused: navd is in %s; `stop` first", mode_name(mode_));
       if (journal_->failed())
         return refuse(reply, "teach start: refused: the map file cannot be written (%s)", journal_->error().c_str());
-      teacher_ = std::make_unique<Teacher>(map_, &sink_, config_.camera, config_.teacher);
-      mode_ = NavigatorStatus::Teach;
-      note("idle -> teach: operator; new sequence after %zu key scenes", map_.key_scenes.size());
+      queue(Job::Teach, q, reply);
       return;
     case ModeRequest::TeachStop:
       if (mode_ != NavigatorStatus::Teach) return refuse(reply, "teach stop: refused: not teaching");
@@ -256,20 +369,20 @@ void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
         return refuse(reply, "repeat: refused: where the robot is is not known (after a restart: `navctl where`, "
                              "then confirm)");
       // Default goal: the end of the route taught last (its last place).
-      const std::string goal = q.name[0] ? std::string(q.name) : map_.places.back().name;
-      auto repeater = std::make_unique<Repeater>(map_, config_.camera, config_.repeat);
-      const std::string refused = repeater->start(current_key_scene_, goal);
-      if (!refused.empty()) return refuse(reply, "repeat: refused: %s", refused.c_str());
-      repeater_ = std::move(repeater);
-      std::snprintf(goal_, sizeof goal_, "%s", goal.c_str());
-      where_proposal_ = 0;
-      mode_ = NavigatorStatus::Repeat;
-      note("idle -> repeat: to '%s' from key scene %u", goal_, current_key_scene_);
+      std::snprintf(job_.goal, sizeof job_.goal, "%s", q.name[0] ? q.name : map_.places.back().name.c_str());
+      job_.current = current_key_scene_;
+      queue(Job::Repeat, q, reply);
       return;
     }
     case ModeRequest::Where:
       if (mode_ != NavigatorStatus::Idle) return refuse(reply, "where: refused: navd is in %s", mode_name(mode_));
-      return where(reply);
+      if (grey_.empty()) return refuse(reply, "where: refused: no camera frame yet");
+      if (map_.key_scenes.empty()) return refuse(reply, "where: refused: the map is empty (teach a route first)");
+      grey_.copyTo(job_.grey);
+      if (bgr_.empty()) job_.bgr.release();
+      else bgr_.copyTo(job_.bgr);
+      queue(Job::Locate, q, reply);
+      return;
     case ModeRequest::Stop:
       if (mode_ == NavigatorStatus::Teach) return end_teach(q.reason[0] ? q.reason : "stop");
       if (mode_ != NavigatorStatus::Idle) {

@@ -38,13 +38,31 @@ struct TempDir {
   ~TempDir() { fs::remove_all(path); }
 };
 
-pipeline::ModeReply ask(pipeline::RouteNavigator& nav, ModeRequest::Kind kind, const char* name = "") {
-  ModeRequest q;
-  q.kind = kind;
-  std::snprintf(q.name, sizeof q.name, "%s", name);
+// The navigator's answer, waiting for one it works out off the loop
+// (teach start, repeat, where) as the tracking loop would.
+pipeline::ModeReply answer(pipeline::RouteNavigator& nav, const ModeRequest& q) {
   pipeline::ModeReply r;
   nav.request(q, r, 0);
+  if (!r.pending) return r;
+  for (int waited_ms = 0; waited_ms < 20000; ++waited_ms) {
+    pipeline::ModeReply later;
+    if (nav.poll(later, 0)) {
+      CHECK(later.ticket == q.ticket);
+      return later;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  FAIL("the navigator did not answer within 20 s");
   return r;
+}
+
+pipeline::ModeReply ask(pipeline::RouteNavigator& nav, ModeRequest::Kind kind, const char* name = "") {
+  static uint64_t ticket = 0;
+  ModeRequest q;
+  q.kind = kind;
+  q.ticket = ++ticket;
+  std::snprintf(q.name, sizeof q.name, "%s", name);
+  return answer(nav, q);
 }
 
 NavigatorStatus status_of(const pipeline::RouteNavigator& nav) {
@@ -146,6 +164,59 @@ TEST_CASE("route navigator: teach down the corridor, mark, stop; the file holds 
   CHECK(std::string(ask(**nav, ModeRequest::Repeat, "poster").reason).find("is not known") != std::string::npos);
 }
 
+TEST_CASE("route navigator: teach start, repeat and where are worked out off the loop; late or stopped answers change nothing") {
+  TempDir dir;
+  pipeline::RouteNavigatorConfig config;
+  config.map_file = (dir.path / "map.navmap").string();
+  std::string recovery;
+  auto opened = pipeline::RouteNavigator::open(config, recovery);
+  REQUIRE(opened.ok());
+  pipeline::RouteNavigator& nav = **opened;
+  ModeRequest q;
+  q.kind = ModeRequest::TeachStart;
+  q.ticket = 1000;
+  pipeline::ModeReply r;
+  nav.request(q, r, 0);
+  REQUIRE(r.pending);
+  // While it is worked out, only stop is taken.
+  ModeRequest mark;
+  mark.kind = ModeRequest::Mark;
+  pipeline::ModeReply m;
+  nav.request(mark, m, 0);
+  CHECK_FALSE(m.ok);
+  CHECK_FALSE(m.pending);
+  CHECK(std::string(m.reason).find("still working out the last request") != std::string::npos);
+  ModeRequest stop;
+  stop.kind = ModeRequest::Stop;
+  pipeline::ModeReply st;
+  nav.request(stop, st, 0);
+  CHECK(st.ok);
+  pipeline::ModeReply later;
+  for (int i = 0; i < 20000 && !nav.poll(later, 0); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  CHECK(later.ticket == 1000);
+  CHECK_FALSE(later.ok);
+  CHECK(std::string(later.reason) == "teach start: refused: stopped before it was ready");
+  CHECK(status_of(nav).mode == NavigatorStatus::Idle);
+  // An answer ready after the asker's deadline is discarded.
+  q.ticket = 1001;
+  q.deadline_ns = 1;
+  nav.request(q, r, 0);
+  REQUIRE(r.pending);
+  later = {};
+  for (int i = 0; i < 20000 && !nav.poll(later, 1000); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  CHECK(later.ticket == 1001);
+  CHECK(std::string(later.reason).find("took longer than the asker waits; nothing changed") != std::string::npos);
+  CHECK(status_of(nav).mode == NavigatorStatus::Idle);
+  // In time, it is applied.
+  q.ticket = 1002;
+  q.deadline_ns = 0;
+  CHECK(answer(nav, q).ok);
+  CHECK(status_of(nav).mode == NavigatorStatus::Teach);
+  CHECK(ask(nav, ModeRequest::TeachStop).ok);
+  // Nothing to poll once answered.
+  CHECK_FALSE(nav.poll(later, 0));
+}
+
 TEST_CASE("route navigator: a map file that cannot be opened is refused by name") {
   TempDir dir;
   pipeline::RouteNavigatorConfig config;
@@ -228,10 +299,7 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
     out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, pipeline::odometry_sample(again.odometry()),
                        again.frame_stamp_ns());
   }
-  ModeRequest where;
-  where.kind = ModeRequest::Where;
-  pipeline::ModeReply w;
-  nav.request(where, w, 0);
+  const pipeline::ModeReply w = ask(nav, ModeRequest::Where);
   REQUIRE_MESSAGE(w.ok, w.reason);
   CHECK(w.key_scene != 0);
   REQUIRE(ask(nav, ModeRequest::JunctionAccept).ok);

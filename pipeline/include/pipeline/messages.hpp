@@ -68,12 +68,18 @@ struct ModeRequest {
   char name[kNameChars + 1] = {};  // Mark: the place (empty: place-N); Repeat: the goal (empty: the last route's end)
   char reason[96] = {};            // Stop: why (operator, fault ...), for the log and status
   uint64_t ticket = 0;
+  // rt::now_ns() after which the asker no longer waits: an answer worked
+  // out later is discarded, never applied (0: no limit).
+  int64_t deadline_ns = 0;
 };
 
 // tracking loop -> control thread (latest value): the answer to one request.
 struct ModeReply {
   uint64_t ticket = 0;
   bool ok = false;
+  // The navigator works the answer out off the tracking loop; it comes later
+  // from Navigator::poll, with the same ticket.
+  bool pending = false;
   char reason[160] = {};  // refused: why, one line
   // Where: the proposed key scene (0: none equivalent), its score and the
   // view's planar offset from it (CONTRACTS.md "Planar poses"; NaN where

@@ -30,6 +30,9 @@ class Navigator {
   // `reply` (ok, or a one-line reason with the state left unchanged).
   // The default navigator can neither teach nor repeat.
   virtual void request(const ModeRequest& request, ModeReply& reply, int64_t now_ns);
+  // The answer to a request left pending, once it is ready (true, and
+  // `reply` filled); called on the tracking loop every cycle.
+  virtual bool poll(ModeReply& reply, int64_t now_ns);
   // What it is doing, for status; called on the tracking loop after each
   // frame and request.
   virtual void status(NavigatorStatus& out) const;

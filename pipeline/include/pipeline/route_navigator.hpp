@@ -6,15 +6,23 @@
 // session a crash interrupted ends at its last durable key scene (status
 // says so). It never moves the robot on its own after a restart: a repeat
 // needs an operator's request.
-// Runs on the tracking loop (frames and requests); Teacher creation on
-// `teach start` allocates, per-frame teaching reuses what it holds.
+// Runs on the tracking loop (frames and requests). What allocates or may
+// take long runs on the navigator's worker thread instead, never on the
+// loop: building the Teacher (`teach start`), planning a repeat (`repeat`)
+// and relocalising (`where`). Those requests are answered through poll()
+// once the worker is done, and the answer is discarded, not applied, when it
+// comes after the asker's deadline; while one is under way every other
+// request but `stop` is refused, so the worker reads a map nobody changes.
+// Teachers and Repeaters the loop lets go of are destroyed on the worker too.
 #pragma once
 
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <atomic>
 #include <memory>
 #include <string>
+#include <thread>
 
 #include "map_store/model.hpp"
 #include "pipeline/camera_model.hpp"
@@ -46,6 +54,7 @@ class RouteNavigator final : public Navigator {
   NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
                            const OdometrySample& odometry, int64_t now_ns) override;
   void request(const ModeRequest& request, ModeReply& reply, int64_t now_ns) override;
+  bool poll(ModeReply& reply, int64_t now_ns) override;
   void status(NavigatorStatus& out) const override;
 
   const mapstore::Map& map() const { return map_; }
@@ -59,8 +68,33 @@ class RouteNavigator final : public Navigator {
   void after_teach_step(const TeachStep& step);
   void end_teach(const char* why);
   void after_repeat_step(const RepeatStatus& st);
-  void where(ModeReply& reply);
   uint32_t durable_key_scenes() const;
+
+  // One request worked out off the tracking loop. The loop owns it while
+  // Free or Done, the worker while Queued.
+  struct Job {
+    enum Kind : uint8_t { None, Teach, Repeat, Locate } kind = None;
+    uint64_t ticket = 0;
+    int64_t deadline_ns = 0;
+    uint32_t current = 0;              // Repeat: from this key scene ...
+    char goal[kNameChars + 1] = {};    // ... to this place
+    cv::Mat grey, bgr;                 // Locate: the view
+    // What the worker made of it.
+    std::unique_ptr<Teacher> teacher;
+    std::unique_ptr<Repeater> repeater;
+    char refused[160] = {};            // empty: done
+    uint32_t proposal = 0;             // Locate
+    float score = 0.0f;
+    double right_m = 0.0, forward_m = 0.0, yaw_rad = 0.0;
+    // Let go of by the loop; destroyed by the worker when it next runs.
+    std::unique_ptr<Teacher> retired_teacher;
+    std::unique_ptr<Repeater> retired_repeater;
+  };
+  enum JobState : int { Free, Queued, Done, Quit };
+  void queue(Job::Kind kind, const ModeRequest& q, ModeReply& reply);
+  void work();
+  void run(Job& job);
+  void apply(Job& job, ModeReply& reply, int64_t now_ns);
 
   RouteNavigatorConfig config_;
   mapstore::Map map_;
@@ -68,7 +102,13 @@ class RouteNavigator final : public Navigator {
   JournalSink sink_;
   std::unique_ptr<Teacher> teacher_;
   std::unique_ptr<Repeater> repeater_;
+  Job job_;
+  std::atomic<int> job_state_{Free};
+  bool job_cancelled_ = false;  // STOP came while the job was under way
+  // The worker's own: rebuilt when the map has grown since it was built.
   std::unique_ptr<Relocaliser> relocaliser_;
+  std::size_t relocaliser_key_scenes_ = 0, relocaliser_locations_ = 0;
+  std::thread worker_;
   uint32_t where_proposal_ = 0;  // a relocalisation waiting for the operator's confirmation
   float where_score_ = 0.0f;
   NavigatorStatus::Mode mode_ = NavigatorStatus::Idle;
