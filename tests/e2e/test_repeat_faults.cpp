@@ -36,6 +36,7 @@
 #include <thread>
 #include <vector>
 
+#include "input_fifo.hpp"
 #include "notify_listener.hpp"
 #include "test_paths.hpp"
 #include "truth_log.hpp"
@@ -140,12 +141,14 @@ struct Rig {
     sim_t0_ns = std::stoll(m[1]);
   }
 
-  // robot_yaml: more keys of the robot section, each line indented by two.
-  void start_navd(const std::map<std::string, std::string>& env = {}, const std::string& robot_yaml = "") {
+  // robot_yaml: more keys of the robot section, each line indented by two;
+  // top_yaml: more sections.
+  void start_navd(const std::map<std::string, std::string>& env = {}, const std::string& robot_yaml = "",
+                  const std::string& top_yaml = "") {
     std::ofstream(config) << "%YAML:1.0\ncamera:\n  source: sim\n  device: \"" << camera << "\"\nrobot:\n  port: \""
                           << pty << "\"\n  baud: 38400\n  motion_timeout_s: 1\n  link_lost_s: 0.6\n" << robot_yaml
                           << "control:\n  socket: \"" << sock << "\"\nmap:\n  file: \"" << map
-                          << "\"\nlock_memory: false\n";
+                          << "\"\nlock_memory: false\n" << top_yaml;
     navd = std::make_unique<ChildProcess>(testutil::bin("navd"), std::vector<std::string>{"--config", config}, env);
     REQUIRE_MESSAGE(until([&] {
       const nlohmann::json s = status();
@@ -256,10 +259,10 @@ const TaughtRoute& taught_route() {
 // A fresh rig at the route's start with the taught map, repeating to 'end'
 // and moving: navd asked where the robot is, the operator confirmed.
 void start_repeat(Rig& rig, std::vector<std::string> sim_extra = {}, const std::map<std::string, std::string>& env = {},
-                  const std::string& robot_yaml = "") {
+                  const std::string& robot_yaml = "", const std::string& top_yaml = "") {
   fs::copy_file(taught_route().map, rig.map, fs::copy_options::overwrite_existing);
   rig.start_sim(std::move(sim_extra));
-  rig.start_navd(env, robot_yaml);
+  rig.start_navd(env, robot_yaml, top_yaml);
   std::string out, where;
   // An operator asks again when the proposal lapsed before the answer.
   bool accepted = false;
@@ -408,6 +411,25 @@ TEST_CASE("repeat: navctl stop (STOP) has the motors stopped within one servo pe
                             << 1000 / servo_hz << " ms)");
   CHECK(t_stop - t_s <= 1.0 / servo_hz + 0.06);
   CHECK(max_abs_speed(log, t_stop + 0.8, 1e9) < 1e-6);
+}
+
+TEST_CASE("repeat: the STOP button has the motors stopped within one servo period; navd goes idle") {
+  testutil::Fifo button;  // navd's input device, KEY_SPACE (57) as STOP by default
+  Rig rig;
+  start_repeat(rig, {}, {}, "", "input:\n  device: \"" + button.path + "\"\n");
+  const double servo_hz = rig.status().value("servo_configured_hz", 0.0);
+  const double t_s = rig.truth_now();
+  button.key(57, 1);
+  button.key(57, 0);
+  REQUIRE_MESSAGE(until([&] { return rig.state() == "idle"; }, 3000), rig.navd_log());
+  std::this_thread::sleep_for(1500ms);
+  const auto log = rig.truth_log();
+  const double t_stop = first_time(log, t_s, [](const Truth& l) { return std::abs(l.cmd_v) < 1e-6; });
+  MESSAGE("STOP pressed at t=" << t_s << " s: stop commanded at +" << (t_stop - t_s) * 1000 << " ms (servo period "
+                               << 1000 / servo_hz << " ms)");
+  CHECK(t_stop - t_s <= 1.0 / servo_hz + 0.06);
+  CHECK(max_abs_speed(log, t_stop + 0.8, 1e9) < 1e-6);
+  CHECK(rig.status()["note"].get<std::string>().find("STOP") != std::string::npos);
 }
 
 TEST_CASE("repeat over a lossy line (bit flips, dropped bytes): the goal is reached or the robot stops safely") {
