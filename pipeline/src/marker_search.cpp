@@ -11,8 +11,7 @@
 
 namespace pipeline {
 
-void describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id, Marker& m,
-                        RectangleScratch& scratch) {
+void describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id, Marker& m) {
   m.id = id;
   m.kind = MarkerKind::Rectangle;
   m.descriptor.patch.release();
@@ -32,33 +31,44 @@ void describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t i
   m.state.tracked = true;
   m.descriptor.aspect = r.aspect();
   m.descriptor.edge_contrast = r.contrast;
+  m.descriptor.colour_edges = r.colour_edges;
   m.descriptor.interior_mean = m.descriptor.interior_stddev = 0.0f;
   // Interior statistics over the quad shrunk by 20% toward its centre, clear
-  // of the edges.
-  std::array<cv::Point, 4> inner;
+  // of the edges: the pixels whose centres it holds, row by row between the
+  // two sides each row crosses (the quad is convex), without a mask.
+  std::array<cv::Point2f, 4> inner;
   for (std::size_t i = 0; i < 4; ++i) inner[i] = r.centre() + (r.corners[i] - r.centre()) * 0.8f;
-  int x0 = inner[0].x, x1 = inner[0].x, y0 = inner[0].y, y1 = inner[0].y;
-  for (const auto& p : inner) {
-    x0 = std::min(x0, p.x), x1 = std::max(x1, p.x);
-    y0 = std::min(y0, p.y), y1 = std::max(y1, p.y);
+  float top = inner[0].y, bottom = inner[0].y;
+  for (const auto& p : inner) top = std::min(top, p.y), bottom = std::max(bottom, p.y);
+  const int y0 = std::max(0, static_cast<int>(std::ceil(top))), y1 = std::min(grey.rows - 1, static_cast<int>(std::floor(bottom)));
+  double sum = 0, sum2 = 0;
+  long n = 0;
+  for (int y = y0; y <= y1; ++y) {
+    const auto fy = static_cast<float>(y);
+    float xl = 1e9f, xr = -1e9f;
+    for (std::size_t i = 0; i < 4; ++i) {
+      const cv::Point2f a = inner[i], b = inner[(i + 1) % 4];
+      if (a.y == b.y || fy < std::min(a.y, b.y) || fy > std::max(a.y, b.y)) continue;  // level sides: their ends count
+      const float x = a.x + (fy - a.y) * (b.x - a.x) / (b.y - a.y);
+      xl = std::min(xl, x), xr = std::max(xr, x);
+    }
+    const int x0 = std::max(0, static_cast<int>(std::ceil(xl))), x1 = std::min(grey.cols - 1, static_cast<int>(std::floor(xr)));
+    const uchar* row = grey.ptr<uchar>(y);
+    for (int x = x0; x <= x1; ++x) {
+      sum += row[x];
+      sum2 += static_cast<double>(row[x]) * row[x];
+    }
+    n += std::max(0, x1 - x0 + 1);
   }
-  const cv::Rect box = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1) & cv::Rect(0, 0, grey.cols, grey.rows);
-  if (box.area() <= 0) return;
-  if (scratch.mask.rows < grey.rows || scratch.mask.cols < grey.cols) scratch.mask.create(grey.size(), CV_8UC1);
-  cv::Mat mask = scratch.mask(cv::Rect(0, 0, box.width, box.height));
-  mask.setTo(0);
-  for (auto& p : inner) p -= box.tl();
-  cv::fillConvexPoly(mask, inner.data(), 4, cv::Scalar(255));
-  cv::Scalar mean, sd;
-  cv::meanStdDev(grey(box), mean, sd, mask);
-  m.descriptor.interior_mean = static_cast<float>(mean[0]);
-  m.descriptor.interior_stddev = static_cast<float>(sd[0]);
+  if (n == 0) return;
+  const double mean = sum / static_cast<double>(n);
+  m.descriptor.interior_mean = static_cast<float>(mean);
+  m.descriptor.interior_stddev = static_cast<float>(std::sqrt(std::max(0.0, sum2 / static_cast<double>(n) - mean * mean)));
 }
 
 Marker describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id) {
   Marker m;
-  RectangleScratch scratch;
-  describe_rectangle(grey, r, id, m, scratch);
+  describe_rectangle(grey, r, id, m);
   return m;
 }
 
@@ -96,6 +106,9 @@ MarkerSearch::MarkerSearch(MarkerSearchConfig config) : config_(config), finder_
   found_.resize(static_cast<std::size_t>(std::max(0, config_.max_rectangles) + std::max(0, config_.max_patches) +
                                          std::max(0, config_.max_colour_patches)));
   centres_.reserve(static_cast<std::size_t>(std::max(0, config_.max_patches)));
+  for (int i = 0; i < config_.max_patches; ++i) patch_pool_.emplace_back(config_.patch, config_.patch, CV_32F);
+  for (int i = 0; i < config_.max_colour_patches; ++i)
+    hist_pool_.emplace_back(config_.colour.hue_bins, config_.colour.saturation_bins, CV_32F);
   blobs_.reserve(256);
 }
 
@@ -267,8 +280,8 @@ void MarkerSearch::find_colour(const cv::Mat& bgr, cv::Rect window) {
     // The hue-saturation histogram of the box's coloured pixels, binned as
     // cv::calcHist bins uniform ranges (hs_histogram), from the HSV above.
     cv::Mat& hist = m.descriptor.hs_histogram;
-    hist.create(c.hue_bins, c.saturation_bins, CV_32F);
-    hist.setTo(0);
+    hist = hist_pool_[i];
+    std::fill(hist.ptr<float>(), hist.ptr<float>() + hist.total(), 0.0f);
     double total = 0;
     for (int y = box.y; y < box.y + box.height; ++y) {
       const uchar* px = hsv_.ptr<uchar>(y) + 3 * box.x;
@@ -280,7 +293,8 @@ void MarkerSearch::find_colour(const cv::Mat& bgr, cv::Rect window) {
         total += 1;
       }
     }
-    if (total > 0) hist *= 1.0 / total;
+    if (total > 0)
+      for (float* v = hist.ptr<float>(); v != hist.ptr<float>() + hist.total(); ++v) *v = static_cast<float>(*v / total);
     m.descriptor.area_px = static_cast<float>(box.area());
     m.state = MarkerState{};
     m.state.position = cv::Point2f(box.x + box.width / 2.0f, box.y + box.height / 2.0f);
@@ -299,22 +313,24 @@ std::span<const Marker> MarkerSearch::find(const cv::Mat& grey, const cv::Mat& b
   window &= cv::Rect(0, 0, grey.cols, grey.rows);
   if (window.area() == 0) return {};
   if (config_.max_rectangles > 0) {
-    const auto& rects = finder_.find(grey, window);
+    const auto& rects = finder_.find(grey, config_.colour_rectangles ? bgr : cv::Mat(), window);
     for (std::size_t i = 0; i < rects.size() && static_cast<int>(i) < config_.max_rectangles; ++i) {
       Marker& m = next_slot();
-      describe_rectangle(grey, rects[i], m.id, m, rect_scratch_);
+      describe_rectangle(grey, rects[i], m.id, m);
     }
   }
   const int side = config_.patch;
+  std::size_t n_patches = 0;
   for (const cv::Point2f& p : patch_centres(grey, window)) {
     Marker& m = next_slot();
     m.kind = MarkerKind::SsdPatch;
     m.descriptor.hs_histogram.release();
     m.descriptor.area_px = m.descriptor.aspect = m.descriptor.interior_mean = m.descriptor.interior_stddev =
         m.descriptor.edge_contrast = 0.0f;
-    // As normalised_patch, into this slot's template.
+    // As normalised_patch, into one of this search's templates (a slot may
+    // have held another kind of marker last time: its buffer stays in the pool).
     cv::Mat& t = m.descriptor.patch;
-    t.create(side, side, CV_32F);
+    t = patch_pool_[n_patches++];
     cv::getRectSubPix(grey, cv::Size(side, side), p, t, CV_32F);
     cv::Scalar mean, sd;
     cv::meanStdDev(t, mean, sd);

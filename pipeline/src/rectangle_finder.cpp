@@ -32,6 +32,7 @@ bool RectangleFinder::Segment::fit() {
   // Residual sum of squares of s - (a t + b).
   const double rss = sss - 2 * a * sts - 2 * b * ss + a * a * stt + 2 * a * b * st + n * b * b;
   strength = sg / n;
+  grey_strength = sgg / n;
   // Distance across the line, not along the s axis: a steep line's points
   // lie further from it in s than they are from it.
   return rss / n / (1 + a * a) <= kMaxRms * kMaxRms;
@@ -70,6 +71,31 @@ cv::Point2f RectangleFinder::distort(const cv::Point2d& u) const {
   return cv::Point2f(static_cast<float>(K_(0, 0) * xd + K_(0, 2)), static_cast<float>(K_(1, 1) * yd + K_(1, 2)));
 }
 
+// Every buffer the whole image can need, once per image size: edge points
+// and chains at a generous density (a frame of texture may still grow them,
+// once), segment and junction lists at their usual counts.
+void RectangleFinder::size_scratch(cv::Size size) {
+  sized_for_ = size;
+  gx_.create(size, CV_16SC1);
+  gy_.create(size, CV_16SC1);
+  gxt_.create(size.width, size.height, CV_16SC1);
+  gyt_.create(size.width, size.height, CV_16SC1);
+  ggx_.create(size, CV_16SC1);
+  ggy_.create(size, CV_16SC1);
+  ggyt_.create(size.width, size.height, CV_16SC1);
+  const auto side = static_cast<std::size_t>(std::max(size.width, size.height));
+  const auto area = static_cast<std::size_t>(size.area());
+  prev_.reserve(side), prev2_.reserve(side), cur_.reserve(side);
+  points_.reserve(area / 4), sorted_.reserve(area / 4);
+  chains_.reserve(area / 16), chain_start_.reserve(area / 16 + 1), fill_.reserve(area / 16);
+  vertical_.reserve(1024), horizontal_.reserve(1024), dead_.reserve(1024);
+  results_.reserve(1024), kept_.reserve(1024);  // swapped each call: both hold either role
+  for (auto* lists : {&tl_of_h_, &tr_of_h_, &bl_of_v_, &br_of_v_}) {
+    lists->resize(1024);
+    for (auto& l : *lists) l.reserve(32);
+  }
+}
+
 const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey) {
   return find(grey, cv::Rect(0, 0, grey.cols, grey.rows));
 }
@@ -81,8 +107,8 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey) {
 // so chains follow steep edges. Only the fitted line must meet `tan_tol`.
 // `transposed` says the rows are image columns (the horizontal-edge pass);
 // points are stored in absolute, undistorted image coordinates.
-void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, double tan_tol, bool transposed,
-                              cv::Point origin, std::vector<Segment>& out) {
+void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, const cv::Mat& grey_primary,
+                              double tan_tol, bool transposed, cv::Point origin, std::vector<Segment>& out) {
   const int rows = primary.rows, cols = primary.cols;
   const int threshold = config_.edge_threshold;
   // The direction test in integers, scaled by 1024: |other| * 1024 <= |primary| * tan.
@@ -96,6 +122,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   for (int y = 0; y < rows; ++y) {
     const short* p = primary.ptr<short>(y);
     const short* s = secondary.ptr<short>(y);
+    const short* g = grey_primary.empty() ? p : grey_primary.ptr<short>(y);
     std::fill(cur_.begin(), cur_.end(), -1);
     for (int x = 1; x < cols - 1; ++x) {
       const int v = p[x];
@@ -162,7 +189,8 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
       ch.last_row = y;
       ch.last_s = here;
       ++ch.count;
-      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(mag)});
+      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(mag),
+                         static_cast<float>(std::abs(g[x]))});
       cur_[static_cast<std::size_t>(x)] = id;
     }
     std::swap(prev2_, prev_);
@@ -172,7 +200,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   chain_start_.assign(chains_.size() + 1, 0);
   for (std::size_t c = 0; c < chains_.size(); ++c) chain_start_[c + 1] = chain_start_[c] + chains_[c].count;
   sorted_.resize(points_.size());
-  std::vector<int>& fill = cur_;
+  std::vector<int>& fill = fill_;
   fill.assign(chain_start_.begin(), chain_start_.end() - 1);
   for (const EdgePoint& p : points_) sorted_[static_cast<std::size_t>(fill[static_cast<std::size_t>(p.chain)]++)] = p;
   out.clear();
@@ -221,6 +249,7 @@ void RectangleFinder::split(const EdgePoint* p, int n, int sign, double tan_tol,
     g.sts += t * sv;
     g.sss += sv * sv;
     g.sg += p[i].mag;
+    g.sgg += p[i].grey_mag;
     lo = std::min(lo, t);
     hi = std::max(hi, t);
   }
@@ -254,6 +283,7 @@ void RectangleFinder::merge(std::vector<Segment>& segs) {
         if (std::abs(a.at(mid) - b.at(mid)) > 1.5 || std::abs(a.at(b.hi) - b.at(b.hi)) > 2.0) continue;
         Segment m = a;
         m.n += b.n, m.st += b.st, m.ss += b.ss, m.stt += b.stt, m.sts += b.sts, m.sss += b.sss, m.sg += b.sg;
+        m.sgg += b.sgg;
         if (!m.fit()) continue;
         m.lo = a.lo;
         m.hi = b.hi;
@@ -268,6 +298,31 @@ void RectangleFinder::merge(std::vector<Segment>& segs) {
   for (std::size_t i = 0; i < segs.size(); ++i)
     if (!dead[i]) segs[k++] = segs[i];
   segs.resize(k);
+}
+
+// Each segment's parallel neighbours a frame's thickness away on either side,
+// whatever their sign, overlapping at least half the shorter of the two.
+void RectangleFinder::find_partners(std::vector<Segment>& segs) const {
+  for (auto& g : segs) g.partner_lo = g.partner_hi = 0.0;
+  // segs is sorted by lo (merge): a partner starts before this one ends.
+  for (std::size_t i = 0; i < segs.size(); ++i) {
+    Segment& a = segs[i];
+    for (std::size_t j = i + 1; j < segs.size() && segs[j].lo < a.hi; ++j) {
+      Segment& b = segs[j];
+      const double lo = std::max(a.lo, b.lo), hi = std::min(a.hi, b.hi);
+      if (hi - lo < 0.5 * std::min(a.length(), b.length()) || std::abs(a.a - b.a) > 0.1) continue;
+      const double mid = 0.5 * (lo + hi);
+      const double d = (b.at(mid) - a.at(mid)) / std::sqrt(1.0 + a.a * a.a);
+      if (std::abs(d) < 1.5 || std::abs(d) > config_.frame_px) continue;
+      if (d > 0) {
+        a.partner_hi = std::max(a.partner_hi, b.strength);
+        b.partner_lo = std::max(b.partner_lo, a.strength);
+      } else {
+        a.partner_lo = std::max(a.partner_lo, b.strength);
+        b.partner_hi = std::max(b.partner_hi, a.strength);
+      }
+    }
+  }
 }
 
 // Steep horizontal sides of one rectangle on a vertical wall, seen by a level
@@ -354,6 +409,15 @@ void RectangleFinder::assemble() {
           const double cov = std::min({coverage(L, tl.y, bl.y), coverage(R, tr.y, br.y), coverage(T, tl.x, tr.x),
                                        coverage(B, bl.x, br.x)});
           if (cov < config_.min_coverage) continue;
+          // One side per frame: not an inner outline (an edge as strong
+          // runs just outside it), not a shadow (a much stronger edge runs
+          // just inside it).
+          auto own_outline = [](const Segment& g, double outside, double inside) {
+            return outside < 0.5 * g.strength && inside <= 4.0 * g.strength;
+          };
+          if (!own_outline(L, L.partner_lo, L.partner_hi) || !own_outline(R, R.partner_hi, R.partner_lo) ||
+              !own_outline(T, T.partner_lo, T.partner_hi) || !own_outline(B, B.partner_hi, B.partner_lo))
+            continue;
           const cv::Point2d q[4] = {tl, tr, br, bl};
           if (std::max(std::abs(T.a), std::abs(B.a)) > strict_tan && !on_wall_plane(T, B, q)) continue;
           FoundRectangle f;
@@ -364,6 +428,8 @@ void RectangleFinder::assemble() {
           if (dark_votes == 2) continue;
           f.dark_inside = dark_votes > 2;
           f.contrast = static_cast<float>((L.strength + R.strength + T.strength + B.strength) / 16.0);
+          f.colour_edges = std::min({L.grey_strength, R.grey_strength, T.grey_strength, B.grey_strength}) <
+                           config_.edge_threshold;
           f.confidence = static_cast<float>(std::min(1.0, cov) * std::min(1.0, f.contrast / 30.0));
           results_.push_back(f);
         }
@@ -389,7 +455,40 @@ void RectangleFinder::assemble() {
 }
 
 const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, cv::Rect window) {
+  return find(grey, cv::Mat(), window);
+}
+
+// Sobel 3x3 of each channel (neighbours outside the window are read from the
+// image, clamped at its border); at each pixel the channel whose |gx| + |gy|
+// is largest gives both components.
+void RectangleFinder::colour_gradient(const cv::Mat& bgr, cv::Rect w, cv::Mat& gx, cv::Mat& gy) const {
+  const int last_row = bgr.rows - 1, last_col = bgr.cols - 1;
+  for (int y = 0; y < w.height; ++y) {
+    const int iy = w.y + y;
+    const uchar* up = bgr.ptr<uchar>(std::max(0, iy - 1));
+    const uchar* mid = bgr.ptr<uchar>(iy);
+    const uchar* down = bgr.ptr<uchar>(std::min(last_row, iy + 1));
+    short* ox = gx.ptr<short>(y);
+    short* oy = gy.ptr<short>(y);
+    for (int x = 0; x < w.width; ++x) {
+      const int ix = w.x + x;
+      const int l = 3 * std::max(0, ix - 1), c = 3 * ix, r = 3 * std::min(last_col, ix + 1);
+      int best = -1, bx = 0, by = 0;
+      for (int k = 0; k < 3; ++k) {
+        const int dx = (up[r + k] - up[l + k]) + 2 * (mid[r + k] - mid[l + k]) + (down[r + k] - down[l + k]);
+        const int dy = (down[l + k] - up[l + k]) + 2 * (down[c + k] - up[c + k]) + (down[r + k] - up[r + k]);
+        const int m = std::abs(dx) + std::abs(dy);
+        if (m > best) best = m, bx = dx, by = dy;
+      }
+      ox[x] = static_cast<short>(bx);
+      oy[x] = static_cast<short>(by);
+    }
+  }
+}
+
+const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window) {
   CV_Assert(grey.type() == CV_8UC1);
+  CV_Assert(bgr.empty() || (bgr.type() == CV_8UC3 && bgr.size() == grey.size()));
   window &= cv::Rect(0, 0, grey.cols, grey.rows);
   results_.clear();
   vertical_.clear();
@@ -399,18 +498,35 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, cv
   // Undistorted, the horizon of a camera tilted down by t is f tan(t) above
   // the principal point; without a calibration, the image centre's row.
   horizon_y_ = calibrated_ ? K_(1, 2) - K_(1, 1) * std::tan(deg2rad(config_.camera_tilt_deg)) : 0.5 * (grey.rows - 1);
-  cv::spatialGradient(grey(window), gx_, gy_);
-  extract(gx_, gy_, std::tan(deg2rad(config_.vertical_tolerance_deg)), false, window.tl(), vertical_);
-  cv::transpose(gx_, gxt_);
-  cv::transpose(gy_, gyt_);
+  if (grey.size() != sized_for_) size_scratch(grey.size());
+  // Views of the image-sized buffers: OpenCV writes into a view of the
+  // right size and type in place, so a window of a new size allocates nothing.
+  const cv::Rect rows(0, 0, window.width, window.height), cols(0, 0, window.height, window.width);
+  cv::Mat gx = gx_(rows), gy = gy_(rows), gxt = gxt_(cols), gyt = gyt_(cols);
+  cv::Mat grey_gx, grey_gyt;  // on colour edges only
+  if (bgr.empty()) {
+    cv::spatialGradient(grey(window), gx, gy);
+  } else {
+    grey_gx = ggx_(rows);
+    cv::Mat grey_gy = ggy_(rows);
+    cv::spatialGradient(grey(window), grey_gx, grey_gy);
+    grey_gyt = ggyt_(cols);
+    cv::transpose(grey_gy, grey_gyt);
+    colour_gradient(bgr, window, gx, gy);
+  }
+  extract(gx, gy, grey_gx, std::tan(deg2rad(config_.vertical_tolerance_deg)), false, window.tl(), vertical_);
+  cv::transpose(gx, gxt);
+  cv::transpose(gy, gyt);
   const double horizontal_deg = std::max(config_.horizontal_tolerance_deg, config_.oblique_horizontal_deg);
-  extract(gyt_, gxt_, std::tan(deg2rad(horizontal_deg)), true, window.tl(), horizontal_);
+  extract(gyt, gxt, grey_gyt, std::tan(deg2rad(horizontal_deg)), true, window.tl(), horizontal_);
   merge(vertical_);
   merge(horizontal_);
   const double min_len = config_.min_side_px * config_.min_coverage;
   auto too_short = [min_len](const Segment& g) { return g.length() < min_len; };
   vertical_.erase(std::remove_if(vertical_.begin(), vertical_.end(), too_short), vertical_.end());
   horizontal_.erase(std::remove_if(horizontal_.begin(), horizontal_.end(), too_short), horizontal_.end());
+  find_partners(vertical_);
+  find_partners(horizontal_);
   assemble();
   return results_;
 }

@@ -15,13 +15,20 @@ namespace pipeline {
 RectangleTracker::RectangleTracker(RectangleFinder& finder, RectangleTrackerConfig config)
     : finder_(finder), config_(config) {}
 
-void RectangleTracker::init(const cv::Mat& grey, const FoundRectangle& r) {
-  describe_rectangle(grey, r, marker_.id, marker_, scratch_);
+void RectangleTracker::init(const cv::Mat& grey, const FoundRectangle& r) { init(grey, cv::Mat(), r); }
+
+void RectangleTracker::init(const cv::Mat& grey, const cv::Mat& bgr, const FoundRectangle& r) {
+  describe_rectangle(grey, r, marker_.id, marker_);
   last_ = r;
   lost_frames_ = 0;
+  colour_edges_ = r.colour_edges && !bgr.empty();
 }
 
 RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, cv::Point2f motion) {
+  return track(grey, cv::Mat(), motion);
+}
+
+RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, const cv::Mat& bgr, cv::Point2f motion) {
   RectangleTrackResult res;
   std::array<cv::Point2f, 4> moved;
   float x0 = 1e9f, y0 = 1e9f, x1 = -1e9f, y1 = -1e9f;
@@ -39,8 +46,8 @@ RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, cv::Point2f mo
                cv::Rect(0, 0, grey.cols, grey.rows);
   const bool refinding = lost_frames_ > 0;
   double best = 1e9;
-  for (const FoundRectangle& f : finder_.find(grey, res.window)) {
-    describe_rectangle(grey, f, 0, candidate_, scratch_);
+  for (const FoundRectangle& f : finder_.find(grey, colour_edges_ ? bgr : cv::Mat(), res.window)) {
+    describe_rectangle(grey, f, 0, candidate_);
     if (descriptor_similarity(marker_, candidate_) < config_.min_look_similarity) continue;
     double motion_px = 0;
     for (int i = 0; i < 4; ++i) motion_px = std::max(motion_px, cv::norm(f.corners[static_cast<std::size_t>(i)] - moved[static_cast<std::size_t>(i)]));
@@ -63,7 +70,7 @@ RectangleTrackResult RectangleTracker::track(const cv::Mat& grey, cv::Point2f mo
   last_ = res.rect;
   // The look follows the view: aspect and interior drift with perspective
   // as the robot moves, so re-finding compares with the last view.
-  describe_rectangle(grey, res.rect, marker_.id, marker_, scratch_);
+  describe_rectangle(grey, res.rect, marker_.id, marker_);
   return res;
 }
 

@@ -30,6 +30,9 @@ struct MarkerDescriptor {
   float interior_mean = 0.0f;
   float interior_stddev = 0.0f;
   float edge_contrast = 0.0f;
+  // Rectangle: its outline shows in colour but not enough in grey, so it is
+  // found and tracked on colour edges (RectangleFinder's colour find).
+  bool colour_edges = false;
 };
 
 // Dynamic state in the current image (OpenCV pixel convention).

@@ -17,6 +17,10 @@ namespace pipeline {
 
 struct MarkerSearchConfig {
   int max_rectangles = 8;
+  // Rectangles on colour edges too when a colour image is given (signs as
+  // bright as their wall in grey); each found marker says which it needs.
+  // Off until the Teacher tracks such markers on colour edges as well.
+  bool colour_rectangles = false;
   int max_patches = 12;
   int patch = 21;
   double patch_spacing_px = 40.0;
@@ -26,11 +30,6 @@ struct MarkerSearchConfig {
   double min_colour_fill = 0.6;     // blob area over its bounding box
   RectangleFinderConfig rectangles;
   ColourTrackerConfig colour;
-};
-
-// Scratch for describing a rectangle: a mask sized once to the image.
-struct RectangleScratch {
-  cv::Mat mask;
 };
 
 class MarkerSearch {
@@ -73,8 +72,9 @@ class MarkerSearch {
   RectangleFinder finder_;
   uint32_t next_id_ = 1;
   std::vector<Marker> found_;  // a pool: found_[0..n_) are this call's
+  // Each kind's descriptor buffers, shared into whichever slot holds it.
+  std::vector<cv::Mat> patch_pool_, hist_pool_;
   std::size_t n_ = 0;
-  RectangleScratch rect_scratch_;
   // patch_centres: gradients, structure tensor sums, scores, candidates.
   std::vector<float> gxx_, gyy_, gxy_, row_, score_;
   std::vector<Corner> corners_;
@@ -86,9 +86,8 @@ class MarkerSearch {
 };
 
 Marker describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id);
-// The same into `out`, without allocating once `scratch` is sized.
-void describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id, Marker& out,
-                        RectangleScratch& scratch);
+// The same into `out`, without allocating.
+void describe_rectangle(const cv::Mat& grey, const FoundRectangle& r, uint32_t id, Marker& out);
 Marker describe_patch(const cv::Mat& grey, cv::Point2f centre, int size, uint32_t id);
 Marker describe_colour_patch(const cv::Mat& bgr, cv::Rect box, const ColourTrackerConfig& c, uint32_t id);
 

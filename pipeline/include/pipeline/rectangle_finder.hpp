@@ -9,7 +9,8 @@
 // slants when their two lines meet near the horizon on the side the rectangle
 // recedes to. The direction tolerances apply to the fitted lines; the per-pixel
 // test is loose. Works on the whole image or a window around a predicted
-// position. Scratch buffers are kept between calls.
+// position. Scratch buffers are sized to the image on its first call and
+// kept, so windows of any size allocate nothing once warm.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -36,6 +37,11 @@ struct RectangleFinderConfig {
   int edge_threshold = 40;                 // |Sobel 3x3| (4x the grey step of an ideal edge)
   double corner_gap_px = 12.0;              // how far a side's edge may stop short of its corner
   double min_coverage = 0.6;               // fraction of each side that must be edge
+  // Parallel edges closer than this, of either sign, are one side: a frame's
+  // two outlines, a border, a shadow. The side is the outermost of them that
+  // is not far fainter (a quarter) than the strongest inside it, as a
+  // shadow is.
+  double frame_px = 8.0;
   int max_results = 64;
 };
 
@@ -43,7 +49,10 @@ struct FoundRectangle {
   std::array<cv::Point2f, 4> corners;  // TL, TR, BR, BL
   float confidence = 0.0f;             // 0..1: edge coverage and contrast
   bool dark_inside = true;
-  float contrast = 0.0f;               // mean edge gradient / 4: grey-level step
+  float contrast = 0.0f;               // mean edge gradient / 4: grey-level step (or colour, on colour edges)
+  // Found on the colour gradient with a side too faint in grey for the grey
+  // finder: such a marker is tracked on colour edges too.
+  bool colour_edges = false;
   float aspect() const;
   cv::Point2f centre() const;
 };
@@ -59,6 +68,11 @@ class RectangleFinder {
   const std::vector<FoundRectangle>& find(const cv::Mat& grey);
   // Only inside `window` (clipped to the image); corners in image coordinates.
   const std::vector<FoundRectangle>& find(const cv::Mat& grey, cv::Rect window);
+  // On colour edges: each pixel's gradient is that of the colour channel of
+  // `bgr` (CV_8UC3, the grey image's size) that steps most there, so a sign
+  // as bright as its wall in grey has an outline. Grey outlines are found
+  // too; each result says whether it needed colour (colour_edges).
+  const std::vector<FoundRectangle>& find(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window);
   const RectangleFinderConfig& config() const { return config_; }
 
   // One straight edge chain, for diagnostics and tests.
@@ -68,9 +82,13 @@ class RectangleFinder {
     double a = 0.0, b = 0.0, lo = 0.0, hi = 0.0;
     int sign = 0;           // +1: grey rises along +x (vertical) or +y (horizontal)
     double strength = 0.0;  // mean |gradient|
+    double grey_strength = 0.0;  // mean |grey gradient| (the same but on colour edges)
+    // Strongest parallel edge within frame_px towards lower and higher s
+    // (left and right of a vertical side, above and below a horizontal one).
+    double partner_lo = 0.0, partner_hi = 0.0;
     // Least-squares sums of the chain's sub-pixel points (t along the axis,
     // s across it), kept so collinear pieces can be merged and refitted.
-    double n = 0, st = 0, ss = 0, stt = 0, sts = 0, sss = 0, sg = 0;
+    double n = 0, st = 0, ss = 0, stt = 0, sts = 0, sss = 0, sg = 0, sgg = 0;
     double length() const { return hi - lo; }
     bool fit();  // a, b from the sums; false if the chain is not straight
     double at(double t) const { return a * t + b; }
@@ -79,15 +97,22 @@ class RectangleFinder {
   const std::vector<Segment>& horizontal_segments() const { return horizontal_; }
 
  private:
-  void extract(const cv::Mat& primary, const cv::Mat& secondary, double tan_tol, bool transposed, cv::Point origin,
-               std::vector<Segment>& out);
+  // grey_primary: on colour edges, the grey gradient along the rows, else empty.
+  void extract(const cv::Mat& primary, const cv::Mat& secondary, const cv::Mat& grey_primary, double tan_tol,
+               bool transposed, cv::Point origin, std::vector<Segment>& out);
+  void colour_gradient(const cv::Mat& bgr, cv::Rect window, cv::Mat& gx, cv::Mat& gy) const;
   bool on_wall_plane(const Segment& top, const Segment& bottom, const cv::Point2d (&q)[4]) const;
   void merge(std::vector<Segment>& segs);
+  void find_partners(std::vector<Segment>& segs) const;
   void assemble();
   cv::Point2f distort(const cv::Point2d& undistorted) const;
+  void size_scratch(cv::Size image);
 
   RectangleFinderConfig config_;
-  cv::Mat gx_, gy_, gxt_, gyt_;
+  cv::Size sized_for_;
+  // Image-sized (transposed for the t's); each call uses a view. The grey
+  // gradient is in gx_, gy_, or in ggx_, ggy_ beside the colour one.
+  cv::Mat gx_, gy_, gxt_, gyt_, ggx_, ggy_, ggyt_;
   std::vector<Segment> vertical_, horizontal_;
   std::vector<FoundRectangle> results_, kept_;
   struct Chain {
@@ -99,11 +124,11 @@ class RectangleFinder {
   struct EdgePoint {
     int chain;
     float t, s;  // along and across the axis, undistorted
-    float mag;
+    float mag, grey_mag;
   };
   void split(const EdgePoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const;
   std::vector<EdgePoint> points_, sorted_;
-  std::vector<int> chain_start_;
+  std::vector<int> chain_start_, fill_;
   double horizon_y_ = 0.0;  // undistorted image row of the horizon
   bool calibrated_ = false;
   cv::Matx33d K_;

@@ -5,7 +5,7 @@
 // matches is the rectangle. When none qualifies the rectangle is lost, and
 // the window grows frame by frame, up to the whole image, matching on look
 // alone until it is re-found. No allocation per frame once warm: describing
-// each detection reuses this tracker's marker and scratch.
+// each detection reuses this tracker's marker.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -35,7 +35,12 @@ class RectangleTracker {
  public:
   RectangleTracker(RectangleFinder& finder, RectangleTrackerConfig config = {});
   void init(const cv::Mat& grey, const FoundRectangle& r);
+  // A rectangle found on colour edges (r.colour_edges) is tracked on them
+  // in the colour frames given to track; any other on grey edges.
+  void init(const cv::Mat& grey, const cv::Mat& bgr, const FoundRectangle& r);
   RectangleTrackResult track(const cv::Mat& grey, cv::Point2f predicted_motion = {0, 0});
+  RectangleTrackResult track(const cv::Mat& grey, const cv::Mat& bgr, cv::Point2f predicted_motion = {0, 0});
+  bool colour_edges() const { return colour_edges_; }
   const Marker& marker() const { return marker_; }
   bool lost() const { return lost_frames_ > 0; }
 
@@ -45,8 +50,8 @@ class RectangleTracker {
   Marker marker_;   // descriptor and state from the last frame it was seen in
   FoundRectangle last_;
   int lost_frames_ = 0;
+  bool colour_edges_ = false;
   Marker candidate_;  // each detection's look, compared with the marker's
-  RectangleScratch scratch_;
 };
 
 }  // namespace pipeline

@@ -1,0 +1,123 @@
+// The rectangle finder's edges: a colour sign as bright as its wall in grey
+// is found on colour edges only, says so, and is tracked on them; a grey
+// rectangle found on colour edges does not need them; a poster in a thick
+// frame is found once, by its outer outline, not by its frame's inner edge
+// or a mix of the two.
+#include <doctest/doctest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include <array>
+#include <vector>
+
+#include "pipeline/rectangle_finder.hpp"
+#include "pipeline/rectangle_tracker.hpp"
+
+namespace {
+
+using Quad = std::array<cv::Point2d, 4>;
+
+Quad box(double x0, double y0, double x1, double y1) { return {cv::Point2d(x0, y0), {x1, y0}, {x1, y1}, {x0, y1}}; }
+
+// Filled quads in order on a plain wall, anti-aliased (drawn 4x, averaged).
+cv::Mat draw(const cv::Scalar& wall, const std::vector<std::pair<Quad, cv::Scalar>>& quads) {
+  constexpr int kSs = 4;
+  cv::Mat big(480 * kSs, 640 * kSs, CV_8UC3, wall);
+  for (const auto& [q, colour] : quads) {
+    std::vector<cv::Point> pts;
+    for (const auto& c : q) pts.emplace_back(cvRound((c.x + 0.5) * kSs - 0.5), cvRound((c.y + 0.5) * kSs - 0.5));
+    cv::fillConvexPoly(big, pts, colour);
+  }
+  cv::Mat out;
+  cv::resize(big, out, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
+  return out;
+}
+
+double worst_corner(const Quad& truth, const pipeline::FoundRectangle& f) {
+  double worst = 0;
+  for (std::size_t i = 0; i < 4; ++i) worst = std::max(worst, cv::norm(cv::Point2d(f.corners[i]) - truth[i]));
+  return worst;
+}
+
+const pipeline::FoundRectangle* match(const std::vector<pipeline::FoundRectangle>& found, const Quad& truth, double px) {
+  const pipeline::FoundRectangle* best = nullptr;
+  for (const auto& f : found)
+    if (worst_corner(truth, f) <= px && (!best || worst_corner(truth, f) < worst_corner(truth, *best))) best = &f;
+  return best;
+}
+
+cv::Mat grey_of(const cv::Mat& bgr) {
+  cv::Mat g;
+  cv::cvtColor(bgr, g, cv::COLOR_BGR2GRAY);
+  return g;
+}
+
+}  // namespace
+
+TEST_CASE("an orange sign as bright as its wall in grey is found on colour edges only, and tracked on them") {
+  const cv::Scalar wall(165, 175, 180), orange(60, 160, 255);  // grey 175 and 177
+  const Quad sign = box(250.3, 180.6, 370.8, 270.2);
+  const cv::Mat bgr = draw(wall, {{sign, orange}});
+  const cv::Mat grey = grey_of(bgr);
+  pipeline::RectangleFinder finder;
+  CHECK(match(finder.find(grey), sign, 3.0) == nullptr);
+  const cv::Rect all(0, 0, grey.cols, grey.rows);
+  const pipeline::FoundRectangle* f = match(finder.find(grey, bgr, all), sign, 1.0);
+  REQUIRE(f != nullptr);
+  CHECK(f->colour_edges);
+  const pipeline::FoundRectangle start = *f;
+
+  SUBCASE("tracked on colour edges, not on grey") {
+    const Quad moved = box(256.1, 183.4, 376.6, 273.0);
+    const cv::Mat bgr2 = draw(wall, {{moved, orange}});
+    const cv::Mat grey2 = grey_of(bgr2);
+    pipeline::RectangleTracker tracker(finder);
+    tracker.init(grey, bgr, start);
+    CHECK(tracker.colour_edges());
+    const auto res = tracker.track(grey2, bgr2);
+    REQUIRE(res.ok);
+    CHECK(worst_corner(moved, res.rect) < 1.0);
+    pipeline::RectangleTracker grey_only(finder);
+    grey_only.init(grey, start);
+    CHECK_FALSE(grey_only.colour_edges());
+    CHECK_FALSE(grey_only.track(grey2).ok);
+  }
+  SUBCASE("a dark poster beside it, found on colour edges too, needs only grey") {
+    const Quad poster = box(420.2, 150.7, 560.4, 300.1);
+    const cv::Mat both = draw(wall, {{sign, orange}, {poster, cv::Scalar(50, 55, 60)}});
+    const auto& found = finder.find(grey_of(both), both, all);
+    const pipeline::FoundRectangle* p = match(found, poster, 1.0);
+    REQUIRE(p != nullptr);
+    CHECK_FALSE(p->colour_edges);
+    REQUIRE(match(found, sign, 1.0) != nullptr);
+    CHECK(match(found, sign, 1.0)->colour_edges);
+  }
+}
+
+TEST_CASE("a poster in a thick frame is found once, by its outer outline") {
+  // A 6 px dark frame round a pale picture with a darker band in it.
+  const Quad outer = box(200.4, 150.3, 420.7, 310.6);
+  const Quad inner = box(206.4, 156.3, 414.7, 304.6);
+  const cv::Mat bgr = draw(cv::Scalar(170, 170, 170), {{outer, cv::Scalar(30, 30, 30)},
+                                                      {inner, cv::Scalar(215, 215, 215)},
+                                                      {box(206.4, 230.0, 414.7, 262.0), cv::Scalar(120, 120, 120)}});
+  const cv::Mat grey = grey_of(bgr);
+  auto near_poster = [&](const std::vector<pipeline::FoundRectangle>& found) {
+    int n = 0;
+    for (const auto& f : found) n += worst_corner(outer, f) <= 25.0;
+    return n;
+  };
+  pipeline::RectangleFinder finder;
+  const auto& found = finder.find(grey);
+  CHECK(near_poster(found) == 1);
+  const pipeline::FoundRectangle* f = match(found, outer, 1.0);
+  REQUIRE(f != nullptr);
+  CHECK(f->dark_inside);
+  CHECK(match(found, inner, 3.0) == nullptr);
+  // Without the frame's outlines taken as one side, the inner outline and
+  // the mixes of the two come back as rectangles of their own.
+  pipeline::RectangleFinderConfig apart;
+  apart.frame_px = 0.0;
+  pipeline::RectangleFinder separate(apart);
+  CHECK(near_poster(separate.find(grey)) > 1);
+}
