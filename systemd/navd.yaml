@@ -71,8 +71,11 @@ robot:
   max_steer_accel: 1.57
   max_turret_accel: 1.57
   # robot.reply_timeout_ms is left out: the wire time plus 20 ms (or 30%)
-  # the tracking loop's command older than this stops the robot (< motion timeout)
-  command_stale_s: 0.5
+  # the tracking loop's command older than this stops the robot (< motion timeout).
+  # A stalled camera stops the robot this long after its last frame: 0.15 s meets
+  # the 200 ms stop bound (measured 172 ms, tests/e2e/test_repeat_faults.cpp) and
+  # rides out one late frame at 15 fps. The built-in default is 0.5 s.
+  command_stale_s: 0.15
   # no good exchange for this long: link lost, fault latched (< motion timeout);
   # single losses only lower the link quality (status) and are ridden out
   link_lost_s: 1.5
