@@ -7,8 +7,13 @@
 // grey step of at least 8 levels, half the views along a wall, and is scored
 // per class (facing, oblique, low contrast) with the detections that match no
 // rectangle of the world counted as false; --paper-labels gives the old set
-// (the paper's tolerances, a step of 15). With --images, also the detections
-// in each given image.
+// (the paper's tolerances, a step of 15). The set also takes the bench hall
+// of colour signs and thick frames (worlds/bench/signs_hall.yaml; without
+// it: --route-worlds-only) and labels signs whose outline shows only in
+// colour, their own class; the finder runs twice per frame, on grey edges
+// and with the colour option (colour_* keys), and each window once more on
+// the edges its marker's detection needed (window_chosen_*). With --images,
+// also the detections in each given image.
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -76,6 +81,7 @@ double corner_error(const sim::LabelledRectangle& truth, const Quad& q) {
 constexpr double kMatchPx = 3.0;
 constexpr double kLoosePx = 8.0;  // "found somewhere there", whatever the corner accuracy
 constexpr double kLowContrast = 15.0;  // grey levels: the old set's floor
+constexpr double kColourStep = 40.0;   // a colour sign's step in its strongest channel
 // A false detection this close to a rectangle of the world mixes its
 // outlines (a frame's outer edge with its inner one) rather than inventing one.
 constexpr double kNearPx = 25.0;
@@ -99,11 +105,13 @@ struct Tally {
   double corner_err() const { return found ? corner_err_sum / found : kNone; }
 };
 
-enum Class { kFacing, kOblique, kFaint, kClasses };
-const char* const kClassName[kClasses] = {"facing", "oblique", "low_contrast"};
+enum Class { kFacing, kOblique, kFaint, kColour, kClasses };
+const char* const kClassName[kClasses] = {"facing", "oblique", "low_contrast", "colour"};
 
+// Colour signs with little grey contrast are their own class, whatever
+// their slant; so are other faint outlines.
 Class class_of(const sim::LabelledRectangle& r) {
-  if (r.contrast < kLowContrast) return kFaint;
+  if (r.contrast < kLowContrast) return r.colour_contrast >= kColourStep ? kColour : kFaint;
   return r.facing ? kFacing : kOblique;
 }
 
@@ -141,6 +149,18 @@ struct Score {
   double false_near_per_frame() const { return frames ? static_cast<double>(false_near) / frames : kNone; }
 };
 
+// Whether the detection of `truth` among `found` (within 8 px) needed colour
+// edges: the choice a tracker of that marker makes.
+bool needs_colour(const sim::LabelledRectangle& truth, const std::vector<pipeline::FoundRectangle>& found) {
+  double best = kLoosePx;
+  bool colour = false;
+  for (const auto& f : found) {
+    const double e = corner_error(truth, f.corners);
+    if (e <= best) best = e, colour = f.colour_edges;
+  }
+  return colour;
+}
+
 std::vector<Quad> quads(const std::vector<pipeline::FoundRectangle>& r) {
   std::vector<Quad> q;
   for (const auto& f : r) q.push_back(f.corners);
@@ -152,6 +172,7 @@ struct Options {
   std::vector<std::string> images;
   bool raw = false;
   bool paper_labels = false;
+  bool route_worlds_only = false;
   uint64_t seed = sim::LabelledSetConfig{}.seed;
 };
 
@@ -163,6 +184,8 @@ int run(const Options& opt, bool json) {
   for (const auto& e : std::filesystem::directory_iterator(dir))
     if (e.path().extension() == ".yaml") worlds.push_back(e.path().string());
   std::sort(worlds.begin(), worlds.end());
+  // The hall of colour signs and thick frames the route worlds lack.
+  if (!opt.route_worlds_only) worlds.push_back(dir + "/bench/signs_hall.yaml");
   sim::LabelledSetConfig lc;
   lc.frames_per_world = per_world;
   lc.seed = opt.seed;
@@ -170,6 +193,10 @@ int run(const Options& opt, bool json) {
     lc.vertical_tolerance_deg = 90.0;
     lc.horizontal_tolerance_deg = 90.0;
     lc.min_contrast = 8.0;
+    lc.min_colour_contrast = kColourStep;
+    // Borders the finder takes as one side with their outline are not
+    // two rectangles (a margin of 2 px over its frame_px for the estimate).
+    lc.min_inner_border_px = pipeline::RectangleFinderConfig{}.frame_px + 2.0;
     lc.along_wall_fraction = 0.5;
   }
   std::string error;
@@ -181,13 +208,20 @@ int run(const Options& opt, bool json) {
   pipeline::RectangleFinder finder;
   const pipeline::CameraModel cam;
   if (!opt.raw) finder.set_calibration(cam.K, cam.dist, cv::Size(cam.width, cam.height));
-  Score whole, window, peer;
+  // colour: the whole frame on colour edges; window_chosen: each window on
+  // the edges its marker's whole-frame detection needed.
+  Score whole, window, peer, colour, window_chosen;
+  std::vector<pipeline::FoundRectangle> on_colour;
   for (const auto& f : set) {
     int64_t t0 = rt::now_ns();
     const auto& found = finder.find(f.grey);
     const double ms = (rt::now_ns() - t0) / 1e6;
     whole.add(f.rectangles, quads(found), ms);
     whole.add_false(f, quads(found));
+    t0 = rt::now_ns();
+    on_colour = finder.find(f.grey, f.colour, cv::Rect(0, 0, f.grey.cols, f.grey.rows));
+    colour.add(f.rectangles, quads(on_colour), (rt::now_ns() - t0) / 1e6);
+    colour.add_false(f, quads(on_colour));
     t0 = rt::now_ns();
     const auto sq = opencv_squares(f.grey, 400.0);
     peer.add(f.rectangles, sq, (rt::now_ns() - t0) / 1e6);
@@ -202,6 +236,10 @@ int run(const Options& opt, bool json) {
       t0 = rt::now_ns();
       const auto& w = finder.find(f.grey, win);
       window.add({r}, quads(w), (rt::now_ns() - t0) / 1e6);
+      const bool use_colour = needs_colour(r, on_colour);
+      t0 = rt::now_ns();
+      const auto& wc = finder.find(f.grey, use_colour ? f.colour : cv::Mat(), win);
+      window_chosen.add({r}, quads(wc), (rt::now_ns() - t0) / 1e6);
     }
   }
   Report rep("rect: " + std::to_string(set.size()) + " rendered 640x480 frames, " + std::to_string(whole.all.truths) +
@@ -220,6 +258,21 @@ int run(const Options& opt, bool json) {
   rep.add("false_near_per_frame", whole.false_near_per_frame(), "(of which within 25 px of one: mixed outlines)");
   rep.add("window_median_ms", window.median_ms(), "ms (window around the prediction)");
   rep.add("window_recall", window.all.recall());
+  // The colour option: the whole frame on colour edges, and each window on
+  // the edges its marker needed.
+  rep.add("colour_median_ms", colour.median_ms(), "ms (whole image, colour edges)");
+  rep.add("colour_recall", colour.all.recall());
+  for (int c = 0; c < kClasses; ++c) {
+    rep.add(std::string("colour_recall_") + kClassName[c], colour.per_class[c].recall());
+    rep.add(std::string("colour_corner_err_") + kClassName[c] + "_px", colour.per_class[c].corner_err(), "px (matched)");
+  }
+  rep.add("colour_false_per_frame", colour.false_per_frame());
+  rep.add("colour_false_near_per_frame", colour.false_near_per_frame());
+  rep.add("colour_speedup_vs_opencv", peer.median_ms() / std::max(1e-9, colour.median_ms()), "x");
+  rep.add("window_chosen_median_ms", window_chosen.median_ms(), "ms (window, each marker's edges)");
+  rep.add("window_chosen_recall", window_chosen.all.recall());
+  for (int c = 0; c < kClasses; ++c)
+    rep.add(std::string("window_chosen_recall_") + kClassName[c], window_chosen.per_class[c].recall());
   rep.add("opencv_median_ms", peer.median_ms(), "ms (OpenCV squares)");
   rep.add("opencv_recall", peer.all.recall());
   rep.add("opencv_corner_err_px", peer.all.corner_err(), "px");
@@ -268,6 +321,8 @@ Runner add_rect(CLI::App& sub) {
   sub.add_option("--frames", opt->frames, "labelled frames per world (default 20)")->check(tools::whole_in(1, 100000));
   sub.add_option("--images", opt->images, "also report the detections in these images (PATH...)");
   sub.add_flag("--raw", opt->raw, "without the camera calibration");
+  sub.add_flag("--route-worlds-only", opt->route_worlds_only,
+               "only the three route worlds (without bench/signs_hall.yaml), as the set was before the colour class");
   sub.add_flag("--paper-labels", opt->paper_labels,
                "label only rectangles within the paper's tolerances with a grey step of 15 (the old set)");
   sub.add_option("--seed", opt->seed, "another labelled set (default " + std::to_string(opt->seed) + ")")

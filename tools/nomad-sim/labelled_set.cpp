@@ -27,23 +27,29 @@ bool sides_within(const std::array<cv::Point2d, 4>& c, int min_side_px, double v
          slant_deg(c[0], c[3], true) <= vertical_deg && slant_deg(c[1], c[2], true) <= vertical_deg;
 }
 
-// Grey-level step across a side: mean |inside - outside| 3 px either side
-// of the middle 60% of the side.
-double side_contrast(const cv::Mat& grey, cv::Point2d a, cv::Point2d b, cv::Point2d centre) {
+// Step across a side: mean |inside - outside| 3 px either side of the
+// middle 60% of the side, in grey and in the channel of the colour image
+// that steps most at each sample.
+struct Step {
+  double grey = 0.0, colour = 0.0;
+};
+Step side_contrast(const cv::Mat& grey, const cv::Mat& bgr, cv::Point2d a, cv::Point2d b, cv::Point2d centre) {
   const cv::Point2d d = b - a;
   cv::Point2d n(-d.y, d.x);
   n /= std::hypot(n.x, n.y);
   if ((centre - a).dot(n) < 0) n = -n;  // n points inside
-  double sum = 0;
+  Step sum;
   int count = 0;
   for (int i = 0; i <= 10; ++i) {
     const cv::Point2d p = a + d * (0.2 + 0.06 * i);
     const cv::Point in(cvRound(p.x + 3 * n.x), cvRound(p.y + 3 * n.y)), out(cvRound(p.x - 3 * n.x), cvRound(p.y - 3 * n.y));
     if (!cv::Rect(0, 0, grey.cols, grey.rows).contains(in) || !cv::Rect(0, 0, grey.cols, grey.rows).contains(out)) continue;
-    sum += std::abs(grey.at<uchar>(in) - grey.at<uchar>(out));
+    sum.grey += std::abs(grey.at<uchar>(in) - grey.at<uchar>(out));
+    const cv::Vec3b ci = bgr.at<cv::Vec3b>(in), co = bgr.at<cv::Vec3b>(out);
+    sum.colour += std::max({std::abs(ci[0] - co[0]), std::abs(ci[1] - co[1]), std::abs(ci[2] - co[2])});
     ++count;
   }
-  return count ? sum / count : 0.0;
+  return count ? Step{sum.grey / count, sum.colour / count} : Step{};
 }
 
 }  // namespace
@@ -121,8 +127,24 @@ std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& wor
           }
           if (!visible) continue;
           r.facing = sides_within(r.corners, config.min_side_px, config.facing_vertical_deg, config.facing_horizontal_deg);
-          const bool labelled = !photograph && sides_within(r.corners, config.min_side_px, config.vertical_tolerance_deg,
-                                                            config.horizontal_tolerance_deg);
+          bool labelled = !photograph && sides_within(r.corners, config.min_side_px, config.vertical_tolerance_deg,
+                                                      config.horizontal_tolerance_deg);
+          if (pass == 1 && labelled && config.min_inner_border_px > 0) {
+            // The border's width in the image: each inner side's middle from
+            // the outer side's line.
+            const auto outer = world.corners(o);
+            std::array<cv::Point2d, 4> oc;
+            for (int i = 0; i < 4 && labelled; ++i) {
+              const auto px = renderer.project(f.pose, outer[static_cast<std::size_t>(i)]);
+              labelled = px.has_value();
+              if (labelled) oc[static_cast<std::size_t>(i)] = *px;
+            }
+            for (std::size_t i = 0; i < 4 && labelled; ++i) {
+              const cv::Point2d a = oc[i], d = oc[(i + 1) % 4] - a;
+              const cv::Point2d m = 0.5 * (r.corners[i] + r.corners[(i + 1) % 4]);
+              labelled = std::abs(d.x * (m.y - a.y) - d.y * (m.x - a.x)) / std::hypot(d.x, d.y) >= config.min_inner_border_px;
+            }
+          }
           (labelled ? f.rectangles : f.unlabelled).push_back(r);
         }
       }
@@ -130,17 +152,24 @@ std::vector<LabelledFrame> make_labelled_set(const std::vector<std::string>& wor
       f.colour.create(camera.height, camera.width, CV_8UC3);
       renderer.render(f.pose, f.colour);
       cv::cvtColor(f.colour, f.grey, cv::COLOR_BGR2GRAY);
-      // A rectangle is labelled only where the grey image shows its outline:
-      // a yellow sign on a pale wall has no grey edge to find.
+      // A rectangle is labelled only where the image shows its outline: in
+      // grey, or, when asked, in colour (a yellow sign on a pale wall has no
+      // grey edge to find, but a colour one).
       std::vector<LabelledRectangle> seen;
       for (auto& r : f.rectangles) {
         const cv::Point2d centre = (r.corners[0] + r.corners[1] + r.corners[2] + r.corners[3]) * 0.25;
-        double weakest = 1e9;
-        for (int i = 0; i < 4; ++i)
-          weakest = std::min(weakest, side_contrast(f.grey, r.corners[static_cast<std::size_t>(i)],
-                                                    r.corners[static_cast<std::size_t>((i + 1) % 4)], centre));
-        r.contrast = weakest;
-        (weakest >= config.min_contrast ? seen : f.unlabelled).push_back(r);
+        Step weakest{1e9, 1e9};
+        for (int i = 0; i < 4; ++i) {
+          const Step s = side_contrast(f.grey, f.colour, r.corners[static_cast<std::size_t>(i)],
+                                       r.corners[static_cast<std::size_t>((i + 1) % 4)], centre);
+          weakest.grey = std::min(weakest.grey, s.grey);
+          weakest.colour = std::min(weakest.colour, s.colour);
+        }
+        r.contrast = weakest.grey;
+        r.colour_contrast = weakest.colour;
+        const bool shown = weakest.grey >= config.min_contrast ||
+                           (config.min_colour_contrast > 0 && weakest.colour >= config.min_colour_contrast);
+        (shown ? seen : f.unlabelled).push_back(r);
       }
       f.rectangles.swap(seen);
       if (f.rectangles.empty()) continue;

@@ -25,6 +25,9 @@ struct LabelledRectangle {
   std::string name;
   bool facing = true;     // sides within the paper's tolerances (facing_*_deg)
   double contrast = 0.0;  // grey step across its weakest side
+  // Colour step across its weakest side: the largest of the three channels'
+  // steps (a sign as bright as its wall in grey still steps in colour).
+  double colour_contrast = 0.0;
 };
 
 struct LabelledFrame {
@@ -48,6 +51,13 @@ struct LabelledSetConfig {
   double horizontal_tolerance_deg = 35.0;
   int supersample = 2;
   double min_contrast = 15.0;  // grey levels across every side
+  // Also label rectangles under min_contrast in grey whose every side steps
+  // at least this much in one colour channel (0: the grey outline only).
+  double min_colour_contrast = 0.0;
+  // A flat border's inner outline is a rectangle of its own only where the
+  // border is at least this wide in the image; thinner, the border and its
+  // content are one marker (listed, not labelled). 0: always labelled.
+  double min_inner_border_px = 0.0;
   // The paper's definition, for LabelledRectangle::facing.
   double facing_vertical_deg = 12.0;
   double facing_horizontal_deg = 35.0;
