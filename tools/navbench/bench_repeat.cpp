@@ -8,10 +8,12 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <limits>
+#include <thread>
 
 #include "benches.hpp"
 #include "map_store/map_file.hpp"
@@ -27,6 +29,10 @@ struct Options {
   std::string plot;
   bool no_faults = false;
   double camera_hz = 15.0;
+  int first_seed = 1;
+  std::string place;  // only this place (default every place)
+  bool trace = false;
+  int jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 };
 
 void plot(const std::string& path, const sim::World& world, const Taught& taught, const std::vector<GoalRun>& runs) {
@@ -74,6 +80,7 @@ int run(const Options& opt, bool json) {
   LoopConfig config;
   config.camera = *cam;
   config.camera_hz = opt.camera_hz;
+  if (opt.trace) config.trace = stderr;
   const sim::Route& route = world->routes.front();
   std::fprintf(stderr, "navbench repeat: teaching %s route %s\n", world->name.c_str(), route.name.c_str());
   const Taught taught = teach_route(*world, route, config);
@@ -87,28 +94,48 @@ int run(const Options& opt, bool json) {
     map_bytes = static_cast<double>(std::filesystem::file_size(snapshot));
     std::filesystem::remove(snapshot);
   }
-  std::vector<GoalRun> runs;
+  // Every (seed, place) run is independent and deterministic on its own
+  // (its own SimLoop, Repeater and seeds; the taught map is shared read-only),
+  // so they run on --jobs threads and are reported in order.
+  struct Job {
+    int seed;
+    std::string place;
+  };
+  std::vector<Job> jobs;
+  for (int seed = opt.first_seed; seed < opt.first_seed + opt.seeds; ++seed)
+    for (const auto& [place, truth] : taught.places)
+      if (opt.place.empty() || place == opt.place) jobs.push_back({seed, place});
+  std::vector<GoalRun> runs(jobs.size());
+  std::atomic<std::size_t> next_job{0};
+  auto worker = [&] {
+    for (std::size_t j = next_job++; j < jobs.size(); j = next_job++) {
+      double side = 0, heading = 0;
+      perturbation(static_cast<uint64_t>(jobs[j].seed), side, heading);
+      Faults faults;
+      if (!opt.no_faults && jobs[j].seed % 2 == 0) faults.occluder = true, faults.exposure_drift = 0.15;
+      runs[j] = repeat_to(*world, route, taught, jobs[j].place, config, side, heading, faults,
+                          static_cast<uint64_t>(jobs[j].seed));
+    }
+  };
+  const int threads = opt.trace ? 1 : std::max(1, std::min<int>(opt.jobs, static_cast<int>(jobs.size())));
+  std::vector<std::thread> pool;
+  for (int i = 1; i < threads; ++i) pool.emplace_back(worker);
+  worker();
+  for (auto& th : pool) th.join();
   std::vector<double> err_cm, err_deg;
   int reached = 0, handoffs = 0, failures = 0;
   double blocked = 0.0;
-  for (int seed = 1; seed <= opt.seeds; ++seed) {
-    double side = 0, heading = 0;
-    perturbation(static_cast<uint64_t>(seed), side, heading);
-    Faults faults;
-    if (!opt.no_faults && seed % 2 == 0) faults.occluder = true, faults.exposure_drift = 0.15;
-    for (const auto& [place, truth] : taught.places) {
-      GoalRun r = repeat_to(*world, route, taught, place, config, side, heading, faults, static_cast<uint64_t>(seed));
-      std::fprintf(stderr, "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s%s%s\n",
-                   seed, place.c_str(), r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
-                   r.handoff_failures, r.blocked_s, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
-      reached += r.reached;
-      handoffs += r.handoffs;
-      failures += r.handoff_failures;
-      blocked += r.blocked_s;
-      err_cm.push_back(r.err_cm);
-      err_deg.push_back(r.err_deg);
-      runs.push_back(std::move(r));
-    }
+  for (std::size_t j = 0; j < jobs.size(); ++j) {
+    const GoalRun& r = runs[j];
+    std::fprintf(stderr, "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s%s%s\n",
+                 jobs[j].seed, r.place.c_str(), r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
+                 r.handoff_failures, r.blocked_s, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
+    reached += r.reached;
+    handoffs += r.handoffs;
+    failures += r.handoff_failures;
+    blocked += r.blocked_s;
+    err_cm.push_back(r.err_cm);
+    err_deg.push_back(r.err_deg);
   }
   Report rep("repeat: " + world->name + " (" + route.name + "), " + std::to_string(opt.seeds) + " seeds" +
              (opt.no_faults ? "" : ", faults on even seeds"));
@@ -147,6 +174,11 @@ Runner add_repeat(CLI::App& sub) {
   sub.add_option("--seeds", opt->seeds, "perturbed starts (default 20)")->check(tools::whole_in(1, 1000));
   sub.add_option("--plot", opt->plot, "write a trajectory plot PNG (walls, taught path, repeated paths)");
   sub.add_option("--camera-hz", opt->camera_hz, "camera frame rate (default 15)");
+  sub.add_option("--first-seed", opt->first_seed, "the first seed (default 1)")->check(tools::whole_in(1, 1000000));
+  sub.add_option("--place", opt->place, "repeat to this place only (default every place)");
+  sub.add_option("--jobs", opt->jobs, "runs at once on this many threads (default: the cores; results do not depend on it)")
+      ->check(tools::whole_in(1, 256));
+  sub.add_flag("--trace", opt->trace, "log each traversal to stderr (handoffs, servo error each second)");
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
   return [opt](bool json) { return run(*opt, json); };
 }

@@ -35,6 +35,24 @@ sim::SimLoopConfig loop_config(const LoopConfig& c, double x, double y, double h
   return sc;
 }
 
+void trace(const LoopConfig& config, const pipeline::Repeater& rep, double t, const cv::Vec3d& camera,
+           std::size_t& traced_events, double& traced_s, bool finished) {
+  const auto& ev = rep.events();
+  for (; traced_events < ev.size(); ++traced_events) {
+    const auto& e = ev[traced_events];
+    std::fprintf(config.trace, "%8.2f  handoff to leg %zu at key scene %u after %s: %s, %s, %d markers, waited %.1f s\n", e.t_s,
+                 e.leg, e.key_scene, e.after == pipeline::Leg::Gap ? "gap" : e.after == pipeline::Leg::Join ? "join" : "servo",
+                 e.ok ? "ok" : "FAILED", e.outcome, e.acquired, e.waited_s);
+  }
+  if (t - traced_s < config.trace_period_s && !finished) return;
+  traced_s = t;
+  const auto& s = rep.status();
+  std::fprintf(config.trace,
+               "%8.2f  (%6.2f, %6.2f)  %-9s leg %zu/%zu  at %u -> %u (goal %u)  tracked %d  err %.2f px  cond %.1f  %s\n", t,
+               camera[0], camera[1], pipeline::repeat_state_name(s.state), s.leg, rep.schedule().legs.size(), s.key_scene,
+               s.target, s.goal, s.tracked, s.pixel_error, s.condition, s.reason);
+}
+
 }  // namespace
 
 pipeline::CameraModel half_camera(pipeline::CameraModel cam) {
@@ -59,15 +77,17 @@ void note_step(const LoopConfig& config, std::chrono::steady_clock::time_point b
 }
 }  // namespace
 
-Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config) {
+Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config,
+                   pipeline::MapEditSink* sink) {
   Taught out;
   sim::SimLoop loop(world, config.camera, loop_config(config, route.start_x, route.start_y, route.start_heading_rad, 1));
   sim::Guide guide(route, loop.config().driver);
   mapstore::Map map;
-  pipeline::Teacher teacher(map, nullptr, config.camera, config.teacher);
+  pipeline::Teacher teacher(map, sink, config.camera, config.teacher);
   std::map<uint64_t, FloorPose> truth_at;  // frame seq -> true camera pose
   const double limit_s = 60.0 + 4.0 * route.length_m() / std::max(0.05, route.speed_mps);
-  bool done = false;
+  bool done = false, have_odom = false;
+  double last_x = 0.0, last_y = 0.0;
   while (!done && loop.t() < limit_s) {
     loop.step();
     if (loop.frame_ready()) {
@@ -76,6 +96,8 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
       f.stamp_s = static_cast<double>(loop.frame_stamp_ns()) * 1e-9;
       const auto& o = loop.odometry();
       f.pose = {o.x_m, o.y_m, o.steer_rad, o.turret_rad};
+      if (have_odom) out.odometry_m += std::hypot(o.x_m - last_x, o.y_m - last_y);
+      last_x = o.x_m, last_y = o.y_m, have_odom = true;
       const auto began = std::chrono::steady_clock::now();
       teacher.step(loop.grey(), loop.bgr(), f);
       note_step(config, began);
@@ -96,7 +118,7 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
     loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
   }
   out.seconds = loop.t();
-  if (!done) out.error = "the guide did not finish the route in time";
+  if (!done) out.error = "the guide did not finish the route in " + std::to_string(limit_s) + " s";
   out.map = teacher.map();
   out.route_m = route.length_m();
   if (!out.map.key_scenes.empty()) out.start_key_scene = out.map.key_scenes.front().id;
@@ -148,6 +170,8 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   const double limit_s = 90.0 + 6.0 * taught.route_m / std::max(0.05, route.speed_mps);
   pipeline::VelocityCommand cmd;
   bool finished = false;
+  std::size_t traced_events = 0;
+  double traced_s = -1e9;
   while (!finished && loop.t() < limit_s) {
     loop.step();
     if (loop.frame_ready()) {
@@ -158,6 +182,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
       const auto& p = loop.frame_truth().camera.position;
       run.path.emplace_back(p[0], p[1]);
       finished = out.status->state == pipeline::RepeatState::Arrived || out.status->state == pipeline::RepeatState::Failed;
+      if (config.trace) trace(config, rep, loop.t(), p, traced_events, traced_s, finished);
     }
     if (loop.servo_tick()) {
       if (cmd.hold || finished) loop.command(0.0, 0.0, 0.0);

@@ -10,12 +10,14 @@
 #include <opencv2/core.hpp>
 
 #include <cstdint>
+#include <cstdio>
 #include <map>
 #include <string>
 #include <vector>
 
 #include "map_store/model.hpp"
 #include "pipeline/camera_model.hpp"
+#include "pipeline/map_edit_sink.hpp"
 #include "pipeline/repeater.hpp"
 #include "pipeline/teacher.hpp"
 #include "world.hpp"
@@ -35,6 +37,11 @@ struct LoopConfig {
   // Repeater::step, one frame each) is appended, in milliseconds
   // (navbench step).
   std::vector<double>* step_ms = nullptr;
+  // When set, the traversal is logged here: every handoff as it happens and,
+  // each `trace_period_s` of simulated time, the key scene servoed to, the
+  // markers tracked, the pixel error and what the repeater is doing.
+  std::FILE* trace = nullptr;
+  double trace_period_s = 1.0;
 };
 
 // The true camera pose on the floor.
@@ -48,11 +55,15 @@ struct Taught {
   std::vector<cv::Point2d> path;            // the true camera positions while teaching
   uint32_t start_key_scene = 0;
   double route_m = 0.0;
+  double odometry_m = 0.0;  // driven while teaching, by the odometry
   double seconds = 0.0;
   std::string error;  // empty when the route was taught to its end
 };
 
-Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config);
+// `sink`, when given, receives the map builder's edits as made (navbench
+// map's journal).
+Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config,
+                   pipeline::MapEditSink* sink = nullptr);
 
 struct Faults {
   bool occluder = false;        // a person crosses the view mid-traversal
