@@ -17,14 +17,12 @@
 #include <vector>
 
 #include "benches.hpp"
-#include "guide.hpp"
 #include "map_store/map_file.hpp"
 #include "map_store/records.hpp"
 #include "pipeline/camera_model.hpp"
 #include "pipeline/map_journal.hpp"
-#include "pipeline/teacher.hpp"
+#include "repeat_run.hpp"
 #include "rt/clock.hpp"
-#include "sim_loop.hpp"
 #include "world.hpp"
 
 namespace navbench {
@@ -291,16 +289,6 @@ Taught teach(const sim::World& world, const sim::Route& route, const pipeline::C
   Taught t;
   t.world = world.name;
   t.route = route.name;
-  sim::SimLoopConfig sc;
-  sc.robot.start_x_m = route.start_x;
-  sc.robot.start_y_m = route.start_y;
-  sc.robot.start_heading_rad = route.start_heading_rad;
-  sc.robot.odom_noise = 0.005;
-  sc.robot.odom_slip = 0.003;
-  sc.effects.noise_sigma = 1.5;
-  sc.colour = true;
-  sim::SimLoop loop(world, cam, sc);
-  sim::Guide guide(route, loop.config().driver);
   const std::string path = dir.file(world.name + "-" + route.name + ".navmap");
   mapstore::Map map;
   std::string note;
@@ -310,40 +298,17 @@ Taught teach(const sim::World& world, const sim::Route& route, const pipeline::C
     return t;
   }
   pipeline::JournalSink sink(**journal);
-  pipeline::Teacher teacher(map, &sink, cam);
-  const double limit_s = 60.0 + 4.0 * route.length_m() / std::max(0.05, route.speed_mps);
-  bool have_odom = false, done = false;
-  double last_x = 0.0, last_y = 0.0;
-  while (!done && loop.t() < limit_s) {
-    loop.step();
-    if (loop.frame_ready()) {
-      pipeline::TeachFrame f;
-      f.seq = loop.frame_seq();
-      f.stamp_s = static_cast<double>(loop.frame_stamp_ns()) * 1e-9;
-      const auto& o = loop.odometry();
-      f.pose = {o.x_m, o.y_m, o.steer_rad, o.turret_rad};
-      if (have_odom) t.route_m += std::hypot(o.x_m - last_x, o.y_m - last_y);
-      last_x = o.x_m, last_y = o.y_m, have_odom = true;
-      teacher.step(loop.grey(), loop.bgr(), f);
-    }
-    if (!loop.servo_tick()) continue;
-    const auto tr = loop.truth().robot;
-    const sim::GuideCommand g = guide.update(tr.x_m, tr.y_m, tr.steer_rad, tr.turret_rad, loop.t());
-    if (!g.mark.empty()) teacher.mark(std::string(g.mark));
-    if (g.done) {
-      teacher.stop();
-      done = true;
-      loop.stop();
-    } else {
-      loop.command(g.trans_mps, g.steer_radps, g.turret_radps);
-    }
-  }
-  t.seconds = loop.t();
-  if (!done) t.error = "the guide did not finish the route in " + std::to_string(limit_s) + " s";
+  // The closed loop's teaching (repeat_run.hpp), its edits into the journal.
+  LoopConfig config;
+  config.camera = cam;
+  const navbench::Taught taught = teach_route(world, route, config, &sink);
+  t.seconds = taught.seconds;
+  t.route_m = taught.odometry_m;
+  t.error = taught.error;
   if (sink.stalled()) t.error = "the journal refused an edit (every slot in flight): the file is a prefix";
   if (auto st = (*journal)->close(); !st.ok()) t.error = st.error().message;
   t.bytes = std::filesystem::file_size(path);
-  for (const auto& k : teacher.map().key_scenes) {
+  for (const auto& k : taught.map.key_scenes) {
     t.thumbnail_bytes += 8 + k.thumbnail.pixels.size();
     for (const auto& m : k.markers) {
       if (m.kind == mapstore::MarkerKind::SsdPatch) ++t.ssd;
@@ -351,7 +316,7 @@ Taught teach(const sim::World& world, const sim::Route& route, const pipeline::C
       else ++t.rectangles;
     }
   }
-  t.key_scenes = teacher.map().key_scenes.size();
+  t.key_scenes = taught.map.key_scenes.size();
   if (t.key_scenes > 0) {
     t.ssd /= static_cast<double>(t.key_scenes);
     t.colour /= static_cast<double>(t.key_scenes);
