@@ -16,6 +16,7 @@
 #include <numbers>
 #include <sstream>
 
+#include "pipeline/predictor.hpp"
 #include "rt/clock.hpp"
 #include "rt/thread_policy.hpp"
 
@@ -332,7 +333,7 @@ void Daemon::tracking_thread() {
         const NavigatorOutput out =
             navigator_->on_frame(frame, slot.meta.seq, prediction_.read().item->value, odom, deadline);
         command_.publish(out.command, rt::now_ns());
-        points_.publish(out.points, rt::now_ns());
+        predictor_input_.publish(out.predictor_input, rt::now_ns());
         navigator_->status(nav);
         nav_status_.publish(nav, rt::now_ns());
         ++stats.frames_used;
@@ -349,18 +350,23 @@ void Daemon::tracking_thread() {
 void Daemon::predictor_thread() {
   apply_policy("navd-predictor", config_.predictor.cpu, config_.predictor.fifo_priority, predictor_log_);
   guarded("predictor", predictor_log_, [&] {
+    // Made before the loop: predict_markers allocates nothing.
+    const std::optional<CameraModel> camera = navigator_->camera_model();
+    PredictorConfig pc;
+    if (camera) pc.focal_px = camera->focal_px();
+    KeyScenePredictor predictor(pc);
+    KnownScene scene;
+    MarkerPredictions p;
     predictor_loop_.run(stop_predictor_, [&](int64_t) {
       predictor_beat_.beat();
-      const auto in = points_.read();
+      const auto in = predictor_input_.read();
       if (!in.fresh) return;
-      Prediction p;
-      p.count = in.item->value.count;
-      for (int i = 0; i < p.count; ++i) {
-        p.x[i] = in.item->value.x[i];
-        p.y[i] = in.item->value.y[i];
-        p.sigma_px[i] = 20.0f;
+      if (camera) {
+        predict_markers(in.item->value, *camera, predictor, scene, p);
+      } else {
+        p = MarkerPredictions{};
+        p.based_on_frame_seq = in.item->value.frame_seq;
       }
-      p.based_on_frame_seq = in.item->value.frame_seq;
       prediction_.publish(p, rt::now_ns());
     });
   });

@@ -29,7 +29,7 @@ bool Navigator::poll(ModeReply&, int64_t) { return false; }
 
 void Navigator::status(NavigatorStatus& out) const { out = NavigatorStatus{}; }
 
-NavigatorOutput HoldStillNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction&,
+NavigatorOutput HoldStillNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const MarkerPredictions&,
                                              const OdometrySample&, int64_t) {
   NavigatorOutput out;
   out.command.hold = true;

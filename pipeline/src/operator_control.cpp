@@ -5,6 +5,8 @@
 #include <cmath>
 #include <string>
 
+#include "pipeline/predictor.hpp"
+
 namespace pipeline {
 namespace {
 
@@ -50,6 +52,19 @@ control::Reply status_reply(const DaemonStatus& d) {
   j["servoable"] = n.servoable;
   j["junction"] = n.proposal ? nlohmann::ordered_json{{"key_scene", n.proposal_key_scene}, {"score", n.proposal_score}}
                              : nlohmann::ordered_json(nullptr);
+  // What the predictor thread says of the key scene servoed to: the view's
+  // offset from it, and how many of its markers not tracked it placed.
+  j["prediction"] = n.prediction_key_scene == 0
+                        ? nlohmann::ordered_json(nullptr)
+                        : nlohmann::ordered_json{
+                              {"key_scene", n.prediction_key_scene},
+                              {"located", n.prediction_failure == 0},
+                              {"reason", failure_name(static_cast<PredictFailure>(n.prediction_failure))},
+                              {"right_m", n.prediction_right_m},
+                              {"forward_m", n.prediction_forward_m},
+                              {"yaw_rad", n.prediction_yaw_rad},
+                              {"predicted", n.predicted},
+                              {"sigma_px_max", n.prediction_sigma_px}};
   j["note"] = n.note[0] ? nlohmann::ordered_json(n.note) : nlohmann::ordered_json(nullptr);
   j["recovery"] = n.recovery[0] ? nlohmann::ordered_json(n.recovery) : nlohmann::ordered_json(nullptr);
   j["dry_run"] = d.dry_run;

@@ -1044,4 +1044,46 @@ Prediction KeyScenePredictor::predict(int point) const {
 
 ViewOffset KeyScenePredictor::offset() const { return {motion_[0], motion_[1], motion_[2]}; }
 
+void predict_markers(const PredictorInput& in, const CameraModel& camera, KeyScenePredictor& predictor,
+                     KnownScene& scene, MarkerPredictions& out) {
+  out = MarkerPredictions{};
+  out.based_on_frame_seq = in.frame_seq;
+  out.key_scene = in.key_scene;
+  if (in.key_scene == 0) return;
+  const int n = std::clamp(in.count, 0, kPredictMaxPoints);
+  scene.reset(n);
+  for (int i = 0; i < n; ++i) {
+    mapstore::DepthEstimate d;
+    d.known = in.depth_known[i];
+    d.depth_m = in.depth_m[i];
+    d.depth_var = in.depth_var[i];
+    d.height_m = in.height_m[i];
+    d.height_var = in.height_var[i];
+    scene.point[i] = known_point({in.key_u[i], in.key_v[i]}, d);
+    if (in.seen[i]) scene.observe(i, {in.u[i], in.v[i]});
+  }
+  const PredictFailure located = predictor.locate(scene);
+  out.failure = static_cast<uint8_t>(located);
+  if (located != PredictFailure::None) return;
+  out.used_points = predictor.used_points();
+  const ViewOffset o = predictor.offset();
+  out.right_m = static_cast<float>(o.right_m);
+  out.forward_m = static_cast<float>(o.forward_m);
+  out.yaw_rad = static_cast<float>(o.yaw_rad);
+  const double f = camera.focal_px();
+  for (int i = 0; i < n; ++i) {
+    if (in.seen[i] || !in.depth_known[i]) continue;
+    const Prediction p = predictor.predict(i);
+    if (!p.ok()) continue;
+    const auto px = camera.pixel_from_level(p.level);
+    const double sigma = p.sigma_px(f, f);
+    if (!px || !std::isfinite(sigma)) continue;
+    const int k = out.count++;
+    out.id[k] = in.id[i];
+    out.x[k] = static_cast<float>(px->x);
+    out.y[k] = static_cast<float>(px->y);
+    out.sigma_px[k] = static_cast<float>(sigma);
+  }
+}
+
 }  // namespace pipeline

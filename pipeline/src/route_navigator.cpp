@@ -4,6 +4,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
@@ -236,7 +237,7 @@ void RouteNavigator::after_teach_step(const TeachStep& step) {
     pending_[pending_n_++] = {sink_.last_ticket(), static_cast<uint32_t>(map_.key_scenes.size())};
 }
 
-NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction&,
+NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_seq, const MarkerPredictions& prediction,
                                          const OdometrySample& odometry, int64_t now_ns) {
   NavigatorOutput out;
   out.command.hold = true;  // teaching: teleop drives; idle: nothing does
@@ -267,8 +268,44 @@ NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_se
     out.command = r.command;
     out.command.frame_seq = frame_seq;
     after_repeat_step(repeater_->status());
+    if (mode_ == NavigatorStatus::Repeat || mode_ == NavigatorStatus::Blocked) {
+      fill_predictor_input(out.predictor_input);
+      out.predictor_input.frame_seq = frame_seq;
+    }
   }
+  prediction_ = prediction;
   return out;
+}
+
+void RouteNavigator::fill_predictor_input(PredictorInput& in) const {
+  const mapstore::KeyScene* k = map_.key_scene(repeater_->status().target);
+  if (k == nullptr) return;
+  in.key_scene = k->id;
+  const CameraModel& cam = config_.camera;
+  for (const mapstore::Marker& m : k->markers) {
+    if (in.count == PredictorInput::kMax) break;
+    // The centre as the Repeater takes it (the corners' mean, in float), so
+    // that its servo points' goals name the marker exactly.
+    cv::Point2f c(0, 0);
+    for (const auto& p : m.corners) c += cv::Point2f(p.x, p.y) * 0.25f;
+    const cv::Point2d key = cam.level(cv::Point2d(c));
+    const int i = in.count++;
+    in.id[i] = m.id;
+    in.key_u[i] = static_cast<float>(key.x);
+    in.key_v[i] = static_cast<float>(key.y);
+    in.depth_known[i] = m.depth.known;
+    in.depth_m[i] = m.depth.depth_m;
+    in.depth_var[i] = m.depth.depth_var;
+    in.height_m[i] = m.depth.height_m;
+    in.height_var[i] = m.depth.height_var;
+    for (const ServoPoint& sp : repeater_->servo_points()) {
+      if (std::abs(sp.x_goal - key.x) > 1e-9 || std::abs(sp.y_goal - key.y) > 1e-9) continue;
+      in.seen[i] = true;
+      in.u[i] = static_cast<float>(sp.x);
+      in.v[i] = static_cast<float>(sp.y);
+      break;
+    }
+  }
 }
 
 void RouteNavigator::after_repeat_step(const RepeatStatus& st) {
@@ -416,6 +453,16 @@ void RouteNavigator::status(NavigatorStatus& out) const {
   std::snprintf(out.recovery, sizeof out.recovery, "%s", recovery_);
   out.transitions = transitions_;
   out.frame_seq = frame_seq_;
+  if (mode_ == NavigatorStatus::Repeat || mode_ == NavigatorStatus::Blocked) {
+    out.prediction_key_scene = prediction_.key_scene;
+    out.prediction_failure = prediction_.failure;
+    out.predicted = prediction_.count;
+    for (int i = 0; i < prediction_.count; ++i)
+      out.prediction_sigma_px = std::max(out.prediction_sigma_px, prediction_.sigma_px[i]);
+    out.prediction_right_m = prediction_.right_m;
+    out.prediction_forward_m = prediction_.forward_m;
+    out.prediction_yaw_rad = prediction_.yaw_rad;
+  }
 }
 
 }  // namespace pipeline

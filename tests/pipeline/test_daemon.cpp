@@ -32,7 +32,7 @@ class CommandNavigator final : public pipeline::Navigator {
   std::atomic<bool> fail{false};
   std::atomic<int> channels{0};
 
-  pipeline::NavigatorOutput on_frame(const cv::Mat& frame, uint64_t seq, const pipeline::Prediction&,
+  pipeline::NavigatorOutput on_frame(const cv::Mat& frame, uint64_t seq, const pipeline::MarkerPredictions&,
                                      const pipeline::OdometrySample&, int64_t) override {
     channels = frame.channels();
     if (fail) throw std::runtime_error("navigator failure injected by the test");

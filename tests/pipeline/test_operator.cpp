@@ -37,7 +37,7 @@ class ModeNavigator final : public pipeline::Navigator {
   std::atomic<int> dawdle_ms{0};
   std::atomic<int> requests{0};
 
-  pipeline::NavigatorOutput on_frame(const cv::Mat&, uint64_t seq, const pipeline::Prediction&,
+  pipeline::NavigatorOutput on_frame(const cv::Mat&, uint64_t seq, const pipeline::MarkerPredictions&,
                                      const pipeline::OdometrySample&, int64_t) override {
     if (const int ms = dawdle_ms.exchange(0)) std::this_thread::sleep_for(std::chrono::milliseconds(ms));
     pipeline::NavigatorOutput out;

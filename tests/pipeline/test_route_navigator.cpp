@@ -9,6 +9,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -16,9 +17,11 @@
 #include <filesystem>
 #include <map>
 #include <thread>
+#include <vector>
 
 #include "guide.hpp"
 #include "map_store/map_file.hpp"
+#include "pipeline/predictor.hpp"
 #include "pipeline/route_navigator.hpp"
 #include "renderer.hpp"
 #include "sim_loop.hpp"
@@ -82,7 +85,7 @@ void drive(pipeline::RouteNavigator& nav, const sim::World& world, const pipelin
     pipeline::OdometrySample odo;
     odo.x_m = x;
     odo.seq = ++seq;
-    nav.on_frame(frame, seq, pipeline::Prediction{}, odo, static_cast<int64_t>(seq) * 100'000'000);
+    nav.on_frame(frame, seq, pipeline::MarkerPredictions{}, odo, static_cast<int64_t>(seq) * 100'000'000);
   }
   (void)world;
 }
@@ -273,7 +276,7 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   while (!guide.done() && loop.t() < 120) {
     loop.step();
     if (loop.frame_ready())
-      out = nav.on_frame(loop.grey(), loop.frame_seq(), pipeline::Prediction{}, pipeline::odometry_sample(loop.odometry()),
+      out = nav.on_frame(loop.grey(), loop.frame_seq(), pipeline::MarkerPredictions{}, pipeline::odometry_sample(loop.odometry()),
                          loop.frame_stamp_ns());
     if (!loop.servo_tick()) continue;
     const sim::SimTruth t = loop.truth();
@@ -296,7 +299,7 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   for (int i = 0; i < 3; ++i) {
     again.step();
     while (!again.frame_ready()) again.step();
-    out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, pipeline::odometry_sample(again.odometry()),
+    out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::MarkerPredictions{}, pipeline::odometry_sample(again.odometry()),
                        again.frame_stamp_ns());
   }
   const pipeline::ModeReply w = ask(nav, ModeRequest::Where);
@@ -308,11 +311,39 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   REQUIRE_MESSAGE(r.ok, r.reason);
   CHECK(status_of(nav).mode == NavigatorStatus::Repeat);
   CHECK(std::string(status_of(nav).goal) == "second");
+  // The predictor stage as navd runs it, here in step with the frames: each
+  // frame's PredictorInput gives the predictions the next frame gets. Its
+  // accuracy is checked leaving out, in turn, each marker the Repeater
+  // tracks: predicted from the others, against where it is tracked.
+  const pipeline::CameraModel& cam = config.camera;
+  pipeline::KeyScenePredictor predictor(pipeline::PredictorConfig{.focal_px = cam.focal_px()});
+  pipeline::KnownScene scratch;
+  pipeline::MarkerPredictions predictions;
+  std::vector<double> left_out_px;
+  int within_3_sigma = 0, predicted_frames = 0;
   while (again.t() < 120) {
     again.step();
-    if (again.frame_ready())
-      out = nav.on_frame(again.grey(), again.frame_seq(), pipeline::Prediction{}, pipeline::odometry_sample(again.odometry()),
+    if (again.frame_ready()) {
+      out = nav.on_frame(again.grey(), again.frame_seq(), predictions, pipeline::odometry_sample(again.odometry()),
                          again.frame_stamp_ns());
+      pipeline::predict_markers(out.predictor_input, cam, predictor, scratch, predictions);
+      if (predictions.key_scene != 0 && predictions.failure == 0) ++predicted_frames;
+      const pipeline::PredictorInput& in = out.predictor_input;
+      for (int i = 0; i < in.count; ++i) {
+        if (!in.seen[i] || !in.depth_known[i]) continue;
+        pipeline::PredictorInput without = in;
+        without.seen[i] = false;
+        pipeline::MarkerPredictions p;
+        pipeline::predict_markers(without, cam, predictor, scratch, p);
+        const auto tracked = cam.pixel_from_level({in.u[i], in.v[i]});
+        for (int k = 0; k < p.count && tracked; ++k) {
+          if (p.id[k] != in.id[i]) continue;
+          const double e = std::hypot(p.x[k] - tracked->x, p.y[k] - tracked->y);
+          left_out_px.push_back(e);
+          within_3_sigma += e <= 3.0 * p.sigma_px[k] ? 1 : 0;
+        }
+      }
+    }
     if (status_of(nav).mode == NavigatorStatus::Idle) break;
     if (again.servo_tick()) {
       if (out.command.hold) again.stop();
@@ -328,4 +359,14 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   const double err_cm = 100 * std::hypot(p[0] - taught["second"].x, p[1] - taught["second"].y);
   MESSAGE("repeat to 'second': ", err_cm, " cm from the taught camera position, ", again.t(), " s simulated");
   CHECK(err_cm < 2.0);
+  REQUIRE(!left_out_px.empty());
+  std::sort(left_out_px.begin(), left_out_px.end());
+  const double median = left_out_px[left_out_px.size() / 2];
+  const double covered = static_cast<double>(within_3_sigma) / static_cast<double>(left_out_px.size());
+  MESSAGE("predictor, each tracked marker left out in turn: ", left_out_px.size(), " predictions, median ", median,
+          " px, p90 ", left_out_px[left_out_px.size() * 9 / 10], " px, ", 100 * covered, "% within 3 sigma; ",
+          predicted_frames, " frames located");
+  CHECK(predicted_frames > 0);
+  CHECK(median < 3.0);
+  CHECK(covered > 0.8);
 }

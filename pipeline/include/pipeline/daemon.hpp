@@ -207,8 +207,8 @@ class Daemon {
   rt::SpscRing<OdometrySample> odometry_;
   rt::LatestValue<VelocityCommand> command_;   // tracking loop -> servo
   rt::LatestValue<VelocityCommand> teleop_;    // control thread -> servo
-  rt::LatestValue<TrackedPoints> points_;
-  rt::LatestValue<Prediction> prediction_;
+  rt::LatestValue<PredictorInput> predictor_input_;
+  rt::LatestValue<MarkerPredictions> prediction_;
   rt::LatestValue<CaptureStats> capture_stats_;
   rt::LatestValue<TrackingStats> tracking_stats_;
   rt::LatestValue<ServoStats> servo_stats_;

@@ -31,14 +31,36 @@ struct TrackedPoints {
   uint64_t frame_seq = 0;
 };
 
-// predictor -> tracking loop (latest value): where the next markers should
-// appear, with a 1-sigma search radius in pixels.
-struct Prediction {
-  static constexpr int kMax = 16;
+// tracking loop -> predictor (latest value): the key scene the view is
+// servoed to, each of its markers' position there (level coordinates,
+// CameraModel::level) with the map's depth and height, and where the view
+// tracks it now, if it does. Everything the predictor needs: it looks
+// nothing up in the map, which the tracking loop owns.
+struct PredictorInput {
+  static constexpr int kMax = 32;  // pipeline::kPredictMaxPoints
+  uint32_t key_scene = 0;          // 0: nothing to predict
   int count = 0;
-  float x[kMax] = {};
-  float y[kMax] = {};
-  float sigma_px[kMax] = {};
+  uint32_t id[kMax] = {};
+  float key_u[kMax] = {}, key_v[kMax] = {};
+  bool depth_known[kMax] = {};
+  float depth_m[kMax] = {}, depth_var[kMax] = {}, height_m[kMax] = {}, height_var[kMax] = {};
+  bool seen[kMax] = {};
+  float u[kMax] = {}, v[kMax] = {};
+  uint64_t frame_seq = 0;
+};
+
+// predictor -> tracking loop (latest value): the view's offset from the key
+// scene (CONTRACTS.md "Planar poses") by the markers tracked, and where each
+// marker not tracked should appear, with a 1-sigma search radius in pixels.
+struct MarkerPredictions {
+  static constexpr int kMax = PredictorInput::kMax;
+  uint32_t key_scene = 0;  // 0: none
+  uint8_t failure = 0;     // pipeline::PredictFailure of the offset; 0: located
+  int used_points = 0;     // markers the offset rests on
+  float right_m = 0.0f, forward_m = 0.0f, yaw_rad = 0.0f;
+  int count = 0;
+  uint32_t id[kMax] = {};
+  float x[kMax] = {}, y[kMax] = {}, sigma_px[kMax] = {};
   uint64_t based_on_frame_seq = 0;
 };
 
@@ -107,6 +129,12 @@ struct NavigatorStatus {
   char recovery[160] = {};  // what opening the map recovered at start-up (a torn tail, an interrupted teach)
   uint64_t transitions = 0;
   uint64_t frame_seq = 0;
+  // The predictor thread's latest word on the key scene servoed to (0: none).
+  uint32_t prediction_key_scene = 0;
+  uint8_t prediction_failure = 0;  // PredictFailure; 0: located
+  int predicted = 0;               // markers not tracked, predicted
+  float prediction_sigma_px = 0.0f;  // the largest 1-sigma radius among them
+  float prediction_right_m = 0.0f, prediction_forward_m = 0.0f, prediction_yaw_rad = 0.0f;
 };
 
 }  // namespace pipeline

@@ -7,7 +7,10 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include <optional>
+
 #include "fio/nomad_driver.hpp"
+#include "pipeline/camera_model.hpp"
 #include "pipeline/messages.hpp"
 
 namespace pipeline {
@@ -15,6 +18,7 @@ namespace pipeline {
 struct NavigatorOutput {
   VelocityCommand command;
   TrackedPoints points;
+  PredictorInput predictor_input;  // key_scene 0: nothing for the predictor
 };
 
 // The robot's state as the navigator sees it: odometry with the state's own
@@ -24,7 +28,7 @@ OdometrySample odometry_sample(const fio::RobotState& state);
 class Navigator {
  public:
   virtual ~Navigator() = default;
-  virtual NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
+  virtual NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const MarkerPredictions& prediction,
                                    const OdometrySample& odometry, int64_t now_ns) = 0;
   // An operator's request, on the tracking loop between frames: fill
   // `reply` (ok, or a one-line reason with the state left unchanged).
@@ -36,6 +40,9 @@ class Navigator {
   // What it is doing, for status; called on the tracking loop after each
   // frame and request.
   virtual void status(NavigatorStatus& out) const;
+  // The camera model the navigator's PredictorInput is in, for the
+  // predictor thread; none: nothing to predict.
+  virtual std::optional<CameraModel> camera_model() const { return std::nullopt; }
 };
 
 // Dry-run navigator: keeps the robot still and reports the brightness
@@ -43,7 +50,7 @@ class Navigator {
 // exist; it never commands motion. Takes grey or BGR frames.
 class HoldStillNavigator final : public Navigator {
  public:
-  NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
+  NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const MarkerPredictions& prediction,
                            const OdometrySample& odometry, int64_t now_ns) override;
 
  private:

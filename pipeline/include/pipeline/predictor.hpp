@@ -37,6 +37,8 @@
 #include <cstdint>
 
 #include "map_store/model.hpp"
+#include "pipeline/camera_model.hpp"
+#include "pipeline/messages.hpp"
 
 namespace pipeline {
 
@@ -243,5 +245,16 @@ class KeyScenePredictor {
   Mat3 cov_ = Mat3::Zero();
   cv::Matx33d offset_cov_ = cv::Matx33d::zeros();
 };
+
+// ------------------------------------------------------------ navd's stage
+
+static_assert(PredictorInput::kMax == kPredictMaxPoints);
+
+// The predictor thread's one step: the view's offset from the input's key
+// scene by the markers tracked now (KeyScenePredictor), then, for each marker
+// not tracked, its pixel and 1-sigma radius. Markers with no depth in the map
+// neither locate nor get a prediction. `scene` is scratch; nothing allocates.
+void predict_markers(const PredictorInput& in, const CameraModel& camera, KeyScenePredictor& predictor,
+                     KnownScene& scene, MarkerPredictions& out);
 
 }  // namespace pipeline

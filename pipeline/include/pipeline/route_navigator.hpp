@@ -51,11 +51,12 @@ class RouteNavigator final : public Navigator {
   static rt::Result<std::unique_ptr<RouteNavigator>> open(const RouteNavigatorConfig& config, std::string& recovery);
   ~RouteNavigator() override;
 
-  NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const Prediction& prediction,
+  NavigatorOutput on_frame(const cv::Mat& frame, uint64_t frame_seq, const MarkerPredictions& prediction,
                            const OdometrySample& odometry, int64_t now_ns) override;
   void request(const ModeRequest& request, ModeReply& reply, int64_t now_ns) override;
   bool poll(ModeReply& reply, int64_t now_ns) override;
   void status(NavigatorStatus& out) const override;
+  std::optional<CameraModel> camera_model() const override { return config_.camera; }
 
   const mapstore::Map& map() const { return map_; }
   // Seals the journal; the first I/O error, if any. Not from the tracking loop.
@@ -68,6 +69,8 @@ class RouteNavigator final : public Navigator {
   void after_teach_step(const TeachStep& step);
   void end_teach(const char* why);
   void after_repeat_step(const RepeatStatus& st);
+  // The key scene servoed to, its markers and those the Repeater tracks now.
+  void fill_predictor_input(PredictorInput& in) const;
   uint32_t durable_key_scenes() const;
 
   // One request worked out off the tracking loop. The loop owns it while
@@ -128,6 +131,7 @@ class RouteNavigator final : public Navigator {
   char recovery_[160] = {};
   uint64_t transitions_ = 0;
   uint64_t frame_seq_ = 0;
+  MarkerPredictions prediction_;  // the predictor thread's latest, for status
 };
 
 }  // namespace pipeline
