@@ -2,6 +2,8 @@
 // and the conversion of markers to the stored form (see pipeline/teacher.hpp).
 #include "pipeline/teacher.hpp"
 
+#include "map_store/thumbnail.hpp"
+
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -153,6 +155,13 @@ MapBuilder::MapBuilder(mapstore::Map& map, MapEditSink* sink, const TeachConfig&
   trail_.reserve(1024);
 }
 
+bool MapBuilder::has_marker(uint32_t marker) const {
+  for (auto it = map_.key_scenes.rbegin(); it != map_.key_scenes.rend(); ++it)
+    for (const auto& m : it->markers)
+      if (m.id == marker) return true;
+  return false;
+}
+
 const Scene* MapBuilder::scene_of(uint32_t key_scene) const {
   for (const auto& [id, s] : scenes_)
     if (id == key_scene) return &s;
@@ -185,13 +194,19 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   k.reason = first && reason != Reason::Mark ? Reason::Start : reason;
   k.servoable = supports_servoing(viewed.scene, config_.scene);
   for (const auto& m : viewed.scene.markers) {
-    k.markers.push_back(to_stored(m));
+    // A point marker keeps its descriptor while tracked: the file stores
+    // it with the marker's first key scene only (Map::add_key_scene copies
+    // it into the later ones).
+    const bool stored_before = m.kind != MarkerKind::Rectangle && has_marker(m.id);
+    k.markers.push_back(to_stored(m, !stored_before));
+    k.markers.back().shared_descriptor = stored_before;
     if (depth_) k.markers.back().depth = depth_(m, viewed);
   }
   if (!viewed.thumbnail.empty() && viewed.thumbnail.isContinuous()) {
     k.thumbnail.width = static_cast<uint16_t>(viewed.thumbnail.cols);
     k.thumbnail.height = static_cast<uint16_t>(viewed.thumbnail.rows);
     k.thumbnail.pixels.assign(viewed.thumbnail.datastart, viewed.thumbnail.dataend);
+    mapstore::compress_thumbnail(k.thumbnail, config_.thumbnail_quality);
   }
   // The odometry before a sequence's first key scene leads nowhere in it.
   const std::span<const mapstore::OdometrySample> trail =
@@ -275,7 +290,11 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     for (uint32_t c : candidates) {
       const Scene* key = scene_of(c);
       if (key == nullptr) continue;
-      const Equivalence e = matcher_(viewed.scene, *key);
+      Equivalence e = matcher_(viewed.scene, *key);
+      if (finder_) {
+        Equivalence f = finder_(c, *key);
+        if (f.equivalent && (!e.equivalent || f.score > e.score)) e = std::move(f);
+      }
       if (e.equivalent && e.score > best_score) {
         best = c;
         best_score = e.score;
@@ -546,6 +565,76 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
   scene_.markers.reserve(patches_.size() + rectangles_.size() + colours_.size());
   recorded_.reserve(16);
   builder_.set_depth_source([this](const Marker& m, const ViewedScene& v) { return depth_of(m, v); });
+  if (config_.refind)
+    builder_.set_finder([this](uint32_t key_scene, const Scene& key) { return refind(key_scene, key); });
+  refound_.reserve(config_.teach.max_markers);
+  found_scene_.markers.reserve(config_.teach.max_markers);
+}
+
+Equivalence Teacher::refind(uint32_t key_scene, const Scene& key) {
+  const mapstore::KeyScene* stored = builder_.map().key_scene(key_scene);
+  if (stored == nullptr || last_grey_.empty()) return {};
+  if (refound_frame_ != frames_) {
+    refound_.clear();
+    refound_frame_ = frames_;
+  }
+  const cv::Mat& grey = last_grey_;
+  const int radius = std::max(4, static_cast<int>(std::lround(config_.refind_radius * grey.cols)));
+  found_scene_.markers.clear();
+  std::size_t searched = 0;
+  for (const auto& sm : stored->markers) {
+    if (sm.kind != mapstore::MarkerKind::SsdPatch || sm.patch.side == 0) continue;
+    const Marker* km = key.find(sm.id);
+    if (km == nullptr) continue;
+    ++searched;
+    auto it = std::find_if(refound_.begin(), refound_.end(), [&sm](const Refound& r) { return r.id == sm.id; });
+    if (it == refound_.end()) {
+      if (refound_.size() == refound_.capacity()) continue;
+      Refound r;
+      r.id = sm.id;
+      // The stored template (its grey levels are an affine map of the
+      // normalised patch; NCC does not mind) at the scale it had in the key
+      // scene and one step either side.
+      const cv::Mat tmpl(sm.patch.side, sm.patch.side, CV_8UC1, const_cast<uint8_t*>(sm.patch.pixels.data()));
+      const double key_scale = km->state.size / static_cast<double>(sm.patch.side);
+      double best = config_.refind_min_ncc;
+      for (const double f : {1.0 / config_.refind_scale_step, 1.0, config_.refind_scale_step}) {
+        int side = static_cast<int>(std::lround(sm.patch.side * key_scale * f)) | 1;
+        side = std::clamp(side, 9, 95);
+        const cv::Point c(cvRound(km->state.position.x), cvRound(km->state.position.y));
+        const cv::Rect window = cv::Rect(c.x - radius - side / 2, c.y - radius - side / 2, 2 * radius + side,
+                                         2 * radius + side) &
+                                cv::Rect(0, 0, grey.cols, grey.rows);
+        if (window.width <= side || window.height <= side) continue;
+        cv::resize(tmpl, refind_template_, cv::Size(side, side), 0, 0, side < sm.patch.side ? cv::INTER_AREA : cv::INTER_LINEAR);
+        cv::matchTemplate(grey(window), refind_template_, refind_scores_, cv::TM_CCOEFF_NORMED);
+        double ncc = 0.0;
+        cv::Point at;
+        cv::minMaxLoc(refind_scores_, nullptr, &ncc, nullptr, &at);
+        if (ncc > best) {
+          best = ncc;
+          r.found = true;
+          r.position = {static_cast<float>(window.x + at.x) + 0.5f * static_cast<float>(side - 1),
+                        static_cast<float>(window.y + at.y) + 0.5f * static_cast<float>(side - 1)};
+          r.side = static_cast<float>(side);
+        }
+      }
+      refound_.push_back(r);
+      it = refound_.end() - 1;
+    }
+    if (!it->found) continue;
+    Marker m = *km;  // the taught descriptor, where it is now
+    m.state.position = it->position;
+    m.state.size = it->side;
+    m.state.tracked = true;
+    found_scene_.markers.push_back(std::move(m));
+  }
+  if (found_scene_.markers.empty()) return {};
+  Equivalence e = equivalent(found_scene_, key, config_.equivalence);
+  // Scored by the share of the key scene's searched markers that were found
+  // where the layout agrees (equivalent() scores by the smaller scene).
+  e.score = static_cast<float>(e.matches.size()) / static_cast<float>(std::max<std::size_t>(1, searched));
+  return e;
 }
 
 Teacher::Sighting Teacher::sighting(uint32_t id, const FloorCamera& cam, const MarkerState& st) const {
@@ -832,6 +921,7 @@ const TeachStep& Teacher::step(const cv::Mat& grey, const cv::Mat& bgr, TeachFra
   out_.acquired = out_.lost = 0;
   out_.searched = false;
   const FloorCamera cam = floor_camera(frame.pose, camera_.mount_forward_m);
+  last_grey_ = grey;
   pyramid_.build(grey, config_.ssd.levels);
   track(grey, bgr);
   gather();
@@ -901,7 +991,7 @@ constexpr float kPatchLevelsPerSigma = 32.0f;
 
 }  // namespace
 
-mapstore::Marker to_stored(const Marker& m) {
+mapstore::Marker to_stored(const Marker& m, bool with_descriptor) {
   mapstore::Marker s;
   s.id = m.id;
   s.kind = static_cast<mapstore::MarkerKind>(m.kind);
@@ -914,6 +1004,7 @@ mapstore::Marker to_stored(const Marker& m) {
                   {st.position.x + h, st.position.y + h}, {st.position.x - h, st.position.y + h}}};
   }
   const auto& d = m.descriptor;
+  if (!with_descriptor && m.kind != MarkerKind::Rectangle) return s;
   switch (m.kind) {
     case MarkerKind::SsdPatch:
       if (!d.patch.empty() && d.patch.type() == CV_32F && d.patch.rows == d.patch.cols) {

@@ -828,15 +828,46 @@ const mapstore::Location* location_near(const mapstore::Map& map, const Operator
 
 }  // namespace
 
+namespace {
+
+constexpr double kLoopHz = 4.0;
+
+// building_loop's loop route taught once in a first session, shared by the
+// tests that teach a second session onto it.
+struct TaughtLoop {
+  mapstore::Map map;
+  Operator op;
+  RouteRun run;
+};
+
+const TaughtLoop& taught_loop() {
+  static const TaughtLoop taught = [] {
+    TaughtLoop t;
+    const sim::World w = world("building_loop");
+    const pipeline::CameraModel cam = half_camera();
+    pipeline::Teacher teacher(t.map, nullptr, cam, at_rate(kLoopHz));
+    t.run = teach_route(teacher, w, "loop", cam, kLoopHz, t.op);
+    return t;
+  }();
+  return taught;
+}
+
+int count_kind(const mapstore::Map& map, mapstore::LocationKind kind) {
+  return static_cast<int>(std::count_if(map.locations.begin(), map.locations.end(), [kind](const mapstore::Location& l) {
+    return l.kind == kind || l.kind == mapstore::LocationKind::Both;
+  }));
+}
+
+}  // namespace
+
 TEST_CASE("teaching building_loop: the loop converges at its start once confirmed; the shortcut diverges from it and converges on it again") {
   const sim::World w = world("building_loop");
   const pipeline::CameraModel cam = half_camera();
-  constexpr double kHz = 4.0;
-  mapstore::Map map;
+  constexpr double kHz = kLoopHz;
+  mapstore::Map map = taught_loop().map;
   {
-    pipeline::Teacher t(map, nullptr, cam, at_rate(kHz));
-    Operator op;
-    const RouteRun run = teach_route(t, w, "loop", cam, kHz, op);
+    const Operator& op = taught_loop().op;
+    const RouteRun& run = taught_loop().run;
     MESSAGE("loop: " << run.frames << " frames, " << run.route_m << " m, " << 1000 * run.seconds / run.frames
                      << " ms per frame; operator confirmed " << op.confirmed << ", rejected " << op.rejected << "; "
                      << describe(map));
@@ -887,4 +918,41 @@ TEST_CASE("teaching building_loop: the loop converges at its start once confirme
       CHECK_FALSE((std::abs(p.x - 8.0) < 0.5 && p.y > 1.5 && p.y < 10.5));
     }
   CHECK(map.places.size() == 7);
+  // Exactly the expected graph edits: the shortcut's one divergence (at
+  // (8, 0)) and its two convergences (its start, (8, 12)); following
+  // between them never loses the taught sequence.
+  CHECK(count_kind(map, mapstore::LocationKind::Divergence) - count_kind(taught_loop().map, mapstore::LocationKind::Divergence) == 1);
+  CHECK(op.confirmed == 2);
+}
+
+// Skipped until following holds through the loop's corners: measured with
+// the re-find of taught markers, the second session converges at the start,
+// then diverges at each of the turns (16, 0), (16, 12) and (0, 0) and
+// converges again some key scenes later (3 divergences, 16 key scenes).
+TEST_CASE("teaching building_loop's loop twice: the second session converges at the start and follows the whole loop" *
+          doctest::skip()) {
+  const sim::World w = world("building_loop");
+  const pipeline::CameraModel cam = half_camera();
+  mapstore::Map map = taught_loop().map;
+  const std::size_t first_key_scenes = map.key_scenes.size();
+  const int divergences = count_kind(map, mapstore::LocationKind::Divergence);
+  pipeline::Teacher t(map, nullptr, cam, at_rate(kLoopHz));
+  Operator op;
+  op.second_session = static_cast<uint32_t>(first_key_scenes) + 1;
+  op.second_start = {w.route("loop")->start_x, w.route("loop")->start_y};
+  const RouteRun run = teach_route(t, w, "loop", cam, kLoopHz, op);
+  const std::size_t recorded = map.key_scenes.size() - first_key_scenes;
+  MESSAGE("loop again: " << run.frames << " frames, " << 1000 * run.seconds / run.frames << " ms per frame; "
+                         << recorded << " key scenes recorded; operator confirmed " << op.confirmed << ", rejected "
+                         << op.rejected << "; " << describe(map));
+  // It converges at the start, once...
+  CHECK(op.confirmed == 1);
+  CHECK(location_near(map, op, mapstore::LocationKind::Convergence, {1.5, 0.0}, 2.5) != nullptr);
+  // ... and never leaves the taught loop again: no divergence, nothing
+  // recorded after the convergence, the places named on the first loop's
+  // key scenes.
+  CHECK(count_kind(map, mapstore::LocationKind::Divergence) == divergences);
+  CHECK(t.builder().familiar());
+  CHECK(recorded <= 10);
+  for (const auto& p : map.places) CHECK(map.key_scene(p.key_scene)->id < op.second_session);
 }

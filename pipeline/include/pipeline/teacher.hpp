@@ -51,6 +51,7 @@ struct TeachConfig {
   int diverge_after = 1;                  // familiar: unmatched scene changes in a row that diverge
   double odometry_step_m = 0.1;           // subsampling of the odometry trail between key scenes
   int thumbnail_width = 64, thumbnail_height = 48;
+  int thumbnail_quality = 75;  // of the thumbnail codec (map_store/thumbnail.hpp)
   SceneConfig scene;
 };
 
@@ -110,6 +111,12 @@ class KeySceneSelector {
 // s_viewed = s_i: a score in 0..1 and whether it counts (pipeline::equivalent by default).
 using SceneMatcher = std::function<Equivalence(const Scene& viewed, const Scene& key)>;
 
+// While following a taught sequence: is the taught key scene `key_scene`
+// (its markers `key`) in view now? The Teacher re-finds the key scene's own
+// markers in the current frame (KeySceneFinder below); none: only the
+// viewed scene's markers are compared.
+using KeySceneFinder = std::function<Equivalence(uint32_t key_scene, const Scene& key)>;
+
 // The depth the builder stores with a key scene's marker (Teacher: from the
 // odometry baseline); none: every depth is unknown.
 using DepthSource = std::function<mapstore::DepthEstimate(const Marker& m, const ViewedScene& viewed)>;
@@ -148,6 +155,7 @@ class MapBuilder {
   uint32_t viewing() const { return familiar_ ? s_i_ : last_recorded_; }
   const mapstore::Map& map() const { return map_; }
   void set_depth_source(DepthSource depth) { depth_ = std::move(depth); }
+  void set_finder(KeySceneFinder finder) { finder_ = std::move(finder); }
 
  private:
   uint32_t record(const ViewedScene& viewed, mapstore::Reason reason);
@@ -159,12 +167,14 @@ class MapBuilder {
   std::vector<uint32_t> successors(uint32_t key_scene) const;
   void start_sequence();
   const Scene* scene_of(uint32_t key_scene) const;
+  bool has_marker(uint32_t marker) const;  // an earlier key scene holds it
 
   mapstore::Map& map_;
   MapEditSink* sink_;
   TeachConfig config_;
   SceneMatcher matcher_;
   DepthSource depth_;
+  KeySceneFinder finder_;
   std::vector<std::pair<uint32_t, Scene>> scenes_;  // every key scene's markers, for matching
   uint32_t s_new_ = 0;
   uint32_t last_recorded_ = 0;
@@ -253,6 +263,17 @@ struct TeacherConfig {
     e.min_matched_markers = 3;
     return e;
   }();
+  // Following a taught sequence (familiar), a scene change is matched
+  // against the taught key scenes by re-finding their own SSD markers in
+  // the frame: each stored template, at the key scene's scale times
+  // 1/refind_scale_step, 1 and refind_scale_step, searched within
+  // refind_radius (of the image width) of where it was taught; found at
+  // NCC >= refind_min_ncc. A second run tracks other patches than the
+  // first, so its own markers rarely match the taught ones.
+  bool refind = true;
+  double refind_radius = 0.15;
+  double refind_scale_step = 1.15;
+  double refind_min_ncc = 0.8;
   MarkerSearchConfig search;  // its max_* limit what one search returns
   SsdTrackerConfig ssd;
   RectangleTrackerConfig rectangle;
@@ -301,6 +322,9 @@ class Teacher {
   const TeacherConfig& config() const { return config_; }
   // The depth the builder stores for a marker of `viewed` (see triangulate).
   mapstore::DepthEstimate depth_of(const Marker& m, const ViewedScene& viewed) const;
+  // The taught key scene's SSD markers re-found in the last frame (at their
+  // found positions), compared with the key scene (config.equivalence).
+  Equivalence refind(uint32_t key_scene, const Scene& key);
 
  private:
   struct Sighting {  // a marker's first sighting, for depth
@@ -359,12 +383,24 @@ class Teacher {
   Scene scene_;
   TeachStep out_;
   std::vector<uint32_t> recorded_;
+  cv::Mat last_grey_;  // the last frame (shares the caller's pixels), for refind
+  struct Refound {     // a taught marker searched in the last frame
+    uint32_t id = 0;
+    bool found = false;
+    cv::Point2f position;
+    float side = 0.0f;
+  };
+  std::vector<Refound> refound_;  // this frame's searches, by marker id
+  uint64_t refound_frame_ = 0;
+  Scene found_scene_;
+  cv::Mat refind_template_, refind_scores_;
   uint64_t frames_ = 0;
   uint32_t next_marker_id_ = 1;
 };
 
 // Between pipeline markers and the stored form.
-mapstore::Marker to_stored(const Marker& m);
+// Without its descriptor when the map already holds it (shared_descriptor).
+mapstore::Marker to_stored(const Marker& m, bool with_descriptor = true);
 Marker from_stored(const mapstore::Marker& m);
 
 }  // namespace pipeline
