@@ -24,6 +24,14 @@ cv::Mat histogram_of(const cv::Mat& hsv, const cv::Mat& mask, const ColourTracke
   return hist;
 }
 
+// The search region in HSV and its back-projection, used within one call
+// only: one pair per thread, shared by every tracker on it, so a tracker
+// first used late in a run finds them already sized.
+struct Scratch {
+  cv::Mat hsv, back;  // the frame's size; a region uses their top-left corner
+};
+thread_local Scratch t_scratch;
+
 }  // namespace
 
 cv::Mat hs_histogram(const cv::Mat& bgr_region, const ColourTrackerConfig& config) {
@@ -40,19 +48,63 @@ double histogram_similarity(const cv::Mat& a, const cv::Mat& b) {
   return 1.0 - cv::compareHist(a, b, cv::HISTCMP_BHATTACHARYYA);
 }
 
-ColourPatchTracker::ColourPatchTracker(ColourTrackerConfig config) : config_(config) {}
+ColourPatchTracker::ColourPatchTracker(ColourTrackerConfig config) : config_(config) {
+  // cv::calcHist's and cv::calcBackProject's uniform bins of 8-bit values
+  // (floor(v bins / range), none at or past the range's end), as tables.
+  const auto bin = [](int v, int bins, double range) {
+    return static_cast<int16_t>(v < range ? std::clamp(cvFloor(v * (bins / range)), 0, bins - 1) : -1);
+  };
+  for (int v = 0; v < 256; ++v) {
+    hue_bin_[static_cast<std::size_t>(v)] = bin(v, config_.hue_bins, 180.0);
+    saturation_bin_[static_cast<std::size_t>(v)] = bin(v, config_.saturation_bins, 256.0);
+  }
+  hist_.create(config_.hue_bins, config_.saturation_bins, CV_32F);
+  hist_norm_.create(config_.hue_bins, config_.saturation_bins, CV_32F);
+}
+
+void ColourPatchTracker::reserve(cv::Size frame) {
+  Scratch& s = t_scratch;
+  if (s.hsv.rows >= frame.height && s.hsv.cols >= frame.width) return;
+  s.hsv.create(frame, CV_8UC3);
+  s.back.create(frame, CV_8UC1);
+}
+
+cv::Mat ColourPatchTracker::hsv_of(const cv::Mat& bgr, cv::Rect region) {
+  reserve(bgr.size());
+  cv::Mat hsv = t_scratch.hsv(cv::Rect(0, 0, region.width, region.height));
+  cv::cvtColor(bgr(region), hsv, cv::COLOR_BGR2HSV);
+  return hsv;
+}
 
 bool ColourPatchTracker::init(const cv::Mat& bgr, cv::Rect region) {
   CV_Assert(bgr.type() == CV_8UC3);
   region &= cv::Rect(0, 0, bgr.cols, bgr.rows);
   if (region.area() < 16) return false;
-  hs_mask(bgr(region), config_, hsv_, mask_);
-  if (cv::countNonZero(mask_) < region.area() / 3) return false;
-  hist_ = histogram_of(hsv_, mask_, config_);
-  hist_norm_ = hist_ / std::max(1.0, cv::sum(hist_)[0]);
+  const cv::Mat hsv = hsv_of(bgr, region);
+  // The hue-saturation histogram of the coloured pixels (hs_mask's), counted
+  // into hist_ in place.
+  std::fill(hist_.ptr<float>(), hist_.ptr<float>() + hist_.total(), 0.0f);
+  int coloured = 0;
+  for (int y = 0; y < hsv.rows; ++y) {
+    const uchar* p = hsv.ptr<uchar>(y);
+    for (int x = 0; x < hsv.cols; ++x, p += 3) {
+      if (p[1] < config_.min_saturation || p[2] < config_.min_value) continue;
+      ++coloured;
+      const int h = hue_bin_[p[0]];
+      if (h >= 0) ++hist_.at<float>(h, saturation_bin_[p[1]]);
+    }
+  }
+  if (coloured < region.area() / 3) {
+    initialised_ = false;  // the histogram is no longer the last patch's
+    return false;
+  }
+  // hist_norm_ is this tracker's own unless a caller kept it.
+  if (hist_norm_.u && hist_norm_.u->refcount > 1) hist_norm_ = cv::Mat(hist_.size(), CV_32F);
+  hist_.convertTo(hist_norm_, CV_32F, 1.0 / std::max(1.0, cv::sum(hist_)[0]));
   cv::normalize(hist_, hist_, 0, 255, cv::NORM_MINMAX);
   window_ = region;
   area0_ = static_cast<float>(region.area());
+  initialised_ = true;
   return true;
 }
 
@@ -64,7 +116,7 @@ ColourTrackResult ColourPatchTracker::track(const cv::Mat& bgr, cv::Point2f pred
 
 ColourTrackResult ColourPatchTracker::track(const cv::Mat& bgr) {
   ColourTrackResult r;
-  if (hist_.empty()) {
+  if (!initialised_) {
     r.failure = "not initialised";
     return r;
   }
@@ -77,19 +129,28 @@ ColourTrackResult ColourPatchTracker::track(const cv::Mat& bgr) {
     r.failure = "patch left the image";
     return r;
   }
-  hs_mask(bgr(search), config_, hsv_, mask_);
-  const int channels[] = {0, 1};
-  const float hue[] = {0, 180}, sat[] = {0, 256};
-  const float* ranges[] = {hue, sat};
-  cv::calcBackProject(&hsv_, 1, channels, hist_, back_, ranges);
-  back_ &= mask_;
+  // The back-projection of the histogram over the coloured pixels of the
+  // search region (cv::calcBackProject's, masked as hs_mask masks), into
+  // buffers of the frame's size reused frame to frame.
+  const cv::Mat hsv = hsv_of(bgr, search);
+  cv::Mat back = t_scratch.back(cv::Rect(0, 0, search.width, search.height));
+  for (int y = 0; y < hsv.rows; ++y) {
+    const uchar* p = hsv.ptr<uchar>(y);
+    uchar* b = back.ptr<uchar>(y);
+    for (int x = 0; x < hsv.cols; ++x, p += 3) {
+      const int h = hue_bin_[p[0]];
+      b[x] = p[1] < config_.min_saturation || p[2] < config_.min_value || h < 0
+                 ? 0
+                 : cv::saturate_cast<uchar>(hist_.at<float>(h, saturation_bin_[p[1]]));
+    }
+  }
   cv::Rect local = (window_ - search.tl()) & cv::Rect(0, 0, search.width, search.height);
   if (local.area() <= 0) local = cv::Rect(search.width / 4, search.height / 4, search.width / 2, search.height / 2);
   const cv::RotatedRect box =
-      cv::CamShift(back_, local, cv::TermCriteria(cv::TermCriteria::EPS | cv::TermCriteria::COUNT, 10, 0.5));
+      cv::CamShift(back, local, cv::TermCriteria(cv::TermCriteria::EPS | cv::TermCriteria::COUNT, 10, 0.5));
   r.box = cv::RotatedRect(box.center + cv::Point2f(search.tl()), box.size, box.angle);
   const cv::Rect inside = local & cv::Rect(0, 0, search.width, search.height);
-  r.support = inside.area() > 0 ? static_cast<float>(cv::mean(back_(inside))[0] / 255.0) : 0.0f;
+  r.support = inside.area() > 0 ? static_cast<float>(cv::mean(back(inside))[0] / 255.0) : 0.0f;
   window_ = local + search.tl();
   const float area = box.size.area();
   const float aspect = std::max(box.size.width, box.size.height) / std::max(1.0f, std::min(box.size.width, box.size.height));

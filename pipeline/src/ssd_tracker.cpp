@@ -83,15 +83,85 @@ float median_abs(const float* r, std::size_t n, std::size_t zeros) {
 
 }  // namespace
 
+namespace {
+
+// Index i of a line of n samples, mirrored at the ends without repeating
+// the edge sample (OpenCV's BORDER_REFLECT_101).
+inline int reflect_101(int i, int n) {
+  if (n == 1) return 0;
+  while (i < 0 || i >= n) i = i < 0 ? -i : 2 * n - 2 - i;
+  return i;
+}
+
+// cv::pyrDown to the default size, byte for byte: the 5-tap binomial
+// [1 4 6 4 1] / 16 across and down with reflect-101 borders, summed in
+// integers and rounded as OpenCV rounds. OpenCV's own allocates per call
+// (row buffers beyond its stack room, and a parallel job per call), and
+// this runs per frame in the tracking loop: here `rows` (one row of
+// horizontal sums per source row) and `dst` are reused once sized.
+void pyr_down(const cv::Mat& src, cv::Mat& dst, std::vector<int>& rows) {
+  const int sw = src.cols, sh = src.rows, dw = (sw + 1) / 2, dh = (sh + 1) / 2;
+  dst.create(dh, dw, CV_8UC1);
+  rows.resize(static_cast<std::size_t>(sh) * static_cast<std::size_t>(dw));
+  // Destination columns whose five taps all fall inside the row.
+  const int inner_end = std::max(1, std::min(dw, (sw - 3) / 2 + 1));
+  for (int y = 0; y < sh; ++y) {
+    const uchar* s = src.ptr<uchar>(y);
+    int* r = rows.data() + static_cast<std::ptrdiff_t>(y) * dw;
+    const auto edge = [&](int x) {
+      const int c = 2 * x;
+      return s[reflect_101(c - 2, sw)] + 4 * (s[reflect_101(c - 1, sw)] + s[reflect_101(c + 1, sw)]) + 6 * s[c] +
+             s[reflect_101(c + 2, sw)];
+    };
+    r[0] = edge(0);
+    for (int x = 1; x < inner_end; ++x) {
+      const uchar* c = s + 2 * x;
+      r[x] = c[-2] + 4 * (c[-1] + c[1]) + 6 * c[0] + c[2];
+    }
+    for (int x = inner_end; x < dw; ++x) r[x] = edge(x);
+  }
+  for (int y = 0; y < dh; ++y) {
+    const int c = 2 * y;
+    const int* r0 = rows.data() + static_cast<std::ptrdiff_t>(reflect_101(c - 2, sh)) * dw;
+    const int* r1 = rows.data() + static_cast<std::ptrdiff_t>(reflect_101(c - 1, sh)) * dw;
+    const int* r2 = rows.data() + static_cast<std::ptrdiff_t>(c) * dw;
+    const int* r3 = rows.data() + static_cast<std::ptrdiff_t>(reflect_101(c + 1, sh)) * dw;
+    const int* r4 = rows.data() + static_cast<std::ptrdiff_t>(reflect_101(c + 2, sh)) * dw;
+    uchar* d = dst.ptr<uchar>(y);
+    for (int x = 0; x < dw; ++x) d[x] = static_cast<uchar>((r0[x] + r4[x] + 4 * (r1[x] + r3[x]) + 6 * r2[x] + 128) >> 8);
+  }
+}
+
+}  // namespace
+
 void ImagePyramid::build(const cv::Mat& grey, int levels) {
   CV_Assert(grey.type() == CV_8UC1);
   levels_.resize(static_cast<std::size_t>(std::max(1, levels)));
   grey.copyTo(levels_[0]);
-  for (std::size_t l = 1; l < levels_.size(); ++l) cv::pyrDown(levels_[l - 1], levels_[l]);
+  for (std::size_t l = 1; l < levels_.size(); ++l) pyr_down(levels_[l - 1], levels_[l], rows_);
 }
 
 SsdPatchTracker::SsdPatchTracker(SsdTrackerConfig config) : config_(config) {
   if (config_.patch % 2 == 0) ++config_.patch;
+  // Every buffer at its working size now, so that acquiring and tracking in
+  // the tracking loop never allocates (a pyramid with fewer levels than the
+  // configuration only uses fewer of them).
+  const int n = config_.patch;
+  const std::size_t np = padded(static_cast<std::size_t>(n * n));
+  const auto reserve = [np](Level& L) {
+    for (auto* v : {&L.t, &L.gx, &L.gy, &L.js, &L.jr}) v->reserve(np);
+  };
+  levels_.resize(static_cast<std::size_t>(std::max(1, config_.levels)));
+  retaken_.resize(levels_.size());
+  for (Level& L : levels_) reserve(L);
+  for (Level& L : retaken_) reserve(L);
+  reserve(first_);
+  reserve(drift_);
+  samples_.reserve(np);
+  residual_.reserve(np);
+  outside_.reserve(np);
+  window_.reserve(static_cast<std::size_t>((n + 2) * (n + 2)));
+  descriptor_.create(n, n, CV_32F);
 }
 
 namespace {
@@ -126,7 +196,7 @@ void prepare(Level& L) {
 bool SsdPatchTracker::take_template(const ImagePyramid& pyr, cv::Point2f centre, int levels, std::vector<Level>& out) {
   const int n = config_.patch, half = n / 2, side = n + 2;
   const auto nn = static_cast<std::size_t>(n * n), np = padded(nn);
-  if (out.size() != static_cast<std::size_t>(levels)) out.assign(static_cast<std::size_t>(levels), {});
+  if (out.size() < static_cast<std::size_t>(levels)) out.resize(static_cast<std::size_t>(levels));
   window_.resize(static_cast<std::size_t>(side * side));
   for (int l = 0; l < levels; ++l) {
     const cv::Mat& img = pyr.level(l);
@@ -165,14 +235,15 @@ bool SsdPatchTracker::take_template(const ImagePyramid& pyr, cv::Point2f centre,
 }
 
 bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
+  levels_used_ = 0;
   const int levels = std::min(config_.levels, pyr.levels());
-  if (!take_template(pyr, centre, levels, levels_)) {
-    levels_.clear();
-    return false;
-  }
-  descriptor_ = normalised_patch(pyr.level(0), centre, config_.patch);
+  if (!take_template(pyr, centre, levels, levels_)) return false;
+  levels_used_ = levels;
+  // A descriptor a caller still holds (a marker's) is left to it.
+  if (descriptor_.u && descriptor_.u->refcount > 1) descriptor_.release();
+  normalised_patch(pyr.level(0), centre, config_.patch, descriptor_);
   first_ = drift_ = levels_[0];
-  retaken_ = levels_;
+  for (std::size_t l = 0; l < levels_.size(); ++l) retaken_[l] = levels_[l];
   origin_ = centre;
   w_ = {centre.x, centre.y, 0, 0, 0, 0};
   base_a_ = base_b_ = 0.0;
@@ -372,10 +443,11 @@ bool SsdPatchTracker::update_template(const ImagePyramid& pyr, int& iterations) 
       std::abs(corrected / scale - 1.0) > config_.drift_scale)
     return false;  // the two disagree: the current template may have drifted, keep it
   if (correlation(drift_, pyr.level(li), static_cast<double>(k), w) < config_.min_ncc) return false;
-  const int levels = std::min(config_.levels, pyr.levels());
+  const int levels = std::min(levels_used_, pyr.levels());
   const cv::Point2f c(static_cast<float>(w.c_x), static_cast<float>(w.c_y));
   if (!take_template(pyr, c, levels, retaken_)) return false;
   levels_.swap(retaken_);
+  levels_used_ = levels;
   base_a_ = w.a;
   base_b_ = w.b;
   w_ = {w.c_x, w.c_y, 0, 0, 0, 0};
@@ -390,11 +462,11 @@ SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr, cv::Point2f predi
 
 SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
   SsdTrackResult r;
-  if (levels_.empty()) {
+  if (levels_used_ == 0) {
     r.failure = "not initialised";
     return r;
   }
-  const int levels = std::min(static_cast<int>(levels_.size()), pyr.levels());
+  const int levels = std::min(levels_used_, pyr.levels());
   for (int l = levels - 1; l >= 0; --l) {
     if (!align(levels_[static_cast<std::size_t>(l)], pyr.level(l), 1.0 / static_cast<double>(1 << l), l == 0, w_,
                r.iterations)) {
@@ -425,13 +497,22 @@ SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
 }
 
 cv::Mat normalised_patch(const cv::Mat& grey, cv::Point2f centre, int size) {
-  const float h = size / 2.0f;
-  if (centre.x - h < 0 || centre.y - h < 0 || centre.x + h > grey.cols - 1 || centre.y + h > grey.rows - 1) return {};
   cv::Mat patch;
-  cv::getRectSubPix(grey, cv::Size(size, size), centre, patch, CV_32F);
+  normalised_patch(grey, centre, size, patch);
+  return patch;
+}
+
+void normalised_patch(const cv::Mat& grey, cv::Point2f centre, int size, cv::Mat& out) {
+  const float h = size / 2.0f;
+  if (centre.x - h < 0 || centre.y - h < 0 || centre.x + h > grey.cols - 1 || centre.y + h > grey.rows - 1) {
+    out.release();
+    return;
+  }
+  cv::getRectSubPix(grey, cv::Size(size, size), centre, out, CV_32F);
   cv::Scalar mean, sd;
-  cv::meanStdDev(patch, mean, sd);
-  return (patch - mean[0]) / std::max(1e-3, sd[0]);
+  cv::meanStdDev(out, mean, sd);
+  const double scale = 1.0 / std::max(1e-3, sd[0]);
+  out.convertTo(out, -1, scale, -mean[0] * scale);
 }
 
 std::vector<cv::Point2f> select_patches(const cv::Mat& grey, int max_count, int patch, double min_distance,

@@ -6,6 +6,9 @@
 
 #include <opencv2/core.hpp>
 
+#include <array>
+#include <cstdint>
+
 namespace pipeline {
 
 struct ColourTrackerConfig {
@@ -26,9 +29,15 @@ struct ColourTrackResult {
   const char* failure = "";
 };
 
+// Tracking allocates nothing once the working buffers (one set per thread,
+// shared by its trackers) have the frame's size: reserve(), or the first
+// frame; init allocates only a new histogram() while a caller still holds
+// the last one.
 class ColourPatchTracker {
  public:
   explicit ColourPatchTracker(ColourTrackerConfig config = {});
+  // Sizes this thread's working buffers for frames of `frame` pixels now.
+  void reserve(cv::Size frame);
   // bgr: CV_8UC3. False when the region has too few coloured pixels.
   bool init(const cv::Mat& bgr, cv::Rect region);
   ColourTrackResult track(const cv::Mat& bgr);
@@ -43,9 +52,13 @@ class ColourPatchTracker {
   ColourTrackerConfig config_;
   cv::Mat hist_;        // for back-projection: scaled to 0..255
   cv::Mat hist_norm_;
+  // bgr(region) in HSV, into hsv_'s top-left corner.
+  cv::Mat hsv_of(const cv::Mat& bgr, cv::Rect region);
+
   cv::Rect window_;
   float area0_ = 0.0f;
-  cv::Mat hsv_, mask_, back_;
+  bool initialised_ = false;
+  std::array<int16_t, 256> hue_bin_{}, saturation_bin_{};  // -1: outside the range
 };
 
 // Hue-saturation histogram of the coloured pixels of a BGR region (sums to 1),

@@ -28,7 +28,9 @@
 namespace pipeline {
 
 // Coarse-to-fine levels of a grey frame, built once per frame and shared by
-// every patch tracked in it. Level l is pyrDown'd l times: x_l = x_0 / 2^l.
+// every patch tracked in it. Level l is pyrDown'd l times: x_l = x_0 / 2^l
+// (the same bytes as cv::pyrDown). Allocates only on the first build and
+// when the frame size or level count changes.
 class ImagePyramid {
  public:
   void build(const cv::Mat& grey, int levels);
@@ -37,6 +39,7 @@ class ImagePyramid {
 
  private:
   std::vector<cv::Mat> levels_;
+  std::vector<int> rows_;  // horizontal sums of one level, while the next is built
 };
 
 struct SsdTrackerConfig {
@@ -71,7 +74,9 @@ class SsdPatchTracker {
  public:
   explicit SsdPatchTracker(SsdTrackerConfig config = {});
   // Takes the template around `centre` in the pyramid's frame. False when
-  // the patch is too close to the border or has no texture to track.
+  // the patch is too close to the border or has no texture to track. Does
+  // not allocate (buffers are sized at construction), except for a new
+  // descriptor while a caller still holds the last one.
   bool init(const ImagePyramid& pyramid, cv::Point2f centre);
   // Aligns to a new frame starting from the last pose (or from `predicted`
   // for the centre, keeping scale and rotation).
@@ -107,7 +112,8 @@ class SsdPatchTracker {
     double c_x = 0, c_y = 0, a = 0, b = 0, gain = 0, bias = 0;
   };
   // Samples the template around `centre`, every level; false near the border
-  // or without texture. Allocates only when `out` is not yet sized.
+  // or without texture (`out` then holds a partial template). Allocates only
+  // when `out` is not yet sized.
   bool take_template(const ImagePyramid& pyr, cv::Point2f centre, int levels, std::vector<Level>& out);
   // Gauss-Newton for one template level on one image level; `full` also
   // estimates rotation, scale and contrast.
@@ -121,7 +127,8 @@ class SsdPatchTracker {
   std::pair<double, double> total() const;
 
   SsdTrackerConfig config_;
-  std::vector<Level> levels_;  // the current template
+  std::vector<Level> levels_;  // the current template (sized for config_.levels at construction)
+  int levels_used_ = 0;        // levels of it in use; 0: not initialised
   Level first_;                // the level-0 template at acquisition
   Level drift_;                // first_ rescaled to an image level, for drift correction
   std::vector<Level> retaken_;
@@ -138,6 +145,9 @@ class SsdPatchTracker {
 // A square grey patch around `centre` (sub-pixel), zero mean and unit
 // variance: the SSD marker's invariant descriptor. Empty off the image.
 cv::Mat normalised_patch(const cv::Mat& grey, cv::Point2f centre, int size);
+// The same into `out`, reusing its buffer when it has that size (a buffer
+// others share is written through: release it first to keep theirs).
+void normalised_patch(const cv::Mat& grey, cv::Point2f centre, int size, cv::Mat& out);
 
 // Good patches to track: corners of strong texture (minimum eigenvalue of
 // the structure tensor), spread at least min_distance apart, away from the
