@@ -65,8 +65,8 @@ TEST_CASE("capacity zero is rejected") { CHECK_THROWS_AS(rt::SpscRing<int>(0), s
 
 TEST_CASE("a capacity whose slot count would wrap around size_t is refused, not allocated short") {
   constexpr std::size_t kMax = SIZE_MAX;
-  CHECK_THROWS_AS(rt::SpscRing<int>{kMax}, std::length_error);      // capacity + 1 wraps to 0
-  CHECK_THROWS_AS(rt::SpscRing<int>{kMax - 1}, std::length_error);  // + padding wraps
+  CHECK_THROWS_AS(rt::SpscRing<int>{kMax}, std::length_error);      // rounding up to a cache line wraps
+  CHECK_THROWS_AS(rt::SpscRing<int>{kMax - 1}, std::length_error);
   CHECK_THROWS_AS(rt::SpscRing<int>{kMax / sizeof(int)}, std::length_error);  // bytes wrap
   CHECK_THROWS_WITH_AS(rt::SpscRing<double>{kMax / 2}, doctest::Contains("exceeds the largest possible"),
                        std::length_error);
@@ -125,6 +125,37 @@ TEST_CASE("two threads: every item delivered exactly once and in order, for many
     }
     producer.join();
     CHECK(in_order);
+    CHECK(r.empty());
+  }
+}
+
+TEST_CASE("the block counter: each side counts the calls that found the ring full or empty, and only those") {
+  rt::SpscRing<int, rt::RingBlockCounter> r(4);
+  for (int i = 0; i < 4; ++i) REQUIRE(r.try_push(i));
+  CHECK(r.producer_probe().blocked_calls == 0);
+  CHECK_FALSE(r.try_push(4));
+  CHECK_FALSE(r.try_emplace(4));
+  CHECK(r.producer_probe().blocked_calls == 2);
+
+  int x = -1;
+  for (int i = 0; i < 4; ++i) REQUIRE(r.try_pop(x));
+  CHECK(x == 3);
+  CHECK(r.consumer_probe().blocked_calls == 0);
+  CHECK(r.front() == nullptr);
+  CHECK_FALSE(r.try_pop(x));
+  CHECK(r.consumer_probe().blocked_calls == 2);
+  CHECK(r.producer_probe().blocked_calls == 2);
+}
+
+TEST_CASE("size() counts across the wrap of the slots") {
+  rt::SpscRing<int> r(3);
+  for (int round = 0; round < 10; ++round) {
+    REQUIRE(r.try_push(round));
+    REQUIRE(r.try_push(round));
+    CHECK(r.size() == 2);
+    int x = 0;
+    REQUIRE(r.try_pop(x));
+    REQUIRE(r.try_pop(x));
     CHECK(r.empty());
   }
 }
