@@ -279,7 +279,7 @@ struct Taught {
   std::string world, route;
   double route_m = 0.0;
   std::size_t key_scenes = 0;
-  uint64_t bytes = 0, thumbnail_bytes = 0;  // file size; thumbnails' pixels and their 8-byte headers
+  uint64_t bytes = 0, thumbnail_bytes = 0;  // file size; thumbnails as stored and their 9-byte headers
   double ssd = 0, colour = 0, rectangles = 0;  // markers per key scene, by kind
   double seconds = 0.0;  // simulated
   std::string error;
@@ -309,7 +309,9 @@ Taught teach(const sim::World& world, const sim::Route& route, const pipeline::C
   if (auto st = (*journal)->close(); !st.ok()) t.error = st.error().message;
   t.bytes = std::filesystem::file_size(path);
   for (const auto& k : taught.map.key_scenes) {
-    t.thumbnail_bytes += 8 + k.thumbnail.pixels.size();
+    // As the record stores it: size, codec and count fields, then the
+    // codec's bytes (or the raw pixels).
+    t.thumbnail_bytes += 9 + (k.thumbnail.coded.empty() ? k.thumbnail.pixels.size() : k.thumbnail.coded.size());
     for (const auto& m : k.markers) {
       if (m.kind == mapstore::MarkerKind::SsdPatch) ++t.ssd;
       else if (m.kind == mapstore::MarkerKind::ColourPatch) ++t.colour;
