@@ -37,7 +37,7 @@ target_sources(navd_pipeline PRIVATE src/teacher.cpp)
 # The control socket's protocol and server (CONTROL.md), a library of their
 # own so that navctl links them without the vision stack.
 find_package(nlohmann_json 3 REQUIRED)
-add_library(navd_control STATIC src/control_protocol.cpp src/control_server.cpp)
+add_library(navd_control STATIC src/control_protocol.cpp src/control_server.cpp src/control_client.cpp)
 target_include_directories(navd_control PUBLIC include)
 target_link_libraries(navd_control PUBLIC navd_rt nlohmann_json::nlohmann_json)
 target_link_libraries(navd_pipeline PUBLIC navd_control)

@@ -26,7 +26,9 @@
 #include <mutex>
 #include <stdexcept>
 #include <thread>
+#include <vector>
 
+#include "pipeline/control_client.hpp"
 #include "pipeline/control_protocol.hpp"
 #include "pipeline/control_server.hpp"
 #include "test_paths.hpp"
@@ -585,6 +587,67 @@ TEST_CASE_FIXTURE(Served, "more clients than the server takes: the extra one is 
   CHECK(extra.closed_by_server(5000));
   clients.pop_back();
   CHECK(eventually([&] { return navctl(sock, {"status"}).code == 0; }));
+}
+
+// A peer on a real socket that answers each request line with the next of
+// its scripted byte strings, sent in two pieces; an empty string means say
+// nothing, and a script that runs out hangs up.
+struct ScriptedPeer {
+  explicit ScriptedPeer(const std::string& path, std::vector<std::string> script) {
+    listener = socket(AF_UNIX, SOCK_STREAM, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    path.copy(a.sun_path, sizeof a.sun_path - 1);
+    REQUIRE(bind(listener, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
+    REQUIRE(listen(listener, 1) == 0);
+    thread = std::thread([this, script = std::move(script)] {
+      const int c = accept(listener, nullptr, nullptr);
+      char buf[4096];
+      for (const std::string& answer : script) {
+        std::string line;
+        while (line.find('\n') == std::string::npos) {
+          const ssize_t n = recv(c, buf, sizeof buf, 0);
+          if (n <= 0) return close(c), void();
+          line.append(buf, static_cast<std::size_t>(n));
+        }
+        const std::size_t half = answer.size() / 2;
+        send(c, answer.data(), half, MSG_NOSIGNAL);
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        send(c, answer.data() + half, answer.size() - half, MSG_NOSIGNAL);
+      }
+      close(c);
+    });
+  }
+  ~ScriptedPeer() {
+    thread.join();
+    close(listener);
+  }
+  int listener = -1;
+  std::thread thread;
+};
+
+TEST_CASE("the control client: a reply in pieces, then garbage, silence and a hang-up each named") {
+  TempDir dir;
+  const std::string sock = dir / "control.sock";
+  ctl::ControlClient client;
+  CHECK(!client.connect(sock));
+  CHECK(client.error() == sock + ": no navd listening (connect: No such file or directory)");
+  CHECK(!client.exchange(ctl::ControlRequest{}));
+  CHECK(client.error() == sock + ": not connected");
+
+  ScriptedPeer peer(sock, {"{\"ok\":true,\"state\":\"idle\"}\n", "[1,2]\n", "", "{\"ok\":fals"});
+  REQUIRE(client.connect(sock));
+  ctl::ControlRequest status;
+  status.command = ctl::Command::status;
+  const auto reply = client.exchange(status);
+  REQUIRE(reply);
+  CHECK((*reply)["state"] == "idle");
+  CHECK(!client.exchange(status));
+  CHECK(client.error() == sock + ": navd sent a reply that is not a JSON object with \"ok\"");
+  CHECK(!client.exchange(status, 100));
+  CHECK(client.error() == sock + ": no reply from navd within 100 ms");
+  CHECK(!client.exchange(status));
+  CHECK(client.error() == sock + ": navd closed the connection without replying");
 }
 
 TEST_CASE("open: a stale socket file is replaced, a live one is refused, a plain file is never removed") {

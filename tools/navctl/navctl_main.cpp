@@ -4,8 +4,6 @@
 // --for` and `drive --keys` keep a teleop drive alive by renewing it faster
 // than navd's 0.5 s deadman, and always end with a zero drive.
 #include <poll.h>
-#include <sys/socket.h>
-#include <sys/un.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -20,7 +18,7 @@
 #include <string>
 
 #include "cli.hpp"
-#include "pipeline/control_protocol.hpp"
+#include "pipeline/control_client.hpp"
 
 namespace {
 
@@ -48,99 +46,25 @@ void catch_interrupts() {
   sigaction(SIGHUP, &sa, nullptr);
 }
 
-// One connection to navd: request lines out, reply lines in.
+// One connection to navd, its errors prefixed with navctl's name.
 class Connection {
  public:
   explicit Connection(std::string path) : path_(std::move(path)) {}
-  ~Connection() {
-    if (fd_ >= 0) ::close(fd_);
-  }
-  Connection(const Connection&) = delete;
-  Connection& operator=(const Connection&) = delete;
-
-  bool connect() {
-    sockaddr_un addr{};
-    addr.sun_family = AF_UNIX;
-    if (path_.size() >= sizeof addr.sun_path) return fail("socket path longer than " +
-                                                           std::to_string(sizeof addr.sun_path - 1) + " bytes");
-    std::memcpy(addr.sun_path, path_.c_str(), path_.size() + 1);
-    fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
-    if (fd_ < 0) return fail_errno("cannot create a socket", "socket");
-    if (::connect(fd_, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) == 0) return true;
-    const int err = errno;
-    if (err == ENOENT || err == ECONNREFUSED) return fail_errno("no navd listening", "connect", err);
-    if (err == EACCES) return fail_errno("not allowed to talk to navd (is this user in group navd?)", "connect", err);
-    return fail_errno("cannot connect", "connect", err);
-  }
-
-  // Sends the request and waits for its reply.
+  bool connect() { return client_.connect(path_) || failed(); }
   std::optional<Reply> exchange(const ctl::ControlRequest& request) {
-    const std::string line = ctl::request_line(request);
-    for (std::size_t sent = 0; sent < line.size();) {
-      const ssize_t n = ::send(fd_, line.data() + sent, line.size() - sent, MSG_NOSIGNAL);
-      if (n < 0 && errno == EINTR) continue;
-      if (n < 0) {
-        fail_errno("lost the connection to navd", "send");
-        return std::nullopt;
-      }
-      sent += static_cast<std::size_t>(n);
-    }
-    return read_reply();
+    auto reply = client_.exchange(request, kReplyTimeoutMs);
+    if (!reply) failed();
+    return reply;
   }
-
   const std::string& error() const { return error_; }
 
  private:
-  std::optional<Reply> read_reply() {
-    timespec start{};
-    clock_gettime(CLOCK_MONOTONIC, &start);
-    for (;;) {
-      const auto nl = in_.find('\n');
-      if (nl != std::string::npos) {
-        Reply reply = Reply::parse(in_.substr(0, nl), nullptr, false);
-        in_.erase(0, nl + 1);
-        if (reply.is_discarded() || !reply.is_object() || !reply.contains("ok") || !reply["ok"].is_boolean()) {
-          fail("navd sent a reply that is not a JSON object with \"ok\"");
-          return std::nullopt;
-        }
-        return reply;
-      }
-      timespec now{};
-      clock_gettime(CLOCK_MONOTONIC, &now);
-      const long waited_ms = (now.tv_sec - start.tv_sec) * 1000 + (now.tv_nsec - start.tv_nsec) / 1000000;
-      if (waited_ms >= kReplyTimeoutMs) {
-        fail("no reply from navd within " + std::to_string(kReplyTimeoutMs / 1000) + " s");
-        return std::nullopt;
-      }
-      pollfd p{fd_, POLLIN, 0};
-      if (::poll(&p, 1, static_cast<int>(kReplyTimeoutMs - waited_ms)) <= 0) continue;
-      char buf[4096];
-      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
-      if (n < 0 && errno == EINTR) continue;
-      if (n < 0) {
-        fail_errno("lost the connection to navd", "recv");
-        return std::nullopt;
-      }
-      if (n == 0) {
-        fail("navd closed the connection without replying");
-        return std::nullopt;
-      }
-      in_.append(buf, static_cast<std::size_t>(n));
-    }
-  }
-
-  bool fail(const std::string& what) {
-    error_ = "navctl: " + path_ + ": " + what;
+  bool failed() {
+    error_ = "navctl: " + client_.error();
     return false;
   }
-  bool fail_errno(const std::string& what, const char* call, int err = errno) {
-    return fail(what + " (" + call + ": " + std::strerror(err) + ")");
-  }
-
-  std::string path_;
-  int fd_ = -1;
-  std::string in_;
-  std::string error_;
+  std::string path_, error_;
+  ctl::ControlClient client_;
 };
 
 // One value as a person reads it.

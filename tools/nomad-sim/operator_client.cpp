@@ -1,14 +1,8 @@
-// ControlClient and Operator: see operator_client.hpp.
+// Operator: see operator_client.hpp.
 #include "operator_client.hpp"
 
-#include <poll.h>
-#include <sys/socket.h>
-#include <sys/un.h>
-#include <unistd.h>
 
-#include <cerrno>
 #include <cmath>
-#include <cstring>
 #include <numbers>
 
 #include "rt/clock.hpp"
@@ -39,77 +33,6 @@ std::string shown(const ctl::ControlRequest& q) {
 }
 
 }  // namespace
-
-ControlClient::~ControlClient() {
-  if (fd_ >= 0) ::close(fd_);
-}
-
-bool ControlClient::fail(const std::string& what) {
-  error_ = path_ + ": " + what;
-  return false;
-}
-
-bool ControlClient::connect(const std::string& path) {
-  path_ = path;
-  in_.clear();
-  if (fd_ >= 0) ::close(fd_);
-  fd_ = -1;
-  sockaddr_un addr{};
-  addr.sun_family = AF_UNIX;
-  if (path.size() >= sizeof addr.sun_path) return fail("socket path too long");
-  std::memcpy(addr.sun_path, path.c_str(), path.size() + 1);
-  fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
-  if (fd_ < 0) return fail(std::string("socket: ") + std::strerror(errno));
-  if (::connect(fd_, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) == 0) return true;
-  const int err = errno;
-  ::close(fd_);
-  fd_ = -1;
-  return fail(std::string("no navd listening (connect: ") + std::strerror(err) + ")");
-}
-
-std::optional<Reply> ControlClient::exchange(const ctl::ControlRequest& q, int timeout_ms) {
-  if (fd_ < 0) {
-    fail("not connected");
-    return std::nullopt;
-  }
-  const std::string line = ctl::request_line(q);
-  for (std::size_t sent = 0; sent < line.size();) {
-    const ssize_t n = ::send(fd_, line.data() + sent, line.size() - sent, MSG_NOSIGNAL);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      fail(std::string("lost the connection to navd (send: ") + std::strerror(errno) + ")");
-      return std::nullopt;
-    }
-    sent += static_cast<std::size_t>(n);
-  }
-  const int64_t deadline = rt::now_ns() + int64_t{timeout_ms} * rt::kNsPerMs;
-  for (;;) {
-    if (const auto nl = in_.find('\n'); nl != std::string::npos) {
-      Reply reply = Reply::parse(in_.substr(0, nl), nullptr, false);
-      in_.erase(0, nl + 1);
-      if (reply.is_discarded() || !reply.is_object() || !reply.contains("ok") || !reply["ok"].is_boolean()) {
-        fail("navd sent a reply that is not a JSON object with \"ok\"");
-        return std::nullopt;
-      }
-      return reply;
-    }
-    const int64_t left_ms = (deadline - rt::now_ns()) / rt::kNsPerMs;
-    if (left_ms <= 0) {
-      fail("no reply from navd within " + std::to_string(timeout_ms) + " ms");
-      return std::nullopt;
-    }
-    pollfd p{fd_, POLLIN, 0};
-    if (::poll(&p, 1, static_cast<int>(left_ms)) <= 0) continue;
-    char buf[4096];
-    const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) {
-      fail(n == 0 ? "navd closed the connection" : std::string("lost the connection (recv: ") + std::strerror(errno) + ")");
-      return std::nullopt;
-    }
-    in_.append(buf, static_cast<std::size_t>(n));
-  }
-}
 
 bool junction_is_true(const SceneTruth& scenes, int64_t candidate, const TruePose& now, double revisit_m,
                       double revisit_after_s) {

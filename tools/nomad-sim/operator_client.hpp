@@ -22,32 +22,11 @@
 #include <vector>
 
 #include "guide.hpp"
-#include "pipeline/control_protocol.hpp"
+#include "pipeline/control_client.hpp"
 
 namespace sim {
 
-// One connection to navd's control socket: request lines out, reply lines in.
-class ControlClient {
- public:
-  ControlClient() = default;
-  ~ControlClient();
-  ControlClient(const ControlClient&) = delete;
-  ControlClient& operator=(const ControlClient&) = delete;
-
-  // False (and error()) when nobody listens on path.
-  bool connect(const std::string& path);
-  // Sends the request and waits up to timeout_ms for its reply, which is an
-  // object with a boolean "ok" (navd's refusal has "ok": false and "error").
-  // nullopt (and error()) when the connection is lost or navd is silent.
-  std::optional<pipeline::control::Reply> exchange(const pipeline::control::ControlRequest& request,
-                                                   int timeout_ms = 5000);
-  const std::string& error() const { return error_; }
-
- private:
-  bool fail(const std::string& what);
-  int fd_ = -1;
-  std::string path_, in_, error_;
-};
+using pipeline::control::ControlClient;
 
 // The robot's true pose as the person sees it (nomad-sim's ground truth; t on
 // the truth log's clock).
