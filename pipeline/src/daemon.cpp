@@ -108,6 +108,7 @@ struct Daemon::ServoState {
   int64_t watched_changed_ns[3] = {};
   uint64_t clears_seen = 0;
   bool teleop_alive = false;
+  bool tracking_behind = false;
 };
 
 Daemon::Daemon(NavdConfig config, std::unique_ptr<fio::CameraSource> camera, std::unique_ptr<Navigator> navigator,
@@ -226,6 +227,7 @@ void Daemon::capture_thread() {
     // long the stall timeout is.
     const int wait_ms = std::clamp(static_cast<int>(config_.camera.stall_timeout_s * 1000 / 4), 1, 100);
     int64_t stalled_since = 0;
+    int64_t previous_frame_ns = 0, period_ns = 0;
     while (!stop_capture_.load(std::memory_order_relaxed)) {
       capture_beat_.beat();
       if (!holding) {
@@ -253,6 +255,13 @@ void Daemon::capture_thread() {
         }
         stats.stalled = false;
         ++stats.frames;
+        // Gaps of a stall are not the camera's rate.
+        if (previous_frame_ns != 0 && now - previous_frame_ns < stall_ns) {
+          const int64_t gap = now - previous_frame_ns;
+          period_ns = period_ns == 0 ? gap : period_ns + (gap - period_ns) / 8;
+          frame_period_ns_.store(period_ns, std::memory_order_relaxed);
+        }
+        previous_frame_ns = now;
         if (holding) {
           holding = !pool_.submit(held);
         } else {
@@ -536,10 +545,22 @@ void Daemon::servo_cycle(int64_t deadline, ServoState& s) {
   s.teleop_alive = teleop_alive;
   stats.teleop = teleop_alive;
   const auto nav = command_.read();
+  // The tracking loop renews its command with every frame it takes: one
+  // older than a few frame periods is from a stalled or starved loop, however
+  // long robot.command_stale_s is.
+  const int64_t renew_ns = std::max(frame_period_ns_.load(std::memory_order_relaxed), tracking_loop_.period_ns());
+  const int64_t late_ns =
+      std::max(static_cast<int64_t>(kTrackingLatePeriods * static_cast<double>(renew_ns)), nanos(kTrackingLateMinS));
+  const int64_t age_ns = deadline - nav.item->stamp_ns;
+  const bool behind = nav.item->seq != 0 && frame_period_ns_.load(std::memory_order_relaxed) > 0 && age_ns > late_ns;
+  if (behind && !s.tracking_behind && !teleop_alive)
+    servo_log_.log(rt::LogLevel::Warn, "tracking loop late: its command is %.0f ms old (%.0f ms a frame)",
+                   age_ns / 1e6, renew_ns / 1e6);
+  s.tracking_behind = behind;
   if (teleop_alive) {
     if (!tele.item->value.hold)
       want = {tele.item->value.trans_mps, tele.item->value.steer_radps, tele.item->value.turret_radps};
-  } else if (nav.item->seq != 0 && deadline - nav.item->stamp_ns > nanos(rc.command_stale_s)) {
+  } else if (nav.item->seq != 0 && (behind || deadline - nav.item->stamp_ns > nanos(rc.command_stale_s))) {
     ++stats.stale_commands;
     stats.holds |= kHoldNoCommand;
   } else if (nav.item->seq != 0 && !nav.item->value.hold) {

@@ -358,11 +358,13 @@ TEST_CASE("repeat: a serial hang-up stops the robot by its own motion timeout; n
   CHECK(lines.find("robot link: connected") != std::string::npos);
 }
 
-// With the shipped robot.command_stale_s (0.5 s) the tracking loop's last
-// command holds for half a second after the last frame (measured: 507 ms);
-// the issue's 200 ms needs the command to go stale within two frame periods
-// or so, so this case sets it to 0.12 s (15 fps: 67 ms a frame): stale after
-// 120 ms, then up to a servo period (50 ms) and the stop's bytes on the wire.
+// With robot.command_stale_s alone (0.5 s built in) the tracking loop's last
+// command held for half a second after the last frame (measured: 507 ms).
+// The servo now also holds a command older than two frame periods (15 fps:
+// 133 ms), which with the built-in default stops within 200 ms but with
+// little to spare (190 ms measured under load 14); this case sets
+// command_stale_s to 0.12 s as navd.yaml's 0.15 does: stale after 120 ms,
+// then up to a servo period (50 ms) and the stop's bytes on the wire.
 TEST_CASE("repeat: a camera stall has the motors commanded to stop within 200 ms") {
   Rig rig;
   start_repeat(rig, {}, {}, "  command_stale_s: 0.12\n");
@@ -500,7 +502,13 @@ TEST_CASE("a stalled tracking thread while repeating: WATCHDOG=1 withheld, the r
   CHECK(pings_late == 0);
   CHECK(during["state"] == "fault");
   CHECK(during["fault"].get<std::string>().find("tracking") != std::string::npos);
-  CHECK(t_stop - t_stall <= 1.2);  // the command goes stale (0.5 s), then the stall latches (1 s)
+  // Held because the loop's command is older than two frame periods (at
+  // 15 fps 133 ms after it, then a servo cycle: the issue's 200 ms), not
+  // because it aged past robot.command_stale_s (0.5 s here, the built-in
+  // default: 0.48..0.54 s before).
+  CHECK(rig.full_log().find("tracking loop late: its command is") != std::string::npos);
+  CHECK(t_stop - t_stall < 0.4);
+  WARN(t_stop - t_stall <= 0.2);
   CHECK(max_abs_speed(log, t_stop + 0.8, 1e9) < 1e-6);
   CHECK(rig.full_log().find("FAULT (stall): the tracking thread made no progress") != std::string::npos);
 }

@@ -20,7 +20,10 @@
 //     stage failed    a thread body threw; that stage is dead until restart
 //   Held (the robot stops while the condition lasts, then may move again):
 //     stale command   the command source (teleop deadman 0.5 s, or the
-//                     tracking loop's command older than robot.command_stale_s)
+//                     tracking loop's command older than robot.command_stale_s,
+//                     or older than two camera periods: a stalled or starved
+//                     tracking loop stops the robot within about 200 ms at
+//                     15 fps whatever robot.command_stale_s says)
 //     camera stalled  no frame for camera.stall_timeout_s
 //     obstacle        a sonar sees something within the stopping distance in
 //                     the direction of travel; resumes after
@@ -71,6 +74,16 @@ enum Hold : uint32_t {
 // STOP holds the robot this long whatever the command sources say, so the
 // navigator has time to go idle before its commands count again.
 constexpr double kStopHoldS = 1.0;
+
+// The tracking loop renews its command with every frame it takes, once per
+// camera period (or its own period, when the camera is faster): a command
+// older than this many of those periods means the loop is stalled or
+// starved, and the servo holds, whatever robot.command_stale_s says. Two: at
+// 15 fps the hold starts 133 ms after the loop's last command and the stop
+// goes out in that servo cycle. Never under kTrackingLateMinS, so a loop
+// that is merely late on a loaded machine does not stutter the robot.
+constexpr double kTrackingLatePeriods = 2.0;
+constexpr double kTrackingLateMinS = 0.1;
 
 // Counters of the capture thread, published for the reporter.
 struct CaptureStats {
@@ -221,6 +234,9 @@ class Daemon {
   std::string map_name_;
   NavigatorStatus last_nav_;
   std::atomic<bool> capture_stalled_{false};
+  // The camera's frame period as the capture thread measures it (0 until two
+  // frames came): how often the tracking loop's command should be renewed.
+  std::atomic<int64_t> frame_period_ns_{0};
   std::atomic<const char*> failed_stage_{nullptr};  // the first thread body that threw
 
   rt::PeriodicLoop tracking_loop_;
