@@ -7,23 +7,16 @@
 
 #include "map_fixtures.hpp"
 #include "map_store/map_file.hpp"
-#include "test_paths.hpp"
+#include "tool_run.hpp"
 
 namespace {
 
 using fixtures::TempDir;
 using mapstore::RecordType;
 
-struct Run {
-  int code;
-  std::string out, err;
-};
+using testutil::Run;
 
-Run navmap(const std::vector<std::string>& args) {
-  testutil::ChildProcess p(testutil::bin("navmap"), args);
-  const int code = p.wait(30000);
-  return {code, p.out(), p.err()};
-}
+Run navmap(const std::vector<std::string>& args) { return testutil::run_tool("navmap", args); }
 
 // Sequence 1 = (1, 2, 3) split at 2 into (1, 2) and sequence 2 = (2, 3), a
 // divergence at 2 and a place at 3; written as one batch and sealed.

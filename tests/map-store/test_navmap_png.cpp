@@ -10,23 +10,16 @@
 #include "contact_sheet.hpp"
 #include "map_fixtures.hpp"
 #include "map_store/map_file.hpp"
-#include "test_paths.hpp"
+#include "tool_run.hpp"
 
 namespace {
 
 using fixtures::TempDir;
 using mapstore::RecordType;
 
-struct Run {
-  int code;
-  std::string out, err;
-};
+using testutil::Run;
 
-Run run_navmap(const std::vector<std::string>& args) {
-  testutil::ChildProcess p(testutil::bin("navmap"), args);
-  const int code = p.wait(30000);
-  return {code, p.out(), p.err()};
-}
+Run run_navmap(const std::vector<std::string>& args) { return testutil::run_tool("navmap", args); }
 
 template <typename Encode>
 void put(mapstore::MapFile& f, RecordType type, Encode&& encode) {

@@ -31,7 +31,7 @@
 #include "pipeline/control_client.hpp"
 #include "pipeline/control_protocol.hpp"
 #include "pipeline/control_server.hpp"
-#include "test_paths.hpp"
+#include "tool_run.hpp"
 
 namespace ctl = pipeline::control;
 using ctl::Command;
@@ -208,16 +208,11 @@ class RawClient {
   std::string in_;
 };
 
-struct Run {
-  int code;
-  std::string out, err;
-};
+using testutil::Run;
 
 Run navctl(const std::string& socket, std::vector<std::string> args) {
   args.insert(args.begin(), {"--socket", socket});
-  testutil::ChildProcess p(testutil::bin("navctl"), args);
-  const int code = p.wait(20000);
-  return {code, p.out(), p.err()};
+  return testutil::run_tool("navctl", args, 20000);
 }
 
 // A test with navd's control socket served in a fresh directory.

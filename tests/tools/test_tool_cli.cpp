@@ -7,26 +7,21 @@
 #include <string>
 #include <vector>
 
-#include "test_paths.hpp"
+#include "tool_run.hpp"
 
 namespace {
 
-struct Outcome {
-  int status;
-  std::string out, err;
-};
+using testutil::Run;
 
-Outcome run(const std::string& binary, const std::vector<std::string>& args) {
-  testutil::ChildProcess p(testutil::bin(binary), args);
-  const int status = p.wait(20000);
-  return {status, p.out(), p.err()};
+Run run(const std::string& binary, const std::vector<std::string>& args) {
+  return testutil::run_tool(binary, args, 20000);
 }
 
 }  // namespace
 
 TEST_CASE("nomad-sim --help documents every flag") {
-  const Outcome r = run("nomad-sim", {"--help"});
-  REQUIRE(r.status == 0);
+  const Run r = run("nomad-sim", {"--help"});
+  REQUIRE(r.code == 0);
   for (const char* flag : {"--baud", "--link", "--start-x", "--start-y", "--start-heading", "--odom-noise",
                            "--odom-slip", "--seed", "--world", "--camera", "--camera-socket", "--fps", "--colour",
                            "--supersample", "--noise", "--blur", "--exposure-drift", "--drop-frames", "--snapshot",
@@ -54,24 +49,24 @@ TEST_CASE("nomad-sim refuses a flag in place of a value, a bad number, and an un
       {{"--bogus"}, "nomad-sim: The following argument was not expected: --bogus"},
   };
   for (const Case& c : cases) {
-    const Outcome r = run("nomad-sim", c.args);
+    const Run r = run("nomad-sim", c.args);
     INFO(c.args.front() << " -> " << r.err);
-    CHECK(r.status == 2);
+    CHECK(r.code == 2);
     CHECK(r.err.find(c.message) != std::string::npos);
     CHECK(r.out.find("pty:") == std::string::npos);  // refused before it opened anything
   }
 }
 
 TEST_CASE("nomad-sim takes negative numbers as values") {
-  const Outcome r = run("nomad-sim", {"--start-x", "-1.5", "--start-heading", "-90", "--duration", "0.2"});
-  CHECK(r.status == 0);
+  const Run r = run("nomad-sim", {"--start-x", "-1.5", "--start-heading", "-90", "--duration", "0.2"});
+  CHECK(r.code == 0);
   CHECK(r.out.rfind("pty: ", 0) == 0);
 }
 
 #ifdef NAVD_HAVE_NAVBENCH
 TEST_CASE("navbench --help lists every subcommand; each has its own --help with its flags") {
-  const Outcome top = run("navbench", {"--help"});
-  REQUIRE(top.status == 0);
+  const Run top = run("navbench", {"--help"});
+  REQUIRE(top.code == 0);
   const std::vector<std::pair<std::string, std::vector<std::string>>> subs = {
       {"ring", {"--items", "--repeats"}},
       {"loop", {"--hz", "--seconds", "--no-fifo", "--load", "--spin-us"}},
@@ -82,8 +77,8 @@ TEST_CASE("navbench --help lists every subcommand; each has its own --help with 
   };
   for (const auto& [name, flags] : subs) {
     CHECK_MESSAGE(top.out.find("  " + name + " ") != std::string::npos, name);
-    const Outcome r = run("navbench", {name, "--help"});
-    CHECK(r.status == 0);
+    const Run r = run("navbench", {name, "--help"});
+    CHECK(r.code == 0);
     CHECK(r.out.find("Usage: navbench " + name) != std::string::npos);
     for (const std::string& flag : flags) CHECK_MESSAGE(r.out.find(flag + " ") != std::string::npos, name << " " << flag);
     CHECK(r.out.find("--json") != std::string::npos);
@@ -107,9 +102,9 @@ TEST_CASE("navbench refuses bad command lines with exit status 2, naming the sub
       {{"ring", "--hz"}, "navbench ring: The following argument was not expected: --hz"},
   };
   for (const Case& c : cases) {
-    const Outcome r = run("navbench", c.args);
+    const Run r = run("navbench", c.args);
     INFO((c.args.empty() ? std::string("(none)") : c.args.back()) << " -> " << r.err);
-    CHECK(r.status == 2);
+    CHECK(r.code == 2);
     CHECK(r.err.find(c.message) != std::string::npos);
     CHECK(r.out.empty());
   }
