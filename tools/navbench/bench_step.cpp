@@ -2,8 +2,10 @@
 // the camera period: teaching (pipeline::Teacher: every tracker, the scene
 // update, key scenes, depth) over a world's route driven by the guide, then
 // repeating (pipeline::Repeater: tracking the marker set, schedule,
-// handoffs, servo error) to the route's last place. One thread, so the
-// figure is what one core does; the simulator's rendering is not counted.
+// handoffs, servo error) to the route's last place. One thread; each step
+// is timed on the wall clock and in the thread's own CPU time, which is what
+// one core does even on a loaded machine (the wall figure then includes the
+// waits for a core). The simulator's rendering is not counted.
 // Target (issue 10): p99 <= 5 ms per frame.
 #include <cstdio>
 
@@ -37,11 +39,12 @@ int run(const Options& opt, bool json) {
   LoopConfig config;
   config.camera = *cam;
   config.camera_hz = opt.camera_hz;
-  std::vector<double> teach_ms, repeat_ms;
+  std::vector<double> teach_ms, repeat_ms, teach_cpu_ms, repeat_cpu_ms;
   const sim::Route& route = world->routes.front();
   std::fprintf(stderr, "navbench step: teaching %s's route '%s' (%.1f m)...\n", world->name.c_str(), route.name.c_str(),
                route.length_m());
   config.step_ms = &teach_ms;
+  config.step_cpu_ms = &teach_cpu_ms;
   const Taught taught = teach_route(*world, route, config);
   if (!taught.error.empty()) {
     std::fprintf(stderr, "navbench step: teaching failed: %s\n", taught.error.c_str());
@@ -51,9 +54,11 @@ int run(const Options& opt, bool json) {
   for (auto it = route.waypoints.rbegin(); it != route.waypoints.rend() && goal.empty(); ++it) goal = it->mark;
   std::fprintf(stderr, "navbench step: repeating to '%s'...\n", goal.c_str());
   config.step_ms = &repeat_ms;
+  config.step_cpu_ms = &repeat_cpu_ms;
   const GoalRun r = goal.empty() ? GoalRun{} : repeat_to(*world, route, taught, goal, config, 0.0, 0.0, Faults{}, 1);
-  std::vector<double> all = teach_ms;
+  std::vector<double> all = teach_ms, all_cpu = teach_cpu_ms;
   all.insert(all.end(), repeat_ms.begin(), repeat_ms.end());
+  all_cpu.insert(all_cpu.end(), repeat_cpu_ms.begin(), repeat_cpu_ms.end());
 
   Report rep("navbench step: the tracking loop's step per frame on rendered " + std::to_string(config.camera.width) +
              "x" + std::to_string(config.camera.height) + " frames, one core");
@@ -62,12 +67,19 @@ int run(const Options& opt, bool json) {
   rep.add("max_ms", percentile(all, 1.0), "ms");
   rep.add("camera_period_ms", 1000.0 / opt.camera_hz, "ms");
   rep.add("p99_of_period", percentile(all, 0.99) * opt.camera_hz / 1000.0);
+  rep.add("cpu_p50_ms", percentile(all_cpu, 0.5), "ms (thread CPU time)");
+  rep.add("cpu_p99_ms", percentile(all_cpu, 0.99), "ms");
+  rep.add("cpu_max_ms", percentile(all_cpu, 1.0), "ms");
   rep.add("teach_frames", static_cast<double>(teach_ms.size()));
   rep.add("teach_p50_ms", percentile(teach_ms, 0.5), "ms");
   rep.add("teach_p99_ms", percentile(teach_ms, 0.99), "ms");
+  rep.add("teach_cpu_p50_ms", percentile(teach_cpu_ms, 0.5), "ms");
+  rep.add("teach_cpu_p99_ms", percentile(teach_cpu_ms, 0.99), "ms");
   rep.add("repeat_frames", static_cast<double>(repeat_ms.size()));
   rep.add("repeat_p50_ms", percentile(repeat_ms, 0.5), "ms");
   rep.add("repeat_p99_ms", percentile(repeat_ms, 0.99), "ms");
+  rep.add("repeat_cpu_p50_ms", percentile(repeat_cpu_ms, 0.5), "ms");
+  rep.add("repeat_cpu_p99_ms", percentile(repeat_cpu_ms, 0.99), "ms");
   rep.add_bool("repeat_reached", r.reached);
   rep.add("key_scenes", static_cast<double>(taught.map.key_scenes.size()));
   rep.add("target_p99_ms", 5.0, "ms");

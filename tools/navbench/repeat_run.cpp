@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <ctime>
 #include <numbers>
 #include <random>
 
@@ -71,9 +72,21 @@ void perturbation(uint64_t seed, double& side_m, double& heading_rad) {
 }
 
 namespace {
-void note_step(const LoopConfig& config, std::chrono::steady_clock::time_point began) {
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+// A step's start: wall and thread CPU time.
+struct StepStart {
+  std::chrono::steady_clock::time_point wall = std::chrono::steady_clock::now();
+  double cpu_ms = thread_cpu_ms();
+};
+void note_step(const LoopConfig& config, const StepStart& began) {
   if (config.step_ms)
-    config.step_ms->push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - began).count());
+    config.step_ms->push_back(
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - began.wall).count());
+  if (config.step_cpu_ms) config.step_cpu_ms->push_back(thread_cpu_ms() - began.cpu_ms);
 }
 }  // namespace
 
@@ -98,7 +111,7 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
       f.pose = {o.x_m, o.y_m, o.steer_rad, o.turret_rad};
       if (have_odom) out.odometry_m += std::hypot(o.x_m - last_x, o.y_m - last_y);
       last_x = o.x_m, last_y = o.y_m, have_odom = true;
-      const auto began = std::chrono::steady_clock::now();
+      const StepStart began;
       teacher.step(loop.grey(), loop.bgr(), f);
       note_step(config, began);
       truth_at[f.seq] = floor_pose(loop.frame_truth());
@@ -175,7 +188,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   while (!finished && loop.t() < limit_s) {
     loop.step();
     if (loop.frame_ready()) {
-      const auto began = std::chrono::steady_clock::now();
+      const StepStart began;
       const auto out = rep.step(loop.grey(), loop.frame_seq(), pipeline::odometry_sample(loop.odometry()), loop.t());
       note_step(config, began);
       cmd = out.command;
