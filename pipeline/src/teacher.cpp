@@ -147,7 +147,7 @@ MapBuilder::MapBuilder(mapstore::Map& map, MapEditSink* sink, const TeachConfig&
     Scene s;
     s.frame_seq = k.frame.seq;
     for (const auto& m : k.markers) s.markers.push_back(from_stored(m));
-    scenes_.emplace_back(k.id, std::move(s));
+    scenes_.push_back({k.id, std::move(s)});
     next_key_scene_ = std::max(next_key_scene_, k.id + 1);
   }
   for (const auto& s : map_.sequences) next_sequence_ = std::max(next_sequence_, s.id + 1);
@@ -163,9 +163,18 @@ bool MapBuilder::has_marker(uint32_t marker) const {
 }
 
 const Scene* MapBuilder::scene_of(uint32_t key_scene) const {
-  for (const auto& [id, s] : scenes_)
-    if (id == key_scene) return &s;
+  for (const auto& k : scenes_)
+    if (k.id == key_scene) return &k.scene;
   return nullptr;
+}
+
+bool MapBuilder::recognisable(uint32_t key_scene) const {
+  for (const auto& k : scenes_)
+    if (k.id == key_scene) {
+      if (k.recognisable < 0) k.recognisable = matcher_(k.scene, k.scene).equivalent ? 1 : 0;
+      return k.recognisable == 1;
+    }
+  return false;
 }
 
 void MapBuilder::odometry(double t_s, const mapstore::Pose& pose) {
@@ -216,7 +225,7 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   last_recorded_ = k.id;
   (void)err;
   if (sink_ != nullptr) sink_->key_scene(k, true, trail);
-  scenes_.emplace_back(k.id, viewed.scene);
+  scenes_.push_back({k.id, viewed.scene});
   trail_.clear();
   return k.id;
 }
@@ -272,19 +281,27 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     // matches s_i (an event the taught run did not have) keeps following.
     std::optional<uint32_t> best;
     float best_score = -1.0f;
-    std::vector<uint32_t> candidates = possible_;
-    candidates.push_back(s_i_);
     // A second run makes its key scenes elsewhere than the first: look a
-    // few scene-steps ahead.
-    std::vector<uint32_t> step = possible_;
-    for (int k = 1; k < config_.follow_lookahead; ++k) {
-      std::vector<uint32_t> next;
+    // few scene-steps ahead. A key scene that no view can recognise (too
+    // few markers to match, such as the short-lived patches of a turn on
+    // the spot) is no step: the look goes on past it.
+    std::vector<uint32_t> candidates, step{s_i_}, next, through;
+    for (int k = 0; k < std::max(1, config_.follow_lookahead); ++k) {
+      next.clear();
+      through.clear();
       for (uint32_t c : step)
-        for (uint32_t n : successors(c))
-          if (std::find(candidates.begin(), candidates.end(), n) == candidates.end()) {
-            candidates.push_back(n);
-            next.push_back(n);
-          }
+        for (uint32_t n : successors(c)) through.push_back(n);
+      while (!through.empty()) {
+        const uint32_t n = through.back();
+        through.pop_back();
+        if (n == s_i_ || std::find(candidates.begin(), candidates.end(), n) != candidates.end()) continue;
+        candidates.push_back(n);
+        if (recognisable(n))
+          next.push_back(n);
+        else
+          for (uint32_t m : successors(n)) through.push_back(m);
+      }
+      if (k == 0) candidates.push_back(s_i_);
       step.swap(next);
     }
     for (uint32_t c : candidates) {
@@ -305,12 +322,16 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
       s_i_ = *best;
       possible_ = successors(s_i_);
       unmatched_.clear();
+      unmatched_evidence_ = 0;
       return;
     }
     // Divergence once diverge_after scene changes in a row match nothing:
     // one unmatched view may only be a poor one of the known sequence.
+    // A view too poor to recognise even itself (a turn on the spot) says
+    // nothing either way: it is kept, but does not count.
     unmatched_.push_back({viewed, reason});
-    if (static_cast<int>(unmatched_.size()) >= std::max(1, config_.diverge_after)) leave_followed();
+    unmatched_evidence_ += matcher_(viewed.scene, viewed.scene).equivalent ? 1 : 0;
+    if (unmatched_evidence_ >= std::max(1, config_.diverge_after)) leave_followed();
     return;
   }
   const uint32_t id = record(viewed, reason);
@@ -339,11 +360,11 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     recent.assign(s->key_scenes.begin() + static_cast<std::ptrdiff_t>(first), s->key_scenes.end());
   }
   proposal_.reset();
-  for (const auto& [k, scene] : scenes_) {
-    if (std::find(recent.begin(), recent.end(), k) != recent.end()) continue;
-    const Equivalence e = matcher_(viewed.scene, scene);
+  for (const auto& key : scenes_) {
+    if (std::find(recent.begin(), recent.end(), key.id) != recent.end()) continue;
+    const Equivalence e = matcher_(viewed.scene, key.scene);
     if (e.equivalent && e.score >= config_.propose_score && (!proposal_ || e.score > proposal_->score))
-      proposal_ = Proposal{id, k, e.score};
+      proposal_ = Proposal{id, key.id, e.score};
   }
   if (proposal_ && config_.auto_confirm_score && proposal_->score >= *config_.auto_confirm_score) confirm();
 }
@@ -396,6 +417,7 @@ void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
 void MapBuilder::leave_followed() {
   std::vector<std::pair<ViewedScene, Reason>> views;
   views.swap(unmatched_);
+  unmatched_evidence_ = 0;
   diverge(views.front().first, views.front().second);
   for (std::size_t i = 1; i < views.size(); ++i) record(views[i].first, views[i].second);
 }

@@ -314,6 +314,43 @@ TEST_CASE("teach builder: divergence splits the followed sequence, marks a locat
   CHECK(sink.map == map);
 }
 
+TEST_CASE("teach builder: familiar, key scenes and views too poor to recognise (a turn on the spot) are passed, not diverged at") {
+  // First run: 1 {1}, then a turn whose key scenes 2..4 hold nothing the
+  // matcher can recognise even in themselves, then 5 {5}, 6 {6}.
+  mapstore::Map map;
+  {
+    MapBuilder first(map, nullptr, {}, by_appearance);
+    first.scene_change(viewed({1001}, 1), Reason::Appeared);
+    for (uint64_t f = 2; f <= 4; ++f) first.scene_change(viewed({}, f), Reason::Disappeared);
+    first.scene_change(viewed({1005}, 5), Reason::Appeared);
+    first.stop(viewed({1006}, 6));
+  }
+  REQUIRE(map.key_scenes.size() == 6);
+  const pipeline::TeachConfig c = auto_confirming();  // follow_lookahead 1, diverge_after 1
+  MapBuilder b(map, nullptr, c, by_appearance);
+  b.scene_change(viewed({2001}, 1), Reason::Appeared);
+  REQUIRE(b.familiar());
+  const std::size_t recorded = map.key_scenes.size();
+  // The turn again: views that say nothing either way.
+  b.scene_change(viewed({}, 2), Reason::Disappeared);
+  b.scene_change(viewed({}, 3), Reason::Disappeared);
+  CHECK(b.familiar());
+  // Past it, one step ahead of s_i = 1 is 5: the turn's key scenes are no step.
+  b.scene_change(viewed({2005}, 4), Reason::Appeared);
+  CHECK(b.familiar());
+  CHECK(b.viewing() == 5);
+  CHECK(map.key_scenes.size() == recorded);
+  CHECK(std::count_if(map.locations.begin(), map.locations.end(), [](const mapstore::Location& l) {
+          return l.kind != mapstore::LocationKind::Convergence;
+        }) == 0);
+  // A recognisable view that matches nothing still diverges (diverge_after 1),
+  // and the poor views before it are recorded with it.
+  b.scene_change(viewed({}, 5), Reason::Disappeared);
+  b.scene_change(viewed({2042}, 6), Reason::Appeared);
+  CHECK_FALSE(b.familiar());
+  CHECK(map.key_scenes.size() == recorded + 2);
+}
+
 TEST_CASE("teach builder: MARK names a new key scene when unfamiliar, the matched one when familiar") {
   mapstore::Map map = first_run();
   const pipeline::TeachConfig c = auto_confirming();
@@ -925,12 +962,11 @@ TEST_CASE("teaching building_loop: the loop converges at its start once confirme
   CHECK(op.confirmed == 2);
 }
 
-// Skipped until following holds through the loop's corners: measured with
-// the re-find of taught markers, the second session converges at the start,
-// then diverges at each of the turns (16, 0), (16, 12) and (0, 0) and
-// converges again some key scenes later (3 divergences, 16 key scenes).
-TEST_CASE("teaching building_loop's loop twice: the second session converges at the start and follows the whole loop" *
-          doctest::skip()) {
+// The loop's corners are turns on the spot: the first session's key scenes
+// there hold one or two short-lived patches, which nothing can match. Until
+// the builder passed such key scenes and views (neither step nor evidence),
+// the second session diverged at the turns and converged again after them.
+TEST_CASE("teaching building_loop's loop twice: the second session converges at the start and follows the whole loop") {
   const sim::World w = world("building_loop");
   const pipeline::CameraModel cam = half_camera();
   mapstore::Map map = taught_loop().map;

@@ -47,8 +47,12 @@ struct TeachConfig {
   std::optional<double> auto_confirm_score;  // teach.auto_confirm_score: merge unasked at or above (default off)
   int loop_min_gap = 3;                   // key scenes of the sequence being recorded too recent to loop back to
   double loop_min_travel_m = 0.0;         // ... and those less than this travel ago (odometry)
-  int follow_lookahead = 1;               // familiar: scene-steps ahead of s_i a view may match
-  int diverge_after = 1;                  // familiar: unmatched scene changes in a row that diverge
+  // Familiar: scene-steps ahead of s_i a view may match (a key scene the
+  // matcher cannot recognise in itself is no step), and the unmatched scene
+  // changes in a row that diverge (views that cannot recognise themselves
+  // do not count).
+  int follow_lookahead = 1;
+  int diverge_after = 1;
   double odometry_step_m = 0.1;           // subsampling of the odometry trail between key scenes
   int thumbnail_width = 64, thumbnail_height = 48;
   int thumbnail_quality = 75;  // of the thumbnail codec (map_store/thumbnail.hpp)
@@ -167,6 +171,7 @@ class MapBuilder {
   std::vector<uint32_t> successors(uint32_t key_scene) const;
   void start_sequence();
   const Scene* scene_of(uint32_t key_scene) const;
+  bool recognisable(uint32_t key_scene) const;
   bool has_marker(uint32_t marker) const;  // an earlier key scene holds it
 
   mapstore::Map& map_;
@@ -175,7 +180,14 @@ class MapBuilder {
   SceneMatcher matcher_;
   DepthSource depth_;
   KeySceneFinder finder_;
-  std::vector<std::pair<uint32_t, Scene>> scenes_;  // every key scene's markers, for matching
+  struct KeySceneMarkers {
+    uint32_t id = 0;
+    Scene scene;
+    // The matcher finds the scene equivalent to itself (-1: not asked yet;
+    // asked only while following, where matching allocates anyway).
+    mutable int8_t recognisable = -1;
+  };
+  std::vector<KeySceneMarkers> scenes_;  // every key scene's markers, for matching
   uint32_t s_new_ = 0;
   uint32_t last_recorded_ = 0;
   bool s_new_started_ = false;
@@ -184,6 +196,7 @@ class MapBuilder {
   std::vector<uint32_t> possible_;
   std::optional<Proposal> proposal_;
   std::vector<std::pair<ViewedScene, mapstore::Reason>> unmatched_;  // familiar: views matching nothing yet
+  int unmatched_evidence_ = 0;  // of those, the views recognisable at all
   mapstore::Trail trail_;
   uint32_t next_key_scene_ = 1, next_sequence_ = 1, next_location_ = 1;
 };
