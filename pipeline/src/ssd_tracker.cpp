@@ -248,6 +248,7 @@ bool SsdPatchTracker::init(const ImagePyramid& pyr, cv::Point2f centre) {
   w_ = {centre.x, centre.y, 0, 0, 0, 0};
   base_a_ = base_b_ = 0.0;
   last_scale_ = 1.0;
+  motion_x_ = motion_y_ = 0.0;
   const std::size_t np = first_.t.size();
   samples_.assign(np, 0.0f);
   residual_.assign(np, 0.0f);
@@ -457,10 +458,22 @@ bool SsdPatchTracker::update_template(const ImagePyramid& pyr, int& iterations) 
 SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr, cv::Point2f predicted) {
   w_.c_x = predicted.x;
   w_.c_y = predicted.y;
-  return track(pyr);
+  SsdTrackResult r = align_all(pyr);
+  motion_x_ = motion_y_ = 0.0;
+  return r;
 }
 
 SsdTrackResult SsdPatchTracker::track(const ImagePyramid& pyr) {
+  const double from_x = w_.c_x, from_y = w_.c_y;
+  w_.c_x += motion_x_;
+  w_.c_y += motion_y_;
+  SsdTrackResult r = align_all(pyr);
+  motion_x_ = w_.c_x - from_x;
+  motion_y_ = w_.c_y - from_y;
+  return r;
+}
+
+SsdTrackResult SsdPatchTracker::align_all(const ImagePyramid& pyr) {
   SsdTrackResult r;
   if (levels_used_ == 0) {
     r.failure = "not initialised";

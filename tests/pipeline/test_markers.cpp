@@ -253,6 +253,45 @@ TEST_CASE("SSD failure signal: occlusion, leaving the image, and an untextured p
   CHECK_FALSE(none.init(pyr, cv::Point2f(3, 3)));  // too close to the border
 }
 
+TEST_CASE("SSD tracking starts each frame from the patch's last motion, so steady motion costs fewer iterations") {
+  const auto frames = read_images("/usr/share/visp-images-data/ViSP-images/mire-2", 1);
+  REQUIRE(frames.size() == 1);
+  const auto pts = pipeline::select_patches(frames[0], 1, 21, 20.0);
+  REQUIRE(pts.size() == 1);
+  // The image slides 7 px right and 3 px down per frame (integer shifts:
+  // exact truth); past the first frame the motion is known.
+  const auto shifted = [&](int f) {
+    cv::Mat out;
+    const cv::Matx23d m(1, 0, 7.0 * f, 0, 1, 3.0 * f);
+    cv::warpAffine(frames[0], out, m, frames[0].size(), cv::INTER_NEAREST, cv::BORDER_REPLICATE);
+    return out;
+  };
+  pipeline::ImagePyramid pyr;
+  pyr.build(frames[0], 3);
+  pipeline::SsdPatchTracker tr;
+  REQUIRE(tr.init(pyr, pts[0]));
+  std::vector<int> iterations;
+  for (int f = 1; f <= 5; ++f) {
+    pyr.build(shifted(f), 3);
+    const auto r = tr.track(pyr);
+    REQUIRE(r.ok);
+    CHECK(cv::norm(r.centre - (pts[0] + cv::Point2f(7.0f * f, 3.0f * f))) < 0.1);
+    iterations.push_back(r.iterations);
+  }
+  INFO("iterations per frame: " << iterations[0] << " " << iterations[1] << " " << iterations[2] << " "
+                                << iterations[3] << " " << iterations[4]);
+  for (std::size_t f = 1; f < iterations.size(); ++f) CHECK(iterations[f] < iterations[0]);
+  // A caller's prediction replaces the motion for its frame, and the motion
+  // is then unknown: the next frame starts where that one ended.
+  pyr.build(shifted(6), 3);
+  REQUIRE(tr.track(pyr, pts[0] + cv::Point2f(42.0f, 18.0f)).ok);
+  pyr.build(shifted(6), 3);
+  const auto still = tr.track(pyr);
+  REQUIRE(still.ok);
+  CHECK(cv::norm(still.centre - (pts[0] + cv::Point2f(42.0f, 18.0f))) < 0.1);
+  CHECK(still.iterations < iterations[0]);
+}
+
 TEST_CASE("colour-patch tracking follows a simulated sign and fails when it is gone") {
   auto world = sim::load_world(kWorlds + "corridor.yaml");
   REQUIRE(world.ok());

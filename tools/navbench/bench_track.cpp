@@ -12,7 +12,10 @@
 // LK gets a forward-backward check. Each method's pyramid is built once per
 // frame where its API allows (ViSP builds its own on every call: it is timed
 // both through its API and fed a crop around its patch). Time per patch is
-// the frame's tracking time over the patches actually tracked in it.
+// the frame's tracking time over the patches actually tracked in it, both
+// on the wall clock and in the process's CPU time (which counts OpenCV's
+// worker threads for LK, and not the time others' processes take the core:
+// on a shared loaded machine the wall figure is mostly preemption).
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
@@ -22,6 +25,8 @@
 #include <functional>
 #include <memory>
 #include <numbers>
+
+#include <ctime>
 
 #include "benches.hpp"
 #include "pipeline/ssd_tracker.hpp"
@@ -45,10 +50,18 @@ using Track = std::vector<std::vector<cv::Point2f>>;
 
 struct Timing {
   double seconds = 0;  // tracking time, pyramids included
+  double cpu_seconds = 0;  // the same in process CPU time
   long tracked = 0;    // patch-frames attempted (patch alive at the frame's start)
   long iterations = 0; // Gauss-Newton iterations, where the method says
   double ms_per_patch() const { return tracked ? 1e3 * seconds / static_cast<double>(tracked) : NAN; }
+  double cpu_ms_per_patch() const { return tracked ? 1e3 * cpu_seconds / static_cast<double>(tracked) : NAN; }
 };
+
+double cpu_now() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 Track blank(std::size_t frames, const std::vector<cv::Point2f>& pts) {
   Track out(frames, std::vector<cv::Point2f>(pts.size(), cv::Point2f(NAN, NAN)));
@@ -71,6 +84,7 @@ Track run_ours(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f
   for (std::size_t f = 1; f < frames.size(); ++f) {
     if (std::none_of(alive.begin(), alive.end(), [](char a) { return a; })) break;
     const int64_t t0 = rt::now_ns();
+    const double c0 = cpu_now();
     pyr.build(frames[f], 3);
     for (std::size_t i = 0; i < pts.size(); ++i) {
       if (!alive[i]) continue;
@@ -81,6 +95,7 @@ Track run_ours(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f
       else alive[i] = false;
     }
     tm.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
+    tm.cpu_seconds += cpu_now() - c0;
   }
   return out;
 }
@@ -115,6 +130,7 @@ Track run_visp(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f
   for (std::size_t f = 1; f < frames.size(); ++f) {
     if (std::none_of(alive.begin(), alive.end(), [](char a) { return a; })) break;
     const int64_t t0 = rt::now_ns();
+    const double c0 = cpu_now();
     if (!crop) frame.set(frames[f]);
     for (std::size_t i = 0; i < pts.size(); ++i) {
       if (!alive[i]) continue;
@@ -125,6 +141,7 @@ Track run_visp(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f
       else alive[i] = false;
     }
     tm.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
+    tm.cpu_seconds += cpu_now() - c0;
   }
   return out;
 }
@@ -143,12 +160,14 @@ Track run_lk(const std::vector<cv::Mat>& frames, const std::vector<cv::Point2f>&
   std::vector<float> err;
   for (std::size_t f = 1; f < frames.size() && !live.empty(); ++f) {  // LK asserts on no points
     const int64_t t0 = rt::now_ns();
+    const double c0 = cpu_now();
     from.clear();
     for (std::size_t i : live) from.push_back(out[f - 1][i]);
     cv::buildOpticalFlowPyramid(frames[f], cur_pyr, win, max_level);
     cv::calcOpticalFlowPyrLK(prev_pyr, cur_pyr, from, to, st_fwd, err, win, max_level);
     cv::calcOpticalFlowPyrLK(cur_pyr, prev_pyr, to, back, st_back, err, win, max_level);
     tm.seconds += static_cast<double>(rt::now_ns() - t0) / rt::kNsPerSec;
+    tm.cpu_seconds += cpu_now() - c0;
     tm.tracked += static_cast<long>(live.size());
     std::vector<std::size_t> still;
     for (std::size_t k = 0; k < live.size(); ++k) {
@@ -236,19 +255,23 @@ void add_scored(Report& rep, const std::vector<Method>& ms, const std::string& s
 std::vector<Track> run_all(const std::vector<Method>& ms, const std::vector<cv::Mat>& frames,
                            const std::vector<cv::Point2f>& pts, int repeat, std::vector<Timing>& times) {
   std::vector<Track> tracks(ms.size());
-  std::vector<std::vector<double>> seconds(ms.size());
+  std::vector<std::vector<double>> seconds(ms.size()), cpu(ms.size());
   times.assign(ms.size(), {});
   for (int r = 0; r < repeat; ++r)
     for (std::size_t m = 0; m < ms.size(); ++m) {
       Timing t;
       Track tr = ms[m].run(frames, pts, t);
       seconds[m].push_back(t.seconds);
+      cpu[m].push_back(t.cpu_seconds);
       if (r == 0) tracks[m] = std::move(tr), times[m] = t;
     }
-  for (std::size_t m = 0; m < ms.size(); ++m) {
-    auto& v = seconds[m];
+  const auto median = [](std::vector<double>& v) {
     std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-    times[m].seconds = v[v.size() / 2];
+    return v[v.size() / 2];
+  };
+  for (std::size_t m = 0; m < ms.size(); ++m) {
+    times[m].seconds = median(seconds[m]);
+    times[m].cpu_seconds = median(cpu[m]);
   }
   return tracks;
 }
@@ -318,6 +341,7 @@ int run(const Options& opt, bool json) {
            std::to_string(kVispCrop) + " px crop; ViSP failed when NCC < 0.8 as ours");
   for (std::size_t m = 0; m < ms.size(); ++m) {
     rep.add(ms[m].key + "_ms_per_patch", times[m].ms_per_patch(), "ms");
+    rep.add(ms[m].key + "_cpu_ms_per_patch", times[m].cpu_ms_per_patch(), "ms of process CPU");
     rep.add(ms[m].key + "_tracked", tracked_fraction(tracks[m]), "of the patch-frames");
     rep.add(ms[m].key + "_lost", 1.0 - tracked_fraction(tracks[m]), "of the patch-frames");
     rep.add(ms[m].key + "_tracked_in_view", tracked_fraction(tracks[m], &truth), "of the patch-frames in view");
@@ -335,6 +359,11 @@ int run(const Options& opt, bool json) {
   rep.add("speedup_vs_visp", times[1].ms_per_patch() / std::max(1e-9, times[0].ms_per_patch()), "x");
   rep.add("speedup_vs_visp_crop", times[2].ms_per_patch() / std::max(1e-9, times[0].ms_per_patch()), "x");
   rep.add("ours_time_vs_lk", times[0].ms_per_patch() / std::max(1e-9, times[3].ms_per_patch()), "x (target <= 2)");
+  rep.add("ours_time_vs_lk_max2", times[0].ms_per_patch() / std::max(1e-9, times[4].ms_per_patch()), "x");
+  rep.add("ours_cpu_vs_lk", times[0].cpu_ms_per_patch() / std::max(1e-9, times[3].cpu_ms_per_patch()),
+          "x in CPU time (target <= 2)");
+  rep.add("ours_cpu_vs_lk_max2", times[0].cpu_ms_per_patch() / std::max(1e-9, times[4].cpu_ms_per_patch()),
+          "x in CPU time");
 
   const std::string& seq = opt.sequence;
   if (!seq.empty()) {

@@ -78,8 +78,9 @@ class SsdPatchTracker {
   // not allocate (buffers are sized at construction), except for a new
   // descriptor while a caller still holds the last one.
   bool init(const ImagePyramid& pyramid, cv::Point2f centre);
-  // Aligns to a new frame starting from the last pose (or from `predicted`
-  // for the centre, keeping scale and rotation).
+  // Aligns to a new frame starting from the last pose moved on by the last
+  // frame's image motion (or from `predicted` for the centre, keeping scale
+  // and rotation; the motion is then unknown until the next frame).
   SsdTrackResult track(const ImagePyramid& pyramid);
   SsdTrackResult track(const ImagePyramid& pyramid, cv::Point2f predicted);
 
@@ -124,6 +125,7 @@ class SsdPatchTracker {
   double correlation(const Level& L, const cv::Mat& img, double s, const Warp& w);
   // Drift-corrected template update (see the top of this file).
   bool update_template(const ImagePyramid& pyr, int& iterations);
+  SsdTrackResult align_all(const ImagePyramid& pyr);
   std::pair<double, double> total() const;
 
   SsdTrackerConfig config_;
@@ -135,8 +137,12 @@ class SsdPatchTracker {
   cv::Mat descriptor_;
   cv::Point2f origin_;   // centre at acquisition, level 0
   Warp w_;               // relative to the current template
-  double base_a_ = 0, base_b_ = 0;
-  double last_scale_ = 1.0;  // since acquisition, at the last frame  // the current template's own similarity to the first, as a, b
+  double base_a_ = 0, base_b_ = 0;  // the current template's own similarity to the first
+  double last_scale_ = 1.0;         // since acquisition, at the last frame
+  // The centre's motion over the last frame (level-0 px): the start of the
+  // next alignment. The camera pans and the robot drives smoothly, so this
+  // brings the coarse level's start within a fraction of its motion.
+  double motion_x_ = 0, motion_y_ = 0;
   std::vector<float> samples_, residual_, window_;
   std::vector<std::uint16_t> outside_;  // template pixels off the image at the last sample()
   std::size_t outside_count_ = 0;
