@@ -10,7 +10,9 @@
 # pose (position in cm, turret heading in degrees). Writes
 # build/demo/report.json, build/demo/trajectories.png (walls, taught and
 # repeated paths) and build/demo/contact_sheet.png (the map's key scenes).
-# Exit 0 when every place was reached.
+# Exit 0 when every place was reached within 2 cm and 0.5 degrees (issue
+# 10's target); each goal's error is from ground truth, a missed one is
+# reported missed with where it came to rest.
 # Usage: tools/demo.sh
 # NAVD_DEMO_BUILD=DIR uses an existing build in DIR instead of running
 # tools/setup.sh (the report then goes to DIR/demo).
@@ -51,7 +53,7 @@ fail() {
 
 echo "== nomad-sim: world $world, the guide teaches route '$route' through navd's control socket"
 "$bin/nomad-sim" --baud 38400 --link "$run/robot.pty" --world "$world" --camera-socket "$run/camera.sock" \
-  --truth "$run/truth.jsonl" --route "$route" --operate "$run/control.sock" --marks-out "$run/marks.jsonl" \
+  --fps 15 --truth "$run/truth.jsonl" --route "$route" --operate "$run/control.sock" --marks-out "$run/marks.jsonl" \
   > "$run/nomad-sim.out" 2> "$run/nomad-sim.log" &
 sim=$!
 pids+=("$sim")

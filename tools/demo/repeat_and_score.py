@@ -4,7 +4,8 @@ navd the route: `navctl repeat --to` each marked place in the order it was
 marked (along the route), waits for navd to be idle again, scores where the
 robot came to rest (nomad-sim's truth log) against the mark's true pose from
 teaching, and writes report.json (CONTRACTS.md, "The main job") with the
-trajectory plot and the map's contact sheet. Standard library only.
+trajectory plot and the map's contact sheet, and each repeat's navd status as
+polled (status-K-PLACE.jsonl, on the truth clock). Standard library only.
 
 Usage: repeat_and_score.py BIN RUN OUT WORLD
   BIN    the build's bin/ (navctl, nomad-sim, navmap)
@@ -12,8 +13,12 @@ Usage: repeat_and_score.py BIN RUN OUT WORLD
          marks.jsonl, map.navmap, nomad-sim.out)
   OUT    where report.json and the pictures go
   WORLD  the world file the robot is in
-Exit 0 when every goal was reached, 1 when one was not, 2 when the run could
-not be scored at all.
+Each goal's error is measured from ground truth where the robot came to rest,
+reached or not: a missed goal shows how far from its place the robot stopped
+(`rest_err_cm`), with `reached` false and null `err_cm`/`err_deg`. A reached
+goal is `within_target` when it is within the issue's 2 cm and 0.5 degrees.
+Exit 0 when every goal was reached within the target, 1 when one was not, 2
+when the run could not be scored at all.
 """
 import json
 import math
@@ -24,6 +29,7 @@ import sys
 import time
 
 BIN, RUN, OUT, WORLD = sys.argv[1:5]
+TARGET_CM, TARGET_DEG = 2.0, 0.5  # issue 10's targets for every goal
 SOCKET = os.path.join(RUN, "control.sock")
 TRUTH = os.path.join(RUN, "truth.jsonl")
 
@@ -96,7 +102,7 @@ def main():
         start = last_truth()["t"]
         began = time.monotonic()
         code, reply, err = navctl("repeat", "--to", place)
-        goal = {"place": place, "reached": False, "err_cm": None, "err_deg": None}
+        goal = {"place": place, "reached": False, "err_cm": None, "err_deg": None, "within_target": False}
         if code != 0 and "cannot be reached from key scene" in err:
             # Teaching ended on a branch of the graph: the operator asks navd
             # where the robot is and confirms its answer, as after a restart.
@@ -116,8 +122,13 @@ def main():
             continue
         print(f"demo: repeat --to {place} ...", flush=True)
         seen, note = set(), None
+        # Every status navd gave during the repeat, on the truth clock: what
+        # the repeater was doing (key scene, markers tracked, note) when it
+        # went wrong.
+        trace = open(os.path.join(OUT, f"status-{k}-{place}.jsonl"), "w")
         while True:
             s = status()
+            trace.write(json.dumps({"t": last_truth()["t"], **s}) + "\n")
             state, note = s["state"], s.get("note")
             if state != "repeat" and state not in seen:
                 print(f"demo:   {state}: {note}", flush=True)
@@ -129,15 +140,19 @@ def main():
                 note = f"not idle within {timeout_s:.0f} s (last: {state}, {note}); stopped"
                 break
             time.sleep(0.25)
+        trace.close()
         rest = at_rest()
         windows.append((k, place, start, rest["t"]))
         goal["seconds"] = round(time.monotonic() - began, 1)
         goal["note"] = note
+        err_cm = round(100.0 * math.hypot(rest["x"] - mark["x"], rest["y"] - mark["y"]), 2)
+        err_deg = round(abs(wrap_deg(math.degrees(rest["turret"] - mark["turret"]))), 3)
+        goal["at"] = {"x": rest["x"], "y": rest["y"], "turret_deg": round(math.degrees(rest["turret"]), 3)}
+        goal["rest_err_cm"], goal["rest_err_deg"] = err_cm, err_deg
         if state == "idle" and note and note.startswith(f"repeat -> idle: arrived at '{place}'"):
             goal["reached"] = True
-            goal["err_cm"] = round(100.0 * math.hypot(rest["x"] - mark["x"], rest["y"] - mark["y"]), 2)
-            goal["err_deg"] = round(abs(wrap_deg(math.degrees(rest["turret"] - mark["turret"]))), 3)
-            goal["at"] = {"x": rest["x"], "y": rest["y"], "turret_deg": round(math.degrees(rest["turret"]), 3)}
+            goal["err_cm"], goal["err_deg"] = err_cm, err_deg
+            goal["within_target"] = err_cm <= TARGET_CM and err_deg <= TARGET_DEG
         goals.append(goal)
         if state == "fault":
             print(f"demo: navd is in fault ({s.get('fault')}): no more goals", file=sys.stderr)
@@ -164,20 +179,28 @@ def main():
                    check=True, stdout=subprocess.DEVNULL)
     s = status()
     report = {"goals": goals, "plot": plot, "contact_sheet": sheet, "world": WORLD,
-              "key_scenes": s.get("key_scenes"), "teach_s": round(teach_to - teach_from, 1)}
+              "key_scenes": s.get("key_scenes"), "teach_s": round(teach_to - teach_from, 1),
+              "repeat_s": round(sum(g.get("seconds", 0.0) for g in goals), 1),
+              "reached": sum(g["reached"] for g in goals), "within_target": sum(g["within_target"] for g in goals),
+              "target": {"err_cm": TARGET_CM, "err_deg": TARGET_DEG}}
     with open(os.path.join(OUT, "report.json"), "w") as f:
         json.dump(report, f, indent=2)
         f.write("\n")
 
-    print(f"\n{'place':<12} {'reached':<8} {'err_cm':>7} {'err_deg':>8} {'seconds':>8}")
+    print(f"\n{'place':<12} {'reached':<8} {'err_cm':>7} {'err_deg':>8} {'seconds':>8}   (target {TARGET_CM:g} cm, "
+          f"{TARGET_DEG:g} deg)")
     for g in goals:
         cm = "-" if g["err_cm"] is None else f"{g['err_cm']:.2f}"
         deg = "-" if g["err_deg"] is None else f"{g['err_deg']:.3f}"
-        print(f"{g['place']:<12} {'yes' if g['reached'] else 'NO':<8} {cm:>7} {deg:>8} {g.get('seconds', '-'):>8}")
+        reached = ("yes" if g["within_target"] else "yes, off") if g["reached"] else "NO"
+        print(f"{g['place']:<12} {reached:<8} {cm:>7} {deg:>8} {g.get('seconds', '-'):>8}")
         if not g["reached"]:
-            print(f"  why: {g.get('note')}")
+            rest = "" if "rest_err_cm" not in g else f" (at rest {g['rest_err_cm']:.0f} cm from it)"
+            print(f"  why: {g.get('note')}{rest}")
+    print(f"{report['reached']} of {len(marks)} places reached, {report['within_target']} within the target; "
+          f"teaching {report['teach_s']:.0f} s, repeating {report['repeat_s']:.0f} s")
     print(f"\nreport {os.path.join(OUT, 'report.json')}\nplot {plot}\ncontact sheet {sheet}")
-    return 0 if goals and all(g["reached"] for g in goals) and len(goals) == len(marks) else 1
+    return 0 if goals and all(g["within_target"] for g in goals) and len(goals) == len(marks) else 1
 
 
 if __name__ == "__main__":
