@@ -552,7 +552,10 @@ void Daemon::servo_cycle(int64_t deadline, ServoState& s) {
   const int64_t late_ns =
       std::max(static_cast<int64_t>(kTrackingLatePeriods * static_cast<double>(renew_ns)), nanos(kTrackingLateMinS));
   const int64_t age_ns = deadline - nav.item->stamp_ns;
-  const bool behind = nav.item->seq != 0 && frame_period_ns_.load(std::memory_order_relaxed) > 0 && age_ns > late_ns;
+  // Only a command that moves the robot can be too old: a late hold (the
+  // repeater searching, idle) stops nothing and is not worth a log line.
+  const bool behind = nav.item->seq != 0 && !nav.item->value.hold &&
+                      frame_period_ns_.load(std::memory_order_relaxed) > 0 && age_ns > late_ns;
   if (behind && !s.tracking_behind && !teleop_alive)
     servo_log_.log(rt::LogLevel::Warn, "tracking loop late: its command is %.0f ms old (%.0f ms a frame)",
                    age_ns / 1e6, renew_ns / 1e6);
