@@ -19,7 +19,10 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <cstdio>
 #include <limits>
+#include <memory>
+#include <tuple>
 
 #include "benches.hpp"
 #include "labelled_set.hpp"
@@ -115,10 +118,85 @@ Class class_of(const sim::LabelledRectangle& r) {
   return r.facing ? kFacing : kOblique;
 }
 
+// What each whole-frame detection is. Each rectangle of the world (labelled
+// or not) matches at most one detection, the closest within 8 px: a finder
+// should report one quad per rectangle, so a second one near it is a false
+// duplicate. The false ones are classed by where their corners fall.
+enum Kind {
+  kMatched,
+  kDuplicate,   // within 8 px of a rectangle another detection matched
+  kMixed,       // every corner within 25 px of one rectangle's: outlines of a frame mixed, an offset copy
+  kAcross,      // corners on two rectangles: a quad formed across two objects
+  kPartial,     // two or three corners on one rectangle's: a side shared, the rest elsewhere
+  kInside,      // all corners inside one rectangle: a quad in a photograph or its content
+  kOverlap,     // partly over a rectangle
+  kBackground,  // on no rectangle: floor, ceiling, walls' texture
+  kKinds
+};
+const char* const kKindName[kKinds] = {"matched", "duplicate", "mixed", "across", "partial", "inside", "overlap",
+                                       "background"};
+
+bool inside_quad(const sim::LabelledRectangle& r, const cv::Point2f& p) {
+  std::vector<cv::Point2f> poly;
+  for (const auto& c : r.corners) poly.emplace_back(static_cast<float>(c.x), static_cast<float>(c.y));
+  return cv::pointPolygonTest(poly, p, false) >= 0;
+}
+
+std::vector<Kind> classify(const sim::LabelledFrame& f, const std::vector<Quad>& dets) {
+  std::vector<const sim::LabelledRectangle*> world;
+  for (const auto* list : {&f.rectangles, &f.unlabelled})
+    for (const auto& t : *list) world.push_back(&t);
+  std::vector<Kind> kind(dets.size(), kBackground);
+  std::vector<std::tuple<double, std::size_t, std::size_t>> pairs;  // error, detection, rectangle
+  for (std::size_t d = 0; d < dets.size(); ++d)
+    for (std::size_t w = 0; w < world.size(); ++w) {
+      const double e = corner_error(*world[w], dets[d]);
+      if (e <= kLoosePx) pairs.emplace_back(e, d, w);
+    }
+  std::sort(pairs.begin(), pairs.end());
+  std::vector<char> det_used(dets.size(), 0), world_used(world.size(), 0), near_one(dets.size(), 0);
+  for (const auto& [e, d, w] : pairs) {
+    near_one[d] = 1;
+    if (det_used[d] || world_used[w]) continue;
+    det_used[d] = world_used[w] = 1;
+    kind[d] = kMatched;
+  }
+  for (std::size_t d = 0; d < dets.size(); ++d) {
+    if (det_used[d]) continue;
+    if (near_one[d]) {
+      kind[d] = kDuplicate;
+      continue;
+    }
+    double best = 1e9;
+    int most_on_one = 0, rects_touched = 0, all_inside = 0, some_inside = 0;
+    for (const auto* r : world) {
+      best = std::min(best, corner_error(*r, dets[d]));
+      int on = 0, in = 0;
+      for (const auto& c : dets[d]) {
+        bool near = false;
+        for (const auto& t : r->corners) near = near || std::hypot(c.x - t.x, c.y - t.y) <= kLoosePx;
+        on += near;
+        in += inside_quad(*r, c);
+      }
+      most_on_one = std::max(most_on_one, on);
+      rects_touched += on > 0;
+      all_inside += in == 4;
+      some_inside += in > 0;
+    }
+    if (best <= kNearPx) kind[d] = kMixed;
+    else if (rects_touched >= 2) kind[d] = kAcross;
+    else if (most_on_one >= 2) kind[d] = kPartial;
+    else if (all_inside) kind[d] = kInside;
+    else if (some_inside) kind[d] = kOverlap;
+  }
+  return kind;
+}
+
 struct Score {
   std::vector<double> ms;
   Tally all, per_class[kClasses];
-  int frames = 0, false_detections = 0, false_near = 0;
+  int frames = 0, false_detections = 0;
+  int kinds[kKinds] = {};
   void add(const std::vector<sim::LabelledRectangle>& truths_in, const std::vector<Quad>& dets, double t_ms) {
     ms.push_back(t_ms);
     for (const auto& t : truths_in) {
@@ -128,26 +206,57 @@ struct Score {
       per_class[class_of(t)].add(best);
     }
   }
-  // Whole frames only: a detection near no rectangle of the world, labelled
-  // or not, is false.
-  void add_false(const sim::LabelledFrame& f, const std::vector<Quad>& dets) {
+  // Whole frames only: a detection matching no rectangle of the world,
+  // labelled or not, is false; so is a second one on a matched rectangle.
+  std::vector<Kind> add_false(const sim::LabelledFrame& f, const std::vector<Quad>& dets) {
     ++frames;
-    for (const auto& d : dets) {
-      double best = 1e9;
-      for (const auto* list : {&f.rectangles, &f.unlabelled})
-        for (const auto& t : *list) best = std::min(best, corner_error(t, d));
-      false_detections += best > kLoosePx;
-      false_near += best > kLoosePx && best <= kNearPx;
+    const auto k = classify(f, dets);
+    for (Kind x : k) {
+      ++kinds[x];
+      false_detections += x != kMatched;
     }
+    return k;
   }
   double median_ms() const {
     std::vector<double> v = ms;
     std::sort(v.begin(), v.end());
     return v.empty() ? kNone : v[v.size() / 2];
   }
-  double false_per_frame() const { return frames ? static_cast<double>(false_detections) / frames : kNone; }
-  double false_near_per_frame() const { return frames ? static_cast<double>(false_near) / frames : kNone; }
+  double per_frame(int n) const { return frames ? static_cast<double>(n) / frames : kNone; }
+  double false_per_frame() const { return per_frame(false_detections); }
+  double false_near_per_frame() const { return per_frame(kinds[kDuplicate] + kinds[kMixed]); }
 };
+
+// --dump-false: each false whole-frame detection on grey edges as a line
+// (world, frame, kind, corners) and the frame with them drawn (red) over
+// the world's rectangles (green: labelled, yellow: not).
+void dump_false(const std::string& dir, std::size_t index, const sim::LabelledFrame& f, const std::vector<Quad>& dets,
+                const std::vector<Kind>& kind, std::FILE* list) {
+  bool any = false;
+  for (std::size_t d = 0; d < dets.size(); ++d) {
+    if (kind[d] == kMatched) continue;
+    any = true;
+    std::fprintf(list, "%zu %s %s", index, f.world.c_str(), kKindName[kind[d]]);
+    for (const auto& c : dets[d]) std::fprintf(list, " %.1f,%.1f", c.x, c.y);
+    std::fprintf(list, "\n");
+  }
+  if (!any) return;
+  cv::Mat img = f.colour.clone();
+  auto draw = [&img](const auto& corners, const cv::Scalar& colour) {
+    std::vector<cv::Point> poly;
+    for (const auto& c : corners) poly.emplace_back(cvRound(c.x), cvRound(c.y));
+    cv::polylines(img, poly, true, colour, 1, cv::LINE_AA);
+  };
+  for (const auto& r : f.unlabelled) draw(r.corners, cv::Scalar(0, 220, 220));
+  for (const auto& r : f.rectangles) draw(r.corners, cv::Scalar(0, 200, 0));
+  for (std::size_t d = 0; d < dets.size(); ++d)
+    if (kind[d] != kMatched) {
+      draw(dets[d], cv::Scalar(0, 0, 255));
+      cv::putText(img, kKindName[kind[d]], cv::Point(cvRound(dets[d][0].x), cvRound(dets[d][0].y) - 2),
+                  cv::FONT_HERSHEY_PLAIN, 0.8, cv::Scalar(0, 0, 255));
+    }
+  cv::imwrite(dir + "/" + std::to_string(index) + "_" + f.world + ".png", img);
+}
 
 // Whether the detection of `truth` among `found` (within 8 px) needed colour
 // edges: the choice a tracker of that marker makes.
@@ -173,6 +282,7 @@ struct Options {
   bool raw = false;
   bool paper_labels = false;
   bool route_worlds_only = false;
+  std::string dump_false;
   uint64_t seed = sim::LabelledSetConfig{}.seed;
 };
 
@@ -212,12 +322,23 @@ int run(const Options& opt, bool json) {
   // the edges its marker's whole-frame detection needed.
   Score whole, window, peer, colour, window_chosen;
   std::vector<pipeline::FoundRectangle> on_colour;
-  for (const auto& f : set) {
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> false_list(nullptr, &std::fclose);
+  if (!opt.dump_false.empty()) {
+    std::filesystem::create_directories(opt.dump_false);
+    false_list.reset(std::fopen((opt.dump_false + "/false.txt").c_str(), "w"));
+    if (!false_list) {
+      std::fprintf(stderr, "navbench rect: cannot write in %s\n", opt.dump_false.c_str());
+      return 1;
+    }
+  }
+  for (std::size_t index = 0; index < set.size(); ++index) {
+    const auto& f = set[index];
     int64_t t0 = rt::now_ns();
     const auto& found = finder.find(f.grey);
     const double ms = (rt::now_ns() - t0) / 1e6;
     whole.add(f.rectangles, quads(found), ms);
-    whole.add_false(f, quads(found));
+    const auto kinds = whole.add_false(f, quads(found));
+    if (false_list) dump_false(opt.dump_false, index, f, quads(found), kinds, false_list.get());
     t0 = rt::now_ns();
     on_colour = finder.find(f.grey, f.colour, cv::Rect(0, 0, f.grey.cols, f.grey.rows));
     colour.add(f.rectangles, quads(on_colour), (rt::now_ns() - t0) / 1e6);
@@ -255,7 +376,10 @@ int run(const Options& opt, bool json) {
     rep.add("labelled_" + name, whole.per_class[c].truths);
   }
   rep.add("false_per_frame", whole.false_per_frame(), "(matching no rectangle of the world within 8 px)");
-  rep.add("false_near_per_frame", whole.false_near_per_frame(), "(of which within 25 px of one: mixed outlines)");
+  rep.add("false_near_per_frame", whole.false_near_per_frame(),
+          "(of which within 25 px of a rectangle: duplicates, mixed outlines)");
+  for (int k = kDuplicate; k < kKinds; ++k)
+    rep.add(std::string("false_") + kKindName[k] + "_per_frame", whole.per_frame(whole.kinds[k]));
   rep.add("window_median_ms", window.median_ms(), "ms (window around the prediction)");
   rep.add("window_recall", window.all.recall());
   // The colour option: the whole frame on colour edges, and each window on
@@ -278,6 +402,7 @@ int run(const Options& opt, bool json) {
   rep.add("opencv_corner_err_px", peer.all.corner_err(), "px");
   for (int c = 0; c < kClasses; ++c) rep.add(std::string("opencv_recall_") + kClassName[c], peer.per_class[c].recall());
   rep.add("opencv_false_per_frame", peer.false_per_frame());
+  rep.add("opencv_false_duplicate_per_frame", peer.per_frame(peer.kinds[kDuplicate]));
   rep.add("recall_8px", whole.all.loose_recall());
   rep.add("opencv_recall_8px", peer.all.loose_recall());
   rep.add("speedup_vs_opencv", peer.median_ms() / std::max(1e-9, whole.median_ms()), "x");
@@ -325,6 +450,8 @@ Runner add_rect(CLI::App& sub) {
                "only the three route worlds (without bench/signs_hall.yaml), as the set was before the colour class");
   sub.add_flag("--paper-labels", opt->paper_labels,
                "label only rectangles within the paper's tolerances with a grey step of 15 (the old set)");
+  sub.add_option("--dump-false", opt->dump_false,
+                 "write each false whole-frame detection (grey edges) to DIR/false.txt and its frame, drawn, to DIR");
   sub.add_option("--seed", opt->seed, "another labelled set (default " + std::to_string(opt->seed) + ")")
       ->check(tools::whole_in(0, 4294967295));
   return [opt](bool json) { return run(*opt, json); };
