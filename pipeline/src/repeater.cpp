@@ -4,6 +4,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 
@@ -41,12 +42,17 @@ const char* repeat_state_name(RepeatState s) {
 Repeater::Repeater(const mapstore::Map& map, const CameraModel& camera, RepeatConfig config)
     : map_(map), camera_(camera), config_(config) {
   config_.servo.focal_px = camera_.focal_px();
+  PredictorConfig pc;
+  pc.focal_px = camera_.focal_px();
+  verifier_ = KeyScenePredictor(pc);
   config_.servo.mount_forward_m = camera_.mount_forward_m;
   law_ = ServoLaw(config_.servo);
   tracks_.resize(static_cast<std::size_t>(std::max(1, config_.max_markers)));
   for (auto& t : tracks_) t.tracker = SsdPatchTracker(config_.tracker);
   points_.reserve(tracks_.size());
   events_.reserve(64);
+  anchor_markers_.reserve(tracks_.size());
+  motion_.resize(static_cast<std::size_t>(std::max(8.0, 4.0 * config_.stuck_window_s * 30.0)));
 }
 
 std::string Repeater::start(uint32_t current, const std::string& place) {
@@ -67,13 +73,21 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
     schedule_.legs = {l};
   }
   if (schedule_.legs.empty()) return "no schedule for the path";
+  goal_markers_.clear();
+  for (const auto& m : scene_at(path_.steps.size() - 1).markers)
+    if (m.kind == mapstore::MarkerKind::SsdPatch && m.patch.side > 0) goal_markers_.push_back(m.id);
+  std::sort(goal_markers_.begin(), goal_markers_.end());
   status_ = {};
+  anchoring_ = false;
   status_.state = RepeatState::Repeating;
   status_.key_scene = current;
   status_.goal = path_.steps.back().key_scene;
   status_.reason = "acquiring the first marker set";
   events_.clear();
   final_phase_since_s_ = -1.0;
+  motion_head_ = motion_count_ = 0;
+  commanded_m_ = last_trans_mps_ = 0.0;
+  stuck_until_s_ = -1.0;
   mode_ = Mode::Acquire;
   leg_ = 0;
   pending_handoff_ = true;  // begin_leg(0) on the first frame
@@ -131,8 +145,8 @@ double Repeater::speed_bound(std::size_t from, std::size_t to) const {
   return std::clamp(v, config_.min_speed_mps, config_.servo.limits.max_trans_mps);
 }
 
-Repeater::Prediction Repeater::offset_from(const mapstore::KeyScene& k) const {
-  Prediction p;
+Repeater::ViewShift Repeater::offset_from(const mapstore::KeyScene& k) const {
+  ViewShift p;
   float dx[64], dy[64];
   int n = 0;
   for (const auto& t : tracks_) {
@@ -161,7 +175,8 @@ Repeater::Prediction Repeater::offset_from(const mapstore::KeyScene& k) const {
   return p;
 }
 
-bool Repeater::find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radius, cv::Point2f& found) const {
+bool Repeater::find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radius, double min_ncc,
+                          cv::Point2f& found) const {
   const cv::Mat& g = *grey_;
   const int half = tmpl.rows / 2;
   const cv::Rect image(0, 0, g.cols, g.rows);
@@ -175,7 +190,7 @@ bool Repeater::find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radi
   double best = 0;
   cv::Point at;
   cv::minMaxLoc(res, nullptr, &best, nullptr, &at);
-  if (best < config_.acquire_min_ncc) return false;
+  if (best < min_ncc) return false;
   // Sub-pixel peak: a parabola through the neighbours on each axis.
   auto vertex = [](float a, float b, float c) {
     const float d = a - 2 * b + c;
@@ -190,9 +205,11 @@ bool Repeater::find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radi
   return true;
 }
 
-int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, const Prediction& p) {
+int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, const ViewShift& p,
+                      bool predicted_only) {
   const float radius = p.known ? 3.0f * p.sigma + static_cast<float>(config_.acquire_sigma_floor_px)
                                : static_cast<float>(config_.acquire_window_px);
+  search_scene_ = k.id;
   int live = 0;
   for (uint32_t id : ids) {
     Track* t = track_of(id);
@@ -210,7 +227,12 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
       t->tmpl = from_stored(*m).descriptor.patch;
     }
     t->wanted = true;
-    const cv::Point2f predicted = centre_of(*m) + p.shift;
+    cv::Point2f centre = centre_of(*m) + p.shift;
+    float r = radius;
+    double min_ncc = config_.unpredicted_min_ncc;
+    const bool windowed = predicted_window(id, k, centre, r);
+    if (windowed) min_ncc = config_.acquire_min_ncc;
+    else if (predicted_only) continue;
     // The stored template is the marker's look when first acquired; the key
     // scene's patch square says how much it had grown since.
     const float side = static_cast<float>(cv::norm(cv::Point2f(m->corners[1].x - m->corners[0].x,
@@ -224,14 +246,93 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
       tmpl = &scaled_;
     }
     cv::Point2f found;
-    if (!find_patch(*tmpl, predicted, radius, found)) continue;
+    if (!find_patch(*tmpl, centre, r, min_ncc, found)) continue;
     if (!t->tracker.init(pyramid_, found)) continue;
     t->live = true;
+    t->prev_live = false;
     t->pos = found;
     t->residual_px = 0.5f;
+    ++(windowed ? status_.predicted_finds : status_.unpredicted_finds);
     ++live;
   }
   return live;
+}
+
+bool Repeater::predicted_window(uint32_t id, const mapstore::KeyScene& k, cv::Point2f& centre, float& radius) const {
+  const MarkerPredictions* pr = predictions_;
+  if (pr == nullptr || pr->key_scene != k.id) return false;
+  for (int i = 0; i < pr->count && i < MarkerPredictions::kMax; ++i) {
+    if (pr->id[i] != id) continue;
+    if (!std::isfinite(pr->x[i] + pr->y[i] + pr->sigma_px[i])) return false;
+    // The prediction rests on an earlier frame: the image has moved since by
+    // about the tracked markers' motion per frame times its age.
+    const float age = static_cast<float>(frame_seq_ > pr->based_on_frame_seq ? frame_seq_ - pr->based_on_frame_seq : 0);
+    centre = cv::Point2f(pr->x[i], pr->y[i]) + age * frame_motion_;
+    const float motion = age * std::hypot(frame_motion_.x, frame_motion_.y);
+    radius = std::clamp(static_cast<float>(config_.predict_sigmas) * pr->sigma_px[i] + 0.5f * motion,
+                        static_cast<float>(config_.predict_min_window_px), static_cast<float>(config_.predict_max_window_px));
+    return true;
+  }
+  return false;
+}
+
+int Repeater::verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k) {
+  int dropped = 0;
+  for (;;) {
+    // The live markers of the set with a depth in the map.
+    std::array<Track*, kPredictMaxPoints> at{};
+    int n = 0, live = 0;
+    verify_scene_.reset(0);
+    for (auto& t : tracks_) {
+      if (!t.live || !contains(ids, t.id)) continue;
+      ++live;
+      const auto* m = stored(k, t.id);
+      if (m == nullptr || !m->depth.known || !(m->depth.depth_m > 0) || n >= kPredictMaxPoints) continue;
+      verify_scene_.point[n] = known_point(camera_.level(cv::Point2d(centre_of(*m))), m->depth);
+      verify_scene_.seen[n] = false;
+      at[n++] = &t;
+    }
+    if (live >= config_.verify_below_markers || n < 3) return dropped;
+    verify_scene_.points = n;
+    for (int i = 0; i < n; ++i) verify_scene_.observe(i, camera_.level(cv::Point2d(at[i]->pos)));
+    // Each marker against the others: its leave-one-out residual in sigmas.
+    const double f = camera_.focal_px();
+    int worst = -1;
+    double worst_sigmas = 0.0;
+    for (int i = 0; i < n; ++i) {
+      if (verifier_.locate(verify_scene_, i) != PredictFailure::None) continue;
+      const pipeline::Prediction pr = verifier_.predict(i);
+      if (!pr.ok()) continue;
+      const double err_px = f * std::hypot(pr.level.x - verify_scene_.level[i].x, pr.level.y - verify_scene_.level[i].y);
+      const double sigma = pr.sigma_px(f, f);
+      const double s = err_px / std::max(std::isfinite(sigma) ? sigma : 0.0, 0.5);
+      if (err_px > config_.verify_min_px && s > config_.verify_sigmas && s > worst_sigmas) worst = i, worst_sigmas = s;
+    }
+    if (worst < 0) return dropped;
+    at[worst]->live = false;
+    ++dropped;
+    ++status_.rejected;
+  }
+}
+
+bool Repeater::stuck(const VelocityCommand& cmd, double t_s) {
+  // Samples older than the window fall out of the ring.
+  const std::size_t cap = motion_.size();
+  MotionSample now;
+  now.t_s = t_s;
+  now.commanded_m = commanded_m_;
+  now.at = {odo_.x_m, odo_.y_m};
+  motion_[(motion_head_ + motion_count_) % cap] = now;
+  if (motion_count_ < cap) ++motion_count_;
+  else motion_head_ = (motion_head_ + 1) % cap;
+  while (motion_count_ > 1 && t_s - motion_[motion_head_].t_s > config_.stuck_window_s)
+    motion_head_ = (motion_head_ + 1) % cap, --motion_count_;
+  last_trans_mps_ = cmd.hold ? 0.0 : cmd.trans_mps;
+  const MotionSample& old = motion_[motion_head_];
+  if (t_s - old.t_s < 0.9 * config_.stuck_window_s) return false;
+  const double commanded = now.commanded_m - old.commanded_m;
+  const double moved = cv::norm(now.at - old.at);
+  return commanded > config_.stuck_min_m && moved < config_.stuck_fraction * commanded;
 }
 
 bool Repeater::servoable(const std::vector<uint32_t>& ids) {
@@ -286,6 +387,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   }
   leg_ = i;
   status_.leg = i;
+  anchoring_ = false;
   const Leg& L = schedule_.legs[i];
   mode_since_s_ = t_s;
   law_.reset();
@@ -388,30 +490,43 @@ VelocityCommand Repeater::servo(double t_s) {
   const auto& K = scene_at(target_);
   const std::size_t last_step = path_.steps.size() - 1;
   const std::size_t next = next_servo_leg(leg_);
+  const bool goal = target_ == last_step;
+  // In the goal's final phase every marker of the goal key scene joins the
+  // set, found only where the predictor puts it: the leg's set is the one
+  // that lasts the whole leg (mostly far markers, which barely show a
+  // forward error), the near ones pin the last centimetres.
+  const bool whole_goal = goal && config_.goal_all_markers && final_phase_since_s_ >= 0;
+  const std::vector<uint32_t>& set = anchoring_ ? anchor_markers_ : whole_goal ? goal_markers_ : L.markers;
   points_.clear();
   int tracked = 0;
   for (const auto& t : tracks_) {
-    if (!t.live || !contains(L.markers, t.id)) continue;
+    if (!t.live || !contains(set, t.id)) continue;
     const auto* m = stored(K, t.id);
     if (m == nullptr) continue;
     ++tracked;
     const cv::Point2d now = camera_.level(cv::Point2d(t.pos));
-    const cv::Point2d goal = camera_.level(cv::Point2d(centre_of(*m)));
+    const cv::Point2d at_goal = camera_.level(cv::Point2d(centre_of(*m)));
     const bool known = m->depth.known && m->depth.depth_m > 0;
     const double z = known ? m->depth.depth_m : config_.default_depth_m;
     const double var = known ? m->depth.depth_var : config_.default_depth_var;
-    points_.push_back({now.x, now.y, goal.x, goal.y, z, servo_weight(z, var, t.residual_px)});
+    points_.push_back({now.x, now.y, at_goal.x, at_goal.y, z, servo_weight(z, var, t.residual_px)});
   }
   status_.tracked = tracked;
-  if (!servoable(L.markers)) {
+  if (!servoable(set) && anchoring_) {
+    // Back to searching for the leg's set, the handoff still under way.
+    anchoring_ = false;
+    mode_ = Mode::Acquire;
+    status_.reason = "searching for the next marker set";
+    return {};
+  }
+  if (!servoable(set)) {
     mode_ = Mode::Blocked;
     mode_since_s_ = t_s;
     status_.reason = "markers lost: stopped, searching";
     return {};
   }
-  const bool at_leg_end = target_ == L.to;
+  const bool at_leg_end = !anchoring_ && target_ == L.to;
   const bool final_target = at_leg_end;  // a handoff while moving usually comes first
-  const bool goal = target_ == last_step;
   const std::size_t from = target_ > 0 ? target_ - 1 : 0;
   // A handoff point needs the next set in view, not the goal's precision;
   // the goal gets the fine tolerance, loosened only after a long final phase
@@ -431,6 +546,16 @@ VelocityCommand Repeater::servo(double t_s) {
     status_.reason = out.solution.failure;
     return {};
   }
+  if (anchoring_ && out.passed) {
+    // At the leg's first key scene: its set is sought again from there.
+    anchoring_ = false;
+    target_ = L.to > L.from ? L.from + 1 : L.from;
+    status_.target = scene_at(target_).id;
+    law_.reset();
+    mode_ = Mode::Acquire;
+    status_.reason = "searching for the next marker set";
+    return {};
+  }
   if (!at_leg_end && out.passed) {
     status_.key_scene = K.id;
     ++target_;
@@ -438,16 +563,18 @@ VelocityCommand Repeater::servo(double t_s) {
     law_.reset();
     return out.command;
   }
-  if (tracked < static_cast<int>(L.markers.size()) && t_s - last_search_s_ >= config_.reacquire_period_s) {
+  if (tracked < static_cast<int>(set.size()) && t_s - last_search_s_ >= config_.reacquire_period_s) {
     // Lost markers of the set, sought again where the others say they are.
     last_search_s_ = t_s;
-    acquire(L.markers, K, offset_from(K));
+    acquire(set, K, offset_from(K), whole_goal);
+    verify(set, K);
   }
   if (at_leg_end && next < schedule_.legs.size() && out.solution.rms_px < config_.handoff_start_px) {
     // Acquire the next set while still moving.
     const Leg& N = schedule_.legs[next];
-    const Prediction p = offset_from(K);
+    const ViewShift p = offset_from(K);
     acquire(N.markers, scene_at(N.from), p);
+    verify(N.markers, scene_at(N.from));
     if (servoable(N.markers)) {
       status_.key_scene = K.id;
       handoff_after_ = Leg::Servo;
@@ -472,7 +599,42 @@ VelocityCommand Repeater::servo(double t_s) {
   return out.command;
 }
 
-RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const OdometrySample& odometry, double t_s) {
+void Repeater::predictor_input(PredictorInput& in) const {
+  in = PredictorInput{};
+  if (mode_ == Mode::Idle || mode_ == Mode::Done || mode_ == Mode::Gap) return;
+  // While acquiring, the markers are sought in the leg's first key scene;
+  // otherwise in the target (a handoff's next set starts there).
+  const uint32_t id = mode_ == Mode::Acquire ? scene_at(schedule_.legs[leg_].from).id : scene_at(target_).id;
+  const mapstore::KeyScene* k = map_.key_scene(id);
+  if (k == nullptr) return;
+  in.key_scene = k->id;
+  in.frame_seq = frame_seq_;
+  for (const mapstore::Marker& m : k->markers) {
+    if (in.count == PredictorInput::kMax) break;
+    const cv::Point2d key = camera_.level(cv::Point2d(centre_of(m)));
+    const int i = in.count++;
+    in.id[i] = m.id;
+    in.key_u[i] = static_cast<float>(key.x);
+    in.key_v[i] = static_cast<float>(key.y);
+    in.depth_known[i] = m.depth.known;
+    in.depth_m[i] = m.depth.depth_m;
+    in.depth_var[i] = m.depth.depth_var;
+    in.height_m[i] = m.depth.height_m;
+    in.height_var[i] = m.depth.height_var;
+    for (const auto& t : tracks_) {
+      if (!t.live || t.id != m.id) continue;
+      const cv::Point2d l = camera_.level(cv::Point2d(t.pos));
+      if (!std::isfinite(l.x + l.y)) break;
+      in.seen[i] = true;
+      in.u[i] = static_cast<float>(l.x);
+      in.v[i] = static_cast<float>(l.y);
+      break;
+    }
+  }
+}
+
+RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const OdometrySample& odometry, double t_s,
+                            const MarkerPredictions* predictions) {
   RepeatOutput out;
   out.status = &status_;
   const double dt = last_t_s_ > 0 ? std::max(0.0, t_s - last_t_s_) : 0.0;
@@ -483,16 +645,39 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   }
   grey_ = &grey;
   odo_ = odometry;
+  frame_seq_ = frame_seq;
+  commanded_m_ += std::abs(last_trans_mps_) * dt;
+  // A prediction is used while fresh and located; predicted_window() checks
+  // it names the key scene searched.
+  predictions_ = nullptr;
+  if (predictions != nullptr && predictions->key_scene != 0 && predictions->failure == 0 &&
+      predictions->based_on_frame_seq <= frame_seq &&
+      frame_seq - predictions->based_on_frame_seq <= static_cast<uint64_t>(std::max(0, config_.predict_max_age_frames)))
+    predictions_ = predictions;
   pyramid_.build(grey, config_.tracker.levels);
+  float mx[64], my[64];
+  int moved = 0;
   for (auto& t : tracks_) {
-    if (!t.live) continue;
-    const SsdTrackResult r = t.tracker.track(pyramid_);
-    if (!r.ok) {
-      t.live = false;
+    if (!t.live) {
+      t.prev_live = false;
       continue;
     }
+    const SsdTrackResult r = t.tracker.track(pyramid_);
+    if (!r.ok) {
+      t.live = t.prev_live = false;
+      continue;
+    }
+    t.prev_pos = t.pos;
     t.pos = r.centre;
+    if (t.prev_live && moved < 64) mx[moved] = t.pos.x - t.prev_pos.x, my[moved++] = t.pos.y - t.prev_pos.y;
+    t.prev_live = true;
     t.residual_px = 0.2f + 10.0f * std::max(0.0f, 1.0f - r.ncc);
+  }
+  frame_motion_ = {0, 0};
+  if (moved > 0) {
+    std::nth_element(mx, mx + moved / 2, mx + moved);
+    std::nth_element(my, my + moved / 2, my + moved);
+    frame_motion_ = {mx[moved / 2], my[moved / 2]};
   }
   if (pending_handoff_) {
     pending_handoff_ = false;
@@ -507,7 +692,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       const Leg& L = schedule_.legs[leg_];
       const auto& k = scene_at(L.from);
       const double waited = t_s - handoff_started_s_;
-      Prediction p = offset_from(k);
+      ViewShift p = offset_from(k);
       if (!p.known) {
         p = acquire_base_;
         p.shift.x += static_cast<float>(camera_.K(0, 0) * std::tan(odo_.turret_rad - acquire_turret_));
@@ -546,13 +731,35 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       }
       // Widen the search as the wait goes on.
       if (waited > config_.handoff_timeout_s) p.known = false, p.shift = {0, 0};
-      const int n = acquire(L.markers, k, p);
+      int n = acquire(L.markers, k, p);
+      n -= verify(L.markers, k);
       status_.tracked = n;
       if (servoable(L.markers)) {
         if (leg_ > 0) record_handoff(t_s, true, "acquired after stopping", n);
         mode_ = Mode::Servo;
         status_.reason = "servoing";
         break;
+      }
+      if (config_.anchor_on_all_markers && n > 0) {
+        // Part of the set found but not enough to servo on (the robot is off
+        // the taught path, after a gap): converge on the leg's first key
+        // scene by all of its markers, then seek the set again from there.
+        anchor_markers_.clear();
+        for (const auto& m : k.markers)
+          if (m.kind == mapstore::MarkerKind::SsdPatch && m.patch.side > 0) anchor_markers_.push_back(m.id);
+        std::sort(anchor_markers_.begin(), anchor_markers_.end());
+        acquire(anchor_markers_, k, offset_from(k));
+        verify(anchor_markers_, k);
+        if (servoable(anchor_markers_)) {
+          anchoring_ = true;
+          ++status_.anchors;
+          target_ = L.from;
+          status_.target = k.id;
+          law_.reset();
+          mode_ = Mode::Servo;
+          status_.reason = "converging on the leg's first key scene by all its markers";
+          break;
+        }
       }
       if (waited > config_.handoff_timeout_s && !handoff_failed_logged_) {
         handoff_failed_logged_ = true;
@@ -566,7 +773,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       const auto& k = scene_at(target_);
       if (t_s - last_search_s_ >= config_.reacquire_period_s) {
         last_search_s_ = t_s;
-        Prediction p = offset_from(k);
+        ViewShift p = offset_from(k);
         if (t_s - mode_since_s_ > config_.handoff_timeout_s) p.known = false;
         status_.tracked = acquire(L.markers, k, p);
         // The next set may be in view where this one no longer is.
@@ -574,9 +781,10 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
         if (!servoable(L.markers) && next < schedule_.legs.size()) {
           const Leg& N = schedule_.legs[next];
           const auto& kn = scene_at(N.from);
-          Prediction q = offset_from(kn);
+          ViewShift q = offset_from(kn);
           if (t_s - mode_since_s_ > config_.handoff_timeout_s) q.known = false;
           acquire(N.markers, kn, q);
+          verify(N.markers, kn);
           if (servoable(N.markers)) {
             handoff_after_ = Leg::Servo;
             begin_leg(next, t_s, false);
@@ -584,7 +792,11 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
           }
         }
       }
-      if (servoable(L.markers)) {
+      // A set re-found with few markers is checked before moving on it.
+      if (servoable(L.markers)) verify(L.markers, k);
+      if (t_s < stuck_until_s_) {
+        status_.reason = "commanded to move but the odometry does not: stopped";
+      } else if (servoable(L.markers)) {
         mode_ = Mode::Servo;
         status_.reason = "servoing";
         law_.reset();
@@ -596,6 +808,20 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
     case Mode::Idle:
     case Mode::Done: break;
   }
+  if (mode_ == Mode::Servo && stuck(cmd, t_s)) {
+    ++status_.stuck;
+    if (status_.stuck >= config_.stuck_max_times) {
+      fail("commanded to move but the odometry does not");
+    } else {
+      mode_ = Mode::Blocked;
+      mode_since_s_ = t_s;
+      stuck_until_s_ = t_s + config_.stuck_hold_s;
+      status_.reason = "commanded to move but the odometry does not: stopped";
+    }
+    motion_head_ = motion_count_ = 0;
+  } else if (mode_ != Mode::Servo) {
+    last_trans_mps_ = mode_ == Mode::Gap ? cmd.trans_mps : 0.0;
+  }
   const bool stopped = mode_ == Mode::Blocked || (mode_ == Mode::Acquire && !turning_);
   if (stopped) status_.blocked_s += dt;
   if (status_.state == RepeatState::Repeating || status_.state == RepeatState::Blocked)
@@ -604,6 +830,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   cmd.frame_seq = frame_seq;
   out.command = cmd;
   grey_ = nullptr;
+  predictions_ = nullptr;
   return out;
 }
 

@@ -264,7 +264,7 @@ NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_se
     out.points.frame_seq = frame_seq;
     after_teach_step(step);
   } else if ((mode_ == NavigatorStatus::Repeat || mode_ == NavigatorStatus::Blocked) && repeater_) {
-    const RepeatOutput r = repeater_->step(grey_, frame_seq, odometry, t_s);
+    const RepeatOutput r = repeater_->step(grey_, frame_seq, odometry, t_s, &prediction);
     out.command = r.command;
     out.command.frame_seq = frame_seq;
     after_repeat_step(repeater_->status());
@@ -278,34 +278,9 @@ NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_se
 }
 
 void RouteNavigator::fill_predictor_input(PredictorInput& in) const {
-  const mapstore::KeyScene* k = map_.key_scene(repeater_->status().target);
-  if (k == nullptr) return;
-  in.key_scene = k->id;
-  const CameraModel& cam = config_.camera;
-  for (const mapstore::Marker& m : k->markers) {
-    if (in.count == PredictorInput::kMax) break;
-    // The centre as the Repeater takes it (the corners' mean, in float), so
-    // that its servo points' goals name the marker exactly.
-    cv::Point2f c(0, 0);
-    for (const auto& p : m.corners) c += cv::Point2f(p.x, p.y) * 0.25f;
-    const cv::Point2d key = cam.level(cv::Point2d(c));
-    const int i = in.count++;
-    in.id[i] = m.id;
-    in.key_u[i] = static_cast<float>(key.x);
-    in.key_v[i] = static_cast<float>(key.y);
-    in.depth_known[i] = m.depth.known;
-    in.depth_m[i] = m.depth.depth_m;
-    in.depth_var[i] = m.depth.depth_var;
-    in.height_m[i] = m.depth.height_m;
-    in.height_var[i] = m.depth.height_var;
-    for (const ServoPoint& sp : repeater_->servo_points()) {
-      if (std::abs(sp.x_goal - key.x) > 1e-9 || std::abs(sp.y_goal - key.y) > 1e-9) continue;
-      in.seen[i] = true;
-      in.u[i] = static_cast<float>(sp.x);
-      in.v[i] = static_cast<float>(sp.y);
-      break;
-    }
-  }
+  // The Repeater says which key scene it searches in and what it tracks, so
+  // that the predictions coming back name the markers it seeks.
+  repeater_->predictor_input(in);
 }
 
 void RouteNavigator::after_repeat_step(const RepeatStatus& st) {

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 namespace pipeline {
@@ -85,7 +86,52 @@ ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const Se
       }
       ++i;
     }
-    if (n < 4) break;  // too few to tell an outlier from the rest
+    if (n < 4) {
+      // Too few for a median scale. With three, each against the fit to the
+      // other two: the pair that agrees with itself best judges the third,
+      // which is down-weighted when that fit leaves it far off. Judged once.
+      if (n != 3 || it != 0) break;
+      std::array<std::size_t, 3> at{};
+      std::size_t k = 0;
+      for (std::size_t j = 0; j < i && k < 3; ++j)
+        if (usable(points[j])) at[k++] = j;
+      double best_in = std::numeric_limits<double>::infinity(), best_out = 0.0;
+      std::size_t best = kMax;
+      for (std::size_t e = 0; e < 3; ++e) {
+        Eigen::Matrix3d Ae = Eigen::Matrix3d::Zero();
+        Eigen::Vector3d be = Eigen::Vector3d::Zero();
+        for (std::size_t q = 0; q < 3; ++q) {
+          if (q == e) continue;
+          const ServoPoint& p = points[at[q]];
+          Eigen::Vector3d rx, ry;
+          point_rows(p, rx, ry);
+          Ae += p.weight * (rx * rx.transpose() + ry * ry.transpose());
+          be += p.weight * (rx * (p.x - p.x_goal) + ry * (p.y - p.y_goal));
+        }
+        const Eigen::Vector3d de = Ae.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+        const Eigen::Matrix3d Ane = de.asDiagonal() * Ae * de.asDiagonal();
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(Ane, Eigen::EigenvaluesOnly);
+        const double lo = eig.eigenvalues()(0), hi = eig.eigenvalues()(2);
+        // A pair that barely fixes the motion cannot judge anything.
+        if (!(lo > 0.0) || std::sqrt(hi / lo) > c.max_condition) continue;
+        const Eigen::Vector3d fit = de.asDiagonal() * Ane.ldlt().solve(de.asDiagonal() * be);
+        if (!fit.allFinite()) continue;
+        double in2 = 0.0, out = 0.0;
+        for (std::size_t q = 0; q < 3; ++q) {
+          const ServoPoint& p = points[at[q]];
+          Eigen::Vector3d rx, ry;
+          point_rows(p, rx, ry);
+          const double r = c.focal_px * std::hypot(p.x - p.x_goal - rx.dot(fit), p.y - p.y_goal - ry.dot(fit));
+          if (q == e) out = r;
+          else in2 += 0.5 * r * r;
+        }
+        if (std::sqrt(in2) < best_in) best_in = std::sqrt(in2), best_out = out, best = at[e];
+      }
+      const double scale = c.robust_k * std::max(c.robust_floor_px, best_in);
+      if (best == kMax || best_out <= scale) break;
+      robust[best] = 1.0 / (1.0 + (best_out / scale) * (best_out / scale));
+      continue;
+    }
     std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.begin() + n);
     const double scale = std::max(c.robust_floor_px, 1.4826 * sorted[n / 2]) * c.robust_k;
     for (std::size_t j = 0; j < i; ++j) robust[j] = 1.0 / (1.0 + (residual[j] / scale) * (residual[j] / scale));

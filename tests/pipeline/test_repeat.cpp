@@ -101,6 +101,131 @@ TEST_CASE("repeater: a gap is replayed from the taught odometry, within its boun
   CHECK(rep.status().gap_m == doctest::Approx(1.2).epsilon(0.05));
 }
 
+TEST_CASE("repeater: a marker is sought only within the predictor's window") {
+  // One key scene of four markers; the view has them 12 px to the right of
+  // their stored positions, and a second copy of marker 1's texture 30 px to
+  // the left of it. The predictor (given here, as navd's thread would send
+  // it) places each marker where it is, 1 px sigma: all four are found
+  // there. A prediction placing marker 1 40 px from anything leaves it
+  // unfound rather than locked on a copy.
+  mapstore::Map map;
+  const mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  REQUIRE(map.put_place({"here", 1}) == "");
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  auto paste = [&](const mapstore::Marker& m, cv::Point2f at) {
+    const cv::Mat patch(21, 21, CV_8UC1, const_cast<uint8_t*>(m.patch.pixels.data()));
+    patch.copyTo(view(cv::Rect(cvRound(at.x) - 10, cvRound(at.y) - 10, 21, 21)));
+  };
+  const cv::Point2f shift(12, 0);
+  auto centre = [](const mapstore::Marker& m) {
+    cv::Point2f c(0, 0);
+    for (const auto& p : m.corners) c += cv::Point2f(p.x, p.y) * 0.25f;
+    return c;
+  };
+  for (const auto& m : k.markers) paste(m, centre(m) + shift);
+  paste(k.markers[0], centre(k.markers[0]) + shift - cv::Point2f(30, 0));
+  auto predictions_at = [&](cv::Point2f first_offset) {
+    pipeline::MarkerPredictions p;
+    p.key_scene = 1;
+    p.based_on_frame_seq = 1;
+    for (const auto& m : k.markers) {
+      const int i = p.count++;
+      const cv::Point2f at = centre(m) + shift + (i == 0 ? first_offset : cv::Point2f(0, 0));
+      p.id[i] = m.id;
+      p.x[i] = at.x;
+      p.y[i] = at.y;
+      p.sigma_px[i] = 1.0f;
+    }
+    return p;
+  };
+  const pipeline::OdometrySample odo;
+  SUBCASE("at the predictions") {
+    pipeline::Repeater rep(map, cam);
+    REQUIRE(rep.start(1, "here") == "");
+    const auto p = predictions_at({0, 0});
+    rep.step(view, 1, odo, 0.1, &p);
+    CHECK(rep.status().predicted_finds == 4);
+    CHECK(rep.status().unpredicted_finds == 0);
+    rep.step(view, 2, odo, 0.2, &p);
+    REQUIRE(rep.servo_points().size() == 4);
+    // Marker 1 where it is, not on its copy.
+    const cv::Point2d goal = cam.level(cv::Point2d(centre(k.markers[0])));
+    const cv::Point2d truth = cam.level(cv::Point2d(centre(k.markers[0]) + shift));
+    bool seen = false;
+    for (const auto& sp : rep.servo_points()) {
+      if (std::abs(sp.x_goal - goal.x) > 1e-9 || std::abs(sp.y_goal - goal.y) > 1e-9) continue;
+      seen = true;
+      CHECK(cam.focal_px() * std::hypot(sp.x - truth.x, sp.y - truth.y) < 1.0);
+    }
+    CHECK(seen);
+  }
+  SUBCASE("a prediction far from the marker") {
+    pipeline::Repeater rep(map, cam);
+    REQUIRE(rep.start(1, "here") == "");
+    const auto p = predictions_at({0, 40});
+    rep.step(view, 1, odo, 0.1, &p);
+    CHECK(rep.status().predicted_finds == 3);
+    CHECK(rep.status().tracked == 3);
+  }
+  SUBCASE("a prediction for another key scene, or too old, is not used") {
+    pipeline::Repeater rep(map, cam);
+    REQUIRE(rep.start(1, "here") == "");
+    auto p = predictions_at({0, 40});
+    p.key_scene = 7;
+    rep.step(view, 1, odo, 0.1, &p);
+    CHECK(rep.status().predicted_finds == 0);
+    pipeline::Repeater old(map, cam);
+    REQUIRE(old.start(1, "here") == "");
+    p.key_scene = 1;
+    old.step(view, 50, odo, 0.1, &p);
+    CHECK(old.status().predicted_finds == 0);
+  }
+}
+
+TEST_CASE("repeater: commanded to move while the odometry stays put: blocked with a reason, then failed") {
+  // The view keeps the markers 12 px off their key-scene positions, so the
+  // servo law keeps commanding; the wheels and turret turn as commanded but
+  // the base never moves (against a wall).
+  mapstore::Map map;
+  const mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  REQUIRE(map.put_place({"here", 1}) == "");
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : k.markers) {
+    cv::Point2f c(0, 0);
+    for (const auto& p : m.corners) c += cv::Point2f(p.x, p.y) * 0.25f;
+    const cv::Mat patch(21, 21, CV_8UC1, const_cast<uint8_t*>(m.patch.pixels.data()));
+    patch.copyTo(view(cv::Rect(cvRound(c.x) + 12 - 10, cvRound(c.y) - 10, 21, 21)));
+  }
+  pipeline::RepeatConfig config;
+  pipeline::Repeater rep(map, cam, config);
+  REQUIRE(rep.start(1, "here") == "");
+  pipeline::OdometrySample odo;
+  const double dt = 1.0 / 15.0;
+  double t = dt, first_block = -1.0;
+  bool commanded = false;
+  for (int f = 1; f < 15 * 60 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += dt) {
+    const auto out = rep.step(view, static_cast<uint64_t>(f), odo, t);
+    commanded = commanded || (!out.command.hold && std::abs(out.command.trans_mps) > 0.01);
+    if (first_block < 0 && rep.status().stuck > 0) {
+      first_block = t;
+      CHECK(rep.status().state == pipeline::RepeatState::Blocked);
+      CHECK(std::string(rep.status().reason).find("odometry does not") != std::string::npos);
+    }
+    if (out.command.hold) continue;
+    odo.steer_rad += out.command.steer_radps * dt;
+    odo.turret_rad += out.command.turret_radps * dt;
+  }
+  CHECK(commanded);
+  CHECK(first_block > 0);
+  CHECK(rep.status().state == pipeline::RepeatState::Failed);
+  CHECK(rep.status().stuck == config.stuck_max_times);
+  CHECK(std::string(rep.status().reason).find("odometry does not") != std::string::npos);
+}
+
 namespace {
 
 void teach_and_repeat(const std::string& name) {

@@ -250,3 +250,38 @@ TEST_CASE("servo law: converges to 2 cm and 0.5 degrees from sideways, forward, 
     CHECK(run.err_deg < 0.5);
   }
 }
+
+TEST_CASE("servo law: with three points, one locked 25 px off does not steer the robot") {
+  // Three of the scene's points at well-separated depths and sides; the
+  // camera 6 cm right of the goal. The third point's tracker sits 25 px to
+  // the right of where it should be: without reweighting the fit takes it as
+  // a turn and drives the wrong way sideways (the corridor's wall).
+  const std::vector<Pt3> pts{{2.0, 0.8, 0.4}, {3.5, -1.0, -0.3}, {5.0, 0.3, 0.6}};
+  const Robot target;
+  const Goal g = goal_of(target, pts);
+  Robot right = target;
+  right.y = -0.06;
+  auto pv = view(right, pts, g);
+  REQUIRE(pv.size() == 3);
+  pipeline::ServoLawConfig cfg;
+  const auto clean = pipeline::solve_camera_velocity(pv, cfg);
+  REQUIRE(clean.ok);
+  REQUIRE(clean.camera.v_x < 0);
+  pv[2].x += 25.0 / cfg.focal_px;
+  pipeline::ServoLawConfig plain = cfg;
+  plain.robust_iterations = 1;
+  const auto naive = pipeline::solve_camera_velocity(pv, plain);
+  const auto robust = pipeline::solve_camera_velocity(pv, cfg);
+  REQUIRE(robust.ok);
+  CHECK(robust.outliers == 1);
+  CHECK(robust.camera.v_x < 0);
+  // Near the clean answer (two points' fit is not three's, to first order),
+  // and far nearer than the plain fit.
+  CAPTURE(clean.camera.v_x);
+  CAPTURE(naive.camera.v_x);
+  CAPTURE(robust.camera.v_x);
+  CHECK(std::abs(robust.camera.v_x - clean.camera.v_x) < 0.25 * std::abs(clean.camera.v_x));
+  CHECK(std::abs(naive.camera.v_x - clean.camera.v_x) > 3.0 * std::abs(robust.camera.v_x - clean.camera.v_x));
+  // Three consistent points are all kept.
+  CHECK(clean.outliers == 0);
+}

@@ -123,16 +123,25 @@ int run(const Options& opt, bool json) {
   worker();
   for (auto& th : pool) th.join();
   std::vector<double> err_cm, err_deg;
-  int reached = 0, handoffs = 0, failures = 0;
+  int reached = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
+      anchors = 0;
   double blocked = 0.0;
   for (std::size_t j = 0; j < jobs.size(); ++j) {
     const GoalRun& r = runs[j];
-    std::fprintf(stderr, "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s%s%s\n",
+    std::fprintf(stderr,
+                 "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
+                 "%d not, %d rejected, %d stuck, %d anchors%s%s\n",
                  jobs[j].seed, r.place.c_str(), r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
-                 r.handoff_failures, r.blocked_s, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
+                 r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.rejected, r.stuck, r.anchors,
+                 r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
     reached += r.reached;
     handoffs += r.handoffs;
     failures += r.handoff_failures;
+    predicted += r.predicted_finds;
+    unpredicted += r.unpredicted_finds;
+    rejected += r.rejected;
+    stuck += r.stuck;
+    anchors += r.anchors;
     blocked += r.blocked_s;
     err_cm.push_back(r.err_cm);
     err_deg.push_back(r.err_deg);
@@ -148,6 +157,11 @@ int run(const Options& opt, bool json) {
   rep.add("handoffs", handoffs);
   rep.add("handoff_failures", failures);
   rep.add("blocked_s", blocked, "s");
+  rep.add("finds_predicted", predicted);
+  rep.add("finds_unpredicted", unpredicted);
+  rep.add("finds_rejected", rejected);
+  rep.add("stuck", stuck);
+  rep.add("anchors", anchors);
   rep.add("key_scenes", static_cast<double>(taught.map.key_scenes.size()));
   rep.add("route_m", taught.route_m, "m");
   rep.add("map_bytes", map_bytes, "bytes");
@@ -155,6 +169,8 @@ int run(const Options& opt, bool json) {
   for (const auto& r : runs)
     goals.push_back({{"place", r.place}, {"reached", r.reached}, {"err_cm", r.err_cm}, {"err_deg", r.err_deg},
                      {"handoffs", r.handoffs}, {"handoff_failures", r.handoff_failures}, {"blocked_s", r.blocked_s},
+                     {"finds_predicted", r.predicted_finds}, {"finds_unpredicted", r.unpredicted_finds},
+                     {"finds_rejected", r.rejected}, {"stuck", r.stuck}, {"anchors", r.anchors},
                      {"reason", r.reason}});
   rep.add_json("goal_runs", goals);
   if (!opt.plot.empty()) {

@@ -10,6 +10,7 @@
 
 #include "guide.hpp"
 #include "pipeline/navigator.hpp"
+#include "pipeline/predictor.hpp"
 #include "sim_loop.hpp"
 
 namespace navbench {
@@ -181,6 +182,15 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
     return run;
   }
   const double limit_s = 90.0 + 6.0 * taught.route_m / std::max(0.05, route.speed_mps);
+  // navd's predictor thread, run here in step: each frame's predictions come
+  // from the previous frame's input (navd's are at least that late), so the
+  // run reproduces exactly.
+  pipeline::PredictorConfig pc;
+  pc.focal_px = config.camera.focal_px();
+  pipeline::KeyScenePredictor predictor(pc);
+  pipeline::KnownScene known;
+  pipeline::PredictorInput predictor_in;
+  pipeline::MarkerPredictions predictions;
   pipeline::VelocityCommand cmd;
   bool finished = false;
   std::size_t traced_events = 0;
@@ -189,8 +199,11 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
     loop.step();
     if (loop.frame_ready()) {
       const StepStart began;
-      const auto out = rep.step(loop.grey(), loop.frame_seq(), pipeline::odometry_sample(loop.odometry()), loop.t());
+      const auto out =
+          rep.step(loop.grey(), loop.frame_seq(), pipeline::odometry_sample(loop.odometry()), loop.t(), &predictions);
       note_step(config, began);
+      rep.predictor_input(predictor_in);
+      pipeline::predict_markers(predictor_in, config.camera, predictor, known, predictions);
       cmd = out.command;
       const auto& p = loop.frame_truth().camera.position;
       run.path.emplace_back(p[0], p[1]);
@@ -214,6 +227,11 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   run.handoffs = st.handoffs;
   run.handoff_failures = st.handoff_failures;
   run.turret_corrections = st.turret_corrections;
+  run.predicted_finds = st.predicted_finds;
+  run.unpredicted_finds = st.unpredicted_finds;
+  run.rejected = st.rejected;
+  run.stuck = st.stuck;
+  run.anchors = st.anchors;
   run.blocked_s = st.blocked_s;
   run.seconds = loop.t();
   run.events = rep.events();

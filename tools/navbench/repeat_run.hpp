@@ -78,6 +78,7 @@ struct GoalRun {
   bool reached = false;
   double err_cm = 0.0, err_deg = 0.0;
   int handoffs = 0, handoff_failures = 0, turret_corrections = 0;
+  int predicted_finds = 0, unpredicted_finds = 0, rejected = 0, stuck = 0, anchors = 0;  // RepeatStatus's
   double blocked_s = 0.0, seconds = 0.0;
   std::string reason;
   std::vector<cv::Point2d> path;  // the true camera positions

@@ -10,10 +10,14 @@
 //   via-points, passed at a coarse tolerance; the last of the whole path is
 //   converged to the fine one.
 // - Handoffs: near the end of a leg the next leg's markers are searched
-//   while still moving, at their key-scene positions moved by the current
-//   view's offset from the key scene (a window sized by that offset's
-//   spread, generous without one); when the predictions fall outside the
-//   image the turret turns open-loop first. A location join is a handoff:
+//   while still moving. Where the predictor (predictor.hpp's
+//   predict_markers, fed by predictor_input()) has placed a marker, it is
+//   sought only within its prediction +- predict_sigmas sigma (clamped) and
+//   a find is accepted only there; without a prediction, at its key-scene
+//   position moved by the current view's offset from the key scene (a
+//   window sized by that offset's spread), with a stricter correlation.
+//   When the predictions fall outside the image the turret turns open-loop
+//   first. A location join is a handoff:
 //   the other sequence's markers are searched at their positions in the
 //   equivalent key scene. If the next set is not found by the time the leg
 //   has converged, the robot stops and searches (blocked).
@@ -23,7 +27,12 @@
 //   then the next set is searched.
 // - Blocking: whenever the tracked set no longer supports servoing (C false),
 //   the robot stops and searches for the lost markers; it never drives blind
-//   beyond the gap bounds, and gives up (failed) after max_blocked_s.
+//   beyond the gap bounds, and gives up (failed) after max_blocked_s. A set
+//   re-found with few markers is checked before the robot moves on it: each
+//   marker against where the map's structure and the others put it (the
+//   key-scene predictor leaving it out); one that disagrees is dropped. A
+//   commanded translation the odometry does not show (against a wall, wheels
+//   slipping) blocks too.
 // Every handoff is logged with its outcome (events()).
 #pragma once
 
@@ -37,6 +46,7 @@
 #include "pipeline/camera_model.hpp"
 #include "pipeline/messages.hpp"
 #include "pipeline/planner.hpp"
+#include "pipeline/predictor.hpp"
 #include "pipeline/scene.hpp"
 #include "pipeline/servo_law.hpp"
 #include "pipeline/ssd_tracker.hpp"
@@ -47,13 +57,41 @@ struct RepeatConfig {
   ServoLawConfig servo;
   SceneConfig scene;
   SsdTrackerConfig tracker;
-  double acquire_min_ncc = 0.8;       // a stored template's correlation to accept a find
+  double acquire_min_ncc = 0.8;       // a stored template's correlation to accept a find in a predicted window
+  // ... and without a prediction. Not higher: a first find from a perturbed
+  // start scores little over 0.8 through perspective alone; a false find is
+  // caught by the set's check (verify_*) instead.
+  double unpredicted_min_ncc = 0.8;
   double acquire_window_px = 70.0;    // search radius without a usable prediction
   double acquire_sigma_floor_px = 4.0;
+  // The predictor's window: its 1-sigma times this, plus the image motion
+  // since the frame it is based on, clamped.
+  double predict_sigmas = 3.0;
+  double predict_min_window_px = 6.0;
+  double predict_max_window_px = 30.0;
+  int predict_max_age_frames = 8;     // older predictions are not used
+  // The check of a re-found set: a marker whose position is further than
+  // this many sigmas (and pixels) from where the others put it is dropped.
+  double verify_sigmas = 4.0;
+  double verify_min_px = 4.0;
+  int verify_below_markers = 6;       // sets this small are checked before the robot moves on them
+  // Commanded but not moving: over this window, the odometry moved under
+  // stuck_fraction of the translation commanded (when that is over
+  // stuck_min_m): blocked for stuck_hold_s; the traversal fails the
+  // stuck_max_times'th time.
+  double stuck_window_s = 2.0;
+  double stuck_min_m = 0.05;
+  double stuck_fraction = 0.2;
+  double stuck_hold_s = 3.0;
+  int stuck_max_times = 3;
   double handoff_start_px = 30.0;     // RMS error at a leg's last key scene from which the next set is sought
   double handoff_tolerance_px = 2.0;  // a leg's last key scene (not the goal) counts as reached under this
   double goal_settle_s = 25.0;        // in the goal's final phase this long: reached under goal_loose_px ...
   double goal_loose_px = 1.0;         // ... instead of the servo law's fine tolerance
+  bool goal_all_markers = true;       // in the goal's final phase, servo on all its key scene's markers the predictor places
+  // A leg's set partly found but not servoable after stopping: converge on
+  // the leg's first key scene by all its markers, then seek the set again.
+  bool anchor_on_all_markers = false;
   double handoff_timeout_s = 6.0;     // stopped at a handoff without the next set: a failed handoff
   double max_blocked_s = 30.0;        // blocked this long in one spell: the traversal fails
   double reacquire_period_s = 0.4;    // lost markers of the current set are sought again this often
@@ -94,6 +132,11 @@ struct RepeatStatus {
   double blocked_s = 0.0;        // stopped without a valid marker set, in total
   double gap_m = 0.0;            // driven open-loop in gaps, in total
   int turret_corrections = 0;    // open-loop turret turns towards predictions outside the image
+  int predicted_finds = 0;       // markers found within a predictor window
+  int unpredicted_finds = 0;     // ... without a prediction
+  int rejected = 0;              // re-found markers dropped by the set's check
+  int stuck = 0;                 // commanded-but-not-moving episodes
+  int anchors = 0;               // convergences on a leg's first key scene by all its markers
 };
 
 struct HandoffEvent {
@@ -120,9 +163,19 @@ class Repeater {
   // The directive: the robot is viewing `current` (a key scene id); go to
   // `place`. Empty on success, else why it is refused.
   std::string start(uint32_t current, const std::string& place);
-  // One camera frame (CV_8UC1) with the odometry of that moment.
-  RepeatOutput step(const cv::Mat& grey, uint64_t frame_seq, const OdometrySample& odometry, double t_s);
+  // One camera frame (CV_8UC1) with the odometry of that moment and the
+  // predictor's latest answer (nullptr or key_scene 0: none). navd passes
+  // what its predictor thread returned; the in-process closed loop runs
+  // predict_markers on the previous frame's predictor_input() itself, so
+  // both feed the same MarkerPredictions.
+  RepeatOutput step(const cv::Mat& grey, uint64_t frame_seq, const OdometrySample& odometry, double t_s,
+                    const MarkerPredictions* predictions = nullptr);
   void stop();
+  // What the predictor needs after this frame: the key scene searched in
+  // now (the target, or the leg's first while acquiring), its markers with
+  // the map's depths, and which of them are tracked (their pixels in level
+  // coordinates). key_scene 0 when not repeating.
+  void predictor_input(PredictorInput& in) const;
 
   const RepeatStatus& status() const { return status_; }
   const std::vector<HandoffEvent>& events() const { return events_; }
@@ -137,12 +190,13 @@ class Repeater {
     uint32_t id = 0;
     bool live = false;
     bool wanted = false;  // in the current (or next) set
-    cv::Point2f pos;
+    cv::Point2f pos, prev_pos;
+    bool prev_live = false;  // tracked in the previous frame too (prev_pos valid)
     float residual_px = 0.0f;
     cv::Mat tmpl;  // the stored template, CV_32F, for searches
     SsdPatchTracker tracker;
   };
-  struct Prediction {
+  struct ViewShift {
     cv::Point2f shift{0, 0};
     float sigma = 0.0f;
     bool known = false;
@@ -153,11 +207,22 @@ class Repeater {
   void begin_leg(std::size_t leg, double t_s, bool while_moving);
   std::size_t next_servo_leg(std::size_t after) const;  // legs_.size() when none
   // The offset of the current view from key scene `k` by the live markers.
-  Prediction offset_from(const mapstore::KeyScene& k) const;
-  // Seeks the markers `ids` (positions in key scene k) not yet live; returns
-  // how many of them are live after it.
-  int acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, const Prediction& p);
-  bool find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radius, cv::Point2f& found) const;
+  ViewShift offset_from(const mapstore::KeyScene& k) const;
+  // Seeks the markers `ids` (positions in key scene k) not yet live, each in
+  // the predictor's window when it has one, else around its position moved
+  // by `p`; returns how many of them are live after it.
+  int acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, const ViewShift& p,
+              bool predicted_only = false);
+  bool find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radius, double min_ncc, cv::Point2f& found) const;
+  // The predictor's window for marker `id` of key scene k: false when there
+  // is no usable prediction.
+  bool predicted_window(uint32_t id, const mapstore::KeyScene& k, cv::Point2f& centre, float& radius) const;
+  // The check of a small set (ids, in key scene k): while one live marker
+  // lies further from where the others and the map put it than the gate,
+  // the worst is dropped. Returns how many were dropped.
+  int verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k);
+  // Commanded translation the odometry does not show.
+  bool stuck(const VelocityCommand& cmd, double t_s);
   Track* track_of(uint32_t id);
   Track* free_track();
   bool servoable(const std::vector<uint32_t>& ids);
@@ -182,7 +247,7 @@ class Repeater {
   double final_phase_since_s_ = -1.0;  // when the goal's final phase began (-1: not yet)
   bool pending_handoff_ = false;      // a handoff's acquisition is under way
   double handoff_started_s_ = 0.0;
-  Prediction acquire_base_;      // the view's offset when the leg began
+  ViewShift acquire_base_;      // the view's offset when the leg began
   double acquire_turret_ = 0.0;  // the turret then
   bool turning_ = false;
   double turret_goal_ = 0.0;
@@ -194,8 +259,29 @@ class Repeater {
   const cv::Mat* grey_ = nullptr;
   ImagePyramid pyramid_;
   OdometrySample odo_;
+  uint64_t frame_seq_ = 0;
+  const MarkerPredictions* predictions_ = nullptr;  // usable for this frame, else nullptr
+  cv::Point2f frame_motion_{0, 0};  // median image motion of the tracked markers since the last frame
+  uint32_t search_scene_ = 0;       // the key scene acquire() last sought markers in
+  KeyScenePredictor verifier_;
+  KnownScene verify_scene_;
+
+  // Commanded-but-not-moving: the translation commanded and the odometry's
+  // position, sampled each frame over stuck_window_s.
+  struct MotionSample {
+    double t_s = 0.0, commanded_m = 0.0;
+    cv::Point2d at;
+  };
+  std::vector<MotionSample> motion_;  // ring, sized at construction
+  std::size_t motion_head_ = 0, motion_count_ = 0;
+  double commanded_m_ = 0.0;          // integrated |trans| commanded
+  double last_trans_mps_ = 0.0;
+  double stuck_until_s_ = -1.0;
 
   std::vector<Track> tracks_;
+  std::vector<uint32_t> goal_markers_;  // the goal key scene's SSD markers, sorted
+  std::vector<uint32_t> anchor_markers_;  // the leg's first key scene's, while anchoring_
+  bool anchoring_ = false;
   std::vector<ServoPoint> points_;
   cv::Mat scaled_;  // a stored template at the key scene's scale
 

@@ -7,7 +7,9 @@
 //    with L the mean of the current and the target rows (both at the map's
 //    depths), each point weighted by its depth variance and tracking
 //    residual, and robustly reweighted (Cauchy) by how far the fitted
-//    planar motion leaves each point from its error. The condition number
+//    planar motion leaves each point from its error (with only three
+//    points, no median scale: each is judged by the fit to the other two,
+//    the pair that agrees best judging the third). The condition number
 //    of the column-normalised, weighted L says how well sideways motion and
 //    yaw are separated: markers all at one depth leave them nearly
 //    indistinguishable, and that is flagged.
