@@ -280,6 +280,10 @@ struct Taught {
   double route_m = 0.0;
   std::size_t key_scenes = 0;
   uint64_t bytes = 0, thumbnail_bytes = 0;  // file size; thumbnails as stored and their 9-byte headers
+  // Of the key scene records (by their own encoder): the point markers'
+  // descriptors (SSD templates, colour histograms, stored once per marker)
+  // and every marker's image position, flags and depth.
+  uint64_t descriptor_bytes = 0, marker_bytes = 0;
   double ssd = 0, colour = 0, rectangles = 0;  // markers per key scene, by kind
   double seconds = 0.0;  // simulated
   std::string error;
@@ -308,7 +312,16 @@ Taught teach(const sim::World& world, const sim::Route& route, const pipeline::C
   if (sink.stalled()) t.error = "the journal refused an edit (every slot in flight): the file is a prefix";
   if (auto st = (*journal)->close(); !st.ok()) t.error = st.error().message;
   t.bytes = std::filesystem::file_size(path);
+  const auto size_of = [](const mapstore::KeyScene& k) {
+    return mapstore::encoded([&](std::span<uint8_t> out) { return mapstore::encode_key_scene(out, k, true, {}); }).size();
+  };
   for (const auto& k : taught.map.key_scenes) {
+    mapstore::KeyScene bare = k;
+    for (auto& m : bare.markers) m.shared_descriptor = m.kind != mapstore::MarkerKind::Rectangle;
+    const std::size_t full = size_of(k), shared = size_of(bare);
+    bare.markers.clear();
+    t.descriptor_bytes += full - shared;
+    t.marker_bytes += shared - size_of(bare);
     // As the record stores it: size, codec and count fields, then the
     // codec's bytes (or the raw pixels).
     t.thumbnail_bytes += 9 + (k.thumbnail.coded.empty() ? k.thumbnail.pixels.size() : k.thumbnail.coded.size());
@@ -375,6 +388,9 @@ int run(const Options& opt, bool json) {
     j["bytes_per_m"] = num(per_m);
     j["bytes_per_m_without_thumbnails"] = num(bare);
     j["key_scenes_per_m"] = num(density);
+    j["descriptor_bytes_per_m"] = num(static_cast<double>(t.descriptor_bytes) / ok_m);
+    j["marker_bytes_per_m"] = num(static_cast<double>(t.marker_bytes) / ok_m);
+    j["thumbnail_bytes_per_m"] = num(static_cast<double>(t.thumbnail_bytes) / ok_m);
     j["markers_per_key_scene"] = {{"ssd", t.ssd}, {"colour", t.colour}, {"rectangle", t.rectangles}};
     j["error"] = t.error.empty() ? nlohmann::ordered_json(nullptr) : nlohmann::ordered_json(t.error);
     routes.push_back(std::move(j));
@@ -412,11 +428,13 @@ int run(const Options& opt, bool json) {
   rep.add("overall_key_scenes_per_m", measured_density, "1/m (all routes)");
   rep.add("route_m", all_m > 0 ? all_m : std::nan(""), "m (odometry, all routes)");
   for (const auto& t : taught) {
-    char line[240];
-    std::snprintf(line, sizeof line, "%s %s: %zu key scenes over %.1f m, %.0f B/m (%.0f without thumbnails), %.2f per m%s%s",
+    char line[320];
+    std::snprintf(line, sizeof line,
+                  "%s %s: %zu key scenes over %.1f m, %.0f B/m (%.0f without thumbnails; descriptors %.0f, marker "
+                  "positions %.0f), %.2f per m%s%s",
                   t.world.c_str(), t.route.c_str(), t.key_scenes, t.route_m, t.bytes / t.route_m,
-                  (t.bytes - t.thumbnail_bytes) / t.route_m, t.key_scenes / t.route_m, t.error.empty() ? "" : ": ",
-                  t.error.c_str());
+                  (t.bytes - t.thumbnail_bytes) / t.route_m, t.descriptor_bytes / t.route_m, t.marker_bytes / t.route_m,
+                  t.key_scenes / t.route_m, t.error.empty() ? "" : ": ", t.error.c_str());
     rep.note(line);
   }
   rep.add_json("routes", routes);

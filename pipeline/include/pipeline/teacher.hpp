@@ -55,7 +55,11 @@ struct TeachConfig {
   int diverge_after = 1;
   double odometry_step_m = 0.1;           // subsampling of the odometry trail between key scenes
   int thumbnail_width = 64, thumbnail_height = 48;
-  int thumbnail_quality = 75;  // of the thumbnail codec (map_store/thumbnail.hpp)
+  // Of the thumbnail codec (map_store/thumbnail.hpp). Measured on the
+  // corridor route's 59 key scenes (320 x 240 at 5 fps): 789 B each at 75,
+  // 625 at 50, 439 at 40 (NCC 0.980 with the decoding at 75), 300 at 20:
+  // the thumbnails were half of a taught map's bytes.
+  int thumbnail_quality = 40;
   SceneConfig scene;
 };
 
