@@ -4,6 +4,7 @@
 // colour histogram only by its non-zero bins (most of the 960 are empty).
 #include "map_store/records.hpp"
 
+#include <array>
 #include <cmath>
 
 #include "bytes.hpp"
@@ -81,18 +82,46 @@ Trail get_trail(ByteReader& r) {
   return t;
 }
 
-// Format 2 adds a flags byte after the kind (0x01: the descriptor is shared,
-// not stored here).
+// Format 2 adds a flags byte after the kind. 0x01 (point markers): the
+// descriptor is shared, not stored here. 0x02 (rectangles): found on colour
+// edges. 0x04 (point markers): the corners are the axis-aligned square of
+// centre (x, y) and half side h, stored as those three floats (12 bytes, not
+// 32), written only when they give back the very same corners.
 constexpr uint8_t kMarkerShared = 0x01;
+constexpr uint8_t kMarkerColourEdges = 0x02;
+constexpr uint8_t kMarkerSquare = 0x04;
+
+std::array<Point2, 4> square(float x, float y, float h) {
+  return {{{x - h, y - h}, {x + h, y - h}, {x + h, y + h}, {x - h, y + h}}};
+}
+
+// The square's centre and half side when `corners` are exactly one.
+bool as_square(const std::array<Point2, 4>& c, float& x, float& y, float& h) {
+  h = 0.5f * (c[1].x - c[0].x);
+  x = c[0].x + h;
+  y = c[0].y + h;
+  return square(x, y, h) == c;
+}
 
 void put_marker(ByteWriter& w, const Marker& m, bool v2) {
   w.put(m.id);
   w.put(m.kind);
-  const bool shared = v2 && m.shared_descriptor && m.kind != MarkerKind::Rectangle;
-  if (v2) w.put(static_cast<uint8_t>(shared ? kMarkerShared : 0));
-  for (const auto& c : m.corners) {
-    w.put(c.x);
-    w.put(c.y);
+  const bool point = m.kind != MarkerKind::Rectangle;
+  const bool shared = v2 && m.shared_descriptor && point;
+  float x = 0, y = 0, h = 0;
+  const bool sq = v2 && point && as_square(m.corners, x, y, h);
+  if (v2)
+    w.put(static_cast<uint8_t>((shared ? kMarkerShared : 0) | (sq ? kMarkerSquare : 0) |
+                               (!point && m.rectangle.colour_edges ? kMarkerColourEdges : 0)));
+  if (sq) {
+    w.put(x);
+    w.put(y);
+    w.put(h);
+  } else {
+    for (const auto& c : m.corners) {
+      w.put(c.x);
+      w.put(c.y);
+    }
   }
   if (!shared) switch (m.kind) {
     case MarkerKind::SsdPatch:
@@ -137,14 +166,21 @@ bool get_marker(ByteReader& r, Marker& m, bool v2) {
   const auto kind = r.get<uint8_t>();
   if (kind > static_cast<uint8_t>(MarkerKind::Rectangle)) return false;
   m.kind = static_cast<MarkerKind>(kind);
+  uint8_t flags = 0;
   if (v2) {
-    const auto flags = r.get<uint8_t>();
-    if ((flags & ~kMarkerShared) != 0 || (flags != 0 && m.kind == MarkerKind::Rectangle)) return false;
-    m.shared_descriptor = flags != 0;
+    flags = r.get<uint8_t>();
+    const uint8_t allowed = m.kind == MarkerKind::Rectangle ? kMarkerColourEdges : kMarkerShared | kMarkerSquare;
+    if ((flags & ~allowed) != 0) return false;
+    m.shared_descriptor = (flags & kMarkerShared) != 0;
   }
-  for (auto& c : m.corners) {
-    c.x = r.get<float>();
-    c.y = r.get<float>();
+  if ((flags & kMarkerSquare) != 0) {
+    const float x = r.get<float>(), y = r.get<float>(), h = r.get<float>();
+    m.corners = square(x, y, h);
+  } else {
+    for (auto& c : m.corners) {
+      c.x = r.get<float>();
+      c.y = r.get<float>();
+    }
   }
   if (!m.shared_descriptor) switch (m.kind) {  // shared: Map::add_key_scene copies it in
     case MarkerKind::SsdPatch: {
@@ -173,6 +209,7 @@ bool get_marker(ByteReader& r, Marker& m, bool v2) {
       break;
     }
     case MarkerKind::Rectangle:
+      m.rectangle.colour_edges = (flags & kMarkerColourEdges) != 0;
       m.rectangle.aspect = r.get<float>();
       m.rectangle.interior_mean = r.get<float>();
       m.rectangle.interior_stddev = r.get<float>();
@@ -308,7 +345,7 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
       if (reason > static_cast<uint8_t>(Reason::End) || servoable > 1) return malformed(type, r);
       k.reason = static_cast<Reason>(reason);
       k.servoable = servoable == 1;
-      k.markers.resize(r.count(1 + 4 + 32 + 1));
+      k.markers.resize(r.count(v2 ? 4 + 1 + 1 + 12 + 1 : 4 + 1 + 32 + 1));  // each marker's least
       for (auto& m : k.markers)
         if (!get_marker(r, m, v2)) return malformed(type, r);
       k.thumbnail.width = r.get<uint16_t>();

@@ -172,3 +172,55 @@ TEST_CASE("compact key scenes: a format-1 key scene record still replays, every 
   CHECK(replay(c, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene_v1(o, k, true, {}); })
             .find("malformed") != std::string::npos);
 }
+
+TEST_CASE("compact key scenes: a point marker's square as centre and half side, a rectangle's colour edges; exact or not at all") {
+  auto k = fixtures::sample_key_scene(5, 1);
+  const auto size_of = [](const mapstore::KeyScene& s) {
+    return mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, s, true, {}); }).size();
+  };
+  std::size_t squares = 0, rect = k.markers.size();
+  for (std::size_t i = 0; i < k.markers.size(); ++i) {
+    auto& m = k.markers[i];
+    if (m.kind == mapstore::MarkerKind::Rectangle) {
+      rect = i;
+      continue;
+    }
+    // The Teacher's patch square about a centre that floats do not halve exactly.
+    const float x = 100.3f + static_cast<float>(i), y = 61.7f, h = 10.5f;
+    m.corners = {{{x - h, y - h}, {x + h, y - h}, {x + h, y + h}, {x - h, y + h}}};
+    ++squares;
+  }
+  REQUIRE(squares > 0);
+  REQUIRE(rect < k.markers.size());
+  k.markers[rect].rectangle.colour_edges = true;
+  Map a;
+  REQUIRE(replay(a, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); })
+              .empty());
+  CHECK(a.key_scenes[0] == k);  // every corner bit for bit, the flag kept
+  // 20 bytes fewer per square than its four corners.
+  auto skewed = k;
+  for (auto& m : skewed.markers)
+    if (m.kind != mapstore::MarkerKind::Rectangle) m.corners[2].x += 0.25f;  // no longer a square
+  CHECK(size_of(skewed) == size_of(k) + 20 * squares);
+  Map b;
+  REQUIRE(replay(b, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, skewed, true, {}); })
+              .empty());
+  CHECK(b.key_scenes[0] == skewed);
+  // A rectangle flagged as a square, or a point marker as on colour edges, is malformed.
+  const auto payload = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); });
+  std::size_t flags_at = 0;
+  {
+    auto plain = k;
+    plain.markers[rect].rectangle.colour_edges = false;
+    const auto p = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, plain, true, {}); });
+    REQUIRE(p.size() == payload.size());
+    const auto diff = std::mismatch(p.begin(), p.end(), payload.begin());
+    REQUIRE(diff.first != p.end());
+    flags_at = static_cast<std::size_t>(diff.first - p.begin());
+    CHECK(payload[flags_at] == 0x02);
+  }
+  auto bad = payload;
+  bad[flags_at] = 0x04;
+  Map c;
+  CHECK(mapstore::apply_record(c, RecordType::KeyScene, bad).find("malformed") != std::string::npos);
+}

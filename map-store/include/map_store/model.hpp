@@ -70,6 +70,7 @@ struct ColourDescriptor {
 // Rectangle: what the paper matched rectangles by.
 struct RectangleDescriptor {
   float aspect = 0.0f, interior_mean = 0.0f, interior_stddev = 0.0f, edge_contrast = 0.0f;
+  bool colour_edges = false;  // found on colour edges (re-found and tracked on them)
   bool operator==(const RectangleDescriptor&) const = default;
 };
 
