@@ -74,6 +74,7 @@ rt::Result<std::unique_ptr<pipeline::Navigator>> make_navigator(const pipeline::
   rc.teacher.teach.appear_frames = config.teach.appear_frames;
   rc.teacher.teach.disappear_frames = config.teach.disappear_frames;
   if (config.teach.auto_confirm_score >= 0) rc.teacher.teach.auto_confirm_score = config.teach.auto_confirm_score;
+  rc.teacher.search.colour_rectangles = config.search.colour_rectangles;
   std::string recovery;
   auto nav = pipeline::RouteNavigator::open(rc, recovery);
   if (!nav) {

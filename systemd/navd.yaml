@@ -37,6 +37,11 @@ teach:
   appear_frames: 3
   disappear_frames: 3
   auto_confirm_score: off
+# Marker search while teaching: colour_rectangles also finds rectangles on
+# colour edges (colour signs with little grey contrast; needs camera.format
+# bgr), tracked and re-found on colour; off: grey edges only
+search:
+  colour_rectangles: false
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
 # spin_us: spin that long before each deadline instead of sleeping (for
 # machines whose idle wake-up is slow; costs that much CPU per cycle).

@@ -184,6 +184,7 @@ std::vector<Key> schema(NavdConfig& c) {
                  c.teach.auto_confirm_score = v;
                  return {};
                }});
+  k.push_back(bool_key("search.colour_rectangles", &c.search.colour_rectangles));
   loop_keys(k, "tracking", c.tracking);
   loop_keys(k, "predictor", c.predictor);
   loop_keys(k, "servo", c.servo);

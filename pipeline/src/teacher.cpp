@@ -534,6 +534,7 @@ FoundRectangle found_of(const Marker& m) {
   f.corners = m.state.corners;
   f.confidence = m.state.confidence;
   f.contrast = m.descriptor.edge_contrast;
+  f.colour_edges = m.descriptor.colour_edges;
   return f;
 }
 
@@ -760,11 +761,12 @@ void Teacher::track(const cv::Mat& grey, const cv::Mat& bgr) {
     }
   for (auto& s : rectangles_) {
     if (!s.active) continue;
-    const RectangleTrackResult r = s.tracker.track(grey);
+    const RectangleTrackResult r = s.tracker.track(grey, bgr);
     if (r.ok) {
       const uint32_t id = s.marker.id;
       s.marker = s.tracker.marker();
       s.marker.id = id;
+      s.marker.descriptor.colour_edges = s.tracker.colour_edges();
       s.marker.state.tracked = true;
       s.lost = 0;
     } else if (++s.lost > config_.teach.disappear_frames) {
@@ -886,17 +888,22 @@ void Teacher::acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const F
       !bgr.empty() && std::any_of(colours_.begin(), colours_.end(), [](const auto& s) { return !s.active; });
   if (!rect_free && !colour_free) return;
   out_.searched = true;
-  for (const Marker& found : landmark_search_.find(grey, colour_free ? bgr : cv::Mat())) {
+  // Colour goes to the search for free colour slots, and for rectangles on
+  // colour edges (search.colour_rectangles) whenever it is there.
+  const bool colour = colour_free || (rect_free && config_.search.colour_rectangles);
+  for (const Marker& found : landmark_search_.find(grey, colour ? bgr : cv::Mat())) {
     if (found.kind == MarkerKind::Rectangle) {
       const bool known = std::any_of(rectangles_.begin(), rectangles_.end(), [&](const RectangleSlot& s) {
         return s.active && inside_quad(s.marker.state.corners, found.state.position);
       });
       auto slot = std::find_if(rectangles_.begin(), rectangles_.end(), [](const auto& s) { return !s.active; });
       if (known || slot == rectangles_.end()) continue;
-      slot->tracker.init(grey, found_of(found));
+      // A rectangle found on colour edges is tracked on them (bgr).
+      slot->tracker.init(grey, bgr, found_of(found));
       slot->active = true;
       slot->lost = 0;
       slot->marker = slot->tracker.marker();
+      slot->marker.descriptor.colour_edges = slot->tracker.colour_edges();
       slot->marker.id = next_marker_id_++;
       slot->marker.state.tracked = true;
       slot->first = sighting(slot->marker.id, cam, slot->marker.state);
@@ -1048,7 +1055,7 @@ mapstore::Marker to_stored(const Marker& m, bool with_descriptor) {
       s.colour.area_px = d.area_px;
       break;
     case MarkerKind::Rectangle:
-      s.rectangle = {d.aspect, d.interior_mean, d.interior_stddev, d.edge_contrast};
+      s.rectangle = {d.aspect, d.interior_mean, d.interior_stddev, d.edge_contrast, d.colour_edges};
       break;
   }
   return s;
@@ -1091,6 +1098,7 @@ Marker from_stored(const mapstore::Marker& s) {
       d.interior_mean = s.rectangle.interior_mean;
       d.interior_stddev = s.rectangle.interior_stddev;
       d.edge_contrast = s.rectangle.edge_contrast;
+      d.colour_edges = s.rectangle.colour_edges;
       break;
   }
   return m;

@@ -25,6 +25,7 @@
 
 #include "alloc_counter.hpp"
 #include "map_store/map_file.hpp"
+#include "map_store/records.hpp"
 #include "pipeline/map_journal.hpp"
 #include "pipeline/teacher.hpp"
 #include "guide.hpp"
@@ -394,6 +395,73 @@ TEST_CASE("teach markers: the stored form keeps what re-finds a marker") {
   CHECK(cs.colour.hue_bins == 30);
   CHECK(cs.colour.histogram[3 * 32 + 4] == 1.0f);
   CHECK(pipeline::descriptor_similarity(c, pipeline::from_stored(cs)) == doctest::Approx(1.0));
+}
+
+namespace {
+
+// An orange sign as bright as its wall in grey (grey 175 and 177), its
+// left edge at x0, drawn anti-aliased (4x, averaged), 640 x 480 BGR.
+cv::Mat orange_sign_view(double x0) {
+  constexpr int kSs = 4;
+  cv::Mat big(480 * kSs, 640 * kSs, CV_8UC3, cv::Scalar(165, 175, 180));
+  const double x1 = x0 + 120.5, y0 = 180.6, y1 = 270.2;
+  std::vector<cv::Point> pts;
+  for (const auto& [x, y] : {std::pair{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}})
+    pts.emplace_back(cvRound((x + 0.5) * kSs - 0.5), cvRound((y + 0.5) * kSs - 0.5));
+  cv::fillConvexPoly(big, pts, cv::Scalar(60, 160, 255));
+  cv::Mat out;
+  cv::resize(big, out, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("teacher: with search.colour_rectangles a colour sign flat in grey is a rectangle on colour edges, tracked on them and stored so") {
+  for (const bool colour : {false, true}) {
+    CAPTURE(colour);
+    pipeline::TeacherConfig c;
+    c.teach.appear_frames = 3;
+    c.landmark_period = 1;
+    c.search.colour_rectangles = colour;
+    c.max_colour_patches = 0;  // rectangles only: the sign is also a colour blob
+    mapstore::Map map;
+    pipeline::Teacher t(map, nullptr, pipeline::CameraModel{}, c);
+    int tracked = 0;
+    for (int f = 0; f < 8; ++f) {
+      const cv::Mat bgr = orange_sign_view(250.3 + 1.7 * f);
+      cv::Mat grey;
+      cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+      pipeline::TeachFrame frame;
+      frame.seq = static_cast<uint64_t>(f + 1);
+      frame.stamp_s = f / 15.0;
+      tracked += t.step(grey, bgr, frame).rectangles;
+    }
+    t.stop();
+    int stored = 0, on_colour = 0;
+    for (const auto& k : map.key_scenes)
+      for (const auto& m : k.markers)
+        if (m.kind == mapstore::MarkerKind::Rectangle) {
+          ++stored;
+          on_colour += m.rectangle.colour_edges;
+        }
+    if (!colour) {
+      CHECK(tracked == 0);  // on grey edges the sign is not there
+      CHECK(stored == 0);
+      continue;
+    }
+    CHECK(tracked == 8);  // found in the first frame, tracked on colour in every one after
+    REQUIRE(stored > 0);
+    CHECK(on_colour == stored);
+    // The flag survives the file: a key scene record replayed.
+    const auto& k = map.key_scenes.front();
+    mapstore::Map replayed;
+    const auto payload = mapstore::encoded(
+        [&](std::span<uint8_t> out) { return mapstore::encode_key_scene(out, k, true, {}); });
+    REQUIRE(mapstore::apply_record(replayed, mapstore::RecordType::KeyScene, payload).empty());
+    CHECK(replayed.key_scenes.front() == k);
+    for (const auto& m : replayed.key_scenes.front().markers)
+      if (m.kind == mapstore::MarkerKind::Rectangle) CHECK(pipeline::from_stored(m).descriptor.colour_edges);
+  }
 }
 
 TEST_CASE("teach builder through the journal: two sessions on one map file replay to the builder's map") {

@@ -62,6 +62,14 @@ struct TeachKeys {
   double auto_confirm_score = -1.0;
 };
 
+// Marker search while teaching (search.*).
+struct SearchKeys {
+  // Rectangles are also found on colour edges (each side on the channel
+  // stepping most), for colour signs with little grey contrast; such a
+  // marker is tracked and re-found on colour.
+  bool colour_rectangles = false;
+};
+
 // Operator input (input.*): the button box and the gamepad as evdev paths
 // (/dev/input/by-id/...-event-kbd, ...-event-joystick), both read through
 // one key map, so a button may sit on either. No path: no input is read.
@@ -77,6 +85,7 @@ struct NavdConfig {
   CameraConfig camera;
   MapConfig map;
   TeachKeys teach;
+  SearchKeys search;
   LoopConfig tracking{30.0, -1, 60};
   LoopConfig predictor{10.0, -1, 40};
   LoopConfig servo{0.0, -1, 70};
