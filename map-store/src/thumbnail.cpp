@@ -110,6 +110,9 @@ class BitReader {
 void encode_thumbnail(std::span<const uint8_t> pixels, int width, int height, int quality,
                       std::vector<uint8_t>& coded) {
   coded.clear();
+  // Room for the raw size at once: the codes are a fraction of it, so the
+  // bit writer's push_backs never reallocate (they did ~8 times per view).
+  coded.reserve(pixels.size() + 1);
   quality = std::clamp(quality, 1, 100);
   coded.push_back(static_cast<uint8_t>(quality));
   if (width <= 0 || height <= 0 || pixels.size() != static_cast<std::size_t>(width) * height) return;
@@ -208,9 +211,11 @@ bool decode_thumbnail(std::span<const uint8_t> coded, int width, int height, std
 void compress_thumbnail(Thumbnail& t, int quality) {
   if (t.width == 0 || t.height == 0 || t.pixels.size() != std::size_t{t.width} * t.height) return;
   encode_thumbnail(t.pixels, t.width, t.height, quality, t.coded);
-  std::vector<uint8_t> decoded;
+  // Decoded into one scratch per thread and copied over the pixels, which
+  // keep their size: no allocation once the scratch has grown.
+  thread_local std::vector<uint8_t> decoded;
   if (decode_thumbnail(t.coded, t.width, t.height, decoded))
-    t.pixels.swap(decoded);
+    std::copy(decoded.begin(), decoded.end(), t.pixels.begin());
   else
     t.coded.clear();  // cannot happen for what encode wrote; the raw pixels stay
 }

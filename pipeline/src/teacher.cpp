@@ -202,6 +202,7 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   k.pose = viewed.pose;
   k.reason = first && reason != Reason::Mark ? Reason::Start : reason;
   k.servoable = supports_servoing(viewed.scene, config_.scene);
+  k.markers.reserve(viewed.scene.markers.size());
   for (const auto& m : viewed.scene.markers) {
     // A point marker keeps its descriptor while tracked: the file stores
     // it with the marker's first key scene only (Map::add_key_scene copies
@@ -220,14 +221,17 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   // The odometry before a sequence's first key scene leads nowhere in it.
   const std::span<const mapstore::OdometrySample> trail =
       first ? std::span<const mapstore::OdometrySample>{} : std::span<const mapstore::OdometrySample>(trail_);
-  const std::string err = map_.add_key_scene(k, true, trail);
+  // Moved into the map (not copied); the sink gets the map's own, which
+  // encodes as k (shared descriptors stay flagged shared).
+  const uint32_t id = k.id;
+  const std::string err = map_.add_key_scene(std::move(k), true, trail);
   assert(err.empty() && "the builder made an edit the map refuses");
-  last_recorded_ = k.id;
+  last_recorded_ = id;
   (void)err;
-  if (sink_ != nullptr) sink_->key_scene(k, true, trail);
-  scenes_.push_back({k.id, viewed.scene});
+  if (sink_ != nullptr) sink_->key_scene(*map_.key_scene(id), true, trail);
+  scenes_.push_back({id, viewed.scene});
   trail_.clear();
-  return k.id;
+  return id;
 }
 
 std::vector<uint32_t> MapBuilder::successors(uint32_t key_scene) const {
