@@ -327,16 +327,18 @@ double SsdPatchTracker::correlation(const Level& L, const cv::Mat& img, double s
 // and the robust weights enter as a correction over the few pixels they
 // down-weight (Huber: the weighted residual is the residual clipped), so an
 // iteration costs one pass of sampling and one of six sums.
-bool SsdPatchTracker::align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations) {
+bool SsdPatchTracker::align(const Level& L, const cv::Mat& img, double s, Fit fit, Warp& w, int& iterations) {
   const std::size_t n = L.count, np = L.t.size();
   // Coarse levels see 2^l times the patch's context, which is rarely one
   // plane: they only bring the translation (and brightness) close, and
   // rotation, scale and contrast are estimated at full resolution. (A gain
   // estimated while still misaligned would shrink the template toward
   // flat, and with it the translation signal.)
-  static constexpr int kFull[6] = {0, 1, 2, 3, 4, 5}, kCoarse[3] = {0, 1, 5};
-  const int* idx = full ? kFull : kCoarse;
-  const int m = full ? 6 : 3;
+  // With the scale held, the scale column (gx x + gy y) is left out and
+  // the update composes a rotation only.
+  static constexpr int kFull[6] = {0, 1, 2, 3, 4, 5}, kCoarse[3] = {0, 1, 5}, kHeld[5] = {0, 1, 3, 4, 5};
+  const int* idx = fit == Fit::kSimilarity ? kFull : fit == Fit::kTranslation ? kCoarse : kHeld;
+  const int m = fit == Fit::kSimilarity ? 6 : fit == Fit::kTranslation ? 3 : 5;
   const double radius = std::sqrt(2.0) * (L.side / 2) * L.spacing;  // a corner's distance from the centre
   for (int it = 0; it < config_.max_iterations; ++it) {
     ++iterations;
@@ -438,7 +440,7 @@ bool SsdPatchTracker::update_template(const ImagePyramid& pyr, int& iterations) 
   for (int r = 0; r < 6; ++r)
     for (int c = 0; c < 6; ++c) drift_.hessian[r][c] = first_.hessian[r][c] * f[r] * f[c];
   Warp w{w_.c_x, w_.c_y, ta, tb, 0, 0};
-  if (!align(drift_, pyr.level(li), static_cast<double>(k), true, w, iterations)) return false;
+  if (!align(drift_, pyr.level(li), static_cast<double>(k), Fit::kSimilarity, w, iterations)) return false;
   const double corrected = std::hypot(1 + w.a, w.b);
   if (std::hypot(w.c_x - w_.c_x, w.c_y - w_.c_y) > config_.drift_px ||
       std::abs(corrected / scale - 1.0) > config_.drift_scale)
@@ -480,12 +482,33 @@ SsdTrackResult SsdPatchTracker::align_all(const ImagePyramid& pyr) {
     return r;
   }
   const int levels = std::min(levels_used_, pyr.levels());
+  Warp coarse = w_;  // the pose before the full-resolution fit: translation moved, scale as on the last frame
   for (int l = levels - 1; l >= 0; --l) {
-    if (!align(levels_[static_cast<std::size_t>(l)], pyr.level(l), 1.0 / static_cast<double>(1 << l), l == 0, w_,
-               r.iterations)) {
+    if (l == 0) coarse = w_;
+    if (!align(levels_[static_cast<std::size_t>(l)], pyr.level(l), 1.0 / static_cast<double>(1 << l),
+               l == 0 ? Fit::kSimilarity : Fit::kTranslation, w_, r.iterations)) {
       r.failure = "patch left the image";
       r.centre = centre();
       return r;
+    }
+  }
+  // A scale change over max_scale_step in one frame is more than the
+  // robot's motion makes. On a patch whose scale is poorly observable (an
+  // edge, a shading ramp: growing it looks like moving it or changing its
+  // contrast) the fit slides along that direction at an unchanged
+  // correlation. Re-solved with the scale held at the last frame's: when
+  // that costs (almost) no correlation the image does not say the scale
+  // jumped, and the held fit is kept. Otherwise the jump is what the image
+  // says, and it fails the scale bound below as a wrong lock, as before.
+  if (const double jump = std::hypot(1 + total().first, total().second) / last_scale_;
+      jump > config_.max_scale_step || jump < 1.0 / config_.max_scale_step) {
+    Warp held = coarse;
+    if (align(levels_[0], pyr.level(0), 1.0, Fit::kHeld, held, r.iterations)) {
+      const double jumped_ncc = correlation(levels_[0], pyr.level(0), 1.0, w_);
+      if (correlation(levels_[0], pyr.level(0), 1.0, held) >= jumped_ncc - config_.held_ncc_loss) {
+        w_ = held;
+        r.scale_held = true;
+      }
     }
   }
   r.ncc = static_cast<float>(correlation(levels_[0], pyr.level(0), 1.0, w_));

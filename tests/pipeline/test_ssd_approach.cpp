@@ -2,8 +2,12 @@
 // end of a short corridor, from 4.5 m to 1.5 m: its image grows 3x). With
 // the drift-corrected template update a patch stays tracked while it is in
 // view, where the simulator's truth says; with the template fixed it is lost
-// once its scale leaves the tracker's reach.
+// once its scale leaves the tracker's reach. A one-frame scale jump is a
+// wrong lock when the image insists on it, and is re-solved with the scale
+// held when it does not.
 #include <doctest/doctest.h>
+
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <filesystem>
@@ -151,6 +155,43 @@ TEST_CASE("a patch whose scale jumps between two frames is a wrong lock, not an 
   CHECK(a.ok);
   CHECK(a.scale == doctest::Approx(4.5 / 3.9).epsilon(0.02));
   const auto b = strict.track(pyr, seed);
+  CHECK_FALSE(b.ok);
+  CHECK(std::string(b.failure) == "scale out of bounds");
+}
+
+TEST_CASE("a scale jump the image does not insist on is re-solved with the scale held, not lost") {
+  // The frame grown by 0.4% about the patch: the full fit finds about
+  // 1.004, past a step bound of 1.002 set for the case. Held at 1.0 the fit
+  // costs almost no correlation (0.4% across 21 px), so the patch is kept
+  // where it is, its scale held; the 15% jump above costs 0.1 and is lost.
+  const sim::World world = load();
+  const pipeline::CameraModel cam;
+  sim::Renderer r(world, cam, 2);
+  cv::Mat far(cam.height, cam.width, CV_8UC1), grown;
+  r.render(sim::camera_pose(cam, 1.5 - cam.mount_forward_m, 0.0, 0.0), far);
+  const auto pts = pipeline::select_patches(far, 1, 21, 10.0, cv::Rect(290, 210, 60, 60));
+  REQUIRE(pts.size() == 1);
+  const double s = 1.004;
+  const cv::Matx23d grow(s, 0, (1 - s) * pts[0].x, 0, s, (1 - s) * pts[0].y);
+  cv::warpAffine(far, grown, grow, far.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  pipeline::SsdTrackerConfig tight;
+  tight.max_scale_step = 1.002;
+  pipeline::SsdTrackerConfig never = tight;
+  never.held_ncc_loss = -1.0;  // holding the scale is never good enough: the jump stands
+  pipeline::ImagePyramid pyr;
+  pyr.build(far, 3);
+  pipeline::SsdPatchTracker held(tight), strict(never);
+  REQUIRE(held.init(pyr, pts[0]));
+  REQUIRE(strict.init(pyr, pts[0]));
+  pyr.build(grown, 3);
+  const auto a = held.track(pyr);
+  INFO("held: ok " << a.ok << " scale " << a.scale << " ncc " << a.ncc << " " << a.failure);
+  CHECK(a.ok);
+  CHECK(a.scale_held);
+  CHECK(a.scale == doctest::Approx(1.0).epsilon(0.001));
+  CHECK(cv::norm(a.centre - pts[0]) < 0.2);
+  const auto b = strict.track(pyr);
+  INFO("strict: ok " << b.ok << " scale " << b.scale << " " << b.failure);
   CHECK_FALSE(b.ok);
   CHECK(std::string(b.failure) == "scale out of bounds");
 }

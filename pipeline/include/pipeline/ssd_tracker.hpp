@@ -53,6 +53,7 @@ struct SsdTrackerConfig {
   double update_scale = 1.25; // re-take the template when its own scale passes this (or 1/this); 0: never
   double max_template_scale = 1.6;  // with updates: a template not re-taken by this scale of its own is lost
   double max_scale_step = 1.1;      // scale change between two frames beyond this: a wrong lock
+  double held_ncc_loss = 0.02;      // ... unless holding the last frame's scale costs at most this correlation
   double drift_px = 1.0;      // ... if the first template agrees within this (level-0 px)
   double drift_scale = 0.03;  // ... and this relative scale
   double max_rotation_rad = 0.6;
@@ -67,6 +68,7 @@ struct SsdTrackResult {
   float ncc = 0.0f;
   int iterations = 0;
   bool updated = false;      // the template was re-taken on this frame
+  bool scale_held = false;   // a one-frame scale jump was re-solved with the scale held
   const char* failure = "";  // why not ok
 };
 
@@ -116,9 +118,12 @@ class SsdPatchTracker {
   // or without texture (`out` then holds a partial template). Allocates only
   // when `out` is not yet sized.
   bool take_template(const ImagePyramid& pyr, cv::Point2f centre, int levels, std::vector<Level>& out);
-  // Gauss-Newton for one template level on one image level; `full` also
-  // estimates rotation, scale and contrast.
-  bool align(const Level& L, const cv::Mat& img, double s, bool full, Warp& w, int& iterations);
+  // What a Gauss-Newton fit estimates besides translation and brightness:
+  // nothing (coarse levels), rotation, scale and contrast, or those but
+  // the scale.
+  enum class Fit { kTranslation, kSimilarity, kHeld };
+  // Gauss-Newton for one template level on one image level.
+  bool align(const Level& L, const cv::Mat& img, double s, Fit fit, Warp& w, int& iterations);
   // The image under the warp at every template pixel, into samples_; the
   // number of pixels on the image (outside_ lists the others).
   std::size_t sample(const Level& L, const cv::Mat& img, double s, const Warp& w);
