@@ -84,23 +84,16 @@ Trail get_trail(ByteReader& r) {
 
 // Format 2 adds a flags byte after the kind. 0x01 (point markers): the
 // descriptor is shared, not stored here. 0x02 (rectangles): found on colour
-// edges. 0x04 (point markers): the corners are the axis-aligned square of
-// centre (x, y) and half side h, stored as those three floats (12 bytes, not
-// 32), written only when they give back the very same corners.
+// edges. 0x04 (point markers): the corners are the axis-aligned box
+// (x0, y0), (x1, y0), (x1, y1), (x0, y1), stored as those four floats (16
+// bytes, not 32): a point marker's patch square is one, bit for bit, and no
+// arithmetic on the floats can change them.
 constexpr uint8_t kMarkerShared = 0x01;
 constexpr uint8_t kMarkerColourEdges = 0x02;
-constexpr uint8_t kMarkerSquare = 0x04;
+constexpr uint8_t kMarkerBox = 0x04;
 
-std::array<Point2, 4> square(float x, float y, float h) {
-  return {{{x - h, y - h}, {x + h, y - h}, {x + h, y + h}, {x - h, y + h}}};
-}
-
-// The square's centre and half side when `corners` are exactly one.
-bool as_square(const std::array<Point2, 4>& c, float& x, float& y, float& h) {
-  h = 0.5f * (c[1].x - c[0].x);
-  x = c[0].x + h;
-  y = c[0].y + h;
-  return square(x, y, h) == c;
+bool is_box(const std::array<Point2, 4>& c) {
+  return c[1].y == c[0].y && c[2].x == c[1].x && c[3].x == c[0].x && c[3].y == c[2].y;
 }
 
 void put_marker(ByteWriter& w, const Marker& m, bool v2) {
@@ -108,15 +101,15 @@ void put_marker(ByteWriter& w, const Marker& m, bool v2) {
   w.put(m.kind);
   const bool point = m.kind != MarkerKind::Rectangle;
   const bool shared = v2 && m.shared_descriptor && point;
-  float x = 0, y = 0, h = 0;
-  const bool sq = v2 && point && as_square(m.corners, x, y, h);
+  const bool box = v2 && point && is_box(m.corners);
   if (v2)
-    w.put(static_cast<uint8_t>((shared ? kMarkerShared : 0) | (sq ? kMarkerSquare : 0) |
+    w.put(static_cast<uint8_t>((shared ? kMarkerShared : 0) | (box ? kMarkerBox : 0) |
                                (!point && m.rectangle.colour_edges ? kMarkerColourEdges : 0)));
-  if (sq) {
-    w.put(x);
-    w.put(y);
-    w.put(h);
+  if (box) {
+    w.put(m.corners[0].x);
+    w.put(m.corners[0].y);
+    w.put(m.corners[2].x);
+    w.put(m.corners[2].y);
   } else {
     for (const auto& c : m.corners) {
       w.put(c.x);
@@ -169,13 +162,13 @@ bool get_marker(ByteReader& r, Marker& m, bool v2) {
   uint8_t flags = 0;
   if (v2) {
     flags = r.get<uint8_t>();
-    const uint8_t allowed = m.kind == MarkerKind::Rectangle ? kMarkerColourEdges : kMarkerShared | kMarkerSquare;
+    const uint8_t allowed = m.kind == MarkerKind::Rectangle ? kMarkerColourEdges : kMarkerShared | kMarkerBox;
     if ((flags & ~allowed) != 0) return false;
     m.shared_descriptor = (flags & kMarkerShared) != 0;
   }
-  if ((flags & kMarkerSquare) != 0) {
-    const float x = r.get<float>(), y = r.get<float>(), h = r.get<float>();
-    m.corners = square(x, y, h);
+  if ((flags & kMarkerBox) != 0) {
+    const float x0 = r.get<float>(), y0 = r.get<float>(), x1 = r.get<float>(), y1 = r.get<float>();
+    m.corners = {{{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}}};
   } else {
     for (auto& c : m.corners) {
       c.x = r.get<float>();
@@ -345,7 +338,7 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
       if (reason > static_cast<uint8_t>(Reason::End) || servoable > 1) return malformed(type, r);
       k.reason = static_cast<Reason>(reason);
       k.servoable = servoable == 1;
-      k.markers.resize(r.count(v2 ? 4 + 1 + 1 + 12 + 1 : 4 + 1 + 32 + 1));  // each marker's least
+      k.markers.resize(r.count(v2 ? 4 + 1 + 1 + 16 + 1 : 4 + 1 + 32 + 1));  // each marker's least
       for (auto& m : k.markers)
         if (!get_marker(r, m, v2)) return malformed(type, r);
       k.thumbnail.width = r.get<uint16_t>();

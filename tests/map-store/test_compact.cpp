@@ -173,7 +173,7 @@ TEST_CASE("compact key scenes: a format-1 key scene record still replays, every 
             .find("malformed") != std::string::npos);
 }
 
-TEST_CASE("compact key scenes: a point marker's square as centre and half side, a rectangle's colour edges; exact or not at all") {
+TEST_CASE("compact key scenes: a point marker's box in four floats, a rectangle's colour edges; bit for bit") {
   auto k = fixtures::sample_key_scene(5, 1);
   const auto size_of = [](const mapstore::KeyScene& s) {
     return mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, s, true, {}); }).size();
@@ -185,7 +185,7 @@ TEST_CASE("compact key scenes: a point marker's square as centre and half side, 
       rect = i;
       continue;
     }
-    // The Teacher's patch square about a centre that floats do not halve exactly.
+    // The Teacher's patch square about its centre (pipeline::to_stored).
     const float x = 100.3f + static_cast<float>(i), y = 61.7f, h = 10.5f;
     m.corners = {{{x - h, y - h}, {x + h, y - h}, {x + h, y + h}, {x - h, y + h}}};
     ++squares;
@@ -197,16 +197,16 @@ TEST_CASE("compact key scenes: a point marker's square as centre and half side, 
   REQUIRE(replay(a, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); })
               .empty());
   CHECK(a.key_scenes[0] == k);  // every corner bit for bit, the flag kept
-  // 20 bytes fewer per square than its four corners.
+  // 16 bytes fewer per box than its four corners.
   auto skewed = k;
   for (auto& m : skewed.markers)
-    if (m.kind != mapstore::MarkerKind::Rectangle) m.corners[2].x += 0.25f;  // no longer a square
-  CHECK(size_of(skewed) == size_of(k) + 20 * squares);
+    if (m.kind != mapstore::MarkerKind::Rectangle) m.corners[2].x += 0.25f;  // no longer a box
+  CHECK(size_of(skewed) == size_of(k) + 16 * squares);
   Map b;
   REQUIRE(replay(b, RecordType::KeyScene, [&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, skewed, true, {}); })
               .empty());
   CHECK(b.key_scenes[0] == skewed);
-  // A rectangle flagged as a square, or a point marker as on colour edges, is malformed.
+  // A rectangle flagged as a box is malformed.
   const auto payload = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); });
   std::size_t flags_at = 0;
   {
