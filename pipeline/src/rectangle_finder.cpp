@@ -58,6 +58,7 @@ void RectangleFinder::set_calibration(const cv::Matx33d& K, const cv::Vec<double
   std::vector<cv::Point2f> und;
   cv::undistortPoints(raw, und, cv::Mat(K), cv::Mat(dist), cv::noArray(), cv::Mat(K));
   undistorted_ = cv::Mat(und, true).reshape(2, size.height);
+  cv::transpose(undistorted_, undistorted_t_);
   calibrated_ = true;
 }
 
@@ -86,10 +87,11 @@ void RectangleFinder::size_scratch(cv::Size size) {
   const auto side = static_cast<std::size_t>(std::max(size.width, size.height));
   const auto area = static_cast<std::size_t>(size.area());
   prev_.reserve(side), prev2_.reserve(side), cur_.reserve(side);
+  written_cur_.reserve(side), written_prev_.reserve(side), written_prev2_.reserve(side);
   points_.reserve(area / 4), sorted_.reserve(area / 4);
   chains_.reserve(area / 16), chain_start_.reserve(area / 16 + 1), fill_.reserve(area / 16);
   vertical_.reserve(1024), horizontal_.reserve(1024), dead_.reserve(1024);
-  results_.reserve(1024), kept_.reserve(1024);  // swapped each call: both hold either role
+  results_.reserve(1024), kept_.reserve(1024), candidates_.reserve(1024), content_.reserve(1024);  // swapped each call: both hold either role
   for (auto* lists : {&tl_of_h_, &tr_of_h_, &bl_of_v_, &br_of_v_}) {
     lists->resize(1024);
     for (auto& l : *lists) l.reserve(32);
@@ -119,12 +121,26 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   prev_.assign(static_cast<std::size_t>(cols), -1);
   prev2_.assign(static_cast<std::size_t>(cols), -1);
   cur_.assign(static_cast<std::size_t>(cols), -1);
+  written_cur_.clear(), written_prev_.clear(), written_prev2_.clear();
   for (int y = 0; y < rows; ++y) {
     const short* p = primary.ptr<short>(y);
     const short* s = secondary.ptr<short>(y);
     const short* g = grey_primary.empty() ? p : grey_primary.ptr<short>(y);
-    std::fill(cur_.begin(), cur_.end(), -1);
+    // Only the entries the row written three rows ago set are reset, not
+    // the whole row.
+    for (int x : written_cur_) cur_[static_cast<std::size_t>(x)] = -1;
+    written_cur_.clear();
     for (int x = 1; x < cols - 1; ++x) {
+      // Most of a row is under the threshold: skip it eight pixels at a
+      // time (a loop the compiler vectorises).
+      if (x + 8 <= cols - 1) {
+        int any = 0;
+        for (int k = 0; k < 8; ++k) any |= (p[x + k] >= threshold) | (p[x + k] <= -threshold);
+        if (!any) {
+          x += 7;
+          continue;
+        }
+      }
       const int v = p[x];
       const int mag = v < 0 ? -v : v;
       if (mag < threshold) continue;
@@ -170,31 +186,20 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
         const float step = (here - ch.last_s) / static_cast<float>(y - ch.last_row);
         ch.slope = ch.count == 1 ? step : 0.6f * ch.slope + 0.4f * step;
       }
-      // Absolute raw position, then undistorted (interpolated along the
-      // sub-pixel axis).
-      const int px = transposed ? origin.x + y : origin.x + x;
-      const int py = transposed ? origin.y + x : origin.y + y;
-      double ux = transposed ? px : px + sub, uy = transposed ? py + sub : py;
-      if (calibrated_) {
-        const cv::Vec2f a = undistorted_.at<cv::Vec2f>(py, px);
-        const int qx = transposed ? px : px + (sub < 0 ? -1 : 1), qy = transposed ? py + (sub < 0 ? -1 : 1) : py;
-        const cv::Vec2f b = undistorted_.at<cv::Vec2f>(std::clamp(qy, 0, undistorted_.rows - 1),
-                                                        std::clamp(qx, 0, undistorted_.cols - 1));
-        const double w = std::abs(sub);
-        ux = a[0] + w * (b[0] - a[0]);
-        uy = a[1] + w * (b[1] - a[1]);
-      }
-      const double t = transposed ? ux : uy, sv = transposed ? uy : ux;
+      // Raw, in the window; undistorted below, once the chain is known to
+      // be long enough (most points are texture's, on chains too short).
       Chain& ch = chains_[static_cast<std::size_t>(id)];
       ch.last_row = y;
       ch.last_s = here;
       ++ch.count;
-      points_.push_back({id, static_cast<float>(t), static_cast<float>(sv), static_cast<float>(mag),
-                         static_cast<float>(std::abs(g[x]))});
+      points_.push_back({id, y, x, static_cast<float>(sub), static_cast<float>(mag), static_cast<float>(std::abs(g[x]))});
       cur_[static_cast<std::size_t>(x)] = id;
+      written_cur_.push_back(x);
     }
     std::swap(prev2_, prev_);
     std::swap(prev_, cur_);
+    std::swap(written_prev2_, written_prev_);
+    std::swap(written_prev_, written_cur_);
   }
   // Group the points by chain (counting sort; each chain stays in row order).
   chain_start_.assign(chains_.size() + 1, 0);
@@ -202,7 +207,26 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   sorted_.resize(points_.size());
   std::vector<int>& fill = fill_;
   fill.assign(chain_start_.begin(), chain_start_.end() - 1);
-  for (const EdgePoint& p : points_) sorted_[static_cast<std::size_t>(fill[static_cast<std::size_t>(p.chain)]++)] = p;
+  // Undistorted (interpolated along the sub-pixel axis) through the map laid
+  // out along this pass's rows, read in row order.
+  const cv::Mat& map = transposed ? undistorted_t_ : undistorted_;
+  const int row0 = transposed ? origin.x : origin.y, col0 = transposed ? origin.y : origin.x;
+  for (EdgePoint& p : points_) {
+    if (chains_[static_cast<std::size_t>(p.chain)].count < 5) continue;
+    const int r = row0 + p.row, c = col0 + p.col;
+    float along = static_cast<float>(r), across = static_cast<float>(c) + p.sub;
+    if (calibrated_) {
+      const cv::Vec2f* m = map.ptr<cv::Vec2f>(r);
+      const cv::Vec2f a = m[c], b = m[std::clamp(c + (p.sub < 0 ? -1 : 1), 0, map.cols - 1)];
+      const float w = std::abs(p.sub);
+      const float ux = a[0] + w * (b[0] - a[0]), uy = a[1] + w * (b[1] - a[1]);
+      along = transposed ? ux : uy;
+      across = transposed ? uy : ux;
+    }
+    p.t = along;
+    p.s = across;
+    sorted_[static_cast<std::size_t>(fill[static_cast<std::size_t>(p.chain)]++)] = p;
+  }
   out.clear();
   for (std::size_t c = 0; c < chains_.size(); ++c) {
     const int n = chains_[c].count;
@@ -303,7 +327,8 @@ void RectangleFinder::merge(std::vector<Segment>& segs) {
 // Each segment's parallel neighbours a frame's thickness away on either side,
 // whatever their sign, overlapping at least half the shorter of the two.
 void RectangleFinder::find_partners(std::vector<Segment>& segs) const {
-  for (auto& g : segs) g.partner_lo = g.partner_hi = 0.0;
+  for (auto& g : segs) g.partner_lo = g.partner_hi = g.outline_lo = g.outline_hi = 0.0;
+  auto nearer = [](double& held, double d) { held = held > 0 ? std::min(held, d) : d; };
   // segs is sorted by lo (merge): a partner starts before this one ends.
   for (std::size_t i = 0; i < segs.size(); ++i) {
     Segment& a = segs[i];
@@ -313,7 +338,12 @@ void RectangleFinder::find_partners(std::vector<Segment>& segs) const {
       if (hi - lo < 0.5 * std::min(a.length(), b.length()) || std::abs(a.a - b.a) > 0.1) continue;
       const double mid = 0.5 * (lo + hi);
       const double d = (b.at(mid) - a.at(mid)) / std::sqrt(1.0 + a.a * a.a);
-      if (std::abs(d) < 1.5 || std::abs(d) > config_.frame_px) continue;
+      if (std::abs(d) < 1.5) continue;
+      if (std::abs(d) > config_.frame_px) {
+        nearer(d > 0 ? a.outline_hi : a.outline_lo, std::abs(d));
+        nearer(d > 0 ? b.outline_lo : b.outline_hi, std::abs(d));
+        continue;
+      }
       if (d > 0) {
         a.partner_hi = std::max(a.partner_hi, b.strength);
         b.partner_lo = std::max(b.partner_lo, a.strength);
@@ -340,8 +370,131 @@ bool RectangleFinder::on_wall_plane(const Segment& top, const Segment& bottom, c
   return beyond && std::abs(y - horizon_y_) <= allowed;
 }
 
+// The horizon crosses both vertical sides of a rectangle on a vertical wall
+// at the same fraction of their heights (for a level camera a vertical
+// line's points share one depth, so its image is affine in height). The
+// fraction's error grows with a corner's error times the horizon's distance
+// from the side's ends over its height squared, and with the horizon's own
+// error as far as the sides' heights differ; facing quads on the horizon are
+// the best conditioned.
+bool RectangleFinder::horizon_consistent(const cv::Point2d (&q)[4]) const {
+  const double h = horizon_y_;
+  const double hl = q[3].y - q[0].y, hr = q[2].y - q[1].y;
+  if (hl <= 0 || hr <= 0) return false;
+  const double fl = (h - q[0].y) / hl, fr = (h - q[1].y) / hr;
+  const double spread_l = (std::abs(h - q[0].y) + std::abs(h - q[3].y)) / (hl * hl);
+  const double spread_r = (std::abs(h - q[1].y) + std::abs(h - q[2].y)) / (hr * hr);
+  const double allowed = config_.wall_plane_corner_px * (spread_l + spread_r) +
+                         config_.horizon_tolerance_px * std::abs(1.0 / hl - 1.0 / hr);
+  return std::abs(fl - fr) <= allowed;
+}
+
+// A frame wider than frame_px has an outer and an inner outline, and quads
+// mixing them (the outer top with the inner bottom...) meet at corners as
+// well as the two outlines do. Such a quad lies inside another found quad
+// each of whose sides is its own or runs just outside it (within
+// mixed_outline_fraction of its size across that side), and is not the
+// inner outline, every side of which has an edge outside it (within
+// frame_px, or within twice that fraction: the outer outline is measured
+// from the inner one's smaller size).
+void RectangleFinder::drop_mixed_outlines() {
+  const double frac = config_.mixed_outline_fraction;
+  const std::size_t n = candidates_.size();
+  // Each side's middle across its axis, signed so that outwards is larger.
+  auto out_of = [](const std::array<cv::Point2d, 4>& p, int side) {
+    switch (side) {
+      case 0: return -0.5 * (p[0].x + p[3].x);
+      case 1: return 0.5 * (p[1].x + p[2].x);
+      case 2: return -0.5 * (p[0].y + p[1].y);
+      default: return 0.5 * (p[3].y + p[2].y);
+    }
+  };
+  for (std::size_t i = 0; i < n; ++i) {
+    Candidate& c = candidates_[i];
+    const auto& q = c.q;
+    const double width = 0.5 * (q[1].x - q[0].x + q[2].x - q[3].x), height = 0.5 * (q[3].y - q[0].y + q[2].y - q[1].y);
+    double reach[4], own[4];
+    for (int k = 0; k < 4; ++k) {
+      reach[k] = frac * (k < 2 ? width : height);
+      own[k] = out_of(q, k);
+    }
+    bool enclosed = false;
+    for (std::size_t j = 0; j < n && !enclosed; ++j) {
+      if (j == i) continue;
+      // By position, not by segment: one line may be found as two chains.
+      bool around = true, moved = false;
+      for (int k = 0; k < 4 && around; ++k) {
+        const double d = out_of(candidates_[j].q, k) - own[k];
+        around = d >= -1.5 && d <= reach[k];
+        moved = moved || d > 1.5;
+      }
+      enclosed = around && moved;
+    }
+    if (!enclosed) continue;
+    bool inner_outline = true;
+    for (std::size_t k = 0; k < 4; ++k) {
+      const Segment& g = k < 2 ? vertical_[static_cast<std::size_t>(c.side[k])] : horizontal_[static_cast<std::size_t>(c.side[k])];
+      // Outside is lower s for the left and top sides, higher for the others.
+      const double d = k % 2 == 0 ? g.outline_lo : g.outline_hi;
+      const double partner = k % 2 == 0 ? g.partner_lo : g.partner_hi;
+      inner_outline = inner_outline && (partner > 0 || (d > 0 && d <= 2.0 * reach[k]));
+    }
+    c.mixed = !inner_outline;
+  }
+}
+
+// Found quads (results_, distorted corners) wholly inside another found one
+// that are not its inner outline, and cells of a pattern. The container need not be a marker
+// itself: a quad that encloses others is rarely one that should not be
+// reported instead of them.
+void RectangleFinder::drop_contents() {
+  const std::size_t n = results_.size();
+  content_.assign(n, 0);
+  auto inside = [](const FoundRectangle& c, cv::Point2f p) {
+    for (int i = 0; i < 4; ++i) {
+      const cv::Point2f a = c.corners[static_cast<std::size_t>(i)], b = c.corners[static_cast<std::size_t>((i + 1) % 4)];
+      // Clockwise in image coordinates (y down): inside is to the right of each side.
+      if ((b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x) < 0.5f * cv::norm(b - a)) return false;
+    }
+    return true;
+  };
+  const double frac = config_.mixed_outline_fraction;
+  for (std::size_t i = 0; i < n && config_.drop_contents; ++i) {
+    const FoundRectangle& r = results_[i];
+    for (std::size_t j = 0; j < n && !content_[i]; ++j) {
+      if (j == i) continue;
+      const FoundRectangle& c = results_[j];
+      if (!(inside(c, r.corners[0]) && inside(c, r.corners[1]) && inside(c, r.corners[2]) && inside(c, r.corners[3])))
+        continue;
+      // Its inner outline: each corner near the container's, as far as a
+      // border is wide.
+      const double dx = frac * 0.5 * (c.corners[1].x - c.corners[0].x + c.corners[2].x - c.corners[3].x);
+      const double dy = frac * 0.5 * (c.corners[3].y - c.corners[0].y + c.corners[2].y - c.corners[1].y);
+      bool outline = true;
+      for (std::size_t k = 0; k < 4; ++k)
+        outline = outline && std::abs(r.corners[k].x - c.corners[k].x) <= dx && std::abs(r.corners[k].y - c.corners[k].y) <= dy;
+      content_[i] = !outline;
+    }
+  }
+  // Cells of a pattern: two quads sharing a whole side (one's right side is
+  // the other's left, or one's bottom the other's top) tile a facade, a
+  // striped or tiled wall; separate objects do not share an outline.
+  auto near = [](cv::Point2f a, cv::Point2f b) { return std::abs(a.x - b.x) <= 2.0f && std::abs(a.y - b.y) <= 2.0f; };
+  for (std::size_t i = 0; i < n && config_.drop_cells; ++i)
+    for (std::size_t j = 0; j < n; ++j) {
+      const auto& a = results_[i].corners;
+      const auto& b = results_[j].corners;
+      if ((near(a[1], b[0]) && near(a[2], b[3])) || (near(a[3], b[0]) && near(a[2], b[1]))) content_[i] = content_[j] = 1;
+    }
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (!content_[i]) results_[k++] = results_[i];
+  results_.resize(k);
+}
+
 void RectangleFinder::assemble() {
   results_.clear();
+  candidates_.clear();
   const double gap = config_.corner_gap_px;
   // Corner of vertical v (x = av y + bv) and horizontal h (y = ah x + bh).
   auto corner = [](const Segment& v, const Segment& h) {
@@ -418,24 +571,44 @@ void RectangleFinder::assemble() {
           if (!own_outline(L, L.partner_lo, L.partner_hi) || !own_outline(R, R.partner_hi, R.partner_lo) ||
               !own_outline(T, T.partner_lo, T.partner_hi) || !own_outline(B, B.partner_hi, B.partner_lo))
             continue;
+          // A band cut out of two long lines (a stripe between the ceiling's
+          // and the floor's edges): both opposite sides run on far past both
+          // their corners. A marker's sides end near its corners.
+          const double run_on = config_.max_run_on_fraction;
+          auto runs_on = [run_on](const Segment& g, double c0, double c1) {
+            const double far = run_on * (c1 - c0);
+            return g.lo < c0 - far && g.hi > c1 + far;
+          };
+          if ((runs_on(T, tl.x, tr.x) && runs_on(B, bl.x, br.x)) || (runs_on(L, tl.y, bl.y) && runs_on(R, tr.y, br.y)))
+            continue;
           const cv::Point2d q[4] = {tl, tr, br, bl};
           if (std::max(std::abs(T.a), std::abs(B.a)) > strict_tan && !on_wall_plane(T, B, q)) continue;
-          FoundRectangle f;
+          if (calibrated_ && !horizon_consistent(q)) continue;
+          Candidate& cand = candidates_.emplace_back();
+          cand.side = {l, r, static_cast<int>(t), b};
+          cand.q = {tl, tr, br, bl};
+          cand.mixed = false;
+          FoundRectangle& f = cand.found;
           f.corners = {distort(tl), distort(tr), distort(br), distort(bl)};
           // Polarity by majority: a rectangle on a mottled wall can be darker
           // than the wall on one side and lighter on another, but not on two.
           const int dark_votes = (L.sign < 0) + (R.sign > 0) + (T.sign < 0) + (B.sign > 0);
-          if (dark_votes == 2) continue;
+          if (dark_votes == 2) {
+            candidates_.pop_back();
+            continue;
+          }
           f.dark_inside = dark_votes > 2;
           f.contrast = static_cast<float>((L.strength + R.strength + T.strength + B.strength) / 16.0);
           f.colour_edges = std::min({L.grey_strength, R.grey_strength, T.grey_strength, B.grey_strength}) <
                            config_.edge_threshold;
           f.confidence = static_cast<float>(std::min(1.0, cov) * std::min(1.0, f.contrast / 30.0));
-          results_.push_back(f);
         }
       }
     }
   }
+  drop_mixed_outlines();
+  for (const auto& c : candidates_)
+    if (!c.mixed) results_.push_back(c.found);
   // The same rectangle through slightly different chains: keep the best.
   std::sort(results_.begin(), results_.end(),
             [](const FoundRectangle& a, const FoundRectangle& b) { return a.confidence > b.confidence; });
@@ -452,6 +625,7 @@ void RectangleFinder::assemble() {
     if (static_cast<int>(kept.size()) >= config_.max_results) break;
   }
   results_.swap(kept);
+  drop_contents();
 }
 
 const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, cv::Rect window) {

@@ -152,7 +152,15 @@ TEST_CASE("windowed search finds the rectangle in its window and nothing of it o
 TEST_CASE("windows of a real building photograph (opencv-doc building.jpg), corners labelled by hand") {
   const cv::Mat img = cv::imread("/usr/share/doc/opencv-doc/examples/data/building.jpg", cv::IMREAD_GRAYSCALE);
   REQUIRE(!img.empty());
-  pipeline::RectangleFinder finder;
+  // The panes tile the facade, lie inside its larger quads and inside their
+  // own window frames' outlines: as markers they would be dropped (cells,
+  // contents, mixed outlines: pane b is, by the last); here the panes'
+  // geometry is what is tested.
+  pipeline::RectangleFinderConfig panes;
+  panes.drop_contents = false;
+  panes.drop_cells = false;
+  panes.mixed_outline_fraction = 0.0;
+  pipeline::RectangleFinder finder(panes);
   const auto& found = finder.find(img);
   CHECK(found.size() >= 10);
   // Two dark window panes, corners read off an 8x enlargement (+-1.5 px).

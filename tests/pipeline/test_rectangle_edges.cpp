@@ -2,7 +2,9 @@
 // is found on colour edges only, says so, and is tracked on them; a grey
 // rectangle found on colour edges does not need them; a poster in a thick
 // frame is found once, by its outer outline, not by its frame's inner edge
-// or a mix of the two.
+// or a mix of the two; a frame wider than one side shows both outlines and
+// none of their mixes; a quad inside a found one, cells sharing a side and a
+// stripe cut out of two long lines are not markers.
 #include <doctest/doctest.h>
 
 #include <opencv2/imgproc.hpp>
@@ -120,4 +122,71 @@ TEST_CASE("a poster in a thick frame is found once, by its outer outline") {
   apart.frame_px = 0.0;
   pipeline::RectangleFinder separate(apart);
   CHECK(near_poster(separate.find(grey)) > 1);
+}
+
+TEST_CASE("a frame wider than frame_px: its outer and inner outlines are found, no quad mixing them") {
+  // A 12 px dark frame round a pale picture: two outlines too far apart to
+  // be one side, whose sides also meet crosswise at corners.
+  const Quad outer = box(200.4, 150.3, 420.7, 310.6);
+  const Quad inner = box(212.4, 162.3, 408.7, 298.6);
+  const cv::Mat grey = grey_of(draw(cv::Scalar(170, 170, 170), {{outer, cv::Scalar(30, 30, 30)},
+                                                               {inner, cv::Scalar(215, 215, 215)}}));
+  auto near_poster = [&](const std::vector<pipeline::FoundRectangle>& found) {
+    int n = 0;
+    for (const auto& f : found) n += worst_corner(outer, f) <= 25.0;
+    return n;
+  };
+  pipeline::RectangleFinder finder;
+  const auto& found = finder.find(grey);
+  CHECK(match(found, outer, 1.0) != nullptr);
+  CHECK(match(found, inner, 1.0) != nullptr);
+  CHECK(near_poster(found) == 2);
+  pipeline::RectangleFinderConfig mixing;
+  mixing.mixed_outline_fraction = 0.0;
+  pipeline::RectangleFinder mixed(mixing);
+  CHECK(near_poster(mixed.find(grey)) > 2);
+}
+
+TEST_CASE("a quad inside a found rectangle is its content, two quads sharing a side are cells, a stripe is a band") {
+  pipeline::RectangleFinder finder;
+  SUBCASE("a dark window in a poster's picture") {
+    const Quad poster = box(150.4, 120.3, 450.7, 340.6);
+    const Quad window = box(250.2, 200.1, 300.6, 250.4);
+    const cv::Mat grey = grey_of(draw(cv::Scalar(170, 170, 170), {{poster, cv::Scalar(225, 225, 225)},
+                                                                 {window, cv::Scalar(60, 60, 60)}}));
+    const auto& found = finder.find(grey);
+    CHECK(match(found, poster, 1.0) != nullptr);
+    CHECK(match(found, window, 3.0) == nullptr);
+    pipeline::RectangleFinderConfig keep;
+    keep.drop_contents = false;
+    pipeline::RectangleFinder keeping(keep);
+    CHECK(match(keeping.find(grey), window, 1.0) != nullptr);
+  }
+  SUBCASE("two panels side by side sharing their middle outline") {
+    const Quad left = box(150.4, 150.3, 250.6, 300.5), right = box(250.6, 150.3, 350.8, 300.5);
+    const cv::Mat grey = grey_of(draw(cv::Scalar(170, 170, 170), {{left, cv::Scalar(40, 40, 40)},
+                                                                 {right, cv::Scalar(100, 100, 100)}}));
+    pipeline::RectangleFinderConfig no_contents;
+    no_contents.drop_contents = false;  // the two panels' union contains them
+    pipeline::RectangleFinder cells(no_contents);
+    const auto& found = cells.find(grey);
+    CHECK(match(found, left, 3.0) == nullptr);
+    CHECK(match(found, right, 3.0) == nullptr);
+    no_contents.drop_cells = false;
+    pipeline::RectangleFinder keeping(no_contents);
+    const auto& kept = keeping.find(grey);
+    CHECK(match(kept, left, 1.0) != nullptr);
+    CHECK(match(kept, right, 1.0) != nullptr);
+  }
+  SUBCASE("a stripe between the ceiling's and the floor's edges") {
+    const Quad stripe = box(300.3, 100.4, 330.6, 300.5);
+    const cv::Mat grey = grey_of(draw(cv::Scalar(170, 170, 170), {{box(0, 0, 640, 100.4), cv::Scalar(220, 220, 220)},
+                                                                 {box(0, 300.5, 640, 480), cv::Scalar(40, 40, 40)},
+                                                                 {stripe, cv::Scalar(60, 60, 60)}}));
+    CHECK(match(finder.find(grey), stripe, 3.0) == nullptr);
+    pipeline::RectangleFinderConfig bands;
+    bands.max_run_on_fraction = 1e9;
+    pipeline::RectangleFinder keeping(bands);
+    CHECK(match(keeping.find(grey), stripe, 1.0) != nullptr);
+  }
 }

@@ -34,6 +34,13 @@ struct RectangleFinderConfig {
   double horizon_tolerance_px = 10.0;
   double horizon_tolerance_fraction = 0.05;
   double camera_tilt_deg = 0.0;  // positive: looking down (the horizon is above the image centre)
+  // With a calibration the horizon's row is known, and every quad, not only
+  // the steep ones, must be one wall plane's: the horizon crosses its two
+  // vertical sides at the same fraction of their heights (a vertical line
+  // keeps its depth for a level camera, so its image is affine in height).
+  // This much error of a corner, in px, is allowed; a horizon this far off
+  // (horizon_tolerance_px) matters only as far as the two sides' heights differ.
+  double wall_plane_corner_px = 1.5;
   int edge_threshold = 40;                 // |Sobel 3x3| (4x the grey step of an ideal edge)
   double corner_gap_px = 12.0;              // how far a side's edge may stop short of its corner
   double min_coverage = 0.6;               // fraction of each side that must be edge
@@ -42,6 +49,23 @@ struct RectangleFinderConfig {
   // is not far fainter (a quarter) than the strongest inside it, as a
   // shadow is.
   double frame_px = 8.0;
+  // A frame wider than frame_px shows two outlines: a quad taking some sides
+  // from the outer one and some from the inner one is dropped when the quad
+  // with such a side moved out (by at most this fraction of the quad's size
+  // across it) is found too, and not all its sides are an outer one's inner.
+  double mixed_outline_fraction = 0.2;
+  // A quad wholly inside another found one is a detail of that marker (a
+  // window in a poster's photograph, a pattern's cells) and is dropped,
+  // unless it is its inner outline: every side within
+  // mixed_outline_fraction of the container's size of the container's side.
+  bool drop_contents = true;
+  // Two found quads sharing a whole side (within 2 px) are cells of a
+  // pattern (a facade's windows in a photograph, a striped wall): both dropped.
+  bool drop_cells = true;
+  // A quad both of whose opposite sides run on past both its corners by more
+  // than this fraction of their length is a band between two long lines (a
+  // stripe between the ceiling's and the floor's edges), not a marker.
+  double max_run_on_fraction = 0.5;
   int max_results = 64;
 };
 
@@ -86,6 +110,9 @@ class RectangleFinder {
     // Strongest parallel edge within frame_px towards lower and higher s
     // (left and right of a vertical side, above and below a horizontal one).
     double partner_lo = 0.0, partner_hi = 0.0;
+    // Nearest parallel edge beyond frame_px on either side (distance, px;
+    // 0 for none): the other outline of a frame too wide to be one side.
+    double outline_lo = 0.0, outline_hi = 0.0;
     // Least-squares sums of the chain's sub-pixel points (t along the axis,
     // s across it), kept so collinear pieces can be merged and refitted.
     double n = 0, st = 0, ss = 0, stt = 0, sts = 0, sss = 0, sg = 0, sgg = 0;
@@ -102,6 +129,9 @@ class RectangleFinder {
                bool transposed, cv::Point origin, std::vector<Segment>& out);
   void colour_gradient(const cv::Mat& bgr, cv::Rect window, cv::Mat& gx, cv::Mat& gy) const;
   bool on_wall_plane(const Segment& top, const Segment& bottom, const cv::Point2d (&q)[4]) const;
+  bool horizon_consistent(const cv::Point2d (&q)[4]) const;
+  void drop_mixed_outlines();
+  void drop_contents();
   void merge(std::vector<Segment>& segs);
   void find_partners(std::vector<Segment>& segs) const;
   void assemble();
@@ -115,6 +145,16 @@ class RectangleFinder {
   cv::Mat gx_, gy_, gxt_, gyt_, ggx_, ggy_, ggyt_;
   std::vector<Segment> vertical_, horizontal_;
   std::vector<FoundRectangle> results_, kept_;
+  std::vector<char> content_;
+  // Each candidate quad before duplicates are dropped: its sides (indices
+  // into vertical_ L, R and horizontal_ T, B), undistorted corners.
+  struct Candidate {
+    FoundRectangle found;
+    std::array<int, 4> side;  // L, R, T, B
+    std::array<cv::Point2d, 4> q;
+    bool mixed = false;
+  };
+  std::vector<Candidate> candidates_;
   struct Chain {
     int sign = 0;
     int last_row = -1;
@@ -123,8 +163,10 @@ class RectangleFinder {
   };
   struct EdgePoint {
     int chain;
-    float t, s;  // along and across the axis, undistorted
+    int row, col;  // in the pass's (possibly transposed) window
+    float sub;     // sub-pixel offset along the row
     float mag, grey_mag;
+    float t = 0, s = 0;  // along and across the axis, absolute and undistorted
   };
   void split(const EdgePoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const;
   std::vector<EdgePoint> points_, sorted_;
@@ -134,9 +176,11 @@ class RectangleFinder {
   cv::Matx33d K_;
   cv::Vec<double, 5> dist_;
   cv::Mat undistorted_;  // CV_32FC2: undistorted pixel position of every raw pixel
+  cv::Mat undistorted_t_;  // the same, transposed: read along image columns
   std::vector<char> dead_;
   std::vector<Chain> chains_;
   std::vector<int> prev_, prev2_, cur_;
+  std::vector<int> written_cur_, written_prev_, written_prev2_;  // where each row set an entry
   std::vector<std::vector<int>> tl_of_h_, tr_of_h_, bl_of_v_, br_of_v_;
 };
 
