@@ -72,8 +72,11 @@ struct RepeatConfig {
   int predict_max_age_frames = 8;     // older predictions are not used
   // The check of a re-found set: a marker whose position is further than
   // this many sigmas (and pixels) from where the others put it is dropped.
-  double verify_sigmas = 4.0;
-  double verify_min_px = 4.0;
+  // Not tighter: the map's depths leave good markers a few pixels (several
+  // of the predictor's sigmas) off, and rejecting them blocks for good; a
+  // false find is tens of pixels off.
+  double verify_sigmas = 6.0;
+  double verify_min_px = 12.0;
   int verify_below_markers = 6;       // sets this small are checked before the robot moves on them
   // Commanded but not moving: over this window, the odometry moved under
   // stuck_fraction of the translation commanded (when that is over
