@@ -26,11 +26,18 @@ bool ControlClient::fail_errno(const std::string& what, const char* call, int er
   return fail(what + " (" + call + ": " + std::strerror(err) + ")");
 }
 
-bool ControlClient::connect(const std::string& path) {
-  path_ = path;
-  in_.clear();
+// After a failed exchange the stream cannot be trusted (a late reply would
+// be taken as the next request's), so the connection goes and the caller
+// connects again.
+void ControlClient::drop() {
   if (fd_ >= 0) ::close(fd_);
   fd_ = -1;
+  in_.clear();
+}
+
+bool ControlClient::connect(const std::string& path) {
+  path_ = path;
+  drop();
   sockaddr_un addr{};
   addr.sun_family = AF_UNIX;
   if (path.size() >= sizeof addr.sun_path)
@@ -58,6 +65,7 @@ std::optional<Reply> ControlClient::exchange(const ControlRequest& request, int 
     if (n < 0 && errno == EINTR) continue;
     if (n < 0) {
       fail_errno("lost the connection to navd", "send", errno);
+      drop();
       return std::nullopt;
     }
     sent += static_cast<std::size_t>(n);
@@ -69,6 +77,7 @@ std::optional<Reply> ControlClient::exchange(const ControlRequest& request, int 
       in_.erase(0, nl + 1);
       if (reply.is_discarded() || !reply.is_object() || !reply.contains("ok") || !reply["ok"].is_boolean()) {
         fail("navd sent a reply that is not a JSON object with \"ok\"");
+        drop();
         return std::nullopt;
       }
       return reply;
@@ -76,6 +85,7 @@ std::optional<Reply> ControlClient::exchange(const ControlRequest& request, int 
     const int64_t left_ms = (deadline - rt::now_ns()) / rt::kNsPerMs;
     if (left_ms <= 0) {
       fail("no reply from navd within " + std::to_string(timeout_ms) + " ms");
+      drop();
       return std::nullopt;
     }
     pollfd p{fd_, POLLIN, 0};
@@ -85,10 +95,12 @@ std::optional<Reply> ControlClient::exchange(const ControlRequest& request, int 
     if (n < 0 && errno == EINTR) continue;
     if (n < 0) {
       fail_errno("lost the connection to navd", "recv", errno);
+      drop();
       return std::nullopt;
     }
     if (n == 0) {
       fail("navd closed the connection without replying");
+      drop();
       return std::nullopt;
     }
     in_.append(buf, static_cast<std::size_t>(n));

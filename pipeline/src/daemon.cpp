@@ -491,7 +491,7 @@ void Daemon::exchange_with_robot(const fio::Velocity& want, int64_t now, ServoSt
   if (new_contact && rt::now_ns() + wire_ns + wire_ns / 2 + 5 * rt::kNsPerMs < now + period) (void)robot_->stop();
 }
 
-void Daemon::servo_cycle(int64_t deadline, ServoState& s) {
+void Daemon::servo_cycle(ServoState& s) {
   ServoStats& stats = s.stats;
   const int64_t now = rt::now_ns();
   const RobotConfig& rc = config_.robot;
@@ -551,7 +551,9 @@ void Daemon::servo_cycle(int64_t deadline, ServoState& s) {
   const int64_t renew_ns = std::max(frame_period_ns_.load(std::memory_order_relaxed), tracking_loop_.period_ns());
   const int64_t late_ns =
       std::max(static_cast<int64_t>(kTrackingLatePeriods * static_cast<double>(renew_ns)), nanos(kTrackingLateMinS));
-  const int64_t age_ns = deadline - nav.item->stamp_ns;
+  // From now, not the cycle's nominal wake-up: a servo thread that woke late
+  // must not take its own lateness off the command's age.
+  const int64_t age_ns = now - nav.item->stamp_ns;
   // Only a command that moves the robot can be too old: a late hold (the
   // repeater searching, idle) stops nothing and is not worth a log line.
   const bool behind = nav.item->seq != 0 && !nav.item->value.hold &&
@@ -563,7 +565,7 @@ void Daemon::servo_cycle(int64_t deadline, ServoState& s) {
   if (teleop_alive) {
     if (!tele.item->value.hold)
       want = {tele.item->value.trans_mps, tele.item->value.steer_radps, tele.item->value.turret_radps};
-  } else if (nav.item->seq != 0 && (behind || deadline - nav.item->stamp_ns > nanos(rc.command_stale_s))) {
+  } else if (nav.item->seq != 0 && (behind || age_ns > nanos(rc.command_stale_s))) {
     ++stats.stale_commands;
     stats.holds |= kHoldNoCommand;
   } else if (nav.item->seq != 0 && !nav.item->value.hold) {
@@ -656,9 +658,9 @@ void Daemon::servo_thread() {
     s.watched_changed_ns[i] = start;
   }
   const bool ok = guarded("servo", servo_log_, [&] {
-    servo_loop_.run(stop_servo_, [&](int64_t deadline) {
+    servo_loop_.run(stop_servo_, [&](int64_t) {
       servo_beat_.beat();
-      servo_cycle(deadline, s);
+      servo_cycle(s);
     });
   });
   // Shutdown (or a failed servo body): the motors stop before any other

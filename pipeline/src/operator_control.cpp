@@ -87,6 +87,7 @@ control::Reply status_reply(const DaemonStatus& d) {
   j["reconnects"] = v.reconnects;
   j["bumper_hits"] = v.bumper_hits;
   j["obstacle_holds"] = v.obstacle_holds;
+  j["stale_commands"] = v.stale_commands;
   j["faults"] = v.faults;
   return j;
 }

@@ -586,7 +586,8 @@ TEST_CASE_FIXTURE(Served, "more clients than the server takes: the extra one is 
 
 // A peer on a real socket that answers each request line with the next of
 // its scripted byte strings, sent in two pieces; an empty string means say
-// nothing, and a script that runs out hangs up.
+// nothing. A client that closes is waited for on a new connection, and the
+// peer hangs up once its script has run out.
 struct ScriptedPeer {
   explicit ScriptedPeer(const std::string& path, std::vector<std::string> script) {
     listener = socket(AF_UNIX, SOCK_STREAM, 0);
@@ -596,15 +597,21 @@ struct ScriptedPeer {
     REQUIRE(bind(listener, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
     REQUIRE(listen(listener, 1) == 0);
     thread = std::thread([this, script = std::move(script)] {
-      const int c = accept(listener, nullptr, nullptr);
+      int c = accept(listener, nullptr, nullptr);
+      std::string in;
       char buf[4096];
       for (const std::string& answer : script) {
-        std::string line;
-        while (line.find('\n') == std::string::npos) {
+        while (in.find('\n') == std::string::npos) {
           const ssize_t n = recv(c, buf, sizeof buf, 0);
-          if (n <= 0) return close(c), void();
-          line.append(buf, static_cast<std::size_t>(n));
+          if (n > 0) {
+            in.append(buf, static_cast<std::size_t>(n));
+            continue;
+          }
+          close(c);
+          in.clear();
+          if ((c = accept(listener, nullptr, nullptr)) < 0) return;
         }
+        in.erase(0, in.find('\n') + 1);
         const std::size_t half = answer.size() / 2;
         send(c, answer.data(), half, MSG_NOSIGNAL);
         std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -614,6 +621,7 @@ struct ScriptedPeer {
     });
   }
   ~ScriptedPeer() {
+    shutdown(listener, SHUT_RDWR);
     thread.join();
     close(listener);
   }
@@ -621,7 +629,7 @@ struct ScriptedPeer {
   std::thread thread;
 };
 
-TEST_CASE("the control client: a reply in pieces, then garbage, silence and a hang-up each named") {
+TEST_CASE("the control client: a reply in pieces; garbage, silence and a hang-up each named and the connection closed") {
   TempDir dir;
   const std::string sock = dir / "control.sock";
   ctl::ControlClient client;
@@ -630,19 +638,28 @@ TEST_CASE("the control client: a reply in pieces, then garbage, silence and a ha
   CHECK(!client.exchange(ctl::ControlRequest{}));
   CHECK(client.error() == sock + ": not connected");
 
-  ScriptedPeer peer(sock, {"{\"ok\":true,\"state\":\"idle\"}\n", "[1,2]\n", "", "{\"ok\":fals"});
-  REQUIRE(client.connect(sock));
+  ScriptedPeer peer(sock, {"{\"ok\":true,\"state\":\"idle\"}\n", "[1,2]\n", "", "{\"ok\":true}\n", "{\"ok\":fals"});
   ctl::ControlRequest status;
   status.command = ctl::Command::status;
-  const auto reply = client.exchange(status);
+  REQUIRE(client.connect(sock));
+  const auto reply = client.exchange(status, 2000);
   REQUIRE(reply);
   CHECK((*reply)["state"] == "idle");
-  CHECK(!client.exchange(status));
+  CHECK(!client.exchange(status, 2000));
   CHECK(client.error() == sock + ": navd sent a reply that is not a JSON object with \"ok\"");
+  CHECK(!client.connected());
+  CHECK(!client.exchange(status));
+  CHECK(client.error() == sock + ": not connected");
+
+  REQUIRE(client.connect(sock));
   CHECK(!client.exchange(status, 100));
   CHECK(client.error() == sock + ": no reply from navd within 100 ms");
-  CHECK(!client.exchange(status));
+  CHECK(!client.connected());
+  REQUIRE(client.connect(sock));
+  CHECK(client.exchange(status, 2000));
+  CHECK(!client.exchange(status, 2000));
   CHECK(client.error() == sock + ": navd closed the connection without replying");
+  CHECK(!client.connected());
 }
 
 TEST_CASE("open: a stale socket file is replaced, a live one is refused, a plain file is never removed") {

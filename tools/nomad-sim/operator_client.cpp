@@ -152,8 +152,10 @@ OperatorResult Operator::run() {
     return true;
   };
   // A run that ends halfway leaves the robot standing and teaching closed
-  // (the map keeps what was taught).
+  // (the map keeps what was taught), on a new connection if the failure
+  // closed the old one.
   auto abandon = [&]() {
+    if (!client_.connected()) client_.connect(config_.socket);
     client_.exchange(request(ctl::Command::drive));
     client_.exchange(request(ctl::Command::stop));
     return result_;

@@ -23,14 +23,17 @@ class ControlClient {
   // Sends the request and waits up to timeout_ms for its reply, an object
   // with a boolean "ok" (a refusal has "ok": false and "error"). nullopt (and
   // error()) when the connection is lost, navd is silent or the reply is not
-  // such an object.
+  // such an object; the connection is then closed, and connect() must be
+  // called again before the next exchange.
   std::optional<Reply> exchange(const ControlRequest& request, int timeout_ms = 5000);
+  bool connected() const { return fd_ >= 0; }
   // "PATH: what went wrong (call: errno text)".
   const std::string& error() const { return error_; }
 
  private:
   bool fail(const std::string& what);
   bool fail_errno(const std::string& what, const char* call, int err);
+  void drop();
   int fd_ = -1;
   std::string path_, in_, error_;
 };

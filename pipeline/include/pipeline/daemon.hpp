@@ -80,8 +80,10 @@ constexpr double kStopHoldS = 1.0;
 // older than this many of those periods means the loop is stalled or
 // starved, and the servo holds, whatever robot.command_stale_s says. Two: at
 // 15 fps the hold starts 133 ms after the loop's last command and the stop
-// goes out in that servo cycle. Never under kTrackingLateMinS, so a loop
-// that is merely late on a loaded machine does not stutter the robot.
+// goes out in that servo cycle. Never under kTrackingLateMinS, so a fast
+// camera does not make a loop one frame late stop the robot. A loop starved
+// for longer (seen at 138-155 ms under a load of 14) does hold the robot: each
+// such cycle counts in ServoStats::stale_commands, which status reports.
 constexpr double kTrackingLatePeriods = 2.0;
 constexpr double kTrackingLateMinS = 0.1;
 
@@ -196,7 +198,7 @@ class Daemon {
   void servo_thread();
   void link_thread();
   void logger_thread();
-  void servo_cycle(int64_t deadline, ServoState& s);
+  void servo_cycle(ServoState& s);
   void exchange_with_robot(const fio::Velocity& want, int64_t now, ServoState& s);
   void latch(ServoState& s, Fault f, int64_t now, const char* fmt, ...) __attribute__((format(printf, 5, 6)));
   std::string wait_for_clear(uint64_t request);
