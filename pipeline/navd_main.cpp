@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <CLI/CLI.hpp>
+#include <opencv2/core/utility.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -102,6 +103,10 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGTERM);
   sigaddset(&signals, SIGINT);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  // OpenCV would hand parts of a frame's work to its own worker pool, whose
+  // threads are neither pinned nor real-time: the tracking loop's work stays
+  // on the tracking thread, where its priority and CPU were set.
+  cv::setNumThreads(0);
   std::string config_path;
   double duration_s = 0.0;
   bool check_only = false;

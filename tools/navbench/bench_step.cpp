@@ -9,6 +9,8 @@
 // Target (issue 10): p99 <= 5 ms per frame.
 #include <cstdio>
 
+#include <opencv2/core/utility.hpp>
+
 #include "benches.hpp"
 #include "repeat_run.hpp"
 
@@ -22,6 +24,9 @@ struct Options {
 };
 
 int run(const Options& opt, bool json) {
+  // As navd runs it (navd_main.cpp): OpenCV's work on the calling thread, so
+  // the step's thread CPU time is all of it.
+  cv::setNumThreads(0);
   auto world = sim::load_world(opt.world);
   if (!world) {
     std::fprintf(stderr, "navbench step: %s\n", world.error().message.c_str());
