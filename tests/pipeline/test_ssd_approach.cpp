@@ -52,13 +52,14 @@ sim::World load() {
   return *world;
 }
 
-Approach approach(const pipeline::SsdTrackerConfig& config) {
+// From 4.5 m to 4.5 m / `growth` from the wall, 2.5 cm a frame.
+Approach approach(const pipeline::SsdTrackerConfig& config, double growth = 3.0) {
   const sim::World world = load();
   const pipeline::CameraModel cam;
   sim::Renderer r(world, cam, 2);
   // The camera 0.12 m ahead of the robot centre; the wall at x = 6.
   const double start_x = 6.0 - 4.5 - cam.mount_forward_m, step = 0.025;
-  const int n = 121;
+  const int n = static_cast<int>(std::lround((4.5 - 4.5 / growth) / step)) + 1;
   const auto pose = [&](int f) { return sim::camera_pose(cam, start_x + step * f, 0.0, 0.0); };
   cv::Mat frame(cam.height, cam.width, CV_8UC1);
   r.render(pose(0), frame);
@@ -118,6 +119,22 @@ TEST_CASE("SSD patches stay tracked through a 3x approach with the drift-correct
                      << "; median error " << median(a.err) << " px, worst " << worst << " px");
   CHECK(fraction >= 0.9);
   CHECK(a.max_scale > 2.5);
+  CHECK(median(a.err) < 0.5);
+  CHECK(worst < 3.0);
+}
+
+TEST_CASE("SSD patches are still where the truth says as they loom to 5x (the scale bound)") {
+  // max_scale bounds the looming a patch is followed through; past 3x the
+  // drift correction aligns the first template on the coarsest level.
+  const Approach a = approach({}, 5.0);
+  REQUIRE(a.in_view > 0);
+  const double fraction = static_cast<double>(a.tracked) / static_cast<double>(a.in_view);
+  const double worst = a.err.empty() ? NAN : *std::max_element(a.err.begin(), a.err.end());
+  MESSAGE("to 5x: tracked a fraction " << fraction << " of " << a.in_view << " in-view patch-frames, up to scale "
+                                       << a.max_scale << "; median error " << median(a.err) << " px, worst " << worst
+                                       << " px");
+  CHECK(fraction >= 0.9);
+  CHECK(a.max_scale > 4.0);
   CHECK(median(a.err) < 0.5);
   CHECK(worst < 3.0);
 }

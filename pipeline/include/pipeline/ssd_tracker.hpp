@@ -49,7 +49,7 @@ struct SsdTrackerConfig {
   double epsilon_px = 0.01;   // convergence: no template pixel moved by more than this by an update
   double huber_sigmas = 2.0;  // residuals beyond this many robust sigmas are down-weighted
   double min_ncc = 0.8;       // correlation of the aligned patch below this is a failure
-  double max_scale = 3.5;     // scale change since acquisition beyond this (or 1/this) is a failure
+  double max_scale = 5.0;     // scale change since acquisition beyond this (or 1/this) is a failure
   double update_scale = 1.25; // re-take the template when its own scale passes this (or 1/this); 0: never
   double max_template_scale = 1.6;  // with updates: a template not re-taken by this scale of its own is lost
   double max_scale_step = 1.1;      // scale change between two frames beyond this: a wrong lock
