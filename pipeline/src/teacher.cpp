@@ -227,8 +227,9 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   const std::string err = map_.add_key_scene(std::move(k), true, trail);
   assert(err.empty() && "the builder made an edit the map refuses");
   last_recorded_ = id;
-  (void)err;
-  if (sink_ != nullptr) sink_->key_scene(*map_.key_scene(id), true, trail);
+  // Without assertions a refused edit must not reach the journal (or crash
+  // navd): the map and the journal stay the same.
+  if (sink_ != nullptr && err.empty()) sink_->key_scene(*map_.key_scene(id), true, trail);
   scenes_.push_back({id, viewed.scene});
   trail_.clear();
   return id;
@@ -289,21 +290,22 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     // few scene-steps ahead. A key scene that no view can recognise (too
     // few markers to match, such as the short-lived patches of a turn on
     // the spot) is no step: the look goes on past it.
-    std::vector<uint32_t> candidates, step{s_i_}, next, through;
+    std::vector<uint32_t> candidates, step{s_i_}, next;
+    std::vector<std::pair<uint32_t, int>> through;  // a key scene, and the poor ones passed to reach it
     for (int k = 0; k < std::max(1, config_.follow_lookahead); ++k) {
       next.clear();
       through.clear();
       for (uint32_t c : step)
-        for (uint32_t n : successors(c)) through.push_back(n);
+        for (uint32_t n : successors(c)) through.emplace_back(n, 0);
       while (!through.empty()) {
-        const uint32_t n = through.back();
+        const auto [n, poor] = through.back();
         through.pop_back();
         if (n == s_i_ || std::find(candidates.begin(), candidates.end(), n) != candidates.end()) continue;
         candidates.push_back(n);
         if (recognisable(n))
           next.push_back(n);
-        else
-          for (uint32_t m : successors(n)) through.push_back(m);
+        else if (poor < config_.follow_poor_max)
+          for (uint32_t m : successors(n)) through.emplace_back(m, poor + 1);
       }
       if (k == 0) candidates.push_back(s_i_);
       step.swap(next);
@@ -410,7 +412,18 @@ void MapBuilder::diverge(const ViewedScene& viewed, Reason reason) {
 }
 
 void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
-  const uint32_t key = familiar_ ? s_i_ : record(viewed, Reason::Mark);
+  uint32_t key = 0;
+  if (familiar_ && !unmatched_.empty()) {
+    // Following, but past s_i through views too poor to match (a turn): the
+    // place is where the robot is now, so it names a key scene this view
+    // matches, or the view becomes one where the run leaves the sequence,
+    // never the key scene before the turn.
+    scene_change(viewed, Reason::Mark);
+    if (familiar_ && !unmatched_.empty()) leave_followed();
+    key = familiar_ ? s_i_ : last_recorded_;
+  } else {
+    key = familiar_ ? s_i_ : record(viewed, Reason::Mark);
+  }
   const mapstore::Place p{name, key};
   const std::string err = map_.put_place(p);
   assert(err.empty());

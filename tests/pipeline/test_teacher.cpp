@@ -367,6 +367,79 @@ TEST_CASE("teach builder: MARK names a new key scene when unfamiliar, the matche
   CHECK(map.place("office")->key_scene == 4);
 }
 
+TEST_CASE("teach builder: familiar past s_i through poor views, MARK names where the robot is, never the key scene before the turn") {
+  // First run: 1 {1}, a turn 2..4 of nothing recognisable, 5 {5}, 6 {6}.
+  const auto taught = [] {
+    mapstore::Map map;
+    MapBuilder first(map, nullptr, {}, by_appearance);
+    first.scene_change(viewed({1001}, 1), Reason::Appeared);
+    for (uint64_t f = 2; f <= 4; ++f) first.scene_change(viewed({}, f), Reason::Disappeared);
+    first.scene_change(viewed({1005}, 5), Reason::Appeared);
+    first.stop(viewed({1006}, 6));
+    return map;
+  };
+  const pipeline::TeachConfig c = auto_confirming();
+  {
+    // MARK where the view matches the key scene past the turn: that one.
+    mapstore::Map map = taught();
+    MapBuilder b(map, nullptr, c, by_appearance);
+    b.scene_change(viewed({2001}, 1), Reason::Appeared);
+    REQUIRE(b.familiar());
+    b.scene_change(viewed({}, 2), Reason::Disappeared);
+    const std::size_t recorded = map.key_scenes.size();
+    b.mark("hall", viewed({2005}, 3));
+    REQUIRE(map.place("hall") != nullptr);
+    CHECK(map.place("hall")->key_scene == 5);
+    CHECK(b.familiar());
+    CHECK(map.key_scenes.size() == recorded);
+  }
+  {
+    // MARK where the view matches nothing: a new key scene at the mark, the
+    // run leaving the sequence; not key scene 1, before the turn.
+    mapstore::Map map = taught();
+    MapBuilder b(map, nullptr, c, by_appearance);
+    b.scene_change(viewed({2001}, 1), Reason::Appeared);
+    b.scene_change(viewed({}, 2), Reason::Disappeared);
+    b.mark("hall", viewed({2077}, 3));
+    REQUIRE(map.place("hall") != nullptr);
+    const auto* k = map.key_scene(map.place("hall")->key_scene);
+    REQUIRE(k != nullptr);
+    CHECK(k->frame.seq == 3);
+    CHECK(k->reason == Reason::Mark);
+    CHECK_FALSE(b.familiar());
+  }
+}
+
+TEST_CASE("teach builder: familiar, at most follow_poor_max unrecognisable key scenes in a row are passed to a look-alike") {
+  // First run: 1 {1}, then 10 key scenes of nothing recognisable, 12 {5}.
+  mapstore::Map map;
+  {
+    MapBuilder first(map, nullptr, {}, by_appearance);
+    first.scene_change(viewed({1001}, 1), Reason::Appeared);
+    for (uint64_t f = 2; f <= 11; ++f) first.scene_change(viewed({}, f), Reason::Disappeared);
+    first.scene_change(viewed({1005}, 12), Reason::Appeared);
+    first.stop(viewed({1006}, 13));
+  }
+  for (const int poor_max : {4, 10}) {
+    CAPTURE(poor_max);
+    mapstore::Map m = map;
+    pipeline::TeachConfig c = auto_confirming();
+    c.follow_poor_max = poor_max;
+    MapBuilder b(m, nullptr, c, by_appearance);
+    b.scene_change(viewed({2001}, 1), Reason::Appeared);
+    REQUIRE(b.familiar());
+    // A view that looks like key scene 12, ten poor key scenes ahead.
+    b.scene_change(viewed({2005}, 2), Reason::Appeared);
+    if (poor_max >= 10) {
+      CHECK(b.familiar());
+      CHECK(b.viewing() == 12);
+    } else {
+      CHECK_FALSE(b.familiar());  // too far to be the same path: the run leaves the sequence at 1
+      CHECK(b.viewing() != 12);
+    }
+  }
+}
+
 TEST_CASE("teach markers: the stored form keeps what re-finds a marker") {
   pipeline::Marker m;
   m.id = 12;

@@ -53,6 +53,10 @@ struct TeachConfig {
   // do not count).
   int follow_lookahead = 1;
   int diverge_after = 1;
+  // Of those unrecognisable key scenes, how many in a row the look passes
+  // (a turn on the spot on the loop made 3): past that a view could match a
+  // look-alike far ahead, and the map would skip the path actually taken.
+  int follow_poor_max = 4;
   double odometry_step_m = 0.1;           // subsampling of the odometry trail between key scenes
   int thumbnail_width = 64, thumbnail_height = 48;
   // Of the thumbnail codec (map_store/thumbnail.hpp). Measured on the
