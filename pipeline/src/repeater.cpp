@@ -769,6 +769,12 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       break;
     }
     case Mode::Blocked: {
+      // Stopped for being stuck: nothing may start the robot again before
+      // the hold is over, not even the next leg's markers coming into view.
+      if (t_s < stuck_until_s_) {
+        status_.reason = "commanded to move but the odometry does not: stopped";
+        break;
+      }
       const Leg& L = schedule_.legs[leg_];
       const auto& k = scene_at(target_);
       if (t_s - last_search_s_ >= config_.reacquire_period_s) {
@@ -794,9 +800,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       }
       // A set re-found with few markers is checked before moving on it.
       if (servoable(L.markers)) verify(L.markers, k);
-      if (t_s < stuck_until_s_) {
-        status_.reason = "commanded to move but the odometry does not: stopped";
-      } else if (servoable(L.markers)) {
+      if (servoable(L.markers)) {
         mode_ = Mode::Servo;
         status_.reason = "servoing";
         law_.reset();
@@ -808,7 +812,8 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
     case Mode::Idle:
     case Mode::Done: break;
   }
-  if (mode_ == Mode::Servo && stuck(cmd, t_s)) {
+  // Open-loop replay across a gap drives too: a wall there is as real.
+  if ((mode_ == Mode::Servo || mode_ == Mode::Gap) && stuck(cmd, t_s)) {
     ++status_.stuck;
     if (status_.stuck >= config_.stuck_max_times) {
       fail("commanded to move but the odometry does not");

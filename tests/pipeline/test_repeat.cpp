@@ -101,6 +101,32 @@ TEST_CASE("repeater: a gap is replayed from the taught odometry, within its boun
   CHECK(rep.status().gap_m == doctest::Approx(1.2).epsilon(0.05));
 }
 
+TEST_CASE("repeater: replaying a gap against a wall (the odometry stays put): stopped as stuck, not driven on") {
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  const mapstore::Trail trail{{1.0, 0.3f, 0.0f, 0.0f, 0.0f}, {2.0, 0.6f, 0.0f, 0.0f, 0.0f}, {3.0, 0.9f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(key_scene(2, 1.2, 11), true, trail) == "");
+  REQUIRE(map.put_place({"end", 2}) == "");
+  pipeline::CameraModel cam;
+  pipeline::RepeatConfig config;
+  pipeline::Repeater rep(map, cam, config);
+  REQUIRE(rep.start(1, "end") == "");
+  REQUIRE(rep.schedule().legs[0].kind == pipeline::Leg::Gap);
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  const pipeline::OdometrySample odo;  // never moves
+  const double dt = 1.0 / 15.0;
+  double t = 0.0;
+  for (int f = 0; f < 15 * 8 && rep.status().stuck == 0; ++f, t += dt) rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
+  REQUIRE(rep.status().stuck == 1);
+  CHECK(rep.status().state == pipeline::RepeatState::Blocked);
+  CHECK(std::string(rep.status().reason).find("odometry does not") != std::string::npos);
+  const double hold_until = t + config.stuck_hold_s - dt;
+  bool moved_while_held = false;
+  for (int f = 0; t < hold_until; ++f, t += dt)
+    moved_while_held = moved_while_held || !rep.step(blank, static_cast<uint64_t>(1000 + f), odo, t).command.hold;
+  CHECK_FALSE(moved_while_held);
+}
+
 TEST_CASE("repeater: a marker is sought only within the predictor's window") {
   // One key scene of four markers; the view has them 12 px to the right of
   // their stored positions, and a second copy of marker 1's texture 30 px to
@@ -205,11 +231,18 @@ TEST_CASE("repeater: commanded to move while the odometry stays put: blocked wit
   REQUIRE(rep.start(1, "here") == "");
   pipeline::OdometrySample odo;
   const double dt = 1.0 / 15.0;
-  double t = dt, first_block = -1.0;
-  bool commanded = false;
+  double t = dt, first_block = -1.0, hold_until = -1.0;
+  bool commanded = false, moved_while_held = false;
+  int stuck_seen = 0;
   for (int f = 1; f < 15 * 60 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += dt) {
     const auto out = rep.step(view, static_cast<uint64_t>(f), odo, t);
     commanded = commanded || (!out.command.hold && std::abs(out.command.trans_mps) > 0.01);
+    if (rep.status().stuck > stuck_seen) {
+      stuck_seen = rep.status().stuck;
+      hold_until = t + config.stuck_hold_s;
+    }
+    // From the frame that finds it stuck to the end of the hold, nothing moves.
+    moved_while_held = moved_while_held || (t < hold_until && !out.command.hold);
     if (first_block < 0 && rep.status().stuck > 0) {
       first_block = t;
       CHECK(rep.status().state == pipeline::RepeatState::Blocked);
@@ -221,6 +254,7 @@ TEST_CASE("repeater: commanded to move while the odometry stays put: blocked wit
   }
   CHECK(commanded);
   CHECK(first_block > 0);
+  CHECK_FALSE(moved_while_held);
   CHECK(rep.status().state == pipeline::RepeatState::Failed);
   CHECK(rep.status().stuck == config.stuck_max_times);
   CHECK(std::string(rep.status().reason).find("odometry does not") != std::string::npos);
