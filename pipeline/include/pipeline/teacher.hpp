@@ -296,7 +296,15 @@ struct TeacherConfig {
   double refind_scale_step = 1.15;
   double refind_min_ncc = 0.8;
   MarkerSearchConfig search;  // its max_* limit what one search returns
-  SsdTrackerConfig ssd;
+  // Teaching does not hold a patch's scale through a one-frame jump
+  // (held_ncc_loss off): the corridor taught through the navigator with it
+  // held was repeated to 6.2 cm instead of 1.35 (test_route_navigator's
+  // closed loop; why is not yet known). Repeating holds it.
+  SsdTrackerConfig ssd = [] {
+    SsdTrackerConfig c;
+    c.held_ncc_loss = -1.0;
+    return c;
+  }();
   RectangleTrackerConfig rectangle;
   ColourTrackerConfig colour;
   DepthConfig depth;
