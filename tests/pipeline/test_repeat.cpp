@@ -37,6 +37,17 @@ mapstore::KeyScene key_scene(uint32_t id, double x, uint32_t first_marker) {
   return k;
 }
 
+// Key scene 1, then key scene 2 with no marker in common, 1.2 m of taught
+// odometry on: a gap. The place "end" is key scene 2.
+mapstore::Map gap_map() {
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  const mapstore::Trail trail{{1.0, 0.3f, 0.0f, 0.0f, 0.0f}, {2.0, 0.6f, 0.0f, 0.0f, 0.0f}, {3.0, 0.9f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(key_scene(2, 1.2, 11), true, trail) == "");
+  REQUIRE(map.put_place({"end", 2}) == "");
+  return map;
+}
+
 }  // namespace
 
 TEST_CASE("repeater: refusals, and blocking instead of driving blind") {
@@ -66,12 +77,7 @@ TEST_CASE("repeater: refusals, and blocking instead of driving blind") {
 }
 
 TEST_CASE("repeater: a gap is replayed from the taught odometry, within its bounds, then the robot searches") {
-  mapstore::Map map;
-  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
-  // No marker in common with key scene 1: a gap, 1.2 m of taught odometry.
-  const mapstore::Trail trail{{1.0, 0.3f, 0.0f, 0.0f, 0.0f}, {2.0, 0.6f, 0.0f, 0.0f, 0.0f}, {3.0, 0.9f, 0.0f, 0.0f, 0.0f}};
-  REQUIRE(map.add_key_scene(key_scene(2, 1.2, 11), true, trail) == "");
-  REQUIRE(map.put_place({"end", 2}) == "");
+  const mapstore::Map map = gap_map();
   pipeline::CameraModel cam;
   pipeline::RepeatConfig config;
   pipeline::Repeater rep(map, cam, config);
@@ -102,11 +108,7 @@ TEST_CASE("repeater: a gap is replayed from the taught odometry, within its boun
 }
 
 TEST_CASE("repeater: replaying a gap against a wall (the odometry stays put): stopped as stuck, not driven on") {
-  mapstore::Map map;
-  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
-  const mapstore::Trail trail{{1.0, 0.3f, 0.0f, 0.0f, 0.0f}, {2.0, 0.6f, 0.0f, 0.0f, 0.0f}, {3.0, 0.9f, 0.0f, 0.0f, 0.0f}};
-  REQUIRE(map.add_key_scene(key_scene(2, 1.2, 11), true, trail) == "");
-  REQUIRE(map.put_place({"end", 2}) == "");
+  const mapstore::Map map = gap_map();
   pipeline::CameraModel cam;
   pipeline::RepeatConfig config;
   pipeline::Repeater rep(map, cam, config);

@@ -107,6 +107,19 @@ pipeline::TeachConfig auto_confirming() {
   return c;
 }
 
+// A first run through a turn on the spot: key scene 1 {1}, then `poor` key
+// scenes holding nothing the matcher recognises even in themselves, then
+// {5} and {6}, the last two key scenes.
+mapstore::Map taught_turn(uint64_t poor) {
+  mapstore::Map map;
+  MapBuilder first(map, nullptr, {}, by_appearance);
+  first.scene_change(viewed({1001}, 1), Reason::Appeared);
+  for (uint64_t f = 2; f <= poor + 1; ++f) first.scene_change(viewed({}, f), Reason::Disappeared);
+  first.scene_change(viewed({1005}, poor + 2), Reason::Appeared);
+  first.stop(viewed({1006}, poor + 3));
+  return map;
+}
+
 // First run: five key scenes whose markers are appearances 1..5.
 mapstore::Map first_run() {
   mapstore::Map map;
@@ -318,14 +331,7 @@ TEST_CASE("teach builder: divergence splits the followed sequence, marks a locat
 TEST_CASE("teach builder: familiar, key scenes and views too poor to recognise (a turn on the spot) are passed, not diverged at") {
   // First run: 1 {1}, then a turn whose key scenes 2..4 hold nothing the
   // matcher can recognise even in themselves, then 5 {5}, 6 {6}.
-  mapstore::Map map;
-  {
-    MapBuilder first(map, nullptr, {}, by_appearance);
-    first.scene_change(viewed({1001}, 1), Reason::Appeared);
-    for (uint64_t f = 2; f <= 4; ++f) first.scene_change(viewed({}, f), Reason::Disappeared);
-    first.scene_change(viewed({1005}, 5), Reason::Appeared);
-    first.stop(viewed({1006}, 6));
-  }
+  mapstore::Map map = taught_turn(3);
   REQUIRE(map.key_scenes.size() == 6);
   const pipeline::TeachConfig c = auto_confirming();  // follow_lookahead 1, diverge_after 1
   MapBuilder b(map, nullptr, c, by_appearance);
@@ -369,19 +375,10 @@ TEST_CASE("teach builder: MARK names a new key scene when unfamiliar, the matche
 
 TEST_CASE("teach builder: familiar past s_i through poor views, MARK names where the robot is, never the key scene before the turn") {
   // First run: 1 {1}, a turn 2..4 of nothing recognisable, 5 {5}, 6 {6}.
-  const auto taught = [] {
-    mapstore::Map map;
-    MapBuilder first(map, nullptr, {}, by_appearance);
-    first.scene_change(viewed({1001}, 1), Reason::Appeared);
-    for (uint64_t f = 2; f <= 4; ++f) first.scene_change(viewed({}, f), Reason::Disappeared);
-    first.scene_change(viewed({1005}, 5), Reason::Appeared);
-    first.stop(viewed({1006}, 6));
-    return map;
-  };
   const pipeline::TeachConfig c = auto_confirming();
   {
     // MARK where the view matches the key scene past the turn: that one.
-    mapstore::Map map = taught();
+    mapstore::Map map = taught_turn(3);
     MapBuilder b(map, nullptr, c, by_appearance);
     b.scene_change(viewed({2001}, 1), Reason::Appeared);
     REQUIRE(b.familiar());
@@ -396,7 +393,7 @@ TEST_CASE("teach builder: familiar past s_i through poor views, MARK names where
   {
     // MARK where the view matches nothing: a new key scene at the mark, the
     // run leaving the sequence; not key scene 1, before the turn.
-    mapstore::Map map = taught();
+    mapstore::Map map = taught_turn(3);
     MapBuilder b(map, nullptr, c, by_appearance);
     b.scene_change(viewed({2001}, 1), Reason::Appeared);
     b.scene_change(viewed({}, 2), Reason::Disappeared);
@@ -412,14 +409,7 @@ TEST_CASE("teach builder: familiar past s_i through poor views, MARK names where
 
 TEST_CASE("teach builder: familiar, at most follow_poor_max unrecognisable key scenes in a row are passed to a look-alike") {
   // First run: 1 {1}, then 10 key scenes of nothing recognisable, 12 {5}.
-  mapstore::Map map;
-  {
-    MapBuilder first(map, nullptr, {}, by_appearance);
-    first.scene_change(viewed({1001}, 1), Reason::Appeared);
-    for (uint64_t f = 2; f <= 11; ++f) first.scene_change(viewed({}, f), Reason::Disappeared);
-    first.scene_change(viewed({1005}, 12), Reason::Appeared);
-    first.stop(viewed({1006}, 13));
-  }
+  const mapstore::Map map = taught_turn(10);
   for (const int poor_max : {4, 10}) {
     CAPTURE(poor_max);
     mapstore::Map m = map;
