@@ -37,6 +37,17 @@ mapstore::KeyScene key_scene(uint32_t id, double x, uint32_t first_marker) {
   return k;
 }
 
+// A marker's centre, and its template pasted into a view centred at `at`.
+cv::Point2f centre(const mapstore::Marker& m) {
+  cv::Point2f c(0, 0);
+  for (const auto& p : m.corners) c += cv::Point2f(p.x, p.y) * 0.25f;
+  return c;
+}
+void paste(cv::Mat& view, const mapstore::Marker& m, cv::Point2f at) {
+  const cv::Mat patch(21, 21, CV_8UC1, const_cast<uint8_t*>(m.patch.pixels.data()));
+  patch.copyTo(view(cv::Rect(cvRound(at.x) - 10, cvRound(at.y) - 10, 21, 21)));
+}
+
 // Key scene 1, then key scene 2 with no marker in common, 1.2 m of taught
 // odometry on: a gap. The place "end" is key scene 2.
 mapstore::Map gap_map() {
@@ -142,18 +153,9 @@ TEST_CASE("repeater: a marker is sought only within the predictor's window") {
   REQUIRE(map.put_place({"here", 1}) == "");
   pipeline::CameraModel cam;
   cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  auto paste = [&](const mapstore::Marker& m, cv::Point2f at) {
-    const cv::Mat patch(21, 21, CV_8UC1, const_cast<uint8_t*>(m.patch.pixels.data()));
-    patch.copyTo(view(cv::Rect(cvRound(at.x) - 10, cvRound(at.y) - 10, 21, 21)));
-  };
   const cv::Point2f shift(12, 0);
-  auto centre = [](const mapstore::Marker& m) {
-    cv::Point2f c(0, 0);
-    for (const auto& p : m.corners) c += cv::Point2f(p.x, p.y) * 0.25f;
-    return c;
-  };
-  for (const auto& m : k.markers) paste(m, centre(m) + shift);
-  paste(k.markers[0], centre(k.markers[0]) + shift - cv::Point2f(30, 0));
+  for (const auto& m : k.markers) paste(view, m, centre(m) + shift);
+  paste(view, k.markers[0], centre(k.markers[0]) + shift - cv::Point2f(30, 0));
   auto predictions_at = [&](cv::Point2f first_offset) {
     pipeline::MarkerPredictions p;
     p.key_scene = 1;
@@ -222,12 +224,7 @@ TEST_CASE("repeater: commanded to move while the odometry stays put: blocked wit
   REQUIRE(map.put_place({"here", 1}) == "");
   pipeline::CameraModel cam;
   cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  for (const auto& m : k.markers) {
-    cv::Point2f c(0, 0);
-    for (const auto& p : m.corners) c += cv::Point2f(p.x, p.y) * 0.25f;
-    const cv::Mat patch(21, 21, CV_8UC1, const_cast<uint8_t*>(m.patch.pixels.data()));
-    patch.copyTo(view(cv::Rect(cvRound(c.x) + 12 - 10, cvRound(c.y) - 10, 21, 21)));
-  }
+  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
   pipeline::RepeatConfig config;
   pipeline::Repeater rep(map, cam, config);
   REQUIRE(rep.start(1, "here") == "");
