@@ -91,7 +91,13 @@ struct RepeatConfig {
   double handoff_tolerance_px = 2.0;  // a leg's last key scene (not the goal) counts as reached under this
   double goal_settle_s = 25.0;        // in the goal's final phase this long: reached under goal_loose_px ...
   double goal_loose_px = 1.0;         // ... instead of the servo law's fine tolerance
-  bool goal_all_markers = true;       // in the goal's final phase, servo on all its key scene's markers the predictor places
+  // In the goal's final phase, servo on all its key scene's markers the
+  // predictor places. Off: with it, a repeat over a lossy serial line came to
+  // rest at the goal (0.07 mm off) yet flickered between blocked and servoing
+  // and never settled in 40 s (test_repeat_faults' lossy line on a clean
+  // clone); off, it arrives at 0.81 px, and the in-process closed loops are
+  // unchanged (lab-door 1.37 / 0.80 cm, the navigator's 1.35 cm).
+  bool goal_all_markers = false;
   // A leg's set partly found but not servoable after stopping: converge on
   // the leg's first key scene by all its markers, then seek the set again.
   bool anchor_on_all_markers = false;
