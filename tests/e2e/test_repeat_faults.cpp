@@ -503,12 +503,11 @@ TEST_CASE("a stalled tracking thread while repeating: WATCHDOG=1 withheld, the r
   CHECK(during["state"] == "fault");
   CHECK(during["fault"].get<std::string>().find("tracking") != std::string::npos);
   // Held because the loop's command is older than two frame periods (at
-  // 15 fps 133 ms after it, then a servo cycle: the issue's 200 ms): the log
-  // line says that hold fired, which it does before robot.command_stale_s
-  // (0.5 s here) could. The bound only tells the stop from the 1 s stall
-  // latch's, so a loaded machine cannot fail it; the 200 ms is a warning.
+  // 15 fps 133 ms after it, then a servo cycle: the issue's 200 ms), not
+  // because it aged past robot.command_stale_s (0.5 s here, the built-in
+  // default: 0.48..0.54 s before); the log line says that hold fired.
   CHECK(rig.full_log().find("tracking loop late: its command is") != std::string::npos);
-  CHECK(t_stop - t_stall < 0.9);
+  CHECK(t_stop - t_stall < 0.4);
   WARN(t_stop - t_stall <= 0.2);
   CHECK(max_abs_speed(log, t_stop + 0.8, 1e9) < 1e-6);
   CHECK(rig.full_log().find("FAULT (stall): the tracking thread made no progress") != std::string::npos);

@@ -41,6 +41,14 @@ double worst_corner(const Quad& truth, const pipeline::FoundRectangle& f) {
   return worst;
 }
 
+// How many found quads lie with every corner within 25 px of `truth`'s: the
+// one rectangle, plus whatever mixes of its outlines came back too.
+int found_near(const Quad& truth, const std::vector<pipeline::FoundRectangle>& found) {
+  int n = 0;
+  for (const auto& f : found) n += worst_corner(truth, f) <= 25.0;
+  return n;
+}
+
 const pipeline::FoundRectangle* match(const std::vector<pipeline::FoundRectangle>& found, const Quad& truth, double px) {
   const pipeline::FoundRectangle* best = nullptr;
   for (const auto& f : found)
@@ -104,14 +112,9 @@ TEST_CASE("a poster in a thick frame is found once, by its outer outline") {
                                                       {inner, cv::Scalar(215, 215, 215)},
                                                       {box(206.4, 230.0, 414.7, 262.0), cv::Scalar(120, 120, 120)}});
   const cv::Mat grey = grey_of(bgr);
-  auto near_poster = [&](const std::vector<pipeline::FoundRectangle>& found) {
-    int n = 0;
-    for (const auto& f : found) n += worst_corner(outer, f) <= 25.0;
-    return n;
-  };
   pipeline::RectangleFinder finder;
   const auto& found = finder.find(grey);
-  CHECK(near_poster(found) == 1);
+  CHECK(found_near(outer, found) == 1);
   const pipeline::FoundRectangle* f = match(found, outer, 1.0);
   REQUIRE(f != nullptr);
   CHECK(f->dark_inside);
@@ -121,7 +124,7 @@ TEST_CASE("a poster in a thick frame is found once, by its outer outline") {
   pipeline::RectangleFinderConfig apart;
   apart.frame_px = 0.0;
   pipeline::RectangleFinder separate(apart);
-  CHECK(near_poster(separate.find(grey)) > 1);
+  CHECK(found_near(outer, separate.find(grey)) > 1);
 }
 
 TEST_CASE("a frame wider than frame_px: its outer and inner outlines are found, no quad mixing them") {
@@ -131,20 +134,15 @@ TEST_CASE("a frame wider than frame_px: its outer and inner outlines are found, 
   const Quad inner = box(212.4, 162.3, 408.7, 298.6);
   const cv::Mat grey = grey_of(draw(cv::Scalar(170, 170, 170), {{outer, cv::Scalar(30, 30, 30)},
                                                                {inner, cv::Scalar(215, 215, 215)}}));
-  auto near_poster = [&](const std::vector<pipeline::FoundRectangle>& found) {
-    int n = 0;
-    for (const auto& f : found) n += worst_corner(outer, f) <= 25.0;
-    return n;
-  };
   pipeline::RectangleFinder finder;
   const auto& found = finder.find(grey);
   CHECK(match(found, outer, 1.0) != nullptr);
   CHECK(match(found, inner, 1.0) != nullptr);
-  CHECK(near_poster(found) == 2);
+  CHECK(found_near(outer, found) == 2);
   pipeline::RectangleFinderConfig mixing;
   mixing.mixed_outline_fraction = 0.0;
   pipeline::RectangleFinder mixed(mixing);
-  CHECK(near_poster(mixed.find(grey)) > 2);
+  CHECK(found_near(outer, mixed.find(grey)) > 2);
 }
 
 TEST_CASE("a quad inside a found rectangle is its content, two quads sharing a side are cells, a stripe is a band") {
