@@ -136,9 +136,10 @@ Status decode_header(const std::string& path, std::span<const uint8_t> file, Fil
   h.created_unix_ns = r.get<uint64_t>();
   h.snapshot_records = r.get<uint64_t>();
   // Version before CRC: a newer format may checksum its header differently.
-  if (h.version > kFormatVersion || h.version == 0)
-    return {at(path, 8) + "map format version " + std::to_string(h.version) + "; this build of navd reads version " +
-            std::to_string(kFormatVersion) + " (a map written by a newer navd?)"};
+  if (h.version > kFormatVersion || h.version < kOldestFormatVersion)
+    return {at(path, 8) + "map format version " + std::to_string(h.version) + "; this build of navd reads versions " +
+            std::to_string(kOldestFormatVersion) + " to " + std::to_string(kFormatVersion) +
+            (h.version > kFormatVersion ? " (a map written by a newer navd?)" : "")};
   uint32_t stored = 0;
   std::memcpy(&stored, file.data() + kHeaderCrcAt, 4);
   if (unmask_crc(stored) != crc32c(file.first(kHeaderCrcAt)))
@@ -307,6 +308,52 @@ std::vector<uint8_t> snapshot_bytes(const Map& map, uint64_t epoch) {
   return file;
 }
 
+// Rewrites the map at `path`, held open and locked as `fd`, as a snapshot
+// in the current format before anything is appended to it: a version-N
+// reader would otherwise meet newer records mid-file. Crash-safe as a
+// snapshot (temp, fsync, rename, directory fsync), and the temp file is
+// locked before its rename, so no other writer can slip in between. On
+// success `fd` is the new file and `report` describes it.
+Status upgrade(const std::string& path, const Map& map, ReadReport& report, int& fd) {
+  const uint32_t from = report.header.version;
+  const std::vector<uint8_t> bytes = snapshot_bytes(map, random_epoch());
+  // The old file goes only for one that is known to replay to the same map.
+  Map check;
+  ReadReport fresh;
+  uint64_t bad = 0;
+  if (Status s = scan(path, bytes, check, fresh, true, bad); !s.ok() || !(check == map))
+    return {path + ": cannot upgrade from map format version " + std::to_string(from) +
+            ": its version-" + std::to_string(kFormatVersion) + " snapshot does not replay to the same map (a bug; " +
+            "the file is left as it was)" + (s.ok() ? "" : ": " + s.message)};
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) return os_error("cannot stat map", path);
+  const std::string tmp = snapshot_temp_path(path);
+  const int nfd = ::open(tmp.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_APPEND | O_CLOEXEC, st.st_mode & 07777);
+  if (nfd < 0) return os_error("cannot create", tmp);
+  Status s;
+  if (::flock(nfd, LOCK_EX | LOCK_NB) != 0) s = os_error("cannot lock", tmp);
+  if (s.ok()) s = write_all(nfd, bytes.data(), bytes.size(), tmp);
+  if (s.ok() && ::fsync(nfd) != 0) s = os_error("cannot fsync", tmp);
+  if (s.ok() && ::rename(tmp.c_str(), path.c_str()) != 0) s = os_error("cannot rename the upgraded map over", path);
+  if (!s.ok()) {
+    ::unlink(tmp.c_str());
+    ::close(nfd);
+    return {path + ": cannot upgrade from map format version " + std::to_string(from) + " (the file is left as it was): " +
+            s.message, s.code};
+  }
+  // Renamed: the new file is the map from here on, even if the directory's
+  // fsync fails (then only its name may not yet survive a power cut).
+  ::close(fd);
+  fd = nfd;
+  if (s = fsync_directory(path); !s.ok()) return s;
+  const std::string note = path + ": upgraded from map format version " + std::to_string(from) + " to " +
+                           std::to_string(kFormatVersion) + " (" + std::to_string(fresh.records) +
+                           " records, written as a snapshot) before appending";
+  fresh.note = report.note.empty() ? note : report.note + "; " + note;
+  report = fresh;
+  return {};
+}
+
 }  // namespace
 
 std::string snapshot_temp_path(const std::string& path) { return path + ".tmp"; }
@@ -421,6 +468,8 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
       return os_error("cannot truncate the torn tail of", path);
   }
   if (!removed.empty()) report.note = report.note.empty() ? removed : report.note + "; " + removed;
+  if (report.header.version < kFormatVersion)
+    if (Status s = upgrade(path, replayed, report, f.fd_); !s.ok()) return s;
   f.epoch_ = report.header.epoch;
   f.next_seq_ = report.records + 1;
   f.durable_seq_ = report.records;

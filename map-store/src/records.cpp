@@ -83,8 +83,9 @@ Trail get_trail(ByteReader& r) {
 }
 
 // Format 2 adds a flags byte after the kind. 0x01 (point markers): the
-// descriptor is shared, not stored here. 0x02 (rectangles): found on colour
-// edges. 0x04 (point markers): the corners are the axis-aligned box
+// descriptor is shared, not stored here. Format 3 (the same record type; a
+// file of either version is decoded alike): 0x02 (rectangles): found on
+// colour edges. 0x04 (point markers): the corners are the axis-aligned box
 // (x0, y0), (x1, y0), (x1, y1), (x0, y1), stored as those four floats (16
 // bytes, not 32): a point marker's patch square is one, bit for bit, and no
 // arithmetic on the floats can change them.

@@ -2,7 +2,8 @@
 // tail / corruption rule, every payload decoder and the map's editing rules)
 // on arbitrary bytes. An input without the magic gets a valid header put in
 // front, so the fuzzer reaches the records instead of stopping there; the
-// seeds (map_seeds/) are whole map files. Under
+// seeds (map_seeds/) are whole map files: format 1, and formats 2 and 3 with
+// every marker flag (shared, box, colour edges). Under
 // ASan/UBSan any read outside a record or payload aborts; what a successful
 // read reports must be consistent with the input.
 #include <cstddef>
@@ -18,7 +19,8 @@ namespace {
 
 constexpr uint8_t kMagic[8] = {'N', 'A', 'V', 'D', 'M', 'A', 'P', 0x1a};
 
-// A version-1 header with epoch 1 and no snapshot: what MapFile::create writes.
+// A header of the current format version with epoch 1 and no snapshot:
+// what MapFile::create writes.
 std::vector<uint8_t> valid_header() {
   std::vector<uint8_t> h(mapstore::kFileHeaderBytes, 0);
   std::memcpy(h.data(), kMagic, 8);
@@ -50,7 +52,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
   // A payload decoder directly (the first byte picks which), past the CRCs
   // that keep mutated files from reaching them.
   mapstore::Map m;
-  (void)mapstore::apply_record(m, static_cast<mapstore::RecordType>(1 + data[0] % 7),
+  (void)mapstore::apply_record(m, static_cast<mapstore::RecordType>(1 + data[0] % 8),
                                std::span<const uint8_t>(data + 1, size - 1));
   return 0;
 }

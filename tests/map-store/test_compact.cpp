@@ -50,7 +50,7 @@ std::string replay(Map& map, RecordType type, Encode&& encode) {
 }  // namespace
 
 TEST_CASE("thumbnail codec: a 64 x 48 view in a fraction of its bytes, close to the original; odd sizes too") {
-  for (const auto [w, h] : {std::pair{64, 48}, std::pair{37, 21}}) {
+  for (const auto& [w, h] : {std::pair{64, 48}, std::pair{37, 21}}) {
     const auto raw = view(w, h);
     std::vector<uint8_t> coded, decoded;
     mapstore::encode_thumbnail(raw, w, h, mapstore::kThumbnailQuality, coded);

@@ -18,10 +18,15 @@
 
 namespace mapstore {
 
-// 2: key scenes as RecordType::KeyScene (shared descriptors, coded
-// thumbnails). Version 1 files are read as ever, and appended to in the new
-// records, which a version-1 reader refuses by type, naming the offset.
-inline constexpr uint32_t kFormatVersion = 2;
+// 3: format 2's records with the marker flags 0x02 (a rectangle found on
+// colour edges) and 0x04 (a point marker's corners as a 16-byte box), which
+// a format-2 reader refuses as malformed mid-file; its version tells it at
+// byte 8 instead. 2: key scenes as RecordType::KeyScene (shared descriptors,
+// coded thumbnails). Versions 1 and 2 are read with their meaning unchanged;
+// MapFile::open upgrades them to a version-3 snapshot before anything is
+// appended, so no file ever mixes versions.
+inline constexpr uint32_t kFormatVersion = 3;
+inline constexpr uint32_t kOldestFormatVersion = 1;
 // Header flags: an unknown compat bit may be ignored, an unknown incompat bit
 // means this build cannot read the file. None are defined yet.
 inline constexpr uint32_t kKnownCompatFlags = 0;
@@ -97,7 +102,11 @@ class MapFile {
   static Status create(const std::string& path, MapFile& out);
   // Recovery: removes a stale snapshot temp file, replays the snapshot and
   // journal into `map`, truncates a torn tail (report.note says what was
-  // dropped and where), and leaves the file open for appending.
+  // dropped and where), and leaves the file open for appending. A file of
+  // an older format version is first rewritten as a version-3 snapshot
+  // (verified in memory, then temp file, fsync, rename, directory fsync;
+  // report.note says so, and report describes the new file): a crash at any
+  // step leaves the old file or the new one, each the whole map.
   static Status open(const std::string& path, Map& map, ReadReport& report, MapFile& out);
 
   // Queues one record (no I/O yet); flags: kRecordSkippable or 0.
