@@ -186,12 +186,34 @@ void MapBuilder::odometry(double t_s, const mapstore::Pose& pose) {
                     static_cast<float>(pose.steer_rad), static_cast<float>(pose.turret_rad)});
 }
 
+void MapBuilder::reserve_room() {
+  if (reserved_) return;
+  reserved_ = true;
+  const std::size_t n = config_.reserve_key_scenes;
+  map_.key_scenes.reserve(map_.key_scenes.size() + n);
+  scenes_.reserve(scenes_.size() + n);
+  // Sequences, locations and places come from events far rarer than key scenes.
+  map_.sequences.reserve(map_.sequences.size() + n / 16);
+  map_.locations.reserve(map_.locations.size() + n / 16);
+  map_.places.reserve(map_.places.size() + n / 16);
+  recent_.reserve(static_cast<std::size_t>(std::max(config_.loop_min_gap, 0)) + 2 + n / 16);
+}
+
+void MapBuilder::reserve_sequence(uint32_t sequence) {
+  for (auto& s : map_.sequences)
+    if (s.id == sequence) {
+      s.key_scenes.reserve(s.key_scenes.size() + config_.reserve_key_scenes);
+      s.trails.reserve(s.trails.size() + config_.reserve_key_scenes);
+    }
+}
+
 void MapBuilder::start_sequence() {
   s_new_ = next_sequence_++;
   s_new_started_ = true;
 }
 
 uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
+  reserve_room();
   if (!s_new_started_) start_sequence();
   const auto* seq = map_.sequence(s_new_);
   const bool first = seq == nullptr || seq->key_scenes.empty();
@@ -230,6 +252,7 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   // Without assertions a refused edit must not reach the journal (or crash
   // navd): the map and the journal stay the same.
   if (sink_ != nullptr && err.empty()) sink_->key_scene(*map_.key_scene(id), true, trail);
+  if (first) reserve_sequence(s_new_);
   scenes_.push_back({id, viewed.scene});
   trail_.clear();
   return id;
@@ -345,7 +368,8 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
   // except the viewed one and the most recent of the sequence being
   // recorded, by count and by the odometry travelled since (a loop needs to
   // have gone somewhere first; standing at a place is not coming back).
-  std::vector<uint32_t> recent;
+  std::vector<uint32_t>& recent = recent_;
+  recent.clear();
   if (const auto* s = map_.sequence(s_new_)) {
     const std::size_t n = s->key_scenes.size(), gap = static_cast<std::size_t>(std::max(config_.loop_min_gap, 0)) + 1;
     std::size_t first = n - std::min(n, gap);
@@ -408,6 +432,8 @@ void MapBuilder::diverge(const ViewedScene& viewed, Reason reason) {
   assert(err.empty());
   (void)err;
   if (sink_ != nullptr) sink_->append(s_new_, s_i_, {});
+  reserve_room();
+  reserve_sequence(s_new_);
   record(viewed, reason);
 }
 
@@ -877,6 +903,9 @@ void Teacher::acquire_points(const cv::Mat& grey, const FloorCamera& cam, bool s
         if (near_point_marker(centre)) continue;
         auto slot = std::find_if(patches_.begin(), patches_.end(), [](const PatchSlot& s) { return !s.active; });
         if (slot == patches_.end()) break;
+        // The lost marker's descriptor: unless a key scene (or the last few
+        // frames' views) still holds it, the tracker reuses its buffer.
+        slot->marker.descriptor.patch.release();
         if (!slot->tracker.init(pyramid_, centre)) continue;
         slot->active = true;
         slot->marker.id = next_marker_id_++;
@@ -968,6 +997,10 @@ const TeachStep& Teacher::step(const cv::Mat& grey, const cv::Mat& bgr, TeachFra
   out_.searched = false;
   const FloorCamera cam = floor_camera(frame.pose, camera_.mount_forward_m);
   last_grey_ = grey;
+  // The colour trackers' working buffers belong to the calling thread (the
+  // tracking loop's, not the one that built this Teacher): sized at the
+  // first frame, before any colour patch, so that one costs nothing later.
+  if (!bgr.empty() && !colours_.empty()) colours_.front().tracker.reserve(bgr.size());
   pyramid_.build(grey, config_.ssd.levels);
   track(grey, bgr);
   gather();

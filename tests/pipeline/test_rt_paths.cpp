@@ -335,16 +335,22 @@ struct KnownSite {
   const char* owner;
 };
 constexpr KnownSite kKnownSites[] = {
-    {"pipeline::MapBuilder::", "", "teacher.*: key-scene recording (the map, its scenes and trail grow)"},
-    {"mapstore::", "pipeline::MapBuilder::record", "teacher.*: key-scene recording (Map::add_key_scene, thumbnails)"},
-    {"pipeline::Teacher::", "", "teacher.*: per-frame teaching"},
-    {"pipeline::to_stored", "pipeline::MapBuilder::record", "teacher.*: key-scene recording (stored markers)"},
+    // Teaching: only at a key scene or a new marker, never per frame (the
+    // lists the map and builder grow are reserved at a run's first key scene).
+    {"pipeline::MapBuilder::record", "",
+     "teacher.*: the key scene's own buffers (its markers list, its thumbnail's pixels) and the builder's copy "
+     "of its scene for matching; one each per key scene"},
+    {"mapstore::", "pipeline::MapBuilder::record",
+     "teacher.* / map-store: per key scene, the descriptors of markers stored earlier copied into it "
+     "(Map::add_key_scene: a map in memory holds every descriptor), its odometry trail (Map::append) and its "
+     "thumbnail's coded bytes"},
+    {"pipeline::to_stored", "pipeline::MapBuilder::record",
+     "teacher.*: the descriptor of a marker stored for the first time"},
+    {"pipeline::Teacher::acquire_landmarks", "",
+     "teacher.*: a new colour patch or rectangle keeps its own descriptor (key scenes hold it)"},
     {"pipeline::normalised_patch", "pipeline::Teacher::acquire_points",
-     "teacher.*: each new SSD marker keeps its tracker's descriptor (a shared cv::Mat), so the next acquisition "
-     "needs a new one"},
-    {"pipeline::ColourPatchTracker::hsv_of", "pipeline::ColourPatchTracker::init",
-     "colour_tracker.* / teacher.*: the thread's colour scratch is sized at its first colour patch; the Teacher "
-     "does not call ColourPatchTracker::reserve on the loop at teach start yet"},
+     "teacher.*: a new SSD marker needs a new descriptor when a key scene (or the selector's last few views) "
+     "still holds the one its slot's lost marker had"},
     {"pipeline::RectangleFinder::", "", "rectangle_finder.*: new window sizes"},
     {"pipeline::MarkerSearch::", "", "marker_search.*"},
     {"pipeline::Repeater::", "", "repeater.*: per-frame repeating"},

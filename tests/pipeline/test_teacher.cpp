@@ -797,6 +797,47 @@ TEST_CASE("teacher: once warm, frames between key scenes allocate nothing beyond
   CHECK(run.searching.count == per_build * static_cast<uint64_t>(run.searching.frames));
 }
 
+// Recording in the tracking loop, exactly: once a run's first key scene
+// reserved the lists, each key scene costs its own buffers and nothing
+// else, the same count every time (any list growing, or scratch allocated
+// per key scene, shows as a difference). What remains is the map holding
+// every key scene by value: its markers list, thumbnail pixels and coded
+// bytes, its odometry trail, the builder's copy of its scene for matching,
+// and each point marker's descriptor copied in from where it was first stored.
+TEST_CASE("map builder: once warm, a key scene costs its own buffers only, the same every time") {
+  if (!testutil::alloc_counting_available()) return;
+  constexpr int kPoints = 4;
+  ViewedScene v = viewed({100});  // a rectangle, and point markers 1..kPoints tracked throughout
+  for (uint32_t id = 1; id <= kPoints; ++id) {
+    pipeline::Marker m;
+    m.id = id;
+    m.kind = pipeline::MarkerKind::SsdPatch;
+    m.descriptor.patch = cv::Mat(21, 21, CV_32F, cv::Scalar(0.25f * static_cast<float>(id)));
+    m.state = {{20.0f * id, 30.0f}, 21.0f, 0.0f, {}, 1.0f, true};
+    v.scene.markers.push_back(m);
+  }
+  v.thumbnail = cv::Mat(48, 64, CV_8UC1);
+  cv::randu(v.thumbnail, 0, 255);
+  mapstore::Map map;
+  MapBuilder b(map, nullptr, {}, [](const Scene&, const Scene&) { return pipeline::Equivalence{}; });
+  std::vector<uint64_t> per_key_scene;
+  for (int i = 0; i < 40; ++i) {
+    for (int step = 1; step <= 3; ++step)
+      b.odometry(i + 0.3 * step, {0.5 * i + 0.15 * step, 0.0, 0.0, 0.0});
+    v.frame_seq = static_cast<uint64_t>(i);
+    testutil::CountAllocations count;
+    b.scene_change(v, i == 0 ? mapstore::Reason::Start : mapstore::Reason::Appeared);
+    if (i > 0) per_key_scene.push_back(count.count());
+  }
+  REQUIRE(map.key_scenes.size() == 40);
+  CHECK(map.sequences[0].trails.back().size() == 3);
+  CHECK(map.key_scenes.back().markers[1].patch == map.key_scenes.front().markers[1].patch);
+  // 5 per key scene (markers list, thumbnail pixels, coded bytes, trail,
+  // the builder's scene copy) and one per point marker's descriptor.
+  MESSAGE("allocations per key scene after the first: " << per_key_scene.front());
+  for (const uint64_t n : per_key_scene) CHECK(n == 5 + kPoints);
+}
+
 TEST_CASE("teacher on the rendered corridor: what allocates per frame besides the pyramid") {
   if (!testutil::alloc_counting_available()) return;
   // Not a check: rectangles (RectangleFinder::find on a window) and colour

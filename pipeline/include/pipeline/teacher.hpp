@@ -64,6 +64,12 @@ struct TeachConfig {
   // 625 at 50, 439 at 40 (NCC 0.980 with the decoding at 75), 300 at 20:
   // the thumbnails were half of a taught map's bytes.
   int thumbnail_quality = 40;
+  // Room made at a teach run's first key scene, on the loop, for this many
+  // more key scenes (the map's and the builder's lists, the sequence being
+  // recorded): recording then never grows those lists (about 1 MB; 4096 is
+  // some 700 m of route at 5.5 key scenes per metre). Past it they grow as
+  // vectors do.
+  std::size_t reserve_key_scenes = 4096;
   SceneConfig scene;
 };
 
@@ -181,6 +187,8 @@ class MapBuilder {
   const Scene* scene_of(uint32_t key_scene) const;
   bool recognisable(uint32_t key_scene) const;
   bool has_marker(uint32_t marker) const;  // an earlier key scene holds it
+  void reserve_room();                     // TeachConfig::reserve_key_scenes, once per run
+  void reserve_sequence(uint32_t sequence);  // ... for a sequence this run records into
 
   mapstore::Map& map_;
   MapEditSink* sink_;
@@ -206,6 +214,8 @@ class MapBuilder {
   std::vector<std::pair<ViewedScene, mapstore::Reason>> unmatched_;  // familiar: views matching nothing yet
   int unmatched_evidence_ = 0;  // of those, the views recognisable at all
   mapstore::Trail trail_;
+  std::vector<uint32_t> recent_;  // scene_change's scratch: key scenes too recent to loop back to
+  bool reserved_ = false;
   uint32_t next_key_scene_ = 1, next_sequence_ = 1, next_location_ = 1;
 };
 
