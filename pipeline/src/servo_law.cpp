@@ -70,8 +70,23 @@ ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const Se
     if (A.trace() <= 0.0) break;
     d = A.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
     An = d.asDiagonal() * A * d.asDiagonal();
-    // The displacement that explains the error to first order: e = L delta.
-    delta = d.asDiagonal() * An.ldlt().solve(d.asDiagonal() * b);
+    // The displacement that explains the error to first order: e = L delta,
+    // with the base's sideways displacement damped (side_damping, in the
+    // column-normalised system whose diagonal is 1). Markers at one depth,
+    // or at the map's default depth for those it never saw move, tell a
+    // sideways step from a turn only through their depth spread: undamped,
+    // a turn on the spot came out as a metre-scale sideways drive that
+    // turned the markers out of view. The damping changes the path, never
+    // where the law comes to rest (delta = 0 exactly where b = 0).
+    // It grows with the set's ill-conditioning (the fourth power of its
+    // condition over max_condition), so well-spread sets are left alone.
+    const Eigen::Vector3d g(d(0), 0.0, -c.mount_forward_m * d(2));  // s = t_x - d r in normalised units
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> spread(An, Eigen::EigenvaluesOnly);
+    const double lo = spread.eigenvalues()(0), hi = spread.eigenvalues()(2);
+    const double ill = lo > hi * 1e-16 ? hi / lo / (c.max_condition * c.max_condition) : 1e16;
+    const double mu = c.side_damping * std::min(1e6, ill * ill);
+    const Eigen::Matrix3d Ad = An + (mu / g.squaredNorm()) * (g * g.transpose());
+    delta = d.asDiagonal() * Ad.ldlt().solve(d.asDiagonal() * b);
     if (it + 1 == iterations || !delta.allFinite()) break;
     std::size_t n = 0;
     i = 0;
@@ -234,6 +249,29 @@ VelocityCommand to_nomad(const CameraVelocity& u, const DriveAngles& at, double 
   return cmd;
 }
 
+void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound) const {
+  const ServoLawConfig& c = config_;
+  if (!(c.gain > 0.0)) return;
+  double nearest = std::numeric_limits<double>::infinity();
+  for (const ServoPoint& p : points)
+    if (p.depth_m > 0.0 && p.weight > 0.0) nearest = std::min(nearest, p.depth_m);
+  const double v_cap = std::min({speed_bound, c.limits.max_trans_mps, c.cruise_depth_rate * nearest});
+  const double w_cap = std::min(c.cruise_turret_radps, c.limits.max_turret_radps);
+  if (!(v_cap > 0.0) || !(w_cap > 0.0)) return;
+  // What is left to the via-point: the base's translation and the turn.
+  const double omega = -u.omega_y;
+  const double metres = std::hypot(u.v_z, u.v_x + c.mount_forward_m * omega) / c.gain;
+  const double radians = std::abs(omega) / c.gain;
+  // Get there as soon as the taught speed, the turret's cruise rate and the
+  // shortest approach time allow, all axes together so the path is kept.
+  const double seconds = std::max({metres / v_cap, radians / w_cap, c.cruise_min_s});
+  const double k = 1.0 / (c.gain * seconds);
+  if (k <= 1.0) return;
+  u.v_x *= k;
+  u.v_z *= k;
+  u.omega_y *= k;
+}
+
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                            double speed_bound, double tolerance_px) {
   ServoOutput out;
@@ -259,7 +297,9 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
     turret_bound = config_.final_max_turret_radps;
     misalign = config_.final_misalign_rad;
   }
-  out.command = to_nomad(out.solution.camera, at, speed_bound, turret_bound, config_, &direction_, misalign);
+  CameraVelocity u = out.solution.camera;
+  if (!final_target && rms < config_.cruise_max_px) cruise(u, points, speed_bound);
+  out.command = to_nomad(u, at, speed_bound, turret_bound, config_, &direction_, misalign);
   return out;
 }
 

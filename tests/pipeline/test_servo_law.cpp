@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -68,13 +69,15 @@ Goal goal_of(const Robot& target, const std::vector<Pt3>& pts) {
   return g;
 }
 
-std::vector<ServoPoint> view(const Robot& r, const std::vector<Pt3>& pts, const Goal& g) {
+// `depth_m` > 0 gives the law that depth for every point instead of the
+// truth (the map's default for markers it never saw move while teaching).
+std::vector<ServoPoint> view(const Robot& r, const std::vector<Pt3>& pts, const Goal& g, double depth_m = 0.0) {
   std::vector<ServoPoint> out;
   const Cam c = camera_of(r);
   for (std::size_t i = 0; i < pts.size(); ++i) {
     double x, y, z;
     if (!project(c, pts[i], x, y, z)) continue;
-    out.push_back({x, y, g.x[i], g.y[i], g.z[i], 1.0});
+    out.push_back({x, y, g.x[i], g.y[i], depth_m > 0 ? depth_m : g.z[i], 1.0});
   }
   return out;
 }
@@ -97,22 +100,30 @@ void drive(Robot& r, const pipeline::VelocityCommand& c, const fio::DriverConfig
 struct Run {
   bool reached = false;
   double err_m = 1e9, err_deg = 1e9, seconds = 0;
+  double max_base_m = 0;       // farthest the base went from where it started
+  double max_turret_radps = 0;  // fastest turret rate commanded
+  std::size_t fewest_points = 1000;
 };
 
-Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double max_s = 90.0) {
+Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double max_s = 90.0,
+             double speed_bound = 0.3, double depth_m = 0.0) {
   pipeline::ServoLaw law;
   const Goal g = goal_of(target, pts);
   const double dt = 1.0 / 15.0;
+  const Robot start = r;
   Run run;
   for (double t = 0; t < max_s; t += dt) {
-    const auto pv = view(r, pts, g);
-    const auto out = law.step(pv, {r.steer, r.turret}, true, 0.3);
+    const auto pv = view(r, pts, g, depth_m);
+    run.fewest_points = std::min(run.fewest_points, pv.size());
+    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound);
     if (out.reached) {
       run.reached = true;
       run.seconds = t;
       break;
     }
+    run.max_turret_radps = std::max(run.max_turret_radps, std::abs(out.command.turret_radps));
     drive(r, out.command, law.config().limits, dt);
+    run.max_base_m = std::max(run.max_base_m, std::hypot(r.x - start.x, r.y - start.y));
   }
   const Cam a = camera_of(r), b = camera_of(target);
   run.err_m = std::hypot(a.cx - b.cx, a.cy - b.cy);
@@ -284,4 +295,165 @@ TEST_CASE("servo law: with three points, one locked 25 px off does not steer the
   CHECK(std::abs(naive.camera.v_x - clean.camera.v_x) > 3.0 * std::abs(robust.camera.v_x - clean.camera.v_x));
   // Three consistent points are all kept.
   CHECK(clean.outliers == 0);
+}
+
+TEST_CASE("servo law: a turn on the spot with markers at the map's default depth turns the turret, not the base") {
+  // At a corner the robot turns on the spot, so teaching saw no parallax and
+  // the map gives its markers the default depth (12 m) while they are 3 to
+  // 7 m away. The turret is 8 degrees short of the goal's heading, the base
+  // where the goal has it; the Repeater bounds the speed to its 0.08 m/s
+  // floor there (the taught speed is 0). Before the sideways damping the law
+  // took the error for a sideways step (all points at one depth), drove the
+  // base 0.3 m sideways at a turret rate falling to 0.01 rad/s, and lost the
+  // markers.
+  const auto pts = spread_scene();
+  const double deg = std::numbers::pi / 180.0;
+  Robot target;
+  target.turret = target.steer = 90 * deg;  // as after a corner: heading north
+  std::vector<Pt3> north;                    // the scene turned with it
+  for (const auto& p : pts) north.push_back({-p.y, p.x, p.h});
+  Robot start = target;
+  start.turret -= 8 * deg;
+  start.steer = 0.0;  // the wheels still point the way the robot came
+  const std::size_t in_view = view(start, north, goal_of(target, north)).size();
+  const Run run = servo_to(start, target, north, 40.0, 0.08, 12.0);
+  MESSAGE("turn on the spot: " << run.err_m * 100 << " cm, " << run.err_deg << " deg in " << run.seconds
+                               << " s; base moved at most " << run.max_base_m * 100 << " cm, turret up to "
+                               << run.max_turret_radps << " rad/s, " << run.fewest_points << " points in view at least");
+  CHECK(run.reached);
+  CHECK(run.err_deg < 0.5);
+  CHECK(run.max_base_m < 0.03);
+  CHECK(run.max_turret_radps > 0.06);  // the proportional turn, not a crawl
+  CHECK(run.fewest_points >= in_view);  // none turned out of view
+  // One step from the start: the turret turns left (counter-clockwise, the
+  // way to the goal) at the gain's rate, and the base barely translates.
+  pipeline::ServoLaw law;
+  const auto out = law.step(view(start, north, goal_of(target, north), 12.0), {start.steer, start.turret}, true, 0.08);
+  REQUIRE(out.solution.ok);
+  CHECK(out.command.turret_radps > 0.5 * law.config().gain * 8 * deg);
+  CHECK(std::abs(out.command.trans_mps) < 0.01);
+}
+
+TEST_CASE("servo law: via-points are driven to at the taught speed, and turned to at the turret's cruise rate") {
+  const auto pts = spread_scene();
+  const double deg = std::numbers::pi / 180.0;
+  const Robot target;
+  pipeline::ServoLaw law;
+  const auto& cfg = law.config();
+  // A via-point 0.2 m ahead, markers 2 m and more away: at the taught speed
+  // (0.45 m/s), not gain x 0.2 m = 0.14 m/s.
+  Robot behind = target;
+  behind.x = -0.2;
+  auto out = law.step(view(behind, pts, goal_of(target, pts)), {0.0, 0.0}, false, 0.45);
+  REQUIRE(out.solution.ok);
+  CHECK(out.command.trans_mps == doctest::Approx(0.45).epsilon(0.02));
+  CHECK(std::abs(out.command.turret_radps) < 0.02);
+  // The goal itself (final target) is approached proportionally.
+  law.reset();
+  out = law.step(view(behind, pts, goal_of(target, pts)), {0.0, 0.0}, true, 0.45);
+  CHECK(out.command.trans_mps == doctest::Approx(cfg.gain * 0.2).epsilon(0.15));
+  // Near markers slow it: the nearest 0.8 m away, at most 0.4 x 0.8 m/s.
+  std::vector<Pt3> near = pts;
+  near.push_back({0.8, 0.25, -0.2});
+  law.reset();
+  out = law.step(view(behind, near, goal_of(target, near)), {0.0, 0.0}, false, 0.45);
+  CHECK(out.command.trans_mps > 0.1);
+  CHECK(out.command.trans_mps <= cfg.cruise_depth_rate * 0.8 + 1e-9);  // the map's depth, at the goal
+  // A via-point on a turn on the spot, 6 degrees to the right: the turret
+  // turns clockwise as fast as cruise_min_s and the cruise rate allow (not
+  // at gain x 6 degrees = 0.07 rad/s), the base stays.
+  Robot turned = target;
+  turned.turret = 6 * deg;
+  law.reset();
+  out = law.step(view(turned, pts, goal_of(target, pts)), {0.0, turned.turret}, false, 0.08);
+  REQUIRE(out.solution.ok);
+  CHECK(out.command.turret_radps ==
+        doctest::Approx(-std::min(cfg.cruise_turret_radps, 6 * deg / cfg.cruise_min_s)).epsilon(0.15));
+  CHECK(std::abs(out.command.trans_mps) < 0.02);
+  // Each axis's sign through the whole law (cruise included): the commanded
+  // motion moves the camera towards the via-point.
+  struct Offset {
+    const char* what;
+    double x, y;
+  };
+  for (const Offset o : {Offset{"behind", -0.3, 0.0}, Offset{"ahead", 0.3, 0.0}, Offset{"left", 0.0, 0.15},
+                         Offset{"right", 0.0, -0.15}}) {
+    const std::string what = o.what;
+    CAPTURE(what);
+    Robot r = target;
+    r.x = o.x, r.y = o.y;
+    // The wheels already along the offset, so the first command translates.
+    r.steer = std::atan2(-o.y, -o.x);
+    law.reset();
+    out = law.step(view(r, pts, goal_of(target, pts)), {r.steer, r.turret}, false, 0.45);
+    REQUIRE(out.solution.ok);
+    const double vx = out.command.trans_mps * std::cos(r.steer), vy = out.command.trans_mps * std::sin(r.steer);
+    CHECK(vx * -o.x + vy * -o.y > 0.3 * 0.45 * std::hypot(o.x, o.y));  // towards the goal, near the taught speed
+  }
+}
+
+TEST_CASE("servo law: the three-point reweighting, over random views, costs nothing on clean sets and helps against one point off") {
+  // Review finding #5 asked whether judging each of three points by the fit
+  // to the other two should stay: it often down-weights a good point when
+  // one is off. Kept, by this measure (H2's probe over 2,432 such views:
+  // clean sets 26 reweighted and the same mean error; one point 25 px off,
+  // mean |v_x| error 0.105 vs 0.138 m/s without reweighting, the wrong
+  // sideways direction 492 times vs 831). Random three-point views of
+  // random planar offsets with 0.3 px noise; the noise by Box-Muller from
+  // the engine's raw output, so every standard library draws the same views.
+  std::mt19937 rng(7);
+  auto uniform = [&] { return 2.0 * (static_cast<double>(rng()) + 0.5) / 4294967296.0 - 1.0; };
+  auto normal = [&] {
+    const double a = 0.5 * (uniform() + 1.0), b = 0.5 * (uniform() + 1.0);
+    return std::sqrt(-2.0 * std::log(a)) * std::cos(2.0 * std::numbers::pi * b);
+  };
+  pipeline::ServoLawConfig cfg;
+  pipeline::ServoLawConfig plain = cfg;
+  plain.robust_iterations = 1;
+  const double f = cfg.focal_px;
+  int clean = 0, clean_reweighted = 0, off = 0, wrong_robust = 0, wrong_plain = 0;
+  double clean_err_robust = 0, clean_err_plain = 0, off_err_robust = 0, off_err_plain = 0;
+  for (int v = 0; v < 600; ++v) {
+    const double dx = 0.06 * uniform(), dz = 0.2 * uniform(), dr = 0.02 * uniform();
+    std::vector<ServoPoint> p(3);
+    for (auto& q : p) {
+      q.depth_m = 2.0 + 2.0 * (uniform() + 1.0);
+      q.x_goal = 0.6 * uniform();
+      q.y_goal = 0.25 * uniform();
+      q.x = q.x_goal, q.y = q.y_goal;
+      for (int it = 0; it < 5; ++it) {  // e = L delta with L at the mean of the two positions
+        const double mx = 0.5 * (q.x + q.x_goal), my = 0.5 * (q.y + q.y_goal), z = q.depth_m;
+        q.x = q.x_goal - dx / z + mx * dz / z - (1.0 + 0.5 * (q.x * q.x + q.x_goal * q.x_goal)) * dr;
+        q.y = q.y_goal + my * dz / z - 0.5 * (q.x * q.y + q.x_goal * q.y_goal) * dr;
+      }
+      q.x += 0.3 / f * normal();
+      q.y += 0.3 / f * normal();
+    }
+    const double want = -cfg.gain * dx;
+    const auto rc = pipeline::solve_camera_velocity(p, cfg);
+    const auto pc = pipeline::solve_camera_velocity(p, plain);
+    if (!rc.ok || !pc.ok || pc.ill_conditioned) continue;
+    ++clean;
+    clean_reweighted += rc.outliers > 0;
+    clean_err_robust += std::abs(rc.camera.v_x - want);
+    clean_err_plain += std::abs(pc.camera.v_x - want);
+    p[v % 3].x += 25.0 / f;
+    const auto ro = pipeline::solve_camera_velocity(p, cfg);
+    const auto po = pipeline::solve_camera_velocity(p, plain);
+    if (!ro.ok || !po.ok) continue;
+    ++off;
+    off_err_robust += std::abs(ro.camera.v_x - want);
+    off_err_plain += std::abs(po.camera.v_x - want);
+    if (std::abs(want) > 0.01) wrong_robust += ro.camera.v_x * want < 0, wrong_plain += po.camera.v_x * want < 0;
+  }
+  MESSAGE("clean " << clean << ": reweighted " << clean_reweighted << ", mean |v_x error| " << clean_err_robust / clean
+                   << " vs " << clean_err_plain / clean << " plain; one point 25 px off " << off << ": "
+                   << off_err_robust / off << " vs " << off_err_plain / off << ", wrong direction " << wrong_robust
+                   << " vs " << wrong_plain);
+  REQUIRE(clean > 400);
+  REQUIRE(off > 400);
+  CHECK(clean_reweighted < clean / 25);
+  CHECK(clean_err_robust < 1.05 * clean_err_plain);
+  CHECK(off_err_robust < 0.85 * off_err_plain);
+  CHECK(wrong_robust < 0.75 * wrong_plain);
 }

@@ -12,7 +12,10 @@
 //    the pair that agrees best judging the third). The condition number
 //    of the column-normalised, weighted L says how well sideways motion and
 //    yaw are separated: markers all at one depth leave them nearly
-//    indistinguishable, and that is flagged.
+//    indistinguishable, and that is flagged; the base's sideways
+//    displacement is damped by as much (side_damping), so such a set turns
+//    the turret rather than driving the base sideways (a turn on the spot
+//    whose markers have the map's default depth).
 // 2. Nomad commands: turret rate omega = -omega_y; translation along the
 //    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
 //    chosen within +-90 degrees of the wheels' current direction (backing
@@ -21,7 +24,9 @@
 //    beyond a misalignment bound, because moving while the wheels point
 //    elsewhere pushes the camera the wrong way. Everything within the
 //    driver's limits and the taught speed bound; the whole camera velocity
-//    is scaled together so its direction survives the limits.
+//    is scaled together so its direction survives the limits. Towards a
+//    via-point the camera velocity is first scaled up to the taught speed
+//    (cruise_*): proportional control to a via-point 0.2 m ahead crawled.
 // 3. Tolerances: a via-point is passed once the error is under a coarse
 //    tolerance; the last key scene of a leg is converged to a fine one, with
 //    a final phase that slows down (SERVO.md's budget: 2 cm and 0.5 degrees
@@ -68,6 +73,11 @@ struct ServoLawConfig {
   double min_steer_speed_mps = 0.004;  // below this wanted speed the wheels hold their direction
   double steer_speed_ref_mps = 0.03;   // below this wanted speed the steering rate scales down with it
   double max_condition = 25.0;       // above this the marker set is ill-conditioned
+  // Damping of the base's sideways displacement (the camera's sideways step
+  // less the turret's swing of the camera centre) in the column-normalised
+  // normal equations, times (condition / max_condition)^4: what markers at
+  // one depth cannot tell from a turn gets a turn, not a sideways drive.
+  double side_damping = 0.02;
   int robust_iterations = 4;         // reweighted solves (1: plain weighted least squares)
   double robust_k = 2.5;             // Cauchy weight scale, in robust sigmas of the residual ...
   double robust_floor_px = 1.0;      // ... which is at least this
@@ -75,6 +85,16 @@ struct ServoLawConfig {
   double fine_tolerance_px = 0.4;    // RMS error at which the last key scene is reached
   int settle_frames = 5;             // ... held for this many frames
   double final_phase_px = 15.0;      // the slowing final phase starts under this RMS error
+  // Via-points are driven to at the taught speed, not at gain x distance
+  // (that gave 0.14-0.2 m/s where 0.45 was taught): the camera velocity is
+  // scaled up, all axes together, to reach the via-point as soon as the
+  // speed bound, cruise_turret_radps and cruise_min_s allow, while the error
+  // is under cruise_max_px; near markers slow it (at most
+  // cruise_depth_rate x the nearest marker's depth, m/s).
+  double cruise_max_px = 80.0;
+  double cruise_turret_radps = 0.52;  // the guide's 30 degrees/s
+  double cruise_min_s = 0.3;
+  double cruise_depth_rate = 0.4;
   double final_max_trans_mps = 0.06;
   double final_max_turret_radps = 0.06;
   fio::DriverConfig limits;          // max_trans_mps, max_steer_radps, max_turret_radps
@@ -136,6 +156,7 @@ class ServoLaw {
   const ServoLawConfig& config() const { return config_; }
 
  private:
+  void cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound) const;
   ServoLawConfig config_;
   int settled_ = 0;
   int direction_ = 0;
