@@ -5,7 +5,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <numbers>
 
 namespace pipeline {
@@ -19,6 +22,10 @@ constexpr double kMaxRms = 0.9;  // px: a chain further from its line is not a s
 // nothing (measured in navbench rect).
 constexpr double kPixelSlackDeg = 10.0;
 constexpr double kPixelMaxDeg = 65.0;
+// The undistortion map's node spacing, px: bilinear between nodes is within
+// 0.01 px of the exact undistortion for the turret's lens and one with twice
+// its distortion (tested), and the grid (150 KB at 640x480) stays in cache.
+constexpr int kUndistortStep = 4;
 
 double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
 
@@ -51,15 +58,31 @@ RectangleFinder::RectangleFinder(RectangleFinderConfig config) : config_(config)
 void RectangleFinder::set_calibration(const cv::Matx33d& K, const cv::Vec<double, 5>& dist, cv::Size size) {
   K_ = K;
   dist_ = dist;
+  calibrated_size_ = size;
+  // A node every kUndistortStep px, up to the first at or past the last pixel.
+  const int nx = (size.width - 1 + kUndistortStep - 1) / kUndistortStep + 1;
+  const int ny = (size.height - 1 + kUndistortStep - 1) / kUndistortStep + 1;
   std::vector<cv::Point2f> raw;
-  raw.reserve(static_cast<std::size_t>(size.area()));
-  for (int y = 0; y < size.height; ++y)
-    for (int x = 0; x < size.width; ++x) raw.emplace_back(static_cast<float>(x), static_cast<float>(y));
+  raw.reserve(static_cast<std::size_t>(nx * ny));
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) raw.emplace_back(static_cast<float>(i * kUndistortStep), static_cast<float>(j * kUndistortStep));
   std::vector<cv::Point2f> und;
   cv::undistortPoints(raw, und, cv::Mat(K), cv::Mat(dist), cv::noArray(), cv::Mat(K));
-  undistorted_ = cv::Mat(und, true).reshape(2, size.height);
-  cv::transpose(undistorted_, undistorted_t_);
+  undistort_grid_ = cv::Mat(und, true).reshape(2, ny);
   calibrated_ = true;
+}
+
+cv::Point2f RectangleFinder::undistort(float x, float y) const {
+  if (!calibrated_) return {x, y};
+  const float gx = x * (1.0f / kUndistortStep), gy = y * (1.0f / kUndistortStep);
+  const int i = std::clamp(static_cast<int>(gx), 0, undistort_grid_.cols - 2);
+  const int j = std::clamp(static_cast<int>(gy), 0, undistort_grid_.rows - 2);
+  const float fx = gx - static_cast<float>(i), fy = gy - static_cast<float>(j);
+  const cv::Vec2f* r0 = undistort_grid_.ptr<cv::Vec2f>(j) + i;
+  const cv::Vec2f* r1 = undistort_grid_.ptr<cv::Vec2f>(j + 1) + i;
+  const cv::Vec2f top = r0[0] + fx * (r0[1] - r0[0]), bottom = r1[0] + fx * (r1[1] - r1[0]);
+  const cv::Vec2f u = top + fy * (bottom - top);
+  return {u[0], u[1]};
 }
 
 cv::Point2f RectangleFinder::distort(const cv::Point2d& u) const {
@@ -81,13 +104,13 @@ void RectangleFinder::size_scratch(cv::Size size) {
   gy_.create(size, CV_16SC1);
   gxt_.create(size.width, size.height, CV_16SC1);
   gyt_.create(size.width, size.height, CV_16SC1);
+  greyt_.create(size.width, size.height, CV_8UC1);
   ggx_.create(size, CV_16SC1);
   ggy_.create(size, CV_16SC1);
   ggyt_.create(size.width, size.height, CV_16SC1);
   const auto side = static_cast<std::size_t>(std::max(size.width, size.height));
   const auto area = static_cast<std::size_t>(size.area());
-  prev_.reserve(side), prev2_.reserve(side), cur_.reserve(side);
-  written_cur_.reserve(side), written_prev_.reserve(side), written_prev2_.reserve(side);
+  prev_.reserve(side), prev2_.reserve(side), cur_.reserve(side), candidate_.reserve(3 * (side + 16));
   points_.reserve(area / 4), sorted_.reserve(area / 4);
   chains_.reserve(area / 16), chain_start_.reserve(area / 16 + 1), fill_.reserve(area / 16);
   vertical_.reserve(1024), horizontal_.reserve(1024), dead_.reserve(1024);
@@ -118,88 +141,103 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   const int tan_q = static_cast<int>(std::lround(std::tan(deg2rad(pixel_deg)) * 1024.0));
   chains_.clear();
   points_.clear();
-  prev_.assign(static_cast<std::size_t>(cols), -1);
-  prev2_.assign(static_cast<std::size_t>(cols), -1);
-  cur_.assign(static_cast<std::size_t>(cols), -1);
-  written_cur_.clear(), written_prev_.clear(), written_prev2_.clear();
+  // Chain ids by column for this row and the two before; an entry is read
+  // only where that row's candidate mask is set, so stale ones need no reset.
+  prev_.resize(static_cast<std::size_t>(cols));
+  prev2_.resize(static_cast<std::size_t>(cols));
+  cur_.resize(static_cast<std::size_t>(cols));
+  // Three rows of candidate masks, each with 8 clear bytes either side so
+  // that words read around any column stay in the buffer and see no
+  // candidate outside the row.
+  const std::size_t stride = static_cast<std::size_t>(cols) + 16;
+  candidate_.assign(3 * stride, 0);
+  unsigned char* cand = candidate_.data() + 8;
+  unsigned char* cand_prev = cand + stride;
+  unsigned char* cand_prev2 = cand_prev + stride;
+  static_assert(std::endian::native == std::endian::little, "a mask word's first byte is its lowest");
   for (int y = 0; y < rows; ++y) {
     const short* p = primary.ptr<short>(y);
     const short* s = secondary.ptr<short>(y);
     const short* g = grey_primary.empty() ? p : grey_primary.ptr<short>(y);
-    // Only the entries the row written three rows ago set are reset, not
-    // the whole row.
-    for (int x : written_cur_) cur_[static_cast<std::size_t>(x)] = -1;
-    written_cur_.clear();
+    // The tests that make a pixel an edge point, for the whole row at once
+    // in a loop without branches (the compiler vectorises it): most pixels
+    // of a textured wall pass the threshold, and testing them one by one
+    // mispredicts.
     for (int x = 1; x < cols - 1; ++x) {
-      // Most of a row is under the threshold: skip it eight pixels at a
-      // time (a loop the compiler vectorises).
-      if (x + 8 <= cols - 1) {
-        int any = 0;
-        for (int k = 0; k < 8; ++k) any |= (p[x + k] >= threshold) | (p[x + k] <= -threshold);
-        if (!any) {
-          x += 7;
-          continue;
-        }
-      }
-      const int v = p[x];
+      const int v = p[x], pl = p[x - 1], pr = p[x + 1];
       const int mag = v < 0 ? -v : v;
-      if (mag < threshold) continue;
       const int other = s[x] < 0 ? -s[x] : s[x];
-      if (other * 1024 > mag * tan_q) continue;
       // Only a neighbour of the same sign can suppress: the two edges of a
       // thin dark border have opposite signs and both must survive.
-      const int l = (p[x - 1] > 0) == (v > 0) ? std::abs(p[x - 1]) : 0;
-      const int r = (p[x + 1] > 0) == (v > 0) ? std::abs(p[x + 1]) : 0;
-      if (!(mag > l && mag >= r)) continue;
-      const double denom = l - 2.0 * mag + r;
-      const double sub = denom < 0 ? 0.5 * (l - r) / denom : 0.0;
-      const int sign = v > 0 ? 1 : -1;
-      const float here = static_cast<float>(x + sub);
-      // A young chain has no course yet: it may take a step of up to 2.5 px
-      // (an edge at 68° from the row direction).
-      int id = -1;
-      float best = 0;
-      for (int back = 1; back <= 2; ++back) {
-        const std::vector<int>& row = back == 1 ? prev_ : prev2_;
-        for (int dx = -(2 + back); dx <= 2 + back; ++dx) {
-          const int xx = x + dx;
-          if (xx < 0 || xx >= cols) continue;
-          const int c = row[static_cast<std::size_t>(xx)];
-          if (c < 0) continue;
+      const int l = (pl > 0) == (v > 0) ? (pl < 0 ? -pl : pl) : 0;
+      const int r = (pr > 0) == (v > 0) ? (pr < 0 ? -pr : pr) : 0;
+      cand[x] = static_cast<unsigned char>((mag >= threshold) & (other * 1024 <= mag * tan_q) & (mag > l) & (mag >= r));
+    }
+    cand[0] = cand[cols - 1] = 0;
+    // Eight pixels' bytes at a time, each set one in turn.
+    for (int x0 = 0; x0 < cols; x0 += 8) {
+      std::uint64_t word;
+      std::memcpy(&word, cand + x0, sizeof word);
+      for (; word != 0; word &= word - 1) {
+        const int x = x0 + std::countr_zero(word) / 8;
+        const int v = p[x];
+        const int mag = v < 0 ? -v : v;
+        const int l = (p[x - 1] > 0) == (v > 0) ? std::abs(p[x - 1]) : 0;
+        const int r = (p[x + 1] > 0) == (v > 0) ? std::abs(p[x + 1]) : 0;
+        const double denom = l - 2.0 * mag + r;
+        const double sub = denom < 0 ? 0.5 * (l - r) / denom : 0.0;
+        const int sign = v > 0 ? 1 : -1;
+        const float here = static_cast<float>(x + sub);
+        // The chain ending one row up, else two, whose course passes
+        // nearest, within 2 + back px. A young chain has no course yet: it
+        // may take a step of up to 2.5 px (an edge at 68° from the row
+        // direction). Nearer columns first, so ties go to the leftmost.
+        int id = -1;
+        float best = 0;
+        auto consider = [&](const std::vector<int>& ids, int xx, int back) {
+          const int c = ids[static_cast<std::size_t>(xx)];
           const Chain& ch = chains_[static_cast<std::size_t>(c)];
-          if (ch.sign != sign || ch.last_row != y - back) continue;
+          if (ch.sign != sign || ch.last_row != y - back) return;
           const float miss = std::abs(here - (ch.last_s + ch.slope * static_cast<float>(back)));
           const float allowed = ch.count >= 3 ? 1.0f + 0.5f * static_cast<float>(back - 1) : 2.5f * static_cast<float>(back);
           if (miss <= allowed && (id < 0 || miss < best)) {
             id = c;
             best = miss;
           }
+        };
+        std::uint64_t near;
+        std::memcpy(&near, cand_prev + x - 3, sizeof near);
+        for (near &= 0x00FFFFFFFFFFFFFFull; near != 0; near &= near - 1)
+          consider(prev_, x - 3 + std::countr_zero(near) / 8, 1);
+        if (id < 0) {
+          std::memcpy(&near, cand_prev2 + x - 4, sizeof near);
+          for (; near != 0; near &= near - 1) consider(prev2_, x - 4 + std::countr_zero(near) / 8, 2);
+          if (cand_prev2[x + 4]) consider(prev2_, x + 4, 2);
         }
-        if (id >= 0) break;
-      }
-      if (id < 0) {
-        id = static_cast<int>(chains_.size());
-        chains_.emplace_back();
-        chains_.back().sign = sign;
-      } else {
+        if (id < 0) {
+          id = static_cast<int>(chains_.size());
+          chains_.emplace_back();
+          chains_.back().sign = sign;
+        } else {
+          Chain& ch = chains_[static_cast<std::size_t>(id)];
+          const float step = (here - ch.last_s) / static_cast<float>(y - ch.last_row);
+          ch.slope = ch.count == 1 ? step : 0.6f * ch.slope + 0.4f * step;
+        }
+        // Raw, in the window; undistorted below, once the chain is known to
+        // be long enough (most points are texture's, on chains too short).
         Chain& ch = chains_[static_cast<std::size_t>(id)];
-        const float step = (here - ch.last_s) / static_cast<float>(y - ch.last_row);
-        ch.slope = ch.count == 1 ? step : 0.6f * ch.slope + 0.4f * step;
+        ch.last_row = y;
+        ch.last_s = here;
+        ++ch.count;
+        points_.push_back({id, static_cast<std::int16_t>(y), static_cast<std::int16_t>(x), static_cast<float>(sub),
+                           static_cast<std::int16_t>(mag), static_cast<std::int16_t>(std::abs(g[x]))});
+        cur_[static_cast<std::size_t>(x)] = id;
       }
-      // Raw, in the window; undistorted below, once the chain is known to
-      // be long enough (most points are texture's, on chains too short).
-      Chain& ch = chains_[static_cast<std::size_t>(id)];
-      ch.last_row = y;
-      ch.last_s = here;
-      ++ch.count;
-      points_.push_back({id, y, x, static_cast<float>(sub), static_cast<float>(mag), static_cast<float>(std::abs(g[x]))});
-      cur_[static_cast<std::size_t>(x)] = id;
-      written_cur_.push_back(x);
     }
     std::swap(prev2_, prev_);
     std::swap(prev_, cur_);
-    std::swap(written_prev2_, written_prev_);
-    std::swap(written_prev_, written_cur_);
+    std::swap(cand_prev2, cand_prev);
+    std::swap(cand_prev, cand);
   }
   // Group the points by chain (counting sort; each chain stays in row order).
   chain_start_.assign(chains_.size() + 1, 0);
@@ -207,25 +245,19 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   sorted_.resize(points_.size());
   std::vector<int>& fill = fill_;
   fill.assign(chain_start_.begin(), chain_start_.end() - 1);
-  // Undistorted (interpolated along the sub-pixel axis) through the map laid
-  // out along this pass's rows, read in row order.
-  const cv::Mat& map = transposed ? undistorted_t_ : undistorted_;
+  // Undistorted through the calibration's grid, which stays in cache (a
+  // map of every pixel did not, and its reads cost a fifth of the pass).
   const int row0 = transposed ? origin.x : origin.y, col0 = transposed ? origin.y : origin.x;
-  for (EdgePoint& p : points_) {
+  for (const EdgePoint& p : points_) {
     if (chains_[static_cast<std::size_t>(p.chain)].count < 5) continue;
-    const int r = row0 + p.row, c = col0 + p.col;
-    float along = static_cast<float>(r), across = static_cast<float>(c) + p.sub;
+    float along = static_cast<float>(row0 + p.row), across = static_cast<float>(col0 + p.col) + p.sub;
     if (calibrated_) {
-      const cv::Vec2f* m = map.ptr<cv::Vec2f>(r);
-      const cv::Vec2f a = m[c], b = m[std::clamp(c + (p.sub < 0 ? -1 : 1), 0, map.cols - 1)];
-      const float w = std::abs(p.sub);
-      const float ux = a[0] + w * (b[0] - a[0]), uy = a[1] + w * (b[1] - a[1]);
-      along = transposed ? ux : uy;
-      across = transposed ? uy : ux;
+      const cv::Point2f u = transposed ? undistort(along, across) : undistort(across, along);
+      along = transposed ? u.x : u.y;
+      across = transposed ? u.y : u.x;
     }
-    p.t = along;
-    p.s = across;
-    sorted_[static_cast<std::size_t>(fill[static_cast<std::size_t>(p.chain)]++)] = p;
+    sorted_[static_cast<std::size_t>(fill[static_cast<std::size_t>(p.chain)]++)] = {along, across, static_cast<float>(p.mag),
+                                                                                  static_cast<float>(p.grey_mag)};
   }
   out.clear();
   for (std::size_t c = 0; c < chains_.size(); ++c) {
@@ -238,10 +270,10 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
 // A chain that bends (an edge running into a neighbouring structure) is cut
 // where it strays furthest from the chord between its ends, until every piece
 // is straight.
-void RectangleFinder::split(const EdgePoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const {
+void RectangleFinder::split(const ChainPoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const {
   if (n < 5) return;
-  const EdgePoint& a = p[0];
-  const EdgePoint& b = p[n - 1];
+  const ChainPoint& a = p[0];
+  const ChainPoint& b = p[n - 1];
   const double dt = b.t - a.t;
   int worst = -1;
   // Across the chord, not along s.
@@ -662,13 +694,14 @@ void RectangleFinder::colour_gradient(const cv::Mat& bgr, cv::Rect w, cv::Mat& g
 
 const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window) {
   CV_Assert(grey.type() == CV_8UC1);
+  CV_Assert(grey.cols <= INT16_MAX && grey.rows <= INT16_MAX);  // edge points hold 16-bit positions
   CV_Assert(bgr.empty() || (bgr.type() == CV_8UC3 && bgr.size() == grey.size()));
   window &= cv::Rect(0, 0, grey.cols, grey.rows);
   results_.clear();
   vertical_.clear();
   horizontal_.clear();
   if (window.width < config_.min_side_px || window.height < config_.min_side_px) return results_;
-  CV_Assert(!calibrated_ || undistorted_.size() == grey.size());
+  CV_Assert(!calibrated_ || calibrated_size_ == grey.size());
   // Undistorted, the horizon of a camera tilted down by t is f tan(t) above
   // the principal point; without a calibration, the image centre's row.
   horizon_y_ = calibrated_ ? K_(1, 2) - K_(1, 1) * std::tan(deg2rad(config_.camera_tilt_deg)) : 0.5 * (grey.rows - 1);
@@ -680,6 +713,13 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, co
   cv::Mat grey_gx, grey_gyt;  // on colour edges only
   if (bgr.empty()) {
     cv::spatialGradient(grey(window), gx, gy);
+    // The horizontal-edge pass reads the gradient along image columns: the
+    // gradient of the transposed image is the transposed gradient, and
+    // transposing the grey bytes costs a quarter of transposing both
+    // gradients.
+    cv::Mat greyt = greyt_(cols);
+    cv::transpose(grey(window), greyt);
+    cv::spatialGradient(greyt, gyt, gxt);
   } else {
     grey_gx = ggx_(rows);
     cv::Mat grey_gy = ggy_(rows);
@@ -689,8 +729,10 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, co
     colour_gradient(bgr, window, gx, gy);
   }
   extract(gx, gy, grey_gx, std::tan(deg2rad(config_.vertical_tolerance_deg)), false, window.tl(), vertical_);
-  cv::transpose(gx, gxt);
-  cv::transpose(gy, gyt);
+  if (!bgr.empty()) {
+    cv::transpose(gx, gxt);
+    cv::transpose(gy, gyt);
+  }
   const double horizontal_deg = std::max(config_.horizontal_tolerance_deg, config_.oblique_horizontal_deg);
   extract(gyt, gxt, grey_gyt, std::tan(deg2rad(horizontal_deg)), true, window.tl(), horizontal_);
   merge(vertical_);

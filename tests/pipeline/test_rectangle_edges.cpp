@@ -4,9 +4,11 @@
 // frame is found once, by its outer outline, not by its frame's inner edge
 // or a mix of the two; a frame wider than one side shows both outlines and
 // none of their mixes; a quad inside a found one, cells sharing a side and a
-// stripe cut out of two long lines are not markers.
+// stripe cut out of two long lines are not markers; edge points are
+// undistorted through a coarse map as accurately as through the exact one.
 #include <doctest/doctest.h>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <array>
@@ -186,5 +188,24 @@ TEST_CASE("a quad inside a found rectangle is its content, two quads sharing a s
     bands.max_run_on_fraction = 1e9;
     pipeline::RectangleFinder keeping(bands);
     CHECK(match(keeping.find(grey), stripe, 1.0) != nullptr);
+  }
+}
+
+TEST_CASE("the finder's coarse undistortion map is within 0.01 px of the exact undistortion") {
+  const cv::Matx33d K(520, 0, 319.5, 0, 520, 239.5, 0, 0, 1);
+  // The shipped turret lens, and one with twice its barrel distortion.
+  for (const double k1 : {-0.08, -0.16}) {
+    const cv::Vec<double, 5> dist(k1, 0.02, 0, 0, 0);
+    pipeline::RectangleFinder finder;
+    finder.set_calibration(K, dist, cv::Size(640, 480));
+    std::vector<cv::Point2f> raw, exact;
+    for (float y = 0; y <= 479; y += 3.7f)
+      for (float x = 0; x <= 639; x += 3.3f) raw.emplace_back(x, y);
+    cv::undistortPoints(raw, exact, cv::Mat(K), cv::Mat(dist), cv::noArray(), cv::Mat(K));
+    double worst = 0;
+    for (std::size_t i = 0; i < raw.size(); ++i)
+      worst = std::max(worst, cv::norm(finder.undistort(raw[i].x, raw[i].y) - exact[i]));
+    CAPTURE(k1);
+    CHECK(worst < 0.01);
   }
 }

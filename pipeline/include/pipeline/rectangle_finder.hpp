@@ -16,6 +16,7 @@
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <cstdint>
 #include <vector>
 
 namespace pipeline {
@@ -98,6 +99,9 @@ class RectangleFinder {
   // too; each result says whether it needed colour (colour_edges).
   const std::vector<FoundRectangle>& find(const cv::Mat& grey, const cv::Mat& bgr, cv::Rect window);
   const RectangleFinderConfig& config() const { return config_; }
+  // A raw pixel position undistorted as the finder does it: bilinear on a
+  // coarse grid of exact undistortions (identity without a calibration).
+  cv::Point2f undistort(float x, float y) const;
 
   // One straight edge chain, for diagnostics and tests.
   struct Segment {
@@ -142,7 +146,7 @@ class RectangleFinder {
   cv::Size sized_for_;
   // Image-sized (transposed for the t's); each call uses a view. The grey
   // gradient is in gx_, gy_, or in ggx_, ggy_ beside the colour one.
-  cv::Mat gx_, gy_, gxt_, gyt_, ggx_, ggy_, ggyt_;
+  cv::Mat gx_, gy_, gxt_, gyt_, ggx_, ggy_, ggyt_, greyt_;
   std::vector<Segment> vertical_, horizontal_;
   std::vector<FoundRectangle> results_, kept_;
   std::vector<char> content_;
@@ -161,26 +165,32 @@ class RectangleFinder {
     int count = 0;
     float last_s = 0, slope = 0;  // across-axis position (raw) and its change per row, to follow steep chains
   };
+  // Small, so that a frame's tens of thousands of texture points stay in cache.
   struct EdgePoint {
     int chain;
-    int row, col;  // in the pass's (possibly transposed) window
-    float sub;     // sub-pixel offset along the row
-    float mag, grey_mag;
-    float t = 0, s = 0;  // along and across the axis, absolute and undistorted
+    std::int16_t row, col;  // in the pass's (possibly transposed) window
+    float sub;              // sub-pixel offset along the row
+    std::int16_t mag, grey_mag;
   };
-  void split(const EdgePoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const;
-  std::vector<EdgePoint> points_, sorted_;
+  // A point of a chain long enough to fit: along and across the axis,
+  // absolute and undistorted.
+  struct ChainPoint {
+    float t, s, mag, grey_mag;
+  };
+  void split(const ChainPoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const;
+  std::vector<EdgePoint> points_;
+  std::vector<ChainPoint> sorted_;
   std::vector<int> chain_start_, fill_;
   double horizon_y_ = 0.0;  // undistorted image row of the horizon
   bool calibrated_ = false;
   cv::Matx33d K_;
   cv::Vec<double, 5> dist_;
-  cv::Mat undistorted_;  // CV_32FC2: undistorted pixel position of every raw pixel
-  cv::Mat undistorted_t_;  // the same, transposed: read along image columns
+  cv::Size calibrated_size_;
+  cv::Mat undistort_grid_;  // CV_32FC2: undistorted position of raw pixels on a coarse grid
   std::vector<char> dead_;
   std::vector<Chain> chains_;
   std::vector<int> prev_, prev2_, cur_;
-  std::vector<int> written_cur_, written_prev_, written_prev2_;  // where each row set an entry
+  std::vector<unsigned char> candidate_;  // three rows: whether each pixel is an edge point
   std::vector<std::vector<int>> tl_of_h_, tr_of_h_, bl_of_v_, br_of_v_;
 };
 
