@@ -224,6 +224,7 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
       t = free_track();
       if (t == nullptr) continue;
       t->id = id;
+      t->held = false;
       t->tmpl = from_stored(*m).descriptor.patch;
     }
     t->wanted = true;
@@ -231,7 +232,8 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
     float r = radius;
     double min_ncc = config_.unpredicted_min_ncc;
     const bool windowed = predicted_window(id, k, centre, r);
-    if (windowed) min_ncc = config_.acquire_min_ncc;
+    const bool held = !windowed && held_window(*t, centre, r);
+    if (windowed || held) min_ncc = config_.acquire_min_ncc;
     else if (predicted_only) continue;
     // The stored template is the marker's look when first acquired; the key
     // scene's patch square says how much it had grown since.
@@ -256,6 +258,34 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
     ++live;
   }
   return live;
+}
+
+bool Repeater::held_window(const Track& lost, cv::Point2f& centre, float& radius) const {
+  // Only while stopped: moving, the markers still tracked have moved on
+  // with the robot since the lost one was last seen.
+  if (!lost.held || mode_ != Mode::Blocked) return false;
+  // Not for good: a marker dragged by an occluder before it was lost was
+  // last seen where it is not.
+  if (last_t_s_ - mode_since_s_ > 2.0 * config_.handoff_timeout_s) return false;
+  const double moved = std::hypot(odo_.x_m - lost.held_odo.x, odo_.y_m - lost.held_odo.y);
+  if (!(moved < config_.held_max_m)) return false;
+  // The image has shifted since as the still tracked markers have (the
+  // turret's turn, mostly); without any, by the turret's turn alone.
+  float dx[64], dy[64];
+  int n = 0;
+  for (const auto& t : tracks_)
+    if (t.live && t.held && n < 64) dx[n] = t.pos.x - t.held_pos.x, dy[n++] = t.pos.y - t.held_pos.y;
+  cv::Point2f shift(static_cast<float>(camera_.K(0, 0) * std::tan(lost.held_odo.z - odo_.turret_rad)), 0.0f);
+  float spread = 0.0f;
+  if (n > 0) {
+    std::nth_element(dx, dx + n / 2, dx + n);
+    std::nth_element(dy, dy + n / 2, dy + n);
+    shift = {dx[n / 2], dy[n / 2]};
+    for (int i = 0; i < n; ++i) spread = std::max(spread, std::hypot(dx[i] - shift.x, dy[i] - shift.y));
+  }
+  centre = lost.held_pos + shift;
+  radius = static_cast<float>(config_.held_window_px + config_.held_px_per_m * moved) + spread;
+  return true;
 }
 
 bool Repeater::predicted_window(uint32_t id, const mapstore::KeyScene& k, cv::Point2f& centre, float& radius) const {
@@ -669,6 +699,11 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
     }
     t.prev_pos = t.pos;
     t.pos = r.centre;
+    if (mode_ == Mode::Servo) {
+      t.held = true;
+      t.held_pos = t.pos;
+      t.held_odo = {odo_.x_m, odo_.y_m, odo_.turret_rad};
+    }
     if (t.prev_live && moved < 64) mx[moved] = t.pos.x - t.prev_pos.x, my[moved++] = t.pos.y - t.prev_pos.y;
     t.prev_live = true;
     t.residual_px = 0.2f + 10.0f * std::max(0.0f, 1.0f - r.ncc);

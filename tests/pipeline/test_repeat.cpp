@@ -214,6 +214,75 @@ TEST_CASE("repeater: a marker is sought only within the predictor's window") {
   }
 }
 
+TEST_CASE("repeater: after an occluder, lost markers are re-found where they were lost, not on a look-alike") {
+  // The view looms 1.1x about the image centre from the key scene, so one
+  // marker's offset from it says little about the others'. All four are
+  // found at the predictions and tracked; then a person covers markers 1-3,
+  // leaving marker 4: blocked. When the person has gone, markers 1-3 are
+  // where they were lost (the robot has not moved). A copy of marker 1's
+  // texture, cleaner than marker 1 itself, lies 49 px from it, where marker
+  // 4's offset from the key scene puts marker 1: searched there, it wins.
+  mapstore::Map map;
+  const mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  REQUIRE(map.put_place({"here", 1}) == "");
+  pipeline::CameraModel cam;
+  const cv::Point2f mid(320, 240);
+  auto seen_at = [&](const mapstore::Marker& m) { return mid + 1.1f * (centre(m) - mid); };
+  cv::Mat clear(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : k.markers) paste(clear, m, seen_at(m));
+  const cv::Point2f first = seen_at(k.markers[0]);
+  cv::Mat noise(21, 21, CV_8SC1);
+  cv::randu(noise, -25, 25);
+  cv::Mat first_px = clear(cv::Rect(cvRound(first.x) - 10, cvRound(first.y) - 10, 21, 21));
+  cv::Mat noisy;
+  cv::add(first_px, noise, noisy, cv::noArray(), CV_8U);
+  noisy.copyTo(first_px);
+  paste(clear, k.markers[0], centre(k.markers[0]) + (seen_at(k.markers[3]) - centre(k.markers[3])));
+  cv::Mat occluded = clear.clone();
+  for (int i = 0; i < 3; ++i) {
+    const cv::Point2f at = seen_at(k.markers[static_cast<std::size_t>(i)]);
+    occluded(cv::Rect(cvRound(at.x) - 14, cvRound(at.y) - 14, 29, 29)).setTo(128);
+  }
+  pipeline::MarkerPredictions p;
+  p.key_scene = 1;
+  p.based_on_frame_seq = 1;
+  for (const auto& m : k.markers) {
+    const int i = p.count++;
+    p.id[i] = m.id;
+    p.x[i] = seen_at(m).x;
+    p.y[i] = seen_at(m).y;
+    p.sigma_px[i] = 1.0f;
+  }
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "here") == "");
+  const pipeline::OdometrySample odo;  // the robot does not move: the view is all that changes
+  const double dt = 1.0 / 15.0;
+  double t = dt;
+  uint64_t f = 1;
+  rep.step(clear, f, odo, t, &p);
+  REQUIRE(rep.status().predicted_finds == 4);
+  for (int i = 0; i < 3; ++i) rep.step(clear, ++f, odo, t += dt);
+  REQUIRE(rep.servo_points().size() == 4);
+  for (int i = 0; i < 12; ++i) rep.step(occluded, ++f, odo, t += dt);
+  REQUIRE(rep.status().state == pipeline::RepeatState::Blocked);
+  CHECK(rep.status().tracked == 1);
+  // Until the set is servoed on again, at most 8 s (the unwindowed search
+  // starts 6 s into a block).
+  for (int i = 0; i < 15 * 8 && rep.servo_points().size() < 4; ++i) rep.step(clear, ++f, odo, t += dt);
+  REQUIRE(rep.servo_points().size() == 4);
+  const cv::Point2d goal = cam.level(cv::Point2d(centre(k.markers[0])));
+  const cv::Point2d truth = cam.level(cv::Point2d(first));
+  bool seen = false;
+  for (const auto& sp : rep.servo_points()) {
+    if (std::abs(sp.x_goal - goal.x) > 1e-9 || std::abs(sp.y_goal - goal.y) > 1e-9) continue;
+    seen = true;
+    CHECK(cam.focal_px() * std::hypot(sp.x - truth.x, sp.y - truth.y) < 1.0);
+  }
+  CHECK(seen);
+  CHECK(t < 3.0);  // re-found at the first searches once the person has gone
+}
+
 TEST_CASE("repeater: commanded to move while the odometry stays put: blocked with a reason, then failed") {
   // The view keeps the markers 12 px off their key-scene positions, so the
   // servo law keeps commanding; the wheels and turret turn as commanded but

@@ -78,6 +78,17 @@ struct RepeatConfig {
   double verify_sigmas = 6.0;
   double verify_min_px = 12.0;
   int verify_below_markers = 6;       // sets this small are checked before the robot moves on them
+  // Stopped (blocked), a marker of the set lost while the robot then moved
+  // less than held_max_m is sought only where it was last tracked while servoing
+  // (moved with the still tracked markers' shift since), within
+  // held_window_px plus held_px_per_m per metre moved: the robot stands
+  // where it lost it. Without this, after an occluder left one marker
+  // tracked, the lost ones were sought around that one's offset from the
+  // key scene (tens of pixels wrong away from it), then unwindowed, where a
+  // look-alike won and the set's check dropped the good markers instead.
+  double held_max_m = 0.15;
+  double held_window_px = 8.0;
+  double held_px_per_m = 150.0;
   // Commanded but not moving: over this window, the odometry moved under
   // stuck_fraction of the translation commanded (when that is over
   // stuck_min_m): blocked for stuck_hold_s; the traversal fails the
@@ -201,6 +212,10 @@ class Repeater {
     bool wanted = false;  // in the current (or next) set
     cv::Point2f pos, prev_pos;
     bool prev_live = false;  // tracked in the previous frame too (prev_pos valid)
+    // Where it was last tracked while servoing, and the odometry then.
+    bool held = false;
+    cv::Point2f held_pos;
+    cv::Point3d held_odo;  // x, y, turret
     float residual_px = 0.0f;
     cv::Mat tmpl;  // the stored template, CV_32F, for searches
     SsdPatchTracker tracker;
@@ -222,6 +237,9 @@ class Repeater {
   // by `p`; returns how many of them are live after it.
   int acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, const ViewShift& p,
               bool predicted_only = false);
+  // The window of a lost marker at where it was last tracked while
+  // servoing: false when it has none or the robot has moved too far since.
+  bool held_window(const Track& t, cv::Point2f& centre, float& radius) const;
   bool find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radius, double min_ncc, cv::Point2f& found) const;
   // The predictor's window for marker `id` of key scene k: false when there
   // is no usable prediction.
