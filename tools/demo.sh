@@ -3,10 +3,11 @@
 # simulator. nomad-sim is the Nomad 200 in the building_loop world (the robot
 # on a pty, the turret camera as a rendered frame stream, a ground-truth log)
 # and also the person guiding it: through navd's control socket it teaches
-# navd the 59 m `loop` route in real time (teach start, teleop drive, MARK at
-# the five places, an answer to navd's proposal that the loop has come back to
-# its start, teach stop). Then `navctl repeat --to` each place in turn along
-# the loop; each arrival is scored from ground truth against the mark's true
+# navd the 31 m `west_loop` route in real time (teach start, teleop drive,
+# MARK at the four places, an answer to navd's proposal that the loop has come
+# back to its start, teach stop); the 59 m `loop` cannot be taught and
+# repeated in 3 minutes (one lap is 116 s at the Nomad 200's top speed).
+# Then `navctl repeat --to` each place in turn along the loop; each arrival is scored from ground truth against the mark's true
 # pose (position in cm, turret heading in degrees). Writes
 # build/demo/report.json, build/demo/trajectories.png (walls, taught and
 # repeated paths) and build/demo/contact_sheet.png (the map's key scenes).
@@ -22,7 +23,7 @@ build="${NAVD_DEMO_BUILD:-build}"
 [ -n "${NAVD_DEMO_BUILD:-}" ] || tools/setup.sh
 bin="$build/bin"
 world=tools/nomad-sim/worlds/building_loop.yaml
-route=loop
+route=west_loop
 run=/tmp/navd-demo   # the paths tools/demo/navd-sim.yaml names
 out="$build/demo"
 started=$(date +%s)

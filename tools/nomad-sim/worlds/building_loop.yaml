@@ -121,3 +121,17 @@ routes:
     marks:
       - { name: crossing, waypoint: 1 }
       - { name: reading-room, waypoint: 3 }
+  # The demo's loop (tools/demo.sh), 31 m so that teaching and a repeat of
+  # every place fit in its 3 minutes: round room0 counter-clockwise, east
+  # along y = 0, north through the middle corridor at x = 8, west along the
+  # middle corridor at y = 6, south down x = 0, and east again over its own
+  # first 3 m (a convergence, as `loop`).
+  - name: west_loop
+    start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
+    speed_mps: 0.45
+    waypoints: [[8.0, 0.0], [8.0, 6.0], [0.0, 6.0], [0.0, 0.0], [3.0, 0.0]]
+    marks:
+      - { name: mail-room, waypoint: 0 }
+      - { name: crossing, waypoint: 1 }
+      - { name: west-hall, waypoint: 2 }
+      - { name: home, waypoint: 4 }
