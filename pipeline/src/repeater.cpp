@@ -50,6 +50,7 @@ Repeater::Repeater(const mapstore::Map& map, const CameraModel& camera, RepeatCo
   tracks_.resize(static_cast<std::size_t>(std::max(1, config_.max_markers)));
   for (auto& t : tracks_) t.tracker = SsdPatchTracker(config_.tracker);
   points_.reserve(tracks_.size());
+  servo_scene_.markers.reserve(tracks_.size());
   events_.reserve(64);
   anchor_markers_.reserve(tracks_.size());
   motion_.resize(static_cast<std::size_t>(std::max(8.0, 4.0 * config_.stuck_window_s * 30.0)));
@@ -184,7 +185,12 @@ bool Repeater::find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radi
                                 cv::Point(cvCeil(predicted.x + radius) + half + 1, cvCeil(predicted.y + radius) + half + 1)) &
                        image;
   if (win.width < tmpl.cols + 2 || win.height < tmpl.rows + 2) return false;
-  cv::Mat w, res;
+  if (window_buf_.rows < g.rows || window_buf_.cols < g.cols) {
+    window_buf_.create(g.size(), CV_32F);
+    ncc_buf_.create(g.size(), CV_32F);
+  }
+  cv::Mat w = window_buf_(cv::Rect(0, 0, win.width, win.height));
+  cv::Mat res = ncc_buf_(cv::Rect(0, 0, win.width - tmpl.cols + 1, win.height - tmpl.rows + 1));
   g(win).convertTo(w, CV_32F);
   cv::matchTemplate(w, tmpl, res, cv::TM_CCOEFF_NORMED);
   double best = 0;
@@ -366,14 +372,14 @@ bool Repeater::stuck(const VelocityCommand& cmd, double t_s) {
 }
 
 bool Repeater::servoable(const std::vector<uint32_t>& ids) {
-  Scene s;
+  Scene& s = servo_scene_;
+  s.markers.clear();
   for (const auto& t : tracks_)
     if (t.live && contains(ids, t.id)) {
-      Marker m;
+      Marker& m = s.markers.emplace_back();
       m.id = t.id;
       m.state.position = t.pos;
       m.state.tracked = true;
-      s.markers.push_back(std::move(m));
     }
   SceneConfig tracked = config_.scene;
   tracked.min_points = std::min(tracked.min_points, config_.min_tracked_points);

@@ -311,6 +311,10 @@ class Repeater {
   bool anchoring_ = false;
   std::vector<ServoPoint> points_;
   cv::Mat scaled_;  // a stored template at the key scene's scale
+  Scene servo_scene_;  // servoable()'s, reused
+  // find_patch()'s window and correlation, views into image-sized buffers
+  // so a search does not allocate them.
+  mutable cv::Mat window_buf_, ncc_buf_;
 
   // Gap replay: the taught trail in the current odometry frame.
   std::vector<cv::Point3d> gap_path_;  // x, y, turret
