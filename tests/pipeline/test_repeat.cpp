@@ -365,12 +365,10 @@ void teach_and_repeat(const std::string& name) {
 }  // namespace
 
 TEST_CASE("repeat: corridor, taught and repeated in the closed loop, two seeds") { teach_and_repeat("corridor"); }
-// Not yet at the targets (issue 9): l_corner seed 1 ends 3.0 cm from door-a;
-// building_loop blocks for good at a handoff before mail-room. Skipped so the
-// suite stays green; run with -tc='repeat:*' -ns to see where they stand.
-TEST_CASE("repeat: l_corner, taught and repeated in the closed loop, two seeds" * doctest::skip()) {
-  teach_and_repeat("l_corner");
-}
+TEST_CASE("repeat: l_corner, taught and repeated in the closed loop, two seeds") { teach_and_repeat("l_corner"); }
+// Not yet at the targets (issue 9): building_loop blocks for good at a
+// handoff before mail-room. Skipped so the suite stays green; run with
+// -tc='repeat:*' -ns to see where it stands.
 TEST_CASE("repeat: building_loop, taught and repeated in the closed loop, two seeds" * doctest::skip()) {
   teach_and_repeat("building_loop");
 }
