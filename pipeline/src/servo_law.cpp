@@ -267,6 +267,15 @@ void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, dou
   const double seconds = std::max({metres / v_cap, radians / w_cap, c.cruise_min_s});
   const double k = 1.0 / (c.gain * seconds);
   if (k <= 1.0) return;
+  if (radians / w_cap > metres / v_cap) {
+    // A turn (on the spot, mostly): only the turn is sped up. The base's
+    // translation stays what the law asked, never amplified: at the demo's
+    // first corner the amplified remainder drove the base 0.6 m off.
+    const double side = u.v_x + c.mount_forward_m * omega;
+    u.omega_y *= k;
+    u.v_x = side + c.mount_forward_m * u.omega_y;
+    return;
+  }
   u.v_x *= k;
   u.v_z *= k;
   u.omega_y *= k;
