@@ -1018,10 +1018,30 @@ const TeachStep& Teacher::step(const cv::Mat& grey, const cv::Mat& bgr, TeachFra
   return out_;
 }
 
+// The appearance hysteresis keeps flicker from making key scenes; an
+// operator's MARK is no flicker. Marked just after markers were taken (a
+// patch lost and replaced, or the run's start), the confirmed ones alone can
+// leave the place's key scene unservoable, so the mark records every marker
+// tracked in the frame.
+const ViewedScene& Teacher::marked_view() {
+  const ViewedScene& current = selector_.current();
+  ViewedScene& v = mark_view_;
+  v.scene.markers.clear();
+  for (const auto& m : scene_.markers)
+    if (m.state.tracked) v.scene.markers.push_back(m);
+  v.scene.frame_seq = current.scene.frame_seq;
+  v.frame_seq = current.frame_seq;
+  v.stamp_s = current.stamp_s;
+  v.file.assign(current.file);
+  v.pose = current.pose;
+  v.thumbnail = current.thumbnail;
+  return v;
+}
+
 const TeachStep& Teacher::mark(const std::string& name) {
   begin_step();
   const std::size_t before = builder_.map().key_scenes.size();
-  builder_.mark(name, selector_.current());
+  builder_.mark(name, marked_view());
   note_recorded(before);
   finish_step();
   return out_;

@@ -709,6 +709,39 @@ TEST_CASE("teacher on a rendered corridor drive: key scenes at marker events, se
   CHECK(good >= known * 9 / 10);
 }
 
+TEST_CASE("teacher: MARK records every marker tracked in the frame, also those the appearance hysteresis has not confirmed yet") {
+  // A place marked just after markers were taken (here: the run's start,
+  // when none is confirmed yet) must still be a key scene the robot can
+  // servo to: the hysteresis filters flicker, not an operator's mark.
+  const sim::World w = world("corridor");
+  const pipeline::CameraModel cam = half_camera();
+  sim::Renderer r(w, cam);
+  mapstore::Map map;
+  pipeline::Teacher t(map, nullptr, cam);
+  cv::Mat bgr(cam.height, cam.width, CV_8UC3), grey(cam.height, cam.width, CV_8UC1);
+  std::size_t tracked = 0;
+  for (int f = 0; f < 3; ++f) {
+    const double x = 0.3 + 0.03 * f;
+    r.render(sim::camera_pose(cam, x, 0.0, 0.0), bgr);
+    cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+    pipeline::TeachFrame frame;
+    frame.seq = static_cast<uint64_t>(f + 1);
+    frame.stamp_s = f / 15.0;
+    frame.pose = {x, 0.0, 0.0, 0.0};
+    const pipeline::TeachStep& step = t.step(grey, bgr, frame);
+    tracked = 0;
+    for (const auto& m : step.scene->markers) tracked += m.state.tracked;
+  }
+  REQUIRE(tracked >= 3);
+  REQUIRE(t.current().scene.markers.size() < tracked);
+  t.mark("just started");
+  REQUIRE(map.places.size() == 1);
+  const mapstore::KeyScene* k = map.key_scene(map.places[0].key_scene);
+  REQUIRE(k != nullptr);
+  CHECK(k->markers.size() == tracked);
+  CHECK(k->servoable);
+}
+
 TEST_CASE("teach depth: two sightings of a point meet in the floor plane; too little baseline or parallax is unknown") {
   // A point 3 m ahead and 1 m left of the origin, 0.5 m above the cameras.
   const cv::Point3d p(3.0, 1.0, 0.5);

@@ -307,9 +307,12 @@ struct TeacherConfig {
   double refind_min_ncc = 0.8;
   MarkerSearchConfig search;  // its max_* limit what one search returns
   // Teaching does not hold a patch's scale through a one-frame jump
-  // (held_ncc_loss off): the corridor taught through the navigator with it
-  // held was repeated to 6.2 cm instead of 1.35 (test_route_navigator's
-  // closed loop; why is not yet known). Repeating holds it.
+  // (held_ncc_loss off). Held, a patch looming fast keeps a stale scale for
+  // a few frames and is lost; in test_route_navigator's closed loop that
+  // loss, just before a MARK, left the place's key scene with one marker and
+  // the repeat 6.2 cm short. MARK now records every tracked marker, yet with
+  // the scale held the same loop still ends 2.0 cm off (limit 2), so it
+  // stays off for teaching. Repeating holds it.
   SsdTrackerConfig ssd = [] {
     SsdTrackerConfig c;
     c.held_ncc_loss = -1.0;
@@ -402,6 +405,7 @@ class Teacher {
   const Sighting* first_sighting(uint32_t id) const;
   bool near_point_marker(cv::Point2f p) const;
   void gather();
+  const ViewedScene& marked_view();
   void begin_step();
   void note_recorded(std::size_t before);
   void finish_step();
@@ -420,6 +424,7 @@ class Teacher {
   std::size_t retired_head_ = 0;
   std::vector<uint64_t> cell_wait_;  // per cell: the frame from which it is searched again
   Scene scene_;
+  ViewedScene mark_view_;  // what MARK records: the current scene with every tracked marker
   TeachStep out_;
   std::vector<uint32_t> recorded_;
   cv::Mat last_grey_;  // the last frame (shares the caller's pixels), for refind
