@@ -469,13 +469,13 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   target_ = L.to > L.from ? L.from + 1 : L.from;
   status_.target = scene_at(target_).id;
   handoff_while_moving_ = while_moving;
+  handoff_started_s_ = t_s;  // a set servoable at once waited 0 s, not since the last search
   if (servoable(L.markers)) {
     if (i > 0) record_handoff(t_s, true, while_moving ? "acquired while moving" : "acquired", status_.tracked);
     mode_ = Mode::Servo;
     status_.reason = "servoing";
   } else {
     mode_ = Mode::Acquire;
-    handoff_started_s_ = t_s;
     handoff_failed_logged_ = false;
     status_.reason = "searching for the next marker set";
   }
