@@ -114,7 +114,7 @@ void RectangleFinder::size_scratch(cv::Size size) {
   points_.reserve(area / 4), sorted_.reserve(area / 4);
   chains_.reserve(area / 16), chain_start_.reserve(area / 16 + 1), fill_.reserve(area / 16);
   vertical_.reserve(1024), horizontal_.reserve(1024), dead_.reserve(1024);
-  results_.reserve(1024), kept_.reserve(1024), candidates_.reserve(1024), content_.reserve(1024);  // swapped each call: both hold either role
+  results_.reserve(1024), t_result_.reserve(1024), candidates_.reserve(1024), content_.reserve(1024);
   for (auto* lists : {&tl_of_h_, &tr_of_h_, &bl_of_v_, &br_of_v_}) {
     lists->resize(1024);
     for (auto& l : *lists) l.reserve(32);
@@ -478,7 +478,8 @@ void RectangleFinder::drop_mixed_outlines() {
 // Found quads (results_, distorted corners) wholly inside another found one
 // that are not its inner outline, and cells of a pattern. The container need not be a marker
 // itself: a quad that encloses others is rarely one that should not be
-// reported instead of them.
+// reported instead of them. Quads with T corners (t_result_) count as
+// containers and cells, and go too.
 void RectangleFinder::drop_contents() {
   const std::size_t n = results_.size();
   content_.assign(n, 0);
@@ -520,12 +521,13 @@ void RectangleFinder::drop_contents() {
     }
   std::size_t k = 0;
   for (std::size_t i = 0; i < n; ++i)
-    if (!content_[i]) results_[k++] = results_[i];
+    if (!content_[i] && !t_result_[i]) results_[k++] = results_[i];
   results_.resize(k);
 }
 
 void RectangleFinder::assemble() {
   results_.clear();
+  t_result_.clear();
   candidates_.clear();
   const double gap = config_.corner_gap_px;
   // Corner of vertical v (x = av y + bv) and horizontal h (y = ah x + bh).
@@ -613,6 +615,20 @@ void RectangleFinder::assemble() {
           };
           if ((runs_on(T, tl.x, tr.x) && runs_on(B, bl.x, br.x)) || (runs_on(L, tl.y, bl.y) && runs_on(R, tr.y, br.y)))
             continue;
+          // A marker's corner is an L: both its sides end there. A side
+          // running on far past a corner meets the other in a T, the mark
+          // of an edge of some longer structure (a stripe's edge ending on
+          // a poster's top, the ceiling's edge passing over a stripe, a
+          // poster's edges running on into the image border).
+          int t_ends = 0;
+          if (config_.max_t_ends > 0) {
+            const double frac = config_.t_run_on_fraction;
+            auto ends = [frac](const Segment& g, double c0, double c1) {
+              const double far = frac * (c1 - c0);
+              return (g.lo < c0 - far ? 1 : 0) + (g.hi > c1 + far ? 1 : 0);
+            };
+            t_ends = ends(T, tl.x, tr.x) + ends(B, bl.x, br.x) + ends(L, tl.y, bl.y) + ends(R, tr.y, br.y);
+          }
           const cv::Point2d q[4] = {tl, tr, br, bl};
           if (std::max(std::abs(T.a), std::abs(B.a)) > strict_tan && !on_wall_plane(T, B, q)) continue;
           if (calibrated_ && !horizon_consistent(q)) continue;
@@ -620,6 +636,7 @@ void RectangleFinder::assemble() {
           cand.side = {l, r, static_cast<int>(t), b};
           cand.q = {tl, tr, br, bl};
           cand.mixed = false;
+          cand.t_junctions = config_.max_t_ends > 0 && t_ends >= config_.max_t_ends;
           FoundRectangle& f = cand.found;
           f.corners = {distort(tl), distort(tr), distort(br), distort(bl)};
           // Polarity by majority: a rectangle on a mottled wall can be darker
@@ -638,25 +655,30 @@ void RectangleFinder::assemble() {
       }
     }
   }
+  // Quads with T corners still count as the outlines that show another
+  // quad to be a mix of two, or a detail inside them; only then are they
+  // dropped.
   drop_mixed_outlines();
-  for (const auto& c : candidates_)
-    if (!c.mixed) results_.push_back(c.found);
   // The same rectangle through slightly different chains: keep the best.
-  std::sort(results_.begin(), results_.end(),
-            [](const FoundRectangle& a, const FoundRectangle& b) { return a.confidence > b.confidence; });
-  std::vector<FoundRectangle>& kept = kept_;
-  kept.clear();
-  for (const auto& r : results_) {
+  std::sort(candidates_.begin(), candidates_.end(),
+            [](const Candidate& a, const Candidate& b) { return a.found.confidence > b.found.confidence; });
+  int markers = 0;
+  for (const auto& c : candidates_) {
+    if (c.mixed) continue;
+    // A quad with T corners never stands in for one without.
     bool dup = false;
-    for (const auto& k : kept) {
+    for (std::size_t k = 0; k < results_.size() && !dup; ++k) {
+      if (t_result_[k] && !c.t_junctions) continue;
       double worst = 0;
-      for (int i = 0; i < 4; ++i) worst = std::max(worst, cv::norm(r.corners[i] - k.corners[i]));
-      dup = dup || worst < 3.0;
+      for (int i = 0; i < 4; ++i) worst = std::max(worst, cv::norm(c.found.corners[i] - results_[k].corners[i]));
+      dup = worst < 3.0;
     }
-    if (!dup) kept.push_back(r);
-    if (static_cast<int>(kept.size()) >= config_.max_results) break;
+    if (dup) continue;
+    results_.push_back(c.found);
+    t_result_.push_back(c.t_junctions);
+    markers += !c.t_junctions;
+    if (markers >= config_.max_results) break;
   }
-  results_.swap(kept);
   drop_contents();
 }
 

@@ -5,7 +5,9 @@
 // or a mix of the two; a frame wider than one side shows both outlines and
 // none of their mixes; a quad inside a found one, cells sharing a side and a
 // stripe cut out of two long lines are not markers; edge points are
-// undistorted through a coarse map as accurately as through the exact one.
+// undistorted through a coarse map as accurately as through the exact one;
+// quads whose sides meet in T junctions (stripes over a poster) are not
+// markers.
 #include <doctest/doctest.h>
 
 #include <opencv2/calib3d.hpp>
@@ -186,6 +188,7 @@ TEST_CASE("a quad inside a found rectangle is its content, two quads sharing a s
     CHECK(match(finder.find(grey), stripe, 3.0) == nullptr);
     pipeline::RectangleFinderConfig bands;
     bands.max_run_on_fraction = 1e9;
+    bands.max_t_ends = 0;  // its four sides run on past its corners too
     pipeline::RectangleFinder keeping(bands);
     CHECK(match(keeping.find(grey), stripe, 1.0) != nullptr);
   }
@@ -208,4 +211,42 @@ TEST_CASE("the finder's coarse undistortion map is within 0.01 px of the exact u
     CAPTURE(k1);
     CHECK(worst < 0.01);
   }
+}
+
+TEST_CASE("a quad whose sides run on past its corners (T junctions) is not a marker; a poster beside them is") {
+  // A striped wall between a bright ceiling and a dark floor, a poster over
+  // the stripes: stripes' edges end on the ceiling's edge and on the
+  // poster's top, which both run on past them.
+  std::vector<std::pair<Quad, cv::Scalar>> scene = {{box(0, 0, 640, 100.4), cv::Scalar(225, 225, 225)},
+                                                    {box(0, 360.5, 640, 480), cv::Scalar(40, 40, 40)}};
+  for (int i = 0; i < 8; ++i)
+    scene.push_back({box(140.3 + 45.0 * i, 100.4, 162.8 + 45.0 * i, 360.5), cv::Scalar(95, 95, 95)});
+  const Quad poster = box(230.6, 230.2, 340.4, 300.7);
+  scene.push_back({poster, cv::Scalar(200, 200, 200)});
+  // And one on the plain wall beside the stripes.
+  const Quad plain = box(520.3, 200.2, 610.6, 280.4);
+  scene.push_back({plain, cv::Scalar(60, 60, 60)});
+  const cv::Mat grey = grey_of(draw(cv::Scalar(150, 150, 150), scene));
+  // Quads standing on the poster's top or on the ceiling's edge, between
+  // stripes' edges: none is a rectangle of the world.
+  auto t_quads = [&poster](const std::vector<pipeline::FoundRectangle>& found) {
+    int n = 0;
+    for (const auto& f : found)
+      n += worst_corner(poster, f) > 3.0 && (std::abs(f.corners[0].y - 100.4) < 3 || std::abs(f.corners[3].y - 230.2) < 3);
+    return n;
+  };
+  // The tall quads between stripes' edges from the ceiling's edge to the
+  // floor's would hold the poster as their content.
+  pipeline::RectangleFinderConfig on;
+  on.drop_contents = false;
+  pipeline::RectangleFinder finder(on);
+  const auto& found = finder.find(grey);
+  CHECK(match(found, plain, 1.0) != nullptr);
+  CHECK(t_quads(found) == 0);
+  pipeline::RectangleFinderConfig off = on;
+  off.max_t_ends = 0;
+  pipeline::RectangleFinder without(off);
+  const auto& all = without.find(grey);
+  CHECK(match(all, plain, 1.0) != nullptr);
+  CHECK(t_quads(all) > 0);
 }

@@ -67,6 +67,14 @@ struct RectangleFinderConfig {
   // than this fraction of their length is a band between two long lines (a
   // stripe between the ceiling's and the floor's edges), not a marker.
   double max_run_on_fraction = 0.5;
+  // A marker's sides end at its corners (an L). An end of a side running on
+  // past its corner by more than t_run_on_fraction of the side's length is a
+  // T: the side is an edge of a longer structure (a stripe's edge ending on
+  // a poster's top, the ceiling's edge over a stripe, a poster running on
+  // into the image border). A quad with max_t_ends such ends or more (of
+  // its eight) is dropped; 0 turns the rule off.
+  double t_run_on_fraction = 0.25;
+  int max_t_ends = 3;
   int max_results = 64;
 };
 
@@ -148,7 +156,8 @@ class RectangleFinder {
   // gradient is in gx_, gy_, or in ggx_, ggy_ beside the colour one.
   cv::Mat gx_, gy_, gxt_, gyt_, ggx_, ggy_, ggyt_, greyt_;
   std::vector<Segment> vertical_, horizontal_;
-  std::vector<FoundRectangle> results_, kept_;
+  std::vector<FoundRectangle> results_;
+  std::vector<char> t_result_;  // beside results_ until drop_contents: a quad with T corners, not a marker
   std::vector<char> content_;
   // Each candidate quad before duplicates are dropped: its sides (indices
   // into vertical_ L, R and horizontal_ T, B), undistorted corners.
@@ -157,6 +166,7 @@ class RectangleFinder {
     std::array<int, 4> side;  // L, R, T, B
     std::array<cv::Point2d, 4> q;
     bool mixed = false;
+    bool t_junctions = false;  // max_t_ends or more of its sides' ends run on past their corners
   };
   std::vector<Candidate> candidates_;
   struct Chain {
