@@ -629,7 +629,9 @@ int main(int argc, char** argv) {
     if (injected_hangup_s > 0 || (faults.hangup_at_s > 0 && !hung_up && now >= faults.hangup_at_s)) {
       const double for_s = injected_hangup_s > 0 ? injected_hangup_s : faults.hangup_for_s;
       if (injected_hangup_s == 0) std::fprintf(stderr, "nomad-sim: injected hang-up for %.2f s\n", for_s);
-      else std::fprintf(stderr, "nomad-sim: injected hang-up for %.2f s at t=%.4f s\n", for_s, seconds_since(start));
+      // An --inject line is logged in its own command word ("hangup"), as
+      // camera-stall and bumper are: the fault tests find it by that word.
+      else std::fprintf(stderr, "nomad-sim: injected hangup for %.2f s at t=%.4f s\n", for_s, seconds_since(start));
       link.close();
       hung_up = hung_up || injected_hangup_s == 0;
       rt::sleep_until(rt::now_ns() + static_cast<int64_t>(for_s * rt::kNsPerSec));
