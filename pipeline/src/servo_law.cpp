@@ -171,7 +171,12 @@ ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const Se
   s.rms_px = c.focal_px * std::sqrt(esum / wsum);
   // The part of the error a planar motion explains: what servoing can
   // still remove. The rest is the markers' disagreement with each other.
+  // Judged on the undamped displacement: the damping shortens the step, not
+  // the error, and on a set at one depth the damped step met the goal's
+  // tolerance 5 cm from the goal.
   {
+    const Eigen::Vector3d undamped = d.asDiagonal() * An.ldlt().solve(d.asDiagonal() * b);
+    const Eigen::Vector3d& explained = undamped.allFinite() ? undamped : delta;
     double m2 = 0.0;
     std::size_t j = 0;
     for (const ServoPoint& p : points) {
@@ -180,10 +185,10 @@ ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const Se
       if (!usable(p)) continue;
       Eigen::Vector3d rx, ry;
       point_rows(p, rx, ry);
-      const double mx = rx.dot(delta), my = ry.dot(delta);
+      const double mx = rx.dot(explained), my = ry.dot(explained);
       m2 += p.weight * r * (mx * mx + my * my);
     }
-    s.motion_px = delta.allFinite() ? c.focal_px * std::sqrt(m2 / wsum) : s.rms_px;
+    s.motion_px = explained.allFinite() ? c.focal_px * std::sqrt(m2 / wsum) : s.rms_px;
   }
   s.max_px = c.focal_px * emax;
   // Conditioning of the column-normalised system: the units of the three
@@ -282,9 +287,11 @@ void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, dou
 }
 
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                           double speed_bound, double tolerance_px) {
+                           double speed_bound, double tolerance_px, bool on_the_spot) {
   ServoOutput out;
-  out.solution = solve_camera_velocity(points, config_);
+  ServoLawConfig solve = config_;
+  if (!on_the_spot) solve.side_damping = 0.0;
+  out.solution = solve_camera_velocity(points, solve);
   if (!out.solution.ok) {
     settled_ = 0;
     return out;  // hold

@@ -106,7 +106,7 @@ struct Run {
 };
 
 Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double max_s = 90.0,
-             double speed_bound = 0.3, double depth_m = 0.0) {
+             double speed_bound = 0.3, double depth_m = 0.0, bool on_the_spot = false) {
   pipeline::ServoLaw law;
   const Goal g = goal_of(target, pts);
   const double dt = 1.0 / 15.0;
@@ -115,7 +115,7 @@ Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double m
   for (double t = 0; t < max_s; t += dt) {
     const auto pv = view(r, pts, g, depth_m);
     run.fewest_points = std::min(run.fewest_points, pv.size());
-    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound);
+    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound, 0.0, on_the_spot);
     if (out.reached) {
       run.reached = true;
       run.seconds = t;
@@ -238,6 +238,26 @@ TEST_CASE("servo law: markers all at one depth are flagged ill-conditioned") {
   CHECK(law.step(one, {}, true, 0.3).command.hold);
 }
 
+TEST_CASE("servo law: markers all at one depth, their depths true: converges, and is reached only within 2 cm and 0.5 degrees") {
+  // Damped (side_damping, for turns on the spot), the law on a set with
+  // true depths on one wall stalled 7.8 cm beside its goal, and declared it
+  // reached 4.9 cm off from a 5 cm start. Undamped it converges.
+  std::vector<Pt3> wall;
+  for (int i = 0; i < 8; ++i) wall.push_back({4.0, -1.2 + 0.35 * i, -0.6 + 0.17 * ((i * 3) % 8)});
+  const Robot target;
+  for (const double side : {0.05, 0.08, -0.08}) {
+    CAPTURE(side);
+    Robot start = target;
+    start.y = side;
+    const Run run = servo_to(start, target, wall, 90.0);
+    MESSAGE("one depth, " << side * 100 << " cm sideways: " << std::string(run.reached ? "reached" : "NOT reached") << " at "
+                          << run.err_m * 100 << " cm, " << run.err_deg << " deg in " << run.seconds << " s");
+    CHECK(run.reached);
+    CHECK(run.err_m < 0.02);
+    CHECK(run.err_deg < 0.5);
+  }
+}
+
 TEST_CASE("servo law: converges to 2 cm and 0.5 degrees from sideways, forward, backward and yaw offsets") {
   const auto pts = spread_scene();
   const Robot target;
@@ -304,7 +324,7 @@ TEST_CASE("servo law: a turn on the spot with markers at the map's default depth
   // where the goal has it; the Repeater bounds the speed to its 0.08 m/s
   // floor there (the taught speed is 0). Before the sideways damping the law
   // took the error for a sideways step (all points at one depth), drove the
-  // base 0.3 m sideways at a turret rate falling to 0.01 rad/s, and lost the
+  // base 3 m sideways at a turret rate falling to 0.01 rad/s, and lost the
   // markers.
   const auto pts = spread_scene();
   const double deg = std::numbers::pi / 180.0;
@@ -316,7 +336,7 @@ TEST_CASE("servo law: a turn on the spot with markers at the map's default depth
   start.turret -= 8 * deg;
   start.steer = 0.0;  // the wheels still point the way the robot came
   const std::size_t in_view = view(start, north, goal_of(target, north)).size();
-  const Run run = servo_to(start, target, north, 40.0, 0.08, 12.0);
+  const Run run = servo_to(start, target, north, 40.0, 0.08, 12.0, true);
   MESSAGE("turn on the spot: " << run.err_m * 100 << " cm, " << run.err_deg << " deg in " << run.seconds
                                << " s; base moved at most " << run.max_base_m * 100 << " cm, turret up to "
                                << run.max_turret_radps << " rad/s, " << run.fewest_points << " points in view at least");
@@ -328,7 +348,8 @@ TEST_CASE("servo law: a turn on the spot with markers at the map's default depth
   // One step from the start: the turret turns left (counter-clockwise, the
   // way to the goal) at the gain's rate, and the base barely translates.
   pipeline::ServoLaw law;
-  const auto out = law.step(view(start, north, goal_of(target, north), 12.0), {start.steer, start.turret}, true, 0.08);
+  const auto out =
+      law.step(view(start, north, goal_of(target, north), 12.0), {start.steer, start.turret}, true, 0.08, 0.0, true);
   REQUIRE(out.solution.ok);
   CHECK(out.command.turret_radps > 0.5 * law.config().gain * 8 * deg);
   CHECK(std::abs(out.command.trans_mps) < 0.01);

@@ -123,6 +123,9 @@ struct RepeatConfig {
   double default_depth_var = 36.0;
   double min_speed_mps = 0.08;        // floor under the taught speed bound
   double speed_margin = 1.25;         // over the taught speed
+  // Taught this little translation towards a target: a turn on the spot,
+  // where the servo law damps the base's sideways motion (side_damping).
+  double on_the_spot_m = 0.05;
   double max_turret_correction_rad = 0.6;
   int max_markers = 64;
   // The schedule: SSD patches are what the repeater tracks; sets of this

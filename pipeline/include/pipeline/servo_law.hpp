@@ -12,10 +12,12 @@
 //    the pair that agrees best judging the third). The condition number
 //    of the column-normalised, weighted L says how well sideways motion and
 //    yaw are separated: markers all at one depth leave them nearly
-//    indistinguishable, and that is flagged; the base's sideways
-//    displacement is damped by as much (side_damping), so such a set turns
-//    the turret rather than driving the base sideways (a turn on the spot
-//    whose markers have the map's default depth).
+//    indistinguishable, and that is flagged. On a turn on the spot (the
+//    caller says so) the base's sideways displacement is damped by as much
+//    (side_damping), so such a set turns the turret rather than driving the
+//    base sideways: there teaching saw no parallax and the markers have the
+//    map's default depth. Elsewhere it is not damped: with true depths on
+//    one wall, the damped law stalled 8 cm beside its goal.
 // 2. Nomad commands: turret rate omega = -omega_y; translation along the
 //    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
 //    chosen within +-90 degrees of the wheels' current direction (backing
@@ -77,6 +79,8 @@ struct ServoLawConfig {
   // less the turret's swing of the camera centre) in the column-normalised
   // normal equations, times (condition / max_condition)^4: what markers at
   // one depth cannot tell from a turn gets a turn, not a sideways drive.
+  // solve_camera_velocity applies it as given; ServoLaw::step only on a
+  // turn on the spot.
   double side_damping = 0.02;
   int robust_iterations = 4;         // reweighted solves (1: plain weighted least squares)
   double robust_k = 2.5;             // Cauchy weight scale, in robust sigmas of the residual ...
@@ -149,9 +153,10 @@ class ServoLaw {
  public:
   explicit ServoLaw(ServoLawConfig config = {}) : config_(config) {}
   // `tolerance_px` > 0 replaces fine_tolerance_px for this target (a
-  // handoff point needs less than the goal).
+  // handoff point needs less than the goal). `on_the_spot`: the taught
+  // motion to this target was a turn without translation (side_damping).
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                   double speed_bound_mps, double tolerance_px = 0.0);
+                   double speed_bound_mps, double tolerance_px = 0.0, bool on_the_spot = false);
   void reset() { settled_ = 0, direction_ = 0; }
   const ServoLawConfig& config() const { return config_; }
 
