@@ -281,7 +281,8 @@ bool Repeater::held_window(const Track& lost, cv::Point2f& centre, float& radius
   int n = 0;
   for (const auto& t : tracks_)
     if (t.live && t.held && n < 64) dx[n] = t.pos.x - t.held_pos.x, dy[n++] = t.pos.y - t.held_pos.y;
-  cv::Point2f shift(static_cast<float>(camera_.K(0, 0) * std::tan(lost.held_odo.z - odo_.turret_rad)), 0.0f);
+  // A turn left (turret angle up) moves the image right, as in acquire.
+  cv::Point2f shift(static_cast<float>(camera_.K(0, 0) * std::tan(odo_.turret_rad - lost.held_odo.z)), 0.0f);
   float spread = 0.0f;
   if (n > 0) {
     std::nth_element(dx, dx + n / 2, dx + n);
@@ -570,8 +571,10 @@ VelocityCommand Repeater::servo(double t_s) {
   double tolerance = goal ? 0.0 : config_.handoff_tolerance_px;
   const bool settling = goal && final_phase_since_s_ >= 0 && t_s - final_phase_since_s_ > config_.goal_settle_s;
   if (settling) tolerance = config_.goal_loose_px;
-  const ServoOutput out =
-      law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target, speed_bound(from, target_), tolerance);
+  const bool on_the_spot =
+      target_ > from && path_.steps[target_].metres - path_.steps[from].metres < config_.on_the_spot_m;
+  const ServoOutput out = law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target,
+                                    speed_bound(from, target_), tolerance, on_the_spot);
   if (goal && final_phase_since_s_ < 0 && out.solution.ok && out.solution.motion_px < config_.servo.final_phase_px)
     final_phase_since_s_ = t_s;
   status_.pixel_error = out.solution.rms_px;
