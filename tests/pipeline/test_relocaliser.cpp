@@ -74,7 +74,7 @@ mapstore::KeyScene key_scene_at(Rig& rig, const sim::CameraPose& p, uint32_t id,
   }
   cv::Mat thumb;
   cv::resize(rig.grey, thumb, {64, 48}, 0, 0, cv::INTER_AREA);
-  k.thumbnail = {64, 48, std::vector<uint8_t>(thumb.datastart, thumb.dataend)};
+  k.thumbnail = {64, 48, std::vector<uint8_t>(thumb.datastart, thumb.dataend), {}};  // stored raw
   return k;
 }
 
