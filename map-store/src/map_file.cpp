@@ -453,9 +453,23 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
     return os_error("cannot remove stale snapshot temp file", tmp);
 
   MapFile f;
-  f.fd_ = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC);
-  if (f.fd_ < 0) return os_error("cannot open map for writing", path);
-  if (::flock(f.fd_, LOCK_EX | LOCK_NB) != 0) return os_error("map is already open for writing by another process:", path);
+  // A snapshot or an upgrade renames a new file over the map and then lets
+  // go of the old one's lock: a lock taken on the file this open found by
+  // name can be on one already replaced, and whatever is appended there is
+  // lost. So lock, then check that the name still leads to the locked file.
+  for (int attempt = 0;; ++attempt) {
+    f.fd_ = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC);
+    if (f.fd_ < 0) return os_error("cannot open map for writing", path);
+    if (::flock(f.fd_, LOCK_EX | LOCK_NB) != 0)
+      return os_error("map is already open for writing by another process:", path);
+    struct stat held {}, named {};
+    if (::fstat(f.fd_, &held) != 0) return os_error("cannot stat map", path);
+    if (::stat(path.c_str(), &named) == 0 && named.st_dev == held.st_dev && named.st_ino == held.st_ino) break;
+    f.close();
+    if (attempt == 2)
+      return {path + ": the map was replaced (or removed) by another process three times while this one opened it for writing "
+                     "(a snapshot or an upgrade each time); nothing was written, try again"};
+  }
   f.path_ = path;
 
   std::vector<uint8_t> bytes;
