@@ -378,7 +378,7 @@ TEST_CASE("servo law: via-points are driven to at the taught speed, and turned t
   near.push_back({0.8, 0.25, -0.2});
   law.reset();
   out = law.step(view(behind, near, goal_of(target, near)), {0.0, 0.0}, false, 0.45);
-  CHECK(out.command.trans_mps > 0.1);
+  CHECK(out.command.trans_mps > 0.25);  // cruising still: 0.14 m/s without it
   CHECK(out.command.trans_mps <= cfg.cruise_depth_rate * 0.8 + 1e-9);  // the map's depth, at the goal
   // A via-point on a turn on the spot, 6 degrees to the right: the turret
   // turns clockwise as fast as cruise_min_s and the cruise rate allow (not
