@@ -165,6 +165,11 @@ bool decode_thumbnail(std::span<const uint8_t> coded, int width, int height, std
   if (coded.empty() || width <= 0 || height <= 0) return false;
   const int quality = coded[0];
   if (quality < 1 || quality > 100) return false;
+  // Every 8x8 block costs at least two bits (its DC step and its count):
+  // a size the bytes cannot hold is refused before the pixels are sized, or
+  // a 77-byte record claiming 65535 x 65535 would ask for 4 GB.
+  const std::size_t blocks = static_cast<std::size_t>((width + 7) / 8) * static_cast<std::size_t>((height + 7) / 8);
+  if (blocks * 2 > (coded.size() - 1) * 8) return false;
   const auto q = quant_table(quality);
   const auto& c = basis();
   pixels.assign(static_cast<std::size_t>(width) * height, 0);

@@ -77,6 +77,11 @@ TEST_CASE("thumbnail codec: every truncation, an extra byte, a wrong size and no
   longer.push_back(0);
   CHECK_FALSE(mapstore::decode_thumbnail(longer, 64, 48, out));
   CHECK_FALSE(mapstore::decode_thumbnail(coded, 64, 56, out));  // more blocks than were coded
+  // A size its bytes cannot hold is refused before any pixel is sized (the
+  // map reader's fuzzer found 77 bytes claiming 65535 x 65535: 4 GB).
+  std::vector<uint8_t> unsized;
+  CHECK_FALSE(mapstore::decode_thumbnail(coded, 65535, 65535, unsized));
+  CHECK(unsized.capacity() == 0);
   auto bad = coded;
   bad[0] = 0;  // quality 0
   CHECK_FALSE(mapstore::decode_thumbnail(bad, 64, 48, out));
