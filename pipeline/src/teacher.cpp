@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <ctime>
 
 namespace pipeline {
 
@@ -549,6 +550,12 @@ mapstore::DepthEstimate triangulate(const FloorCamera& ca, cv::Point2d a, const 
 
 namespace {
 
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+
 MarkerSearchConfig patch_search_config(const TeacherConfig& c) {
   MarkerSearchConfig s = c.search;
   s.max_rectangles = 0;
@@ -637,9 +644,25 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
   found_scene_.markers.reserve(config_.teach.max_markers);
 }
 
+void Teacher::lap(TeachStageTimes::Stage stage) {
+  if (!config_.time_stages) return;
+  const double now = thread_cpu_ms();
+  out_.times.ms[stage] += static_cast<float>(now - lap_ms_);
+  lap_ms_ = now;
+}
+
 Equivalence Teacher::refind(uint32_t key_scene, const Scene& key) {
   const mapstore::KeyScene* stored = builder_.map().key_scene(key_scene);
   if (stored == nullptr || last_grey_.empty()) return {};
+  // Its time counts in Build too (the builder asks for it).
+  const double began = config_.time_stages ? thread_cpu_ms() : 0.0;
+  struct Counted {
+    Teacher& t;
+    double began;
+    ~Counted() {
+      if (t.config_.time_stages) t.out_.times.ms[TeachStageTimes::Refind] += static_cast<float>(thread_cpu_ms() - began);
+    }
+  } counted{*this, began};
   if (refound_frame_ != frames_) {
     refound_.clear();
     refound_frame_ = frames_;
@@ -802,6 +825,7 @@ void Teacher::track(const cv::Mat& grey, const cv::Mat& bgr) {
         ++out_.lost;
       }
     }
+  lap(TeachStageTimes::TrackPatches);
   for (auto& s : rectangles_) {
     if (!s.active) continue;
     const RectangleTrackResult r = s.tracker.track(grey, bgr);
@@ -820,6 +844,7 @@ void Teacher::track(const cv::Mat& grey, const cv::Mat& bgr) {
       s.marker.state.tracked = false;
     }
   }
+  lap(TeachStageTimes::TrackRectangles);
   for (auto& s : colours_) {
     if (!s.active) continue;
     if (bgr.empty()) {
@@ -845,6 +870,7 @@ void Teacher::track(const cv::Mat& grey, const cv::Mat& bgr) {
                    {static_cast<float>(w.x), static_cast<float>(w.y + w.height)}}};
     st.confidence = r.support;
   }
+  lap(TeachStageTimes::TrackColour);
 }
 
 void Teacher::gather() {
@@ -883,7 +909,9 @@ void Teacher::acquire(const cv::Mat& grey, const cv::Mat& bgr, const FloorCamera
   const bool starved = !out_.servoable;
   // Point markers, in the cells that hold none.
   if (starved || out_.patches < config_.refill_below) acquire_points(grey, cam, starved);
+  lap(TeachStageTimes::AcquirePoints);
   acquire_landmarks(grey, bgr, cam, starved);
+  lap(TeachStageTimes::AcquireLandmarks);
 }
 
 void Teacher::acquire_points(const cv::Mat& grey, const FloorCamera& cam, bool starved) {
@@ -974,6 +1002,7 @@ void Teacher::acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const F
 }
 
 void Teacher::begin_step() {
+  out_.times = {};
   recorded_.clear();
   out_.recorded = {};
 }
@@ -991,6 +1020,7 @@ void Teacher::finish_step() {
 
 const TeachStep& Teacher::step(const cv::Mat& grey, const cv::Mat& bgr, TeachFrame frame) {
   CV_Assert(grey.type() == CV_8UC1);
+  if (config_.time_stages) lap_ms_ = thread_cpu_ms();
   begin_step();
   ++frames_;
   out_.acquired = out_.lost = 0;
@@ -1002,19 +1032,25 @@ const TeachStep& Teacher::step(const cv::Mat& grey, const cv::Mat& bgr, TeachFra
   // first frame, before any colour patch, so that one costs nothing later.
   if (!bgr.empty() && !colours_.empty()) colours_.front().tracker.reserve(bgr.size());
   pyramid_.build(grey, config_.ssd.levels);
+  lap(TeachStageTimes::Pyramid);
   track(grey, bgr);
   gather();
+  lap(TeachStageTimes::Gather);
   acquire(grey, bgr, cam);
   if (out_.acquired > 0) gather();
+  lap(TeachStageTimes::Gather);
   out_.points.frame_seq = frame.seq;
   scene_.frame_seq = frame.seq;
 
   const std::size_t before = builder_.map().key_scenes.size();
   builder_.odometry(frame.stamp_s, frame.pose);
   frame.grey = &grey;
-  for (const auto& change : selector_.step(scene_, frame)) builder_.scene_change(*change.viewed, change.reason);
+  const auto changes = selector_.step(scene_, frame);
+  lap(TeachStageTimes::Select);
+  for (const auto& change : changes) builder_.scene_change(*change.viewed, change.reason);
   note_recorded(before);
   finish_step();
+  lap(TeachStageTimes::Build);
   return out_;
 }
 

@@ -113,8 +113,9 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
       if (have_odom) out.odometry_m += std::hypot(o.x_m - last_x, o.y_m - last_y);
       last_x = o.x_m, last_y = o.y_m, have_odom = true;
       const StepStart began;
-      teacher.step(loop.grey(), loop.bgr(), f);
+      const pipeline::TeachStep& step = teacher.step(loop.grey(), loop.bgr(), f);
       note_step(config, began);
+      if (config.teach_stages) config.teach_stages->push_back(step.times);
       truth_at[f.seq] = floor_pose(loop.frame_truth());
       const auto& p = loop.frame_truth().camera.position;
       out.path.emplace_back(p[0], p[1]);

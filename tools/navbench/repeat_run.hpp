@@ -40,6 +40,8 @@ struct LoopConfig {
   // Likewise the step's CPU time on its own thread (CLOCK_THREAD_CPUTIME_ID):
   // what one core does, without the waits of a loaded machine.
   std::vector<double>* step_cpu_ms = nullptr;
+  // Likewise each teaching step's stage times (set teacher.time_stages).
+  std::vector<pipeline::TeachStageTimes>* teach_stages = nullptr;
   // When set, the traversal is logged here: every handoff as it happens and,
   // each `trace_period_s` of simulated time, the key scene servoed to, the
   // markers tracked, the pixel error and what the repeater is doing.

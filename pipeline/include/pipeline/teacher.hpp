@@ -321,6 +321,31 @@ struct TeacherConfig {
   RectangleTrackerConfig rectangle;
   ColourTrackerConfig colour;
   DepthConfig depth;
+  // Time each stage of step() on the thread's CPU clock (navbench step);
+  // off, step() reads no clock.
+  bool time_stages = false;
+};
+
+// Where one teaching step's time went: thread CPU milliseconds per stage
+// (all zero unless TeacherConfig::time_stages).
+struct TeachStageTimes {
+  enum Stage : std::size_t {
+    Pyramid,          // the SSD trackers' image pyramid
+    TrackPatches,     // SSD patches (and the exit-margin and overlap rules)
+    TrackRectangles,  // RectangleTracker per rectangle
+    TrackColour,      // ColourPatchTracker per colour patch
+    Gather,           // the tracked scene and points, C(s)
+    AcquirePoints,    // patch selection in cells without a point marker
+    AcquireLandmarks, // MarkerSearch for rectangles and colour patches
+    Select,           // KeySceneSelector: hysteresis, history, thumbnail
+    Build,            // MapBuilder: key scene recording, matching, proposals
+    Refind,           // of Build: re-finding taught markers while familiar
+    kStages
+  };
+  static constexpr std::array<const char*, kStages> names = {
+      "pyramid", "track_patches", "track_rectangles", "track_colour", "gather",
+      "acquire_points", "acquire_landmarks", "select", "build", "refind"};
+  std::array<float, kStages> ms{};
 };
 
 // What one frame of teaching produced, for the stages after it. Pointers
@@ -334,6 +359,7 @@ struct TeachStep {
   bool searched = false;                               // MarkerSearch ran this frame
   std::optional<Proposal> proposal;                    // the oracle's pending question
   std::span<const uint32_t> recorded;                  // key scenes recorded by this call
+  TeachStageTimes times;                               // step() only (zeros otherwise)
 };
 
 class Teacher {
@@ -409,6 +435,8 @@ class Teacher {
   void begin_step();
   void note_recorded(std::size_t before);
   void finish_step();
+  // TeacherConfig::time_stages: the CPU time since the last lap goes to `stage`.
+  void lap(TeachStageTimes::Stage stage);
 
   TeacherConfig config_;
   CameraModel camera_;
@@ -440,6 +468,7 @@ class Teacher {
   cv::Mat refind_template_, refind_scores_;
   uint64_t frames_ = 0;
   uint32_t next_marker_id_ = 1;
+  double lap_ms_ = 0.0;  // thread CPU time at the last lap
 };
 
 // Between pipeline markers and the stored form.
