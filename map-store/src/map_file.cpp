@@ -308,50 +308,103 @@ std::vector<uint8_t> snapshot_bytes(const Map& map, uint64_t epoch) {
   return file;
 }
 
-// Rewrites the map at `path`, held open and locked as `fd`, as a snapshot
-// in the current format before anything is appended to it: a version-N
-// reader would otherwise meet newer records mid-file. Crash-safe as a
-// snapshot (temp, fsync, rename, directory fsync), and the temp file is
-// locked before its rename, so no other writer can slip in between. On
-// success `fd` is the new file and `report` describes it.
-Status upgrade(const std::string& path, const Map& map, ReadReport& report, int& fd) {
-  const uint32_t from = report.header.version;
+// Reads the map file `path` names, refusing unless it is the one held open
+// as `held` (a writer's file, locked): the bytes an upgrade rewrites must be
+// the locked file's own.
+Status read_held(const std::string& path, int held, std::vector<uint8_t>& out) {
+  struct stat h {}, named {};
+  if (::fstat(held, &h) != 0) return os_error("cannot stat map", path);
+  if (Status s = read_all(path, out); !s.ok()) return s;
+  if (::stat(path.c_str(), &named) != 0 || named.st_dev != h.st_dev || named.st_ino != h.st_ino)
+    return {path + ": the map was replaced by another process while this one held it open for writing; nothing was "
+                   "written"};
+  return {};
+}
+
+// A name beside `path` for the file of format `from` an upgrade keeps:
+// MAP.v2, or MAP.v2.1, MAP.v2.2, ... when that is taken by another file.
+// The file itself (`held`) may already have the name: an upgrade that
+// crashed after linking it and before its rename.
+Status keep_old_file(const std::string& path, int held, uint32_t from, std::string& kept) {
+  struct stat h {};
+  if (::fstat(held, &h) != 0) return os_error("cannot stat map", path);
+  const std::string base = path + ".v" + std::to_string(from);
+  for (int n = 0; n < 100; ++n) {
+    kept = n == 0 ? base : base + "." + std::to_string(n);
+    if (::link(path.c_str(), kept.c_str()) != 0 && errno != EEXIST) return os_error("cannot keep the old map as", kept);
+    struct stat k {};
+    if (::stat(kept.c_str(), &k) == 0 && k.st_dev == h.st_dev && k.st_ino == h.st_ino) return {};
+  }
+  return {path + ": cannot keep the old map: " + base + " and its 99 numbered successors are other files"};
+}
+
+// The upgrade of the map file held open and locked as `fd` (format `from`,
+// `records` records when it was opened), as a snapshot in the current
+// format, before the first record is appended: a version-N reader would
+// otherwise meet newer records mid-file. The old file stays beside it under
+// another name (keep_old_file, a hard link: no copy, no space), for a navd
+// that reads only version `from`. Crash-safe at every step: the snapshot is
+// replayed in memory and must give the same map; then temp created
+// exclusively and locked (no other writer can take the new file between its
+// rename and this writer's use of it), written, fsync'ed; the old file
+// linked to its kept name and the directory fsync'ed (so the name survives
+// before the map's own name moves); the temp renamed over the map, the
+// directory fsync'ed. `renamed` says whether the new file became the map:
+// then `fd` is it and `fresh` describes it, even when the directory's last
+// fsync failed.
+Status upgrade(const std::string& path, uint32_t from, uint64_t records, int& fd, ReadReport& fresh, std::string& note,
+               bool& renamed) {
+  renamed = false;
+  const std::string failed = path + ": cannot upgrade from map format version " + std::to_string(from) +
+                             " at the first append (the file is left as it was): ";
+  std::vector<uint8_t> old;
+  if (Status s = read_held(path, fd, old); !s.ok()) return {failed + s.message, s.code};
+  Map map;
+  ReadReport was;
+  uint64_t bad = 0;
+  if (Status s = scan(path, old, map, was, false, bad); !s.ok()) return {failed + s.message};
+  if (was.records != records || was.header.version != from)
+    return {failed + "it changed since it was opened (" + std::to_string(was.records) + " records, version " +
+            std::to_string(was.header.version) + ")"};
   const std::vector<uint8_t> bytes = snapshot_bytes(map, random_epoch());
   // The old file goes only for one that is known to replay to the same map.
   Map check;
-  ReadReport fresh;
-  uint64_t bad = 0;
   if (Status s = scan(path, bytes, check, fresh, true, bad); !s.ok() || !(check == map))
-    return {path + ": cannot upgrade from map format version " + std::to_string(from) +
-            ": its version-" + std::to_string(kFormatVersion) + " snapshot does not replay to the same map (a bug; " +
-            "the file is left as it was)" + (s.ok() ? "" : ": " + s.message)};
+    return {failed + "its version-" + std::to_string(kFormatVersion) + " snapshot does not replay to the same map (a bug)" +
+            (s.ok() ? "" : ": " + s.message)};
   struct stat st {};
   if (::fstat(fd, &st) != 0) return os_error("cannot stat map", path);
   const std::string tmp = snapshot_temp_path(path);
   const int nfd = ::open(tmp.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_APPEND | O_CLOEXEC, st.st_mode & 07777);
-  if (nfd < 0) return os_error("cannot create", tmp);
+  if (nfd < 0) {
+    const Status e = os_error("cannot create", tmp);
+    return {failed + e.message, e.code};
+  }
+  std::string kept;
   Status s;
   if (::flock(nfd, LOCK_EX | LOCK_NB) != 0) s = os_error("cannot lock", tmp);
   if (s.ok()) s = write_all(nfd, bytes.data(), bytes.size(), tmp);
   if (s.ok() && ::fsync(nfd) != 0) s = os_error("cannot fsync", tmp);
+  if (s.ok()) s = keep_old_file(path, fd, from, kept);
+  if (s.ok()) s = fsync_directory(path);
   if (s.ok() && ::rename(tmp.c_str(), path.c_str()) != 0) s = os_error("cannot rename the upgraded map over", path);
   if (!s.ok()) {
+    // A kept name, if made, stays: it is the map's own file, and the next
+    // upgrade finds and reuses it.
     ::unlink(tmp.c_str());
     ::close(nfd);
-    return {path + ": cannot upgrade from map format version " + std::to_string(from) + " (the file is left as it was): " +
-            s.message, s.code};
+    return {failed + s.message, s.code};
   }
   // Renamed: the new file is the map from here on, even if the directory's
   // fsync fails (then only its name may not yet survive a power cut).
   ::close(fd);
   fd = nfd;
-  if (s = fsync_directory(path); !s.ok()) return s;
-  const std::string note = path + ": upgraded from map format version " + std::to_string(from) + " to " +
-                           std::to_string(kFormatVersion) + " (" + std::to_string(fresh.records) +
-                           " records, written as a snapshot) before appending";
-  fresh.note = report.note.empty() ? note : report.note + "; " + note;
-  report = fresh;
-  return {};
+  renamed = true;
+  note = path + ": upgraded from map format version " + std::to_string(from) + " to " + std::to_string(kFormatVersion) +
+         " at the first append (" + std::to_string(fresh.records) + " records, written as a snapshot); the version-" +
+         std::to_string(from) + " file is kept as " + kept + " for an older navd";
+  if (!was.note.empty()) note += "; " + was.note;
+  return fsync_directory(path);
 }
 
 }  // namespace
@@ -417,6 +470,9 @@ MapFile& MapFile::operator=(MapFile&& o) noexcept {
     durable_seq_ = o.durable_seq_;
     durable_size_ = o.durable_size_;
     vouched_seq_ = o.vouched_seq_;
+    version_ = o.version_;
+    note_ = std::move(o.note_);
+    unframed_ = std::move(o.unframed_);
     pending_ = std::move(o.pending_);
   }
   return *this;
@@ -477,13 +533,17 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
   Map replayed;
   uint64_t bad = 0;
   if (Status s = scan(path, bytes, replayed, report, false, bad); !s.ok()) return s;
-  if (report.torn_tail) {
+  // A file of an older version is not written here at all (a session that
+  // only repeats leaves it as it was, for a rollback and on a full disk):
+  // its torn tail goes with the upgrade at the first append.
+  f.version_ = report.header.version;
+  if (report.torn_tail && f.version_ == kFormatVersion) {
     if (::ftruncate(f.fd_, static_cast<off_t>(report.valid_bytes)) != 0 || ::fdatasync(f.fd_) != 0)
       return os_error("cannot truncate the torn tail of", path);
+  } else if (report.torn_tail) {
+    report.note += " (left in this version-" + std::to_string(f.version_) + " file until the first append upgrades it)";
   }
   if (!removed.empty()) report.note = report.note.empty() ? removed : report.note + "; " + removed;
-  if (report.header.version < kFormatVersion)
-    if (Status s = upgrade(path, replayed, report, f.fd_); !s.ok()) return s;
   f.epoch_ = report.header.epoch;
   f.next_seq_ = report.records + 1;
   f.durable_seq_ = report.records;
@@ -498,21 +558,52 @@ Status MapFile::append(RecordType type, std::span<const uint8_t> payload, uint8_
   if (fd_ < 0) return {"map file is not open"};
   if (payload.size() > kMaxRecordPayload)
     return {path_ + ": a " + name(type) + " record of " + std::to_string(payload.size()) + " bytes is over the limit"};
+  // Framed only once the file is upgraded: its epoch and sequence numbers
+  // are the new file's.
+  if (version_ < kFormatVersion) {
+    unframed_.push_back({type, flags, std::vector<uint8_t>(payload.begin(), payload.end())});
+    return {};
+  }
+  frame(type, payload, flags);
+  return {};
+}
+
+void MapFile::frame(RecordType type, std::span<const uint8_t> payload, uint8_t flags) {
   // A Commit needs no one to vouch for it: losing it loses no edit.
   vouched_seq_ = type == RecordType::Commit ? next_seq_ : durable_seq_;
   encode_record(pending_, next_seq_++, durable_seq_, epoch_tag(epoch_), type, flags, payload);
-  return {};
+}
+
+Status MapFile::upgrade_before_writing() {
+  ReadReport fresh;
+  bool renamed = false;
+  const Status s = upgrade(path_, version_, durable_seq_, fd_, fresh, note_, renamed);
+  if (!renamed) return s;
+  version_ = kFormatVersion;
+  epoch_ = fresh.header.epoch;
+  next_seq_ = fresh.records + 1;
+  durable_seq_ = fresh.records;
+  durable_size_ = fresh.valid_bytes;
+  vouched_seq_ = fresh.vouched_seq;
+  for (const Unframed& u : unframed_) frame(u.type, u.payload, u.flags);
+  unframed_.clear();
+  return s;
 }
 
 Status MapFile::seal() {
   if (Status s = sync(); !s.ok()) return s;
+  // Nothing this writer appended: an old version's file stays as it is.
+  if (version_ < kFormatVersion) return {};
   if (vouched_seq_ >= durable_seq_) return {};
-  if (Status s = append(RecordType::Commit, {}); !s.ok()) return s;
+  frame(RecordType::Commit, {}, 0);
   return sync();
 }
 
 Status MapFile::sync() {
   if (fd_ < 0) return {"map file is not open"};
+  // A failed upgrade keeps the records unframed: the next sync tries again.
+  if (!unframed_.empty())
+    if (Status s = upgrade_before_writing(); !s.ok()) return s;
   if (pending_.empty()) return {};
   if (Status s = write_all(fd_, pending_.data(), pending_.size(), path_); !s.ok()) {
     // Cut a partial write back off, so the next sync appends after the

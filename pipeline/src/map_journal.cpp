@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cerrno>
+#include <cstdio>
 #include <vector>
 
 #include "rt/clock.hpp"
@@ -145,6 +146,10 @@ void MapJournal::run() {
     // A failed sync keeps the records queued in the file, so a later one
     // that succeeds makes them durable too; durable() waits for that.
     if (s.ok()) s = file_.sync();
+    if (const std::string note = file_.take_note(); !note.empty()) {
+      if (config_.log) config_.log(note);
+      else std::fprintf(stderr, "%s\n", note.c_str());
+    }
     if (s.ok()) {
       durable_.store(batch.back().ticket, std::memory_order_release);
       batches_.fetch_add(1, std::memory_order_relaxed);

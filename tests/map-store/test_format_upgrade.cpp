@@ -1,18 +1,23 @@
 // Map format 3 beside the older versions: a version-2 (or 1) file reads with
-// its meaning unchanged and is left as it is by readers; opening it for
-// appending first rewrites it as a version-3 snapshot, so no file mixes
-// versions, and a crash at any step of that loses nothing; a version newer
-// than this build reads is refused by file and byte.
+// its meaning unchanged and is left as it is by readers, and by a writer
+// that never appends (a session that only repeats); the first append
+// rewrites it as a version-3 snapshot and keeps the old file beside it
+// (MAP.v2), so no file mixes versions, a rollback has its file, and a crash
+// at any step of that loses nothing; a version newer than this build reads
+// is refused by file and byte.
 #include <doctest/doctest.h>
 
 #include <sys/stat.h>
 
+#include <chrono>
 #include <cstring>
 #include <filesystem>
+#include <thread>
 
 #include "map_fixtures.hpp"
 #include "map_store/crc32c.hpp"
 #include "map_store/map_file.hpp"
+#include "pipeline/map_journal.hpp"
 
 namespace {
 
@@ -75,18 +80,33 @@ std::vector<uint8_t> old_file(const std::string& path, uint32_t version, Map& ex
   return bytes;
 }
 
-// Opens for appending (which upgrades), appends key scene 4, closes.
-void append_one(const std::string& path, Map& map, ReadReport& r) {
+std::vector<uint8_t> key_scene_4() {
+  auto k4 = flagged_key_scene(1);  // its descriptors in full: a format-1 map has no marker 1 to share with
+  k4.id = 4;
+  return mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k4, true, {}); });
+}
+
+// Opens for appending, appends key scene 4 (the first append upgrades an
+// older file), syncs, closes; the upgrade's note, if any.
+std::string append_one(const std::string& path, Map& map, ReadReport& r) {
   MapFile f;
   const auto s = MapFile::open(path, map, r, f);
   REQUIRE_MESSAGE(s.ok(), s.message);
-  auto k4 = flagged_key_scene(1);  // its descriptors in full: a format-1 map has no marker 1 to share with
-  k4.id = 4;
-  const auto payload =
-      mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k4, true, {}); });
+  const auto payload = key_scene_4();
   REQUIRE(f.append(RecordType::KeyScene, payload).ok());
-  REQUIRE(f.sync().ok());
+  const auto synced = f.sync();
+  REQUIRE_MESSAGE(synced.ok(), synced.message);
+  CHECK(f.version() == 3);
   REQUIRE(mapstore::apply_record(map, RecordType::KeyScene, payload).empty());
+  return f.take_note();
+}
+
+// The key scenes of `m` without the last one appended by append_one.
+Map without_key_scene_4(Map m) {
+  m.key_scenes.pop_back();
+  m.sequences[0].key_scenes.pop_back();
+  m.sequences[0].trails.pop_back();
+  return m;
 }
 
 }  // namespace
@@ -110,90 +130,253 @@ TEST_CASE("map format 3: a version-2 file reads with its meaning unchanged, and 
   CHECK(fixtures::read_bytes(path) == bytes);
 }
 
-TEST_CASE("map format 3: opening a version-2 or version-1 file for appending upgrades it to a version-3 snapshot first") {
+TEST_CASE("map format 3: a session that only opens a version-2 or -1 map (repeats) leaves the file byte for byte") {
   for (const uint32_t version : {2u, 1u}) {
     CAPTURE(version);
     TempDir dir;
     const std::string path = dir.file("old.navmap");
     Map expected;
-    old_file(path, version, expected);
+    auto bytes = old_file(path, version, expected);
+    // Unsealed, and a torn tail after it: neither the seal nor the cut is
+    // written to an old file that nothing is appended to.
+    bytes.resize(bytes.size() - mapstore::kRecordHeaderBytes);  // the seal's Commit record
+    bytes.insert(bytes.end(), {1, 2, 3, 4, 5, 6, 7});
+    fixtures::write_bytes(path, bytes);
+    Map m;
+    ReadReport r;
+    {
+      MapFile f;
+      REQUIRE(MapFile::open(path, m, r, f).ok());
+      CHECK(f.version() == version);
+      CHECK(m == expected);
+      CHECK(contains(r.note, "torn tail"));
+      CHECK(contains(r.note, "left in this version-" + std::to_string(version) + " file until the first append"));
+      REQUIRE(f.sync().ok());
+      REQUIRE(f.seal().ok());
+    }
+    // As navd opens it (the teach journal, opened at start and closed at
+    // stop, its seal included).
+    std::string note;
+    auto j = pipeline::MapJournal::open(path, m, note);
+    REQUIRE(j);
+    CHECK(m == expected);
+    REQUIRE((*j)->close().ok());
+    j->reset();
+    CHECK(fixtures::read_bytes(path) == bytes);
+    CHECK_FALSE(std::filesystem::exists(path + ".v" + std::to_string(version)));
+    CHECK_FALSE(std::filesystem::exists(mapstore::snapshot_temp_path(path)));
+  }
+}
+
+TEST_CASE("map format 3: the first append to a version-2 or -1 map upgrades it to version 3 and keeps the old file as MAP.v2") {
+  for (const uint32_t version : {2u, 1u}) {
+    CAPTURE(version);
+    TempDir dir;
+    const std::string path = dir.file("old.navmap");
+    const std::string kept = path + ".v" + std::to_string(version);
+    Map expected;
+    const auto bytes = old_file(path, version, expected);
     REQUIRE(::chmod(path.c_str(), 0600) == 0);
     Map live;
     ReadReport r;
-    append_one(path, live, r);
-    CHECK(contains(r.note, path + ": upgraded from map format version " + std::to_string(version) + " to 3 (5 records"));
-    CHECK(r.header.version == 3);
-    CHECK(r.records == 5);  // as a snapshot: 3 key scenes, their sequence, the place
+    const std::string note = append_one(path, live, r);
+    CHECK(note == path + ": upgraded from map format version " + std::to_string(version) +
+                      " to 3 at the first append (5 records, written as a snapshot); the version-" +
+                      std::to_string(version) + " file is kept as " + kept + " for an older navd");
+    CHECK(r.header.version == version);  // the report describes the file as it was opened
     CHECK_FALSE(std::filesystem::exists(mapstore::snapshot_temp_path(path)));
     struct stat st {};
     REQUIRE(::stat(path.c_str(), &st) == 0);
     CHECK((st.st_mode & 0777) == 0600);
+    // The kept file is the old one, byte for byte, and reads as it did.
+    CHECK(fixtures::read_bytes(kept) == bytes);
+    Map old;
+    REQUIRE(mapstore::read_map(kept, old, r).ok());
+    CHECK(r.header.version == version);
+    CHECK(old == expected);
 
     Map m;
     REQUIRE(mapstore::read_map(path, m, r).ok());
     CHECK(r.header.version == 3);
+    CHECK(r.records == 6);  // the snapshot (3 key scenes, their sequence, the place) and key scene 4
     CHECK(m == live);
-    Map old_part = m;
-    old_part.key_scenes.pop_back();
-    old_part.sequences[0].key_scenes.pop_back();
-    old_part.sequences[0].trails.pop_back();
-    CHECK(old_part == expected);
+    CHECK(without_key_scene_4(m) == expected);
     CHECK(mapstore::check_map(path).status.ok());
-    // A version-3 file is not upgraded again.
+    // A version-3 file is not upgraded again, and the kept file stays.
     MapFile f;
     REQUIRE(MapFile::open(path, m, r, f).ok());
-    CHECK_FALSE(contains(r.note, "upgraded"));
+    REQUIRE(f.append(RecordType::Place, mapstore::encoded([](std::span<uint8_t> o) {
+                       return mapstore::encode_place(o, {"door", 4});
+                     })).ok());
+    REQUIRE(f.sync().ok());
+    CHECK(f.take_note().empty());
+    CHECK(fixtures::read_bytes(kept) == bytes);
   }
 }
 
-TEST_CASE("map format 3: an upgrade cut off at any byte, or a crash after it, loses nothing") {
+TEST_CASE("map format 3: MAP.v2 taken by another file: the old map is kept as MAP.v2.1") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   Map expected;
-  const auto v2 = old_file(path, 2, expected);
-  // What the upgrade writes, from a run that completed.
-  Map upgraded_map;
+  const auto bytes = old_file(path, 2, expected);
+  fixtures::write_bytes(path + ".v2", {'o', 't', 'h', 'e', 'r'});
+  Map live;
   ReadReport r;
-  {
-    MapFile f;
-    REQUIRE(MapFile::open(path, upgraded_map, r, f).ok());
-  }
-  const auto v3 = fixtures::read_bytes(path);
-  REQUIRE(upgraded_map == expected);
+  CHECK(contains(append_one(path, live, r), "kept as " + path + ".v2.1 for"));
+  CHECK(fixtures::read_bytes(path + ".v2.1") == bytes);
+  CHECK(fixtures::read_bytes(path + ".v2") == std::vector<uint8_t>{'o', 't', 'h', 'e', 'r'});
+}
 
-  // Killed while writing the temp file (before its rename): the version-2
-  // file is whole, the partial temp goes, and the upgrade starts over.
+TEST_CASE("map format 3: an upgrade that cannot be written fails its sync and leaves the map as it was, the records queued") {
+  TempDir dir;
+  const std::string path = dir.file("v2.navmap");
+  Map expected;
+  const auto bytes = old_file(path, 2, expected);
+  Map m;
+  ReadReport r;
+  MapFile f;
+  REQUIRE(MapFile::open(path, m, r, f).ok());
+  // The temp file's name taken by a directory: its exclusive create fails,
+  // as it would on a full disk or a read-only directory.
   const std::string tmp = mapstore::snapshot_temp_path(path);
-  for (std::size_t cut = 0; cut <= v3.size(); cut += cut < 80 ? 1 : 37) {
+  REQUIRE(std::filesystem::create_directory(tmp));
+  REQUIRE(f.append(RecordType::KeyScene, key_scene_4()).ok());
+  const auto s = f.sync();
+  CHECK(contains(s.message, path + ": cannot upgrade from map format version 2 at the first append (the file is left as it was)"));
+  CHECK(f.version() == 2);
+  CHECK(fixtures::read_bytes(path) == bytes);
+  CHECK_FALSE(std::filesystem::exists(path + ".v2"));
+  // Room again: the next sync upgrades, and writes the record kept queued.
+  std::filesystem::remove(tmp);
+  REQUIRE(f.sync().ok());
+  CHECK(f.version() == 3);
+  CHECK(fixtures::read_bytes(path + ".v2") == bytes);
+  Map back;
+  REQUIRE(mapstore::read_map(path, back, r).ok());
+  CHECK(without_key_scene_4(back) == expected);
+}
+
+TEST_CASE("map format 3: navd's journal on a version-2 map: a failed upgrade skips no record, and the retry writes them in order") {
+  TempDir dir;
+  const std::string path = dir.file("v2.navmap");
+  Map expected;
+  const auto bytes = old_file(path, 2, expected);
+  Map m;
+  std::string note;
+  std::vector<std::string> logged;
+  pipeline::MapJournalConfig config;
+  config.log = [&](const std::string& line) { logged.push_back(line); };
+  auto j = pipeline::MapJournal::open(path, m, note, config);
+  REQUIRE(j);
+  auto& journal = **j;
+  const std::string tmp = mapstore::snapshot_temp_path(path);
+  REQUIRE(std::filesystem::create_directory(tmp));  // the upgrade's temp cannot be made
+  auto k4 = flagged_key_scene(1);
+  k4.id = 4;
+  REQUIRE(journal.key_scene(k4, true, {}) == 1);
+  for (int i = 0; i < 2000 && !journal.failed(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  REQUIRE(journal.failed());
+  CHECK(contains(journal.error(), "cannot upgrade from map format version 2"));
+  CHECK(journal.durable() == 0);
+  CHECK(fixtures::read_bytes(path) == bytes);
+  // The place names key scene 4: written without it, the file would be refused.
+  std::filesystem::remove(tmp);
+  REQUIRE(journal.place({"door", 4}) == 2);
+  for (int i = 0; i < 2000 && journal.durable() < 2; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  CHECK(journal.durable() == 2);
+  REQUIRE_FALSE(journal.close().ok());  // it did fail once, and says so
+  REQUIRE(logged.size() == 1);
+  CHECK(contains(logged[0], "kept as " + path + ".v2 for an older navd"));
+  Map back;
+  ReadReport r;
+  REQUIRE(mapstore::read_map(path, back, r).ok());
+  CHECK(back.key_scenes.size() == 4);
+  REQUIRE(back.places.size() == 2);
+  CHECK(back.places[1].key_scene == 4);
+  CHECK(fixtures::read_bytes(path + ".v2") == bytes);
+}
+
+TEST_CASE("map format 3: an upgrade killed at any step, or a crash after it, loses nothing") {
+  TempDir dir;
+  const std::string path = dir.file("v2.navmap");
+  const std::string kept = path + ".v2", tmp = mapstore::snapshot_temp_path(path);
+  Map expected;
+  const auto v2 = old_file(path, 2, expected);
+  // What the upgrade writes, from a run that completed: the snapshot alone,
+  // the appended record cut off.
+  std::vector<uint8_t> v3;
+  {
+    Map m;
+    ReadReport r;
+    append_one(path, m, r);
+    v3 = fixtures::read_bytes(path);
+    v3.resize(v3.size() - mapstore::kRecordHeaderBytes - key_scene_4().size());
+    REQUIRE(fixtures::read_bytes(kept) == v2);
+  }
+  std::filesystem::remove(kept);
+  // Opens (nothing written), appends key scene 4 (the upgrade, if any) and
+  // checks that the map is whole, the kept file the version-2 one, and the
+  // temp file gone.
+  auto reopen_and_append = [&](const std::string& removed_note) {
+    Map m;
+    ReadReport r;
+    const std::string note = append_one(path, m, r);
+    CHECK(contains(r.note, removed_note));
+    CHECK(without_key_scene_4(m) == expected);
+    Map back;
+    REQUIRE(mapstore::read_map(path, back, r).ok());
+    CHECK(r.header.version == 3);
+    CHECK(back == m);
+    CHECK(fixtures::read_bytes(kept) == v2);
+    CHECK_FALSE(std::filesystem::exists(tmp));
+    return note;
+  };
+
+  // Killed while writing the temp file (before the link and the rename):
+  // the version-2 file is whole and not yet kept; the partial temp goes at
+  // the next open, and the next append upgrades again (tried at every 8th
+  // cut: each costs four fsyncs).
+  int tried = 0;
+  for (std::size_t cut = 0; cut <= v3.size(); cut += cut < 80 ? 1 : 37, ++tried) {
     CAPTURE(cut);
     fixtures::write_bytes(path, v2);
+    std::filesystem::remove(kept);
     fixtures::write_bytes(tmp, std::vector<uint8_t>(v3.begin(), v3.begin() + static_cast<std::ptrdiff_t>(cut)));
     Map m;
-    MapFile f;
-    const auto s = MapFile::open(path, m, r, f);
-    REQUIRE_MESSAGE(s.ok(), s.message);
+    ReadReport r;
+    {
+      MapFile f;
+      REQUIRE(MapFile::open(path, m, r, f).ok());  // a repeat-only session: the temp goes, the map stays
+    }
     CHECK(m == expected);
-    CHECK(r.header.version == 3);
-    CHECK(contains(r.note, "removed " + tmp));
+    CHECK(fixtures::read_bytes(path) == v2);
+    CHECK_FALSE(std::filesystem::exists(tmp));
+    if (tried % 8 != 0 && cut != v3.size()) continue;
+    fixtures::write_bytes(tmp, std::vector<uint8_t>(v3.begin(), v3.begin() + static_cast<std::ptrdiff_t>(cut)));
+    CHECK(contains(reopen_and_append("removed " + tmp), "upgraded from map format version 2"));
   }
-  // Killed after the rename: the new file is the map, not upgraded again.
+  // Killed after the old file was linked as MAP.v2, before the rename: the
+  // map is still the version-2 file; the next upgrade finds MAP.v2 is that
+  // very file and keeps it (no MAP.v2.1).
+  fixtures::write_bytes(path, v2);
+  std::filesystem::remove(kept);
+  REQUIRE(::link(path.c_str(), kept.c_str()) == 0);
+  fixtures::write_bytes(tmp, v3);
+  CHECK(contains(reopen_and_append("removed " + tmp), "kept as " + kept + " for"));
+  CHECK_FALSE(std::filesystem::exists(kept + ".1"));
+  // Killed after the rename (before the first record was written): the new
+  // file is the map, not upgraded again, and MAP.v2 is the old one.
   fixtures::write_bytes(path, v3);
-  {
-    Map m;
-    MapFile f;
-    REQUIRE(MapFile::open(path, m, r, f).ok());
-    CHECK(m == expected);
-    CHECK(r.note.empty());
-  }
+  fixtures::write_bytes(kept, v2);
+  CHECK(reopen_and_append("").empty());
   // Killed while appending to the upgraded file: a torn tail of the version-3
   // journal, cut off; the upgrade's snapshot stays whole.
-  Map live;
-  append_one(path, live, r);
   const auto appended = fixtures::read_bytes(path);
   for (std::size_t cut = v3.size(); cut < appended.size(); cut += 11) {
     CAPTURE(cut);
     fixtures::write_bytes(path, std::vector<uint8_t>(appended.begin(), appended.begin() + static_cast<std::ptrdiff_t>(cut)));
     Map m;
+    ReadReport r;
     MapFile f;
     REQUIRE(MapFile::open(path, m, r, f).ok());
     CHECK(m == expected);

@@ -178,6 +178,7 @@ int teach(const TeachOptions& o) {
   mapstore::Map map;
   std::string note;
   pipeline::MapJournalConfig journal_config;
+  journal_config.log = [](const std::string& line) { std::cerr << "navmap: " << line << "\n"; };
   auto opened = pipeline::MapJournal::open(o.out, map, note, journal_config);
   if (!opened) return fail(opened.error().message), 1;
   pipeline::MapJournal& journal = **opened;

@@ -12,6 +12,7 @@
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <span>
 #include <string>
@@ -32,6 +33,10 @@ struct MapJournalConfig {
   // Commit record and fdatasync), so that the last batch, too, is vouched
   // for and any later damage to it is refused rather than cut off.
   int64_t seal_after_ns = 200'000'000;
+  // The writer's one-line notes (a map of an older format upgraded at the
+  // first append, and where the old file was kept), from the writer thread;
+  // unset: to stderr.
+  std::function<void(const std::string&)> log;
 };
 
 struct MapJournalStats {
@@ -48,6 +53,8 @@ class MapJournal {
   // Opens the map at `path` for teaching (recovering it: `map` receives what
   // is already there, `note` the torn-tail or stale-temp message, if any),
   // or creates it when it does not exist; then starts the writer thread.
+  // A map of an older format version is left as it is until the first
+  // record is written (mapstore::MapFile::append upgrades it then).
   static rt::Result<std::unique_ptr<MapJournal>> open(const std::string& path, mapstore::Map& map, std::string& note,
                                                       const MapJournalConfig& config = {});
   ~MapJournal();  // close()
