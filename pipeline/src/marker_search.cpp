@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 
 #include "pipeline/ssd_tracker.hpp"
 
@@ -102,6 +103,64 @@ Marker describe_colour_patch(const cv::Mat& bgr, cv::Rect box, const ColourTrack
   return m;
 }
 
+namespace {
+
+// patch_centres' row passes, apart so that the compiler knows the rows do
+// not overlap and vectorises them.
+void gradient_products(const uchar* __restrict up, const uchar* __restrict mid, const uchar* __restrict down, int w,
+                       int32_t* __restrict pxx, int32_t* __restrict pyy, int32_t* __restrict pxy) {
+  for (int x = 0; x < w; ++x) {
+    const int32_t dx = (up[x + 1] - up[x - 1]) + 2 * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1]);
+    const int32_t dy = (down[x - 1] - up[x - 1]) + 2 * (down[x] - up[x]) + (down[x + 1] - up[x + 1]);
+    pxx[x] = dx * dx;
+    pyy[x] = dy * dy;
+    pxy[x] = dx * dy;
+  }
+}
+
+void box7_row(const int32_t* __restrict p, int n, int32_t* __restrict out) {
+  for (int x = 0; x < n; ++x) out[x] = p[x] + p[x + 1] + p[x + 2] + p[x + 3] + p[x + 4] + p[x + 5] + p[x + 6];
+}
+
+void add_row(int32_t* __restrict acc, const int32_t* __restrict v, int n) {
+  for (int x = 0; x < n; ++x) acc[x] += v[x];
+}
+
+void subtract_row(int32_t* __restrict acc, const int32_t* __restrict v, int n) {
+  for (int x = 0; x < n; ++x) acc[x] -= v[x];
+}
+
+void radicand_row(const int32_t* __restrict sxx, const int32_t* __restrict syy, const int32_t* __restrict sxy, int n,
+                  float* __restrict out) {
+  for (int x = 0; x < n; ++x) {
+    const auto a = static_cast<float>(sxx[x]), b = static_cast<float>(syy[x]), c = static_cast<float>(sxy[x]);
+    out[x] = 0.25f * (a - b) * (a - b) + c * c;
+  }
+}
+
+// Local maxima at or above threshold: no 8-neighbour stronger.
+void peaks_row(const float* __restrict above, const float* __restrict row, const float* __restrict below, int n,
+               float threshold, uint8_t* __restrict peak) {
+  for (int x = 0; x < n; ++x) {
+    const float up = std::max(std::max(above[x - 1], above[x]), above[x + 1]);
+    const float down = std::max(std::max(below[x - 1], below[x]), below[x + 1]);
+    const float side = std::max(row[x - 1], row[x + 1]);
+    const float e = row[x];
+    peak[x] = static_cast<uint8_t>((e >= threshold) & (e >= std::max(std::max(up, down), side)));
+  }
+}
+
+// The scores of a row; returns their largest (or 0).
+float eigen_row(const int32_t* __restrict sxx, const int32_t* __restrict syy, const float* __restrict root, int n,
+                float* __restrict score) {
+  for (int x = 0; x < n; ++x) score[x] = 0.5f * (static_cast<float>(sxx[x]) + static_cast<float>(syy[x])) - root[x];
+  float best = 0.0f;
+  for (int x = 0; x < n; ++x) best = score[x] > best ? score[x] : best;
+  return best;
+}
+
+}  // namespace
+
 MarkerSearch::MarkerSearch(MarkerSearchConfig config) : config_(config), finder_(config.rectangles) {
   found_.resize(static_cast<std::size_t>(std::max(0, config_.max_rectangles) + std::max(0, config_.max_patches) +
                                          std::max(0, config_.max_colour_patches)));
@@ -127,79 +186,76 @@ std::span<const cv::Point2f> MarkerSearch::patch_centres(const cv::Mat& grey, cv
   if (roi.width <= 0 || roi.height <= 0 || config_.max_patches <= 0) return {};
   // Sobel 3x3 gradient products on the window and 3 px around it (the 7 x 7
   // block), then box sums: the structure tensor per pixel. The margin keeps
-  // every neighbour inside the image.
-  constexpr int kHalf = 3;
-  const int w = roi.width + 2 * kHalf, h = roi.height + 2 * kHalf;
+  // every neighbour inside the image. In integers (a 7 x 7 sum of products
+  // of 11-bit gradients fits 32 bits): exact, and the row and column passes
+  // vectorise; each row's horizontal sums go to a ring of seven rows whose
+  // running column sums are the box sums of the row three above.
+  constexpr int kHalf = 3, kBox = 2 * kHalf + 1;
+  const int w = roi.width + 2 * kHalf, h = roi.height + 2 * kHalf, ow = roi.width;
   const auto n = static_cast<std::size_t>(w * h);
-  if (gxx_.size() < n) {
-    const auto full = static_cast<std::size_t>((grey.cols + 2 * kHalf) * (grey.rows + 2 * kHalf));
-    gxx_.resize(full), gyy_.resize(full), gxy_.resize(full), score_.resize(full);
-    row_.resize(static_cast<std::size_t>(3 * (grey.cols + 2 * kHalf)));
-    corners_.reserve(full);
+  if (score_.size() < n) {
+    const auto full_w = static_cast<std::size_t>(grey.cols + 2 * kHalf);
+    score_.resize(full_w * static_cast<std::size_t>(grey.rows + 2 * kHalf));
+    products_.resize(3 * full_w);
+    ring_.resize(3 * kBox * full_w);
+    columns_.resize(3 * full_w);
+    radicand_.resize(full_w);
+    peaks_.resize(full_w);
+    root_.resize(full_w);
+    corners_.reserve(score_.size());
   }
+  int32_t* pxx = products_.data();
+  int32_t* pyy = pxx + w;
+  int32_t* pxy = pyy + w;
+  int32_t* cxx = columns_.data();
+  int32_t* cyy = cxx + ow;
+  int32_t* cxy = cyy + ow;
+  std::fill(cxx, cxx + 3 * ow, 0);
+  float best = 0.0f;
   for (int y = 0; y < h; ++y) {
     const int gy0 = roi.y - kHalf + y;
-    const uchar* up = grey.ptr<uchar>(gy0 - 1);
-    const uchar* mid = grey.ptr<uchar>(gy0);
-    const uchar* down = grey.ptr<uchar>(gy0 + 1);
-    for (int x = 0; x < w; ++x) {
-      const int c = roi.x - kHalf + x;
-      const float dx = static_cast<float>((up[c + 1] - up[c - 1]) + 2 * (mid[c + 1] - mid[c - 1]) + (down[c + 1] - down[c - 1]));
-      const float dy = static_cast<float>((down[c - 1] - up[c - 1]) + 2 * (down[c] - up[c]) + (down[c + 1] - up[c + 1]));
-      const auto i = static_cast<std::size_t>(y * w + x);
-      gxx_[i] = dx * dx, gyy_[i] = dy * dy, gxy_[i] = dx * dy;
+    const int x0 = roi.x - kHalf;
+    gradient_products(grey.ptr<uchar>(gy0 - 1) + x0, grey.ptr<uchar>(gy0) + x0, grey.ptr<uchar>(gy0 + 1) + x0, w, pxx,
+                      pyy, pxy);
+    int32_t* hxx = &ring_[static_cast<std::size_t>(3 * (y % kBox) * ow)];
+    int32_t* hyy = hxx + ow;
+    int32_t* hxy = hyy + ow;
+    if (y >= kBox) {  // the row leaving the box
+      subtract_row(cxx, hxx, ow), subtract_row(cyy, hyy, ow), subtract_row(cxy, hxy, ow);
     }
+    box7_row(pxx, ow, hxx), box7_row(pyy, ow, hyy), box7_row(pxy, ow, hxy);
+    add_row(cxx, hxx, ow), add_row(cyy, hyy, ow), add_row(cxy, hxy, ow);
+    if (y < kBox - 1) continue;
+    // The smaller eigenvalue, (a + b) / 2 - sqrt((a - b)^2 / 4 + c^2), the
+    // root by cv::sqrt, which vectorises (std::sqrt keeps errno).
+    radicand_row(cxx, cyy, cxy, ow, radicand_.data());
+    const cv::Mat from(1, ow, CV_32F, radicand_.data());
+    cv::Mat to(1, ow, CV_32F, root_.data());
+    cv::sqrt(from, to);
+    float* score = &score_[static_cast<std::size_t>((y - kHalf) * w + kHalf)];
+    best = std::max(best, eigen_row(cxx, cyy, root_.data(), ow, score));
   }
-  // Box sums: along rows in place, then down columns into the score.
-  for (int y = 0; y < h; ++y) {
-    float* rows[3] = {&gxx_[static_cast<std::size_t>(y * w)], &gyy_[static_cast<std::size_t>(y * w)],
-                      &gxy_[static_cast<std::size_t>(y * w)]};
-    for (int k = 0; k < 3; ++k) {
-      float* r = rows[k];
-      float* tmp = &row_[static_cast<std::size_t>(k * w)];
-      float acc = 0;
-      for (int x = 0; x < 2 * kHalf + 1; ++x) acc += r[x];
-      for (int x = kHalf; x < w - kHalf; ++x) {
-        tmp[x] = acc;
-        if (x + kHalf + 1 < w) acc += r[x + kHalf + 1] - r[x - kHalf];
-      }
-      for (int x = kHalf; x < w - kHalf; ++x) r[x] = tmp[x];
-    }
-  }
-  float best = 0.0f;
-  for (int y = kHalf; y < h - kHalf; ++y)
-    for (int x = kHalf; x < w - kHalf; ++x) {
-      float a = 0, b = 0, c = 0;
-      for (int k = -kHalf; k <= kHalf; ++k) {
-        const auto i = static_cast<std::size_t>((y + k) * w + x);
-        a += gxx_[i], b += gyy_[i], c += gxy_[i];
-      }
-      const float half_trace = 0.5f * (a + b);
-      const float e = half_trace - std::sqrt(0.25f * (a - b) * (a - b) + c * c);
-      score_[static_cast<std::size_t>(y * w + x)] = e;
-      best = std::max(best, e);
-    }
   if (!(best > 0.0f)) return {};
   const float threshold = 0.02f * best;
   corners_.clear();
-  for (int y = kHalf + 1; y < h - kHalf - 1; ++y)
-    for (int x = kHalf + 1; x < w - kHalf - 1; ++x) {
-      const float e = score_[static_cast<std::size_t>(y * w + x)];
-      if (e < threshold) continue;
-      bool peak = true;
-      for (int dy = -1; dy <= 1 && peak; ++dy)
-        for (int dx = -1; dx <= 1; ++dx)
-          if ((dx != 0 || dy != 0) && score_[static_cast<std::size_t>((y + dy) * w + x + dx)] > e) {
-            peak = false;
-            break;
-          }
-      if (peak) corners_.push_back({e, roi.x - kHalf + x, roi.y - kHalf + y});
-    }
-  std::sort(corners_.begin(), corners_.end(), [](const Corner& a, const Corner& b) {
-    return a.score != b.score ? a.score > b.score : (a.y != b.y ? a.y < b.y : a.x < b.x);
-  });
+  uint8_t* peak = peaks_.data();
+  for (int y = kHalf + 1; y < h - kHalf - 1; ++y) {
+    const float* row = &score_[static_cast<std::size_t>(y * w + kHalf + 1)];
+    const int n_x = w - 2 * kHalf - 2;
+    peaks_row(row - w, row, row + w, n_x, threshold, peak);
+    for (int i = 0; i < n_x; ++i)
+      if (peak[i] != 0) corners_.push_back({row[i], roi.x + 1 + i, roi.y - kHalf + y});
+  }
+  // Strongest first (ties by row, then column): a heap, popped only as far
+  // as the spacing rule takes candidates (a few, of thousands of peaks).
+  const auto weaker = [](const Corner& a, const Corner& b) {
+    return a.score != b.score ? a.score < b.score : (a.y != b.y ? a.y > b.y : a.x > b.x);
+  };
+  std::make_heap(corners_.begin(), corners_.end(), weaker);
   const auto spacing2 = static_cast<float>(config_.patch_spacing_px * config_.patch_spacing_px);
-  for (const Corner& c : corners_) {
+  for (auto heap_end = corners_.end(); heap_end != corners_.begin(); --heap_end) {
+    std::pop_heap(corners_.begin(), heap_end, weaker);
+    const Corner& c = *(heap_end - 1);
     const cv::Point2f p(static_cast<float>(c.x), static_cast<float>(c.y));
     bool clear = true;
     for (const auto& q : centres_) {

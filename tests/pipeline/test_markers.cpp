@@ -2,13 +2,15 @@
 // images: rectangle recall and corner accuracy, windowed search, windows in a
 // real photograph, SSD tracking against the simulator's truth and through
 // the real ViSP sequences (forward-backward), failure signals, colour-patch
-// tracking, C(s), scene events and scene equivalence.
+// tracking, C(s), scene events and scene equivalence; patch selection
+// against its direct definition.
 #include <doctest/doctest.h>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <cstdint>
 #include <filesystem>
 #include <numbers>
 
@@ -487,4 +489,92 @@ TEST_CASE("a rectangle is tracked frame to frame, lost when covered, and re-foun
   CHECK(res.refound);
   CHECK(worst_corner(truth, res.rect.corners) < 1.0);
   CHECK_FALSE(tracker.lost());
+}
+
+namespace {
+
+// Patch selection as MarkerSearch::patch_centres defines it, computed
+// directly: each pixel's 7 x 7 sums of Sobel products, the smaller
+// eigenvalue, peaks at 2% of the best or more, strongest first (ties by row
+// then column), spaced greedily.
+std::vector<cv::Point2f> direct_patch_centres(const cv::Mat& grey, cv::Rect roi, const pipeline::MarkerSearchConfig& c) {
+  const int margin = c.patch / 2 + 3;
+  roi &= cv::Rect(margin, margin, grey.cols - 2 * margin, grey.rows - 2 * margin);
+  const auto sobel = [&grey](int x, int y, bool vertical) {
+    const auto p = [&grey](int u, int v) { return static_cast<int>(grey.at<uchar>(v, u)); };
+    return vertical ? (p(x - 1, y + 1) - p(x - 1, y - 1)) + 2 * (p(x, y + 1) - p(x, y - 1)) + (p(x + 1, y + 1) - p(x + 1, y - 1))
+                    : (p(x + 1, y - 1) - p(x - 1, y - 1)) + 2 * (p(x + 1, y) - p(x - 1, y)) + (p(x + 1, y + 1) - p(x - 1, y + 1));
+  };
+  cv::Mat score(roi.size(), CV_32F);
+  float best = 0.0f;
+  for (int y = 0; y < roi.height; ++y)
+    for (int x = 0; x < roi.width; ++x) {
+      int64_t a = 0, b = 0, s = 0;
+      for (int v = -3; v <= 3; ++v)
+        for (int u = -3; u <= 3; ++u) {
+          const int dx = sobel(roi.x + x + u, roi.y + y + v, false), dy = sobel(roi.x + x + u, roi.y + y + v, true);
+          a += dx * dx, b += dy * dy, s += dx * dy;
+        }
+      const auto fa = static_cast<float>(a), fb = static_cast<float>(b), fs = static_cast<float>(s);
+      const float e = 0.5f * (fa + fb) - std::sqrt(0.25f * (fa - fb) * (fa - fb) + fs * fs);
+      score.at<float>(y, x) = e;
+      best = std::max(best, e);
+    }
+  struct Peak {
+    float e;
+    int x, y;
+  };
+  std::vector<Peak> peaks;
+  for (int y = 1; y + 1 < roi.height; ++y)
+    for (int x = 1; x + 1 < roi.width; ++x) {
+      const float e = score.at<float>(y, x);
+      bool peak = e >= 0.02f * best;
+      for (int v = -1; v <= 1; ++v)
+        for (int u = -1; u <= 1; ++u) peak &= (u == 0 && v == 0) || !(score.at<float>(y + v, x + u) > e);
+      if (peak) peaks.push_back({e, roi.x + x, roi.y + y});
+    }
+  std::sort(peaks.begin(), peaks.end(),
+            [](const Peak& p, const Peak& q) { return p.e != q.e ? p.e > q.e : (p.y != q.y ? p.y < q.y : p.x < q.x); });
+  std::vector<cv::Point2f> out;
+  for (const Peak& p : peaks) {
+    const cv::Point2f at(static_cast<float>(p.x), static_cast<float>(p.y));
+    if (std::any_of(out.begin(), out.end(), [&](const cv::Point2f& q) { return cv::norm(at - q) < c.patch_spacing_px; }))
+      continue;
+    out.push_back(at);
+    if (static_cast<int>(out.size()) == c.max_patches) break;
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("patch selection finds the strongest corners as their direct definition does, in every cell") {
+  sim::LabelledSetConfig lc;
+  lc.frames_per_world = 2;
+  std::string error;
+  const auto set = sim::make_labelled_set({kWorlds + "corridor.yaml", kWorlds + "building_loop.yaml"},
+                                          pipeline::CameraModel{}, lc, error);
+  REQUIRE_MESSAGE(!set.empty(), error);
+  pipeline::MarkerSearchConfig c;
+  c.max_patches = 4;
+  c.patch_spacing_px = 18.0;
+  pipeline::MarkerSearch search(c);
+  int centres = 0;
+  for (const auto& f : set) {
+    const cv::Mat& g = f.grey;
+    // The Teacher's 3 x 3 cells, and windows reaching the image's border.
+    std::vector<cv::Rect> windows{cv::Rect(g.cols - 90, g.rows - 70, 200, 200), cv::Rect(-20, 5, 120, 64)};
+    for (int cy = 0; cy < 3; ++cy)
+      for (int cx = 0; cx < 3; ++cx)
+        windows.emplace_back(cx * g.cols / 3, cy * g.rows / 3, g.cols / 3, g.rows / 3);
+    for (const cv::Rect& w : windows) {
+      const auto found = search.patch_centres(g, w);
+      const auto direct = direct_patch_centres(g, w, c);
+      REQUIRE(found.size() == direct.size());
+      for (std::size_t i = 0; i < direct.size(); ++i) CHECK(found[i] == direct[i]);
+      centres += static_cast<int>(direct.size());
+    }
+  }
+  MESSAGE(centres << " centres in " << set.size() << " frames");
+  CHECK(centres >= 100);
 }

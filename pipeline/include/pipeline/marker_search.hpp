@@ -6,6 +6,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <cstdint>
 #include <span>
 #include <vector>
 
@@ -75,8 +76,12 @@ class MarkerSearch {
   // Each kind's descriptor buffers, shared into whichever slot holds it.
   std::vector<cv::Mat> patch_pool_, hist_pool_;
   std::size_t n_ = 0;
-  // patch_centres: gradients, structure tensor sums, scores, candidates.
-  std::vector<float> gxx_, gyy_, gxy_, row_, score_;
+  // patch_centres: a row's gradient products, the ring of horizontal box
+  // sums, their running column sums, a row's eigenvalue terms, the scores,
+  // candidates.
+  std::vector<int32_t> products_, ring_, columns_;
+  std::vector<float> radicand_, root_, score_;
+  std::vector<uint8_t> peaks_;  // a row's local maxima
   std::vector<Corner> corners_;
   std::vector<cv::Point2f> centres_;
   // colour: HSV and mask of the image, blob labels and a flood-fill stack.
