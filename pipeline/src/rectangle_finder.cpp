@@ -26,6 +26,9 @@ constexpr double kPixelMaxDeg = 65.0;
 // 0.01 px of the exact undistortion for the turret's lens and one with twice
 // its distortion (tested), and the grid (150 KB at 640x480) stays in cache.
 constexpr int kUndistortStep = 4;
+// Corners of one kind a segment takes part in: the labelled set's frames
+// need up to 42 (navbench rect).
+constexpr std::size_t kMaxJunctions = 64;
 
 double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
 
@@ -114,10 +117,13 @@ void RectangleFinder::size_scratch(cv::Size size) {
   points_.reserve(area / 4), sorted_.reserve(area / 4);
   chains_.reserve(area / 16), chain_start_.reserve(area / 16 + 1), fill_.reserve(area / 16);
   vertical_.reserve(1024), horizontal_.reserve(1024), dead_.reserve(1024);
-  results_.reserve(1024), t_result_.reserve(1024), candidates_.reserve(1024), content_.reserve(1024);
+  // Markers and as many quads with T corners (assemble).
+  const auto results = static_cast<std::size_t>(2 * std::max(0, config_.max_results));
+  results_.reserve(results), t_result_.reserve(results), content_.reserve(results);
+  candidates_.reserve(static_cast<std::size_t>(std::max(0, config_.max_candidates)));
   for (auto* lists : {&tl_of_h_, &tr_of_h_, &bl_of_v_, &br_of_v_}) {
     lists->resize(1024);
-    for (auto& l : *lists) l.reserve(32);
+    for (auto& l : *lists) l.reserve(kMaxJunctions);
   }
 }
 
@@ -525,6 +531,20 @@ void RectangleFinder::drop_contents() {
   results_.resize(k);
 }
 
+// While there is room, every candidate; then each new one in place of the
+// least confident, if it is more confident.
+void RectangleFinder::keep_candidate(const Candidate& c) {
+  if (candidates_.size() < static_cast<std::size_t>(config_.max_candidates)) {
+    candidates_.push_back(c);
+    return;
+  }
+  if (candidates_.empty()) return;
+  auto least = std::min_element(candidates_.begin(), candidates_.end(), [](const Candidate& a, const Candidate& b) {
+    return a.found.confidence < b.found.confidence;
+  });
+  if (c.found.confidence > least->found.confidence) *least = c;
+}
+
 void RectangleFinder::assemble() {
   results_.clear();
   t_result_.clear();
@@ -559,6 +579,13 @@ void RectangleFinder::assemble() {
     if (lists.size() < n) lists.resize(n);
     for (std::size_t i = 0; i < n; ++i) lists[i].clear();
   };
+  // A segment meets at most kMaxJunctions others at one kind of corner; on
+  // a grid of lines (every line meets every crossing one) the rest are not
+  // considered, so the lists keep their reservation and the search over
+  // their products stays bounded.
+  auto add_junction = [](std::vector<int>& list, int other) {
+    if (list.size() < kMaxJunctions) list.push_back(other);
+  };
   reset(tl_of_h_, nh);
   reset(tr_of_h_, nh);
   reset(bl_of_v_, nv);
@@ -570,10 +597,10 @@ void RectangleFinder::assemble() {
       const cv::Point2d c = corner(V, H);
       const bool top = meets_lo(V, c.y), bottom = meets_hi(V, c.y);
       const bool left = meets_lo(H, c.x), right = meets_hi(H, c.x);
-      if (top && left) tl_of_h_[h].push_back(static_cast<int>(v));
-      if (top && right) tr_of_h_[h].push_back(static_cast<int>(v));
-      if (bottom && left) bl_of_v_[v].push_back(static_cast<int>(h));
-      if (bottom && right) br_of_v_[v].push_back(static_cast<int>(h));
+      if (top && left) add_junction(tl_of_h_[h], static_cast<int>(v));
+      if (top && right) add_junction(tr_of_h_[h], static_cast<int>(v));
+      if (bottom && left) add_junction(bl_of_v_[v], static_cast<int>(h));
+      if (bottom && right) add_junction(br_of_v_[v], static_cast<int>(h));
     }
   for (std::size_t t = 0; t < nh; ++t) {
     const Segment& T = horizontal_[t];
@@ -632,25 +659,22 @@ void RectangleFinder::assemble() {
           const cv::Point2d q[4] = {tl, tr, br, bl};
           if (std::max(std::abs(T.a), std::abs(B.a)) > strict_tan && !on_wall_plane(T, B, q)) continue;
           if (calibrated_ && !horizon_consistent(q)) continue;
-          Candidate& cand = candidates_.emplace_back();
-          cand.side = {l, r, static_cast<int>(t), b};
-          cand.q = {tl, tr, br, bl};
-          cand.mixed = false;
-          cand.t_junctions = config_.max_t_ends > 0 && t_ends >= config_.max_t_ends;
-          FoundRectangle& f = cand.found;
-          f.corners = {distort(tl), distort(tr), distort(br), distort(bl)};
           // Polarity by majority: a rectangle on a mottled wall can be darker
           // than the wall on one side and lighter on another, but not on two.
           const int dark_votes = (L.sign < 0) + (R.sign > 0) + (T.sign < 0) + (B.sign > 0);
-          if (dark_votes == 2) {
-            candidates_.pop_back();
-            continue;
-          }
+          if (dark_votes == 2) continue;
+          Candidate cand;
+          cand.side = {l, r, static_cast<int>(t), b};
+          cand.q = {tl, tr, br, bl};
+          cand.t_junctions = config_.max_t_ends > 0 && t_ends >= config_.max_t_ends;
+          FoundRectangle& f = cand.found;
+          f.corners = {distort(tl), distort(tr), distort(br), distort(bl)};
           f.dark_inside = dark_votes > 2;
           f.contrast = static_cast<float>((L.strength + R.strength + T.strength + B.strength) / 16.0);
           f.colour_edges = std::min({L.grey_strength, R.grey_strength, T.grey_strength, B.grey_strength}) <
                            config_.edge_threshold;
           f.confidence = static_cast<float>(std::min(1.0, cov) * std::min(1.0, f.contrast / 30.0));
+          keep_candidate(cand);
         }
       }
     }
@@ -662,9 +686,9 @@ void RectangleFinder::assemble() {
   // The same rectangle through slightly different chains: keep the best.
   std::sort(candidates_.begin(), candidates_.end(),
             [](const Candidate& a, const Candidate& b) { return a.found.confidence > b.found.confidence; });
-  int markers = 0;
+  int markers = 0, t_quads = 0;
   for (const auto& c : candidates_) {
-    if (c.mixed) continue;
+    if (c.mixed || (c.t_junctions && t_quads >= config_.max_results)) continue;
     // A quad with T corners never stands in for one without.
     bool dup = false;
     for (std::size_t k = 0; k < results_.size() && !dup; ++k) {
@@ -677,6 +701,7 @@ void RectangleFinder::assemble() {
     results_.push_back(c.found);
     t_result_.push_back(c.t_junctions);
     markers += !c.t_junctions;
+    t_quads += c.t_junctions;
     if (markers >= config_.max_results) break;
   }
   drop_contents();

@@ -1,7 +1,8 @@
 // The rectangle finder, the rectangle tracker and the marker search keep
 // their scratch between calls: once warm (one whole-image search), windows
 // of sizes never seen before, tracking a door window down the corridor and
-// describing every detection allocate nothing.
+// describing every detection allocate nothing; nor does a grid of lines,
+// whose thousands of quads with T corners stay within the reservations.
 #include <doctest/doctest.h>
 
 #include <opencv2/imgproc.hpp>
@@ -78,4 +79,23 @@ TEST_CASE("rectangles: once warm, windows of new sizes, tracking and describing 
     CHECK(n > 0);
     CHECK(count.count() == 0);
   }
+}
+
+TEST_CASE("rectangles: a grid of lines (thousands of quads with T corners) stays within the finder's reservations") {
+  // Every pair of lines each way bounds a quad whose sides run on past its
+  // corners: 24 x 16 lines make about 9,000 quads, over 1,200 of them
+  // reported with T corners before the contents test.
+  cv::Mat grid(480, 640, CV_8UC1, cv::Scalar(170));
+  for (int i = 0; i < 24; ++i) cv::rectangle(grid, cv::Rect(10 + i * 620 / 24, 5, 3, 470), cv::Scalar(60), cv::FILLED);
+  for (int i = 0; i < 16; ++i) cv::rectangle(grid, cv::Rect(5, 10 + i * 460 / 16, 630, 3), cv::Scalar(60), cv::FILLED);
+  cv::GaussianBlur(grid, grid, cv::Size(3, 3), 0.8);
+  cv::Mat plain(480, 640, CV_8UC1, cv::Scalar(170));
+  cv::rectangle(plain, cv::Rect(250, 180, 120, 90), cv::Scalar(60), cv::FILLED);
+  pipeline::RectangleFinder finder;
+  REQUIRE(finder.find(plain).size() == 1);  // warm: scratch sized for the image
+  testutil::CountAllocations count;
+  const std::size_t found = finder.find(grid).size();
+  const uint64_t allocations = count.count();
+  CHECK(found <= static_cast<std::size_t>(finder.config().max_results));
+  if (testutil::alloc_counting_available()) CHECK(allocations == 0);
 }

@@ -75,7 +75,14 @@ struct RectangleFinderConfig {
   // its eight) is dropped; 0 turns the rule off.
   double t_run_on_fraction = 0.25;
   int max_t_ends = 3;
+  // Markers reported at most, the most confident first. As many quads with
+  // T corners are kept beside them until the contents test has used them.
   int max_results = 64;
+  // Quads considered at once: a grid of lines makes thousands (every pair
+  // of lines each way); beyond this many the most confident are kept, so
+  // memory and the pairwise tests stay bounded (the labelled set's frames
+  // make at most 45).
+  int max_candidates = 1024;
 };
 
 struct FoundRectangle {
@@ -169,6 +176,7 @@ class RectangleFinder {
     bool t_junctions = false;  // max_t_ends or more of its sides' ends run on past their corners
   };
   std::vector<Candidate> candidates_;
+  void keep_candidate(const Candidate& c);
   struct Chain {
     int sign = 0;
     int last_row = -1;
