@@ -17,6 +17,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <time.h>
+
 #include <algorithm>
 #include <filesystem>
 #include <cstdio>
@@ -90,6 +92,20 @@ constexpr double kColourStep = 40.0;   // a colour sign's step in its strongest 
 constexpr double kNearPx = 25.0;
 
 constexpr double kNone = std::numeric_limits<double>::quiet_NaN();  // JSON null: a figure over an empty set
+
+// The process's CPU time, every thread's: on a shared machine wall time also
+// counts the time other processes held the core, and OpenCV runs parts of
+// its squares on TBB's worker threads, which a thread's own clock misses.
+int64_t cpu_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec;
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? kNone : v[v.size() / 2];
+}
 
 // Recall and corner error over one set of labels.
 struct Tally {
@@ -193,7 +209,7 @@ std::vector<Kind> classify(const sim::LabelledFrame& f, const std::vector<Quad>&
 }
 
 struct Score {
-  std::vector<double> ms;
+  std::vector<double> ms, cpu_ms;
   Tally all, per_class[kClasses];
   int frames = 0, false_detections = 0;
   int kinds[kKinds] = {};
@@ -217,11 +233,8 @@ struct Score {
     }
     return k;
   }
-  double median_ms() const {
-    std::vector<double> v = ms;
-    std::sort(v.begin(), v.end());
-    return v.empty() ? kNone : v[v.size() / 2];
-  }
+  double median_ms() const { return median(ms); }
+  double cpu_median_ms() const { return median(cpu_ms); }
   double per_frame(int n) const { return frames ? static_cast<double>(n) / frames : kNone; }
   double false_per_frame() const { return per_frame(false_detections); }
   double false_near_per_frame() const { return per_frame(kinds[kDuplicate] + kinds[kMixed]); }
@@ -333,18 +346,21 @@ int run(const Options& opt, bool json) {
   }
   for (std::size_t index = 0; index < set.size(); ++index) {
     const auto& f = set[index];
-    int64_t t0 = rt::now_ns();
+    int64_t t0 = rt::now_ns(), c0 = cpu_ns();
     const auto& found = finder.find(f.grey);
     const double ms = (rt::now_ns() - t0) / 1e6;
+    whole.cpu_ms.push_back((cpu_ns() - c0) / 1e6);
     whole.add(f.rectangles, quads(found), ms);
     const auto kinds = whole.add_false(f, quads(found));
     if (false_list) dump_false(opt.dump_false, index, f, quads(found), kinds, false_list.get());
-    t0 = rt::now_ns();
+    t0 = rt::now_ns(), c0 = cpu_ns();
     on_colour = finder.find(f.grey, f.colour, cv::Rect(0, 0, f.grey.cols, f.grey.rows));
+    colour.cpu_ms.push_back((cpu_ns() - c0) / 1e6);
     colour.add(f.rectangles, quads(on_colour), (rt::now_ns() - t0) / 1e6);
     colour.add_false(f, quads(on_colour));
-    t0 = rt::now_ns();
+    t0 = rt::now_ns(), c0 = cpu_ns();
     const auto sq = opencv_squares(f.grey, 400.0);
+    peer.cpu_ms.push_back((cpu_ns() - c0) / 1e6);
     peer.add(f.rectangles, sq, (rt::now_ns() - t0) / 1e6);
     peer.add_false(f, sq);
     // Windowed: a window around each true rectangle, as a prediction with
@@ -406,6 +422,12 @@ int run(const Options& opt, bool json) {
   rep.add("recall_8px", whole.all.loose_recall());
   rep.add("opencv_recall_8px", peer.all.loose_recall());
   rep.add("speedup_vs_opencv", peer.median_ms() / std::max(1e-9, whole.median_ms()), "x");
+  // The same in CPU time, which the machine's load moves less.
+  rep.add("cpu_median_ms", whole.cpu_median_ms(), "ms (whole image, process CPU time)");
+  rep.add("colour_cpu_median_ms", colour.cpu_median_ms(), "ms (whole image, colour edges, process CPU time)");
+  rep.add("opencv_cpu_median_ms", peer.cpu_median_ms(), "ms (OpenCV squares, process CPU time: its TBB threads too)");
+  rep.add("cpu_speedup_vs_opencv", peer.cpu_median_ms() / std::max(1e-9, whole.cpu_median_ms()), "x");
+  rep.add("colour_cpu_speedup_vs_opencv", peer.cpu_median_ms() / std::max(1e-9, colour.cpu_median_ms()), "x");
   rep.add("paper_whole_image_mean_s", 29.0, "s (11 of 20 runs found within 60 s)");
   rep.add("paper_window_mean_s", 12.0, "s (300x300 window, 20 of 20)");
   rep.add("speedup_vs_paper_whole", 29000.0 / std::max(1e-9, whole.median_ms()), "x");
