@@ -211,6 +211,92 @@ ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const Se
   return s;
 }
 
+ServoSolution solve_turn(std::span<const ServoPoint> points, const ServoLawConfig& c) {
+  ServoSolution s;
+  s.points = static_cast<int>(points.size());
+  // Each point's image motion per radian of turret turn (the camera swings
+  // on the mount's arm as it turns: t_x = -d r, yaw = -r), on the mean of
+  // its current and target rows. The depth enters only through the arm.
+  constexpr std::size_t kMax = 256;
+  std::array<double, kMax> robust, residual, sorted;
+  robust.fill(1.0);
+  auto usable = [](const ServoPoint& p) {
+    return p.depth_m > 0.0 && p.weight > 0.0 && std::isfinite(p.x + p.y + p.x_goal + p.y_goal);
+  };
+  const Eigen::Vector3d arm(-c.mount_forward_m, 0.0, -1.0);
+  auto per_radian = [&](const ServoPoint& p, double& gx, double& gy) {
+    Eigen::Vector3d rx, ry, qx, qy;
+    rows(p.x, p.y, p.depth_m, rx, ry);
+    rows(p.x_goal, p.y_goal, p.depth_m, qx, qy);
+    gx = 0.5 * (rx + qx).dot(arm);
+    gy = 0.5 * (ry + qy).dot(arm);
+  };
+  double turn = 0.0, gg = 0.0;
+  const int iterations = std::max(1, c.robust_iterations);
+  for (int it = 0; it < iterations; ++it) {
+    double ge = 0.0;
+    gg = 0.0;
+    std::size_t i = 0;
+    for (const ServoPoint& p : points) {
+      const double r = i < kMax ? robust[i] : 1.0;
+      ++i;
+      if (!usable(p)) continue;
+      double gx, gy;
+      per_radian(p, gx, gy);
+      ge += p.weight * r * (gx * (p.x - p.x_goal) + gy * (p.y - p.y_goal));
+      gg += p.weight * r * (gx * gx + gy * gy);
+    }
+    if (!(gg > 0.0)) break;
+    turn = ge / gg;
+    if (it + 1 == iterations) break;
+    std::size_t n = 0;
+    i = 0;
+    for (const ServoPoint& p : points) {
+      if (i >= kMax) break;
+      residual[i] = 0.0;
+      if (usable(p)) {
+        double gx, gy;
+        per_radian(p, gx, gy);
+        residual[i] = c.focal_px * std::hypot(p.x - p.x_goal - gx * turn, p.y - p.y_goal - gy * turn);
+        sorted[n++] = residual[i];
+      }
+      ++i;
+    }
+    if (n < 3) break;  // one angle from two points: nothing to judge them by
+    std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.begin() + n);
+    const double scale = std::max(c.robust_floor_px, 1.4826 * sorted[n / 2]) * c.robust_k;
+    for (std::size_t j = 0; j < i; ++j) robust[j] = 1.0 / (1.0 + (residual[j] / scale) * (residual[j] / scale));
+  }
+  double wsum = 0.0, esum = 0.0, msum = 0.0, emax = 0.0;
+  std::size_t i = 0;
+  for (const ServoPoint& p : points) {
+    const double r = i < kMax ? robust[i] : 1.0;
+    ++i;
+    if (!usable(p)) continue;
+    double gx, gy;
+    per_radian(p, gx, gy);
+    const double ex = p.x - p.x_goal, ey = p.y - p.y_goal;
+    wsum += p.weight * r;
+    esum += p.weight * r * (ex * ex + ey * ey);
+    msum += p.weight * r * (gx * gx + gy * gy) * turn * turn;
+    emax = std::max(emax, std::hypot(ex, ey));
+    if (r < 0.25) ++s.outliers;
+  }
+  if (wsum <= 0.0 || !(gg > 0.0) || !std::isfinite(turn)) {
+    s.failure = "no usable points";
+    return s;
+  }
+  s.rms_px = c.focal_px * std::sqrt(esum / wsum);
+  s.motion_px = c.focal_px * std::sqrt(msum / wsum);
+  s.max_px = c.focal_px * emax;
+  s.condition = 1.0;  // one unknown
+  // The displacement that explains the error is (-d r, 0, -r); the camera
+  // velocity removes it at the gain's rate, the base still.
+  s.camera = {c.gain * c.mount_forward_m * turn, 0.0, c.gain * turn};
+  s.ok = true;
+  return s;
+}
+
 CameraVelocity camera_velocity(double v, double omega, const DriveAngles& at, double d) {
   const double rel = at.steer_rad - at.turret_rad;
   return {-v * std::sin(rel) - d * omega, v * std::cos(rel), -omega};
@@ -286,12 +372,31 @@ void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, dou
   u.omega_y *= k;
 }
 
+void ServoLaw::creep(CameraVelocity& u) const {
+  const ServoLawConfig& c = config_;
+  const double omega = std::abs(u.omega_y);
+  const double v = std::hypot(u.v_z, u.v_x - c.mount_forward_m * u.omega_y);
+  // Scaled up together until one axis reaches its floor: the one that
+  // needs the least, so neither is driven past what the error asks.
+  double k = std::numeric_limits<double>::infinity();
+  if (v > 0.0 && c.final_min_trans_mps > 0.0) k = std::min(k, c.final_min_trans_mps / v);
+  if (omega > 0.0 && c.final_min_turret_radps > 0.0) k = std::min(k, c.final_min_turret_radps / omega);
+  if (!std::isfinite(k) || k <= 1.0) return;
+  u.v_x *= k;
+  u.v_z *= k;
+  u.omega_y *= k;
+}
+
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                            double speed_bound, double tolerance_px, bool on_the_spot) {
   ServoOutput out;
   ServoLawConfig solve = config_;
   if (!on_the_spot) solve.side_damping = 0.0;
-  out.solution = solve_camera_velocity(points, solve);
+  // Towards a via-point or a handoff point of a turn on the spot, only the
+  // turret turns: what teaching did there. The goal itself is converged by
+  // the whole (damped) law, which also removes where the base stands off it.
+  const bool turn_only = on_the_spot && !(final_target && !(tolerance_px > 0.0));
+  out.solution = turn_only ? solve_turn(points, config_) : solve_camera_velocity(points, solve);
   if (!out.solution.ok) {
     settled_ = 0;
     return out;  // hold
@@ -315,6 +420,7 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
   }
   CameraVelocity u = out.solution.camera;
   if (!final_target && rms < config_.cruise_max_px) cruise(u, points, speed_bound);
+  if (final_target && rms < config_.final_phase_px) creep(u);
   out.command = to_nomad(u, at, speed_bound, turret_bound, config_, &direction_, misalign);
   return out;
 }

@@ -106,8 +106,9 @@ struct Run {
 };
 
 Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double max_s = 90.0,
-             double speed_bound = 0.3, double depth_m = 0.0, bool on_the_spot = false) {
-  pipeline::ServoLaw law;
+             double speed_bound = 0.3, double depth_m = 0.0, bool on_the_spot = false,
+             const pipeline::ServoLawConfig& config = {}, double tolerance_px = 0.0) {
+  pipeline::ServoLaw law(config);
   const Goal g = goal_of(target, pts);
   const double dt = 1.0 / 15.0;
   const Robot start = r;
@@ -115,7 +116,7 @@ Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double m
   for (double t = 0; t < max_s; t += dt) {
     const auto pv = view(r, pts, g, depth_m);
     run.fewest_points = std::min(run.fewest_points, pv.size());
-    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound, 0.0, on_the_spot);
+    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound, tolerance_px, on_the_spot);
     if (out.reached) {
       run.reached = true;
       run.seconds = t;
@@ -477,4 +478,78 @@ TEST_CASE("servo law: the three-point reweighting, over random views, costs noth
   CHECK(clean_err_robust < 1.05 * clean_err_plain);
   CHECK(off_err_robust < 0.85 * off_err_plain);
   CHECK(wrong_robust < 0.75 * wrong_plain);
+}
+
+TEST_CASE("servo law: towards a handoff point of a turn on the spot only the turret turns, even with the base off the spot") {
+  // building_loop's (8, 6) corner (navbench repeat --route west_loop, to
+  // west-hall): the set of a turn on the spot has the map's default depth
+  // (12 m) while its markers are 2 to 7 m away, and the robot stood a few
+  // centimetres off the taught spot. The whole law, damped, drove the base
+  // 1.6 m east while the error stayed at 26 px and the turret turned 8
+  // degrees past the goal. Turning alone, the turret reaches the taught
+  // heading and the base never moves.
+  const auto pts = spread_scene();
+  const double deg = std::numbers::pi / 180.0;
+  Robot target;
+  target.turret = target.steer = 90 * deg;
+  std::vector<Pt3> north;
+  for (const auto& p : pts) north.push_back({-p.y, p.x, p.h});
+  Robot start = target;
+  start.turret -= 12 * deg;
+  start.x += 0.04;  // 4 cm right of the taught spot
+  start.steer = 0.0;
+  const Run run = servo_to(start, target, north, 30.0, 0.08, 12.0, true, {}, 2.0);
+  MESSAGE("handoff point on the spot, base 4 cm off: " << std::string(run.reached ? "reached" : "NOT reached") << " in "
+                                                        << run.seconds << " s, heading off by " << run.err_deg
+                                                        << " deg, base moved " << run.max_base_m * 100 << " cm");
+  CHECK(run.reached);
+  CHECK(run.err_deg < 0.5);
+  CHECK(run.max_base_m == 0.0);
+}
+
+TEST_CASE("servo law: a millimetre-scale error at the goal with the wheels pointing elsewhere is still removed") {
+  // At mail-room (navbench repeat --route west_loop) the law asked 3 mm/s
+  // 1.1 px from the goal, 0.4 rad off the wheels' direction: under
+  // min_steer_speed_mps the wheels held, the final phase's misalignment bound
+  // let no translation through, and the robot stood there for 25 s.
+  const auto pts = spread_scene();
+  const Robot target;
+  Robot start = target;
+  start.x = -0.002, start.y = 0.005;  // 5 mm to the left, wheels pointing ahead
+  pipeline::ServoLawConfig stalls;
+  stalls.final_min_trans_mps = stalls.final_min_turret_radps = 0.0;
+  const Run stalled = servo_to(start, target, pts, 20.0, 0.3, 0.0, false, stalls);
+  const Run run = servo_to(start, target, pts, 20.0);
+  MESSAGE("5 mm off: " << std::string(run.reached ? "reached" : "NOT reached") << " at " << run.err_m * 1000 << " mm in "
+                       << run.seconds << " s; without the floor " << std::string(stalled.reached ? "reached" : "NOT reached")
+                       << " at " << stalled.err_m * 1000 << " mm");
+  CHECK_FALSE(stalled.reached);  // the deadlock the floor removes
+  CHECK(run.reached);
+  CHECK(run.err_m < 0.004);
+}
+
+TEST_CASE("servo law: cruising to a via-point that is mostly a turn speeds up the turn, never the translation") {
+  // Review finding #8 (58ef487 had no test): the remainder of a turn,
+  // amplified with it, drove the base 0.6 m off at the demo's first corner.
+  // A via-point 6 degrees to the right and 3 cm ahead: the turret turns at
+  // the cruise rate, the base moves only as fast as the law asked.
+  const auto pts = spread_scene();
+  const double deg = std::numbers::pi / 180.0;
+  const Robot target;
+  Robot r = target;
+  r.turret = r.steer = 6 * deg;
+  r.x = -0.03;
+  pipeline::ServoLawConfig no_cruise;
+  no_cruise.cruise_max_px = 0.0;
+  pipeline::ServoLaw law, plain(no_cruise);
+  const auto pv = view(r, pts, goal_of(target, pts));
+  const auto cruised = law.step(pv, {r.steer, r.turret}, false, 0.45);
+  const auto asked = plain.step(pv, {r.steer, r.turret}, false, 0.45);
+  REQUIRE(cruised.solution.ok);
+  MESSAGE("turn and 3 cm: turret " << cruised.command.turret_radps << " rad/s (asked " << asked.command.turret_radps
+                                   << "), translation " << cruised.command.trans_mps << " m/s (asked "
+                                   << asked.command.trans_mps << ")");
+  CHECK(std::abs(cruised.command.turret_radps) > 2.0 * std::abs(asked.command.turret_radps));
+  CHECK(std::abs(asked.command.trans_mps) > 0.005);  // there is a translation to amplify
+  CHECK(std::abs(cruised.command.trans_mps) <= std::abs(asked.command.trans_mps) * 1.05 + 1e-4);
 }

@@ -13,11 +13,13 @@
 //    of the column-normalised, weighted L says how well sideways motion and
 //    yaw are separated: markers all at one depth leave them nearly
 //    indistinguishable, and that is flagged. On a turn on the spot (the
-//    caller says so) the base's sideways displacement is damped by as much
-//    (side_damping), so such a set turns the turret rather than driving the
-//    base sideways: there teaching saw no parallax and the markers have the
-//    map's default depth. Elsewhere it is not damped: with true depths on
-//    one wall, the damped law stalled 8 cm beside its goal.
+//    caller says so) teaching saw no parallax and the markers have the
+//    map's default depth: towards its via-points and handoff points only
+//    the turret turns (solve_turn); at a goal there the base's sideways
+//    displacement is damped by as much as the set is ill-conditioned
+//    (side_damping), so the set turns the turret rather than driving the
+//    base sideways. Elsewhere it is not damped: with true depths on one
+//    wall, the damped law stalled 8 cm beside its goal.
 // 2. Nomad commands: turret rate omega = -omega_y; translation along the
 //    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
 //    chosen within +-90 degrees of the wheels' current direction (backing
@@ -101,6 +103,16 @@ struct ServoLawConfig {
   double cruise_depth_rate = 0.4;
   double final_max_trans_mps = 0.06;
   double final_max_turret_radps = 0.06;
+  // In the final phase, short of the tolerance, the camera velocity is
+  // scaled up until the base moves at least final_min_trans_mps or the
+  // turret turns at least final_min_turret_radps. Proportional control
+  // asked 3 mm/s a millimetre-scale step from the goal: under
+  // min_steer_speed_mps the wheels held their direction 0.4 rad off the
+  // wanted one, so the misalignment bound let nothing through, and the
+  // robot stood 1.1 px from mail-room for 25 s (and half the Nomad's wire
+  // quantum, 1.3 mm/s and 0.05 deg/s, rounds to nothing).
+  double final_min_trans_mps = 0.006;
+  double final_min_turret_radps = 0.004;
   fio::DriverConfig limits;          // max_trans_mps, max_steer_radps, max_turret_radps
 };
 
@@ -122,6 +134,15 @@ struct ServoSolution {
 
 // Step 1 alone: the camera velocity for the points.
 ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const ServoLawConfig& config);
+
+// Step 1 on a turn on the spot: the turret's turn alone (the base held
+// still) that best explains the error, robustly reweighted as above. A
+// pure turn moves every point by the same angle whatever its depth (only
+// the mount's arm brings the depth in), so markers at the map's default
+// depth, which a turn on the spot gives them, steer it right; the full law
+// with those depths drove the base 1.6 m off at building_loop's (8, 6)
+// corner (navbench repeat --route west_loop, west-hall). condition is 1.
+ServoSolution solve_turn(std::span<const ServoPoint> points, const ServoLawConfig& config);
 
 // The robot's own angles, as odometry reports them (one frame for both).
 struct DriveAngles {
@@ -154,7 +175,9 @@ class ServoLaw {
   explicit ServoLaw(ServoLawConfig config = {}) : config_(config) {}
   // `tolerance_px` > 0 replaces fine_tolerance_px for this target (a
   // handoff point needs less than the goal). `on_the_spot`: the taught
-  // motion to this target was a turn without translation (side_damping).
+  // motion to this target was a turn without translation: towards a
+  // via-point or a handoff point (tolerance_px > 0) only the turret turns
+  // (solve_turn); the goal gets the whole law with side_damping.
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                    double speed_bound_mps, double tolerance_px = 0.0, bool on_the_spot = false);
   void reset() { settled_ = 0, direction_ = 0; }
@@ -162,6 +185,7 @@ class ServoLaw {
 
  private:
   void cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound) const;
+  void creep(CameraVelocity& u) const;
   ServoLawConfig config_;
   int settled_ = 0;
   int direction_ = 0;
