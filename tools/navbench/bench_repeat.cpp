@@ -31,6 +31,7 @@ struct Options {
   double camera_hz = 15.0;
   int first_seed = 1;
   std::string place;  // only this place (default every place)
+  std::string route;  // the route taught (default the world's first)
   bool trace = false;
   int jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 };
@@ -81,7 +82,13 @@ int run(const Options& opt, bool json) {
   config.camera = *cam;
   config.camera_hz = opt.camera_hz;
   if (opt.trace) config.trace = stderr;
-  const sim::Route& route = world->routes.front();
+  auto chosen = std::find_if(world->routes.begin(), world->routes.end(),
+                             [&](const sim::Route& r) { return opt.route.empty() || r.name == opt.route; });
+  if (chosen == world->routes.end()) {
+    std::fprintf(stderr, "navbench repeat: %s has no route named %s\n", opt.world.c_str(), opt.route.c_str());
+    return 1;
+  }
+  const sim::Route& route = *chosen;
   std::fprintf(stderr, "navbench repeat: teaching %s route %s\n", world->name.c_str(), route.name.c_str());
   const Taught taught = teach_route(*world, route, config);
   if (!taught.error.empty()) {
@@ -191,6 +198,7 @@ Runner add_repeat(CLI::App& sub) {
   sub.add_option("--plot", opt->plot, "write a trajectory plot PNG (walls, taught path, repeated paths)");
   sub.add_option("--camera-hz", opt->camera_hz, "camera frame rate (default 15)");
   sub.add_option("--first-seed", opt->first_seed, "the first seed (default 1)")->check(tools::whole_in(1, 1000000));
+  sub.add_option("--route", opt->route, "teach this route (default the world's first)");
   sub.add_option("--place", opt->place, "repeat to this place only (default every place)");
   sub.add_option("--jobs", opt->jobs, "runs at once on this many threads (default: the cores; results do not depend on it)")
       ->check(tools::whole_in(1, 256));
