@@ -192,10 +192,12 @@ std::span<const cv::Point2f> MarkerSearch::patch_centres(const cv::Mat& grey, cv
   // running column sums are the box sums of the row three above.
   constexpr int kHalf = 3, kBox = 2 * kHalf + 1;
   const int w = roi.width + 2 * kHalf, h = roi.height + 2 * kHalf, ow = roi.width;
-  const auto n = static_cast<std::size_t>(w * h);
-  if (score_.size() < n) {
-    const auto full_w = static_cast<std::size_t>(grey.cols + 2 * kHalf);
-    score_.resize(full_w * static_cast<std::size_t>(grey.rows + 2 * kHalf));
+  // Sized for the whole image, and checked on its width as well as its area:
+  // the row buffers need the width, and a wider image can have a smaller area.
+  const auto full_w = static_cast<std::size_t>(grey.cols + 2 * kHalf);
+  const auto full_n = full_w * static_cast<std::size_t>(grey.rows + 2 * kHalf);
+  if (score_.size() < full_n || products_.size() < 3 * full_w) {
+    score_.resize(std::max(score_.size(), full_n));
     products_.resize(3 * full_w);
     ring_.resize(3 * kBox * full_w);
     columns_.resize(3 * full_w);

@@ -578,3 +578,26 @@ TEST_CASE("patch selection finds the strongest corners as their direct definitio
   MESSAGE(centres << " centres in " << set.size() << " frames");
   CHECK(centres >= 100);
 }
+
+TEST_CASE("patch selection sizes its row buffers by the image's width: a wider image of smaller area after a 640x480 one") {
+  sim::LabelledSetConfig lc;
+  lc.frames_per_world = 1;
+  std::string error;
+  const auto set = sim::make_labelled_set({kWorlds + "corridor.yaml"}, pipeline::CameraModel{}, lc, error);
+  REQUIRE_MESSAGE(!set.empty(), error);
+  const cv::Mat& g = set.front().grey;
+  // 2W x H/2 has less area than W x H once padded, but rows twice as long:
+  // buffers sized by area alone were overrun (review H6 #4 of 2550fac).
+  cv::Mat wide;
+  cv::hconcat(g.rowRange(0, g.rows / 2), g.rowRange(g.rows / 2, g.rows / 2 * 2), wide);
+  pipeline::MarkerSearchConfig c;
+  c.max_patches = 8;
+  pipeline::MarkerSearch search(c);
+  const cv::Rect all_g(0, 0, g.cols, g.rows), all_wide(0, 0, wide.cols, wide.rows);
+  CHECK(search.patch_centres(g, all_g).size() == direct_patch_centres(g, all_g, c).size());
+  const auto found = search.patch_centres(wide, all_wide);
+  const auto direct = direct_patch_centres(wide, all_wide, c);
+  REQUIRE(found.size() == direct.size());
+  for (std::size_t i = 0; i < direct.size(); ++i) CHECK(found[i] == direct[i]);
+  CHECK(direct.size() >= 4);
+}
