@@ -255,6 +255,7 @@ const char* failure_name(PredictFailure f) {
     case PredictFailure::UnknownPoint: return "unknown_point";
     case PredictFailure::Inconsistent: return "inconsistent";
     case PredictFailure::NotConverged: return "not_converged";
+    case PredictFailure::NoDepth: return "no_depth";
   }
   return "unknown";
 }
@@ -272,6 +273,7 @@ const char* describe(PredictFailure f) {
     case PredictFailure::Inconsistent:
       return "the observations do not fit one planar motion (mistracked points, or a tilt or roll not rectified)";
     case PredictFailure::NotConverged: return "the estimate did not converge";
+    case PredictFailure::NoDepth: return "the markers seen, or the one asked about, have no depth in the map";
   }
   return "unknown";
 }
@@ -895,9 +897,12 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
   const double vmin = config_.min_height_px / config_.focal_px, k = config_.huber_sigmas;
   std::array<double, kPredictMaxPoints> depth;
   std::array<int, kPredictMaxPoints> idx;
-  int nd = 0, at_height = 0;
+  int nd = 0, at_height = 0, seen_without_depth = 0;
   for (int i = 0; i < scene.points; ++i) {
-    if (!(scene.point[i].depth_m > 0)) continue;
+    if (!(scene.point[i].depth_m > 0)) {
+      seen_without_depth += scene.seen[i] && i != skip_point ? 1 : 0;
+      continue;
+    }
     depth[nd++] = scene.point[i].depth_m;
     if (scene.seen[i] && i != skip_point) {
       idx[used_++] = i;
@@ -906,7 +911,8 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
   }
   median_depth_ = nd > 0 ? median_of(depth.data(), nd) : 1.0;
   const MotionPrior& pr = scene.prior;
-  if (used_ < 2 && !pr.known) return PredictFailure::TooFewPoints;
+  if (used_ < 2 && !pr.known)
+    return used_ + seen_without_depth >= 2 ? PredictFailure::NoDepth : PredictFailure::TooFewPoints;
 
   // Initial offset: weighted Procrustes between the map's ground positions and
   // those the current view's heights give; else the odometry; else none.
@@ -1009,6 +1015,28 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
   if (!(eig.eigenvalues()[0] > 1e-12 * eig.eigenvalues()[2]))
     return 2 * at_height > used_ ? PredictFailure::PointAtCameraHeight : PredictFailure::Degenerate;
   cov_ = H.inverse();
+  // Unobservable in fact though invertible in floats: two markers at one
+  // ground position (one above the other) leave the yaw free, two at camera
+  // height leave the range free.
+  if (!(std::sqrt(std::max(cov_(0, 0), cov_(1, 1))) <= config_.max_offset_sigma_m &&
+        std::sqrt(cov_(2, 2)) <= config_.max_offset_sigma_rad))
+    return 2 * at_height > used_ ? PredictFailure::PointAtCameraHeight : PredictFailure::Degenerate;
+  // Two markers (or one and the odometry) cannot outvote a wrong track: a
+  // residual far off the fit is refused rather than predicted from. More
+  // markers leave it to the Cauchy loss.
+  if (used_ > 0 && used_ <= 2) {
+    std::array<double, kPredictMaxPoints> d;
+    for (int j = 0; j < used_; ++j) {
+      Vec3 s;
+      Mat3 cs;
+      structure_of(idx[j], s, cs);
+      const Projected p = project(motion_, s, true);
+      const Eigen::Vector2d r(scene.level[idx[j]].x - p.u, scene.level[idx[j]].y - p.v);
+      const Eigen::Matrix2d R = sigma_level_ * sigma_level_ * Eigen::Matrix2d::Identity() + p.Js * cs * p.Js.transpose();
+      d[j] = std::sqrt(std::max(r.dot(R.inverse() * r), 0.0));
+    }
+    if (median_of(d.data(), used_) > config_.max_median_residual_sigmas) return PredictFailure::Inconsistent;
+  }
   for (int r = 0; r < 3; ++r)
     for (int q = 0; q < 3; ++q) offset_cov_(r, q) = cov_(r, q);
   located_ = true;
@@ -1023,7 +1051,7 @@ Prediction KeyScenePredictor::predict(int point) const {
     return out;
   }
   if (!(scene_->point[point].depth_m > 0)) {
-    out.failure = PredictFailure::BaselineTooShort;  // the map's depth is unknown
+    out.failure = PredictFailure::NoDepth;
     return out;
   }
   Vec3 s;

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "alloc_counter.hpp"
@@ -312,10 +313,10 @@ TEST_CASE("predictor: degenerate input gives its reason, never a number") {
     ks.prior.known = true;
     ks.prior.mean = {0.1, 0.5, 0.0};
     REQUIRE(known.locate(ks) == PredictFailure::None);
-    CHECK(known.predict(2).failure == PredictFailure::BaselineTooShort);
+    CHECK(known.predict(2).failure == PredictFailure::NoDepth);
     CHECK(known.predict(9).failure == PredictFailure::UnknownPoint);
   }
-  for (int f = 0; f <= static_cast<int>(PredictFailure::NotConverged); ++f) {
+  for (int f = 0; f <= static_cast<int>(PredictFailure::NoDepth); ++f) {
     CHECK(std::string(pipeline::failure_name(static_cast<PredictFailure>(f))) != "unknown");
     CHECK(std::string(pipeline::describe(static_cast<PredictFailure>(f))).size() > 5);
   }
@@ -448,6 +449,10 @@ TEST_CASE("predictor: no allocation once warm") {
   }
   REQUIRE(ours.solve(vs, 2, 0) == PredictFailure::None);
   REQUIRE(known.locate(ks) == PredictFailure::None);
+  pipeline::KnownScene two = ks;  // two markers seen, the fewest that locate
+  two.seen.fill(false);
+  two.observe(1, see(views[4], pts[1]));
+  two.observe(3, see(views[4], pts[3]));
   double sink = 0;
   testutil::CountAllocations count;
   for (int round = 0; round < 3; ++round) {
@@ -456,6 +461,8 @@ TEST_CASE("predictor: no allocation once warm") {
     REQUIRE(ours.solve(vs, 2, round) == PredictFailure::None);
     for (int i = 0; i < 32; ++i) sink += ours.predict(2, i).level.x;
     REQUIRE(known.locate(ks, round) == PredictFailure::None);
+    for (int i = 0; i < 32; i += 2) sink += known.predict(i).level.x;
+    REQUIRE(known.locate(two) == PredictFailure::None);
     for (int i = 0; i < 32; i += 2) sink += known.predict(i).level.x;
     sink += pipeline::four_point_predict(v1, v2, v3, config()).level.y;
   }
@@ -567,4 +574,172 @@ TEST_CASE("predictor: offsets follow CONTRACTS.md's planar poses") {
   CHECK(p.known);
   CHECK(p.sigma_forward_m == doctest::Approx(0.005 + 0.02 * 5.0));
   CHECK(p.sigma_yaw_rad == doctest::Approx(0.003 + 0.01 * 5.0));
+}
+
+namespace {
+
+// The map's structure of `pts` seen from the key scene at the origin, exact
+// (variances small) or with the stated error of a triangulated depth.
+void known_map(pipeline::KnownScene& ks, const std::vector<Point3>& pts, std::mt19937* rng = nullptr) {
+  std::normal_distribution<double> unit(0.0, 1.0);
+  ks.reset(static_cast<int>(pts.size()));
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const double sz = rng ? 0.05 * pts[i].z : 0.01, sh = 0.005, slope = pts[i].h / pts[i].z;
+    const double dz = rng ? sz * unit(*rng) : 0.0;
+    mapstore::DepthEstimate d;
+    d.known = true;
+    d.depth_m = static_cast<float>(pts[i].z + dz);
+    d.height_m = static_cast<float>(-(pts[i].h + slope * dz) + (rng ? sh * unit(*rng) : 0.0));
+    d.depth_var = static_cast<float>(sz * sz);
+    d.height_var = static_cast<float>(slope * slope * sz * sz + sh * sh);
+    ks.point[i] = pipeline::known_point(see({0, 0, 0}, pts[i]), d);
+  }
+}
+
+// Point i as the map stores it (floats): the truth of the noise-free cases.
+Point3 stored(const pipeline::KnownScene& ks, int i) {
+  const auto& k = ks.point[static_cast<std::size_t>(i)];
+  return {k.key_level.x * k.depth_m, k.depth_m, -k.height_m};
+}
+
+}  // namespace
+
+TEST_CASE("predictor: two markers with the map's depths fix the offset exactly; one does with the odometry prior") {
+  std::mt19937 rng(31);
+  pipeline::KeyScenePredictor known(config());
+  pipeline::KnownScene ks;
+  std::uniform_real_distribution<double> r(-0.4, 0.4), f(-0.5, 2.5), y(-0.2, 0.2);
+  double worst = 0, worst_offset = 0, worst_one = 0;
+  double sigma_two = 0, sigma_four = 0;
+  int n = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const auto pts = scene(rng, 6);
+    const Pose cur{r(rng), f(rng), y(rng)};
+    known_map(ks, pts);
+    // Four seen, then the first two only: the same markers predicted.
+    for (int i = 0; i < 4; ++i) ks.observe(i, see(cur, stored(ks, i)));
+    REQUIRE(known.locate(ks) == PredictFailure::None);
+    for (int i = 4; i < 6; ++i) sigma_four += known.predict(i).sigma_px(kF, kF);
+    ks.seen[2] = ks.seen[3] = false;
+    REQUIRE(known.locate(ks) == PredictFailure::None);
+    CHECK(known.used_points() == 2);
+    const auto o = known.offset();
+    worst_offset = std::max({worst_offset, std::abs(o.right_m - cur.right), std::abs(o.forward_m - cur.forward),
+                             std::abs(o.yaw_rad - cur.yaw)});
+    for (int i = 2; i < 6; ++i) {
+      const auto p = known.predict(i);
+      REQUIRE_MESSAGE(p.ok(), pipeline::describe(p.failure));
+      worst = std::max(worst, px_error(p.level, see(cur, stored(ks, i))));
+      if (i >= 4) sigma_two += p.sigma_px(kF, kF), ++n;
+    }
+    // One marker: nothing without odometry, exact with it.
+    ks.seen[1] = false;
+    CHECK(known.locate(ks) == PredictFailure::TooFewPoints);
+    ks.prior.known = true;
+    ks.prior.mean = {cur.right, cur.forward, cur.yaw};
+    REQUIRE(known.locate(ks) == PredictFailure::None);
+    for (int i = 1; i < 6; ++i) worst_one = std::max(worst_one, px_error(known.predict(i).level, see(cur, stored(ks, i))));
+  }
+  MESSAGE("mean 1-sigma of a prediction: from 4 markers " << sigma_four / n << " px, from 2 " << sigma_two / n << " px");
+  CHECK(worst < 1e-4);
+  CHECK(worst_offset < 1e-6);
+  CHECK(worst_one < 1e-4);
+  CHECK(sigma_two > 1.2 * sigma_four);  // fewer markers, a wider window
+}
+
+TEST_CASE("predictor: two markers' degenerate cases give their reason") {
+  const std::vector<Point3> pts{{-1.0, 7.0, 0.8}, {1.2, 6.0, -0.5}, {0.3, 8.5, 0.6}};
+  const Pose cur{0.15, 0.8, 0.06};
+  pipeline::KeyScenePredictor known(config());
+  pipeline::KnownScene ks;
+  auto two = [&](const std::vector<Point3>& p) {
+    known_map(ks, p);
+    ks.observe(0, see(cur, stored(ks, 0)));
+    ks.observe(1, see(cur, stored(ks, 1)));
+  };
+  two(pts);
+  REQUIRE(known.locate(ks) == PredictFailure::None);
+
+  SUBCASE("one above the other, on one bearing: the yaw is free; the odometry fixes it") {
+    two({{0.4, 7.0, 0.8}, {0.4, 7.0, -0.5}, pts[2]});
+    CHECK(known.locate(ks) == PredictFailure::Degenerate);
+    CHECK(known.predict(2).failure == PredictFailure::NotConverged);
+    ks.prior = pipeline::odometry_prior({0, 0, 0}, {0, 0, 0});
+    ks.prior.mean = {cur.right, cur.forward, cur.yaw};
+    REQUIRE(known.locate(ks) == PredictFailure::None);
+    CHECK(px_error(known.predict(2).level, see(cur, stored(ks, 2))) < 1e-3);
+  }
+  SUBCASE("both at camera height: their images carry no range") {
+    two({{-1.0, 7.0, 0.0}, {1.2, 6.0, 0.0}, pts[2]});
+    CHECK(known.locate(ks) == PredictFailure::PointAtCameraHeight);
+  }
+  SUBCASE("one of the two without a depth in the map") {
+    two(pts);
+    ks.point[1].depth_m = 0.0;
+    CHECK(known.locate(ks) == PredictFailure::NoDepth);
+    ks.seen[1] = false;
+    CHECK(known.locate(ks) == PredictFailure::TooFewPoints);
+  }
+  SUBCASE("a wrong track: two cannot outvote it, so it is refused") {
+    two(pts);
+    ks.level[1].x += 20.0 / kF;
+    CHECK(known.locate(ks) == PredictFailure::Inconsistent);
+  }
+  SUBCASE("ours without the map: two points over too short a baseline") {
+    pipeline::PlanarPredictor ours(config());
+    pipeline::ViewSet vs;
+    pipeline::MotionPrior sigma;
+    const std::vector<Pose> views{{0, 0, 0}, {-0.91, 0, 0.02}, {-0.8, 1.5, -0.03}};
+    fill(vs, views, 2, {pts[0], pts[1]}, nullptr, 0.0, &sigma);
+    REQUIRE(ours.solve(vs) == PredictFailure::None);
+    CHECK(px_error(ours.predict(2, 1).level, see(views[2], pts[1])) < 1e-4);
+    fill(vs, {{0, 0, 0}, {0.002, 0, 0.01}, {0.001, 0.002, -0.01}}, 2, {pts[0], pts[1]}, nullptr, 0.0, &sigma);
+    CHECK(ours.solve(vs) == PredictFailure::BaselineTooShort);
+  }
+}
+
+TEST_CASE("predictor: from two markers (or one and the odometry) the 1-sigma covers about 68% of the errors") {
+  std::mt19937 rng(32);
+  std::normal_distribution<double> unit(0.0, 1.0);
+  pipeline::KeyScenePredictor known(config(0.5));
+  pipeline::KnownScene ks;
+  for (int seen : {2, 1}) {
+    int n = 0, in_x = 0, in_y = 0, refused = 0;
+    double err = 0, sigma = 0;
+    for (int trial = 0; trial < 500; ++trial) {
+      const auto pts = scene(rng, 5);
+      const Pose cur{0.3 * unit(rng), 1.5 + 0.5 * unit(rng), 0.1 * unit(rng)};
+      known_map(ks, pts, &rng);
+      for (int i = 0; i < seen; ++i) ks.observe(i, noisy(see(cur, pts[static_cast<std::size_t>(i)]), rng, 0.5));
+      if (seen == 1) {
+        // The odometry's word, off by its own sigma.
+        ks.prior = pipeline::odometry_prior({0, 0, 0}, {0, 0, 0});
+        ks.prior.sigma_right_m = ks.prior.sigma_forward_m = 0.03;
+        ks.prior.sigma_yaw_rad = 0.01;
+        ks.prior.mean = {cur.right + 0.03 * unit(rng), cur.forward + 0.03 * unit(rng), cur.yaw + 0.01 * unit(rng)};
+      }
+      if (known.locate(ks) != PredictFailure::None) {
+        ++refused;
+        continue;
+      }
+      for (int i = seen; i < 5; ++i) {
+        const auto p = known.predict(i);
+        if (!p.ok()) continue;
+        const cv::Point2d truth = see(cur, pts[static_cast<std::size_t>(i)]);
+        const double ex = kF * std::abs(p.level.x - truth.x), ey = kF * std::abs(p.level.y - truth.y);
+        in_x += ex <= p.sigma_axis_px(0, kF) ? 1 : 0;
+        in_y += ey <= p.sigma_axis_px(1, kF) ? 1 : 0;
+        err += std::hypot(ex, ey);
+        sigma += p.sigma_px(kF, kF);
+        ++n;
+      }
+    }
+    MESSAGE(seen << (seen == 1 ? std::string(" marker and odometry") : std::string(" markers")) << ": coverage x " << double(in_x) / n << ", y "
+                 << double(in_y) / n << ", mean error " << err / n << " px, mean 1-sigma " << sigma / n << " px, "
+                 << refused << " of 500 refused");
+    CHECK(refused < 50);  // two markers close together leave the yaw free
+    CHECK(n >= 1400);
+    CHECK(double(in_x) / n == doctest::Approx(0.68).epsilon(0.15));
+    CHECK(double(in_y) / n == doctest::Approx(0.68).epsilon(0.15));
+  }
 }

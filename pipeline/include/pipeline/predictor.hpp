@@ -22,8 +22,12 @@
 //    and height with their variances, mapstore::DepthEstimate); the current
 //    view's offset from the key scene is estimated from the markers it sees
 //    (weighted Procrustes, then Gauss-Newton with the odometry prior) and
-//    the other markers are predicted. The offset is CONTRACTS.md's "Planar
-//    poses" one, which relocalisation reuses.
+//    the other markers are predicted. Two markers with depths fix the offset
+//    (4 equations, 3 unknowns); one does with the odometry prior. With so few
+//    the fit cannot outvote a wrong track, so a residual beyond
+//    max_median_residual_sigmas refuses it (inconsistent) instead. The
+//    offset is CONTRACTS.md's "Planar poses" one, which relocalisation
+//    reuses.
 // Degenerate input gives a stated reason (PredictFailure), never a wild
 // number. Fixed capacities, no allocation once constructed: these run in
 // navd's predictor thread.
@@ -56,6 +60,7 @@ enum class PredictFailure : uint8_t {
   UnknownPoint,         // asked about a point or view that is not in the input
   Inconsistent,         // most observations far off the best fit: not one planar motion
   NotConverged,
+  NoDepth,              // the markers seen (or the one asked about) have no depth in the map
 };
 // A short token ("baseline_too_short") for JSON and logs.
 const char* failure_name(PredictFailure f);
@@ -96,6 +101,10 @@ struct PredictorConfig {
   double min_depth_ratio = 0.02;  // predicted depth below this times the scene's median: behind the camera
   int max_iterations = 40;
   double max_median_residual_sigmas = 4.0;  // the fit's median residual beyond this: inconsistent input
+  // Known structure: an offset whose 1-sigma exceeds these is unobservable
+  // (two markers at one ground position, or at camera height, and no
+  // odometry), however the normal matrix's conditioning looks in floats.
+  double max_offset_sigma_m = 1.0, max_offset_sigma_rad = 0.35;
 };
 
 struct Prediction {
