@@ -112,6 +112,7 @@ void RectangleFinder::size_scratch(cv::Size size) {
   ggy_.create(size, CV_16SC1);
   ggyt_.create(size.width, size.height, CV_16SC1);
   const auto side = static_cast<std::size_t>(std::max(size.width, size.height));
+  colour_rows_.reserve(4 * 3 * static_cast<std::size_t>(size.width + 2));
   const auto area = static_cast<std::size_t>(size.area());
   prev_.reserve(side), prev2_.reserve(side), cur_.reserve(side), candidate_.reserve(3 * (side + 16));
   points_.reserve(area / 4), sorted_.reserve(area / 4);
@@ -714,24 +715,54 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, cv
 // Sobel 3x3 of each channel (neighbours outside the window are read from the
 // image, clamped at its border); at each pixel the channel whose |gx| + |gy|
 // is largest gives both components.
-void RectangleFinder::colour_gradient(const cv::Mat& bgr, cv::Rect w, cv::Mat& gx, cv::Mat& gy) const {
+void RectangleFinder::colour_gradient(const cv::Mat& bgr, cv::Rect w, cv::Mat& gx, cv::Mat& gy) {
   const int last_row = bgr.rows - 1, last_col = bgr.cols - 1;
+  // Separable, over a row's bytes as one array (channels interleaved), so
+  // that the compiler vectorises both passes: down the three rows, for each
+  // of the window's columns and one either side (clamped at the image's
+  // border), the smoothed sum and the difference; then along the row.
+  const int n = 3 * (w.width + 2);
+  colour_rows_.resize(static_cast<std::size_t>(4 * n));
+  short* smooth = colour_rows_.data();
+  short* diff = smooth + n;
+  short* dx = diff + n;
+  short* dy = dx + n;
+  const int c0 = std::max(0, w.x - 1), c1 = std::min(last_col, w.x + w.width);  // columns read
+  const int skip = c0 - (w.x - 1);  // 1 when the column left of the window is outside the image
   for (int y = 0; y < w.height; ++y) {
     const int iy = w.y + y;
-    const uchar* up = bgr.ptr<uchar>(std::max(0, iy - 1));
-    const uchar* mid = bgr.ptr<uchar>(iy);
-    const uchar* down = bgr.ptr<uchar>(std::min(last_row, iy + 1));
+    const uchar* up = bgr.ptr<uchar>(std::max(0, iy - 1)) + 3 * c0;
+    const uchar* mid = bgr.ptr<uchar>(iy) + 3 * c0;
+    const uchar* down = bgr.ptr<uchar>(std::min(last_row, iy + 1)) + 3 * c0;
+    const int m = 3 * (c1 - c0 + 1);
+    short* sm = smooth + 3 * skip;
+    short* df = diff + 3 * skip;
+    for (int i = 0; i < m; ++i) {
+      sm[i] = static_cast<short>(up[i] + 2 * mid[i] + down[i]);
+      df[i] = static_cast<short>(down[i] - up[i]);
+    }
+    // Outside the image, the border column again.
+    if (skip)
+      for (int k = 0; k < 3; ++k) smooth[k] = smooth[3 + k], diff[k] = diff[3 + k];
+    if (w.x + w.width > last_col)
+      for (int k = 0; k < 3; ++k) smooth[n - 3 + k] = smooth[n - 6 + k], diff[n - 3 + k] = diff[n - 6 + k];
+    for (int i = 3; i < n - 3; ++i) {
+      dx[i] = static_cast<short>(smooth[i + 3] - smooth[i - 3]);
+      dy[i] = static_cast<short>(diff[i - 3] + 2 * diff[i] + diff[i + 3]);
+    }
     short* ox = gx.ptr<short>(y);
     short* oy = gy.ptr<short>(y);
     for (int x = 0; x < w.width; ++x) {
-      const int ix = w.x + x;
-      const int l = 3 * std::max(0, ix - 1), c = 3 * ix, r = 3 * std::min(last_col, ix + 1);
-      int best = -1, bx = 0, by = 0;
-      for (int k = 0; k < 3; ++k) {
-        const int dx = (up[r + k] - up[l + k]) + 2 * (mid[r + k] - mid[l + k]) + (down[r + k] - down[l + k]);
-        const int dy = (down[l + k] - up[l + k]) + 2 * (down[c + k] - up[c + k]) + (down[r + k] - up[r + k]);
-        const int m = std::abs(dx) + std::abs(dy);
-        if (m > best) best = m, bx = dx, by = dy;
+      const short* px = dx + 3 * (x + 1);
+      const short* py = dy + 3 * (x + 1);
+      int bx = px[0], by = py[0], best = std::abs(bx) + std::abs(by);
+      for (int k = 1; k < 3; ++k) {
+        const int mag = std::abs(px[k]) + std::abs(py[k]);
+        // The first channel of the largest step.
+        const bool more = mag > best;
+        best = more ? mag : best;
+        bx = more ? px[k] : bx;
+        by = more ? py[k] : by;
       }
       ox[x] = static_cast<short>(bx);
       oy[x] = static_cast<short>(by);

@@ -146,7 +146,7 @@ class RectangleFinder {
   // grey_primary: on colour edges, the grey gradient along the rows, else empty.
   void extract(const cv::Mat& primary, const cv::Mat& secondary, const cv::Mat& grey_primary, double tan_tol,
                bool transposed, cv::Point origin, std::vector<Segment>& out);
-  void colour_gradient(const cv::Mat& bgr, cv::Rect window, cv::Mat& gx, cv::Mat& gy) const;
+  void colour_gradient(const cv::Mat& bgr, cv::Rect window, cv::Mat& gx, cv::Mat& gy);
   bool on_wall_plane(const Segment& top, const Segment& bottom, const cv::Point2d (&q)[4]) const;
   bool horizon_consistent(const cv::Point2d (&q)[4]) const;
   void drop_mixed_outlines();
@@ -164,6 +164,7 @@ class RectangleFinder {
   cv::Mat gx_, gy_, gxt_, gyt_, ggx_, ggy_, ggyt_, greyt_;
   std::vector<Segment> vertical_, horizontal_;
   std::vector<FoundRectangle> results_;
+  std::vector<short> colour_rows_;  // colour_gradient's sums and differences of one row
   std::vector<char> t_result_;  // beside results_ until drop_contents: a quad with T corners, not a marker
   std::vector<char> content_;
   // Each candidate quad before duplicates are dropped: its sides (indices
