@@ -30,6 +30,12 @@ class ByteWriter {
   }
   std::size_t size() const { return pos_; }
   bool fits() const { return pos_ <= out_.size(); }
+  // Overwrites what was written at `at` (a count or flag known only later).
+  void patch(std::size_t at, const void* p, std::size_t n) {
+    if (at + n <= out_.size() && n > 0) std::memcpy(out_.data() + at, p, n);
+  }
+  // Takes back everything written from `at` on.
+  void rewind(std::size_t at) { pos_ = at; }
 
  private:
   std::span<uint8_t> out_;

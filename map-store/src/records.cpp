@@ -4,11 +4,15 @@
 // colour histogram only by its non-zero bins (most of the 960 are empty).
 #include "map_store/records.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdlib>
+#include <vector>
 
 #include "bytes.hpp"
 #include "map_store/thumbnail.hpp"
+#include "range_coder.hpp"
 
 namespace mapstore {
 
@@ -92,20 +96,93 @@ Trail get_trail(ByteReader& r) {
 constexpr uint8_t kMarkerShared = 0x01;
 constexpr uint8_t kMarkerColourEdges = 0x02;
 constexpr uint8_t kMarkerBox = 0x04;
+// Format 4: 0x08 (SSD patches): the template's pixels range-coded, lossless
+// (u16 side, u32 byte count, the coder's bytes): each pixel's residual from
+// LOCO-I's median predictor, modelled by the local gradient. Templates of
+// real views come to about two thirds of their size; a template the coding
+// would not shrink is stored raw, without the flag.
+constexpr uint8_t kMarkerCodedTemplate = 0x08;
+constexpr int kMaxCodedTemplateSide = 255;
+
+struct TemplateModels {
+  detail::BitModel zero[7], magnitude[7][detail::kMaxExpGolombBits + 1];
+};
+
+// The median predictor of pixel (x, y) from its left a, upper b and upper
+// left c neighbours (128 outside the template), and its context: how busy
+// those neighbours are.
+struct Prediction {
+  int value = 0, context = 0;
+};
+Prediction predict(const uint8_t* p, int side, int x, int y) {
+  const int a = x > 0 ? p[y * side + x - 1] : y > 0 ? p[(y - 1) * side + x] : 128;
+  const int b = y > 0 ? p[(y - 1) * side + x] : a;
+  const int c = x > 0 && y > 0 ? p[(y - 1) * side + x - 1] : b;
+  const int value = c >= std::max(a, b) ? std::min(a, b) : c <= std::min(a, b) ? std::max(a, b) : a + b - c;
+  const int activity = std::abs(a - c) + std::abs(b - c);
+  const int context = activity < 2 ? 0 : activity < 4 ? 1 : activity < 8 ? 2 : activity < 16 ? 3 : activity < 32 ? 4
+                      : activity < 64 ? 5 : 6;
+  return {value, context};
+}
+
+struct WriterSink {
+  ByteWriter& w;
+  void put(uint8_t b) { w.put(b); }
+};
+
+void put_coded_template(ByteWriter& w, const PatchDescriptor& t) {
+  TemplateModels m;
+  WriterSink sink{w};
+  detail::RangeEncoder<WriterSink> e(sink);
+  const int side = t.side;
+  for (int y = 0; y < side; ++y)
+    for (int x = 0; x < side; ++x) {
+      const Prediction p = predict(t.pixels.data(), side, x, y);
+      const int r = t.pixels[static_cast<std::size_t>(y) * side + x] - p.value;
+      e.bit(m.zero[p.context], r != 0);
+      if (r == 0) continue;
+      e.bypass(r < 0);
+      e.exp_golomb(m.magnitude[p.context], static_cast<uint32_t>(std::abs(r) - 1));
+    }
+  e.finish();
+}
+
+bool get_coded_template(std::span<const uint8_t> coded, PatchDescriptor& t) {
+  TemplateModels m;
+  detail::RangeDecoder d(coded);
+  const int side = t.side;
+  t.pixels.assign(static_cast<std::size_t>(side) * side, 0);
+  for (int y = 0; y < side && d.ok(); ++y)
+    for (int x = 0; x < side; ++x) {
+      const Prediction p = predict(t.pixels.data(), side, x, y);
+      int r = 0;
+      if (d.bit(m.zero[p.context]) != 0) {
+        const bool negative = d.bypass() != 0;
+        uint32_t v = 0;
+        if (!d.exp_golomb(m.magnitude[p.context], v) || v > 254) return false;
+        r = negative ? -static_cast<int>(v + 1) : static_cast<int>(v + 1);
+      }
+      const int value = p.value + r;
+      if (value < 0 || value > 255) return false;
+      t.pixels[static_cast<std::size_t>(y) * side + x] = static_cast<uint8_t>(value);
+    }
+  return d.done();
+}
 
 bool is_box(const std::array<Point2, 4>& c) {
   return c[1].y == c[0].y && c[2].x == c[1].x && c[3].x == c[0].x && c[3].y == c[2].y;
 }
 
-void put_marker(ByteWriter& w, const Marker& m, bool v2) {
+void put_marker(ByteWriter& w, const Marker& m, bool v2, bool coded_templates) {
   w.put(m.id);
   w.put(m.kind);
   const bool point = m.kind != MarkerKind::Rectangle;
   const bool shared = v2 && m.shared_descriptor && point;
   const bool box = v2 && point && is_box(m.corners);
-  if (v2)
-    w.put(static_cast<uint8_t>((shared ? kMarkerShared : 0) | (box ? kMarkerBox : 0) |
-                               (!point && m.rectangle.colour_edges ? kMarkerColourEdges : 0)));
+  const std::size_t flags_at = w.size();
+  const auto flags = static_cast<uint8_t>((shared ? kMarkerShared : 0) | (box ? kMarkerBox : 0) |
+                                          (!point && m.rectangle.colour_edges ? kMarkerColourEdges : 0));
+  if (v2) w.put(flags);
   if (box) {
     w.put(m.corners[0].x);
     w.put(m.corners[0].y);
@@ -118,11 +195,28 @@ void put_marker(ByteWriter& w, const Marker& m, bool v2) {
     }
   }
   if (!shared) switch (m.kind) {
-    case MarkerKind::SsdPatch:
+    case MarkerKind::SsdPatch: {
       w.put(m.patch.side);
+      const std::size_t count_at = w.size();
       w.put(static_cast<uint32_t>(m.patch.pixels.size()));
+      const std::size_t start = w.size();
+      const bool codable = coded_templates && m.patch.side <= kMaxCodedTemplateSide && m.patch.side > 0 &&
+                           m.patch.pixels.size() == std::size_t{m.patch.side} * m.patch.side;
+      if (codable) {
+        put_coded_template(w, m.patch);
+        const std::size_t coded = w.size() - start;
+        if (coded < m.patch.pixels.size()) {
+          const auto count = static_cast<uint32_t>(coded);
+          const auto coded_flags = static_cast<uint8_t>(flags | kMarkerCodedTemplate);
+          w.patch(count_at, &count, sizeof count);
+          w.patch(flags_at, &coded_flags, sizeof coded_flags);
+          break;
+        }
+        w.rewind(start);
+      }
       w.bytes(m.patch.pixels.data(), m.patch.pixels.size());
       break;
+    }
     case MarkerKind::ColourPatch: {
       const auto& c = m.colour;
       w.put(c.hue_bins);
@@ -163,8 +257,11 @@ bool get_marker(ByteReader& r, Marker& m, bool v2) {
   uint8_t flags = 0;
   if (v2) {
     flags = r.get<uint8_t>();
-    const uint8_t allowed = m.kind == MarkerKind::Rectangle ? kMarkerColourEdges : kMarkerShared | kMarkerBox;
+    const uint8_t allowed = m.kind == MarkerKind::Rectangle ? kMarkerColourEdges
+                            : m.kind == MarkerKind::SsdPatch ? kMarkerShared | kMarkerBox | kMarkerCodedTemplate
+                                                             : kMarkerShared | kMarkerBox;
     if ((flags & ~allowed) != 0) return false;
+    if ((flags & kMarkerShared) != 0 && (flags & kMarkerCodedTemplate) != 0) return false;
     m.shared_descriptor = (flags & kMarkerShared) != 0;
   }
   if ((flags & kMarkerBox) != 0) {
@@ -179,6 +276,15 @@ bool get_marker(ByteReader& r, Marker& m, bool v2) {
   if (!m.shared_descriptor) switch (m.kind) {  // shared: Map::add_key_scene copies it in
     case MarkerKind::SsdPatch: {
       m.patch.side = r.get<uint16_t>();
+      if ((flags & kMarkerCodedTemplate) != 0) {
+        const auto n = r.count(1);
+        if (!r.ok() || m.patch.side == 0 || m.patch.side > kMaxCodedTemplateSide) return false;
+        thread_local std::vector<uint8_t> coded;
+        coded.resize(n);
+        r.bytes(coded.data(), coded.size());
+        if (!r.ok() || !get_coded_template(coded, m.patch)) return false;
+        break;
+      }
       m.patch.pixels.resize(r.count(1));
       r.bytes(m.patch.pixels.data(), m.patch.pixels.size());
       if (m.patch.pixels.size() != std::size_t{m.patch.side} * m.patch.side) return false;
@@ -238,7 +344,7 @@ std::string malformed(RecordType t, const ByteReader& r) {
 namespace {
 
 std::size_t encode_key_scene_as(std::span<uint8_t> out, const KeyScene& k, bool append,
-                                std::span<const OdometrySample> trail, bool v2) {
+                                std::span<const OdometrySample> trail, bool v2, bool coded_templates) {
   return encode_with(out, [&](ByteWriter& w) {
     w.put(k.id);
     w.put(k.sequence);
@@ -252,11 +358,11 @@ std::size_t encode_key_scene_as(std::span<uint8_t> out, const KeyScene& k, bool 
     w.put(k.reason);
     w.put(static_cast<uint8_t>(k.servoable));
     w.put(static_cast<uint32_t>(k.markers.size()));
-    for (const auto& m : k.markers) put_marker(w, m, v2);
+    for (const auto& m : k.markers) put_marker(w, m, v2, coded_templates);
     w.put(k.thumbnail.width);
     w.put(k.thumbnail.height);
     const bool coded = v2 && !k.thumbnail.coded.empty();
-    if (v2) w.put(coded ? ThumbnailCodec::Dct : ThumbnailCodec::Raw);
+    if (v2) w.put(coded ? thumbnail_codec(k.thumbnail.coded) : ThumbnailCodec::Raw);
     const auto& bytes = coded ? k.thumbnail.coded : k.thumbnail.pixels;
     w.put(static_cast<uint32_t>(bytes.size()));
     w.bytes(bytes.data(), bytes.size());
@@ -269,12 +375,17 @@ std::size_t encode_key_scene_as(std::span<uint8_t> out, const KeyScene& k, bool 
 
 std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool append,
                              std::span<const OdometrySample> trail) {
-  return encode_key_scene_as(out, k, append, trail, true);
+  return encode_key_scene_as(out, k, append, trail, true, true);
+}
+
+std::size_t encode_key_scene_v3(std::span<uint8_t> out, const KeyScene& k, bool append,
+                                std::span<const OdometrySample> trail) {
+  return encode_key_scene_as(out, k, append, trail, true, false);
 }
 
 std::size_t encode_key_scene_v1(std::span<uint8_t> out, const KeyScene& k, bool append,
                                 std::span<const OdometrySample> trail) {
-  return encode_key_scene_as(out, k, append, trail, false);
+  return encode_key_scene_as(out, k, append, trail, false, false);
 }
 
 std::size_t encode_append(std::span<uint8_t> out, uint32_t sequence, uint32_t key_scene,
@@ -345,11 +456,14 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
       k.thumbnail.width = r.get<uint16_t>();
       k.thumbnail.height = r.get<uint16_t>();
       const auto codec = v2 ? r.get<uint8_t>() : uint8_t{0};
-      if (codec > static_cast<uint8_t>(ThumbnailCodec::Dct)) return malformed(type, r);
+      if (codec > static_cast<uint8_t>(ThumbnailCodec::DctRange)) return malformed(type, r);
       auto& bytes = codec == 0 ? k.thumbnail.pixels : k.thumbnail.coded;
       bytes.resize(r.count(1));
       r.bytes(bytes.data(), bytes.size());
       if (!r.ok()) return malformed(type, r);
+      // The coded bytes say their codec too (thumbnail.hpp): they must agree.
+      if (codec != 0 && (bytes.empty() || static_cast<uint8_t>(thumbnail_codec(bytes)) != codec))
+        return malformed(type, r);
       if (codec == 0 && k.thumbnail.pixels.size() != std::size_t{k.thumbnail.width} * k.thumbnail.height)
         return malformed(type, r);
       if (codec != 0 && !decode_thumbnail(k.thumbnail.coded, k.thumbnail.width, k.thumbnail.height, k.thumbnail.pixels))

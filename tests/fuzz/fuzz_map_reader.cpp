@@ -2,8 +2,9 @@
 // tail / corruption rule, every payload decoder and the map's editing rules)
 // on arbitrary bytes. An input without the magic gets a valid header put in
 // front, so the fuzzer reaches the records instead of stopping there; the
-// seeds (map_seeds/) are whole map files: format 1, and formats 2 and 3 with
-// every marker flag (shared, box, colour edges). Under
+// seeds (map_seeds/) are whole map files: format 1, formats 2 and 3 with
+// every marker flag (shared, box, colour edges), and format 4 with its
+// range-coded thumbnail and SSD template (v4_coded). Under
 // ASan/UBSan any read outside a record or payload aborts; what a successful
 // read reports must be consistent with the input.
 #include <cstddef>

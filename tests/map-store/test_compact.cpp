@@ -1,7 +1,8 @@
 // Format 2's compact key scenes: the thumbnail codec (close to the original,
 // a fraction of its size, every damaged stream refused), descriptors stored
 // once per marker and shared by later key scenes, and format-1 key scene
-// records still read.
+// records still read; format 4's range-coded thumbnails and SSD templates,
+// lossless over format 3's.
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -228,4 +229,87 @@ TEST_CASE("compact key scenes: a point marker's box in four floats, a rectangle'
   bad[flags_at] = 0x04;
   Map c;
   CHECK(mapstore::apply_record(c, RecordType::KeyScene, bad).find("malformed") != std::string::npos);
+}
+
+TEST_CASE("format 4: range-coded thumbnails decode to the pixels of codec 1, smaller; every damaged stream refused") {
+  const auto raw = view(64, 48);
+  std::vector<uint8_t> golomb, range, a, b;
+  mapstore::encode_thumbnail(raw, 64, 48, 40, golomb, mapstore::ThumbnailCodec::Dct);
+  mapstore::encode_thumbnail(raw, 64, 48, 40, range);
+  CHECK(mapstore::thumbnail_codec(golomb) == mapstore::ThumbnailCodec::Dct);
+  CHECK(mapstore::thumbnail_codec(range) == mapstore::ThumbnailCodec::DctRange);
+  REQUIRE(mapstore::decode_thumbnail(golomb, 64, 48, a));
+  REQUIRE(mapstore::decode_thumbnail(range, 64, 48, b));
+  CHECK(a == b);  // the same levels: what the relocaliser and the contact sheet see is unchanged
+  MESSAGE("64 x 48 at quality 40: codec 1 " << golomb.size() << " bytes, codec 2 " << range.size());
+  CHECK(range.size() < golomb.size());
+  std::vector<uint8_t> out;
+  for (std::size_t n = 0; n < range.size(); ++n)
+    CHECK_FALSE(mapstore::decode_thumbnail(std::span<const uint8_t>(range).first(n), 64, 48, out));
+  auto longer = range;
+  longer.push_back(0);
+  CHECK_FALSE(mapstore::decode_thumbnail(longer, 64, 48, out));
+  CHECK_FALSE(mapstore::decode_thumbnail(range, 64, 56, out));
+  std::vector<uint8_t> unsized;
+  CHECK_FALSE(mapstore::decode_thumbnail(range, 65535, 65535, unsized));
+  CHECK(unsized.capacity() == 0);
+  // A flat 1024 x 1024 view, the largest codec 2 takes, in very few bytes:
+  // the size bound must not refuse it.
+  const std::vector<uint8_t> flat(1024 * 1024, 90);
+  std::vector<uint8_t> coded_flat, decoded_flat;
+  mapstore::encode_thumbnail(flat, 1024, 1024, 40, coded_flat);
+  REQUIRE(mapstore::decode_thumbnail(coded_flat, 1024, 1024, decoded_flat));
+  CHECK(std::all_of(decoded_flat.begin(), decoded_flat.end(), [&](uint8_t v) { return v == decoded_flat[0]; }));
+  CHECK(std::abs(decoded_flat[0] - 90) <= 8);
+  MESSAGE("flat 1024 x 1024: " << coded_flat.size() << " bytes");
+  // Flipped bytes: refused or decoded to the right size, never a crash.
+  for (std::size_t i = 1; i < range.size(); ++i) {
+    auto junk = range;
+    junk[i] ^= 0x5a;
+    if (mapstore::decode_thumbnail(junk, 64, 48, out)) CHECK(out.size() == 64u * 48u);
+  }
+}
+
+TEST_CASE("format 4: SSD templates range-coded in key scene records, bit for bit; a template the coding cannot shrink stays raw") {
+  auto k = fixtures::sample_key_scene(1, 1);
+  // A view's template (smooth, some noise), and one of noise only.
+  const auto smooth = view(21, 21);
+  k.markers[0].patch.pixels = smooth;
+  uint32_t noise = 99;
+  for (auto& p : k.markers[1].patch.pixels) {
+    noise = noise * 1664525u + 1013904223u;
+    p = static_cast<uint8_t>(noise >> 24);
+  }
+  const auto v4 = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); });
+  const auto v3 = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene_v3(o, k, true, {}); });
+  MESSAGE("key scene record, 8 templates: " << v4.size() << " bytes coded, " << v3.size() << " raw");
+  CHECK(v4.size() + 8 * 100 < v3.size());
+  Map a, b;
+  REQUIRE(mapstore::apply_record(a, RecordType::KeyScene, v4).empty());
+  REQUIRE(mapstore::apply_record(b, RecordType::KeyScene, v3).empty());
+  CHECK(a == b);
+  CHECK(a.key_scenes[0].markers[0].patch.pixels == smooth);
+  CHECK(a.key_scenes[0].markers[1].patch == k.markers[1].patch);
+  const auto& noisy = k.markers[1].patch.pixels;  // stored raw: its bytes are in the record as they are
+  CHECK(std::search(v4.begin(), v4.end(), noisy.begin(), noisy.end()) != v4.end());
+  CHECK(std::search(v4.begin(), v4.end(), smooth.begin(), smooth.end()) == v4.end());
+  // The encoder fits what it says in a slot of exactly that size, and
+  // reports the size it needs when the slot is short.
+  std::vector<uint8_t> slot(v4.size());
+  CHECK(mapstore::encode_key_scene(slot, k, true, {}) == v4.size());
+  CHECK(slot == v4);
+  std::vector<uint8_t> small(v4.size() / 2);
+  CHECK(mapstore::encode_key_scene(small, k, true, {}) == v4.size());
+  // Every byte flipped: refused or a whole key scene, never a crash.
+  for (std::size_t i = 0; i < v4.size(); ++i) {
+    auto junk = v4;
+    junk[i] ^= 0x21;
+    Map m;
+    if (mapstore::apply_record(m, RecordType::KeyScene, junk).empty()) CHECK(m.key_scenes.size() == 1);
+  }
+  // Cut short anywhere: refused.
+  for (std::size_t n = 0; n < v4.size(); n += 7) {
+    Map m;
+    CHECK_FALSE(mapstore::apply_record(m, RecordType::KeyScene, std::span<const uint8_t>(v4).first(n)).empty());
+  }
 }

@@ -1,7 +1,7 @@
-// Map format 3 beside the older versions: a version-2 (or 1) file reads with
-// its meaning unchanged and is left as it is by readers, and by a writer
-// that never appends (a session that only repeats); the first append
-// rewrites it as a version-3 snapshot and keeps the old file beside it
+// Map format 4 beside the older versions: a version-3, -2 or -1 file reads
+// with its meaning unchanged and is left as it is by readers, and by a
+// writer that never appends (a session that only repeats); the first append
+// rewrites it as a version-4 snapshot and keeps the old file beside it
 // (MAP.v2), so no file mixes versions, a rollback has its file, and a crash
 // at any step of that loses nothing; a version newer than this build reads
 // is refused by file and byte.
@@ -51,8 +51,10 @@ mapstore::KeyScene flagged_key_scene(uint32_t id) {
 }
 
 // A map file as an older navd wrote it: these records under a header of
-// `version`. Format 2's records are format 3's; format 1's key scenes are
-// RecordType::KeySceneV1. `expected` is the map it describes.
+// `version`. Format 2's and 3's records are format 4's (these use neither
+// of format 4's codings: raw templates, and a thumbnail either raw or coded
+// by codec 1); format 1's key scenes are RecordType::KeySceneV1. `expected`
+// is the map it describes.
 std::vector<uint8_t> old_file(const std::string& path, uint32_t version, Map& expected) {
   {
     MapFile f;
@@ -63,7 +65,7 @@ std::vector<uint8_t> old_file(const std::string& path, uint32_t version, Map& ex
       const auto trail = id == 1 ? mapstore::Trail{} : fixtures::sample_trail(id, 3);
       const auto payload = mapstore::encoded([&](std::span<uint8_t> o) {
         return version == 1 ? mapstore::encode_key_scene_v1(o, k, true, trail)
-                            : mapstore::encode_key_scene(o, k, true, trail);
+                            : mapstore::encode_key_scene_v3(o, k, true, trail);
       });
       const auto type = version == 1 ? RecordType::KeySceneV1 : RecordType::KeyScene;
       REQUIRE(f.append(type, payload).ok());
@@ -96,7 +98,7 @@ std::string append_one(const std::string& path, Map& map, ReadReport& r) {
   REQUIRE(f.append(RecordType::KeyScene, payload).ok());
   const auto synced = f.sync();
   REQUIRE_MESSAGE(synced.ok(), synced.message);
-  CHECK(f.version() == 3);
+  CHECK(f.version() == mapstore::kFormatVersion);
   REQUIRE(mapstore::apply_record(map, RecordType::KeyScene, payload).empty());
   return f.take_note();
 }
@@ -111,7 +113,7 @@ Map without_key_scene_4(Map m) {
 
 }  // namespace
 
-TEST_CASE("map format 3: a version-2 file reads with its meaning unchanged, and readers leave it version 2") {
+TEST_CASE("map format 4: a version-2 file reads with its meaning unchanged, and readers leave it version 2") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   Map expected;
@@ -130,8 +132,8 @@ TEST_CASE("map format 3: a version-2 file reads with its meaning unchanged, and 
   CHECK(fixtures::read_bytes(path) == bytes);
 }
 
-TEST_CASE("map format 3: a session that only opens a version-2 or -1 map (repeats) leaves the file byte for byte") {
-  for (const uint32_t version : {2u, 1u}) {
+TEST_CASE("map format 4: a session that only opens a version-3, -2 or -1 map (repeats) leaves the file byte for byte") {
+  for (const uint32_t version : {3u, 2u, 1u}) {
     CAPTURE(version);
     TempDir dir;
     const std::string path = dir.file("old.navmap");
@@ -168,8 +170,8 @@ TEST_CASE("map format 3: a session that only opens a version-2 or -1 map (repeat
   }
 }
 
-TEST_CASE("map format 3: the first append to a version-2 or -1 map upgrades it to version 3 and keeps the old file as MAP.v2") {
-  for (const uint32_t version : {2u, 1u}) {
+TEST_CASE("map format 4: the first append to a version-3, -2 or -1 map upgrades it to version 4 and keeps the old file as MAP.v3") {
+  for (const uint32_t version : {3u, 2u, 1u}) {
     CAPTURE(version);
     TempDir dir;
     const std::string path = dir.file("old.navmap");
@@ -181,7 +183,7 @@ TEST_CASE("map format 3: the first append to a version-2 or -1 map upgrades it t
     ReadReport r;
     const std::string note = append_one(path, live, r);
     CHECK(note == path + ": upgraded from map format version " + std::to_string(version) +
-                      " to 3 at the first append (5 records, written as a snapshot); the version-" +
+                      " to 4 at the first append (5 records, written as a snapshot); the version-" +
                       std::to_string(version) + " file is kept as " + kept + " for an older navd");
     CHECK(r.header.version == version);  // the report describes the file as it was opened
     CHECK_FALSE(std::filesystem::exists(mapstore::snapshot_temp_path(path)));
@@ -197,7 +199,7 @@ TEST_CASE("map format 3: the first append to a version-2 or -1 map upgrades it t
 
     Map m;
     REQUIRE(mapstore::read_map(path, m, r).ok());
-    CHECK(r.header.version == 3);
+    CHECK(r.header.version == 4);
     CHECK(r.records == 6);  // the snapshot (3 key scenes, their sequence, the place) and key scene 4
     CHECK(m == live);
     CHECK(without_key_scene_4(m) == expected);
@@ -214,7 +216,7 @@ TEST_CASE("map format 3: the first append to a version-2 or -1 map upgrades it t
   }
 }
 
-TEST_CASE("map format 3: MAP.v2 taken by another file: the old map is kept as MAP.v2.1") {
+TEST_CASE("map format 4: MAP.v2 taken by another file: the old map is kept as MAP.v2.1") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   Map expected;
@@ -227,7 +229,7 @@ TEST_CASE("map format 3: MAP.v2 taken by another file: the old map is kept as MA
   CHECK(fixtures::read_bytes(path + ".v2") == std::vector<uint8_t>{'o', 't', 'h', 'e', 'r'});
 }
 
-TEST_CASE("map format 3: an upgrade that cannot be written fails its sync and leaves the map as it was, the records queued") {
+TEST_CASE("map format 4: an upgrade that cannot be written fails its sync and leaves the map as it was, the records queued") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   Map expected;
@@ -249,14 +251,14 @@ TEST_CASE("map format 3: an upgrade that cannot be written fails its sync and le
   // Room again: the next sync upgrades, and writes the record kept queued.
   std::filesystem::remove(tmp);
   REQUIRE(f.sync().ok());
-  CHECK(f.version() == 3);
+  CHECK(f.version() == mapstore::kFormatVersion);
   CHECK(fixtures::read_bytes(path + ".v2") == bytes);
   Map back;
   REQUIRE(mapstore::read_map(path, back, r).ok());
   CHECK(without_key_scene_4(back) == expected);
 }
 
-TEST_CASE("map format 3: navd's journal on a version-2 map: a failed upgrade skips no record, and the retry writes them in order") {
+TEST_CASE("map format 4: navd's journal on a version-2 map: a failed upgrade skips no record, and the retry writes them in order") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   Map expected;
@@ -296,7 +298,7 @@ TEST_CASE("map format 3: navd's journal on a version-2 map: a failed upgrade ski
   CHECK(fixtures::read_bytes(path + ".v2") == bytes);
 }
 
-TEST_CASE("map format 3: an upgrade killed at any step, or a crash after it, loses nothing") {
+TEST_CASE("map format 4: an upgrade killed at any step, or a crash after it, loses nothing") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   const std::string kept = path + ".v2", tmp = mapstore::snapshot_temp_path(path);
@@ -325,7 +327,7 @@ TEST_CASE("map format 3: an upgrade killed at any step, or a crash after it, los
     CHECK(without_key_scene_4(m) == expected);
     Map back;
     REQUIRE(mapstore::read_map(path, back, r).ok());
-    CHECK(r.header.version == 3);
+    CHECK(r.header.version == 4);
     CHECK(back == m);
     CHECK(fixtures::read_bytes(kept) == v2);
     CHECK_FALSE(std::filesystem::exists(tmp));
@@ -384,12 +386,12 @@ TEST_CASE("map format 3: an upgrade killed at any step, or a crash after it, los
   }
 }
 
-TEST_CASE("map format 3: a version this build does not read is refused naming the file, and the file is left alone") {
+TEST_CASE("map format 4: a version this build does not read is refused naming the file, and the file is left alone") {
   TempDir dir;
-  const std::string path = dir.file("v4.navmap");
+  const std::string path = dir.file("v5.navmap");
   Map expected;
   auto bytes = old_file(path, 2, expected);
-  for (const uint32_t version : {4u, 0u}) {
+  for (const uint32_t version : {5u, 0u}) {
     CAPTURE(version);
     set_version(bytes, version);
     fixtures::write_bytes(path, bytes);
@@ -397,8 +399,8 @@ TEST_CASE("map format 3: a version this build does not read is refused naming th
     ReadReport r;
     const auto s = mapstore::read_map(path, m, r);
     CHECK(contains(s.message, path + ": byte 8: map format version " + std::to_string(version) +
-                                  "; this build of navd reads versions 1 to 3"));
-    CHECK(contains(s.message, "newer navd") == (version == 4));
+                                  "; this build of navd reads versions 1 to 4"));
+    CHECK(contains(s.message, "newer navd") == (version == 5));
     MapFile f;
     const auto o = MapFile::open(path, m, r, f);
     CHECK(o.message == s.message);

@@ -313,7 +313,7 @@ TEST_CASE("map file: wrong magic, a newer version and unknown incompat flags are
   rewrite_header(file, mapstore::kFormatVersion + 1, 0, 0);
   fixtures::write_bytes(copy, file);
   s = mapstore::read_map(copy, m, r);
-  CHECK(contains(s.message, copy + ": byte 8: map format version 4; this build of navd reads versions 1 to 3"));
+  CHECK(contains(s.message, copy + ": byte 8: map format version 5; this build of navd reads versions 1 to 4"));
 
   file = j.bytes;
   rewrite_header(file, mapstore::kFormatVersion, 0, 0x4);

@@ -19,14 +19,17 @@
 
 namespace mapstore {
 
-// 3: format 2's records with the marker flags 0x02 (a rectangle found on
+// 4: format 3's records plus range-coded thumbnails (codec 2) and SSD
+// templates (marker flag 0x08), both lossless over what format 3 stored
+// (the same thumbnail pixels, the same template pixels) and a format-3
+// reader refuses mid-file. 3: format 2's records with the marker flags 0x02 (a rectangle found on
 // colour edges) and 0x04 (a point marker's corners as a 16-byte box), which
 // a format-2 reader refuses as malformed mid-file; its version tells it at
 // byte 8 instead. 2: key scenes as RecordType::KeyScene (shared descriptors,
-// coded thumbnails). Versions 1 and 2 are read with their meaning unchanged;
-// a MapFile's first append upgrades them to a version-3 snapshot (the old
+// coded thumbnails). Versions 1 to 3 are read with their meaning unchanged;
+// a MapFile's first append upgrades them to a version-4 snapshot (the old
 // file kept beside it), so no file ever mixes versions.
-inline constexpr uint32_t kFormatVersion = 3;
+inline constexpr uint32_t kFormatVersion = 4;
 inline constexpr uint32_t kOldestFormatVersion = 1;
 // Header flags: an unknown compat bit may be ignored, an unknown incompat bit
 // means this build cannot read the file. None are defined yet.
@@ -113,7 +116,7 @@ class MapFile {
   Status append(RecordType type, std::span<const uint8_t> payload, uint8_t flags = 0);
   // Writes what append() queued and fdatasyncs it: on success every record
   // appended so far is durable. On a file of an older format version, the
-  // first sync with records queued first rewrites the file as a version-3
+  // first sync with records queued first rewrites the file as a version-4
   // snapshot (verified in memory, then temp file, fsync, the old file
   // hard-linked as MAP.v<old> and the directory fsync'ed, rename, directory
   // fsync; take_note() then says so and names the kept file): a crash at any

@@ -37,6 +37,11 @@ bool known_record_type(uint8_t t);
 
 std::size_t encode_key_scene(std::span<uint8_t> out, const KeyScene& k, bool append,
                              std::span<const OdometrySample> trail);
+// As formats 2 and 3 wrote RecordType::KeyScene, for tests of reading old
+// maps: SSD templates raw (no flag 0x08). The thumbnail is stored as it is
+// coded: give it a codec-1 coding (or none) for a faithful old record.
+std::size_t encode_key_scene_v3(std::span<uint8_t> out, const KeyScene& k, bool append,
+                                std::span<const OdometrySample> trail);
 // The format-1 layout (RecordType::KeySceneV1), for tests of reading old
 // maps: every descriptor in full, the thumbnail's pixels raw.
 std::size_t encode_key_scene_v1(std::span<uint8_t> out, const KeyScene& k, bool append,

@@ -15,18 +15,26 @@
 
 namespace mapstore {
 
-// Codecs of a key scene record's thumbnail.
-enum class ThumbnailCodec : uint8_t { Raw = 0, Dct = 1 };
+// Codecs of a key scene record's thumbnail. Dct (formats 2 and 3): the
+// levels in exp-Golomb codes. DctRange (format 4): the same levels, so the
+// same pixels, range-coded with adaptive models, about a sixth smaller.
+enum class ThumbnailCodec : uint8_t { Raw = 0, Dct = 1, DctRange = 2 };
+// A coded thumbnail's first byte is its quality, with this bit set for
+// DctRange: the bytes say which codec they are.
+inline constexpr uint8_t kRangeCodedQuality = 0x80;
 
 // 1..100 as JPEG's; 75 keeps a 64 x 48 view of a corridor readable on the
 // contact sheet at about a tenth of its raw size.
 inline constexpr int kThumbnailQuality = 75;
 
 // Codes width x height grey pixels (row-major) into `coded` (replaced).
+// Dct is what formats 2 and 3 wrote (tests and fixtures).
 void encode_thumbnail(std::span<const uint8_t> pixels, int width, int height, int quality,
-                      std::vector<uint8_t>& coded);
-// Decodes into `pixels` (resized to width x height); false when `coded` is
-// malformed (short, long, out of range) for that size.
+                      std::vector<uint8_t>& coded, ThumbnailCodec codec = ThumbnailCodec::DctRange);
+// Which of Dct and DctRange coded bytes are (their first byte says).
+ThumbnailCodec thumbnail_codec(std::span<const uint8_t> coded);
+// Decodes either codec into `pixels` (resized to width x height); false
+// when `coded` is malformed (short, long, out of range) for that size.
 bool decode_thumbnail(std::span<const uint8_t> coded, int width, int height, std::vector<uint8_t>& pixels);
 
 // A thumbnail of raw pixels as the map stores it: coded at `quality` and its
