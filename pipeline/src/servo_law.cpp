@@ -126,9 +126,9 @@ ServoSolution solve_camera_velocity(std::span<const ServoPoint> points, const Se
         const Eigen::Vector3d de = Ae.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
         const Eigen::Matrix3d Ane = de.asDiagonal() * Ae * de.asDiagonal();
         Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(Ane, Eigen::EigenvaluesOnly);
-        const double lo = eig.eigenvalues()(0), hi = eig.eigenvalues()(2);
+        const double pair_lo = eig.eigenvalues()(0), pair_hi = eig.eigenvalues()(2);
         // A pair that barely fixes the motion cannot judge anything.
-        if (!(lo > 0.0) || std::sqrt(hi / lo) > c.max_condition) continue;
+        if (!(pair_lo > 0.0) || std::sqrt(pair_hi / pair_lo) > c.max_condition) continue;
         const Eigen::Vector3d fit = de.asDiagonal() * Ane.ldlt().solve(de.asDiagonal() * be);
         if (!fit.allFinite()) continue;
         double in2 = 0.0, out = 0.0;
