@@ -222,6 +222,11 @@ uint32_t RouteNavigator::durable_key_scenes() const {
 void RouteNavigator::after_teach_step(const TeachStep& step) {
   markers_ = step.scene ? static_cast<int>(step.scene->markers.size()) : 0;
   servoable_ = step.servoable;
+  // Said once a run: from here on recording may allocate in this loop.
+  if (step.past_reserve_began && teacher_)
+    note("teaching: more than %zu key scenes this run (TeachConfig::reserve_key_scenes): the map's lists now grow in "
+         "the tracking loop",
+         teacher_->config().teach.reserve_key_scenes);
   // Following a taught sequence records nothing: where the robot is comes
   // from the builder, not from the last key scene recorded.
   if (teacher_ && teacher_->builder().viewing() != 0) current_key_scene_ = teacher_->builder().viewing();

@@ -215,6 +215,7 @@ void MapBuilder::start_sequence() {
 
 uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   reserve_room();
+  if (++recorded_ > config_.reserve_key_scenes) ++past_reserve_;
   if (!s_new_started_) start_sequence();
   const auto* seq = map_.sequence(s_new_);
   const bool first = seq == nullptr || seq->key_scenes.empty();
@@ -569,6 +570,14 @@ MarkerSearchConfig patch_search_config(const TeacherConfig& c) {
 MarkerSearchConfig landmark_search_config(const TeacherConfig& c) {
   MarkerSearchConfig s = c.search;
   s.max_patches = 0;
+  s.max_colour_patches = 0;
+  return s;
+}
+
+MarkerSearchConfig colour_search_config(const TeacherConfig& c) {
+  MarkerSearchConfig s = c.search;
+  s.max_patches = 0;
+  s.max_rectangles = 0;
   s.colour = c.colour;
   return s;
 }
@@ -620,10 +629,12 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
       selector_(config_.teach),
       finder_(finder_config(config_, camera)),
       patch_search_(patch_search_config(config_)),
-      landmark_search_(landmark_search_config(config_)) {
+      landmark_search_(landmark_search_config(config_)),
+      colour_search_(colour_search_config(config_)) {
   const cv::Size size(camera_.width, camera_.height);
   finder_.set_calibration(camera_.K, camera_.dist, size);
   landmark_search_.set_calibration(camera_.K, camera_.dist, size);
+  colour_search_.set_calibration(camera_.K, camera_.dist, size);
   for (const auto& k : map.key_scenes)
     for (const auto& m : k.markers) next_marker_id_ = std::max(next_marker_id_, m.id + 1);
   patches_.reserve(static_cast<std::size_t>(config_.max_patches));
@@ -954,24 +965,47 @@ void Teacher::acquire_points(const cv::Mat& grey, const FloorCamera& cam, bool s
 }
 
 void Teacher::acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const FloorCamera& cam, bool starved) {
-  // Rectangles and colour patches, in the whole image now and then.
-  if (!starved && config_.landmark_period > 1 && frames_ % static_cast<uint64_t>(config_.landmark_period) != 1)
-    return;
+  // Rectangles and colour patches: one part of the search (TeacherConfig).
+  if (!starved && config_.landmark_period > 1 && frames_ % static_cast<uint64_t>(config_.landmark_period) == 0) return;
   const bool rect_free = std::any_of(rectangles_.begin(), rectangles_.end(), [](const auto& s) { return !s.active; });
   const bool colour_free =
       !bgr.empty() && std::any_of(colours_.begin(), colours_.end(), [](const auto& s) { return !s.active; });
-  if (!rect_free && !colour_free) return;
+  const int bands = std::max(1, config_.landmark_bands), parts = bands + 1;
+  int part = -1;
+  for (int i = 0; i < parts && part < 0; ++i) {
+    const int p = (landmark_part_ + i) % parts;
+    if (p == bands ? colour_free : rect_free) part = p;
+  }
+  if (part < 0) return;
+  landmark_part_ = (part + 1) % parts;
   out_.searched = true;
-  // Colour goes to the search for free colour slots, and for rectangles on
-  // colour edges (search.colour_rectangles) whenever it is there.
-  const bool colour = colour_free || (rect_free && config_.search.colour_rectangles);
-  for (const Marker& found : landmark_search_.find(grey, colour ? bgr : cv::Mat())) {
+  std::span<const Marker> finds;
+  cv::Rect band(0, 0, grey.cols, grey.rows);
+  if (part == bands) {
+    finds = colour_search_.find(grey, bgr);
+  } else {
+    if (bands > 1) {
+      const int width = std::clamp(static_cast<int>(std::lround(config_.landmark_band_width * grey.cols)), 1, grey.cols);
+      band.x = part * (grey.cols - width) / (bands - 1);
+      band.width = width;
+    }
+    // Rectangles on colour edges (search.colour_rectangles) need the colour.
+    finds = landmark_search_.find(grey, config_.search.colour_rectangles ? bgr : cv::Mat(), band);
+  }
+  const auto margin = static_cast<float>(config_.landmark_band_margin_px);
+  const auto clear_of_band_edges = [&](const Marker& m) {
+    const cv::Rect box = box_of(m.state.corners);
+    return (band.x == 0 || static_cast<float>(box.x) >= static_cast<float>(band.x) + margin) &&
+           (band.x + band.width == grey.cols ||
+            static_cast<float>(box.x + box.width) <= static_cast<float>(band.x + band.width) - margin);
+  };
+  for (const Marker& found : finds) {
     if (found.kind == MarkerKind::Rectangle) {
       const bool known = std::any_of(rectangles_.begin(), rectangles_.end(), [&](const RectangleSlot& s) {
         return s.active && inside_quad(s.marker.state.corners, found.state.position);
       });
       auto slot = std::find_if(rectangles_.begin(), rectangles_.end(), [](const auto& s) { return !s.active; });
-      if (known || slot == rectangles_.end()) continue;
+      if (known || slot == rectangles_.end() || !clear_of_band_edges(found)) continue;
       // A rectangle found on colour edges is tracked on them (bgr).
       slot->tracker.init(grey, bgr, found_of(found));
       slot->active = true;
@@ -1013,6 +1047,8 @@ void Teacher::note_recorded(std::size_t before) {
 }
 
 void Teacher::finish_step() {
+  out_.past_reserve_began = out_.past_reserve == 0 && builder_.past_reserve() > 0;
+  out_.past_reserve = builder_.past_reserve();
   out_.proposal = builder_.proposal();
   out_.recorded = {recorded_.data(), recorded_.size()};
   out_.scene = &scene_;

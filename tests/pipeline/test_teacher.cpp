@@ -485,6 +485,7 @@ TEST_CASE("teacher: with search.colour_rectangles a colour sign flat in grey is 
     pipeline::TeacherConfig c;
     c.teach.appear_frames = 3;
     c.landmark_period = 1;
+    c.landmark_bands = 1;  // the whole image every frame
     c.search.colour_rectangles = colour;
     c.max_colour_patches = 0;  // rectangles only: the sign is also a colour blob
     mapstore::Map map;
@@ -869,6 +870,31 @@ TEST_CASE("map builder: once warm, a key scene costs its own buffers only, the s
   // the builder's scene copy) and one per point marker's descriptor.
   MESSAGE("allocations per key scene after the first: " << per_key_scene.front());
   for (const uint64_t n : per_key_scene) CHECK(n == 5 + kPoints);
+}
+
+// Past the reserved room recording grows the map's lists in the tracking
+// loop: that must be counted, not silent.
+TEST_CASE("map builder: key scenes past reserve_key_scenes are counted") {
+  for (const std::size_t reserve : {std::size_t{3}, std::size_t{4096}}) {
+    CAPTURE(reserve);
+    pipeline::TeachConfig c;
+    c.reserve_key_scenes = reserve;
+    mapstore::Map map;
+    MapBuilder b(map, nullptr, c, [](const Scene&, const Scene&) { return pipeline::Equivalence{}; });
+    std::vector<std::size_t> past;
+    for (uint32_t i = 0; i < 8; ++i) {
+      b.scene_change(viewed({i + 1}, i), i == 0 ? mapstore::Reason::Start : mapstore::Reason::Appeared);
+      past.push_back(b.past_reserve());
+    }
+    REQUIRE(map.key_scenes.size() == 8);
+    if (reserve == 3) {
+      // The first three fit the room; each one after is past it.
+      CHECK(past == std::vector<std::size_t>{0, 0, 0, 1, 2, 3, 4, 5});
+      CHECK(map.key_scenes.capacity() > 3);
+    } else {
+      CHECK(b.past_reserve() == 0);
+    }
+  }
 }
 
 TEST_CASE("teacher on the rendered corridor: what allocates per frame besides the pyramid") {

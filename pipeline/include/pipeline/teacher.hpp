@@ -68,7 +68,8 @@ struct TeachConfig {
   // more key scenes (the map's and the builder's lists, the sequence being
   // recorded): recording then never grows those lists (about 1 MB; 4096 is
   // some 700 m of route at 5.5 key scenes per metre). Past it they grow as
-  // vectors do.
+  // vectors do, in the tracking loop: MapBuilder::past_reserve() counts the
+  // key scenes recorded so (TeachStep::past_reserve; navd notes the first).
   std::size_t reserve_key_scenes = 4096;
   SceneConfig scene;
 };
@@ -172,6 +173,9 @@ class MapBuilder {
   // the followed sequence, else the last one recorded (0: none yet).
   uint32_t viewing() const { return familiar_ ? s_i_ : last_recorded_; }
   const mapstore::Map& map() const { return map_; }
+  // Key scenes this builder recorded past TeachConfig::reserve_key_scenes
+  // (each may have grown the map's lists in the tracking loop).
+  std::size_t past_reserve() const { return past_reserve_; }
   void set_depth_source(DepthSource depth) { depth_ = std::move(depth); }
   void set_finder(KeySceneFinder finder) { finder_ = std::move(finder); }
 
@@ -216,6 +220,7 @@ class MapBuilder {
   mapstore::Trail trail_;
   std::vector<uint32_t> recent_;  // scene_change's scratch: key scenes too recent to loop back to
   bool reserved_ = false;
+  std::size_t recorded_ = 0, past_reserve_ = 0;  // key scenes recorded by this builder; past the reserve
   uint32_t next_key_scene_ = 1, next_sequence_ = 1, next_location_ = 1;
 };
 
@@ -281,9 +286,21 @@ struct TeacherConfig {
   double exit_margin_px = 48.0;
   double min_separation_px = 18.0;  // a new point marker this close to a tracked one is not taken
   int cell_retry_frames = 8;  // a cell where nothing was found is searched again after this many frames
-  // Rectangles and colour patches: searched in the whole image every
-  // landmark_period frames (and on every frame while C(s) is false).
+  // Rectangles and colour patches: one part of the image's search a frame,
+  // on landmark_period - 1 frames of every landmark_period (every frame
+  // while C(s) is false). The parts, in turn: the rectangle finder in each
+  // of landmark_bands overlapping vertical bands (landmark_band_width of the
+  // image's width, spread evenly), then the colour blobs in the whole image.
+  // The finder costs about as its window's area: over the whole image every
+  // 5th frame it made those frames the slowest (4 ms of 7; navbench step).
+  // A rectangle within landmark_band_margin_px of a band's inner edge is
+  // left to the band it lies well inside (any up to 0.4 of the width less
+  // two margins lies so in one): the finder's view of it ends there.
+  // landmark_bands 1: the whole image.
   int landmark_period = 5;
+  int landmark_bands = 3;
+  double landmark_band_width = 0.6;
+  double landmark_band_margin_px = 24.0;
   int max_rectangles = 4, max_colour_patches = 4;
   // What the builder's proposals ask of two scenes (without `matcher`). A
   // place seen again is tracked through other patches than the first time,
@@ -318,7 +335,17 @@ struct TeacherConfig {
     c.held_ncc_loss = -1.0;
     return c;
   }();
-  RectangleTrackerConfig rectangle;
+  // A lost rectangle is sought again, until it disappears, within its own
+  // width around its box (refind_growth 0: the window does not double per
+  // lost frame). Doubling, two lost frames reached the whole image: a frame
+  // losing rectangles ran the finder over it once per rectangle (7-13 ms
+  // frames, the slowest of teaching's; navbench step), while the guide's
+  // motion between frames at 15 fps is a few pixels.
+  RectangleTrackerConfig rectangle = [] {
+    RectangleTrackerConfig r;
+    r.refind_growth = 0.0;
+    return r;
+  }();
   ColourTrackerConfig colour;
   DepthConfig depth;
   // Time each stage of step() on the thread's CPU clock (navbench step);
@@ -360,6 +387,10 @@ struct TeachStep {
   std::optional<Proposal> proposal;                    // the oracle's pending question
   std::span<const uint32_t> recorded;                  // key scenes recorded by this call
   TeachStageTimes times;                               // step() only (zeros otherwise)
+  // Key scenes recorded past TeachConfig::reserve_key_scenes so far
+  // (MapBuilder::past_reserve); past_reserve_began: this call recorded the first.
+  std::size_t past_reserve = 0;
+  bool past_reserve_began = false;
 };
 
 class Teacher {
@@ -443,7 +474,8 @@ class Teacher {
   MapBuilder builder_;
   KeySceneSelector selector_;
   RectangleFinder finder_;  // shared by the rectangle trackers
-  MarkerSearch patch_search_, landmark_search_;
+  MarkerSearch patch_search_, landmark_search_, colour_search_;
+  int landmark_part_ = 0;  // the landmark search's next part (acquire_landmarks)
   ImagePyramid pyramid_;
   std::vector<PatchSlot> patches_;
   std::vector<RectangleSlot> rectangles_;
