@@ -5,6 +5,7 @@
 // time to open a synthetic 1 km map. Targets (issue 8): <= 8 KiB per metre
 // including thumbnails, durable p99 <= 1 s, a 1 km map opens in under 1 s.
 #include <fcntl.h>
+#include <time.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -19,8 +20,10 @@
 #include "benches.hpp"
 #include "map_store/map_file.hpp"
 #include "map_store/records.hpp"
+#include "map_store/thumbnail.hpp"
 #include "pipeline/camera_model.hpp"
 #include "pipeline/map_journal.hpp"
+#include "pipeline/teacher.hpp"
 #include "repeat_run.hpp"
 #include "rt/clock.hpp"
 #include "world.hpp"
@@ -93,9 +96,14 @@ mapstore::KeyScene synthetic_key_scene(uint32_t id, uint32_t sequence, double x_
     m.id = mid++;
     m.kind = mapstore::MarkerKind::SsdPatch;
     m.corners = corners(10.5f);
+    // A view's template: a gradient with some texture and noise (random
+    // bytes would be stored raw, and not cost the decoding real ones do).
     m.patch.side = 21;
     m.patch.pixels.resize(21 * 21);
-    for (auto& p : m.patch.pixels) p = static_cast<uint8_t>(byte(rng));
+    const int base = byte(rng) / 2, slope = byte(rng) % 7 - 3;
+    for (int p = 0; p < 21 * 21; ++p)
+      m.patch.pixels[static_cast<std::size_t>(p)] =
+          static_cast<uint8_t>(std::clamp(base + slope * (p % 21) + (p / 21) * 2 + ((p * 7) % 13) + byte(rng) % 9, 0, 255));
     m.depth = {true, 3.0f, 0.05f, -0.2f, 0.01f};
     k.markers.push_back(std::move(m));
   }
@@ -123,6 +131,8 @@ mapstore::KeyScene synthetic_key_scene(uint32_t id, uint32_t sequence, double x_
   k.thumbnail.height = 48;
   k.thumbnail.pixels.resize(64 * 48);
   for (auto& p : k.thumbnail.pixels) p = static_cast<uint8_t>(byte(rng));
+  // Coded as the Teacher codes it (its default quality), so opening decodes it.
+  mapstore::compress_thumbnail(k.thumbnail, pipeline::TeachConfig{}.thumbnail_quality);
   return k;
 }
 
@@ -202,6 +212,7 @@ struct OpenFigures {
   std::size_t key_scenes = 0;
   uint64_t bytes = 0;
   double cold_ms = 0, warm_ms = 0;  // MapFile::open, page cache dropped for the file / warm
+  double warm_cpu_ms = 0;           // its thread CPU time, warm: what the load on this machine cannot inflate
 };
 
 // Drops the file's pages from the page cache (they are clean once synced),
@@ -252,21 +263,30 @@ OpenFigures open_synthetic(const Options& opt, double density, const Mix& mix, c
   f = mapstore::MapFile{};
   o.key_scenes = n;
   o.bytes = std::filesystem::file_size(path);
+  double last_cpu_ms = 0;
   auto timed_open = [&](bool cold) {
     if (cold) drop_cache(path);
     mapstore::Map map;
     mapstore::ReadReport report;
     mapstore::MapFile file;
+    timespec c0{}, c1{};
+    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c0);
     const int64_t t0 = rt::now_ns();
     const auto s = mapstore::MapFile::open(path, map, report, file);
     const double ms = static_cast<double>(rt::now_ns() - t0) / rt::kNsPerMs;
+    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c1);
+    last_cpu_ms = static_cast<double>(c1.tv_sec - c0.tv_sec) * 1e3 + static_cast<double>(c1.tv_nsec - c0.tv_nsec) / 1e6;
     if (!s.ok()) throw std::runtime_error(s.message);
     if (map.key_scenes.size() != n) throw std::runtime_error("synthetic map: key scenes lost on open");
     return ms;
   };
-  std::vector<double> cold, warm;
+  std::vector<double> cold, warm, warm_cpu;
   for (int r = 0; r < 3; ++r) cold.push_back(timed_open(true));
-  for (int r = 0; r < 3; ++r) warm.push_back(timed_open(false));
+  for (int r = 0; r < 3; ++r) {
+    warm.push_back(timed_open(false));
+    warm_cpu.push_back(last_cpu_ms);
+  }
+  o.warm_cpu_ms = percentile(warm_cpu, 0.5);
   o.cold_ms = percentile(cold, 0.5);
   o.warm_ms = percentile(warm, 0.5);
   return o;
@@ -447,6 +467,7 @@ int run(const Options& opt, bool json) {
   rep.add("synthetic_bytes_per_key_scene", j.bytes_per_key_scene, "B (" + mix.text() + ")");
   rep.add("open_1km_ms", o.cold_ms, "ms (MapFile::open, file evicted from the page cache)");
   rep.add("open_1km_warm_ms", o.warm_ms, "ms (page cache warm)");
+  rep.add("open_1km_warm_cpu_ms", o.warm_cpu_ms, "ms (its thread CPU time)");
   rep.add("open_1km_key_scenes", static_cast<double>(o.key_scenes));
   rep.add("open_1km_bytes", static_cast<double>(o.bytes), "B");
   rep.add("open_1km_density", o.density, "key scenes per m");
