@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 
 #include "pipeline/teacher.hpp"
@@ -24,6 +25,18 @@ cv::Point2f centre_of(const mapstore::Marker& m) {
 
 bool contains(const std::vector<uint32_t>& sorted, uint32_t id) {
   return std::binary_search(sorted.begin(), sorted.end(), id);
+}
+
+cv::Point2d rotated(cv::Point2d v, double a) {
+  const double c = std::cos(a), s = std::sin(a);
+  return {c * v.x - s * v.y, s * v.x + c * v.y};
+}
+
+double to_segment(cv::Point2d p, cv::Point2d a, cv::Point2d b) {
+  const cv::Point2d ab = b - a;
+  const double n2 = ab.dot(ab);
+  const double u = n2 > 0 ? std::clamp((p - a).dot(ab) / n2, 0.0, 1.0) : 0.0;
+  return cv::norm(p - (a + u * ab));
 }
 
 }  // namespace
@@ -89,6 +102,8 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   motion_head_ = motion_count_ = 0;
   commanded_m_ = last_trans_mps_ = 0.0;
   stuck_until_s_ = -1.0;
+  frame_ = {};
+  off_trail_hold_ = false;
   mode_ = Mode::Acquire;
   leg_ = 0;
   pending_handoff_ = true;  // begin_leg(0) on the first frame
@@ -432,11 +447,21 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
     const auto& a = scene_at(L.from);
     const auto& step = path_.steps[L.to];
     const auto* seq = map_.sequence(step.sequence);
-    const double turn = odo_.turret_rad - a.pose.turret_rad;
-    const double c = std::cos(turn), s = std::sin(turn);
+    // The gaps that end the path are placed by the trail frame once a view
+    // has placed it: the robot may stand beside the key scene (a set at one
+    // depth let it drift there) and nothing after them corrects it. Earlier
+    // gaps stay anchored where the robot stands: the next set is sought
+    // from there, and on corridor seed 2 placing them by the frame lost
+    // the set after the gap at key scene 77.
+    bool final_gaps = true;
+    for (std::size_t j = i + 1; j < schedule_.legs.size(); ++j) final_gaps = final_gaps && schedule_.legs[j].kind != Leg::Servo;
+    const bool framed = final_gaps && frame_.by_view && frame_.sequence == a.sequence;
+    const double turn = framed ? frame_.turn : odo_.turret_rad - a.pose.turret_rad;
+    const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
+    const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
     auto place = [&](double x, double y, double turret) {
-      const double dx = x - a.pose.x_m, dy = y - a.pose.y_m;
-      return cv::Point3d(odo_.x_m + c * dx - s * dy, odo_.y_m + s * dx + c * dy, turret + turn);
+      const cv::Point2d p = to + rotated(cv::Point2d(x, y) - from, turn);
+      return cv::Point3d(p.x, p.y, turret + turn);
     };
     gap_path_.clear();
     if (seq != nullptr && step.edge < seq->trails.size())
@@ -502,7 +527,10 @@ VelocityCommand Repeater::replay(double t_s) {
   const double dist = cv::norm(d);
   const double turret_err = wrap(p.z - odo_.turret_rad);
   const bool last = gap_next_ + 1 == gap_path_.size();
-  if (last && dist < config_.gap_tolerance_m && std::abs(turret_err) < 0.01) {
+  const bool goal = leg_ + 1 == schedule_.legs.size();
+  const double tolerance = last && goal ? config_.gap_goal_tolerance_m : config_.gap_tolerance_m;
+  const double turret_tolerance = last && goal ? config_.gap_goal_turret_rad : 0.01;
+  if (last && dist < tolerance && std::abs(turret_err) < turret_tolerance) {
     status_.gap_m += gap_driven_m_;
     begin_leg(leg_ + 1, t_s, false);
     return cmd;
@@ -516,10 +544,81 @@ VelocityCommand Repeater::replay(double t_s) {
   }
   const double cm = std::cos(config_.servo.max_misalign_rad);
   cmd.hold = false;
-  cmd.trans_mps = dist < config_.gap_tolerance_m ? 0.0 : v * std::max(0.0, (std::cos(delta) - cm) / (1.0 - cm));
-  cmd.steer_radps = dist < config_.gap_tolerance_m ? 0.0 : std::clamp(3.0 * delta, -lim.max_steer_radps, lim.max_steer_radps);
+  cmd.trans_mps = dist < tolerance ? 0.0 : v * std::max(0.0, (std::cos(delta) - cm) / (1.0 - cm));
+  cmd.steer_radps = dist < tolerance ? 0.0 : std::clamp(3.0 * delta, -lim.max_steer_radps, lim.max_steer_radps);
   cmd.turret_radps = std::clamp(1.5 * turret_err, -lim.max_turret_radps, lim.max_turret_radps);
   return cmd;
+}
+
+void Repeater::place_frame(const ServoSolution& s, const mapstore::KeyScene& K) {
+  // The solution's displacement from the target, undamped off a turn on the
+  // spot (the caller's condition): camera = -gain x (sideways, forward, yaw).
+  const double gain = config_.servo.gain;
+  const double d = camera_.mount_forward_m;
+  const double th = K.pose.turret_rad;
+  const double tx = -s.camera.v_x / gain, tz = -s.camera.v_z / gain;
+  const double now = th + s.camera.omega_y / gain;  // the camera's heading in the taught frame
+  const cv::Point2d ahead(std::cos(th), std::sin(th)), right(std::sin(th), -std::cos(th));
+  const cv::Point2d camera = cv::Point2d(K.pose.x_m, K.pose.y_m) + d * ahead + tx * right + tz * ahead;
+  const cv::Point2d seen = camera - d * cv::Point2d(std::cos(now), std::sin(now));
+  const cv::Point2d odo(odo_.x_m, odo_.y_m);
+  if (frame_.sequence != K.sequence) {
+    frame_ = {};
+    frame_.sequence = K.sequence;
+    frame_.turn = wrap(odo_.turret_rad - now);
+  }
+  cv::Point2d carried;
+  const bool blend = frame_.by_view && taught_position(K.sequence, carried);
+  frame_.taught = blend ? carried + config_.frame_blend * (seen - carried) : seen;
+  frame_.odo = odo;
+  frame_.by_view = true;
+  // The turn: the median of the recent views' (relative to the current
+  // one, so a wrap at pi does not split them).
+  auto& r = frame_.turns;
+  r[static_cast<std::size_t>(frame_.turn_head)] = static_cast<float>(wrap(odo_.turret_rad - now - frame_.turn));
+  frame_.turn_head = (frame_.turn_head + 1) % TrailFrame::kTurns;
+  frame_.turn_count = std::min(frame_.turn_count + 1, TrailFrame::kTurns);
+  std::array<float, TrailFrame::kTurns> sorted{};
+  std::copy_n(r.begin(), frame_.turn_count, sorted.begin());
+  const int n = frame_.turn_count;
+  std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.begin() + n);
+  const double shift = sorted[static_cast<std::size_t>(n / 2)];
+  frame_.turn = wrap(frame_.turn + shift);
+  for (int i = 0; i < n; ++i) r[static_cast<std::size_t>(i)] = static_cast<float>(r[static_cast<std::size_t>(i)] - shift);
+  ++status_.frame_views;
+  status_.frame_turn_rad = frame_.turn;
+}
+
+bool Repeater::taught_position(uint32_t sequence, cv::Point2d& at) const {
+  if (frame_.sequence == 0 || frame_.sequence != sequence) return false;
+  at = frame_.taught + rotated(cv::Point2d(odo_.x_m, odo_.y_m) - frame_.odo, -frame_.turn);
+  return true;
+}
+
+double Repeater::off_trail(std::size_t around) const {
+  const std::size_t last = path_.steps.size() - 1;
+  const std::size_t lo = around > 3 ? around - 3 : 0, hi = std::min(last, around + 1);
+  cv::Point2d p;
+  if (!taught_position(scene_at(std::min(around, last)).sequence, p)) return -1.0;
+  double best = -1.0;
+  auto near = [&](double d) { best = best < 0 ? d : std::min(best, d); };
+  auto pose_of = [&](std::size_t i) { return cv::Point2d(scene_at(i).pose.x_m, scene_at(i).pose.y_m); };
+  if (scene_at(lo).sequence == frame_.sequence) near(cv::norm(p - pose_of(lo)));
+  for (std::size_t i = lo + 1; i <= hi; ++i) {
+    const PathStep& st = path_.steps[i];
+    if (st.join || scene_at(i).sequence != frame_.sequence || scene_at(i - 1).sequence != frame_.sequence) continue;
+    // The taught trail between the two key scenes, then on to the second.
+    cv::Point2d a = pose_of(i - 1);
+    const auto* seq = map_.sequence(st.sequence);
+    if (seq != nullptr && st.edge < seq->trails.size())
+      for (const auto& q : seq->trails[st.edge]) {
+        const cv::Point2d b(q.x_m, q.y_m);
+        near(to_segment(p, a, b));
+        a = b;
+      }
+    near(to_segment(p, a, pose_of(i)));
+  }
+  return best;
 }
 
 VelocityCommand Repeater::servo(double t_s) {
@@ -535,7 +634,7 @@ VelocityCommand Repeater::servo(double t_s) {
   const bool whole_goal = goal && config_.goal_all_markers && final_phase_since_s_ >= 0;
   const std::vector<uint32_t>& set = anchoring_ ? anchor_markers_ : whole_goal ? goal_markers_ : L.markers;
   points_.clear();
-  int tracked = 0;
+  int tracked = 0, unknown_depths = 0;
   for (const auto& t : tracks_) {
     if (!t.live || !contains(set, t.id)) continue;
     const auto* m = stored(K, t.id);
@@ -546,6 +645,7 @@ VelocityCommand Repeater::servo(double t_s) {
     const bool known = m->depth.known && m->depth.depth_m > 0;
     const double z = known ? m->depth.depth_m : config_.default_depth_m;
     const double var = known ? m->depth.depth_var : config_.default_depth_var;
+    unknown_depths += !known;
     points_.push_back({now.x, now.y, at_goal.x, at_goal.y, z, servo_weight(z, var, t.residual_px)});
   }
   status_.tracked = tracked;
@@ -579,6 +679,9 @@ VelocityCommand Repeater::servo(double t_s) {
     final_phase_since_s_ = t_s;
   status_.pixel_error = out.solution.rms_px;
   status_.condition = out.solution.condition;
+  if (out.solution.ok && !on_the_spot && unknown_depths == 0 && out.solution.outliers == 0 &&
+      out.solution.condition <= config_.frame_max_condition)
+    place_frame(out.solution, K);
   if (!out.solution.ok) {
     mode_ = Mode::Blocked;
     mode_since_s_ = t_s;
@@ -725,6 +828,13 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   }
   if (pending_handoff_) {
     pending_handoff_ = false;
+    // Until a view places it: the robot where the traversal begins.
+    const auto& k0 = scene_at(0);
+    frame_ = {};
+    frame_.sequence = k0.sequence;
+    frame_.odo = {odo_.x_m, odo_.y_m};
+    frame_.taught = {k0.pose.x_m, k0.pose.y_m};
+    frame_.turn = wrap(odo_.turret_rad - k0.pose.turret_rad);
     handoff_after_ = Leg::Servo;
     begin_leg(0, t_s, false);
   }
@@ -813,6 +923,12 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       break;
     }
     case Mode::Blocked: {
+      // Off the taught trail: held until stopped, or failed.
+      if (off_trail_hold_) {
+        status_.reason = off_trail_reason_;
+        if (t_s - mode_since_s_ > config_.max_blocked_s) fail("off the taught trail for too long");
+        break;
+      }
       // Stopped for being stuck: nothing may start the robot again before
       // the hold is over, not even the next leg's markers coming into view.
       if (t_s < stuck_until_s_) {
@@ -855,6 +971,20 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
     }
     case Mode::Idle:
     case Mode::Done: break;
+  }
+  // Driving: how far the odometry is from the taught trail.
+  if (mode_ == Mode::Servo || mode_ == Mode::Gap) {
+    const double off = off_trail(mode_ == Mode::Gap ? schedule_.legs[leg_].to : target_);
+    status_.off_trail_m = std::max(0.0, off);
+    status_.max_off_trail_m = std::max(status_.max_off_trail_m, status_.off_trail_m);
+    if (config_.max_off_trail_m > 0 && off > config_.max_off_trail_m) {
+      off_trail_hold_ = true;
+      mode_ = Mode::Blocked;
+      mode_since_s_ = t_s;
+      std::snprintf(off_trail_reason_, sizeof off_trail_reason_,
+                    "off the taught trail: %.2f m by the odometry (over %.2f m): stopped", off, config_.max_off_trail_m);
+      status_.reason = off_trail_reason_;
+    }
   }
   // Open-loop replay across a gap drives too: a wall there is as real.
   if ((mode_ == Mode::Servo || mode_ == Mode::Gap) && stuck(cmd, t_s)) {

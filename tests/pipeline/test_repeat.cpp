@@ -8,6 +8,7 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <numbers>
 #include <string>
 
 #include "pipeline/repeater.hpp"
@@ -46,6 +47,14 @@ cv::Point2f centre(const mapstore::Marker& m) {
 void paste(cv::Mat& view, const mapstore::Marker& m, cv::Point2f at) {
   const cv::Mat patch(21, 21, CV_8UC1, const_cast<uint8_t*>(m.patch.pixels.data()));
   patch.copyTo(view(cv::Rect(cvRound(at.x) - 10, cvRound(at.y) - 10, 21, 21)));
+}
+
+// One key scene of four markers, the place "here".
+mapstore::Map one_scene_map(const mapstore::KeyScene& k) {
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  REQUIRE(map.put_place({"here", k.id}) == "");
+  return map;
 }
 
 // Key scene 1, then key scene 2 with no marker in common, 1.2 m of taught
@@ -147,10 +156,8 @@ TEST_CASE("repeater: a marker is sought only within the predictor's window") {
   // it) places each marker where it is, 1 px sigma: all four are found
   // there. A prediction placing marker 1 40 px from anything leaves it
   // unfound rather than locked on a copy.
-  mapstore::Map map;
   const mapstore::KeyScene k = key_scene(1, 0.0, 1);
-  REQUIRE(map.add_key_scene(k, true, {}) == "");
-  REQUIRE(map.put_place({"here", 1}) == "");
+  const mapstore::Map map = one_scene_map(k);
   pipeline::CameraModel cam;
   cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
   const cv::Point2f shift(12, 0);
@@ -222,10 +229,8 @@ TEST_CASE("repeater: after an occluder, lost markers are re-found where they wer
   // where they were lost (the robot has not moved). A copy of marker 1's
   // texture, cleaner than marker 1 itself, lies 49 px from it, where marker
   // 4's offset from the key scene puts marker 1: searched there, it wins.
-  mapstore::Map map;
   const mapstore::KeyScene k = key_scene(1, 0.0, 1);
-  REQUIRE(map.add_key_scene(k, true, {}) == "");
-  REQUIRE(map.put_place({"here", 1}) == "");
+  const mapstore::Map map = one_scene_map(k);
   pipeline::CameraModel cam;
   const cv::Point2f mid(320, 240);
   auto seen_at = [&](const mapstore::Marker& m) { return mid + 1.1f * (centre(m) - mid); };
@@ -287,10 +292,8 @@ TEST_CASE("repeater: commanded to move while the odometry stays put: blocked wit
   // The view keeps the markers 12 px off their key-scene positions, so the
   // servo law keeps commanding; the wheels and turret turn as commanded but
   // the base never moves (against a wall).
-  mapstore::Map map;
   const mapstore::KeyScene k = key_scene(1, 0.0, 1);
-  REQUIRE(map.add_key_scene(k, true, {}) == "");
-  REQUIRE(map.put_place({"here", 1}) == "");
+  const mapstore::Map map = one_scene_map(k);
   pipeline::CameraModel cam;
   cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
   for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
@@ -326,6 +329,234 @@ TEST_CASE("repeater: commanded to move while the odometry stays put: blocked wit
   CHECK(rep.status().state == pipeline::RepeatState::Failed);
   CHECK(rep.status().stuck == config.stuck_max_times);
   CHECK(std::string(rep.status().reason).find("odometry does not") != std::string::npos);
+}
+
+TEST_CASE("repeater: the odometry strays from the taught trail while the view keeps its error: held, not driven on") {
+  // A set whose image error no motion removes (review H6 #2: one that trades
+  // a sideways step for a turn keeps its error small while the base drives
+  // away): the view keeps the markers 12 px right of their key-scene
+  // positions, the law keeps commanding, and the base follows the commands.
+  const mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  const mapstore::Map map = one_scene_map(k);
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  struct Drive {
+    double end_m = 0.0, held_at_m = -1.0;
+    bool moved_after_hold = false;
+  };
+  auto drive = [&](const pipeline::RepeatConfig& config) {
+    Drive d;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "here") == "");
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double t = dt;
+    for (int f = 1; t < 30.0 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += dt) {
+      const auto out = rep.step(view, static_cast<uint64_t>(f), odo, t);
+      if (d.held_at_m < 0 && std::string(rep.status().reason).find("off the taught trail") != std::string::npos) {
+        d.held_at_m = std::hypot(odo.x_m, odo.y_m);
+        CHECK(rep.status().state == pipeline::RepeatState::Blocked);
+      }
+      d.moved_after_hold = d.moved_after_hold || (d.held_at_m >= 0 && !out.command.hold);
+      if (out.command.hold) continue;
+      odo.x_m += out.command.trans_mps * std::cos(odo.steer_rad) * dt;
+      odo.y_m += out.command.trans_mps * std::sin(odo.steer_rad) * dt;
+      odo.steer_rad += out.command.steer_radps * dt;
+      odo.turret_rad += out.command.turret_radps * dt;
+    }
+    d.end_m = std::hypot(odo.x_m, odo.y_m);
+    return d;
+  };
+  pipeline::RepeatConfig config;
+  config.max_off_trail_m = 0.3;
+  const Drive held = drive(config);
+  MESSAGE("held " << held.held_at_m << " m off the trail, ended " << held.end_m << " m off");
+  REQUIRE(held.held_at_m > 0);
+  CHECK(held.held_at_m < config.max_off_trail_m + 0.02);
+  CHECK_FALSE(held.moved_after_hold);
+  CHECK(held.end_m < config.max_off_trail_m + 0.02);
+  // Without the bound the same view drives the base on.
+  config.max_off_trail_m = 0.0;
+  const Drive unbounded = drive(config);
+  MESSAGE("unbounded: ended " << unbounded.end_m << " m off");
+  CHECK(unbounded.held_at_m < 0);
+  CHECK(unbounded.end_m > 2.0 * 0.3);
+}
+
+TEST_CASE("repeater: a well-conditioned view places the taught trail: the robot's offset beside the key scene and its turn") {
+  // Six markers at 2-8 m, the map's depths true. The robot stands `left_m`
+  // to the left of the key scene turned 2 degrees left; its odometry says it
+  // is where the traversal began (0, 0, 0). The view alone places it.
+  const double turned = 2.0 * std::numbers::pi / 180.0;
+  pipeline::CameraModel cam;
+  const double d = cam.mount_forward_m;
+  // Camera frame of the key scene: x right, y down, z ahead.
+  const double points[6][3] = {{-0.6, -0.3, 2.0}, {0.5, 0.25, 2.5}, {-1.0, 0.4, 4.0},
+                               {1.2, -0.5, 5.0},  {-0.5, -0.8, 8.0}, {0.0, -0.4, 3.0}};
+  mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  k.markers.clear();
+  const mapstore::KeyScene textures = key_scene(9, 0.0, 1);
+  for (uint32_t i = 0; i < 6; ++i) {
+    const auto& p = points[i];
+    const auto px = cam.pixel_from_level({p[0] / p[2], p[1] / p[2]});
+    REQUIRE(px.has_value());
+    mapstore::Marker m = textures.markers[i % 4];
+    m.id = i + 1;
+    for (int c = 0; c < 21 * 21; ++c) m.patch.pixels[static_cast<std::size_t>(c)] = static_cast<uint8_t>((c * 53 + i * 29) % 256);
+    const float cx = static_cast<float>(px->x), cy = static_cast<float>(px->y);
+    m.corners = {{{cx - 10.5f, cy - 10.5f}, {cx + 10.5f, cy - 10.5f}, {cx + 10.5f, cy + 10.5f}, {cx - 10.5f, cy + 10.5f}}};
+    m.depth.known = true;
+    m.depth.depth_m = static_cast<float>(p[2]);
+    m.depth.depth_var = 0.0001f;
+    k.markers.push_back(m);
+  }
+  const mapstore::Map map = one_scene_map(k);
+  // The view from the camera of a robot `left_m` to the left, turned.
+  auto seen = [&](double left_m, pipeline::MarkerPredictions& p) {
+    cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+    const cv::Point2d camera(d * std::cos(turned), left_m + d * std::sin(turned));
+    const cv::Point2d ahead(std::cos(turned), std::sin(turned)), right(std::sin(turned), -std::cos(turned));
+    p = {};
+    p.key_scene = 1;
+    p.based_on_frame_seq = 1;
+    for (uint32_t i = 0; i < 6; ++i) {
+      const auto& q = points[i];
+      const cv::Point2d floor = cv::Point2d(d + q[2], -q[0]) - camera;
+      const double z = floor.dot(ahead);
+      const auto px = cam.pixel_from_level({floor.dot(right) / z, q[1] / z});
+      REQUIRE(px.has_value());
+      paste(view, k.markers[i], cv::Point2f(static_cast<float>(px->x), static_cast<float>(px->y)));
+      const int j = p.count++;
+      p.id[j] = i + 1;
+      p.x[j] = static_cast<float>(px->x);
+      p.y[j] = static_cast<float>(px->y);
+      p.sigma_px[j] = 1.0f;
+    }
+    return view;
+  };
+  // The status, and its reason (which the Repeater owns).
+  auto stand = [&](double left_m, std::string& reason) {
+    pipeline::MarkerPredictions p;
+    const cv::Mat view = seen(left_m, p);
+    pipeline::RepeatConfig config;
+    config.max_off_trail_m = 0.3;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "here") == "");
+    const pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    for (int f = 1; f <= 8; ++f) rep.step(view, static_cast<uint64_t>(f), odo, f * dt, f == 1 ? &p : nullptr);
+    reason = rep.status().reason;
+    return rep.status();
+  };
+  std::string reason;
+  const pipeline::RepeatStatus beside = stand(0.15, reason);
+  MESSAGE("0.15 m beside: placed by " << beside.frame_views << " views, " << beside.off_trail_m << " m off the trail, turn "
+                                      << beside.frame_turn_rad * 180.0 / std::numbers::pi << " deg, condition " << beside.condition);
+  REQUIRE(beside.frame_views > 0);
+  CHECK(beside.off_trail_m == doctest::Approx(0.15).epsilon(0.15));
+  CHECK(std::abs(beside.frame_turn_rad + turned) < 0.2 * std::numbers::pi / 180.0);  // this run's turret 0 is the taught -2 degrees
+  CHECK(beside.state != pipeline::RepeatState::Blocked);
+  const pipeline::RepeatStatus far = stand(0.45, reason);
+  MESSAGE("0.45 m beside: " << far.off_trail_m << " m off the trail: " << reason);
+  CHECK(far.state == pipeline::RepeatState::Blocked);
+  CHECK(reason.find("off the taught trail") != std::string::npos);
+}
+
+TEST_CASE("repeater: every marker lost, then the turret turned left: the held windows move right, not onto a copy") {
+  // Servoing on four markers 12 px right of their key-scene positions, the
+  // robot loses them all (a blank view): blocked. The turret then reads
+  // 0.03 rad further left, so the markers come back about 16 px further
+  // right; a copy of marker 1's texture lies as far left of where it was
+  // lost, where a window shifted the wrong way would look (86553e4).
+  const mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  const mapstore::Map map = one_scene_map(k);
+  pipeline::CameraModel cam;
+  const cv::Point2f lost_at(12, 0);
+  const double turn = 0.03;
+  const cv::Point2f moved(static_cast<float>(cam.K(0, 0) * std::tan(turn)), 0.0f);
+  cv::Mat before(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  cv::Mat after = before.clone();
+  const cv::Mat blank = before.clone();
+  for (const auto& m : k.markers) {
+    paste(before, m, centre(m) + lost_at);
+    paste(after, m, centre(m) + lost_at + moved);
+  }
+  paste(after, k.markers[0], centre(k.markers[0]) + lost_at - moved);
+  pipeline::MarkerPredictions p;
+  p.key_scene = 1;
+  p.based_on_frame_seq = 1;
+  for (const auto& m : k.markers) {
+    const int i = p.count++;
+    p.id[i] = m.id;
+    p.x[i] = centre(m).x + lost_at.x;
+    p.y[i] = centre(m).y + lost_at.y;
+    p.sigma_px[i] = 1.0f;
+  }
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "here") == "");
+  pipeline::OdometrySample odo;  // the base does not move
+  const double dt = 1.0 / 15.0;
+  double t = dt;
+  uint64_t f = 1;
+  rep.step(before, f, odo, t, &p);
+  REQUIRE(rep.status().predicted_finds == 4);
+  for (int i = 0; i < 3; ++i) rep.step(before, ++f, odo, t += dt);
+  REQUIRE(rep.servo_points().size() == 4);
+  for (int i = 0; i < 3; ++i) rep.step(blank, ++f, odo, t += dt);
+  REQUIRE(rep.status().state == pipeline::RepeatState::Blocked);
+  REQUIRE(rep.status().tracked == 0);
+  odo.turret_rad = turn;
+  for (int i = 0; i < 15 && rep.servo_points().size() < 4; ++i) rep.step(after, ++f, odo, t += dt);
+  REQUIRE(rep.servo_points().size() == 4);
+  const cv::Point2d goal = cam.level(cv::Point2d(centre(k.markers[0])));
+  const cv::Point2d truth = cam.level(cv::Point2d(centre(k.markers[0]) + lost_at + moved));
+  bool seen = false;
+  for (const auto& sp : rep.servo_points()) {
+    if (std::abs(sp.x_goal - goal.x) > 1e-9 || std::abs(sp.y_goal - goal.y) > 1e-9) continue;
+    seen = true;
+    CHECK(cam.focal_px() * std::hypot(sp.x - truth.x, sp.y - truth.y) < 1.0);
+  }
+  CHECK(seen);
+}
+
+TEST_CASE("repeater: a target taught a few centimetres on is a turn on the spot: the turret turns instead of the base stepping aside") {
+  // Two key scenes of the same four markers, all at the map's default depth
+  // (no parallax while teaching): a sideways step and a turn look alike, and
+  // the view has them 12 px right of the target. Taught 2 cm apart, the
+  // Repeater tells the servo law it is a turn on the spot, which turns the
+  // turret rather than driving the base sideways; 1 m apart, or with
+  // on_the_spot_m 0, it does not.
+  pipeline::CameraModel cam;
+  auto first_command = [&](double apart_m, double on_the_spot_m) {
+    mapstore::Map map;
+    REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+    REQUIRE(map.add_key_scene(key_scene(2, apart_m, 1), true, {}) == "");
+    REQUIRE(map.put_place({"there", 2}) == "");
+    cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+    for (const auto& m : map.key_scenes[1].markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+    pipeline::RepeatConfig config;
+    config.on_the_spot_m = on_the_spot_m;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "there") == "");
+    const pipeline::OdometrySample odo;
+    pipeline::VelocityCommand cmd;
+    for (int f = 1; f <= 3 && cmd.hold; ++f) cmd = rep.step(view, static_cast<uint64_t>(f), odo, f / 15.0).command;
+    REQUIRE_FALSE(cmd.hold);
+    return cmd;
+  };
+  const auto spot = first_command(0.02, pipeline::RepeatConfig{}.on_the_spot_m);
+  const auto along = first_command(1.0, pipeline::RepeatConfig{}.on_the_spot_m);
+  const auto unhinted = first_command(0.02, 0.0);
+  MESSAGE("2 cm apart: trans " << spot.trans_mps << " m/s, turret " << spot.turret_radps << " rad/s; 1 m apart: trans "
+                               << along.trans_mps << ", turret " << along.turret_radps << "; 2 cm without the hint: trans "
+                               << unhinted.trans_mps << ", turret " << unhinted.turret_radps);
+  // The first command (the wheels not yet steered, so no translation):
+  // the hinted law turns ten times as fast, the undamped one explains the
+  // shift as mostly a sideways step.
+  CHECK(spot.turret_radps < 0.0);  // markers right of the target: turn right, towards them
+  CHECK(std::abs(spot.turret_radps) > 5.0 * std::abs(unhinted.turret_radps));
+  CHECK(std::abs(spot.turret_radps) > 5.0 * std::abs(along.turret_radps));
 }
 
 namespace {

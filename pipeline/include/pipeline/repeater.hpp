@@ -22,9 +22,27 @@
 //   equivalent key scene. If the next set is not found by the time the leg
 //   has converged, the robot stops and searches (blocked).
 // - Gaps: where no marker set bridges two key scenes, the odometry taught
-//   between them is replayed, anchored where the robot stands and turned by
-//   the turret's difference to the taught one, bounded in distance and time;
-//   then the next set is searched.
+//   between them is replayed, bounded in distance and time; then the next
+//   set is searched. The trail is anchored where the robot stands and
+//   turned by the turret's difference to the taught one; the gaps that end
+//   the path (nothing after them corrects the robot) are placed by the
+//   trail frame (below) once a view has placed it, and the last stops at a
+//   tighter tolerance: it is the goal.
+// - The trail frame: where the taught sequence's odometry (its key scenes'
+//   poses and trails) lies in this run's odometry. Placed by the servo
+//   solutions of well-conditioned sets with the map's depths (the
+//   displacement from the target in metres and the turn, to first order),
+//   carried by the odometry between them. Its turn is the median over
+//   recent such frames: the Nomad's base never rotates and the turret's
+//   encoder does not drift. A set at one depth (an end wall) trades a
+//   sideways step for a turn and does not place it; replaying the final gap
+//   at corridor-end from where such a set had left the robot (17 cm aside,
+//   3.5 degrees turned) ended 18 cm from the goal.
+// - Off the trail: while driving, the odometry placed by the trail frame
+//   further than max_off_trail_m from the taught trail near the target (key
+//   scene poses and the trails between) holds the robot (blocked, reason
+//   says how far) for good: a set that cannot tell a sideways step from a
+//   turn keeps its image error small while the base drives away.
 // - Blocking: whenever the tracked set no longer supports servoing (C false),
 //   the robot stops and searches for the lost markers; it never drives blind
 //   beyond the gap bounds, and gives up (failed) after max_blocked_s. A set
@@ -38,6 +56,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -119,6 +138,23 @@ struct RepeatConfig {
   double gap_max_s = 30.0;
   double gap_speed_mps = 0.2;
   double gap_tolerance_m = 0.03;
+  // A gap that ends the path ends at the goal: its last point to this.
+  double gap_goal_tolerance_m = 0.004;
+  double gap_goal_turret_rad = 0.002;
+  // The trail frame: placed by sets of every marker's depth known, not on a
+  // turn on the spot, conditioned at most this well (the servo law's
+  // condition; at corridor's end wall, 16-24 gave turns 3.5 degrees off,
+  // under 15 within 0.35), each such frame moving it this fraction of the
+  // way to what the view says; its turn the median of the last
+  // frame_turns such frames.
+  double frame_max_condition = 15.0;
+  double frame_blend = 0.1;
+  // Held for good when the odometry strays further than this from the
+  // taught trail (0: never). Off by default: at 0.3 m it held the closed
+  // loops' repeats (l_corner to door-a at 7.5 Hz, corridor to its end)
+  // metres from their goals where they had been reached, so the frame or
+  // the trail window is wrong somewhere not yet found.
+  double max_off_trail_m = 0.0;
   double default_depth_m = 12.0;      // a marker without a depth estimate (too little parallax while teaching: far)
   double default_depth_var = 36.0;
   double min_speed_mps = 0.08;        // floor under the taught speed bound
@@ -160,6 +196,10 @@ struct RepeatStatus {
   int rejected = 0;              // re-found markers dropped by the set's check
   int stuck = 0;                 // commanded-but-not-moving episodes
   int anchors = 0;               // convergences on a leg's first key scene by all its markers
+  double off_trail_m = 0.0;      // the odometry's distance from the taught trail now (0 until placed)
+  double max_off_trail_m = 0.0;  // ... the most this traversal
+  int frame_views = 0;           // frames whose view placed the trail frame
+  double frame_turn_rad = 0.0;   // its turn: this run's turret angle minus the taught one, for one heading
 };
 
 struct HandoffEvent {
@@ -261,6 +301,14 @@ class Repeater {
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
   void fail(const char* reason);
   double speed_bound(std::size_t from, std::size_t to) const;
+  // The trail frame from this frame's solution for target key scene K.
+  void place_frame(const ServoSolution& s, const mapstore::KeyScene& K);
+  // The odometry's position in the taught sequence's frame; false before
+  // the trail frame is placed for that sequence.
+  bool taught_position(uint32_t sequence, cv::Point2d& at) const;
+  // Distance of the odometry from the taught trail around path step
+  // `around`; negative when unknown.
+  double off_trail(std::size_t around) const;
 
   const mapstore::Map& map_;
   CameraModel camera_;
@@ -318,6 +366,22 @@ class Repeater {
   // find_patch()'s window and correlation, views into image-sized buffers
   // so a search does not allocate them.
   mutable cv::Mat window_buf_, ncc_buf_;
+
+  // The trail frame: this run's odometry position `odo` is `taught` in the
+  // sequence's odometry; a heading differs by `turn` (this run's minus the
+  // taught), the median of the ring `turns`.
+  struct TrailFrame {
+    uint32_t sequence = 0;  // 0: not placed
+    bool by_view = false;   // placed by a view, not only where the traversal began
+    cv::Point2d odo, taught;
+    double turn = 0.0;
+    static constexpr int kTurns = 256;
+    std::array<float, kTurns> turns{};
+    int turn_count = 0, turn_head = 0;
+  };
+  TrailFrame frame_;
+  bool off_trail_hold_ = false;
+  char off_trail_reason_[96] = "";
 
   // Gap replay: the taught trail in the current odometry frame.
   std::vector<cv::Point3d> gap_path_;  // x, y, turret
