@@ -76,6 +76,7 @@ rt::Result<std::unique_ptr<pipeline::Navigator>> make_navigator(const pipeline::
   rc.teacher.teach.disappear_frames = config.teach.disappear_frames;
   if (config.teach.auto_confirm_score >= 0) rc.teacher.teach.auto_confirm_score = config.teach.auto_confirm_score;
   rc.teacher.search.colour_rectangles = config.search.colour_rectangles;
+  rc.repeat.max_off_trail_m = config.repeat.max_off_trail_m;
   // An older map's upgrade happens at teaching's first record, on the journal's writer.
   rc.journal.log = [](const std::string& note) { spdlog::info("map: {}", note); };
   std::string recovery;

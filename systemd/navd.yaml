@@ -42,6 +42,11 @@ teach:
 # bgr), tracked and re-found on colour; off: grey edges only
 search:
   colour_rectangles: false
+# Repeating: the robot is held (blocked until stopped) when its odometry
+# strays further than max_off_trail_m from the taught trail (0: never; about
+# 0.3 is meant, but it still holds some good repeats)
+repeat:
+  max_off_trail_m: 0
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
 # spin_us: spin that long before each deadline instead of sleeping (for
 # machines whose idle wake-up is slow; costs that much CPU per cycle).

@@ -185,6 +185,7 @@ std::vector<Key> schema(NavdConfig& c) {
                  return {};
                }});
   k.push_back(bool_key("search.colour_rectangles", &c.search.colour_rectangles));
+  k.push_back(real_key("repeat.max_off_trail_m", &c.repeat.max_off_trail_m, 0.0, 5.0));
   loop_keys(k, "tracking", c.tracking);
   loop_keys(k, "predictor", c.predictor);
   loop_keys(k, "servo", c.servo);

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "pipeline/config.hpp"
+#include "pipeline/repeater.hpp"
 
 namespace {
 
@@ -48,6 +49,7 @@ TEST_CASE("the shipped systemd/navd.yaml is valid and matches the defaults") {
   CHECK(r->servo.rate_hz == d.servo.rate_hz);
   CHECK(r->robot.link.reply_timeout_ms == d.robot.link.reply_timeout_ms);
   CHECK(r->control_socket == d.control_socket);
+  CHECK(r->repeat.max_off_trail_m == d.repeat.max_off_trail_m);
 }
 
 TEST_CASE("values in range are read") {
@@ -224,4 +226,14 @@ TEST_CASE("operator input: paths, key codes by number or name, axes; conflicts r
   CHECK(error_of("input:\n  device: event3\n").find("key 'input.device' must be an absolute path") != std::string::npos);
   CHECK(error_of("input:\n  device: /dev/input/x\n  gamepad: /dev/input/x\n").find("key 'input.gamepad' names the same device as key 'input.device'") != std::string::npos);
   CHECK(error_of("input:\n  keys: 3\n").find("key 'input.keys' must be a section of keys") != std::string::npos);
+}
+
+TEST_CASE("repeat.max_off_trail_m is read and bounded, and its default is the Repeater's") {
+  CHECK(pipeline::default_config().repeat.max_off_trail_m == pipeline::RepeatConfig{}.max_off_trail_m);
+  CHECK(loaded("repeat:\n  max_off_trail_m: 0.5\n").repeat.max_off_trail_m == 0.5);
+  CHECK(loaded("repeat:\n  max_off_trail_m: 0\n").repeat.max_off_trail_m == 0.0);
+  CHECK(error_of("repeat:\n  max_off_trail_m: -0.1\n").find("key 'repeat.max_off_trail_m' must be in [0, 5], got -0.1") !=
+        std::string::npos);
+  CHECK(error_of("repeat:\n  max_off_trail_m: far\n").find("key 'repeat.max_off_trail_m' must be a number") !=
+        std::string::npos);
 }

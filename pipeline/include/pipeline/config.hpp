@@ -80,11 +80,20 @@ struct InputConfig {
   bool enabled() const { return !device.empty() || !gamepad.empty(); }
 };
 
+// Repeating (repeat.*).
+struct RepeatKeys {
+  // The robot is held (blocked, for good) when its odometry strays further
+  // than this from the taught trail; 0: never (the default until the
+  // Repeater's false holds are found: repeater.hpp).
+  double max_off_trail_m = 0.0;
+};
+
 struct NavdConfig {
   std::string file;  // where it came from, for messages
   CameraConfig camera;
   MapConfig map;
   TeachKeys teach;
+  RepeatKeys repeat;
   SearchKeys search;
   LoopConfig tracking{30.0, -1, 60};
   LoopConfig predictor{10.0, -1, 40};
