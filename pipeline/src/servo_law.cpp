@@ -388,15 +388,11 @@ void ServoLaw::creep(CameraVelocity& u) const {
 }
 
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                           double speed_bound, double tolerance_px, bool on_the_spot) {
+                           double speed_bound, double tolerance_px, TaughtMotion motion) {
   ServoOutput out;
   ServoLawConfig solve = config_;
-  if (!on_the_spot) solve.side_damping = 0.0;
-  // Towards a via-point or a handoff point of a turn on the spot, only the
-  // turret turns: what teaching did there. The goal itself is converged by
-  // the whole (damped) law, which also removes where the base stands off it.
-  const bool turn_only = on_the_spot && !(final_target && !(tolerance_px > 0.0));
-  out.solution = turn_only ? solve_turn(points, config_) : solve_camera_velocity(points, solve);
+  if (motion != TaughtMotion::turn_at_goal) solve.side_damping = 0.0;
+  out.solution = motion == TaughtMotion::turn ? solve_turn(points, config_) : solve_camera_velocity(points, solve);
   if (!out.solution.ok) {
     settled_ = 0;
     return out;  // hold

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/repeater.hpp"
 #include "pipeline/servo_law.hpp"
 
 namespace {
@@ -106,7 +107,8 @@ struct Run {
 };
 
 Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double max_s = 90.0,
-             double speed_bound = 0.3, double depth_m = 0.0, bool on_the_spot = false,
+             double speed_bound = 0.3, double depth_m = 0.0,
+             pipeline::TaughtMotion motion = pipeline::TaughtMotion::travel,
              const pipeline::ServoLawConfig& config = {}, double tolerance_px = 0.0) {
   pipeline::ServoLaw law(config);
   const Goal g = goal_of(target, pts);
@@ -116,7 +118,7 @@ Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double m
   for (double t = 0; t < max_s; t += dt) {
     const auto pv = view(r, pts, g, depth_m);
     run.fewest_points = std::min(run.fewest_points, pv.size());
-    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound, tolerance_px, on_the_spot);
+    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound, tolerance_px, motion);
     if (out.reached) {
       run.reached = true;
       run.seconds = t;
@@ -337,7 +339,9 @@ TEST_CASE("servo law: a turn on the spot with markers at the map's default depth
   start.turret -= 8 * deg;
   start.steer = 0.0;  // the wheels still point the way the robot came
   const std::size_t in_view = view(start, north, goal_of(target, north)).size();
-  const Run run = servo_to(start, target, north, 40.0, 0.08, 12.0, true);
+  // The goal of the turn, its depths defaulted: the Repeater turns only.
+  const auto motion = pipeline::taught_motion(true, true, false);
+  const Run run = servo_to(start, target, north, 40.0, 0.08, 12.0, motion);
   MESSAGE("turn on the spot: " << run.err_m * 100 << " cm, " << run.err_deg << " deg in " << run.seconds
                                << " s; base moved at most " << run.max_base_m * 100 << " cm, turret up to "
                                << run.max_turret_radps << " rad/s, " << run.fewest_points << " points in view at least");
@@ -350,7 +354,7 @@ TEST_CASE("servo law: a turn on the spot with markers at the map's default depth
   // way to the goal) at the gain's rate, and the base barely translates.
   pipeline::ServoLaw law;
   const auto out =
-      law.step(view(start, north, goal_of(target, north), 12.0), {start.steer, start.turret}, true, 0.08, 0.0, true);
+      law.step(view(start, north, goal_of(target, north), 12.0), {start.steer, start.turret}, true, 0.08, 0.0, motion);
   REQUIRE(out.solution.ok);
   CHECK(out.command.turret_radps > 0.5 * law.config().gain * 8 * deg);
   CHECK(std::abs(out.command.trans_mps) < 0.01);
@@ -498,7 +502,7 @@ TEST_CASE("servo law: towards a handoff point of a turn on the spot only the tur
   start.turret -= 12 * deg;
   start.x += 0.04;  // 4 cm right of the taught spot
   start.steer = 0.0;
-  const Run run = servo_to(start, target, north, 30.0, 0.08, 12.0, true, {}, 2.0);
+  const Run run = servo_to(start, target, north, 30.0, 0.08, 12.0, pipeline::taught_motion(true, false, false), {}, 2.0);
   MESSAGE("handoff point on the spot, base 4 cm off: " << std::string(run.reached ? "reached" : "NOT reached") << " in "
                                                         << run.seconds << " s, heading off by " << run.err_deg
                                                         << " deg, base moved " << run.max_base_m * 100 << " cm");
@@ -518,7 +522,7 @@ TEST_CASE("servo law: a millimetre-scale error at the goal with the wheels point
   start.x = -0.002, start.y = 0.005;  // 5 mm to the left, wheels pointing ahead
   pipeline::ServoLawConfig stalls;
   stalls.final_min_trans_mps = stalls.final_min_turret_radps = 0.0;
-  const Run stalled = servo_to(start, target, pts, 20.0, 0.3, 0.0, false, stalls);
+  const Run stalled = servo_to(start, target, pts, 20.0, 0.3, 0.0, pipeline::TaughtMotion::travel, stalls);
   const Run run = servo_to(start, target, pts, 20.0);
   MESSAGE("5 mm off: " << std::string(run.reached ? "reached" : "NOT reached") << " at " << run.err_m * 1000 << " mm in "
                        << run.seconds << " s; without the floor " << std::string(stalled.reached ? "reached" : "NOT reached")
@@ -552,4 +556,44 @@ TEST_CASE("servo law: cruising to a via-point that is mostly a turn speeds up th
   CHECK(std::abs(cruised.command.turret_radps) > 2.0 * std::abs(asked.command.turret_radps));
   CHECK(std::abs(asked.command.trans_mps) > 0.005);  // there is a translation to amplify
   CHECK(std::abs(cruised.command.trans_mps) <= std::abs(asked.command.trans_mps) * 1.05 + 1e-4);
+}
+
+TEST_CASE("servo law: the goal of a turn on the spot translates only on measured depths, and is reached only there") {
+  // Review H6 #12: with the map's default depths the damped whole law drove
+  // the base 59 cm off from a 4 cm start and never converged; such a goal is
+  // turned to only. #10: the loose tolerance of a goal long in its final
+  // phase once made the law turn only, "reached" with the base 3.9 cm off;
+  // with measured depths the whole law judges it, base offset included.
+  static_assert(pipeline::taught_motion(false, true, false) == pipeline::TaughtMotion::travel);
+  static_assert(pipeline::taught_motion(true, false, true) == pipeline::TaughtMotion::turn);
+  static_assert(pipeline::taught_motion(true, true, false) == pipeline::TaughtMotion::turn);
+  static_assert(pipeline::taught_motion(true, true, true) == pipeline::TaughtMotion::turn_at_goal);
+  const auto pts = spread_scene();
+  const double deg = std::numbers::pi / 180.0;
+  Robot target;
+  target.turret = target.steer = 90 * deg;
+  std::vector<Pt3> north;
+  for (const auto& p : pts) north.push_back({-p.y, p.x, p.h});
+  Robot start = target;
+  start.turret -= 12 * deg;
+  start.x += 0.04;  // 4 cm right of the taught spot
+  start.steer = 0.0;
+  const double loose = pipeline::RepeatConfig{}.goal_loose_px;
+  const Run defaulted = servo_to(start, target, north, 30.0, 0.08, 12.0, pipeline::taught_motion(true, true, false));
+  const Run measured =
+      servo_to(start, target, north, 60.0, 0.08, 0.0, pipeline::taught_motion(true, true, true), {}, loose);
+  MESSAGE("goal on the spot, base 4 cm off: default depths " << std::string(defaulted.reached ? "reached" : "NOT reached")
+                                                             << ", heading " << defaulted.err_deg << " deg, base moved "
+                                                             << defaulted.max_base_m * 100 << " cm; measured depths at "
+                                                             << loose << " px " << std::string(measured.reached ? "reached" : "NOT reached")
+                                                             << " at " << measured.err_m * 100 << " cm, " << measured.err_deg
+                                                             << " deg in " << measured.seconds << " s");
+  CHECK(defaulted.reached);
+  // The turn that best aligns the image also absorbs the parallax of the
+  // base's 4 cm offset (0.3 to 0.8 degrees at these markers' 3 to 7 m).
+  CHECK(defaulted.err_deg < 1.0);
+  CHECK(defaulted.max_base_m == 0.0);
+  CHECK(measured.reached);
+  CHECK(measured.err_m < 0.02);
+  CHECK(measured.err_deg < 0.5);
 }

@@ -169,17 +169,36 @@ struct ServoOutput {
   bool reached = false;  // final: under the fine tolerance for settle_frames
 };
 
+// What the taught motion to a target was; it decides the law used there.
+// A pure turn moves every point alike whatever its depth, so turning needs
+// no depth; a translation read from markers at the default depth (a turn on
+// the spot gives teaching no parallax) is read wrong: the whole law there
+// drove the base more than half a metre off (review H6 #12).
+enum class TaughtMotion {
+  travel,        // the whole law
+  turn,          // a turn on the spot: only the turret turns (solve_turn)
+  turn_at_goal,  // the goal of a turn on the spot whose depths are measured:
+                 // the whole law with side_damping, which removes the base's offset too
+};
+
+// The Repeater's choice: only a goal with every depth measured may translate
+// after a turn on the spot; elsewhere on such a leg the turret alone turns,
+// and the base stays where the last translation left it.
+constexpr TaughtMotion taught_motion(bool on_the_spot, bool goal, bool depths_measured) {
+  if (!on_the_spot) return TaughtMotion::travel;
+  return goal && depths_measured ? TaughtMotion::turn_at_goal : TaughtMotion::turn;
+}
+
 // Steps 1-3 per frame for one target; reset() when the target changes.
 class ServoLaw {
  public:
   explicit ServoLaw(ServoLawConfig config = {}) : config_(config) {}
   // `tolerance_px` > 0 replaces fine_tolerance_px for this target (a
-  // handoff point needs less than the goal). `on_the_spot`: the taught
-  // motion to this target was a turn without translation: towards a
-  // via-point or a handoff point (tolerance_px > 0) only the turret turns
-  // (solve_turn); the goal gets the whole law with side_damping.
+  // handoff point needs less than the goal, a goal long in its final phase
+  // is loosened). `motion` says which law (TaughtMotion); the tolerances
+  // are judged on the error that law can remove.
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                   double speed_bound_mps, double tolerance_px = 0.0, bool on_the_spot = false);
+                   double speed_bound_mps, double tolerance_px = 0.0, TaughtMotion motion = TaughtMotion::travel);
   void reset() { settled_ = 0, direction_ = 0; }
   const ServoLawConfig& config() const { return config_; }
 
