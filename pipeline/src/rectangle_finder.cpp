@@ -696,9 +696,7 @@ void RectangleFinder::assemble() {
       if (t_result_[k] && !c.t_junctions) continue;
       double worst = 0;
       for (int i = 0; i < 4; ++i) worst = std::max(worst, cv::norm(c.found.corners[i] - results_[k].corners[i]));
-      // Within 6 px at every corner: a frame's two outlines, the nearest
-      // distinct quads, lie further apart (frame_px each way).
-      dup = worst < 6.0;
+      dup = worst < 3.0;
     }
     if (dup) continue;
     results_.push_back(c.found);
