@@ -673,7 +673,7 @@ VelocityCommand Repeater::servo(double t_s) {
   if (settling) tolerance = config_.goal_loose_px;
   const bool on_the_spot =
       target_ > from && path_.steps[target_].metres - path_.steps[from].metres < config_.on_the_spot_m;
-  const TaughtMotion motion = taught_motion(on_the_spot, goal && final_target, unknown_depths == 0);
+  const TaughtMotion motion = taught_motion(on_the_spot, goal && final_target);
   const ServoOutput out = law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target,
                                     speed_bound(from, target_), tolerance, motion);
   if (goal && final_phase_since_s_ < 0 && out.solution.ok && out.solution.motion_px < config_.servo.final_phase_px)
@@ -732,10 +732,7 @@ VelocityCommand Repeater::servo(double t_s) {
     if (target_ == last_step) {
       mode_ = Mode::Done;
       status_.state = RepeatState::Arrived;
-      status_.reason = motion == TaughtMotion::turn ? "at the goal's heading (a turn on the spot; depths unmeasured, "
-                                                      "so the base was not moved)"
-                       : settling ? "at the goal, within the loose tolerance"
-                                  : "at the goal";
+      status_.reason = settling ? "at the goal, within the loose tolerance" : "at the goal";
       return {};
     }
     handoff_after_ = Leg::Servo;

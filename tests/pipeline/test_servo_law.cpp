@@ -339,8 +339,7 @@ TEST_CASE("servo law: a turn on the spot with markers at the map's default depth
   start.turret -= 8 * deg;
   start.steer = 0.0;  // the wheels still point the way the robot came
   const std::size_t in_view = view(start, north, goal_of(target, north)).size();
-  // The goal of the turn, its depths defaulted: the Repeater turns only.
-  const auto motion = pipeline::taught_motion(true, true, false);
+  const auto motion = pipeline::taught_motion(true, true);
   const Run run = servo_to(start, target, north, 40.0, 0.08, 12.0, motion);
   MESSAGE("turn on the spot: " << run.err_m * 100 << " cm, " << run.err_deg << " deg in " << run.seconds
                                << " s; base moved at most " << run.max_base_m * 100 << " cm, turret up to "
@@ -502,7 +501,7 @@ TEST_CASE("servo law: towards a handoff point of a turn on the spot only the tur
   start.turret -= 12 * deg;
   start.x += 0.04;  // 4 cm right of the taught spot
   start.steer = 0.0;
-  const Run run = servo_to(start, target, north, 30.0, 0.08, 12.0, pipeline::taught_motion(true, false, false), {}, 2.0);
+  const Run run = servo_to(start, target, north, 30.0, 0.08, 12.0, pipeline::taught_motion(true, false), {}, 2.0);
   MESSAGE("handoff point on the spot, base 4 cm off: " << std::string(run.reached ? "reached" : "NOT reached") << " in "
                                                         << run.seconds << " s, heading off by " << run.err_deg
                                                         << " deg, base moved " << run.max_base_m * 100 << " cm");
@@ -558,16 +557,13 @@ TEST_CASE("servo law: cruising to a via-point that is mostly a turn speeds up th
   CHECK(std::abs(cruised.command.trans_mps) <= std::abs(asked.command.trans_mps) * 1.05 + 1e-4);
 }
 
-TEST_CASE("servo law: the goal of a turn on the spot translates only on measured depths, and is reached only there") {
-  // Review H6 #12: with the map's default depths the damped whole law drove
-  // the base 59 cm off from a 4 cm start and never converged; such a goal is
-  // turned to only. #10: the loose tolerance of a goal long in its final
-  // phase once made the law turn only, "reached" with the base 3.9 cm off;
-  // with measured depths the whole law judges it, base offset included.
-  static_assert(pipeline::taught_motion(false, true, false) == pipeline::TaughtMotion::travel);
-  static_assert(pipeline::taught_motion(true, false, true) == pipeline::TaughtMotion::turn);
-  static_assert(pipeline::taught_motion(true, true, false) == pipeline::TaughtMotion::turn);
-  static_assert(pipeline::taught_motion(true, true, true) == pipeline::TaughtMotion::turn_at_goal);
+TEST_CASE("servo law: a goal of a turn on the spot long in its final phase is judged on the whole law, base offset included") {
+  // Review H6 #10: the loose tolerance of a goal long in its final phase
+  // (RepeatConfig::goal_loose_px) once made the law take the goal for a
+  // handoff point and turn only: "reached" with the base 3.9 cm off.
+  static_assert(pipeline::taught_motion(false, true) == pipeline::TaughtMotion::travel);
+  static_assert(pipeline::taught_motion(true, false) == pipeline::TaughtMotion::turn);
+  static_assert(pipeline::taught_motion(true, true) == pipeline::TaughtMotion::turn_at_goal);
   const auto pts = spread_scene();
   const double deg = std::numbers::pi / 180.0;
   Robot target;
@@ -579,21 +575,12 @@ TEST_CASE("servo law: the goal of a turn on the spot translates only on measured
   start.x += 0.04;  // 4 cm right of the taught spot
   start.steer = 0.0;
   const double loose = pipeline::RepeatConfig{}.goal_loose_px;
-  const Run defaulted = servo_to(start, target, north, 30.0, 0.08, 12.0, pipeline::taught_motion(true, true, false));
-  const Run measured =
-      servo_to(start, target, north, 60.0, 0.08, 0.0, pipeline::taught_motion(true, true, true), {}, loose);
-  MESSAGE("goal on the spot, base 4 cm off: default depths " << std::string(defaulted.reached ? "reached" : "NOT reached")
-                                                             << ", heading " << defaulted.err_deg << " deg, base moved "
-                                                             << defaulted.max_base_m * 100 << " cm; measured depths at "
-                                                             << loose << " px " << std::string(measured.reached ? "reached" : "NOT reached")
-                                                             << " at " << measured.err_m * 100 << " cm, " << measured.err_deg
-                                                             << " deg in " << measured.seconds << " s");
-  CHECK(defaulted.reached);
-  // The turn that best aligns the image also absorbs the parallax of the
-  // base's 4 cm offset (0.3 to 0.8 degrees at these markers' 3 to 7 m).
-  CHECK(defaulted.err_deg < 1.0);
-  CHECK(defaulted.max_base_m == 0.0);
-  CHECK(measured.reached);
-  CHECK(measured.err_m < 0.02);
-  CHECK(measured.err_deg < 0.5);
+  const Run run = servo_to(start, target, north, 60.0, 0.08, 0.0, pipeline::taught_motion(true, true), {}, loose);
+  MESSAGE("settling goal on the spot, base 4 cm off, " << loose << " px: "
+                                                       << std::string(run.reached ? "reached" : "NOT reached") << " at "
+                                                       << run.err_m * 100 << " cm, " << run.err_deg << " deg in "
+                                                       << run.seconds << " s");
+  CHECK(run.reached);
+  CHECK(run.err_m < 0.02);
+  CHECK(run.err_deg < 0.5);
 }

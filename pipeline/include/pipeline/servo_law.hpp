@@ -172,21 +172,20 @@ struct ServoOutput {
 // What the taught motion to a target was; it decides the law used there.
 // A pure turn moves every point alike whatever its depth, so turning needs
 // no depth; a translation read from markers at the default depth (a turn on
-// the spot gives teaching no parallax) is read wrong: the whole law there
-// drove the base more than half a metre off (review H6 #12).
+// the spot gives teaching no parallax) can be read wrong.
 enum class TaughtMotion {
   travel,        // the whole law
-  turn,          // a turn on the spot: only the turret turns (solve_turn)
-  turn_at_goal,  // the goal of a turn on the spot whose depths are measured:
-                 // the whole law with side_damping, which removes the base's offset too
+  turn,          // towards a via-point or handoff point of a turn on the spot:
+                 // only the turret turns (solve_turn)
+  turn_at_goal,  // the goal of a turn on the spot: the whole law with
+                 // side_damping, which removes the base's offset too
 };
 
-// The Repeater's choice: only a goal with every depth measured may translate
-// after a turn on the spot; elsewhere on such a leg the turret alone turns,
-// and the base stays where the last translation left it.
-constexpr TaughtMotion taught_motion(bool on_the_spot, bool goal, bool depths_measured) {
+// The Repeater's choice, by what the target is, never by its tolerance (a
+// goal long in its final phase gets a loose one too: review H6 #10).
+constexpr TaughtMotion taught_motion(bool on_the_spot, bool goal) {
   if (!on_the_spot) return TaughtMotion::travel;
-  return goal && depths_measured ? TaughtMotion::turn_at_goal : TaughtMotion::turn;
+  return goal ? TaughtMotion::turn_at_goal : TaughtMotion::turn;
 }
 
 // Steps 1-3 per frame for one target; reset() when the target changes.
