@@ -296,9 +296,13 @@ struct TeacherConfig {
   // A rectangle within landmark_band_margin_px of a band's inner edge is
   // left to the band it lies well inside (any up to 0.4 of the width less
   // two margins lies so in one): the finder's view of it ends there.
-  // landmark_bands 1: the whole image.
+  // landmark_bands 1: the whole image. Three bands (0.6 wide) cut teaching's
+  // step p99 (8.5 to 5.9 ms) but the map they taught lost corridor-end's
+  // repeat (409 cm short, "no valid marker set found"; 2.6 cm with one band
+  // and the doubling refind below: navbench repeat --world corridor.yaml
+  // --place corridor-end), so one band stays the default until that is known.
   int landmark_period = 5;
-  int landmark_bands = 3;
+  int landmark_bands = 1;
   double landmark_band_width = 0.6;
   double landmark_band_margin_px = 24.0;
   int max_rectangles = 4, max_colour_patches = 4;
@@ -335,17 +339,11 @@ struct TeacherConfig {
     c.held_ncc_loss = -1.0;
     return c;
   }();
-  // A lost rectangle is sought again, until it disappears, within its own
-  // width around its box (refind_growth 0: the window does not double per
-  // lost frame). Doubling, two lost frames reached the whole image: a frame
-  // losing rectangles ran the finder over it once per rectangle (7-13 ms
-  // frames, the slowest of teaching's; navbench step), while the guide's
-  // motion between frames at 15 fps is a few pixels.
-  RectangleTrackerConfig rectangle = [] {
-    RectangleTrackerConfig r;
-    r.refind_growth = 0.0;
-    return r;
-  }();
+  // A lost rectangle's refind window doubles per lost frame (the tracker's
+  // default): two lost frames reach the whole image, once per rectangle
+  // (7-13 ms frames in navbench step --stages). refind_growth 0 (its own
+  // width only) was measured only together with three bands (above).
+  RectangleTrackerConfig rectangle;
   ColourTrackerConfig colour;
   DepthConfig depth;
   // Time each stage of step() on the thread's CPU clock (navbench step);
