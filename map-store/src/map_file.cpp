@@ -321,42 +321,89 @@ Status read_held(const std::string& path, int held, std::vector<uint8_t>& out) {
   return {};
 }
 
+// Filesystems without hard links (vfat, exfat, some FUSE mounts) refuse
+// link(2) with one of these; the old file is copied there instead.
+bool link_unsupported(int e) { return e == EPERM || e == EOPNOTSUPP || e == EXDEV || e == EMLINK || e == ENOSYS; }
+
+// Whether the file `name` (stat'ed as `st`) holds exactly `bytes`: a copy an
+// upgrade made before it crashed.
+bool holds(const std::string& name, const struct stat& st, std::span<const uint8_t> bytes) {
+  if (static_cast<uint64_t>(st.st_size) != bytes.size()) return false;
+  std::vector<uint8_t> there;
+  return read_all(name, there).ok() && std::equal(there.begin(), there.end(), bytes.begin(), bytes.end());
+}
+
+// The old file's bytes as `kept`, crash-ordered as a snapshot: written to
+// `kept`.tmp, fsync'ed, renamed (never over an existing file). The caller
+// fsyncs the directory before the map's own name moves.
+Status copy_old_file(std::span<const uint8_t> old, mode_t mode, const std::string& kept) {
+  const std::string tmp = kept + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_CREAT | O_TRUNC | O_WRONLY | O_CLOEXEC, mode);
+  if (fd < 0) return os_error("cannot create", tmp);
+  Status s = write_all(fd, old.data(), old.size(), tmp);
+  if (s.ok() && ::fsync(fd) != 0) s = os_error("cannot fsync", tmp);
+  ::close(fd);
+  if (s.ok() && ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, kept.c_str(), RENAME_NOREPLACE) != 0)
+    s = os_error("cannot keep the old map as", kept);
+  if (!s.ok()) ::unlink(tmp.c_str());
+  return s;
+}
+
 // A name beside `path` for the file of format `from` an upgrade keeps:
 // MAP.v2, or MAP.v2.1, MAP.v2.2, ... when that is taken by another file.
-// The file itself (`held`) may already have the name: an upgrade that
-// crashed after linking it and before its rename.
-Status keep_old_file(const std::string& path, int held, uint32_t from, std::string& kept) {
+// The name may already hold the old file from an upgrade that crashed
+// before its rename: the file itself (`held`, linked) or a copy of its
+// bytes (`old`); either is reused. A hard link costs no space; where the
+// filesystem has none, `copied` says the bytes were copied.
+Status keep_old_file(const std::string& path, int held, uint32_t from, std::span<const uint8_t> old, mode_t mode,
+                     std::string& kept, bool& copied) {
+  copied = false;
   struct stat h {};
   if (::fstat(held, &h) != 0) return os_error("cannot stat map", path);
   const std::string base = path + ".v" + std::to_string(from);
-  for (int n = 0; n < 100; ++n) {
+  // A name that appears between the look and the link is looked at again.
+  for (int n = 0, tries = 0; n < 100 && tries < 200; ++tries) {
     kept = n == 0 ? base : base + "." + std::to_string(n);
-    if (::link(path.c_str(), kept.c_str()) != 0 && errno != EEXIST) return os_error("cannot keep the old map as", kept);
     struct stat k {};
-    if (::stat(kept.c_str(), &k) == 0 && k.st_dev == h.st_dev && k.st_ino == h.st_ino) return {};
+    if (::stat(kept.c_str(), &k) == 0) {
+      if (k.st_dev == h.st_dev && k.st_ino == h.st_ino) return {};
+      if (holds(kept, k, old)) {
+        copied = true;
+        return {};
+      }
+      ++n;
+      continue;
+    }
+    if (errno != ENOENT) return os_error("cannot stat", kept);
+    if (upgrade_link(path.c_str(), kept.c_str()) == 0) return {};
+    if (errno == EEXIST) continue;
+    if (!link_unsupported(errno)) return os_error("cannot keep the old map as", kept);
+    copied = true;
+    const Status s = copy_old_file(old, mode, kept);
+    if (s.code == EEXIST) continue;
+    return s;
   }
   return {path + ": cannot keep the old map: " + base + " and its 99 numbered successors are other files"};
 }
 
 // The upgrade of the map file held open and locked as `fd` (format `from`,
 // `records` records when it was opened), as a snapshot in the current
-// format, before the first record is appended: a version-N reader would
-// otherwise meet newer records mid-file. The old file stays beside it under
-// another name (keep_old_file, a hard link: no copy, no space), for a navd
-// that reads only version `from`. Crash-safe at every step: the snapshot is
-// replayed in memory and must give the same map; then temp created
-// exclusively and locked (no other writer can take the new file between its
-// rename and this writer's use of it), written, fsync'ed; the old file
-// linked to its kept name and the directory fsync'ed (so the name survives
-// before the map's own name moves); the temp renamed over the map, the
-// directory fsync'ed. `renamed` says whether the new file became the map:
-// then `fd` is it and `fresh` describes it, even when the directory's last
-// fsync failed.
+// format, before anything is appended: a version-N reader would otherwise
+// meet newer records mid-file. The old file stays beside it under another
+// name (keep_old_file), for a navd that reads only version `from`.
+// Crash-safe at every step: the snapshot is replayed in memory and must give
+// the same map; then temp created exclusively and locked (no other writer
+// can take the new file between its rename and this writer's use of it),
+// written, fsync'ed; the old file kept under its name and the directory
+// fsync'ed (so the name survives before the map's own name moves); the temp
+// renamed over the map, the directory fsync'ed. `renamed` says whether the
+// new file became the map: then `fd` is it and `fresh` describes it, even
+// when the directory's last fsync failed.
 Status upgrade(const std::string& path, uint32_t from, uint64_t records, int& fd, ReadReport& fresh, std::string& note,
                bool& renamed) {
   renamed = false;
   const std::string failed = path + ": cannot upgrade from map format version " + std::to_string(from) +
-                             " at the first append (the file is left as it was): ";
+                             " (the file is left as it was): ";
   std::vector<uint8_t> old;
   if (Status s = read_held(path, fd, old); !s.ok()) return {failed + s.message, s.code};
   Map map;
@@ -373,24 +420,29 @@ Status upgrade(const std::string& path, uint32_t from, uint64_t records, int& fd
     return {failed + "its version-" + std::to_string(kFormatVersion) + " snapshot does not replay to the same map (a bug)" +
             (s.ok() ? "" : ": " + s.message)};
   struct stat st {};
-  if (::fstat(fd, &st) != 0) return os_error("cannot stat map", path);
+  if (::fstat(fd, &st) != 0) {
+    const Status e = os_error("cannot stat map", path);
+    return {failed + e.message, e.code};
+  }
+  const mode_t mode = st.st_mode & 07777;
   const std::string tmp = snapshot_temp_path(path);
-  const int nfd = ::open(tmp.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_APPEND | O_CLOEXEC, st.st_mode & 07777);
+  const int nfd = ::open(tmp.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_APPEND | O_CLOEXEC, mode);
   if (nfd < 0) {
     const Status e = os_error("cannot create", tmp);
     return {failed + e.message, e.code};
   }
   std::string kept;
+  bool copied = false;
   Status s;
   if (::flock(nfd, LOCK_EX | LOCK_NB) != 0) s = os_error("cannot lock", tmp);
   if (s.ok()) s = write_all(nfd, bytes.data(), bytes.size(), tmp);
   if (s.ok() && ::fsync(nfd) != 0) s = os_error("cannot fsync", tmp);
-  if (s.ok()) s = keep_old_file(path, fd, from, kept);
+  if (s.ok()) s = keep_old_file(path, fd, from, old, mode, kept, copied);
   if (s.ok()) s = fsync_directory(path);
   if (s.ok() && ::rename(tmp.c_str(), path.c_str()) != 0) s = os_error("cannot rename the upgraded map over", path);
   if (!s.ok()) {
-    // A kept name, if made, stays: it is the map's own file, and the next
-    // upgrade finds and reuses it.
+    // A kept name, if made, stays: it holds the map's own bytes, and the
+    // next upgrade finds and reuses it.
     ::unlink(tmp.c_str());
     ::close(nfd);
     return {failed + s.message, s.code};
@@ -401,13 +453,16 @@ Status upgrade(const std::string& path, uint32_t from, uint64_t records, int& fd
   fd = nfd;
   renamed = true;
   note = path + ": upgraded from map format version " + std::to_string(from) + " to " + std::to_string(kFormatVersion) +
-         " at the first append (" + std::to_string(fresh.records) + " records, written as a snapshot); the version-" +
-         std::to_string(from) + " file is kept as " + kept + " for an older navd";
+         " before teaching (" + std::to_string(fresh.records) + " records, written as a snapshot); the version-" +
+         std::to_string(from) + " file is kept as " + kept + (copied ? " (a copy: no hard links here)" : "") +
+         " for an older navd";
   if (!was.note.empty()) note += "; " + was.note;
   return fsync_directory(path);
 }
 
 }  // namespace
+
+int (*upgrade_link)(const char* from, const char* to) = ::link;
 
 std::string snapshot_temp_path(const std::string& path) { return path + ".tmp"; }
 
@@ -472,7 +527,6 @@ MapFile& MapFile::operator=(MapFile&& o) noexcept {
     vouched_seq_ = o.vouched_seq_;
     version_ = o.version_;
     note_ = std::move(o.note_);
-    unframed_ = std::move(o.unframed_);
     pending_ = std::move(o.pending_);
   }
   return *this;
@@ -535,13 +589,13 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
   if (Status s = scan(path, bytes, replayed, report, false, bad); !s.ok()) return s;
   // A file of an older version is not written here at all (a session that
   // only repeats leaves it as it was, for a rollback and on a full disk):
-  // its torn tail goes with the upgrade at the first append.
+  // its torn tail goes with the upgrade.
   f.version_ = report.header.version;
   if (report.torn_tail && f.version_ == kFormatVersion) {
     if (::ftruncate(f.fd_, static_cast<off_t>(report.valid_bytes)) != 0 || ::fdatasync(f.fd_) != 0)
       return os_error("cannot truncate the torn tail of", path);
   } else if (report.torn_tail) {
-    report.note += " (left in this version-" + std::to_string(f.version_) + " file until the first append upgrades it)";
+    report.note += " (left in this version-" + std::to_string(f.version_) + " file until teaching upgrades it)";
   }
   if (!removed.empty()) report.note = report.note.empty() ? removed : report.note + "; " + removed;
   f.epoch_ = report.header.epoch;
@@ -556,14 +610,11 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
 
 Status MapFile::append(RecordType type, std::span<const uint8_t> payload, uint8_t flags) {
   if (fd_ < 0) return {"map file is not open"};
+  if (version_ < kFormatVersion)
+    return {path_ + ": a version-" + std::to_string(version_) + " map is not appended to until it is upgraded " +
+            "(MapFile::upgrade; navd does it at teach start)"};
   if (payload.size() > kMaxRecordPayload)
     return {path_ + ": a " + name(type) + " record of " + std::to_string(payload.size()) + " bytes is over the limit"};
-  // Framed only once the file is upgraded: its epoch and sequence numbers
-  // are the new file's.
-  if (version_ < kFormatVersion) {
-    unframed_.push_back({type, flags, std::vector<uint8_t>(payload.begin(), payload.end())});
-    return {};
-  }
   frame(type, payload, flags);
   return {};
 }
@@ -574,10 +625,12 @@ void MapFile::frame(RecordType type, std::span<const uint8_t> payload, uint8_t f
   encode_record(pending_, next_seq_++, durable_seq_, epoch_tag(epoch_), type, flags, payload);
 }
 
-Status MapFile::upgrade_before_writing() {
+Status MapFile::upgrade() {
+  if (fd_ < 0) return {"map file is not open"};
+  if (version_ >= kFormatVersion) return {};
   ReadReport fresh;
   bool renamed = false;
-  const Status s = upgrade(path_, version_, durable_seq_, fd_, fresh, note_, renamed);
+  const Status s = mapstore::upgrade(path_, version_, durable_seq_, fd_, fresh, note_, renamed);
   if (!renamed) return s;
   version_ = kFormatVersion;
   epoch_ = fresh.header.epoch;
@@ -585,8 +638,6 @@ Status MapFile::upgrade_before_writing() {
   durable_seq_ = fresh.records;
   durable_size_ = fresh.valid_bytes;
   vouched_seq_ = fresh.vouched_seq;
-  for (const Unframed& u : unframed_) frame(u.type, u.payload, u.flags);
-  unframed_.clear();
   return s;
 }
 
@@ -601,9 +652,6 @@ Status MapFile::seal() {
 
 Status MapFile::sync() {
   if (fd_ < 0) return {"map file is not open"};
-  // A failed upgrade keeps the records unframed: the next sync tries again.
-  if (!unframed_.empty())
-    if (Status s = upgrade_before_writing(); !s.ok()) return s;
   if (pending_.empty()) return {};
   if (Status s = write_all(fd_, pending_.data(), pending_.size(), path_); !s.ok()) {
     // Cut a partial write back off, so the next sync appends after the

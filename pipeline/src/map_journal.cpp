@@ -99,6 +99,26 @@ uint64_t MapJournal::place(const mapstore::Place& p) noexcept {
   return push(RecordType::Place, [&](std::span<uint8_t> out) { return mapstore::encode_place(out, p); });
 }
 
+rt::Status MapJournal::prepare() {
+  const std::lock_guard<std::mutex> lock(file_mutex_);
+  const mapstore::Status s = file_.upgrade();
+  if (const std::string note = file_.take_note(); !note.empty()) {
+    if (config_.log) config_.log(note);
+    else std::fprintf(stderr, "%s\n", note.c_str());
+  }
+  if (!s.ok()) {
+    if (config_.log) config_.log(s.message);
+    else std::fprintf(stderr, "%s\n", s.message.c_str());
+    return rt::make_error(s.message, s.code);
+  }
+  return rt::Ok{};
+}
+
+uint32_t MapJournal::version() {
+  const std::lock_guard<std::mutex> lock(file_mutex_);
+  return file_.version();
+}
+
 std::string MapJournal::error() const { return failed() ? error_ : std::string(); }
 
 MapJournalStats MapJournal::stats() const noexcept {
@@ -128,12 +148,14 @@ void MapJournal::run() {
     if (batch.empty()) {
       if (stopping) return;
       if (!sealed && rt::now_ns() - last_write_ns >= config_.seal_after_ns) {
+        const std::lock_guard<std::mutex> lock(file_mutex_);
         if (mapstore::Status s = file_.seal(); !s.ok()) fail(s.message);
         sealed = true;
       }
       rt::sleep_until(rt::now_ns() + config_.poll_ns);
       continue;
     }
+    std::unique_lock<std::mutex> lock(file_mutex_);
     mapstore::Status s;
     for (const Pending& p : batch) {
       const std::span<const uint8_t> bytes(arena_.get() + std::size_t{p.slot} * config_.slot_bytes, p.size);
@@ -146,10 +168,7 @@ void MapJournal::run() {
     // A failed sync keeps the records queued in the file, so a later one
     // that succeeds makes them durable too; durable() waits for that.
     if (s.ok()) s = file_.sync();
-    if (const std::string note = file_.take_note(); !note.empty()) {
-      if (config_.log) config_.log(note);
-      else std::fprintf(stderr, "%s\n", note.c_str());
-    }
+    lock.unlock();
     if (s.ok()) {
       durable_.store(batch.back().ticket, std::memory_order_release);
       batches_.fetch_add(1, std::memory_order_relaxed);

@@ -8,6 +8,7 @@
 #include <cstdarg>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
 
 #include "rt/clock.hpp"
@@ -100,7 +101,26 @@ void RouteNavigator::run(Job& job) {
   job.refused[0] = '\0';
   switch (job.kind) {
     case Job::None: return;
-    case Job::Teach: job.teacher = std::make_unique<Teacher>(map_, &sink_, config_.camera, config_.teacher); return;
+    case Job::Teach: {
+      // A map of an older format is rewritten here, before the robot may
+      // move and before the first record: on a kilometre's map that takes
+      // seconds, which the journal's first batch would otherwise wait for.
+      const int64_t t0 = rt::now_ns();
+      const uint32_t was = journal_->version();
+      if (const rt::Status s = journal_->prepare(); !s) {
+        // The whole message (paths and all) is in navd's log; the reply says why in a line.
+        std::snprintf(job.refused, sizeof job.refused,
+                      "teach start: refused: the version-%u map cannot be upgraded to version %u (it is left as it "
+                      "was): %s",
+                      was, mapstore::kFormatVersion,
+                      s.error().code != 0 ? std::strerror(s.error().code) : s.error().message.c_str());
+        return;
+      }
+      job.version = journal_->version();
+      job.upgraded_ms = was == job.version ? 0 : static_cast<double>(rt::now_ns() - t0) / rt::kNsPerMs;
+      job.teacher = std::make_unique<Teacher>(map_, &sink_, config_.camera, config_.teacher);
+      return;
+    }
     case Job::Repeat: {
       auto repeater = std::make_unique<Repeater>(map_, config_.camera, config_.repeat);
       const std::string refused = repeater->start(job.current, job.goal);
@@ -162,6 +182,10 @@ void RouteNavigator::apply(Job& job, ModeReply& reply, int64_t now_ns) {
     job.retired_teacher = std::move(job.teacher);
     job.retired_repeater = std::move(job.repeater);
     if (kind == Job::Locate) where_proposal_ = 0;
+    if (kind == Job::Teach && job.upgraded_ms > 0)
+      return refuse(reply, "teach start: refused: %s, but the map is now format %u (upgraded in %.0f ms); ask again",
+                    job_cancelled_ ? "stopped before it was ready" : "that took longer than the asker waits",
+                    job.version, job.upgraded_ms);
     return refuse(reply, "%s: refused: %s", kWhat[kind],
                   job_cancelled_ ? "stopped before it was ready"
                                  : "working it out took longer than the asker waits; nothing changed");
@@ -169,9 +193,15 @@ void RouteNavigator::apply(Job& job, ModeReply& reply, int64_t now_ns) {
   switch (kind) {
     case Job::None: return;
     case Job::Teach:
+      if (job.refused[0]) return refuse(reply, "%s", job.refused);
       teacher_ = std::move(job.teacher);
       mode_ = NavigatorStatus::Teach;
-      note("idle -> teach: operator; new sequence after %zu key scenes", map_.key_scenes.size());
+      if (job.upgraded_ms > 0)
+        note("idle -> teach: operator; map upgraded to format %u first (%.0f ms, the old file kept beside it); new "
+             "sequence after %zu key scenes",
+             job.version, job.upgraded_ms, map_.key_scenes.size());
+      else
+        note("idle -> teach: operator; new sequence after %zu key scenes", map_.key_scenes.size());
       return;
     case Job::Repeat:
       if (job.refused[0]) return refuse(reply, "%s", job.refused);

@@ -1,14 +1,18 @@
 // Map format 4 beside the older versions: a version-3, -2 or -1 file reads
 // with its meaning unchanged and is left as it is by readers, and by a
-// writer that never appends (a session that only repeats); the first append
-// rewrites it as a version-4 snapshot and keeps the old file beside it
-// (MAP.v2), so no file mixes versions, a rollback has its file, and a crash
-// at any step of that loses nothing; a version newer than this build reads
-// is refused by file and byte.
+// writer that never appends (a session that only repeats); nothing is
+// appended to it before MapFile::upgrade (navd: MapJournal::prepare at teach
+// start) rewrites it as a version-4 snapshot and keeps the old file beside
+// it (MAP.v2: a hard link, or a copy where link() is refused), so no file
+// mixes versions, a rollback has its file, and a crash at any step of that
+// loses nothing; a failed upgrade leaves the file byte for byte and is not
+// retried behind the caller's back; a version newer than this build reads is
+// refused by file and byte.
 #include <doctest/doctest.h>
 
 #include <sys/stat.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
@@ -88,12 +92,14 @@ std::vector<uint8_t> key_scene_4() {
   return mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k4, true, {}); });
 }
 
-// Opens for appending, appends key scene 4 (the first append upgrades an
-// older file), syncs, closes; the upgrade's note, if any.
+// Opens for appending, upgrades (teach start), appends key scene 4, syncs,
+// closes; the upgrade's note, if any.
 std::string append_one(const std::string& path, Map& map, ReadReport& r) {
   MapFile f;
   const auto s = MapFile::open(path, map, r, f);
   REQUIRE_MESSAGE(s.ok(), s.message);
+  const auto upgraded = f.upgrade();
+  REQUIRE_MESSAGE(upgraded.ok(), upgraded.message);
   const auto payload = key_scene_4();
   REQUIRE(f.append(RecordType::KeyScene, payload).ok());
   const auto synced = f.sync();
@@ -152,7 +158,7 @@ TEST_CASE("map format 4: a session that only opens a version-3, -2 or -1 map (re
       CHECK(f.version() == version);
       CHECK(m == expected);
       CHECK(contains(r.note, "torn tail"));
-      CHECK(contains(r.note, "left in this version-" + std::to_string(version) + " file until the first append"));
+      CHECK(contains(r.note, "left in this version-" + std::to_string(version) + " file until teaching upgrades it"));
       REQUIRE(f.sync().ok());
       REQUIRE(f.seal().ok());
     }
@@ -170,7 +176,7 @@ TEST_CASE("map format 4: a session that only opens a version-3, -2 or -1 map (re
   }
 }
 
-TEST_CASE("map format 4: the first append to a version-3, -2 or -1 map upgrades it to version 4 and keeps the old file as MAP.v3") {
+TEST_CASE("map format 4: upgrade() of a version-3, -2 or -1 map makes it version 4 and keeps the old file as MAP.v3") {
   for (const uint32_t version : {3u, 2u, 1u}) {
     CAPTURE(version);
     TempDir dir;
@@ -183,7 +189,7 @@ TEST_CASE("map format 4: the first append to a version-3, -2 or -1 map upgrades 
     ReadReport r;
     const std::string note = append_one(path, live, r);
     CHECK(note == path + ": upgraded from map format version " + std::to_string(version) +
-                      " to 4 at the first append (5 records, written as a snapshot); the version-" +
+                      " to 4 before teaching (5 records, written as a snapshot); the version-" +
                       std::to_string(version) + " file is kept as " + kept + " for an older navd");
     CHECK(r.header.version == version);  // the report describes the file as it was opened
     CHECK_FALSE(std::filesystem::exists(mapstore::snapshot_temp_path(path)));
@@ -204,9 +210,11 @@ TEST_CASE("map format 4: the first append to a version-3, -2 or -1 map upgrades 
     CHECK(m == live);
     CHECK(without_key_scene_4(m) == expected);
     CHECK(mapstore::check_map(path).status.ok());
-    // A version-3 file is not upgraded again, and the kept file stays.
+    // A version-4 file is not upgraded again, and the kept file stays.
     MapFile f;
     REQUIRE(MapFile::open(path, m, r, f).ok());
+    REQUIRE(f.upgrade().ok());
+    CHECK(f.take_note().empty());
     REQUIRE(f.append(RecordType::Place, mapstore::encoded([](std::span<uint8_t> o) {
                        return mapstore::encode_place(o, {"door", 4});
                      })).ok());
@@ -229,7 +237,7 @@ TEST_CASE("map format 4: MAP.v2 taken by another file: the old map is kept as MA
   CHECK(fixtures::read_bytes(path + ".v2") == std::vector<uint8_t>{'o', 't', 'h', 'e', 'r'});
 }
 
-TEST_CASE("map format 4: an upgrade that cannot be written fails its sync and leaves the map as it was, the records queued") {
+TEST_CASE("map format 4: nothing is appended to an old map before its upgrade; a failed upgrade leaves it byte for byte") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   Map expected;
@@ -238,64 +246,160 @@ TEST_CASE("map format 4: an upgrade that cannot be written fails its sync and le
   ReadReport r;
   MapFile f;
   REQUIRE(MapFile::open(path, m, r, f).ok());
+  const auto refused = f.append(RecordType::KeyScene, key_scene_4());
+  CHECK(refused.message == path + ": a version-2 map is not appended to until it is upgraded (MapFile::upgrade; navd "
+                                  "does it at teach start)");
+  REQUIRE(f.sync().ok());  // nothing was queued
   // The temp file's name taken by a directory: its exclusive create fails,
-  // as it would on a full disk or a read-only directory.
+  // as it would on a full disk or a read-only directory (which root, who
+  // runs CI, may write anyway).
   const std::string tmp = mapstore::snapshot_temp_path(path);
   REQUIRE(std::filesystem::create_directory(tmp));
-  REQUIRE(f.append(RecordType::KeyScene, key_scene_4()).ok());
-  const auto s = f.sync();
-  CHECK(contains(s.message, path + ": cannot upgrade from map format version 2 at the first append (the file is left as it was)"));
+  const auto s = f.upgrade();
+  CHECK(contains(s.message, path + ": cannot upgrade from map format version 2 (the file is left as it was): cannot "
+                                   "create " + tmp));
+  CHECK(s.code == EEXIST);
   CHECK(f.version() == 2);
+  CHECK(f.take_note().empty());
+  CHECK_FALSE(f.append(RecordType::KeyScene, key_scene_4()).ok());
   CHECK(fixtures::read_bytes(path) == bytes);
   CHECK_FALSE(std::filesystem::exists(path + ".v2"));
-  // Room again: the next sync upgrades, and writes the record kept queued.
+  // Room again: the next upgrade (the next teach start) succeeds, and records follow it.
   std::filesystem::remove(tmp);
-  REQUIRE(f.sync().ok());
+  REQUIRE(f.upgrade().ok());
   CHECK(f.version() == mapstore::kFormatVersion);
+  REQUIRE(f.append(RecordType::KeyScene, key_scene_4()).ok());
+  REQUIRE(f.sync().ok());
   CHECK(fixtures::read_bytes(path + ".v2") == bytes);
   Map back;
   REQUIRE(mapstore::read_map(path, back, r).ok());
   CHECK(without_key_scene_4(back) == expected);
 }
 
-TEST_CASE("map format 4: navd's journal on a version-2 map: a failed upgrade skips no record, and the retry writes them in order") {
+TEST_CASE("map format 4: navd's journal upgrades at prepare() (teach start), not at a record; a failed prepare is tried once") {
   TempDir dir;
-  const std::string path = dir.file("v2.navmap");
+  const std::string path = dir.file("v3.navmap");
   Map expected;
-  const auto bytes = old_file(path, 2, expected);
-  Map m;
-  std::string note;
+  const auto bytes = old_file(path, 3, expected);
   std::vector<std::string> logged;
   pipeline::MapJournalConfig config;
   config.log = [&](const std::string& line) { logged.push_back(line); };
+  auto k4 = flagged_key_scene(1);
+  k4.id = 4;
+  const std::string tmp = mapstore::snapshot_temp_path(path);
+  {
+    Map m;
+    std::string note;
+    auto j = pipeline::MapJournal::open(path, m, note, config);
+    REQUIRE(j);
+    auto& journal = **j;
+    REQUIRE(std::filesystem::create_directory(tmp));  // the upgrade's temp cannot be made
+    const auto failed = journal.prepare();
+    REQUIRE_FALSE(failed.ok());
+    CHECK(contains(failed.error().message, "cannot upgrade from map format version 3 (the file is left as it was)"));
+    REQUIRE(logged.size() == 1);
+    CHECK(logged[0] == failed.error().message);
+    CHECK_FALSE(journal.failed());  // nothing was queued, nothing lost
+    CHECK(journal.version() == 3);
+    // A record pushed regardless (no teach start would be taken) is refused
+    // by the file, once, without an upgrade behind the caller's back: the
+    // temp is not tried again, no copy of the record is kept.
+    REQUIRE(journal.key_scene(k4, true, {}) == 1);
+    for (int i = 0; i < 2000 && !journal.failed(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    REQUIRE(journal.failed());
+    CHECK(contains(journal.error(), "a version-3 map is not appended to until it is upgraded"));
+    CHECK(journal.durable() == 0);
+    CHECK_FALSE(journal.close().ok());
+    CHECK(logged.size() == 1);
+    CHECK(fixtures::read_bytes(path) == bytes);
+    CHECK_FALSE(std::filesystem::exists(path + ".v3"));
+  }
+  std::filesystem::remove(tmp);
+  logged.clear();
+  Map m;
+  std::string note;
   auto j = pipeline::MapJournal::open(path, m, note, config);
   REQUIRE(j);
   auto& journal = **j;
-  const std::string tmp = mapstore::snapshot_temp_path(path);
-  REQUIRE(std::filesystem::create_directory(tmp));  // the upgrade's temp cannot be made
-  auto k4 = flagged_key_scene(1);
-  k4.id = 4;
-  REQUIRE(journal.key_scene(k4, true, {}) == 1);
-  for (int i = 0; i < 2000 && !journal.failed(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  REQUIRE(journal.failed());
-  CHECK(contains(journal.error(), "cannot upgrade from map format version 2"));
-  CHECK(journal.durable() == 0);
-  CHECK(fixtures::read_bytes(path) == bytes);
-  // The place names key scene 4: written without it, the file would be refused.
-  std::filesystem::remove(tmp);
-  REQUIRE(journal.place({"door", 4}) == 2);
-  for (int i = 0; i < 2000 && journal.durable() < 2; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  CHECK(journal.durable() == 2);
-  REQUIRE_FALSE(journal.close().ok());  // it did fail once, and says so
+  REQUIRE(journal.prepare().ok());
+  CHECK(journal.version() == mapstore::kFormatVersion);
   REQUIRE(logged.size() == 1);
-  CHECK(contains(logged[0], "kept as " + path + ".v2 for an older navd"));
+  CHECK(contains(logged[0], "kept as " + path + ".v3 for an older navd"));
+  CHECK(fixtures::read_bytes(path + ".v3") == bytes);
+  REQUIRE(journal.prepare().ok());  // once is enough: nothing more is written or logged
+  CHECK(logged.size() == 1);
+  REQUIRE(journal.key_scene(k4, true, {}) == 1);
+  REQUIRE(journal.place({"door", 4}) == 2);
+  REQUIRE(journal.close().ok());
+  CHECK(journal.stats().durable == 2);
   Map back;
   ReadReport r;
   REQUIRE(mapstore::read_map(path, back, r).ok());
+  CHECK(r.header.version == mapstore::kFormatVersion);
   CHECK(back.key_scenes.size() == 4);
   REQUIRE(back.places.size() == 2);
   CHECK(back.places[1].key_scene == 4);
-  CHECK(fixtures::read_bytes(path + ".v2") == bytes);
+}
+
+namespace {
+
+int refuse_link_as_vfat(const char*, const char*) {
+  errno = EPERM;
+  return -1;
+}
+
+// The upgrade's link(2) refused, as on a filesystem without hard links, for
+// one scope.
+struct NoHardLinks {
+  NoHardLinks() { mapstore::upgrade_link = refuse_link_as_vfat; }
+  ~NoHardLinks() { mapstore::upgrade_link = ::link; }
+};
+
+}  // namespace
+
+TEST_CASE("map format 4: where link() is refused (vfat), the upgrade keeps the old file as a copy; a crash's copy is reused") {
+  TempDir dir;
+  const std::string path = dir.file("v2.navmap");
+  const std::string kept = path + ".v2";
+  Map expected;
+  const auto bytes = old_file(path, 2, expected);
+  const NoHardLinks no_links;
+  Map live;
+  ReadReport r;
+  const std::string note = append_one(path, live, r);
+  CHECK(contains(note, "the version-2 file is kept as " + kept + " (a copy: no hard links here) for an older navd"));
+  CHECK(fixtures::read_bytes(kept) == bytes);
+  struct stat map_st {}, kept_st {};
+  REQUIRE(::stat(path.c_str(), &map_st) == 0);
+  REQUIRE(::stat(kept.c_str(), &kept_st) == 0);
+  CHECK(map_st.st_nlink == 1);
+  CHECK(kept_st.st_nlink == 1);
+  CHECK(kept_st.st_mode == map_st.st_mode);
+  CHECK_FALSE(std::filesystem::exists(kept + ".tmp"));
+  Map back;
+  REQUIRE(mapstore::read_map(path, back, r).ok());
+  CHECK(r.header.version == mapstore::kFormatVersion);
+  CHECK(without_key_scene_4(back) == expected);
+  // A crash after the copy's rename, before the map's: the map is the
+  // version-2 file again, MAP.v2 a copy of it; the next upgrade reuses it.
+  fixtures::write_bytes(path, bytes);
+  CHECK(contains(append_one(path, live, r), "kept as " + kept + " (a copy"));
+  CHECK_FALSE(std::filesystem::exists(kept + ".1"));
+  // Any other refusal of link() is an error, not a copy.
+  fixtures::write_bytes(path, bytes);
+  std::filesystem::remove(kept);
+  mapstore::upgrade_link = [](const char*, const char*) {
+    errno = EIO;
+    return -1;
+  };
+  MapFile f;
+  Map m;
+  REQUIRE(MapFile::open(path, m, r, f).ok());
+  const auto s = f.upgrade();
+  CHECK(contains(s.message, "cannot keep the old map as " + kept));
+  CHECK(fixtures::read_bytes(path) == bytes);
+  CHECK_FALSE(std::filesystem::exists(kept));
+  CHECK_FALSE(std::filesystem::exists(mapstore::snapshot_temp_path(path)));
 }
 
 TEST_CASE("map format 4: an upgrade killed at any step, or a crash after it, loses nothing") {
@@ -316,7 +420,7 @@ TEST_CASE("map format 4: an upgrade killed at any step, or a crash after it, los
     REQUIRE(fixtures::read_bytes(kept) == v2);
   }
   std::filesystem::remove(kept);
-  // Opens (nothing written), appends key scene 4 (the upgrade, if any) and
+  // Opens (nothing written), upgrades (if old) and appends key scene 4, and
   // checks that the map is whole, the kept file the version-2 one, and the
   // temp file gone.
   auto reopen_and_append = [&](const std::string& removed_note) {
@@ -336,7 +440,7 @@ TEST_CASE("map format 4: an upgrade killed at any step, or a crash after it, los
 
   // Killed while writing the temp file (before the link and the rename):
   // the version-2 file is whole and not yet kept; the partial temp goes at
-  // the next open, and the next append upgrades again (tried at every 8th
+  // the next open, and the next upgrade runs again (tried at every 8th
   // cut: each costs four fsyncs).
   int tried = 0;
   for (std::size_t cut = 0; cut <= v3.size(); cut += cut < 80 ? 1 : 37, ++tried) {

@@ -20,7 +20,9 @@
 #include <vector>
 
 #include "guide.hpp"
+#include "map_store/crc32c.hpp"
 #include "map_store/map_file.hpp"
+#include "map_store/records.hpp"
 #include "pipeline/predictor.hpp"
 #include "pipeline/route_navigator.hpp"
 #include "renderer.hpp"
@@ -218,6 +220,95 @@ TEST_CASE("route navigator: teach start, repeat and where are worked out off the
   CHECK(ask(nav, ModeRequest::TeachStop).ok);
   // Nothing to poll once answered.
   CHECK_FALSE(nav.poll(later, 0));
+}
+
+namespace {
+
+std::vector<uint8_t> file_bytes(const std::string& path) {
+  std::vector<uint8_t> b(fs::file_size(path));
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  REQUIRE(f != nullptr);
+  REQUIRE(std::fread(b.data(), 1, b.size(), f) == b.size());
+  std::fclose(f);
+  return b;
+}
+
+// A map as a version-3 navd left it: two key scenes of one sequence, the
+// second its end, and a place; its bytes.
+std::vector<uint8_t> version_3_map(const std::string& path) {
+  {
+    mapstore::MapFile f;
+    REQUIRE(mapstore::MapFile::create(path, f).ok());
+    for (uint32_t id = 1; id <= 2; ++id) {
+      mapstore::KeyScene k;
+      k.id = id;
+      k.sequence = 1;
+      k.reason = id == 1 ? mapstore::Reason::Start : mapstore::Reason::End;
+      const mapstore::Trail trail = id == 1 ? mapstore::Trail{} : mapstore::Trail{{1.0, 0.5f, 0.0f, 0.0f, 0.0f}};
+      REQUIRE(f.append(mapstore::RecordType::KeyScene, mapstore::encoded([&](std::span<uint8_t> o) {
+                         return mapstore::encode_key_scene_v3(o, k, true, trail);
+                       })).ok());
+    }
+    REQUIRE(f.append(mapstore::RecordType::Place, mapstore::encoded([](std::span<uint8_t> o) {
+                       return mapstore::encode_place(o, {"end", 2});
+                     })).ok());
+    REQUIRE(f.seal().ok());
+  }
+  std::vector<uint8_t> b = file_bytes(path);
+  const uint32_t version = 3;
+  std::memcpy(b.data() + 8, &version, 4);
+  const uint32_t crc = mapstore::mask_crc(mapstore::crc32c(std::span<const uint8_t>(b.data(), 60)));
+  std::memcpy(b.data() + 60, &crc, 4);
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  REQUIRE(f != nullptr);
+  REQUIRE(std::fwrite(b.data(), 1, b.size(), f) == b.size());
+  std::fclose(f);
+  return b;
+}
+
+}  // namespace
+
+TEST_CASE("route navigator: teach start upgrades an older map before teaching; a failed upgrade refuses it, the file byte for byte") {
+  TempDir dir;
+  pipeline::RouteNavigatorConfig config;
+  config.map_file = (dir.path / "map.navmap").string();
+  std::vector<std::string> logged;
+  config.journal.log = [&](const std::string& line) { logged.push_back(line); };
+  const std::vector<uint8_t> v3 = version_3_map(config.map_file);
+  std::string recovery;
+  auto opened = pipeline::RouteNavigator::open(config, recovery);
+  REQUIRE(opened.ok());
+  pipeline::RouteNavigator& nav = **opened;
+  CHECK(file_bytes(config.map_file) == v3);  // opening (a session that may only repeat) writes nothing
+  // The upgrade's temp file cannot be made (as on a full disk or a
+  // read-only directory, which root would write anyway).
+  const std::string tmp = mapstore::snapshot_temp_path(config.map_file);
+  REQUIRE(fs::create_directory(tmp));
+  pipeline::ModeReply r = ask(nav, ModeRequest::TeachStart);
+  CHECK_FALSE(r.ok);
+  CHECK(std::string(r.reason) ==
+        "teach start: refused: the version-3 map cannot be upgraded to version 4 (it is left as it was): File exists");
+  CHECK(status_of(nav).mode == NavigatorStatus::Idle);
+  REQUIRE(logged.size() == 1);
+  CHECK(logged[0].find(config.map_file + ": cannot upgrade from map format version 3") == 0);
+  CHECK(file_bytes(config.map_file) == v3);
+  CHECK_FALSE(fs::exists(config.map_file + ".v3"));
+  // A second try is the operator's: the next teach start, with room again.
+  fs::remove(tmp);
+  r = ask(nav, ModeRequest::TeachStart);
+  REQUIRE_MESSAGE(r.ok, r.reason);
+  CHECK(status_of(nav).mode == NavigatorStatus::Teach);
+  CHECK(std::string(status_of(nav).note).find("map upgraded to format 4") != std::string::npos);
+  REQUIRE(logged.size() == 2);
+  CHECK(logged[1].find("kept as " + config.map_file + ".v3 for an older navd") != std::string::npos);
+  CHECK(file_bytes(config.map_file + ".v3") == v3);
+  mapstore::Map m;
+  mapstore::ReadReport report;
+  REQUIRE(mapstore::read_map(config.map_file, m, report).ok());
+  CHECK(report.header.version == 4);
+  CHECK(m.key_scenes.size() == 2);
+  CHECK(ask(nav, ModeRequest::TeachStop).ok);
+  REQUIRE(nav.close().ok());
 }
 
 TEST_CASE("route navigator: a map file that cannot be opened is refused by name") {

@@ -183,6 +183,8 @@ int teach(const TeachOptions& o) {
   if (!opened) return fail(opened.error().message), 1;
   pipeline::MapJournal& journal = **opened;
   if (!note.empty()) std::cerr << "navmap: " << note << "\n";
+  // A map of an older format is upgraded before teaching appends to it (its error is logged above).
+  if (!journal.prepare()) return 1;
   if (!map.key_scenes.empty())
     std::cerr << "navmap: continuing " << o.out << " (" << map.key_scenes.size() << " key scenes)\n";
   pipeline::JournalSink sink(journal);

@@ -27,8 +27,9 @@ namespace mapstore {
 // a format-2 reader refuses as malformed mid-file; its version tells it at
 // byte 8 instead. 2: key scenes as RecordType::KeyScene (shared descriptors,
 // coded thumbnails). Versions 1 to 3 are read with their meaning unchanged;
-// a MapFile's first append upgrades them to a version-4 snapshot (the old
-// file kept beside it), so no file ever mixes versions.
+// MapFile::upgrade (teach start, before anything is appended) rewrites them
+// as a version-4 snapshot (the old file kept beside it), and a MapFile
+// refuses to append to them, so no file ever mixes versions.
 inline constexpr uint32_t kFormatVersion = 4;
 inline constexpr uint32_t kOldestFormatVersion = 1;
 // Header flags: an unknown compat bit may be ignored, an unknown incompat bit
@@ -109,21 +110,26 @@ class MapFile {
   // dropped and where), and leaves the file open for appending. A file of
   // an older format version is not written at all (not even its torn tail
   // cut), so a session that never appends leaves it byte for byte as it
-  // was: the first sync() of an appended record upgrades it.
+  // was; upgrade() must come before anything is appended to it.
   static Status open(const std::string& path, Map& map, ReadReport& report, MapFile& out);
 
-  // Queues one record (no I/O yet); flags: kRecordSkippable or 0.
+  // On a file of an older format version: rewrites it as a version-4
+  // snapshot (verified in memory, then temp file, fsync, the old file kept
+  // as MAP.v<old> (a hard link, or a copy fsync'ed under a temporary name
+  // and renamed where the filesystem has no hard links) and the directory
+  // fsync'ed, rename, directory fsync; take_note() then says so and names the
+  // kept file). A crash at any step leaves the old file or the new one, each
+  // the whole map, and the old one under its kept name once the rename may
+  // have happened. On failure the map file is as it was (a kept name may
+  // exist, the old file's own bytes) and is still of the old version; the
+  // caller may try again. Nothing on a current file. Seconds of work on a
+  // kilometre's map: navd runs it at teach start, before the robot moves.
+  Status upgrade();
+  // Queues one record (no I/O yet); flags: kRecordSkippable or 0. Refused on
+  // a file of an older format version (upgrade() first).
   Status append(RecordType type, std::span<const uint8_t> payload, uint8_t flags = 0);
   // Writes what append() queued and fdatasyncs it: on success every record
-  // appended so far is durable. On a file of an older format version, the
-  // first sync with records queued first rewrites the file as a version-4
-  // snapshot (verified in memory, then temp file, fsync, the old file
-  // hard-linked as MAP.v<old> and the directory fsync'ed, rename, directory
-  // fsync; take_note() then says so and names the kept file): a crash at any
-  // step leaves the old file or the new one, each the whole map, and the old
-  // one under its kept name once the rename may have happened. A failed
-  // upgrade leaves the file as it was and the records queued; the next sync
-  // tries again.
+  // appended so far is durable.
   Status sync();
   // When records were synced that no later record vouches for yet, appends
   // a Commit record that does and syncs it: afterwards damage anywhere in
@@ -137,22 +143,14 @@ class MapFile {
   uint64_t durable_seq() const { return durable_seq_; }
   uint64_t size() const { return durable_size_ + pending_.size(); }
   uint64_t epoch() const { return epoch_; }
-  // The file's format version: older than kFormatVersion until the first
-  // sync of an appended record upgrades it.
+  // The file's format version: older than kFormatVersion until upgrade().
   uint32_t version() const { return version_; }
   // The upgrade's one log line (empty before one), taken once.
   std::string take_note() { return std::exchange(note_, {}); }
 
  private:
-  // A record appended to a file of an older version, before its upgrade.
-  struct Unframed {
-    RecordType type{};
-    uint8_t flags = 0;
-    std::vector<uint8_t> payload;
-  };
   void close();
   void frame(RecordType type, std::span<const uint8_t> payload, uint8_t flags);
-  Status upgrade_before_writing();
   int fd_ = -1;
   std::string path_;
   uint64_t epoch_ = 0;
@@ -162,8 +160,11 @@ class MapFile {
   uint64_t vouched_seq_ = 0;  // as ReadReport::vouched_seq, for what this writer wrote too
   uint32_t version_ = kFormatVersion;
   std::string note_;
-  std::vector<Unframed> unframed_;
   std::vector<uint8_t> pending_;
 };
+
+// Test seam: the link(2) by which an upgrade keeps the old file. A test
+// points it at one that fails as vfat's does (EPERM) to take the copy path.
+extern int (*upgrade_link)(const char* from, const char* to);
 
 }  // namespace mapstore

@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <span>
 #include <string>
 #include <thread>
@@ -33,9 +34,8 @@ struct MapJournalConfig {
   // Commit record and fdatasync), so that the last batch, too, is vouched
   // for and any later damage to it is refused rather than cut off.
   int64_t seal_after_ns = 200'000'000;
-  // The writer's one-line notes (a map of an older format upgraded at the
-  // first append, and where the old file was kept), from the writer thread;
-  // unset: to stderr.
+  // The one-line notes of prepare() (a map of an older format upgraded, and
+  // where the old file was kept), from its caller's thread; unset: to stderr.
   std::function<void(const std::string&)> log;
 };
 
@@ -53,8 +53,8 @@ class MapJournal {
   // Opens the map at `path` for teaching (recovering it: `map` receives what
   // is already there, `note` the torn-tail or stale-temp message, if any),
   // or creates it when it does not exist; then starts the writer thread.
-  // A map of an older format version is left as it is until the first
-  // record is written (mapstore::MapFile::append upgrades it then).
+  // A map of an older format version is left as it is (a session that only
+  // repeats never writes it); records are refused on it until prepare().
   static rt::Result<std::unique_ptr<MapJournal>> open(const std::string& path, mapstore::Map& map, std::string& note,
                                                       const MapJournalConfig& config = {});
   ~MapJournal();  // close()
@@ -70,6 +70,19 @@ class MapJournal {
   uint64_t split(uint32_t sequence, uint32_t index, uint32_t new_sequence) noexcept;
   uint64_t location(const mapstore::Location& l) noexcept;
   uint64_t place(const mapstore::Place& p) noexcept;
+
+  // Before teaching pushes its first record (navd: teach start, before the
+  // robot may move): upgrades a map of an older format version
+  // (mapstore::MapFile::upgrade; seconds on a kilometre's map, so never on
+  // the writer's first batch) and logs its note, or its error. Nothing on a
+  // current map.
+  // On failure the file is as it was and the journal has not failed: nothing
+  // was queued, and a later prepare() tries again. Any thread but the
+  // writer; the producer must not push meanwhile.
+  rt::Status prepare();
+  // The map file's format version (older than mapstore::kFormatVersion until
+  // prepare()). Takes the writer's lock: not from the producer.
+  uint32_t version();
 
   // Any thread: tickets 1..durable() are on disk and fdatasync'ed.
   uint64_t durable() const noexcept { return durable_.load(std::memory_order_acquire); }
@@ -98,6 +111,7 @@ class MapJournal {
   void run();
   void fail(const std::string& message);  // writer side: keeps the first error
 
+  std::mutex file_mutex_;  // the writer's batches and seals against prepare()
   mapstore::MapFile file_;
   const MapJournalConfig config_;
   std::unique_ptr<uint8_t[]> arena_;  // slots x slot_bytes

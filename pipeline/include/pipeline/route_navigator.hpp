@@ -86,6 +86,8 @@ class RouteNavigator final : public Navigator {
     std::unique_ptr<Teacher> teacher;
     std::unique_ptr<Repeater> repeater;
     char refused[160] = {};            // empty: done
+    double upgraded_ms = 0.0;          // Teach: the map's format upgrade took this long (0: none) ...
+    uint32_t version = 0;              // ... and the format it is in now
     uint32_t proposal = 0;             // Locate
     float score = 0.0f;
     double right_m = 0.0, forward_m = 0.0, yaw_rad = 0.0;
