@@ -29,6 +29,12 @@ constexpr int kUndistortStep = 4;
 // Corners of one kind a segment takes part in: the labelled set's frames
 // need up to 42 (navbench rect).
 constexpr std::size_t kMaxJunctions = 64;
+// Straight pieces each way before merging (a 40x30 grid of lines makes
+// about 2,500, broken at every crossing) and sides after it (the labelled
+// set's frames make at most a few hundred): fixed, so that no image grows
+// the lists in the tracking loop.
+constexpr std::size_t kMaxPieces = 4096;
+constexpr std::size_t kMaxSides = 1024;
 
 double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
 
@@ -117,13 +123,14 @@ void RectangleFinder::size_scratch(cv::Size size) {
   prev_.reserve(side), prev2_.reserve(side), cur_.reserve(side), candidate_.reserve(3 * (side + 16));
   points_.reserve(area / 4), sorted_.reserve(area / 4);
   chains_.reserve(area / 16), chain_start_.reserve(area / 16 + 1), fill_.reserve(area / 16);
-  vertical_.reserve(1024), horizontal_.reserve(1024), dead_.reserve(1024);
+  vertical_.reserve(kMaxPieces), horizontal_.reserve(kMaxPieces), dead_.reserve(kMaxPieces);
+  br_mark_.reserve(kMaxSides), top_cost_.reserve(kMaxSides), top_order_.reserve(kMaxSides);
   // Markers and as many quads with T corners (assemble).
   const auto results = static_cast<std::size_t>(2 * std::max(0, config_.max_results));
   results_.reserve(results), t_result_.reserve(results), content_.reserve(results);
   candidates_.reserve(static_cast<std::size_t>(std::max(0, config_.max_candidates)));
   for (auto* lists : {&tl_of_h_, &tr_of_h_, &bl_of_v_, &br_of_v_}) {
-    lists->resize(1024);
+    lists->resize(kMaxSides);
     for (auto& l : *lists) l.reserve(kMaxJunctions);
   }
 }
@@ -277,7 +284,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
 // A chain that bends (an edge running into a neighbouring structure) is cut
 // where it strays furthest from the chord between its ends, until every piece
 // is straight.
-void RectangleFinder::split(const ChainPoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const {
+void RectangleFinder::split(const ChainPoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) {
   if (n < 5) return;
   const ChainPoint& a = p[0];
   const ChainPoint& b = p[n - 1];
@@ -319,7 +326,20 @@ void RectangleFinder::split(const ChainPoint* p, int n, int sign, double tan_tol
   if (!g.fit() || std::abs(g.a) > tan_tol) return;
   g.lo = lo - 0.5;
   g.hi = hi + 0.5;
-  out.push_back(g);
+  if (out.size() < kMaxPieces)
+    out.push_back(g);
+  else
+    ++stats_.segments_dropped;
+}
+
+// Past kMaxSides, the longest sides, kept in merge's order (by lo).
+void RectangleFinder::keep_longest(std::vector<Segment>& segs) {
+  if (segs.size() <= kMaxSides) return;
+  stats_.segments_dropped += static_cast<int>(segs.size() - kMaxSides);
+  std::nth_element(segs.begin(), segs.begin() + static_cast<std::ptrdiff_t>(kMaxSides) - 1, segs.end(),
+                   [](const Segment& a, const Segment& b) { return a.length() > b.length(); });
+  segs.resize(kMaxSides);
+  std::sort(segs.begin(), segs.end(), [](const Segment& a, const Segment& b) { return a.lo < b.lo; });
 }
 
 // Joins collinear pieces of one edge broken by noise or a texture detail:
@@ -532,24 +552,37 @@ void RectangleFinder::drop_contents() {
   results_.resize(k);
 }
 
-// While there is room, every candidate; then each new one in place of the
-// least confident, if it is more confident.
+// While there is room, every candidate, in the order found; then each new
+// one in place of the least worth keeping, if it is worth more: a quad
+// without T corners (a marker) before one with them (a grid's, which only
+// ever serves the outline tests), then the more confident. Past the cap the
+// list is a heap with the least worth first, so a grid's thousands of quads
+// cost a logarithm each, not a scan of the list.
 void RectangleFinder::keep_candidate(const Candidate& c) {
   if (candidates_.size() < static_cast<std::size_t>(config_.max_candidates)) {
     candidates_.push_back(c);
     return;
   }
+  ++stats_.candidates_displaced;
   if (candidates_.empty()) return;
-  auto least = std::min_element(candidates_.begin(), candidates_.end(), [](const Candidate& a, const Candidate& b) {
-    return a.found.confidence < b.found.confidence;
-  });
-  if (c.found.confidence > least->found.confidence) *least = c;
+  auto worth_more = [](const Candidate& a, const Candidate& b) {
+    return a.t_junctions != b.t_junctions ? !a.t_junctions : a.found.confidence > b.found.confidence;
+  };
+  if (!candidate_heap_) {
+    std::make_heap(candidates_.begin(), candidates_.end(), worth_more);
+    candidate_heap_ = true;
+  }
+  if (!worth_more(c, candidates_.front())) return;
+  std::pop_heap(candidates_.begin(), candidates_.end(), worth_more);
+  candidates_.back() = c;
+  std::push_heap(candidates_.begin(), candidates_.end(), worth_more);
 }
 
 void RectangleFinder::assemble() {
   results_.clear();
   t_result_.clear();
   candidates_.clear();
+  candidate_heap_ = false;
   const double gap = config_.corner_gap_px;
   // Corner of vertical v (x = av y + bv) and horizontal h (y = ah x + bh).
   auto corner = [](const Segment& v, const Segment& h) {
@@ -584,8 +617,11 @@ void RectangleFinder::assemble() {
   // a grid of lines (every line meets every crossing one) the rest are not
   // considered, so the lists keep their reservation and the search over
   // their products stays bounded.
-  auto add_junction = [](std::vector<int>& list, int other) {
-    if (list.size() < kMaxJunctions) list.push_back(other);
+  auto add_junction = [this](std::vector<int>& list, int other) {
+    if (list.size() < kMaxJunctions)
+      list.push_back(other);
+    else
+      ++stats_.junctions_dropped;
   };
   reset(tl_of_h_, nh);
   reset(tr_of_h_, nh);
@@ -603,20 +639,68 @@ void RectangleFinder::assemble() {
       if (bottom && left) add_junction(bl_of_v_[v], static_cast<int>(h));
       if (bottom && right) add_junction(br_of_v_[v], static_cast<int>(h));
     }
+  // The search below, pairing by pairing, at most: per top, each left, each
+  // (left, right), and for each such pair the left's bottoms and the right's.
+  // Within the budget the tops go in order; past it, cheapest first, so the
+  // cut falls on the tops that meet most corners (a grid's), not on the
+  // image's right-hand side.
+  const std::int64_t budget = config_.max_pairings;
+  top_cost_.resize(nh);
+  top_order_.resize(nh);
+  std::int64_t whole_search = 0;
   for (std::size_t t = 0; t < nh; ++t) {
+    const auto& lefts = tl_of_h_[t];
+    const auto& rights = tr_of_h_[t];
+    std::int64_t bottoms_of_lefts = 0, bottoms_of_rights = 0;
+    for (int l : lefts) bottoms_of_lefts += static_cast<std::int64_t>(bl_of_v_[static_cast<std::size_t>(l)].size());
+    for (int r : rights) bottoms_of_rights += static_cast<std::int64_t>(br_of_v_[static_cast<std::size_t>(r)].size());
+    const auto nl = static_cast<std::int64_t>(lefts.size()), nr = static_cast<std::int64_t>(rights.size());
+    top_cost_[t] = nl + nl * nr + nr * bottoms_of_lefts + nl * bottoms_of_rights;
+    whole_search += top_cost_[t];
+    top_order_[t] = static_cast<int>(t);
+  }
+  if (whole_search > budget)
+    std::sort(top_order_.begin(), top_order_.end(), [this](int a, int b) {
+      const auto ca = top_cost_[static_cast<std::size_t>(a)], cb = top_cost_[static_cast<std::size_t>(b)];
+      return ca != cb ? ca < cb : a < b;
+    });
+  // Which horizontals are bottom corners of the right side tried: marked
+  // with the work count when the (left, right) pair was, which no earlier
+  // pair shares.
+  br_mark_.assign(nh, -1);
+  std::int64_t& work = stats_.pairings;
+  for (std::size_t i = 0; i < nh && !stats_.pairings_cut; ++i) {
+    const auto t = static_cast<std::size_t>(top_order_[i]);
     const Segment& T = horizontal_[t];
     for (int l : tl_of_h_[t]) {
+      if (work >= budget) {
+        stats_.pairings_cut = true;
+        break;
+      }
+      ++work;
       const Segment& L = vertical_[static_cast<std::size_t>(l)];
       const cv::Point2d tl = corner(L, T);
       for (int r : tr_of_h_[t]) {
+        if (work >= budget) {
+          stats_.pairings_cut = true;
+          break;
+        }
+        ++work;
         if (r == l) continue;
         const Segment& R = vertical_[static_cast<std::size_t>(r)];
         const cv::Point2d tr = corner(R, T);
         if (tr.x - tl.x < min_side * 0.5 || cv::norm(tr - tl) < min_side) continue;
-        for (int b : bl_of_v_[static_cast<std::size_t>(l)]) {
-          if (b == static_cast<int>(t)) continue;
-          const auto& brs = br_of_v_[static_cast<std::size_t>(r)];
-          if (std::find(brs.begin(), brs.end(), b) == brs.end()) continue;
+        const auto& bls = bl_of_v_[static_cast<std::size_t>(l)];
+        const auto& brs = br_of_v_[static_cast<std::size_t>(r)];
+        const auto lookups = static_cast<std::int64_t>(bls.size() + brs.size());
+        if (work + lookups > budget) {
+          stats_.pairings_cut = true;
+          break;
+        }
+        work += lookups;
+        for (int b : brs) br_mark_[static_cast<std::size_t>(b)] = work;
+        for (int b : bls) {
+          if (b == static_cast<int>(t) || br_mark_[static_cast<std::size_t>(b)] != work) continue;
           const Segment& B = horizontal_[static_cast<std::size_t>(b)];
           const cv::Point2d bl = corner(L, B), br = corner(R, B);
           if (cv::norm(bl - tl) < min_side || cv::norm(br - tr) < min_side || cv::norm(br - bl) < min_side) continue;
@@ -678,8 +762,11 @@ void RectangleFinder::assemble() {
           keep_candidate(cand);
         }
       }
+      if (stats_.pairings_cut) break;
     }
+    if (stats_.pairings_cut) stats_.tops_untried = static_cast<int>(nh - i);
   }
+  stats_.candidates = static_cast<int>(candidates_.size());
   // Quads with T corners still count as the outlines that show another
   // quad to be a mix of two, or a detail inside them; only then are they
   // dropped.
@@ -705,6 +792,7 @@ void RectangleFinder::assemble() {
     t_quads += c.t_junctions;
     if (markers >= config_.max_results) break;
   }
+  stats_.t_quads = t_quads;
   drop_contents();
 }
 
@@ -778,6 +866,7 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, co
   results_.clear();
   vertical_.clear();
   horizontal_.clear();
+  stats_ = {};
   if (window.width < config_.min_side_px || window.height < config_.min_side_px) return results_;
   CV_Assert(!calibrated_ || calibrated_size_ == grey.size());
   // Undistorted, the horizon of a camera tilted down by t is f tan(t) above
@@ -819,6 +908,10 @@ const std::vector<FoundRectangle>& RectangleFinder::find(const cv::Mat& grey, co
   auto too_short = [min_len](const Segment& g) { return g.length() < min_len; };
   vertical_.erase(std::remove_if(vertical_.begin(), vertical_.end(), too_short), vertical_.end());
   horizontal_.erase(std::remove_if(horizontal_.begin(), horizontal_.end(), too_short), horizontal_.end());
+  keep_longest(vertical_);
+  keep_longest(horizontal_);
+  stats_.vertical_segments = static_cast<int>(vertical_.size());
+  stats_.horizontal_segments = static_cast<int>(horizontal_.size());
   find_partners(vertical_);
   find_partners(horizontal_);
   assemble();

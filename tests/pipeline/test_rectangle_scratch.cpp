@@ -2,7 +2,8 @@
 // their scratch between calls: once warm (one whole-image search), windows
 // of sizes never seen before, tracking a door window down the corridor and
 // describing every detection allocate nothing; nor does a grid of lines,
-// whose thousands of quads with T corners stay within the reservations.
+// whose thousands of quads with T corners stay within the finder's bounds,
+// nor a denser one, on which the assembly stops at its pairing budget.
 #include <doctest/doctest.h>
 
 #include <opencv2/imgproc.hpp>
@@ -81,21 +82,95 @@ TEST_CASE("rectangles: once warm, windows of new sizes, tracking and describing 
   }
 }
 
-TEST_CASE("rectangles: a grid of lines (thousands of quads with T corners) stays within the finder's reservations") {
-  // Every pair of lines each way bounds a quad whose sides run on past its
-  // corners: 24 x 16 lines make about 9,000 quads, over 1,200 of them
-  // reported with T corners before the contents test.
+namespace {
+
+// Dark lines on a pale wall, 3 px wide, across the image: every pair of
+// lines each way bounds a quad whose sides run on past its corners.
+cv::Mat grid_of_lines(int columns, int rows, int width = 640) {
   cv::Mat grid(480, 640, CV_8UC1, cv::Scalar(170));
-  for (int i = 0; i < 24; ++i) cv::rectangle(grid, cv::Rect(10 + i * 620 / 24, 5, 3, 470), cv::Scalar(60), cv::FILLED);
-  for (int i = 0; i < 16; ++i) cv::rectangle(grid, cv::Rect(5, 10 + i * 460 / 16, 630, 3), cv::Scalar(60), cv::FILLED);
+  for (int i = 0; i < columns; ++i)
+    cv::rectangle(grid, cv::Rect(10 + i * (width - 20) / columns, 5, 3, 470), cv::Scalar(60), cv::FILLED);
+  for (int i = 0; i < rows; ++i) cv::rectangle(grid, cv::Rect(5, 10 + i * 460 / rows, width - 10, 3), cv::Scalar(60), cv::FILLED);
   cv::GaussianBlur(grid, grid, cv::Size(3, 3), 0.8);
+  return grid;
+}
+
+cv::Mat one_rectangle() {
   cv::Mat plain(480, 640, CV_8UC1, cv::Scalar(170));
   cv::rectangle(plain, cv::Rect(250, 180, 120, 90), cv::Scalar(60), cv::FILLED);
+  return plain;
+}
+
+}  // namespace
+
+TEST_CASE("rectangles: a grid of lines (thousands of quads with T corners) stays within the finder's bounds") {
+  // 24 x 16 lines make about 9,000 quads, over 3,000 of them with T
+  // corners. Each bound is checked against a finder without it, which
+  // keeps more, so a broken bound fails.
+  const cv::Mat grid = grid_of_lines(24, 16);
+  pipeline::RectangleFinderConfig config;
+  config.max_candidates = 100000;
+  config.max_pairings = 1L << 40;
+  pipeline::RectangleFinder capped_results(config);
+  config.max_results = 100000;
+  pipeline::RectangleFinder unbounded(config);
+  const std::size_t unbounded_found = unbounded.find(grid).size();
+  const auto all = unbounded.stats();
+  const pipeline::RectangleFinderConfig defaults;
+  REQUIRE(!all.pairings_cut);
+  REQUIRE(all.pairings > defaults.max_pairings);
+  REQUIRE(all.candidates > defaults.max_candidates);
+  REQUIRE(all.t_quads > defaults.max_results);
+  REQUIRE(unbounded_found > static_cast<std::size_t>(defaults.max_results));
+  CHECK(capped_results.find(grid).size() == static_cast<std::size_t>(defaults.max_results));
+  CHECK(capped_results.stats().t_quads <= defaults.max_results);
+
   pipeline::RectangleFinder finder;
-  REQUIRE(finder.find(plain).size() == 1);  // warm: scratch sized for the image
+  REQUIRE(finder.find(one_rectangle()).size() == 1);  // warm: scratch sized for the image
   testutil::CountAllocations count;
   const std::size_t found = finder.find(grid).size();
   const uint64_t allocations = count.count();
-  CHECK(found <= static_cast<std::size_t>(finder.config().max_results));
+  const auto& s = finder.stats();
+  CHECK(found <= static_cast<std::size_t>(defaults.max_results));
+  CHECK(s.candidates == defaults.max_candidates);
+  CHECK(s.candidates_displaced > 0);
+  CHECK(s.t_quads <= defaults.max_results);
+  CHECK(s.pairings <= defaults.max_pairings);
+  CHECK(s.pairings_cut);
+  MESSAGE("24 x 16 grid: whole search " << all.pairings << " pairings, " << all.candidates << " quads, "
+                                        << unbounded_found << " reported; bounded " << s.pairings << " pairings, "
+                                        << s.candidates_displaced << " quads displaced, " << found << " reported");
   if (testutil::alloc_counting_available()) CHECK(allocations == 0);
+}
+
+TEST_CASE("rectangles: on a dense grid of lines the assembly stops at its pairing budget, allocating nothing") {
+  // 40 x 30 lines: the whole search is over a hundred million pairings
+  // (190 ms of CPU before the budget). Work is counted, never timed.
+  const cv::Mat grid = grid_of_lines(40, 30);
+  pipeline::RectangleFinder finder;
+  REQUIRE(finder.find(one_rectangle()).size() == 1);
+  testutil::CountAllocations count;
+  (void)finder.find(grid);
+  const uint64_t allocations = count.count();
+  const auto& s = finder.stats();
+  CHECK(s.pairings_cut);
+  CHECK(s.pairings <= finder.config().max_pairings);
+  CHECK(s.pairings > finder.config().max_pairings / 2);
+  CHECK(s.tops_untried > 0);
+  CHECK(s.tops_untried <= s.horizontal_segments);
+  CHECK(s.junctions_dropped > 0);  // the corner lists are full: their reservation is what keeps this allocation-free
+  MESSAGE("40 x 30 grid: " << s.vertical_segments << " x " << s.horizontal_segments << " sides, " << s.pairings
+                           << " pairings, " << s.tops_untried << " tops untried, " << s.junctions_dropped
+                           << " corners and " << s.segments_dropped << " pieces past their lists");
+  if (testutil::alloc_counting_available()) CHECK(allocations == 0);
+
+  SUBCASE("a marker beside the grid is still found: its top is among the cheapest tried") {
+    cv::Mat scene = grid_of_lines(30, 30, 440);
+    cv::rectangle(scene, cv::Rect(500, 200, 90, 60), cv::Scalar(60), cv::FILLED);
+    const auto& found = finder.find(scene);
+    CHECK(finder.stats().pairings_cut);
+    bool marker = false;
+    for (const auto& f : found) marker = marker || cv::norm(f.corners[0] - cv::Point2f(499.5f, 199.5f)) < 1.5;
+    CHECK(marker);
+  }
 }

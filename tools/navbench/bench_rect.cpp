@@ -283,6 +283,17 @@ bool needs_colour(const sim::LabelledRectangle& truth, const std::vector<pipelin
   return colour;
 }
 
+// A grid of dark lines on a pale wall (a tiled ceiling, blinds, a
+// bookshelf): every pair of lines each way bounds a quad, the finder's worst
+// case for its assembly.
+cv::Mat grid_of_lines(int columns, int rows) {
+  cv::Mat grid(480, 640, CV_8UC1, cv::Scalar(170));
+  for (int i = 0; i < columns; ++i) cv::rectangle(grid, cv::Rect(10 + i * 620 / columns, 5, 3, 470), cv::Scalar(60), cv::FILLED);
+  for (int i = 0; i < rows; ++i) cv::rectangle(grid, cv::Rect(5, 10 + i * 460 / rows, 630, 3), cv::Scalar(60), cv::FILLED);
+  cv::GaussianBlur(grid, grid, cv::Size(3, 3), 0.8);
+  return grid;
+}
+
 std::vector<Quad> quads(const std::vector<pipeline::FoundRectangle>& r) {
   std::vector<Quad> q;
   for (const auto& f : r) q.push_back(f.corners);
@@ -335,6 +346,9 @@ int run(const Options& opt, bool json) {
   // the edges its marker's whole-frame detection needed.
   Score whole, window, peer, colour, window_chosen;
   std::vector<pipeline::FoundRectangle> on_colour;
+  // The assembly's work on each whole grey frame, and the frames its budget cut.
+  std::vector<double> pairings;
+  int frames_cut = 0;
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> false_list(nullptr, &std::fclose);
   if (!opt.dump_false.empty()) {
     std::filesystem::create_directories(opt.dump_false);
@@ -350,6 +364,8 @@ int run(const Options& opt, bool json) {
     const auto& found = finder.find(f.grey);
     const double ms = (rt::now_ns() - t0) / 1e6;
     whole.cpu_ms.push_back((cpu_ns() - c0) / 1e6);
+    pairings.push_back(static_cast<double>(finder.stats().pairings));
+    frames_cut += finder.stats().pairings_cut;
     whole.add(f.rectangles, quads(found), ms);
     const auto kinds = whole.add_false(f, quads(found));
     if (false_list) dump_false(opt.dump_false, index, f, quads(found), kinds, false_list.get());
@@ -379,6 +395,14 @@ int run(const Options& opt, bool json) {
       window_chosen.add({r}, quads(wc), (rt::now_ns() - t0) / 1e6);
     }
   }
+  // The grid, twice: the first find sizes nothing new (the frames did), the
+  // second is timed.
+  const cv::Mat grid = grid_of_lines(40, 30);
+  (void)finder.find(grid);
+  const int64_t grid_c0 = cpu_ns();
+  const std::size_t grid_found = finder.find(grid).size();
+  const double grid_cpu_ms = (cpu_ns() - grid_c0) / 1e6;
+  const pipeline::RectangleFinder::Stats grid_stats = finder.stats();
   Report rep("rect: " + std::to_string(set.size()) + " rendered 640x480 frames, " + std::to_string(whole.all.truths) +
              " labelled rectangles (" + (opt.paper_labels ? "paper's tolerances, step >= 15" : "any slant, step >= 8") +
              "; match: every corner within " + std::to_string(static_cast<int>(kMatchPx)) + " px)");
@@ -396,6 +420,15 @@ int run(const Options& opt, bool json) {
           "(of which within 25 px of a rectangle: duplicates, mixed outlines)");
   for (int k = kDuplicate; k < kKinds; ++k)
     rep.add(std::string("false_") + kKindName[k] + "_per_frame", whole.per_frame(whole.kinds[k]));
+  rep.add("pairings_max", pairings.empty() ? kNone : *std::max_element(pairings.begin(), pairings.end()),
+          "(the assembly's work on a whole grey frame; budget " + std::to_string(finder.config().max_pairings) + ")");
+  rep.add("pairings_median", median(pairings));
+  rep.add("frames_cut", frames_cut, "(whole grey frames whose pairing budget ran out)");
+  rep.add("grid_40x30_cpu_ms", grid_cpu_ms, "ms (a grid of 40 x 30 lines, whole image, process CPU time)");
+  rep.add("grid_40x30_pairings", static_cast<double>(grid_stats.pairings));
+  rep.add_bool("grid_40x30_cut", grid_stats.pairings_cut);
+  rep.add("grid_40x30_tops_untried", grid_stats.tops_untried, "of " + std::to_string(grid_stats.horizontal_segments));
+  rep.add("grid_40x30_found", static_cast<double>(grid_found), "(all false)");
   rep.add("window_median_ms", window.median_ms(), "ms (window around the prediction)");
   rep.add("window_recall", window.all.recall());
   // The colour option: the whole frame on colour edges, and each window on

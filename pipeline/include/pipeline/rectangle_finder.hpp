@@ -83,6 +83,17 @@ struct RectangleFinderConfig {
   // memory and the pairwise tests stay bounded (the labelled set's frames
   // make at most 45).
   int max_candidates = 1024;
+  // The assembly's work in one find, counted in pairings: each (top, left)
+  // and (top, left, right) pairing of segments tried, and each bottom side
+  // looked up for one. A grid of lines (a tiled ceiling, blinds, a
+  // bookshelf) makes tens of millions; past this many the tops not yet tried
+  // are left (stats() says how many). When the whole search could exceed
+  // it, the tops are tried cheapest first, so a marker beside a grid, whose
+  // top meets few corners, is still found. The labelled set's frames need at
+  // most 9,027 (median 275; navbench rect: pairings_max), a 40x30 grid 13
+  // million; with this budget that grid's whole find costs under 5 ms of
+  // CPU, where the whole search cost 190 ms (review #3).
+  long max_pairings = 200000;
 };
 
 struct FoundRectangle {
@@ -139,6 +150,21 @@ class RectangleFinder {
     bool fit();  // a, b from the sums; false if the chain is not straight
     double at(double t) const { return a * t + b; }
   };
+  // What the last find did, and where a bound cut it short.
+  struct Stats {
+    int vertical_segments = 0, horizontal_segments = 0;  // sides to assemble, after merging
+    // Straight pieces past the lists' capacity (kMaxPieces each way before
+    // merging, kMaxSides after: the shortest go).
+    int segments_dropped = 0;
+    int junctions_dropped = 0;  // corners past kMaxJunctions of one kind on one segment
+    std::int64_t pairings = 0;  // the assembly's work (max_pairings)
+    bool pairings_cut = false;  // the budget ran out
+    int tops_untried = 0;       // horizontal segments whose pairings were not all tried
+    int candidates = 0;         // quads kept for the duplicate tests (at most max_candidates)
+    int candidates_displaced = 0;  // quads past max_candidates: they displaced or lost to the least confident
+    int t_quads = 0;            // quads with T corners kept beside the markers (at most max_results)
+  };
+  const Stats& stats() const { return stats_; }
   const std::vector<Segment>& vertical_segments() const { return vertical_; }
   const std::vector<Segment>& horizontal_segments() const { return horizontal_; }
 
@@ -196,7 +222,8 @@ class RectangleFinder {
   struct ChainPoint {
     float t, s, mag, grey_mag;
   };
-  void split(const ChainPoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out) const;
+  void split(const ChainPoint* p, int n, int sign, double tan_tol, std::vector<Segment>& out);
+  void keep_longest(std::vector<Segment>& segs);
   std::vector<EdgePoint> points_;
   std::vector<ChainPoint> sorted_;
   std::vector<int> chain_start_, fill_;
@@ -211,6 +238,11 @@ class RectangleFinder {
   std::vector<int> prev_, prev2_, cur_;
   std::vector<unsigned char> candidate_;  // three rows: whether each pixel is an edge point
   std::vector<std::vector<int>> tl_of_h_, tr_of_h_, bl_of_v_, br_of_v_;
+  std::vector<std::int64_t> br_mark_;  // per horizontal segment: the (left, right) pair whose bottom it may be
+  std::vector<std::int64_t> top_cost_;  // per top: its pairings at most
+  std::vector<int> top_order_;
+  bool candidate_heap_ = false;  // candidates_ is a heap, least confident first (it reached max_candidates)
+  Stats stats_;
 };
 
 }  // namespace pipeline
