@@ -31,9 +31,16 @@ struct Golden {
   std::array<float, 8> corners;  // TL, TR, BR, BL as x, y
 };
 
-// Far under what a change of detection moves a corner by, far over what the
-// order of floating-point sums can.
-constexpr float kTolerancePx = 0.01f;
+// Not tied to this machine: the frames come from the renderer's OpenCV
+// warps and blur, whose SIMD code is chosen at run time by the CPU, and
+// another CPU or OpenCV release can move an edge pixel's grey by a level
+// and a fitted corner by some hundredths of a pixel (0.01 px, the bar
+// before, left no room for that). Still able to catch a change of the
+// finder: a change of every edge point's gradient alone (the colour pass
+// against the grey one on the same 27 quads in this table) moves 13 of them
+// by more than this at some corner, and a detection gained or lost fails
+// whatever the tolerance.
+constexpr float kTolerancePx = 0.05f;
 
 const std::vector<Golden> kGolden = {
     {0, kGrey, false, {533.987f, 191.579f, 568.483f, 183.740f, 568.533f, 245.646f, 534.480f, 244.877f}},
