@@ -39,6 +39,14 @@ double to_segment(cv::Point2d p, cv::Point2d a, cv::Point2d b) {
   return cv::norm(p - (a + u * ab));
 }
 
+// No marker set is servoed after leg i: nothing will see where the robot
+// ends, so the odometry's word is all there is.
+bool only_gaps_after(const Schedule& s, std::size_t i) {
+  for (std::size_t j = i + 1; j < s.legs.size(); ++j)
+    if (s.legs[j].kind == Leg::Servo) return false;
+  return true;
+}
+
 }  // namespace
 
 const char* repeat_state_name(RepeatState s) {
@@ -453,9 +461,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
     // gaps stay anchored where the robot stands: the next set is sought
     // from there, and on corridor seed 2 placing them by the frame lost
     // the set after the gap at key scene 77.
-    bool final_gaps = true;
-    for (std::size_t j = i + 1; j < schedule_.legs.size(); ++j) final_gaps = final_gaps && schedule_.legs[j].kind != Leg::Servo;
-    const bool framed = final_gaps && frame_.by_view && frame_.sequence == a.sequence;
+    const bool framed = only_gaps_after(schedule_, i) && frame_.by_view && frame_.sequence == a.sequence;
     const double turn = framed ? frame_.turn : odo_.turret_rad - a.pose.turret_rad;
     const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
     const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
@@ -513,6 +519,12 @@ VelocityCommand Repeater::replay(double t_s) {
   gap_driven_m_ += cv::norm(here - gap_last_);
   gap_last_ = here;
   if (t_s - gap_start_s_ > config_.gap_max_s || gap_driven_m_ > config_.gap_max_m) {
+    // With a set still to servo, it says where the robot is; without one the
+    // goal is missed however near the base stopped, and "arrived" would lie.
+    if (only_gaps_after(schedule_, leg_)) {
+      fail("the gap replay reached its bound before the goal");
+      return cmd;
+    }
     status_.reason = "gap replay reached its bound";
     begin_leg(leg_ + 1, t_s, false);
     return cmd;

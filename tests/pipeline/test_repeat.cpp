@@ -10,6 +10,7 @@
 #include <cmath>
 #include <numbers>
 #include <string>
+#include <utility>
 
 #include "pipeline/repeater.hpp"
 #include "repeat_run.hpp"
@@ -125,6 +126,54 @@ TEST_CASE("repeater: a gap is replayed from the taught odometry, within its boun
   CHECK(std::hypot(odo.x_m - 1.2 * std::cos(0.1), odo.y_m - 1.2 * std::sin(0.1)) < 0.05);
   CHECK(driven <= config.gap_max_m);
   CHECK(rep.status().gap_m == doctest::Approx(1.2).epsilon(0.05));
+}
+
+TEST_CASE("repeater: a path that ends with a gap: arrived only at the replay's end, failed when a bound cuts it short") {
+  // Key scene 2 keeps no marker, so nothing after the gap will say where the
+  // robot stands (review H6 #1: the bound used to be reported "at the goal").
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  mapstore::KeyScene end = key_scene(2, 1.2, 11);
+  end.markers.clear();
+  const mapstore::Trail trail{{1.0, 0.3f, 0.0f, 0.0f, 0.0f}, {2.0, 0.6f, 0.0f, 0.0f, 0.0f}, {3.0, 0.9f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(end, true, trail) == "");
+  REQUIRE(map.put_place({"end", 2}) == "");
+  pipeline::CameraModel cam;
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  // The base moves `pace` of what is commanded (1: kinematic).
+  const auto replay = [&](pipeline::RepeatConfig config, double pace) {
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "end") == "");
+    REQUIRE(rep.schedule().legs.back().kind == pipeline::Leg::Gap);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double t = 0.0;
+    for (int f = 0; f < 15 * 60 && rep.status().state != pipeline::RepeatState::Arrived &&
+                    rep.status().state != pipeline::RepeatState::Failed;
+         ++f, t += dt) {
+      const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
+      if (out.command.hold) continue;
+      odo.x_m += pace * out.command.trans_mps * std::cos(odo.steer_rad) * dt;
+      odo.y_m += pace * out.command.trans_mps * std::sin(odo.steer_rad) * dt;
+      odo.steer_rad += out.command.steer_radps * dt;
+      odo.turret_rad += out.command.turret_radps * dt;
+    }
+    return std::make_pair(rep.status(), odo.x_m);
+  };
+  const auto [whole, x_whole] = replay({}, 1.0);
+  CHECK(whole.state == pipeline::RepeatState::Arrived);
+  CHECK(x_whole == doctest::Approx(1.2).epsilon(0.01));
+  pipeline::RepeatConfig short_reach;
+  short_reach.gap_max_m = 0.5;
+  const auto [reach, x_reach] = replay(short_reach, 1.0);
+  CHECK(reach.state == pipeline::RepeatState::Failed);
+  CHECK(std::string(reach.reason).find("bound before the goal") != std::string::npos);
+  CHECK(x_reach < 0.6);
+  pipeline::RepeatConfig short_time;
+  short_time.gap_max_s = 5.0;
+  const auto [slow, x_slow] = replay(short_time, 0.4);
+  CHECK(slow.state == pipeline::RepeatState::Failed);
+  CHECK(x_slow < 1.0);
 }
 
 TEST_CASE("repeater: replaying a gap against a wall (the odometry stays put): stopped as stuck, not driven on") {
