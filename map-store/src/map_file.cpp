@@ -225,7 +225,7 @@ bool confirmed_later(std::span<const uint8_t> file, std::size_t from, uint32_t t
 
 // Replays `file` into `map`. A torn tail is a failure only when `strict`.
 Status scan(const std::string& path, std::span<const uint8_t> file, Map& map, ReadReport& rep, bool strict,
-            uint64_t& bad_offset) {
+            uint64_t& bad_offset, bool defer = false) {
   rep = ReadReport{};
   rep.file_bytes = file.size();
   bad_offset = 0;
@@ -258,7 +258,7 @@ Status scan(const std::string& path, std::span<const uint8_t> file, Map& map, Re
         return {at(path, off) + "record " + std::to_string(v.seq) + " has type " + std::to_string(v.type) +
                 " that this build of navd does not know (a map written by a newer navd?)"};
       }
-    } else if (std::string e = apply_record(map, static_cast<RecordType>(v.type), v.payload); !e.empty()) {
+    } else if (std::string e = apply_record(map, static_cast<RecordType>(v.type), v.payload, defer); !e.empty()) {
       bad_offset = off;
       return {at(path, off) + "record " + std::to_string(v.seq) + " (" + name(static_cast<RecordType>(v.type)) +
               "): " + e};
@@ -466,10 +466,11 @@ int (*upgrade_link)(const char* from, const char* to) = ::link;
 
 std::string snapshot_temp_path(const std::string& path) { return path + ".tmp"; }
 
-Status parse_map(const std::string& name, std::span<const uint8_t> bytes, Map& map, ReadReport& report) {
+Status parse_map(const std::string& name, std::span<const uint8_t> bytes, Map& map, ReadReport& report,
+                 Decode decode) {
   uint64_t bad = 0;
   Map replayed;
-  Status s = scan(name, bytes, replayed, report, false, bad);
+  Status s = scan(name, bytes, replayed, report, false, bad, decode == Decode::Deferred);
   if (s.ok()) map = std::move(replayed);
   return s;
 }
@@ -552,7 +553,7 @@ Status MapFile::create(const std::string& path, MapFile& out) {
   return open(path, empty, report, out);
 }
 
-Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapFile& out) {
+Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapFile& out, Decode decode) {
   // A temp file is a snapshot that crashed before its rename: the map file
   // is still the whole truth, so the temp goes.
   std::string removed;
@@ -586,7 +587,7 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
   if (Status s = read_all(path, bytes); !s.ok()) return s;
   Map replayed;
   uint64_t bad = 0;
-  if (Status s = scan(path, bytes, replayed, report, false, bad); !s.ok()) return s;
+  if (Status s = scan(path, bytes, replayed, report, false, bad, decode == Decode::Deferred); !s.ok()) return s;
   // A file of an older version is not written here at all (a session that
   // only repeats leaves it as it was, for a rollback and on a full disk):
   // its torn tail goes with the upgrade.

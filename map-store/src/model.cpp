@@ -4,6 +4,8 @@
 
 #include <algorithm>
 
+#include "map_store/records.hpp"
+
 namespace mapstore {
 
 const char* name(MarkerKind k) {
@@ -47,6 +49,22 @@ auto find_in(V& v, Pred pred) -> decltype(&*v.begin()) {
 std::string id_text(const char* what, uint32_t id) { return std::string(what) + " " + std::to_string(id); }
 
 }  // namespace
+
+bool PatchDescriptor::operator==(const PatchDescriptor& o) const {
+  if (side != o.side) return false;
+  if (coded.empty() == o.coded.empty()) return coded.empty() ? pixels == o.pixels : coded == o.coded;
+  // One decoded, one not: the pixels the coded one stands for.
+  const PatchDescriptor& c = coded.empty() ? o : *this;
+  const PatchDescriptor& p = coded.empty() ? *this : o;
+  std::vector<uint8_t> decoded;
+  return decode_template(c.coded, c.side, decoded) && decoded == p.pixels;
+}
+
+bool Thumbnail::operator==(const Thumbnail& o) const {
+  if (width != o.width || height != o.height || coded != o.coded) return false;
+  // The coded bytes decide the pixels; a deferred map's are not decoded yet.
+  return coded.empty() ? pixels == o.pixels : pixels.empty() || o.pixels.empty() || pixels == o.pixels;
+}
 
 const KeyScene* Map::key_scene(uint32_t id) const {
   return find_in(key_scenes, [id](const KeyScene& k) { return k.id == id; });

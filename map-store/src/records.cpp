@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <cstdlib>
+#include <unordered_map>
 #include <vector>
 
 #include "bytes.hpp"
@@ -148,6 +149,7 @@ void put_coded_template(ByteWriter& w, const PatchDescriptor& t) {
 }
 
 bool get_coded_template(std::span<const uint8_t> coded, PatchDescriptor& t) {
+  if (t.side == 0 || t.side > kMaxCodedTemplateSide) return false;
   TemplateModels m;
   detail::RangeDecoder d(coded);
   const int side = t.side;
@@ -174,6 +176,16 @@ bool is_box(const std::array<Point2, 4>& c) {
 }
 
 void put_marker(ByteWriter& w, const Marker& m, bool v2, bool coded_templates) {
+  // A deferred map's template as the file had it: its bytes again (no
+  // decoding, no coding). Only the format-3 and -1 writers (tests) need
+  // pixels from it.
+  if (!m.patch.coded.empty() && !(v2 && m.shared_descriptor) && m.kind == MarkerKind::SsdPatch &&
+      !coded_templates) {
+    Marker decoded = m;
+    decoded.patch.coded.clear();
+    if (!decode_template(m.patch.coded, m.patch.side, decoded.patch.pixels)) decoded.patch.pixels.clear();
+    return put_marker(w, decoded, v2, coded_templates);
+  }
   w.put(m.id);
   w.put(m.kind);
   const bool point = m.kind != MarkerKind::Rectangle;
@@ -197,6 +209,13 @@ void put_marker(ByteWriter& w, const Marker& m, bool v2, bool coded_templates) {
   if (!shared) switch (m.kind) {
     case MarkerKind::SsdPatch: {
       w.put(m.patch.side);
+      if (!m.patch.coded.empty()) {
+        const auto coded_flags = static_cast<uint8_t>(flags | kMarkerCodedTemplate);
+        w.patch(flags_at, &coded_flags, sizeof coded_flags);
+        w.put(static_cast<uint32_t>(m.patch.coded.size()));
+        w.bytes(m.patch.coded.data(), m.patch.coded.size());
+        break;
+      }
       const std::size_t count_at = w.size();
       w.put(static_cast<uint32_t>(m.patch.pixels.size()));
       const std::size_t start = w.size();
@@ -249,7 +268,7 @@ void put_marker(ByteWriter& w, const Marker& m, bool v2, bool coded_templates) {
   }
 }
 
-bool get_marker(ByteReader& r, Marker& m, bool v2) {
+bool get_marker(ByteReader& r, Marker& m, bool v2, bool defer) {
   m.id = r.get<uint32_t>();
   const auto kind = r.get<uint8_t>();
   if (kind > static_cast<uint8_t>(MarkerKind::Rectangle)) return false;
@@ -279,6 +298,12 @@ bool get_marker(ByteReader& r, Marker& m, bool v2) {
       if ((flags & kMarkerCodedTemplate) != 0) {
         const auto n = r.count(1);
         if (!r.ok() || m.patch.side == 0 || m.patch.side > kMaxCodedTemplateSide) return false;
+        if (defer) {
+          m.patch.coded.resize(n);
+          r.bytes(m.patch.coded.data(), m.patch.coded.size());
+          if (!r.ok() || m.patch.coded.empty()) return false;
+          break;
+        }
         thread_local std::vector<uint8_t> coded;
         coded.resize(n);
         r.bytes(coded.data(), coded.size());
@@ -429,7 +454,45 @@ std::size_t encode_sequence(std::span<uint8_t> out, const Sequence& s) {
   });
 }
 
-std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> payload) {
+bool decode_template(std::span<const uint8_t> coded, uint16_t side, std::vector<uint8_t>& pixels) {
+  PatchDescriptor t;
+  t.side = side;
+  t.pixels = std::move(pixels);
+  const bool ok = get_coded_template(coded, t);
+  pixels = std::move(t.pixels);
+  return ok;
+}
+
+std::string decode_deferred(Map& map) {
+  // Marker id -> its latest sighting so far, whose pixels a shared copy of
+  // the same stream takes instead of decoding it again.
+  std::unordered_map<uint32_t, const Marker*> latest;
+  latest.reserve(map.key_scenes.size() * 4);
+  for (KeyScene& k : map.key_scenes) {
+    Thumbnail& t = k.thumbnail;
+    if (t.pixels.empty() && !t.coded.empty() && !decode_thumbnail(t.coded, t.width, t.height, t.pixels))
+      return "key scene " + std::to_string(k.id) + ": malformed thumbnail";
+    for (Marker& m : k.markers) {
+      if (m.kind != MarkerKind::SsdPatch) continue;
+      if (!m.patch.coded.empty()) {
+        const auto it = latest.find(m.id);
+        if (m.shared_descriptor && it != latest.end() && it->second->patch.side == m.patch.side &&
+            it->second->patch.coded == m.patch.coded)
+          m.patch.pixels = it->second->patch.pixels;
+        else if (!decode_template(m.patch.coded, m.patch.side, m.patch.pixels))
+          return "key scene " + std::to_string(k.id) + ": marker " + std::to_string(m.id) + ": malformed SSD template";
+      }
+      latest[m.id] = &m;
+    }
+  }
+  // Decoded: the templates are as teaching made them, pixels only (a
+  // snapshot codes them again).
+  for (KeyScene& k : map.key_scenes)
+    for (Marker& m : k.markers) m.patch.coded = {};
+  return "";
+}
+
+std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> payload, bool defer) {
   ByteReader r(payload);
   switch (type) {
     case RecordType::KeySceneV1:
@@ -452,7 +515,7 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
       k.servoable = servoable == 1;
       k.markers.resize(r.count(v2 ? 4 + 1 + 1 + 16 + 1 : 4 + 1 + 32 + 1));  // each marker's least
       for (auto& m : k.markers)
-        if (!get_marker(r, m, v2)) return malformed(type, r);
+        if (!get_marker(r, m, v2, defer)) return malformed(type, r);
       k.thumbnail.width = r.get<uint16_t>();
       k.thumbnail.height = r.get<uint16_t>();
       const auto codec = v2 ? r.get<uint8_t>() : uint8_t{0};
@@ -466,7 +529,8 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
         return malformed(type, r);
       if (codec == 0 && k.thumbnail.pixels.size() != std::size_t{k.thumbnail.width} * k.thumbnail.height)
         return malformed(type, r);
-      if (codec != 0 && !decode_thumbnail(k.thumbnail.coded, k.thumbnail.width, k.thumbnail.height, k.thumbnail.pixels))
+      if (codec != 0 && !defer &&
+          !decode_thumbnail(k.thumbnail.coded, k.thumbnail.width, k.thumbnail.height, k.thumbnail.pixels))
         return malformed(type, r);
       const auto append = r.get<uint8_t>();
       const Trail trail = get_trail(r);

@@ -29,7 +29,8 @@ rt::Result<std::unique_ptr<MapJournal>> MapJournal::open(const std::string& path
     note.clear();
   } else {
     mapstore::ReadReport report;
-    s = mapstore::MapFile::open(path, map, report, file);
+    s = mapstore::MapFile::open(path, map, report, file,
+                                config.defer_decoding ? mapstore::Decode::Deferred : mapstore::Decode::Now);
     note = report.note;
   }
   if (!s.ok()) return rt::make_error(s.message, s.code);

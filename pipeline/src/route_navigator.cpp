@@ -11,6 +11,7 @@
 #include <cstring>
 #include <limits>
 
+#include "map_store/records.hpp"
 #include "rt/clock.hpp"
 
 namespace pipeline {
@@ -41,7 +42,9 @@ rt::Result<std::unique_ptr<RouteNavigator>> RouteNavigator::open(const RouteNavi
                                                                  std::string& recovery) {
   mapstore::Map map;
   std::string torn;
-  auto journal = MapJournal::open(config.map_file, map, torn, config.journal);
+  MapJournalConfig journal_config = config.journal;
+  journal_config.defer_decoding = true;  // the worker decodes, first thing
+  auto journal = MapJournal::open(config.map_file, map, torn, journal_config);
   if (!journal) return rt::make_error("map '" + config.map_file + "': " + journal.error().message);
   recovery = torn;
   // A teach session stopped while recording ends with an End key scene; one
@@ -71,7 +74,8 @@ RouteNavigator::RouteNavigator(const RouteNavigatorConfig& config, std::unique_p
 }
 
 RouteNavigator::~RouteNavigator() {
-  for (int s = job_state_.load(std::memory_order_acquire); s == Queued; s = job_state_.load(std::memory_order_acquire))
+  for (int s = job_state_.load(std::memory_order_acquire); s == Queued || s == Decoding || s == DecodingQueued;
+       s = job_state_.load(std::memory_order_acquire))
     job_state_.wait(s, std::memory_order_acquire);
   job_state_.store(Quit, std::memory_order_release);
   job_state_.notify_all();
@@ -80,6 +84,12 @@ RouteNavigator::~RouteNavigator() {
 }
 
 void RouteNavigator::work() {
+  if (const std::string e = mapstore::decode_deferred(map_); !e.empty())
+    std::snprintf(decode_error_, sizeof decode_error_, "%s", e.c_str());
+  int was = Decoding;
+  if (!job_state_.compare_exchange_strong(was, Free, std::memory_order_acq_rel) && was == DecodingQueued)
+    job_state_.store(Queued, std::memory_order_release);
+  job_state_.notify_all();
   for (;;) {
     int s = job_state_.load(std::memory_order_acquire);
     while (s != Queued && s != Quit) {
@@ -99,6 +109,14 @@ void RouteNavigator::run(Job& job) {
   job.retired_teacher.reset();
   job.retired_repeater.reset();
   job.refused[0] = '\0';
+  job.upgraded_ms = 0.0;
+  if (decode_error_[0] && job.kind != Job::None) {
+    static constexpr const char* kWhat[] = {"", "teach start", "repeat", "where"};
+    job.proposal = 0;
+    std::snprintf(job.refused, sizeof job.refused, "%s: refused: the map is damaged (%.96s); `navmap check` it",
+                  kWhat[job.kind], decode_error_);
+    return;
+  }
   switch (job.kind) {
     case Job::None: return;
     case Job::Teach: {
@@ -158,7 +176,9 @@ void RouteNavigator::queue(Job::Kind kind, const ModeRequest& q, ModeReply& repl
   job_.ticket = q.ticket;
   job_.deadline_ns = q.deadline_ns;
   job_cancelled_ = false;
-  job_state_.store(Queued, std::memory_order_release);
+  int was = Decoding;
+  if (!job_state_.compare_exchange_strong(was, DecodingQueued, std::memory_order_acq_rel))
+    job_state_.store(Queued, std::memory_order_release);
   job_state_.notify_one();
   reply.pending = true;
 }
@@ -356,7 +376,7 @@ void RouteNavigator::end_teach(const char* why) {
 
 void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
   reply.ok = true;
-  if (job_state_.load(std::memory_order_acquire) != Free) {
+  if (const int s = job_state_.load(std::memory_order_acquire); s != Free && s != Decoding) {
     if (q.kind != ModeRequest::Stop)
       return refuse(reply, "refused: navd is still working out the last request; ask again, or `stop`");
     job_cancelled_ = true;

@@ -6,7 +6,8 @@
 // every marker flag (shared, box, colour edges), and format 4 with its
 // range-coded thumbnail and SSD template (v4_coded). Under
 // ASan/UBSan any read outside a record or payload aborts; what a successful
-// read reports must be consistent with the input.
+// read reports must be consistent with the input, and a read with its
+// decoding deferred (then decode_deferred) must agree with the eager one.
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
@@ -49,6 +50,15 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
   if (s.ok() && (report.valid_bytes > file.size() || report.vouched_seq > report.records ||
                  map.key_scenes.size() > report.records))
     std::abort();
+
+  // The same bytes with the decoding deferred (navd's open): it reads, and
+  // decode_deferred then succeeds, exactly when the eager read does, and
+  // gives the same map.
+  mapstore::Map later;
+  mapstore::ReadReport later_report;
+  const bool deferred = mapstore::parse_map("fuzz", file, later, later_report, mapstore::Decode::Deferred).ok() &&
+                        mapstore::decode_deferred(later).empty();
+  if (deferred != s.ok() || (deferred && !(later == map))) std::abort();
 
   // A payload decoder directly (the first byte picks which), past the CRCs
   // that keep mutated files from reaching them.

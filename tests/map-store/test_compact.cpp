@@ -313,3 +313,87 @@ TEST_CASE("format 4: SSD templates range-coded in key scene records, bit for bit
     CHECK_FALSE(mapstore::apply_record(m, RecordType::KeyScene, std::span<const uint8_t>(v4).first(n)).empty());
   }
 }
+
+TEST_CASE("deferred decoding: an open that leaves templates and thumbnails coded checks every CRC, decodes to the eager map, "
+          "and a bad stream is named at decode") {
+  fixtures::TempDir dir;
+  const std::string path = dir.file("deferred.navmap");
+  // Three key scenes: view-like templates (range-coded), the first tracked
+  // through all three (shared), coded thumbnails.
+  {
+    mapstore::MapFile f;
+    REQUIRE(mapstore::MapFile::create(path, f).ok());
+    for (uint32_t id = 1; id <= 3; ++id) {
+      auto k = fixtures::sample_key_scene(id, 1);
+      for (std::size_t i = 0; i < 8; ++i) {
+        k.markers[i].patch.pixels = view(21, 21);
+        std::rotate(k.markers[i].patch.pixels.begin(), k.markers[i].patch.pixels.begin() + 7 * i + id,
+                    k.markers[i].patch.pixels.end());
+      }
+      k.markers[0].id = 1;
+      k.markers[0].shared_descriptor = id > 1;
+      k.thumbnail = {64, 48, view(64, 48), {}};
+      mapstore::compress_thumbnail(k.thumbnail);
+      const auto trail = id == 1 ? mapstore::Trail{} : fixtures::sample_trail(id, 3);
+      REQUIRE(f.append(RecordType::KeyScene, mapstore::encoded([&](std::span<uint8_t> o) {
+                         return mapstore::encode_key_scene(o, k, true, trail);
+                       })).ok());
+    }
+    REQUIRE(f.seal().ok());
+  }
+  Map eager, deferred;
+  mapstore::ReadReport r;
+  {
+    mapstore::MapFile f;
+    REQUIRE(mapstore::MapFile::open(path, eager, r, f).ok());
+  }
+  {
+    mapstore::MapFile f;
+    REQUIRE(mapstore::MapFile::open(path, deferred, r, f, mapstore::Decode::Deferred).ok());
+  }
+  const auto& first = deferred.key_scenes[0];
+  CHECK(first.thumbnail.pixels.empty());
+  CHECK_FALSE(first.thumbnail.coded.empty());
+  CHECK(first.markers[0].patch.pixels.empty());
+  CHECK_FALSE(first.markers[0].patch.coded.empty());
+  CHECK(deferred == eager);  // equality is of the pixels the coded bytes stand for
+  // A snapshot of the still-coded map writes the file's bytes again.
+  const std::string copy = dir.file("copy.navmap");
+  REQUIRE(mapstore::write_snapshot(copy, deferred).ok());
+  Map back;
+  REQUIRE(mapstore::read_map(copy, back, r).ok());
+  CHECK(back == eager);
+  REQUIRE(mapstore::decode_deferred(deferred) == "");
+  CHECK(deferred.key_scenes[2].markers[0].patch.pixels == eager.key_scenes[2].markers[0].patch.pixels);
+  CHECK(deferred.key_scenes[1].thumbnail.pixels == eager.key_scenes[1].thumbnail.pixels);
+  CHECK(deferred.key_scenes[1].markers[0].patch.coded.empty());
+  CHECK(deferred == eager);
+  // Damage is still refused at open, by offset, decoding deferred or not.
+  auto bytes = fixtures::read_bytes(path);
+  bytes[bytes.size() / 2] ^= 0x10;
+  fixtures::write_bytes(path, bytes);
+  Map m;
+  mapstore::MapFile f;
+  const auto s = mapstore::MapFile::open(path, m, r, f, mapstore::Decode::Deferred);
+  CHECK_FALSE(s.ok());
+  CHECK(s.message.find(path + ": byte ") == 0);
+  // A stream that passed its CRCs but does not decode (only a bug writes
+  // one) is found by decode_deferred, naming where; an eager open refuses it.
+  auto k = fixtures::sample_key_scene(7, 1);
+  k.markers[2].patch.pixels.clear();
+  k.markers[2].patch.coded = {0, 1, 2, 3, 4, 5};
+  const auto bad_template = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); });
+  Map t;
+  CHECK_FALSE(mapstore::apply_record(t, RecordType::KeyScene, bad_template).empty());
+  REQUIRE(mapstore::apply_record(t, RecordType::KeyScene, bad_template, true).empty());
+  CHECK(mapstore::decode_deferred(t) == "key scene 7: marker " + std::to_string(k.markers[2].id) + ": malformed SSD template");
+  k = fixtures::sample_key_scene(8, 1);
+  k.thumbnail = {64, 48, view(64, 48), {}};
+  mapstore::compress_thumbnail(k.thumbnail);
+  k.thumbnail.coded.pop_back();
+  const auto bad_thumbnail = mapstore::encoded([&](std::span<uint8_t> o) { return mapstore::encode_key_scene(o, k, true, {}); });
+  Map u;
+  CHECK_FALSE(mapstore::apply_record(u, RecordType::KeyScene, bad_thumbnail).empty());
+  REQUIRE(mapstore::apply_record(u, RecordType::KeyScene, bad_thumbnail, true).empty());
+  CHECK(mapstore::decode_deferred(u) == "key scene 8: malformed thumbnail");
+}

@@ -156,6 +156,19 @@ TEST_CASE("route navigator: teach down the corridor, mark, stop; the file holds 
     CHECK(recovery.empty());
     // Place names go on from the map's: the next unnamed MARK is place-2.
     REQUIRE(ask(**nav, ModeRequest::TeachStart).ok);
+    // Opened with its templates and thumbnails coded, decoded by the
+    // worker before it built the Teacher: the map read whole.
+    CHECK((**nav).map() == reread);
+    std::size_t decoded = 0;
+    for (const auto& k : (**nav).map().key_scenes) {
+      CHECK(k.thumbnail.pixels.size() == std::size_t{k.thumbnail.width} * k.thumbnail.height);
+      for (const auto& m : k.markers)
+        if (m.kind == mapstore::MarkerKind::SsdPatch) {
+          CHECK(m.patch.coded.empty());
+          decoded += m.patch.pixels.size() == std::size_t{m.patch.side} * m.patch.side && m.patch.side > 0;
+        }
+    }
+    CHECK(decoded > 0);
     drive(**nav, *world, config.camera, renderer, 4.0, 0.5, seq);
     REQUIRE(ask(**nav, ModeRequest::Mark).ok);
     CHECK(std::string(status_of(**nav).place) == "place-2");

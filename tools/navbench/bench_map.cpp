@@ -211,8 +211,10 @@ struct OpenFigures {
   double route_m = 0, density = 0;
   std::size_t key_scenes = 0;
   uint64_t bytes = 0;
-  double cold_ms = 0, warm_ms = 0;  // MapFile::open, page cache dropped for the file / warm
+  double cold_ms = 0, warm_ms = 0;  // MapFile::open as navd opens it, page cache dropped for the file / warm
   double warm_cpu_ms = 0;           // its thread CPU time, warm: what the load on this machine cannot inflate
+  double decode_cpu_ms = 0;         // then decode_deferred's (navd: on the navigator's worker, after the open)
+  double eager_cpu_ms = 0;          // the open decoding everything (Decode::Now: navmap, tests)
 };
 
 // Drops the file's pages from the page cache (they are clean once synced),
@@ -263,30 +265,49 @@ OpenFigures open_synthetic(const Options& opt, double density, const Mix& mix, c
   f = mapstore::MapFile{};
   o.key_scenes = n;
   o.bytes = std::filesystem::file_size(path);
-  double last_cpu_ms = 0;
-  auto timed_open = [&](bool cold) {
+  double last_cpu_ms = 0, last_decode_cpu_ms = 0;
+  auto thread_cpu_ms = [] {
+    timespec c{};
+    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c);
+    return static_cast<double>(c.tv_sec) * 1e3 + static_cast<double>(c.tv_nsec) / 1e6;
+  };
+  mapstore::Map eager;
+  // As navd opens it (RouteNavigator: templates and thumbnails left coded,
+  // decoded next on its worker), or decoding everything at once.
+  auto timed_open = [&](bool cold, mapstore::Decode decode) {
     if (cold) drop_cache(path);
     mapstore::Map map;
     mapstore::ReadReport report;
     mapstore::MapFile file;
-    timespec c0{}, c1{};
-    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c0);
+    const double c0 = thread_cpu_ms();
     const int64_t t0 = rt::now_ns();
-    const auto s = mapstore::MapFile::open(path, map, report, file);
+    const auto s = mapstore::MapFile::open(path, map, report, file, decode);
     const double ms = static_cast<double>(rt::now_ns() - t0) / rt::kNsPerMs;
-    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c1);
-    last_cpu_ms = static_cast<double>(c1.tv_sec - c0.tv_sec) * 1e3 + static_cast<double>(c1.tv_nsec - c0.tv_nsec) / 1e6;
+    const double c1 = thread_cpu_ms();
+    last_cpu_ms = c1 - c0;
     if (!s.ok()) throw std::runtime_error(s.message);
     if (map.key_scenes.size() != n) throw std::runtime_error("synthetic map: key scenes lost on open");
+    if (decode == mapstore::Decode::Deferred) {
+      if (const std::string e = mapstore::decode_deferred(map); !e.empty()) throw std::runtime_error(e);
+      last_decode_cpu_ms = thread_cpu_ms() - c1;
+      if (!eager.key_scenes.empty() && !(map == eager))
+        throw std::runtime_error("synthetic map: the deferred open decodes to another map than the eager one");
+    } else {
+      eager = std::move(map);
+    }
     return ms;
   };
-  std::vector<double> cold, warm, warm_cpu;
-  for (int r = 0; r < 3; ++r) cold.push_back(timed_open(true));
+  (void)timed_open(false, mapstore::Decode::Now);
+  o.eager_cpu_ms = last_cpu_ms;
+  std::vector<double> cold, warm, warm_cpu, decode_cpu;
+  for (int r = 0; r < 3; ++r) cold.push_back(timed_open(true, mapstore::Decode::Deferred));
   for (int r = 0; r < 3; ++r) {
-    warm.push_back(timed_open(false));
+    warm.push_back(timed_open(false, mapstore::Decode::Deferred));
     warm_cpu.push_back(last_cpu_ms);
+    decode_cpu.push_back(last_decode_cpu_ms);
   }
   o.warm_cpu_ms = percentile(warm_cpu, 0.5);
+  o.decode_cpu_ms = percentile(decode_cpu, 0.5);
   o.cold_ms = percentile(cold, 0.5);
   o.warm_ms = percentile(warm, 0.5);
   return o;
@@ -465,9 +486,12 @@ int run(const Options& opt, bool json) {
   rep.add("durable_batches", static_cast<double>(j.batches), "fdatasyncs");
   rep.add("durable_retries", static_cast<double>(j.rejected), "pushes refused (slots full)");
   rep.add("synthetic_bytes_per_key_scene", j.bytes_per_key_scene, "B (" + mix.text() + ")");
-  rep.add("open_1km_ms", o.cold_ms, "ms (MapFile::open, file evicted from the page cache)");
+  rep.add("open_1km_ms", o.cold_ms, "ms (MapFile::open as navd opens it, decoding deferred; file evicted from the page cache)");
   rep.add("open_1km_warm_ms", o.warm_ms, "ms (page cache warm)");
   rep.add("open_1km_warm_cpu_ms", o.warm_cpu_ms, "ms (its thread CPU time)");
+  rep.add("open_1km_decode_cpu_ms", o.decode_cpu_ms,
+          "ms (then decode_deferred of its templates and thumbnails: navd's navigator worker, after the open)");
+  rep.add("open_1km_eager_cpu_ms", o.eager_cpu_ms, "ms (MapFile::open decoding everything at once, once)");
   rep.add("open_1km_key_scenes", static_cast<double>(o.key_scenes));
   rep.add("open_1km_bytes", static_cast<double>(o.bytes), "B");
   rep.add("open_1km_density", o.density, "key scenes per m");

@@ -68,12 +68,19 @@ struct ReadReport {
   std::string note;         // the one log line about a torn tail or a removed temp file
 };
 
+// Whether opening decodes the map's range-coded SSD templates and coded
+// thumbnails (Now), or keeps them coded for decode_deferred (records.hpp)
+// on another thread (Deferred): most of a big map's open. The CRCs, the
+// framing and every edit are checked either way.
+enum class Decode { Now, Deferred };
+
 // Reads a map without changing anything on disk (navmap, tests): `map` is
 // replaced by the file's on success. A torn tail is reported in `report`
 // and left in the file.
 Status read_map(const std::string& path, Map& map, ReadReport& report);
 // The same over bytes already in memory; `name` stands for the file in messages.
-Status parse_map(const std::string& name, std::span<const uint8_t> bytes, Map& map, ReadReport& report);
+Status parse_map(const std::string& name, std::span<const uint8_t> bytes, Map& map, ReadReport& report,
+                 Decode decode = Decode::Now);
 
 // Verifies every byte: a torn tail is also a failure here. On failure
 // `bad_offset` is the offset of the first bad record (or 0 for the header).
@@ -111,7 +118,8 @@ class MapFile {
   // an older format version is not written at all (not even its torn tail
   // cut), so a session that never appends leaves it byte for byte as it
   // was; upgrade() must come before anything is appended to it.
-  static Status open(const std::string& path, Map& map, ReadReport& report, MapFile& out);
+  static Status open(const std::string& path, Map& map, ReadReport& report, MapFile& out,
+                     Decode decode = Decode::Now);
 
   // On a file of an older format version: rewrites it as a version-4
   // snapshot (verified in memory, then temp file, fsync, the old file kept

@@ -51,11 +51,16 @@ struct SourceFrame {
   bool operator==(const SourceFrame&) const = default;
 };
 
-// SSD patch: the grey template pixels, side x side, row-major.
+// SSD patch: the grey template pixels, side x side, row-major. A map
+// opened with its decoding deferred (MapFile::open's Decode::Deferred) holds
+// a range-coded template as `coded` (the file's bytes) and no pixels until
+// decode_deferred (records.hpp) decodes it; equality is of the pixels the
+// two stand for.
 struct PatchDescriptor {
   uint16_t side = 0;
   std::vector<uint8_t> pixels;
-  bool operator==(const PatchDescriptor&) const = default;
+  std::vector<uint8_t> coded;
+  bool operator==(const PatchDescriptor& o) const;
 };
 
 // Colour patch: hue-saturation histogram (hue_bins x saturation_bins,
@@ -106,9 +111,11 @@ struct Thumbnail {
   uint16_t width = 0, height = 0;
   std::vector<uint8_t> pixels;  // grey, row-major
   // The file's form (thumbnail.hpp): empty, the pixels are stored raw; else
-  // the codec's bytes, whose decoding `pixels` is.
+  // the codec's bytes, whose decoding `pixels` is (still empty in a map
+  // opened with its decoding deferred, until decode_deferred). Equal
+  // thumbnails have the same coded bytes, or the same raw pixels.
   std::vector<uint8_t> coded;
-  bool operator==(const Thumbnail&) const = default;
+  bool operator==(const Thumbnail& o) const;
 };
 
 struct KeyScene {

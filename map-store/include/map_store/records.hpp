@@ -61,7 +61,20 @@ std::vector<uint8_t> encoded(Encode&& encode) {
   return v;
 }
 
-// Decodes one payload and applies it; empty string, or what was wrong.
-std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> payload);
+// Decodes one payload and applies it; empty string, or what was wrong. With
+// `defer`, a range-coded SSD template is kept as PatchDescriptor::coded and a
+// coded thumbnail as Thumbnail::coded, their pixels left empty and their
+// streams unchecked (the record's CRCs were), for decode_deferred.
+std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> payload, bool defer = false);
+
+// Decodes what a deferred replay left coded: every template and thumbnail,
+// in key-scene order (a shared template is decoded once, with its first
+// sighting). Empty string, or the first key scene and marker whose stream is
+// malformed (a map that passed its CRCs: written by a bug). Seconds on a
+// kilometre's map: for a worker thread, never the tracking loop.
+std::string decode_deferred(Map& map);
+// A range-coded SSD template (marker flag 0x08) of side x side into
+// `pixels`; false when the stream is malformed.
+bool decode_template(std::span<const uint8_t> coded, uint16_t side, std::vector<uint8_t>& pixels);
 
 }  // namespace mapstore

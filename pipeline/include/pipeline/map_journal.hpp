@@ -37,6 +37,10 @@ struct MapJournalConfig {
   // The one-line notes of prepare() (a map of an older format upgraded, and
   // where the old file was kept), from its caller's thread; unset: to stderr.
   std::function<void(const std::string&)> log;
+  // Open with the map's templates and thumbnails left coded
+  // (mapstore::Decode::Deferred): the caller runs mapstore::decode_deferred
+  // on the map before anything reads their pixels.
+  bool defer_decoding = false;
 };
 
 struct MapJournalStats {

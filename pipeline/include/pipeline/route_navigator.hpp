@@ -14,6 +14,9 @@
 // comes after the asker's deadline; while one is under way every other
 // request but `stop` is refused, so the worker reads a map nobody changes.
 // Teachers and Repeaters the loop lets go of are destroyed on the worker too.
+// The map is opened with its templates and thumbnails still coded (most of a
+// big map's open) and the worker decodes them first: a request that needs
+// them waits for that, the others are answered meanwhile.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -95,7 +98,10 @@ class RouteNavigator final : public Navigator {
     std::unique_ptr<Teacher> retired_teacher;
     std::unique_ptr<Repeater> retired_repeater;
   };
-  enum JobState : int { Free, Queued, Done, Quit };
+  // Decoding: the worker decodes the map's templates and thumbnails, left
+  // coded at open, before anything else; a job queued meanwhile
+  // (DecodingQueued) runs right after.
+  enum JobState : int { Free, Queued, Done, Quit, Decoding, DecodingQueued };
   void queue(Job::Kind kind, const ModeRequest& q, ModeReply& reply);
   void work();
   void run(Job& job);
@@ -108,7 +114,8 @@ class RouteNavigator final : public Navigator {
   std::unique_ptr<Teacher> teacher_;
   std::unique_ptr<Repeater> repeater_;
   Job job_;
-  std::atomic<int> job_state_{Free};
+  std::atomic<int> job_state_{Decoding};
+  char decode_error_[160] = {};  // the worker's, before it leaves Decoding
   bool job_cancelled_ = false;  // STOP came while the job was under way
   // The worker's own: rebuilt when the map has grown since it was built.
   std::unique_ptr<Relocaliser> relocaliser_;
