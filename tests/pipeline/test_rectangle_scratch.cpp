@@ -11,6 +11,7 @@
 #include <array>
 
 #include "alloc_counter.hpp"
+#include "line_grid.hpp"
 #include "pipeline/marker_search.hpp"
 #include "pipeline/rectangle_finder.hpp"
 #include "pipeline/rectangle_tracker.hpp"
@@ -84,17 +85,6 @@ TEST_CASE("rectangles: once warm, windows of new sizes, tracking and describing 
 
 namespace {
 
-// Dark lines on a pale wall, 3 px wide, across the image: every pair of
-// lines each way bounds a quad whose sides run on past its corners.
-cv::Mat grid_of_lines(int columns, int rows, int width = 640) {
-  cv::Mat grid(480, 640, CV_8UC1, cv::Scalar(170));
-  for (int i = 0; i < columns; ++i)
-    cv::rectangle(grid, cv::Rect(10 + i * (width - 20) / columns, 5, 3, 470), cv::Scalar(60), cv::FILLED);
-  for (int i = 0; i < rows; ++i) cv::rectangle(grid, cv::Rect(5, 10 + i * 460 / rows, width - 10, 3), cv::Scalar(60), cv::FILLED);
-  cv::GaussianBlur(grid, grid, cv::Size(3, 3), 0.8);
-  return grid;
-}
-
 cv::Mat one_rectangle() {
   cv::Mat plain(480, 640, CV_8UC1, cv::Scalar(170));
   cv::rectangle(plain, cv::Rect(250, 180, 120, 90), cv::Scalar(60), cv::FILLED);
@@ -107,7 +97,7 @@ TEST_CASE("rectangles: a grid of lines (thousands of quads with T corners) stays
   // 24 x 16 lines make about 9,000 quads, over 3,000 of them with T
   // corners. Each bound is checked against a finder without it, which
   // keeps more, so a broken bound fails.
-  const cv::Mat grid = grid_of_lines(24, 16);
+  const cv::Mat grid = navbench::grid_of_lines(24, 16);
   pipeline::RectangleFinderConfig config;
   config.max_candidates = 100000;
   config.max_pairings = 1L << 40;
@@ -146,7 +136,7 @@ TEST_CASE("rectangles: a grid of lines (thousands of quads with T corners) stays
 TEST_CASE("rectangles: on a dense grid of lines the assembly stops at its pairing budget, allocating nothing") {
   // 40 x 30 lines: the whole search is over a hundred million pairings
   // (190 ms of CPU before the budget). Work is counted, never timed.
-  const cv::Mat grid = grid_of_lines(40, 30);
+  const cv::Mat grid = navbench::grid_of_lines(40, 30);
   pipeline::RectangleFinder finder;
   REQUIRE(finder.find(one_rectangle()).size() == 1);
   testutil::CountAllocations count;
@@ -165,7 +155,7 @@ TEST_CASE("rectangles: on a dense grid of lines the assembly stops at its pairin
   if (testutil::alloc_counting_available()) CHECK(allocations == 0);
 
   SUBCASE("a marker beside the grid is still found: its top is among the cheapest tried") {
-    cv::Mat scene = grid_of_lines(30, 30, 440);
+    cv::Mat scene = navbench::grid_of_lines(30, 30, 440);
     cv::rectangle(scene, cv::Rect(500, 200, 90, 60), cv::Scalar(60), cv::FILLED);
     const auto& found = finder.find(scene);
     CHECK(finder.stats().pairings_cut);

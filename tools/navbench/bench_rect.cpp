@@ -28,6 +28,7 @@
 
 #include "benches.hpp"
 #include "labelled_set.hpp"
+#include "line_grid.hpp"
 #include "pipeline/rectangle_finder.hpp"
 #include "rt/clock.hpp"
 #include "rt/thread_policy.hpp"
@@ -281,17 +282,6 @@ bool needs_colour(const sim::LabelledRectangle& truth, const std::vector<pipelin
     if (e <= best) best = e, colour = f.colour_edges;
   }
   return colour;
-}
-
-// A grid of dark lines on a pale wall (a tiled ceiling, blinds, a
-// bookshelf): every pair of lines each way bounds a quad, the finder's worst
-// case for its assembly.
-cv::Mat grid_of_lines(int columns, int rows) {
-  cv::Mat grid(480, 640, CV_8UC1, cv::Scalar(170));
-  for (int i = 0; i < columns; ++i) cv::rectangle(grid, cv::Rect(10 + i * 620 / columns, 5, 3, 470), cv::Scalar(60), cv::FILLED);
-  for (int i = 0; i < rows; ++i) cv::rectangle(grid, cv::Rect(5, 10 + i * 460 / rows, 630, 3), cv::Scalar(60), cv::FILLED);
-  cv::GaussianBlur(grid, grid, cv::Size(3, 3), 0.8);
-  return grid;
 }
 
 std::vector<Quad> quads(const std::vector<pipeline::FoundRectangle>& r) {
