@@ -365,13 +365,14 @@ void Daemon::predictor_thread() {
     if (camera) pc.focal_px = camera->focal_px();
     KeyScenePredictor predictor(pc);
     KnownScene scene;
+    LastFix fix;  // carried across gaps by the odometry in each input
     MarkerPredictions p;
     predictor_loop_.run(stop_predictor_, [&](int64_t) {
       predictor_beat_.beat();
       const auto in = predictor_input_.read();
       if (!in.fresh) return;
       if (camera) {
-        predict_markers(in.item->value, *camera, predictor, scene, p);
+        predict_markers(in.item->value, *camera, predictor, scene, fix, p);
       } else {
         p = MarkerPredictions{};
         p.based_on_frame_seq = in.item->value.frame_seq;

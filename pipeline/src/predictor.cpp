@@ -256,6 +256,7 @@ const char* failure_name(PredictFailure f) {
     case PredictFailure::Inconsistent: return "inconsistent";
     case PredictFailure::NotConverged: return "not_converged";
     case PredictFailure::NoDepth: return "no_depth";
+    case PredictFailure::WindowTooLarge: return "window_too_large";
   }
   return "unknown";
 }
@@ -274,6 +275,8 @@ const char* describe(PredictFailure f) {
       return "the observations do not fit one planar motion (mistracked points, or a tilt or roll not rectified)";
     case PredictFailure::NotConverged: return "the estimate did not converge";
     case PredictFailure::NoDepth: return "the markers seen, or the one asked about, have no depth in the map";
+    case PredictFailure::WindowTooLarge:
+      return "carried by odometry since the last fix, every marker's search window would exceed the search limit";
   }
   return "unknown";
 }
@@ -939,6 +942,18 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
   // Gauss-Newton on the reprojections, each whitened by pixel noise plus its
   // structure's uncertainty, with the odometry prior: Huber, then Cauchy from
   // the Huber solution (as PlanarPredictor).
+  Mat3 prior_info = Mat3::Zero();
+  if (pr.known && pr.correlated) {
+    Mat3 c;
+    for (int r = 0; r < 3; ++r)
+      for (int q = 0; q < 3; ++q) c(r, q) = pr.cov(r, q);
+    const Eigen::LDLT<Mat3> ldlt(c);
+    if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0)) return PredictFailure::Degenerate;
+    prior_info = ldlt.solve(Mat3::Identity());
+  } else if (pr.known) {
+    prior_info.diagonal() = Vec3(1.0 / (pr.sigma_right_m * pr.sigma_right_m), 1.0 / (pr.sigma_forward_m * pr.sigma_forward_m),
+                                 1.0 / (pr.sigma_yaw_rad * pr.sigma_yaw_rad));
+  }
   bool cauchy = false;
   auto evaluate = [&](const Vec3& mo, Mat3* H, Vec3* g) {
     double e = 0;
@@ -965,13 +980,11 @@ PredictFailure KeyScenePredictor::locate(const KnownScene& scene, int skip_point
       }
     }
     if (pr.known) {
-      const Vec3 is(1.0 / (pr.sigma_right_m * pr.sigma_right_m), 1.0 / (pr.sigma_forward_m * pr.sigma_forward_m),
-                    1.0 / (pr.sigma_yaw_rad * pr.sigma_yaw_rad));
       const Vec3 r(pr.mean.right_m - mo[0], pr.mean.forward_m - mo[1], wrap(pr.mean.yaw_rad - mo[2]));
-      e += r.dot(is.cwiseProduct(r));
+      e += r.dot(prior_info * r);
       if (H) {
-        *H += is.asDiagonal();
-        *g += is.cwiseProduct(r);
+        *H += prior_info;
+        *g += prior_info * r;
       }
     }
     return e;
@@ -1072,11 +1085,125 @@ Prediction KeyScenePredictor::predict(int point) const {
 
 ViewOffset KeyScenePredictor::offset() const { return {motion_[0], motion_[1], motion_[2]}; }
 
+FloorPose camera_pose(double x_m, double y_m, double turret_rad, double mount_forward_m) {
+  return {x_m + mount_forward_m * std::cos(turret_rad), y_m + mount_forward_m * std::sin(turret_rad), turret_rad};
+}
+
+MotionPrior carried_prior(const LastFix& fix, const FloorPose& now, const FloorPose& key, const PredictorConfig& config) {
+  MotionPrior p;
+  if (!fix.valid) return p;
+  // This run's odometry and the taught one differ by a rigid motion, fixed
+  // at the fix: the odometry's displacement since, turned by beta, moves the
+  // fix's camera in the taught frame.
+  const double beta = fix.camera.heading_rad - fix.odometry_camera.heading_rad;
+  const double cb = std::cos(beta), sb = std::sin(beta);
+  const double dx = now.x_m - fix.odometry_camera.x_m, dy = now.y_m - fix.odometry_camera.y_m;
+  const Vec2 moved(cb * dx - sb * dy, sb * dx + cb * dy);
+  const FloorPose here{fix.camera.x_m + moved.x(), fix.camera.y_m + moved.y(),
+                       fix.camera.heading_rad + (now.heading_rad - fix.odometry_camera.heading_rad)};
+  Mat3 fix_cov;
+  for (int r = 0; r < 3; ++r)
+    for (int q = 0; q < 3; ++q) fix_cov(r, q) = fix.cov(r, q);
+  // The fix's heading error turns the whole displacement.
+  Mat3 J = Mat3::Identity();
+  J(0, 2) = -moved.y();
+  J(1, 2) = moved.x();
+  Mat3 cov = J * fix_cov * J.transpose();
+  // Odometry noise: this run's since the fix, and the teaching run's between
+  // the fix's key scene and this one (the chord; its trail is not here).
+  const double taught_m = std::hypot(key.x_m - fix.camera.x_m, key.y_m - fix.camera.y_m);
+  const double taught_rad = std::abs(wrap(key.heading_rad - fix.camera.heading_rad));
+  const double st = config.odometry_sigma_per_m;
+  const double tr = config.odometry_rad_per_m, rr = config.odometry_rad_per_rad;
+  const double var_t = st * st * (fix.driven_m * fix.driven_m + taught_m * taught_m);
+  const double var_h = tr * tr * (fix.driven_m * fix.driven_m + taught_m * taught_m) +
+                       rr * rr * (fix.turned_rad * fix.turned_rad + taught_rad * taught_rad);
+  cov(0, 0) += var_t;
+  cov(1, 1) += var_t;
+  cov(2, 2) += var_h;
+  // Into the key scene's camera frame (offset_between's Jacobian).
+  const double c = std::cos(key.heading_rad), s = std::sin(key.heading_rad);
+  Mat3 A;
+  A << s, -c, 0.0,  //
+      c, s, 0.0,    //
+      0.0, 0.0, 1.0;
+  const Mat3 off = A * cov * A.transpose();
+  p.known = true;
+  p.mean = offset_between(key, here);
+  p.correlated = true;
+  for (int r = 0; r < 3; ++r)
+    for (int q = 0; q < 3; ++q) p.cov(r, q) = off(r, q);
+  p.sigma_right_m = std::sqrt(off(0, 0));
+  p.sigma_forward_m = std::sqrt(off(1, 1));
+  p.sigma_yaw_rad = std::sqrt(off(2, 2));
+  return p;
+}
+
+namespace {
+
+// The markers of the input not tracked, predicted by the located `predictor`;
+// by odometry, only those whose window fits the search limit.
+void publish_predictions(const PredictorInput& in, const CameraModel& camera, const KeyScenePredictor& predictor,
+                         bool by_odometry, MarkerPredictions& out) {
+  out.failure = 0;
+  out.by_odometry = by_odometry;
+  out.used_points = predictor.used_points();
+  const ViewOffset o = predictor.offset();
+  out.right_m = static_cast<float>(o.right_m);
+  out.forward_m = static_cast<float>(o.forward_m);
+  out.yaw_rad = static_cast<float>(o.yaw_rad);
+  const double f = camera.focal_px();
+  const PredictorConfig& config = predictor.config();
+  const int n = std::clamp(in.count, 0, kPredictMaxPoints);
+  for (int i = 0; i < n; ++i) {
+    if (in.seen[i] || !in.depth_known[i]) continue;
+    const Prediction p = predictor.predict(i);
+    if (!p.ok()) continue;
+    const auto px = camera.pixel_from_level(p.level);
+    const double sigma = p.sigma_px(f, f);
+    if (!px || !std::isfinite(sigma)) continue;
+    if (by_odometry && !(config.window_sigmas * sigma <= config.max_window_px)) {
+      ++out.refused_wide;
+      continue;
+    }
+    const int k = out.count++;
+    out.id[k] = in.id[i];
+    out.x[k] = static_cast<float>(px->x);
+    out.y[k] = static_cast<float>(px->y);
+    out.sigma_px[k] = static_cast<float>(sigma);
+  }
+  if (by_odometry && out.count == 0 && out.refused_wide > 0)
+    out.failure = static_cast<uint8_t>(PredictFailure::WindowTooLarge);
+}
+
+}  // namespace
+
 void predict_markers(const PredictorInput& in, const CameraModel& camera, KeyScenePredictor& predictor,
                      KnownScene& scene, MarkerPredictions& out) {
+  LastFix none;
+  predict_markers(in, camera, predictor, scene, none, out);
+}
+
+void predict_markers(const PredictorInput& in, const CameraModel& camera, KeyScenePredictor& predictor,
+                     KnownScene& scene, LastFix& fix, MarkerPredictions& out) {
   out = MarkerPredictions{};
   out.based_on_frame_seq = in.frame_seq;
   out.key_scene = in.key_scene;
+  // The odometry since the fix, integrated over every input; without it the
+  // fix cannot be carried, and is dropped.
+  const double mount = camera.mount_forward_m;
+  if (!in.odometry_known) {
+    fix.valid = fix.have_last = false;
+  } else {
+    if (fix.have_last) {
+      fix.driven_m += std::hypot(in.odo_x_m - fix.last_x_m, in.odo_y_m - fix.last_y_m);
+      fix.turned_rad += std::abs(in.odo_turret_rad - fix.last_turret_rad);
+    }
+    fix.have_last = true;
+    fix.last_x_m = in.odo_x_m;
+    fix.last_y_m = in.odo_y_m;
+    fix.last_turret_rad = in.odo_turret_rad;
+  }
   if (in.key_scene == 0) return;
   const int n = std::clamp(in.count, 0, kPredictMaxPoints);
   scene.reset(n);
@@ -1092,26 +1219,34 @@ void predict_markers(const PredictorInput& in, const CameraModel& camera, KeySce
   }
   const PredictFailure located = predictor.locate(scene);
   out.failure = static_cast<uint8_t>(located);
-  if (located != PredictFailure::None) return;
-  out.used_points = predictor.used_points();
-  const ViewOffset o = predictor.offset();
-  out.right_m = static_cast<float>(o.right_m);
-  out.forward_m = static_cast<float>(o.forward_m);
-  out.yaw_rad = static_cast<float>(o.yaw_rad);
-  const double f = camera.focal_px();
-  for (int i = 0; i < n; ++i) {
-    if (in.seen[i] || !in.depth_known[i]) continue;
-    const Prediction p = predictor.predict(i);
-    if (!p.ok()) continue;
-    const auto px = camera.pixel_from_level(p.level);
-    const double sigma = p.sigma_px(f, f);
-    if (!px || !std::isfinite(sigma)) continue;
-    const int k = out.count++;
-    out.id[k] = in.id[i];
-    out.x[k] = static_cast<float>(px->x);
-    out.y[k] = static_cast<float>(px->y);
-    out.sigma_px[k] = static_cast<float>(sigma);
+  const bool taught = in.odometry_known && in.key_sequence != 0;
+  const FloorPose key = camera_pose(in.key_x_m, in.key_y_m, in.key_turret_rad, mount);
+  if (located == PredictFailure::None) {
+    if (taught) {
+      // A visual fix: the camera in the key scene's taught odometry.
+      const ViewOffset o = predictor.offset();
+      const double c = std::cos(key.heading_rad), s = std::sin(key.heading_rad);
+      fix.valid = true;
+      fix.sequence = in.key_sequence;
+      fix.camera = {key.x_m + o.right_m * s + o.forward_m * c, key.y_m - o.right_m * c + o.forward_m * s,
+                    key.heading_rad + o.yaw_rad};
+      const cv::Matx33d B(s, c, 0.0, -c, s, 0.0, 0.0, 0.0, 1.0);
+      fix.cov = B * predictor.offset_cov() * B.t();
+      fix.odometry_camera = camera_pose(in.odo_x_m, in.odo_y_m, in.odo_turret_rad, mount);
+      fix.driven_m = fix.turned_rad = 0.0;
+    }
+    publish_predictions(in, camera, predictor, false, out);
+    return;
   }
+  // Too few tracked markers with depths: the fix carried by the odometry,
+  // if it is in this key scene's taught odometry.
+  if (located != PredictFailure::TooFewPoints && located != PredictFailure::NoDepth) return;
+  if (!taught || !fix.valid || fix.sequence != in.key_sequence) return;
+  scene.prior = carried_prior(fix, camera_pose(in.odo_x_m, in.odo_y_m, in.odo_turret_rad, mount), key, predictor.config());
+  const PredictFailure carried = predictor.locate(scene);
+  out.failure = static_cast<uint8_t>(carried);
+  if (carried != PredictFailure::None) return;
+  publish_predictions(in, camera, predictor, true, out);
 }
 
 }  // namespace pipeline

@@ -756,14 +756,25 @@ VelocityCommand Repeater::servo(double t_s) {
 
 void Repeater::predictor_input(PredictorInput& in) const {
   in = PredictorInput{};
-  if (mode_ == Mode::Idle || mode_ == Mode::Done || mode_ == Mode::Gap) return;
+  if (mode_ == Mode::Idle || mode_ == Mode::Done) return;
+  // The odometry on every frame, a gap's too: the predictor carries its last
+  // fix by it to the key scene after the gap.
+  in.frame_seq = frame_seq_;
+  in.odometry_known = true;
+  in.odo_x_m = odo_.x_m;
+  in.odo_y_m = odo_.y_m;
+  in.odo_turret_rad = odo_.turret_rad;
+  if (mode_ == Mode::Gap) return;
   // While acquiring, the markers are sought in the leg's first key scene;
   // otherwise in the target (a handoff's next set starts there).
   const uint32_t id = mode_ == Mode::Acquire ? scene_at(schedule_.legs[leg_].from).id : scene_at(target_).id;
   const mapstore::KeyScene* k = map_.key_scene(id);
   if (k == nullptr) return;
   in.key_scene = k->id;
-  in.frame_seq = frame_seq_;
+  in.key_sequence = k->sequence;
+  in.key_x_m = k->pose.x_m;
+  in.key_y_m = k->pose.y_m;
+  in.key_turret_rad = k->pose.turret_rad;
   for (const mapstore::Marker& m : k->markers) {
     if (in.count == PredictorInput::kMax) break;
     const cv::Point2d key = camera_.level(cv::Point2d(centre_of(m)));
@@ -803,11 +814,15 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   frame_seq_ = frame_seq;
   commanded_m_ += std::abs(last_trans_mps_) * dt;
   // A prediction is used while fresh and located; predicted_window() checks
-  // it names the key scene searched.
+  // it names the key scene searched. One carried by odometry alone (after a
+  // gap) serves a handoff's acquisition only, until it has waited its
+  // timeout: the robot stands still, so a window that missed would miss for
+  // good; and while blocked the held windows know better.
   predictions_ = nullptr;
   if (predictions != nullptr && predictions->key_scene != 0 && predictions->failure == 0 &&
       predictions->based_on_frame_seq <= frame_seq &&
-      frame_seq - predictions->based_on_frame_seq <= static_cast<uint64_t>(std::max(0, config_.predict_max_age_frames)))
+      frame_seq - predictions->based_on_frame_seq <= static_cast<uint64_t>(std::max(0, config_.predict_max_age_frames)) &&
+      (!predictions->by_odometry || (mode_ == Mode::Acquire && t_s - handoff_started_s_ <= config_.handoff_timeout_s)))
     predictions_ = predictions;
   pyramid_.build(grey, config_.tracker.levels);
   float mx[64], my[64];

@@ -1,9 +1,13 @@
 // The planar-motion predictor: the paper's four-point method and ours are
 // exact on noise-free input; every degenerate case gives its reason; the
 // 1-sigma of ours covers about 68% of the errors on noisy input; odometry
-// helps when points are few; and neither allocates once warm.
+// helps when points are few; across a gap the last fix carried by odometry
+// is exact on noise-free odometry, its 1-sigma grows with the distance driven
+// and covers about 68%, a window over the search limit is refused; and none
+// of it allocates once warm.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <random>
@@ -316,7 +320,7 @@ TEST_CASE("predictor: degenerate input gives its reason, never a number") {
     CHECK(known.predict(2).failure == PredictFailure::NoDepth);
     CHECK(known.predict(9).failure == PredictFailure::UnknownPoint);
   }
-  for (int f = 0; f <= static_cast<int>(PredictFailure::NoDepth); ++f) {
+  for (int f = 0; f <= static_cast<int>(PredictFailure::WindowTooLarge); ++f) {
     CHECK(std::string(pipeline::failure_name(static_cast<PredictFailure>(f))) != "unknown");
     CHECK(std::string(pipeline::describe(static_cast<PredictFailure>(f))).size() > 5);
   }
@@ -742,4 +746,378 @@ TEST_CASE("predictor: from two markers (or one and the odometry) the 1-sigma cov
     CHECK(double(in_x) / n == doctest::Approx(0.68).epsilon(0.15));
     CHECK(double(in_y) / n == doctest::Approx(0.68).epsilon(0.15));
   }
+}
+
+namespace {
+
+// Across a gap: the view located by key scene F's markers (the fix), then
+// driven by odometry alone to key scene K, none of whose markers is
+// tracked. Floor frame of the teaching run; this run's odometry differs from
+// it by a rigid motion.
+struct Robot {
+  double x, y, turret;
+};
+struct WorldPoint {
+  double x, y, up;  // on the floor; height above the camera
+};
+
+Robot to_odometry(const Robot& r) {
+  const double g = 0.7, c = std::cos(g), s = std::sin(g);
+  return {c * r.x - s * r.y + 3.0, s * r.x + c * r.y - 1.5, r.turret + g};
+}
+
+pipeline::FloorPose camera_of(const Robot& r, const pipeline::CameraModel& cam) {
+  return pipeline::camera_pose(r.x, r.y, r.turret, cam.mount_forward_m);
+}
+
+cv::Point2d level_from(const pipeline::FloorPose& c, const WorldPoint& p, double* depth = nullptr) {
+  const double dx = p.x - c.x_m, dy = p.y - c.y_m, s = std::sin(c.heading_rad), co = std::cos(c.heading_rad);
+  const double X = dx * s - dy * co, Z = dx * co + dy * s;
+  if (depth) *depth = Z;
+  return {X / Z, -p.up / Z};
+}
+
+// Markers ahead of a camera, as in scene(): 5-10 m, heights away from the camera's.
+std::vector<WorldPoint> markers_ahead(const pipeline::FloorPose& c, std::mt19937& rng, int n) {
+  std::vector<WorldPoint> out;
+  for (const Point3& p : scene(rng, n)) {
+    const double s = std::sin(c.heading_rad), co = std::cos(c.heading_rad);
+    out.push_back({c.x_m + p.x * s + p.z * co, c.y_m - p.x * co + p.z * s, -p.h});
+  }
+  return out;
+}
+
+struct GapNoise {
+  double pixel_px = 0.0;      // the fix's observations
+  double depth_rel = 0.0;     // the map's depths, relative 1-sigma
+  double per_m = 0.0;         // odometry, this run's and the taught one's
+  double rad_per_m = 0.0, rad_per_rad = 0.0;
+};
+
+// The key scene's markers into the input, their map depths off by the
+// noise's relative sigma (along the key scene's ray, as triangulated).
+void key_scene_input(pipeline::PredictorInput& in, uint32_t key, const Robot& taught, const pipeline::FloorPose& truth,
+                     const std::vector<WorldPoint>& pts, const GapNoise& noise, std::mt19937& rng) {
+  std::normal_distribution<double> unit(0.0, 1.0);
+  in.key_scene = key;
+  in.key_sequence = 1;
+  in.key_x_m = taught.x;
+  in.key_y_m = taught.y;
+  in.key_turret_rad = taught.turret;
+  in.count = static_cast<int>(pts.size());
+  for (int i = 0; i < in.count; ++i) {
+    double z = 0.0;
+    const cv::Point2d l = level_from(truth, pts[static_cast<std::size_t>(i)], &z);
+    const double up = pts[static_cast<std::size_t>(i)].up, sz = std::max(noise.depth_rel * z, 0.01), sh = 0.005;
+    const double dz = noise.depth_rel > 0 ? sz * unit(rng) : 0.0;
+    in.id[i] = 100 * key + static_cast<uint32_t>(i);
+    in.key_u[i] = static_cast<float>(l.x);
+    in.key_v[i] = static_cast<float>(l.y);
+    in.depth_known[i] = true;
+    in.depth_m[i] = static_cast<float>(z + dz);
+    in.height_m[i] = static_cast<float>(up + up / z * dz + (noise.depth_rel > 0 ? sh * unit(rng) : 0.0));
+    in.depth_var[i] = static_cast<float>(sz * sz);
+    in.height_var[i] = static_cast<float>(up * up / (z * z) * sz * sz + sh * sh);
+  }
+}
+
+void odometry_input(pipeline::PredictorInput& in, const Robot& odo) {
+  in.odometry_known = true;
+  in.odo_x_m = odo.x;
+  in.odo_y_m = odo.y;
+  in.odo_turret_rad = odo.turret;
+}
+
+struct GapResult {
+  pipeline::MarkerPredictions out;
+  std::vector<WorldPoint> k_pts;
+  pipeline::FloorPose now;  // the true camera at K
+  double driven_m = 0.0;
+};
+
+// One gap: the fix near F from its six markers, the odometry along the gap
+// (out sideways by `wiggle_m` and back, to drive further to the same end),
+// then K's markers predicted. With noise, the fix's observations, both
+// scenes' depths, this run's odometry and K's taught pose are off by it.
+GapResult gap(const pipeline::CameraModel& cam, pipeline::KeyScenePredictor& predictor, pipeline::KnownScene& scratch,
+              pipeline::LastFix& fix, std::mt19937& rng, const GapNoise& noise, double wiggle_m = 0.0) {
+  std::normal_distribution<double> unit(0.0, 1.0);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const Robot f{0.0, 0.0, 0.0};
+  const Robot k{2.5 + 0.5 * u(rng), 0.3 * u(rng), 0.15 * u(rng)};
+  const Robot at_fix{f.x - 0.1 + 0.05 * u(rng), f.y + 0.08 * u(rng), f.turret + 0.03 * u(rng)};
+  const Robot end{k.x - 0.15 + 0.05 * u(rng), k.y + 0.08 * u(rng), k.turret + 0.03 * u(rng)};
+  const auto f_pts = markers_ahead(camera_of(f, cam), rng, 6);
+  GapResult r;
+  r.k_pts = markers_ahead(camera_of(k, cam), rng, 8);
+  r.now = camera_of(end, cam);
+
+  pipeline::PredictorInput in;
+  key_scene_input(in, 1, f, camera_of(f, cam), f_pts, noise, rng);
+  for (int i = 0; i < in.count; ++i) {
+    const cv::Point2d l = level_from(camera_of(at_fix, cam), f_pts[static_cast<std::size_t>(i)]);
+    const cv::Point2d seen = noise.pixel_px > 0 ? noisy(l, rng, noise.pixel_px) : l;
+    in.seen[i] = true;
+    in.u[i] = static_cast<float>(seen.x);
+    in.v[i] = static_cast<float>(seen.y);
+  }
+  odometry_input(in, to_odometry(at_fix));
+  pipeline::predict_markers(in, cam, predictor, scratch, fix, r.out);
+  REQUIRE(r.out.failure == 0);
+  REQUIRE_FALSE(r.out.by_odometry);
+
+  // The gap: key scene 0, odometry only. This run's odometry error grows
+  // with the distance driven.
+  const Robot mid{0.5 * (at_fix.x + end.x), 0.5 * (at_fix.y + end.y) + wiggle_m / 2, 0.5 * (at_fix.turret + end.turret)};
+  const Robot back{0.5 * (at_fix.x + end.x), 0.5 * (at_fix.y + end.y), mid.turret};
+  r.driven_m = std::hypot(mid.x - at_fix.x, mid.y - at_fix.y) + wiggle_m / 2 + std::hypot(end.x - back.x, end.y - back.y);
+  const double turned = std::abs(end.turret - at_fix.turret);
+  Robot odo_end = to_odometry(end);
+  odo_end.x += noise.per_m * r.driven_m * unit(rng);
+  odo_end.y += noise.per_m * r.driven_m * unit(rng);
+  odo_end.turret += std::hypot(noise.rad_per_m * r.driven_m, noise.rad_per_rad * turned) * unit(rng);
+  for (const Robot& p : {mid, back}) {
+    pipeline::PredictorInput g;
+    odometry_input(g, to_odometry(p));
+    pipeline::predict_markers(g, cam, predictor, scratch, fix, r.out);
+    REQUIRE(r.out.count == 0);
+  }
+  // K's taught pose is off by the teaching run's odometry error from F.
+  const double chord = std::hypot(k.x - f.x, k.y - f.y);
+  const Robot k_taught{k.x + noise.per_m * chord * unit(rng), k.y + noise.per_m * chord * unit(rng),
+                       k.turret + std::hypot(noise.rad_per_m * chord, noise.rad_per_rad * std::abs(k.turret - f.turret)) * unit(rng)};
+  key_scene_input(in, 2, k_taught, camera_of(k, cam), r.k_pts, noise, rng);
+  for (int i = 0; i < in.count; ++i) in.seen[i] = false;
+  odometry_input(in, odo_end);
+  pipeline::predict_markers(in, cam, predictor, scratch, fix, r.out);
+  return r;
+}
+
+pipeline::CameraModel undistorted() {
+  pipeline::CameraModel cam;
+  cam.dist = cv::Vec<double, 5>(0, 0, 0, 0, 0);
+  return cam;
+}
+
+pipeline::PredictorConfig gap_config(const GapNoise& noise) {
+  pipeline::PredictorConfig c = config(0.5);
+  c.odometry_sigma_per_m = noise.per_m;
+  c.odometry_rad_per_m = noise.rad_per_m;
+  c.odometry_rad_per_rad = noise.rad_per_rad;
+  return c;
+}
+
+}  // namespace
+
+TEST_CASE("predictor: across a gap, the last fix carried by noise-free odometry predicts every marker exactly") {
+  const auto cam = undistorted();
+  std::mt19937 rng(41);
+  pipeline::KeyScenePredictor predictor(config(0.5));  // the default odometry noise
+  pipeline::KnownScene scratch;
+  double worst = 0.0;
+  int n = 0;
+  for (int trial = 0; trial < 30; ++trial) {
+    pipeline::LastFix fix;
+    const GapResult r = gap(cam, predictor, scratch, fix, rng, {});
+    REQUIRE_MESSAGE(r.out.failure == 0, pipeline::describe(static_cast<PredictFailure>(r.out.failure)));
+    CHECK(r.out.by_odometry);
+    CHECK(r.out.used_points == 0);
+    CHECK(r.out.key_scene == 2);
+    for (int i = 0; i < r.out.count; ++i) {
+      const auto truth = cam.pixel_from_level(level_from(r.now, r.k_pts[r.out.id[i] - 200]));
+      REQUIRE(truth);
+      worst = std::max(worst, std::hypot(r.out.x[i] - truth->x, r.out.y[i] - truth->y));
+      ++n;
+    }
+  }
+  MESSAGE(n << " markers predicted from odometry alone, worst error " << worst << " px");
+  CHECK(n >= 30 * 6);
+  CHECK(worst < 2e-3);
+
+  SUBCASE("nothing without a fix, from another sequence's fix, or once the odometry was missing") {
+    pipeline::LastFix fix;
+    pipeline::MarkerPredictions out;
+    pipeline::PredictorInput in;
+    key_scene_input(in, 2, {2.5, 0.0, 0.0}, camera_of({2.5, 0.0, 0.0}, cam), markers_ahead(camera_of({2.5, 0.0, 0.0}, cam), rng, 4),
+                    {}, rng);
+    odometry_input(in, to_odometry({2.4, 0.0, 0.0}));
+    pipeline::predict_markers(in, cam, predictor, scratch, fix, out);
+    CHECK(out.failure == static_cast<uint8_t>(PredictFailure::TooFewPoints));
+    CHECK(out.count == 0);
+    gap(cam, predictor, scratch, fix, rng, {});
+    REQUIRE(fix.valid);
+    in.key_sequence = 2;
+    pipeline::predict_markers(in, cam, predictor, scratch, fix, out);
+    CHECK(out.count == 0);
+    in.key_sequence = 1;
+    pipeline::predict_markers(in, cam, predictor, scratch, fix, out);
+    CHECK(out.count > 0);
+    pipeline::PredictorInput idle;  // not repeating: no odometry
+    pipeline::predict_markers(idle, cam, predictor, scratch, fix, out);
+    pipeline::predict_markers(in, cam, predictor, scratch, fix, out);
+    CHECK(out.count == 0);
+    CHECK_FALSE(fix.valid);
+  }
+}
+
+TEST_CASE("predictor: across a gap, the carried 1-sigma grows with the distance driven since the fix") {
+  const auto cam = undistorted();
+  pipeline::KeyScenePredictor predictor(config(0.5));  // the default odometry noise
+  pipeline::KnownScene scratch;
+  double first_sigma = 0.0, last_sigma = 0.0, last_driven = 0.0;
+  for (double wiggle : {0.0, 0.5, 1.0, 2.0}) {
+    std::mt19937 rng(42);  // the same gap each time, driven further
+    pipeline::LastFix fix;
+    const GapResult r = gap(cam, predictor, scratch, fix, rng, {}, wiggle);
+    REQUIRE(r.out.failure == 0);
+    REQUIRE(r.out.count > 0);
+    double sigma = 0.0, worst = 0.0;
+    for (int i = 0; i < r.out.count; ++i) {
+      sigma += r.out.sigma_px[i] / r.out.count;
+      const auto truth = cam.pixel_from_level(level_from(r.now, r.k_pts[r.out.id[i] - 200]));
+      worst = std::max(worst, std::hypot(r.out.x[i] - truth->x, r.out.y[i] - truth->y));
+    }
+    MESSAGE("driven " << r.driven_m << " m since the fix: mean 1-sigma " << sigma << " px");
+    CHECK(fix.driven_m == doctest::Approx(r.driven_m));
+    CHECK(r.driven_m > last_driven);
+    CHECK(sigma > last_sigma);
+    CHECK(worst < 2e-3);  // the same end, still exact
+    if (first_sigma == 0.0) first_sigma = sigma;
+    last_sigma = sigma;
+    last_driven = r.driven_m;
+  }
+  CHECK(last_sigma > 1.15 * first_sigma);  // 1.27 m further: the windows a fifth wider
+}
+
+TEST_CASE("predictor: across a gap, the carried 1-sigma covers about 68% of the errors on noisy odometry") {
+  const auto cam = undistorted();
+  const GapNoise noise{0.5, 0.05, 0.01, 0.002, 0.005};
+  pipeline::KeyScenePredictor predictor(gap_config(noise));
+  pipeline::KnownScene scratch;
+  std::mt19937 rng(43);
+  const double f = cam.focal_px();
+  int n = 0, in_x = 0, in_y = 0, in_window = 0, refused = 0, trials = 0;
+  double err = 0.0, sigma = 0.0;
+  for (int trial = 0; trial < 400; ++trial) {
+    pipeline::LastFix fix;
+    const GapResult r = gap(cam, predictor, scratch, fix, rng, noise);
+    ++trials;
+    refused += r.out.refused_wide;
+    if (r.out.failure != 0) continue;
+    REQUIRE(r.out.by_odometry);
+    for (int i = 0; i < r.out.count; ++i) {
+      const int point = static_cast<int>(r.out.id[i]) - 200;
+      const auto p = predictor.predict(point);  // the per-axis covariance behind the published radius
+      REQUIRE(p.ok());
+      const cv::Point2d truth = level_from(r.now, r.k_pts[static_cast<std::size_t>(point)]);
+      const double ex = f * std::abs(p.level.x - truth.x), ey = f * std::abs(p.level.y - truth.y);
+      in_x += ex <= p.sigma_axis_px(0, f) ? 1 : 0;
+      in_y += ey <= p.sigma_axis_px(1, f) ? 1 : 0;
+      const auto px = cam.pixel_from_level(truth);
+      in_window += std::hypot(r.out.x[i] - px->x, r.out.y[i] - px->y) <= 3.0 * r.out.sigma_px[i] ? 1 : 0;
+      err += std::hypot(ex, ey);
+      sigma += r.out.sigma_px[i];
+      ++n;
+    }
+  }
+  MESSAGE("carried by odometry: coverage x " << double(in_x) / n << ", y " << double(in_y) / n << ", within the 3-sigma window "
+                                             << double(in_window) / n << "; mean error " << err / n << " px, mean 1-sigma "
+                                             << sigma / n << " px; " << n << " published, " << refused << " refused as too wide");
+  CHECK(n >= 1500);
+  CHECK(double(in_x) / n == doctest::Approx(0.68).epsilon(0.15));
+  CHECK(double(in_y) / n == doctest::Approx(0.68).epsilon(0.15));
+  CHECK(double(in_window) / n > 0.97);
+}
+
+TEST_CASE("predictor: across a gap, a window over the search limit is refused with its reason") {
+  const auto cam = undistorted();
+  pipeline::KnownScene scratch;
+  std::mt19937 rng(44);
+  SUBCASE("within the limit at the default noise") {
+    pipeline::KeyScenePredictor predictor(config(0.5));  // the default odometry noise
+    pipeline::LastFix fix;
+    const GapResult r = gap(cam, predictor, scratch, fix, rng, {});
+    CHECK(r.out.failure == 0);
+    CHECK(r.out.count == 8);
+    CHECK(r.out.refused_wide == 0);
+  }
+  SUBCASE("odometry ten times worse: every window too wide") {
+    pipeline::KeyScenePredictor predictor(gap_config({0.0, 0.0, 0.1, 0.02, 0.05}));
+    pipeline::LastFix fix;
+    const GapResult r = gap(cam, predictor, scratch, fix, rng, {});
+    CHECK(r.out.failure == static_cast<uint8_t>(PredictFailure::WindowTooLarge));
+    CHECK(r.out.count == 0);
+    CHECK(r.out.refused_wide == 8);
+    CHECK(std::string(pipeline::failure_name(PredictFailure::WindowTooLarge)) == "window_too_large");
+    CHECK(std::string(pipeline::describe(PredictFailure::WindowTooLarge)).find("search limit") != std::string::npos);
+  }
+  SUBCASE("a limit between the markers' windows: the narrow ones are published") {
+    pipeline::PredictorConfig c = config(0.5);
+    pipeline::KeyScenePredictor wide(c);
+    pipeline::LastFix fix;
+    std::mt19937 same(45);
+    const GapResult all = gap(cam, wide, scratch, fix, same, {});
+    REQUIRE(all.out.count == 8);
+    std::vector<float> sigmas(all.out.sigma_px, all.out.sigma_px + 8);
+    std::sort(sigmas.begin(), sigmas.end());
+    c.max_window_px = 3.0 * 0.5 * (sigmas[3] + sigmas[4]);
+    pipeline::KeyScenePredictor narrow(c);
+    fix = {};
+    std::mt19937 again(45);
+    const GapResult some = gap(cam, narrow, scratch, fix, again, {});
+    CHECK(some.out.failure == 0);
+    CHECK(some.out.count == 4);
+    CHECK(some.out.refused_wide == 4);
+    for (int i = 0; i < some.out.count; ++i) CHECK(3.0 * some.out.sigma_px[i] <= c.max_window_px);
+  }
+}
+
+TEST_CASE("predictor: carrying the fix across a gap allocates nothing once warm") {
+  if (!testutil::alloc_counting_available()) return;
+  const auto cam = undistorted();
+  const GapNoise noise{0.5, 0.05, 0.01, 0.002, 0.005};
+  pipeline::KeyScenePredictor predictor(gap_config(noise));
+  pipeline::KnownScene scratch;
+  std::mt19937 rng(46);
+  // The inputs of two gaps, made before counting.
+  std::vector<pipeline::PredictorInput> inputs;
+  {
+    pipeline::LastFix fix;
+    pipeline::MarkerPredictions out;
+    for (int g = 0; g < 2; ++g) {
+      pipeline::PredictorInput in;
+      const auto f_pts = markers_ahead(camera_of({0, 0, 0}, cam), rng, 6);
+      key_scene_input(in, 1, {0, 0, 0}, camera_of({0, 0, 0}, cam), f_pts, noise, rng);
+      for (int i = 0; i < in.count; ++i) {
+        const cv::Point2d l = level_from(camera_of({-0.1, 0.02, 0.01}, cam), f_pts[static_cast<std::size_t>(i)]);
+        in.seen[i] = true;
+        in.u[i] = static_cast<float>(l.x);
+        in.v[i] = static_cast<float>(l.y);
+      }
+      odometry_input(in, to_odometry({-0.1, 0.02, 0.01}));
+      inputs.push_back(in);
+      pipeline::PredictorInput mid;
+      odometry_input(mid, to_odometry({1.2, 0.1, 0.05}));
+      inputs.push_back(mid);
+      key_scene_input(in, 2, {2.5, 0.1, 0.05}, camera_of({2.5, 0.1, 0.05}, cam),
+                      markers_ahead(camera_of({2.5, 0.1, 0.05}, cam), rng, 8), noise, rng);
+      for (int i = 0; i < in.count; ++i) in.seen[i] = false;
+      odometry_input(in, to_odometry({2.35, 0.12, 0.06}));
+      inputs.push_back(in);
+    }
+    for (const auto& in : inputs) pipeline::predict_markers(in, cam, predictor, scratch, fix, out);  // warm
+    REQUIRE(out.by_odometry);
+    REQUIRE(out.count > 0);
+  }
+  pipeline::LastFix fix;
+  pipeline::MarkerPredictions out;
+  int published = 0;
+  testutil::CountAllocations count;
+  for (int round = 0; round < 3; ++round)
+    for (const auto& in : inputs) {
+      pipeline::predict_markers(in, cam, predictor, scratch, fix, out);
+      published += out.by_odometry ? out.count : 0;
+    }
+  CHECK(count.count() == 0);
+  CHECK(published > 0);
 }

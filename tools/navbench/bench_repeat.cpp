@@ -28,6 +28,7 @@ struct Options {
   int seeds = 20;
   std::string plot;
   bool no_faults = false;
+  bool no_odometry_prior = false;
   double camera_hz = 15.0;
   int first_seed = 1;
   std::string place;  // only this place (default every place)
@@ -81,6 +82,7 @@ int run(const Options& opt, bool json) {
   LoopConfig config;
   config.camera = *cam;
   config.camera_hz = opt.camera_hz;
+  config.odometry_prior = !opt.no_odometry_prior;
   if (opt.trace) config.trace = stderr;
   auto chosen = std::find_if(world->routes.begin(), world->routes.end(),
                              [&](const sim::Route& r) { return opt.route.empty() || r.name == opt.route; });
@@ -131,21 +133,32 @@ int run(const Options& opt, bool json) {
   for (auto& th : pool) th.join();
   std::vector<double> err_cm, err_deg;
   int reached = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
-      anchors = 0;
+      anchors = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
   double blocked = 0.0;
+  std::vector<double> find_err, find_sigma;
+  int within_3_sigma = 0;
   for (std::size_t j = 0; j < jobs.size(); ++j) {
     const GoalRun& r = runs[j];
+    for (std::size_t i = 0; i < r.odometry_find_err_px.size(); ++i) {
+      find_err.push_back(r.odometry_find_err_px[i]);
+      find_sigma.push_back(r.odometry_find_sigma_px[i]);
+      within_3_sigma += r.odometry_find_err_px[i] <= 3.0 * r.odometry_find_sigma_px[i] ? 1 : 0;
+    }
     std::fprintf(stderr,
                  "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
-                 "%d not, %d rejected, %d stuck, %d anchors%s%s\n",
+                 "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors%s%s\n",
                  jobs[j].seed, r.place.c_str(), r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
-                 r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.rejected, r.stuck, r.anchors,
+                 r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors,
                  r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
     reached += r.reached;
     handoffs += r.handoffs;
     failures += r.handoff_failures;
     predicted += r.predicted_finds;
     unpredicted += r.unpredicted_finds;
+    predicted_after_gap += r.predicted_after_gap;
+    unpredicted_after_gap += r.unpredicted_after_gap;
+    odometry_predictions += r.odometry_predictions;
+    odometry_refused += r.odometry_refused;
     rejected += r.rejected;
     stuck += r.stuck;
     anchors += r.anchors;
@@ -166,6 +179,19 @@ int run(const Options& opt, bool json) {
   rep.add("blocked_s", blocked, "s");
   rep.add("finds_predicted", predicted);
   rep.add("finds_unpredicted", unpredicted);
+  rep.add("finds_predicted_after_gap", predicted_after_gap);
+  rep.add("finds_unpredicted_after_gap", unpredicted_after_gap);
+  rep.add("odometry_prediction_frames", odometry_predictions);
+  rep.add("odometry_refused_frames", odometry_refused);
+  // Markers found at an odometry-carried prediction: how far from it, and
+  // how many inside its 3-sigma window (radius: the worst axis).
+  rep.add("odometry_finds", static_cast<double>(find_err.size()));
+  rep.add("odometry_find_err_px_p50", percentile(find_err, 0.5), "px");
+  rep.add("odometry_find_sigma_px_p50", percentile(find_sigma, 0.5), "px");
+  rep.add("odometry_find_err_px_max",
+          find_err.empty() ? std::numeric_limits<double>::quiet_NaN() : *std::max_element(find_err.begin(), find_err.end()), "px");
+  rep.add("odometry_find_within_3sigma",
+          find_err.empty() ? std::numeric_limits<double>::quiet_NaN() : static_cast<double>(within_3_sigma) / find_err.size());
   rep.add("finds_rejected", rejected);
   rep.add("stuck", stuck);
   rep.add("anchors", anchors);
@@ -177,6 +203,8 @@ int run(const Options& opt, bool json) {
     goals.push_back({{"place", r.place}, {"reached", r.reached}, {"err_cm", r.err_cm}, {"err_deg", r.err_deg},
                      {"handoffs", r.handoffs}, {"handoff_failures", r.handoff_failures}, {"blocked_s", r.blocked_s},
                      {"finds_predicted", r.predicted_finds}, {"finds_unpredicted", r.unpredicted_finds},
+                     {"finds_predicted_after_gap", r.predicted_after_gap},
+                     {"finds_unpredicted_after_gap", r.unpredicted_after_gap},
                      {"finds_rejected", r.rejected}, {"stuck", r.stuck}, {"anchors", r.anchors},
                      {"reason", r.reason}});
   rep.add_json("goal_runs", goals);
@@ -204,6 +232,8 @@ Runner add_repeat(CLI::App& sub) {
       ->check(tools::whole_in(1, 256));
   sub.add_flag("--trace", opt->trace, "log each traversal to stderr (handoffs, servo error each second)");
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
+  sub.add_flag("--no-odometry-prior", opt->no_odometry_prior,
+               "predict from tracked markers only, not from the last fix carried by odometry across gaps");
   return [opt](bool json) { return run(*opt, json); };
 }
 

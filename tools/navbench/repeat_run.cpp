@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <ctime>
 #include <numbers>
 #include <random>
@@ -188,8 +189,13 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   // run reproduces exactly.
   pipeline::PredictorConfig pc;
   pc.focal_px = config.camera.focal_px();
+  pc.window_sigmas = config.repeat.predict_sigmas;
+  pc.max_window_px = config.repeat.predict_max_window_px;
   pipeline::KeyScenePredictor predictor(pc);
   pipeline::KnownScene known;
+  pipeline::LastFix fix;
+  bool after_gap = false;
+  std::size_t events_seen = 0;
   pipeline::PredictorInput predictor_in;
   pipeline::MarkerPredictions predictions;
   pipeline::VelocityCommand cmd;
@@ -203,8 +209,34 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
       const auto out =
           rep.step(loop.grey(), loop.frame_seq(), pipeline::odometry_sample(loop.odometry()), loop.t(), &predictions);
       note_step(config, began);
+      const bool in_gap = std::strcmp(out.status->reason, "replaying the taught odometry across a gap") == 0;
+      if (after_gap && !in_gap) {
+        run.predicted_after_gap += out.status->predicted_finds - run.predicted_finds;
+        run.unpredicted_after_gap += out.status->unpredicted_finds - run.unpredicted_finds;
+      }
+      if (in_gap) after_gap = true;
+      else if (rep.events().size() > events_seen) after_gap = false;
+      events_seen = rep.events().size();
+      run.predicted_finds = out.status->predicted_finds;
+      run.unpredicted_finds = out.status->unpredicted_finds;
       rep.predictor_input(predictor_in);
-      pipeline::predict_markers(predictor_in, config.camera, predictor, known, predictions);
+      // The markers found now where the last frame's carried prediction put
+      // them (their ids, whichever key scene the input names now).
+      if (predictions.by_odometry && predictions.failure == 0)
+        for (int i = 0; i < predictions.count; ++i)
+          for (int j = 0; j < predictor_in.count; ++j) {
+            if (predictor_in.id[j] != predictions.id[i] || !predictor_in.seen[j]) continue;
+            const auto px = config.camera.pixel_from_level({predictor_in.u[j], predictor_in.v[j]});
+            if (!px) break;
+            run.odometry_find_err_px.push_back(std::hypot(px->x - predictions.x[i], px->y - predictions.y[i]));
+            run.odometry_find_sigma_px.push_back(predictions.sigma_px[i]);
+            break;
+          }
+      if (config.odometry_prior) pipeline::predict_markers(predictor_in, config.camera, predictor, known, fix, predictions);
+      else pipeline::predict_markers(predictor_in, config.camera, predictor, known, predictions);
+      run.odometry_predictions += predictions.by_odometry && predictions.failure == 0 ? 1 : 0;
+      run.odometry_refused +=
+          predictions.failure == static_cast<uint8_t>(pipeline::PredictFailure::WindowTooLarge) ? 1 : 0;
       cmd = out.command;
       const auto& p = loop.frame_truth().camera.position;
       run.path.emplace_back(p[0], p[1]);

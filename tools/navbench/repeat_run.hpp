@@ -33,6 +33,9 @@ struct LoopConfig {
   double sensor_noise = 1.5;   // grey levels
   pipeline::TeacherConfig teacher;
   pipeline::RepeatConfig repeat;
+  // The predictor carries its last fix by odometry across gaps (LastFix);
+  // off: predictions from tracked markers only, as before.
+  bool odometry_prior = true;
   // When set, the time of every tracking-loop step (Teacher::step or
   // Repeater::step, one frame each) is appended, in milliseconds
   // (navbench step).
@@ -81,6 +84,14 @@ struct GoalRun {
   double err_cm = 0.0, err_deg = 0.0;
   int handoffs = 0, handoff_failures = 0, turret_corrections = 0;
   int predicted_finds = 0, unpredicted_finds = 0, rejected = 0, stuck = 0, anchors = 0;  // RepeatStatus's
+  // Of those finds, the ones from a gap's end to the handoff that followed it.
+  int predicted_after_gap = 0, unpredicted_after_gap = 0;
+  // Frames whose predictions were the last fix carried by odometry, and
+  // frames where every such window exceeded the search limit.
+  int odometry_predictions = 0, odometry_refused = 0;
+  // Each marker found where the previous frame's odometry-carried prediction
+  // placed it: its distance from the prediction and the prediction's 1-sigma.
+  std::vector<double> odometry_find_err_px, odometry_find_sigma_px;
   double blocked_s = 0.0, seconds = 0.0;
   std::string reason;
   std::vector<cv::Point2d> path;  // the true camera positions

@@ -47,6 +47,14 @@ struct PredictorInput {
   bool seen[kMax] = {};
   float u[kMax] = {}, v[kMax] = {};
   uint64_t frame_seq = 0;
+  // The robot's odometry at frame_seq (also across a gap, key_scene 0), by
+  // which the predictor carries its last visual fix to a key scene none of
+  // whose markers is tracked; and the key scene's taught pose in its
+  // sequence's odometry (the robot's centre and the turret's heading).
+  bool odometry_known = false;
+  double odo_x_m = 0.0, odo_y_m = 0.0, odo_turret_rad = 0.0;
+  uint32_t key_sequence = 0;  // 0: no taught pose
+  double key_x_m = 0.0, key_y_m = 0.0, key_turret_rad = 0.0;
 };
 
 // predictor -> tracking loop (latest value): the view's offset from the key
@@ -57,6 +65,11 @@ struct MarkerPredictions {
   uint32_t key_scene = 0;  // 0: none
   uint8_t failure = 0;     // pipeline::PredictFailure of the offset; 0: located
   int used_points = 0;     // markers the offset rests on
+  // The offset is the last visual fix carried by the odometry (no two
+  // markers tracked): predict_markers publishes only the markers whose
+  // window fits the search limit, and says how many it refused.
+  bool by_odometry = false;
+  int refused_wide = 0;
   float right_m = 0.0f, forward_m = 0.0f, yaw_rad = 0.0f;
   int count = 0;
   uint32_t id[kMax] = {};

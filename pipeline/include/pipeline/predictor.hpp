@@ -61,6 +61,7 @@ enum class PredictFailure : uint8_t {
   Inconsistent,         // most observations far off the best fit: not one planar motion
   NotConverged,
   NoDepth,              // the markers seen (or the one asked about) have no depth in the map
+  WindowTooLarge,       // carried by odometry, every window would exceed the search limit
 };
 // A short token ("baseline_too_short") for JSON and logs.
 const char* failure_name(PredictFailure f);
@@ -79,11 +80,15 @@ struct FloorPose {
 };
 ViewOffset offset_between(const FloorPose& key, const FloorPose& view);
 
-// The odometry's word on a view's offset, with independent 1-sigma errors.
+// The odometry's word on a view's offset, with independent 1-sigma errors,
+// or (correlated) the full covariance of (right, forward, yaw) when
+// `correlated`: KeyScenePredictor then uses it, PlanarPredictor the sigmas.
 struct MotionPrior {
   bool known = false;
   ViewOffset mean;
   double sigma_right_m = 0.05, sigma_forward_m = 0.05, sigma_yaw_rad = 0.02;
+  bool correlated = false;
+  cv::Matx33d cov = cv::Matx33d::zeros();
 };
 // Odometry error grows with the distance travelled between the two poses.
 struct OdometryNoise {
@@ -105,6 +110,22 @@ struct PredictorConfig {
   // (two markers at one ground position, or at camera height, and no
   // odometry), however the normal matrix's conditioning looks in floats.
   double max_offset_sigma_m = 1.0, max_offset_sigma_rad = 0.35;
+  // Carrying the last visual fix by odometry (predict_markers with a
+  // LastFix): 1-sigma translation per metre, heading per metre and per
+  // radian turned, of this run's odometry since the fix and of the taught
+  // odometry between the fix's key scene and the one predicted. The
+  // Nomad's base never rotates and its turret encoder does not drift: the
+  // heading errs little. (nomad-sim's odometry: 5 mm per sqrt(m) and 0.3%
+  // slip, about half of this per metre.)
+  double odometry_sigma_per_m = 0.01;
+  double odometry_rad_per_m = 0.002;
+  double odometry_rad_per_rad = 0.005;
+  // ... and the Repeater's search limit (RepeatConfig::predict_sigmas,
+  // predict_max_window_px): a marker whose window, this many 1-sigmas,
+  // exceeds it is not predicted (the Repeater clamps a window, so a wider
+  // one would be searched too narrowly, and its wide search not at all).
+  double window_sigmas = 3.0;
+  double max_window_px = 30.0;
 };
 
 struct Prediction {
@@ -259,11 +280,42 @@ class KeyScenePredictor {
 
 static_assert(PredictorInput::kMax == kPredictMaxPoints);
 
+// The predictor thread's memory across frames: the last visual fix (the view
+// located by two or more tracked markers of a key scene, with the input's
+// odometry), as the camera's pose in that key scene's sequence's taught
+// odometry with its covariance, and this run's odometry driven since.
+struct LastFix {
+  bool valid = false;
+  uint32_t sequence = 0;
+  FloorPose camera;                       // in the sequence's taught odometry
+  cv::Matx33d cov = cv::Matx33d::zeros();  // of (x, y, heading)
+  FloorPose odometry_camera;              // by this run's odometry then
+  double driven_m = 0.0, turned_rad = 0.0;  // since the fix
+  bool have_last = false;                 // the previous input's odometry, to integrate
+  double last_x_m = 0.0, last_y_m = 0.0, last_turret_rad = 0.0;
+};
+
+// The camera's floor pose from the robot's (centre, turret) pose.
+FloorPose camera_pose(double x_m, double y_m, double turret_rad, double mount_forward_m);
+// The prior on the view's offset from key scene `key` (its taught camera
+// pose in the fix's sequence): the fix carried by the odometry from
+// `fix.odometry_camera` to `now`, the covariance grown by the noise per
+// metre driven and turned (config's odometry_*). Unknown when the fix is
+// not valid.
+MotionPrior carried_prior(const LastFix& fix, const FloorPose& now, const FloorPose& key, const PredictorConfig& config);
+
 // The predictor thread's one step: the view's offset from the input's key
 // scene by the markers tracked now (KeyScenePredictor), then, for each marker
 // not tracked, its pixel and 1-sigma radius. Markers with no depth in the map
 // neither locate nor get a prediction. `scene` is scratch; nothing allocates.
+// With `fix`: when fewer than two tracked markers locate the view (after a
+// gap: none), the last fix carried by the input's odometry is the prior
+// (with the one marker, if any), and only markers whose window fits the
+// predictor config's search limit are published (by_odometry; all refused:
+// WindowTooLarge). A fix is taken from every view two markers locate.
 void predict_markers(const PredictorInput& in, const CameraModel& camera, KeyScenePredictor& predictor,
                      KnownScene& scene, MarkerPredictions& out);
+void predict_markers(const PredictorInput& in, const CameraModel& camera, KeyScenePredictor& predictor,
+                     KnownScene& scene, LastFix& fix, MarkerPredictions& out);
 
 }  // namespace pipeline
