@@ -343,8 +343,20 @@ Status copy_old_file(std::span<const uint8_t> old, mode_t mode, const std::strin
   Status s = write_all(fd, old.data(), old.size(), tmp);
   if (s.ok() && ::fsync(fd) != 0) s = os_error("cannot fsync", tmp);
   ::close(fd);
-  if (s.ok() && ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, kept.c_str(), RENAME_NOREPLACE) != 0)
-    s = os_error("cannot keep the old map as", kept);
+  if (s.ok() && upgrade_rename_noreplace(tmp.c_str(), kept.c_str()) != 0) {
+    // Some FUSE and network filesystems refuse rename's flags (EINVAL). The
+    // map's lock keeps other upgraders out, so a look for the name and then
+    // a plain rename is as safe there; a name taken is EEXIST as before.
+    struct stat k {};
+    if (errno != EINVAL) {
+      s = os_error("cannot keep the old map as", kept);
+    } else if (::lstat(kept.c_str(), &k) == 0) {
+      errno = EEXIST;
+      s = os_error("cannot keep the old map as", kept);
+    } else if (errno != ENOENT || ::rename(tmp.c_str(), kept.c_str()) != 0) {
+      s = os_error("cannot keep the old map as", kept);
+    }
+  }
   if (!s.ok()) ::unlink(tmp.c_str());
   return s;
 }
@@ -463,6 +475,9 @@ Status upgrade(const std::string& path, uint32_t from, uint64_t records, int& fd
 }  // namespace
 
 int (*upgrade_link)(const char* from, const char* to) = ::link;
+int (*upgrade_rename_noreplace)(const char* from, const char* to) = [](const char* from, const char* to) {
+  return ::renameat2(AT_FDCWD, from, AT_FDCWD, to, RENAME_NOREPLACE);
+};
 
 std::string snapshot_temp_path(const std::string& path) { return path + ".tmp"; }
 

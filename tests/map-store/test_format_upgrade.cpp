@@ -16,6 +16,7 @@
 #include <chrono>
 #include <cstring>
 #include <filesystem>
+#include <optional>
 #include <thread>
 
 #include "map_fixtures.hpp"
@@ -355,9 +356,22 @@ struct NoHardLinks {
   ~NoHardLinks() { mapstore::upgrade_link = ::link; }
 };
 
+// The copy's rename without replacing refused as by a filesystem that has
+// no rename flags (EINVAL), for one scope.
+struct NoRenameFlags {
+  int (*const saved)(const char*, const char*) = mapstore::upgrade_rename_noreplace;
+  NoRenameFlags() {
+    mapstore::upgrade_rename_noreplace = [](const char*, const char*) {
+      errno = EINVAL;
+      return -1;
+    };
+  }
+  ~NoRenameFlags() { mapstore::upgrade_rename_noreplace = saved; }
+};
+
 }  // namespace
 
-TEST_CASE("map format 4: where link() is refused (vfat), the upgrade keeps the old file as a copy; a crash's copy is reused") {
+TEST_CASE("map format 4: where link() is refused (vfat), the upgrade keeps the old file as a copy, also where rename has no flags; a crash's copy is reused") {
   TempDir dir;
   const std::string path = dir.file("v2.navmap");
   const std::string kept = path + ".v2";
@@ -385,9 +399,25 @@ TEST_CASE("map format 4: where link() is refused (vfat), the upgrade keeps the o
   fixtures::write_bytes(path, bytes);
   CHECK(contains(append_one(path, live, r), "kept as " + kept + " (a copy"));
   CHECK_FALSE(std::filesystem::exists(kept + ".1"));
+  // A filesystem that also refuses rename's no-replace flag (EINVAL, some
+  // FUSE and network ones): the copy still takes its name, and a name taken
+  // by another file is still passed over for MAP.v2.1.
+  fixtures::write_bytes(path, bytes);
+  std::filesystem::remove(kept);
+  std::optional<NoRenameFlags> no_flags(std::in_place);
+  CHECK(contains(append_one(path, live, r), "kept as " + kept + " (a copy"));
+  CHECK(fixtures::read_bytes(kept) == bytes);
+  CHECK_FALSE(std::filesystem::exists(kept + ".tmp"));
+  fixtures::write_bytes(path, bytes);
+  fixtures::write_bytes(kept, {1, 2, 3});
+  CHECK(contains(append_one(path, live, r), "kept as " + kept + ".1 (a copy"));
+  CHECK(fixtures::read_bytes(kept + ".1") == bytes);
+  CHECK(fixtures::read_bytes(kept) == std::vector<uint8_t>{1, 2, 3});
+  no_flags.reset();
   // Any other refusal of link() is an error, not a copy.
   fixtures::write_bytes(path, bytes);
   std::filesystem::remove(kept);
+  std::filesystem::remove(kept + ".1");
   mapstore::upgrade_link = [](const char*, const char*) {
     errno = EIO;
     return -1;

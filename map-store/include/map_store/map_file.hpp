@@ -174,5 +174,10 @@ class MapFile {
 // Test seam: the link(2) by which an upgrade keeps the old file. A test
 // points it at one that fails as vfat's does (EPERM) to take the copy path.
 extern int (*upgrade_link)(const char* from, const char* to);
+// Test seam: the rename(2) without replacing by which the copy made where
+// there are no hard links takes its name (renameat2, RENAME_NOREPLACE). A
+// test points it at one that refuses the flag (EINVAL), as some FUSE and
+// network filesystems do, to take the plain rename after a look.
+extern int (*upgrade_rename_noreplace)(const char* from, const char* to);
 
 }  // namespace mapstore
