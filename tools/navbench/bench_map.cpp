@@ -492,6 +492,10 @@ int run(const Options& opt, bool json) {
   rep.add("open_1km_decode_cpu_ms", o.decode_cpu_ms,
           "ms (then decode_deferred of its templates and thumbnails: navd's navigator worker, after the open)");
   rep.add("open_1km_eager_cpu_ms", o.eager_cpu_ms, "ms (MapFile::open decoding everything at once, once)");
+  // The deferral moves the decoding, it does not remove it: navd takes no
+  // teach start, repeat or where until both are done.
+  rep.add("open_1km_ready_cpu_ms", o.warm_cpu_ms + o.decode_cpu_ms,
+          "ms (open + decode: CPU before navd can teach, repeat or locate on it)");
   rep.add("open_1km_key_scenes", static_cast<double>(o.key_scenes));
   rep.add("open_1km_bytes", static_cast<double>(o.bytes), "B");
   rep.add("open_1km_density", o.density, "key scenes per m");
