@@ -607,9 +607,17 @@ bool Repeater::taught_position(uint32_t sequence, cv::Point2d& at) const {
   return true;
 }
 
-double Repeater::off_trail(std::size_t around) const {
+double Repeater::off_trail(std::size_t from, std::size_t around) const {
   const std::size_t last = path_.steps.size() - 1;
-  const std::size_t lo = around > 3 ? around - 3 : 0, hi = std::min(last, around + 1);
+  // The trail from `from` (or further back) to just past `around`, reaching
+  // at least trail_back_m back along the path: counted in key scenes (3
+  // back), a turn on the spot's dozen key scenes at one spot, or a slow
+  // stretch's dense ones, left only that spot in the window, and the base
+  // short of it along the trail counted as off it (l_corner's corner, 0.13 m
+  // where the base stood on the approach; 0.24 m 3 m further on).
+  std::size_t lo = std::min(from, around > 3 ? around - 3 : 0);
+  while (lo > 0 && path_.steps[around].metres - path_.steps[lo].metres < config_.trail_back_m) --lo;
+  const std::size_t hi = std::min(last, around + 1);
   cv::Point2d p;
   if (!taught_position(scene_at(std::min(around, last)).sequence, p)) return -1.0;
   double best = -1.0;
@@ -686,8 +694,14 @@ VelocityCommand Repeater::servo(double t_s) {
   const bool on_the_spot =
       target_ > from && path_.steps[target_].metres - path_.steps[from].metres < config_.on_the_spot_m;
   const TaughtMotion motion = taught_motion(on_the_spot, goal && final_target);
+  // At the goal of a turn on the spot the law stops translating once the
+  // base moves away from the taught spot by the odometry (the trail frame).
+  cv::Point2d at;
+  const double spot_off = motion == TaughtMotion::turn_at_goal && taught_position(K.sequence, at)
+                              ? cv::norm(at - cv::Point2d(K.pose.x_m, K.pose.y_m))
+                              : -1.0;
   const ServoOutput out = law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target,
-                                    speed_bound(from, target_), tolerance, motion);
+                                    speed_bound(from, target_), tolerance, motion, spot_off);
   if (goal && final_phase_since_s_ < 0 && out.solution.ok && out.solution.motion_px < config_.servo.final_phase_px)
     final_phase_since_s_ = t_s;
   status_.pixel_error = out.solution.rms_px;
@@ -744,7 +758,9 @@ VelocityCommand Repeater::servo(double t_s) {
     if (target_ == last_step) {
       mode_ = Mode::Done;
       status_.state = RepeatState::Arrived;
-      status_.reason = settling ? "at the goal, within the loose tolerance" : "at the goal";
+      status_.reason = out.turned_only ? "at the goal, turned to only: translating there moved the base off or the error up"
+                       : settling      ? "at the goal, within the loose tolerance"
+                                       : "at the goal";
       return {};
     }
     handoff_after_ = Leg::Servo;
@@ -1002,7 +1018,8 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   }
   // Driving: how far the odometry is from the taught trail.
   if (mode_ == Mode::Servo || mode_ == Mode::Gap) {
-    const double off = off_trail(mode_ == Mode::Gap ? schedule_.legs[leg_].to : target_);
+    const Leg& L = schedule_.legs[leg_];
+    const double off = mode_ == Mode::Gap ? off_trail(L.from, L.to) : off_trail(target_, target_);
     status_.off_trail_m = std::max(0.0, off);
     status_.max_off_trail_m = std::max(status_.max_off_trail_m, status_.off_trail_m);
     if (config_.max_off_trail_m > 0 && off > config_.max_off_trail_m) {

@@ -388,11 +388,37 @@ void ServoLaw::creep(CameraVelocity& u) const {
 }
 
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                           double speed_bound, double tolerance_px, TaughtMotion motion) {
+                           double speed_bound, double tolerance_px, TaughtMotion motion, double spot_off_m) {
   ServoOutput out;
   ServoLawConfig solve = config_;
   if (motion != TaughtMotion::turn_at_goal) solve.side_damping = 0.0;
-  out.solution = motion == TaughtMotion::turn ? solve_turn(points, config_) : solve_camera_velocity(points, solve);
+  // The goal of a turn on the spot: the whole law while its error does not
+  // grow and the base does not move away from the spot; then the turn alone.
+  bool solved = false;
+  if (motion == TaughtMotion::turn_at_goal && !spot_turn_only_) {
+    out.solution = solve_camera_velocity(points, solve);
+    solved = true;
+    // A marker joining or leaving the set changes the error without any
+    // motion (l_corner's corner: 13.8 to 16.9 px as a sixth came in): the
+    // least error is counted again from there.
+    if (points.size() != spot_points_) spot_least_px_ = -1.0, spot_points_ = points.size();
+    if (out.solution.ok) {
+      const double e = out.solution.motion_px;
+      spot_least_px_ = spot_least_px_ < 0 ? e : std::min(spot_least_px_, e);
+      spot_turn_only_ = e > std::max(spot_least_px_ * config_.spot_rise_ratio, spot_least_px_ + config_.spot_rise_px);
+    }
+    if (spot_off_m >= 0) {
+      spot_least_m_ = spot_least_m_ < 0 ? spot_off_m : std::min(spot_least_m_, spot_off_m);
+      spot_turn_only_ = spot_turn_only_ || spot_off_m > spot_least_m_ + config_.spot_margin_m;
+    }
+    if (spot_turn_only_) settled_ = 0, solved = false;
+  }
+  if (motion == TaughtMotion::turn_at_goal && spot_turn_only_) {
+    motion = TaughtMotion::turn;
+    out.turned_only = true;
+  }
+  if (!solved)
+    out.solution = motion == TaughtMotion::turn ? solve_turn(points, config_) : solve_camera_velocity(points, solve);
   if (!out.solution.ok) {
     settled_ = 0;
     return out;  // hold

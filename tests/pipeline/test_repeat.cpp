@@ -634,7 +634,8 @@ void teach_and_repeat(const std::string& name) {
     CAPTURE(seed);
     MESSAGE(name << " seed " << seed << " -> " << first->name << ": " << std::string(r.reached ? "reached" : "NOT reached") << " ("
                  << r.reason << "), " << r.err_cm << " cm, " << r.err_deg << " deg, " << r.handoffs << " handoffs, "
-                 << r.handoff_failures << " failed, blocked " << r.blocked_s << " s");
+                 << r.handoff_failures << " failed, blocked " << r.blocked_s << " s, off the trail at most "
+                 << r.max_off_trail_m << " m");
     CHECK(r.reached);
     CHECK(r.handoff_failures == 0);
     CHECK(r.err_cm <= 2.0);

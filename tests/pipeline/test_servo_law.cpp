@@ -100,6 +100,7 @@ void drive(Robot& r, const pipeline::VelocityCommand& c, const fio::DriverConfig
 
 struct Run {
   bool reached = false;
+  bool turned_only = false;  // ServoOutput::turned_only when it ended
   double err_m = 1e9, err_deg = 1e9, seconds = 0;
   double max_base_m = 0;       // farthest the base went from where it started
   double max_turret_radps = 0;  // fastest turret rate commanded
@@ -109,7 +110,7 @@ struct Run {
 Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double max_s = 90.0,
              double speed_bound = 0.3, double depth_m = 0.0,
              pipeline::TaughtMotion motion = pipeline::TaughtMotion::travel,
-             const pipeline::ServoLawConfig& config = {}, double tolerance_px = 0.0) {
+             const pipeline::ServoLawConfig& config = {}, double tolerance_px = 0.0, bool odometry = false) {
   pipeline::ServoLaw law(config);
   const Goal g = goal_of(target, pts);
   const double dt = 1.0 / 15.0;
@@ -118,7 +119,11 @@ Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double m
   for (double t = 0; t < max_s; t += dt) {
     const auto pv = view(r, pts, g, depth_m);
     run.fewest_points = std::min(run.fewest_points, pv.size());
-    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound, tolerance_px, motion);
+    // The odometry, when given, is exact: the base's distance from the
+    // target's spot.
+    const double spot_off = odometry ? std::hypot(r.x - target.x, r.y - target.y) : -1.0;
+    const auto out = law.step(pv, {r.steer, r.turret}, true, speed_bound, tolerance_px, motion, spot_off);
+    run.turned_only = out.turned_only;
     if (out.reached) {
       run.reached = true;
       run.seconds = t;
@@ -132,6 +137,26 @@ Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double m
   run.err_m = std::hypot(a.cx - b.cx, a.cy - b.cy);
   run.err_deg = std::abs(std::remainder(a.th - b.th, 2 * std::numbers::pi)) * 180.0 / std::numbers::pi;
   return run;
+}
+
+// Just after a corner: the target heads north with the scene turned with
+// it; the robot stands 4 cm right of the taught spot, its turret `short_deg`
+// short of the target's heading and its wheels still pointing the way it
+// came (east).
+struct Corner {
+  Robot target, start;
+  std::vector<Pt3> north;
+};
+Corner corner_start(double short_deg) {
+  const double deg = std::numbers::pi / 180.0;
+  Corner c;
+  c.target.turret = c.target.steer = 90 * deg;
+  for (const auto& p : spread_scene()) c.north.push_back({-p.y, p.x, p.h});
+  c.start = c.target;
+  c.start.turret -= short_deg * deg;
+  c.start.x += 0.04;
+  c.start.steer = 0.0;
+  return c;
 }
 
 }  // namespace
@@ -491,17 +516,8 @@ TEST_CASE("servo law: towards a handoff point of a turn on the spot only the tur
   // 1.6 m east while the error stayed at 26 px and the turret turned 8
   // degrees past the goal. Turning alone, the turret reaches the taught
   // heading and the base never moves.
-  const auto pts = spread_scene();
-  const double deg = std::numbers::pi / 180.0;
-  Robot target;
-  target.turret = target.steer = 90 * deg;
-  std::vector<Pt3> north;
-  for (const auto& p : pts) north.push_back({-p.y, p.x, p.h});
-  Robot start = target;
-  start.turret -= 12 * deg;
-  start.x += 0.04;  // 4 cm right of the taught spot
-  start.steer = 0.0;
-  const Run run = servo_to(start, target, north, 30.0, 0.08, 12.0, pipeline::taught_motion(true, false), {}, 2.0);
+  const Corner c = corner_start(12.0);
+  const Run run = servo_to(c.start, c.target, c.north, 30.0, 0.08, 12.0, pipeline::taught_motion(true, false), {}, 2.0);
   MESSAGE("handoff point on the spot, base 4 cm off: " << std::string(run.reached ? "reached" : "NOT reached") << " in "
                                                         << run.seconds << " s, heading off by " << run.err_deg
                                                         << " deg, base moved " << run.max_base_m * 100 << " cm");
@@ -564,18 +580,9 @@ TEST_CASE("servo law: a goal of a turn on the spot long in its final phase is ju
   static_assert(pipeline::taught_motion(false, true) == pipeline::TaughtMotion::travel);
   static_assert(pipeline::taught_motion(true, false) == pipeline::TaughtMotion::turn);
   static_assert(pipeline::taught_motion(true, true) == pipeline::TaughtMotion::turn_at_goal);
-  const auto pts = spread_scene();
-  const double deg = std::numbers::pi / 180.0;
-  Robot target;
-  target.turret = target.steer = 90 * deg;
-  std::vector<Pt3> north;
-  for (const auto& p : pts) north.push_back({-p.y, p.x, p.h});
-  Robot start = target;
-  start.turret -= 12 * deg;
-  start.x += 0.04;  // 4 cm right of the taught spot
-  start.steer = 0.0;
+  const Corner c = corner_start(12.0);
   const double loose = pipeline::RepeatConfig{}.goal_loose_px;
-  const Run run = servo_to(start, target, north, 60.0, 0.08, 0.0, pipeline::taught_motion(true, true), {}, loose);
+  const Run run = servo_to(c.start, c.target, c.north, 60.0, 0.08, 0.0, pipeline::taught_motion(true, true), {}, loose);
   MESSAGE("settling goal on the spot, base 4 cm off, " << loose << " px: "
                                                        << std::string(run.reached ? "reached" : "NOT reached") << " at "
                                                        << run.err_m * 100 << " cm, " << run.err_deg << " deg in "
@@ -583,4 +590,44 @@ TEST_CASE("servo law: a goal of a turn on the spot long in its final phase is ju
   CHECK(run.reached);
   CHECK(run.err_m < 0.02);
   CHECK(run.err_deg < 0.5);
+}
+
+TEST_CASE("servo law: at the goal of a turn on the spot on the map's default depths the base is not driven away") {
+  // Review H6 #12 (/tmp/h6probe/servo_probe.cpp): the turret 1 degree short,
+  // the base 4 cm off, every marker at the 12 m default while they stand 2
+  // to 7 m away. The damped whole law turned the turret, then drove the
+  // base the wrong way, its error growing from 0.42 px at 5 s on: 59 cm
+  // driven in 30 s, never reached. Now the base translates only while the
+  // whole law's error does not grow (and, with odometry, while the base
+  // does not move off the spot); then the turret alone turns.
+  const Corner c = corner_start(1.0);
+  const auto motion = pipeline::taught_motion(true, true);
+  pipeline::ServoLawConfig unbounded;  // the law before the bound
+  unbounded.spot_rise_px = unbounded.spot_margin_m = 1e9;
+  const Run away = servo_to(c.start, c.target, c.north, 30.0, 0.08, 12.0, motion, unbounded);
+  MESSAGE("unbounded: " << std::string(away.reached ? "reached" : "NOT reached") << ", base driven "
+                        << away.max_base_m * 100 << " cm");
+  CHECK(away.max_base_m > 0.3);  // the drive-off the bound stops
+  for (const bool odometry : {false, true}) {
+    const Run run = servo_to(c.start, c.target, c.north, 30.0, 0.08, 12.0, motion, {}, 0.0, odometry);
+    MESSAGE("goal on the spot, default depths, " << std::string(odometry ? "with" : "without") << " odometry: "
+                                                 << std::string(run.reached ? "reached" : "NOT reached") << " in "
+                                                 << run.seconds << " s at " << run.err_m * 100 << " cm, " << run.err_deg
+                                                 << " deg, base moved at most " << run.max_base_m * 100 << " cm"
+                                                 << std::string(run.turned_only ? ", turned to only" : ""));
+    CHECK(run.max_base_m < 0.03);
+    CHECK(run.err_m < 0.06);
+    // The turn that best explains an error with the base off: the offset
+    // shows as a turn of its own (4 cm at 2 to 7 m: 0.3 to 1.1 degrees).
+    CHECK(run.err_deg < 1.0);
+    CHECK(run.reached);
+    CHECK(run.turned_only);
+  }
+  // On true depths the whole law still removes the base's offset.
+  const Run true_depths = servo_to(c.start, c.target, c.north, 30.0, 0.08, 0.0, motion, {}, 0.0, true);
+  MESSAGE("true depths: " << std::string(true_depths.reached ? "reached" : "NOT reached") << " at "
+                          << true_depths.err_m * 100 << " cm");
+  CHECK(true_depths.reached);
+  CHECK_FALSE(true_depths.turned_only);
+  CHECK(true_depths.err_m < 0.005);
 }

@@ -146,10 +146,10 @@ int run(const Options& opt, bool json) {
     }
     std::fprintf(stderr,
                  "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
-                 "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors%s%s\n",
+                 "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors, off the trail at most %.3f m%s%s\n",
                  jobs[j].seed, r.place.c_str(), r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
                  r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors,
-                 r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
+                 r.max_off_trail_m, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
     reached += r.reached;
     handoffs += r.handoffs;
     failures += r.handoff_failures;

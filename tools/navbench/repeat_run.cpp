@@ -265,6 +265,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   run.rejected = st.rejected;
   run.stuck = st.stuck;
   run.anchors = st.anchors;
+  run.max_off_trail_m = st.max_off_trail_m;
   run.blocked_s = st.blocked_s;
   run.seconds = loop.t();
   run.events = rep.events();

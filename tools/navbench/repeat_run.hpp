@@ -93,6 +93,7 @@ struct GoalRun {
   // placed it: its distance from the prediction and the prediction's 1-sigma.
   std::vector<double> odometry_find_err_px, odometry_find_sigma_px;
   double blocked_s = 0.0, seconds = 0.0;
+  double max_off_trail_m = 0.0;  // RepeatStatus's: the most the odometry strayed from the taught trail
   std::string reason;
   std::vector<cv::Point2d> path;  // the true camera positions
   std::vector<pipeline::HandoffEvent> events;

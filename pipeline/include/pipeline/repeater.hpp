@@ -150,11 +150,14 @@ struct RepeatConfig {
   double frame_max_condition = 15.0;
   double frame_blend = 0.1;
   // Held for good when the odometry strays further than this from the
-  // taught trail (0: never). Off by default: at 0.3 m it held the closed
-  // loops' repeats (l_corner to door-a at 7.5 Hz, corridor to its end)
-  // metres from their goals where they had been reached, so the frame or
-  // the trail window is wrong somewhere not yet found.
+  // taught trail (0: never) over the last trail_back_m of it before the
+  // target (and a gap's whole trail). Off by default still: at 15 Hz the
+  // closed loops stay within 0.10 m (corridor) and 0.25 m (l_corner's
+  // door-b) now that the window is in metres (off_trail()), but at 7.5 Hz
+  // l_corner's door-a reaches 0.38 m (seed 1) and seed 2 was held at 0.46 m
+  // at the start (test_pipeline -tc='repeat: l_corner*'), cause not found.
   double max_off_trail_m = 0.0;
+  double trail_back_m = 1.0;
   double default_depth_m = 12.0;      // a marker without a depth estimate (too little parallax while teaching: far)
   double default_depth_var = 36.0;
   double min_speed_mps = 0.08;        // floor under the taught speed bound
@@ -306,9 +309,10 @@ class Repeater {
   // The odometry's position in the taught sequence's frame; false before
   // the trail frame is placed for that sequence.
   bool taught_position(uint32_t sequence, cv::Point2d& at) const;
-  // Distance of the odometry from the taught trail around path step
-  // `around`; negative when unknown.
-  double off_trail(std::size_t around) const;
+  // Distance of the odometry from the taught trail from path step `from`
+  // (and trail_back_m before `around`) to just past `around`; negative when
+  // unknown.
+  double off_trail(std::size_t from, std::size_t around) const;
 
   const mapstore::Map& map_;
   CameraModel camera_;

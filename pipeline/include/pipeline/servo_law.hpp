@@ -113,6 +113,18 @@ struct ServoLawConfig {
   // quantum, 1.3 mm/s and 0.05 deg/s, rounds to nothing).
   double final_min_trans_mps = 0.006;
   double final_min_turret_radps = 0.004;
+  // The goal of a turn on the spot (TaughtMotion::turn_at_goal) is servoed
+  // by the whole law, whose translation comes from markers at the map's
+  // default depth: it can be read wrong and drive the base away (H6's probe:
+  // 59 cm from a 4 cm start, the error growing all the way). So the base
+  // translates only while that law's error does not grow: once it is
+  // spot_rise_px and spot_rise_ratio times over its least since the target
+  // was set, or the base is spot_margin_m further from the taught spot (by
+  // the caller's odometry) than it has been nearest, only the turret turns
+  // to that target from then on (ServoOutput::turned_only).
+  double spot_rise_px = 0.25;
+  double spot_rise_ratio = 1.25;
+  double spot_margin_m = 0.02;
   fio::DriverConfig limits;          // max_trans_mps, max_steer_radps, max_turret_radps
 };
 
@@ -167,6 +179,10 @@ struct ServoOutput {
   ServoSolution solution;
   bool passed = false;   // via-point: under the coarse tolerance
   bool reached = false;  // final: under the fine tolerance for settle_frames
+  // At a goal of a turn on the spot: the whole law's translation made the
+  // error grow or took the base away from the taught spot, so only the
+  // turret turns (and the tolerance is judged on the turn).
+  bool turned_only = false;
 };
 
 // What the taught motion to a target was; it decides the law used there.
@@ -178,7 +194,8 @@ enum class TaughtMotion {
   turn,          // towards a via-point or handoff point of a turn on the spot:
                  // only the turret turns (solve_turn)
   turn_at_goal,  // the goal of a turn on the spot: the whole law with
-                 // side_damping, which removes the base's offset too
+                 // side_damping, which removes the base's offset too, while
+                 // its error does not grow (spot_* in ServoLawConfig)
 };
 
 // The Repeater's choice, by what the target is, never by its tolerance (a
@@ -195,10 +212,13 @@ class ServoLaw {
   // `tolerance_px` > 0 replaces fine_tolerance_px for this target (a
   // handoff point needs less than the goal, a goal long in its final phase
   // is loosened). `motion` says which law (TaughtMotion); the tolerances
-  // are judged on the error that law can remove.
+  // are judged on the error that law can remove. `spot_off_m` (turn_at_goal
+  // only): the base's distance from the target's taught spot by odometry,
+  // negative when unknown.
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
-                   double speed_bound_mps, double tolerance_px = 0.0, TaughtMotion motion = TaughtMotion::travel);
-  void reset() { settled_ = 0, direction_ = 0; }
+                   double speed_bound_mps, double tolerance_px = 0.0, TaughtMotion motion = TaughtMotion::travel,
+                   double spot_off_m = -1.0);
+  void reset() { settled_ = 0, direction_ = 0, spot_least_px_ = spot_least_m_ = -1.0, spot_points_ = 0, spot_turn_only_ = false; }
   const ServoLawConfig& config() const { return config_; }
 
  private:
@@ -207,6 +227,11 @@ class ServoLaw {
   ServoLawConfig config_;
   int settled_ = 0;
   int direction_ = 0;
+  // turn_at_goal: the whole law's least error and the base's least distance
+  // from the spot since reset (-1: none yet), and whether it turns only now.
+  double spot_least_px_ = -1.0, spot_least_m_ = -1.0;
+  std::size_t spot_points_ = 0;  // the points the least error was seen with
+  bool spot_turn_only_ = false;
 };
 
 }  // namespace pipeline
