@@ -112,6 +112,7 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   stuck_until_s_ = -1.0;
   frame_ = {};
   off_trail_hold_ = false;
+  blind_m_ = 0.0;
   mode_ = Mode::Acquire;
   leg_ = 0;
   pending_handoff_ = true;  // begin_leg(0) on the first frame
@@ -452,37 +453,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   mode_since_s_ = t_s;
   law_.reset();
   if (L.kind == Leg::Gap) {
-    const auto& a = scene_at(L.from);
-    const auto& step = path_.steps[L.to];
-    const auto* seq = map_.sequence(step.sequence);
-    // The gaps that end the path are placed by the trail frame once a view
-    // has placed it: the robot may stand beside the key scene (a set at one
-    // depth let it drift there) and nothing after them corrects it. Earlier
-    // gaps stay anchored where the robot stands: the next set is sought
-    // from there, and on corridor seed 2 placing them by the frame lost
-    // the set after the gap at key scene 77.
-    const bool framed = only_gaps_after(schedule_, i) && frame_.by_view && frame_.sequence == a.sequence;
-    const double turn = framed ? frame_.turn : odo_.turret_rad - a.pose.turret_rad;
-    const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
-    const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
-    auto place = [&](double x, double y, double turret) {
-      const cv::Point2d p = to + rotated(cv::Point2d(x, y) - from, turn);
-      return cv::Point3d(p.x, p.y, turret + turn);
-    };
-    gap_path_.clear();
-    if (seq != nullptr && step.edge < seq->trails.size())
-      for (const auto& p : seq->trails[step.edge]) gap_path_.push_back(place(p.x_m, p.y_m, p.turret_rad));
-    const auto& b = scene_at(L.to);
-    gap_path_.push_back(place(b.pose.x_m, b.pose.y_m, b.pose.turret_rad));
-    gap_next_ = 0;
-    gap_start_s_ = t_s;
-    gap_driven_m_ = 0.0;
-    gap_last_ = {odo_.x_m, odo_.y_m};
-    for (auto& t : tracks_) t.live = t.wanted = false;
-    mode_ = Mode::Gap;
-    status_.target = b.id;
-    status_.reason = "replaying the taught odometry across a gap";
-    handoff_after_ = Leg::Gap;
+    begin_replay(config_.gap_max_m, t_s);
     return;
   }
   // The view's offset from the key scene the new set starts at, while the
@@ -513,18 +484,60 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   }
 }
 
+void Repeater::begin_replay(double budget_m, double t_s) {
+  const Leg& L = schedule_.legs[leg_];
+  const auto& a = scene_at(L.from);
+  // The gaps that end the path are placed by the trail frame once a view
+  // has placed it: the robot may stand beside the key scene (a set at one
+  // depth let it drift there) and nothing after them corrects it. Earlier
+  // gaps stay anchored where the robot stands: the next set is sought
+  // from there, and on corridor seed 2 placing them by the frame lost
+  // the set after the gap at key scene 77.
+  const bool framed = only_gaps_after(schedule_, leg_) && frame_.by_view && frame_.sequence == a.sequence;
+  const double turn = framed ? frame_.turn : odo_.turret_rad - a.pose.turret_rad;
+  const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
+  const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
+  auto place = [&](double x, double y, double turret) {
+    const cv::Point2d p = to + rotated(cv::Point2d(x, y) - from, turn);
+    return cv::Point3d(p.x, p.y, turret + turn);
+  };
+  // The taught trail of every step of the leg, each to its key scene.
+  gap_path_.clear();
+  for (std::size_t j = L.from + 1; j <= L.to; ++j) {
+    const auto& step = path_.steps[j];
+    const auto* seq = map_.sequence(step.sequence);
+    if (seq != nullptr && step.edge < seq->trails.size())
+      for (const auto& p : seq->trails[step.edge]) gap_path_.push_back(place(p.x_m, p.y_m, p.turret_rad));
+    const auto& b = scene_at(j);
+    gap_path_.push_back(place(b.pose.x_m, b.pose.y_m, b.pose.turret_rad));
+  }
+  const auto& b = scene_at(L.to);
+  gap_next_ = 0;
+  gap_start_s_ = t_s;
+  gap_driven_m_ = 0.0;
+  gap_budget_m_ = budget_m;
+  gap_last_ = {odo_.x_m, odo_.y_m};
+  for (auto& t : tracks_) t.live = t.wanted = false;
+  mode_ = Mode::Gap;
+  status_.target = b.id;
+  status_.reason = "replaying the taught odometry across a gap";
+  handoff_after_ = Leg::Gap;
+}
+
 VelocityCommand Repeater::replay(double t_s) {
   VelocityCommand cmd;
   const cv::Point2d here(odo_.x_m, odo_.y_m);
   gap_driven_m_ += cv::norm(here - gap_last_);
   gap_last_ = here;
-  if (t_s - gap_start_s_ > config_.gap_max_s || gap_driven_m_ > config_.gap_max_m) {
+  if (t_s - gap_start_s_ > config_.gap_max_s || gap_driven_m_ > gap_budget_m_) {
     // With a set still to servo, it says where the robot is; without one the
     // goal is missed however near the base stopped, and "arrived" would lie.
     if (only_gaps_after(schedule_, leg_)) {
       fail("the gap replay reached its bound before the goal");
       return cmd;
     }
+    status_.gap_m += gap_driven_m_;
+    blind_m_ += gap_driven_m_;
     status_.reason = "gap replay reached its bound";
     begin_leg(leg_ + 1, t_s, false);
     return cmd;
@@ -544,6 +557,7 @@ VelocityCommand Repeater::replay(double t_s) {
   const double turret_tolerance = last && goal ? config_.gap_goal_turret_rad : 0.01;
   if (last && dist < tolerance && std::abs(turret_err) < turret_tolerance) {
     status_.gap_m += gap_driven_m_;
+    blind_m_ += gap_driven_m_;
     begin_leg(leg_ + 1, t_s, false);
     return cmd;
   }
@@ -959,9 +973,23 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
           break;
         }
       }
+      // Not found while stopped: the leg's taught odometry is replayed to its
+      // last key scene, where the next set is sought, while the open-loop
+      // driving since the last servoed set stays within the gap bound. The
+      // first leg (the start is not known) and the goal's are never replayed.
+      const double leg_m = path_.steps[L.to].metres - path_.steps[L.from].metres;
+      const bool replayable = leg_ > 0 && leg_ + 1 < schedule_.legs.size() && L.to > L.from &&
+                              blind_m_ + leg_m <= config_.gap_max_m;
       if (waited > config_.handoff_timeout_s && !handoff_failed_logged_) {
         handoff_failed_logged_ = true;
-        if (leg_ > 0) record_handoff(t_s, false, "next marker set not found in time", n);
+        if (leg_ > 0)
+          record_handoff(t_s, false, replayable ? "next marker set not found in time: its leg replayed by odometry"
+                                                : "next marker set not found in time", n);
+      }
+      if (waited > config_.handoff_timeout_s && replayable) {
+        begin_replay(config_.gap_max_m - blind_m_, t_s);
+        status_.reason = "next marker set not found: replaying its leg's taught odometry";
+        break;
       }
       if (waited > config_.max_blocked_s) fail("no valid marker set found");
       break;
@@ -1046,6 +1074,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   } else if (mode_ != Mode::Servo) {
     last_trans_mps_ = mode_ == Mode::Gap ? cmd.trans_mps : 0.0;
   }
+  if (mode_ == Mode::Servo) blind_m_ = 0.0;
   const bool stopped = mode_ == Mode::Blocked || (mode_ == Mode::Acquire && !turning_);
   if (stopped) status_.blocked_s += dt;
   if (status_.state == RepeatState::Repeating || status_.state == RepeatState::Blocked)

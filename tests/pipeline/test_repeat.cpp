@@ -69,6 +69,23 @@ mapstore::Map gap_map() {
   return map;
 }
 
+// Key scenes 1..4, 0.6 m apart: 1 and 2 share no marker (a gap), 2 and 3
+// share theirs (a servo leg), 3 and 4 share none (a gap); the place "far"
+// is key scene 4.
+mapstore::Map gap_servo_gap_map() {
+  mapstore::Map map;
+  auto trail = [](double from) {
+    return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
+                           {(from + 0.4) / 0.3, static_cast<float>(from + 0.4), 0.0f, 0.0f, 0.0f}};
+  };
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 11), true, trail(0.0)) == "");
+  REQUIRE(map.add_key_scene(key_scene(3, 1.2, 11), true, trail(0.6)) == "");
+  REQUIRE(map.add_key_scene(key_scene(4, 1.8, 21), true, trail(1.2)) == "");
+  REQUIRE(map.put_place({"far", 4}) == "");
+  return map;
+}
+
 }  // namespace
 
 TEST_CASE("repeater: refusals, and blocking instead of driving blind") {
@@ -174,6 +191,59 @@ TEST_CASE("repeater: a path that ends with a gap: arrived only at the replay's e
   const auto [slow, x_slow] = replay(short_time, 0.4);
   CHECK(slow.state == pipeline::RepeatState::Failed);
   CHECK(x_slow < 1.0);
+}
+
+TEST_CASE("repeater: a leg whose set is not found after stopping is replayed by odometry, within the gap bound") {
+  // Far-end on l_corner (seed 1): after three gaps the 4-marker set at key
+  // scene 110 was found only in part (a marker 1 px too near the border to
+  // track, one 0.63 NCC), the robot stood there 30 s and failed 90 cm short,
+  // with the next key scenes' gaps and the goal's set ahead. Here no set is
+  // ever in view (a blank image): the servo leg 2 -> 3 is replayed after
+  // handoff_timeout_s, then the gap 3 -> 4, and the robot stops at key
+  // scene 4 to seek the goal's markers; it never drives open-loop further
+  // than gap_max_m since the last servoed set.
+  const mapstore::Map map = gap_servo_gap_map();
+  pipeline::CameraModel cam;
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  auto run = [&](double gap_max_m, double& furthest, double& driven, std::string& outcome) {
+    pipeline::RepeatConfig config;
+    config.gap_max_m = gap_max_m;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "far") == "");
+    REQUIRE(rep.schedule().legs.size() == 4);
+    REQUIRE(rep.schedule().legs[1].kind == pipeline::Leg::Servo);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double t = 0.0;
+    furthest = driven = 0.0;
+    for (int f = 0; f < 15 * 30 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += dt) {
+      const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
+      if (out.command.hold) continue;
+      odo.x_m += out.command.trans_mps * std::cos(odo.steer_rad) * dt;
+      odo.y_m += out.command.trans_mps * std::sin(odo.steer_rad) * dt;
+      odo.steer_rad += out.command.steer_radps * dt;
+      odo.turret_rad += out.command.turret_radps * dt;
+      driven += std::abs(out.command.trans_mps) * dt;
+      furthest = std::max(furthest, odo.x_m);
+    }
+    outcome = rep.events().empty() ? "" : rep.events().front().outcome;
+    CHECK(rep.status().state == pipeline::RepeatState::Blocked);  // stopped, searching
+  };
+  double furthest = 0, driven = 0;
+  std::string outcome;
+  run(pipeline::RepeatConfig{}.gap_max_m, furthest, driven, outcome);
+  MESSAGE("bound 3 m: furthest " << furthest << " m, driven " << driven << " m, first handoff: " << outcome);
+  // Key scene 4 (1.8 m), each of the three replays ending within
+  // gap_tolerance_m of its key scene; past the unseen leg.
+  CHECK(furthest > 1.6);
+  CHECK(furthest < 1.85);
+  CHECK(outcome.find("replayed") != std::string::npos);
+  // A bound of 1 m: the first gap (0.6 m) leaves too little for the leg
+  // (0.6 m): the robot stays at key scene 2, stopped.
+  run(1.0, furthest, driven, outcome);
+  MESSAGE("bound 1 m: furthest " << furthest << " m, driven " << driven << " m");
+  CHECK(furthest == doctest::Approx(0.6).epsilon(0.05));
+  CHECK(driven <= 1.0);
 }
 
 TEST_CASE("repeater: replaying a gap against a wall (the odometry stays put): stopped as stuck, not driven on") {

@@ -28,6 +28,11 @@
 //   the path (nothing after them corrects the robot) are placed by the
 //   trail frame (below) once a view has placed it, and the last stops at a
 //   tighter tolerance: it is the goal.
+// - A leg whose set is still not found after handoff_timeout_s stopped (a
+//   failed handoff) is replayed the same way, through its key scenes to its
+//   last, when the open-loop distance since the last servoed set (gaps
+//   included) plus the leg's stays within gap_max_m; never the first leg or
+//   the goal's. Otherwise the robot stays stopped (blocked).
 // - The trail frame: where the taught sequence's odometry (its key scenes'
 //   poses and trails) lies in this run's odometry. Placed by the servo
 //   solutions of well-conditioned sets with the map's depths (the
@@ -301,6 +306,9 @@ class Repeater {
   bool servoable(const std::vector<uint32_t>& ids);
   VelocityCommand servo(double t_s);
   VelocityCommand replay(double t_s);
+  // Replays the current leg's taught trail (every step of it), driving at
+  // most budget_m.
+  void begin_replay(double budget_m, double t_s);
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
   void fail(const char* reason);
   double speed_bound(std::size_t from, std::size_t to) const;
@@ -391,6 +399,8 @@ class Repeater {
   std::vector<cv::Point3d> gap_path_;  // x, y, turret
   std::size_t gap_next_ = 0;
   double gap_start_s_ = 0.0, gap_driven_m_ = 0.0;
+  double gap_budget_m_ = 0.0;  // this replay's distance bound
+  double blind_m_ = 0.0;       // driven open-loop since the last servoed set
   cv::Point2d gap_last_;
 };
 
