@@ -772,6 +772,7 @@ VelocityCommand Repeater::servo(double t_s) {
     if (target_ == last_step) {
       mode_ = Mode::Done;
       status_.state = RepeatState::Arrived;
+      status_.heading_only = out.turned_only;
       status_.reason = out.turned_only ? "at the goal, turned to only: translating there moved the base off or the error up"
                        : settling      ? "at the goal, within the loose tolerance"
                                        : "at the goal";

@@ -354,8 +354,8 @@ void RouteNavigator::after_repeat_step(const RepeatStatus& st) {
     case RepeatState::Arrived:
       current_key_scene_ = st.goal;
       std::snprintf(place_, sizeof place_, "%s", goal_);
-      note("repeat -> idle: arrived at '%s' (key scene %u, %.2f px, %d handoffs)", goal_, st.goal, st.pixel_error,
-           st.handoffs);
+      note("repeat -> idle: arrived at '%s' (key scene %u, %.2f px, %d handoffs)%s", goal_, st.goal, st.pixel_error,
+           st.handoffs, st.heading_only ? ", by turning only: the base may stand off the spot" : "");
       mode_ = NavigatorStatus::Idle;
       break;
     case RepeatState::Failed:

@@ -338,6 +338,28 @@ TEST_CASE("repeater: a marker is sought only within the predictor's window") {
     old.step(view, 50, odo, 0.1, &p);
     CHECK(old.status().predicted_finds == 0);
   }
+  SUBCASE("a prediction carried by odometry alone is used only while the set is sought, until the handoff timeout") {
+    // Standing still past the timeout, a window that missed would miss for
+    // good (review H6 #12, this session): the wide search takes over.
+    auto p = predictions_at({0, 0});
+    p.by_odometry = true;
+    pipeline::Repeater early(map, cam);
+    REQUIRE(early.start(1, "here") == "");
+    early.step(view, 1, odo, 0.1, &p);
+    CHECK(early.status().predicted_finds == 4);
+    const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+    const double late = 0.1 + pipeline::RepeatConfig{}.handoff_timeout_s + 1.0;
+    for (const bool by_odometry : {true, false}) {
+      CAPTURE(by_odometry);
+      pipeline::Repeater rep(map, cam);
+      REQUIRE(rep.start(1, "here") == "");
+      rep.step(blank, 1, odo, 0.1);
+      p.by_odometry = by_odometry;
+      p.based_on_frame_seq = 2;
+      rep.step(view, 2, odo, late, &p);
+      CHECK(rep.status().predicted_finds == (by_odometry ? 0 : 4));
+    }
+  }
 }
 
 TEST_CASE("repeater: after an occluder, lost markers are re-found where they were lost, not on a look-alike") {

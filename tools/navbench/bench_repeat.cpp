@@ -132,7 +132,7 @@ int run(const Options& opt, bool json) {
   worker();
   for (auto& th : pool) th.join();
   std::vector<double> err_cm, err_deg;
-  int reached = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
+  int reached = 0, heading_only = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
       anchors = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
   double blocked = 0.0;
   std::vector<double> find_err, find_sigma;
@@ -147,10 +147,11 @@ int run(const Options& opt, bool json) {
     std::fprintf(stderr,
                  "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
                  "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors, off the trail at most %.3f m%s%s\n",
-                 jobs[j].seed, r.place.c_str(), r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
+                 jobs[j].seed, r.place.c_str(), r.heading_only ? "reached by turning only" : r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
                  r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors,
                  r.max_off_trail_m, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
     reached += r.reached;
+    heading_only += r.heading_only;
     handoffs += r.handoffs;
     failures += r.handoff_failures;
     predicted += r.predicted_finds;
@@ -171,6 +172,7 @@ int run(const Options& opt, bool json) {
   rep.add("runs", opt.seeds);
   rep.add("goals", static_cast<double>(runs.size()));
   rep.add("goals_reached", reached);
+  rep.add("goals_heading_only", heading_only, "(of those, arrived by turning only: the base may stand off the spot)");
   rep.add("err_cm_p50", percentile(err_cm, 0.5), "cm");
   rep.add("err_cm_max", err_cm.empty() ? std::numeric_limits<double>::quiet_NaN() : *std::max_element(err_cm.begin(), err_cm.end()), "cm");
   rep.add("err_deg_max", err_deg.empty() ? std::numeric_limits<double>::quiet_NaN() : *std::max_element(err_deg.begin(), err_deg.end()), "deg");
@@ -200,7 +202,7 @@ int run(const Options& opt, bool json) {
   rep.add("map_bytes", map_bytes, "bytes");
   nlohmann::ordered_json goals = nlohmann::ordered_json::array();
   for (const auto& r : runs)
-    goals.push_back({{"place", r.place}, {"reached", r.reached}, {"err_cm", r.err_cm}, {"err_deg", r.err_deg},
+    goals.push_back({{"place", r.place}, {"reached", r.reached}, {"heading_only", r.heading_only}, {"err_cm", r.err_cm}, {"err_deg", r.err_deg},
                      {"handoffs", r.handoffs}, {"handoff_failures", r.handoff_failures}, {"blocked_s", r.blocked_s},
                      {"finds_predicted", r.predicted_finds}, {"finds_unpredicted", r.unpredicted_finds},
                      {"finds_predicted_after_gap", r.predicted_after_gap},

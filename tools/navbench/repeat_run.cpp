@@ -255,6 +255,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   }
   const auto& st = rep.status();
   run.reached = st.state == pipeline::RepeatState::Arrived;
+  run.heading_only = run.reached && st.heading_only;
   run.reason = st.reason;
   if (!finished) run.reason = "out of time: " + run.reason;
   run.handoffs = st.handoffs;

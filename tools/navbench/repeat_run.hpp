@@ -81,6 +81,7 @@ struct Faults {
 struct GoalRun {
   std::string place;
   bool reached = false;
+  bool heading_only = false;  // arrived by turning only (RepeatStatus::heading_only): the error says how far off
   double err_cm = 0.0, err_deg = 0.0;
   int handoffs = 0, handoff_failures = 0, turret_corrections = 0;
   int predicted_finds = 0, unpredicted_finds = 0, rejected = 0, stuck = 0, anchors = 0;  // RepeatStatus's

@@ -188,6 +188,10 @@ const char* repeat_state_name(RepeatState s);
 struct RepeatStatus {
   RepeatState state = RepeatState::Idle;
   const char* reason = "";       // why blocked or failed, or what it is doing
+  // Arrived by turning only (ServoOutput::turned_only): translating there
+  // moved the base off or the error up, so the base may stand centimetres
+  // off the goal's spot (navbench counts these: goals_heading_only).
+  bool heading_only = false;
   uint32_t key_scene = 0;        // the last key scene reached
   uint32_t target = 0;           // the key scene servoed to now
   uint32_t goal = 0;             // the place's key scene
