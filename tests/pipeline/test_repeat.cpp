@@ -58,6 +58,15 @@ mapstore::Map one_scene_map(const mapstore::KeyScene& k) {
   return map;
 }
 
+// A kinematic robot's odometry after `dt` of the command, the base moving
+// `pace` of the commanded translation (1: exactly as commanded).
+void follow(pipeline::OdometrySample& odo, const pipeline::VelocityCommand& c, double dt, double pace = 1.0) {
+  odo.x_m += pace * c.trans_mps * std::cos(odo.steer_rad) * dt;
+  odo.y_m += pace * c.trans_mps * std::sin(odo.steer_rad) * dt;
+  odo.steer_rad += c.steer_radps * dt;
+  odo.turret_rad += c.turret_radps * dt;
+}
+
 // Key scene 1, then key scene 2 with no marker in common, 1.2 m of taught
 // odometry on: a gap. The place "end" is key scene 2.
 mapstore::Map gap_map() {
@@ -133,10 +142,7 @@ TEST_CASE("repeater: a gap is replayed from the taught odometry, within its boun
   for (int f = 0; f < 900 && rep.status().state != pipeline::RepeatState::Blocked; ++f, t += dt) {
     const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
     if (out.command.hold) continue;
-    odo.x_m += out.command.trans_mps * std::cos(odo.steer_rad) * dt;
-    odo.y_m += out.command.trans_mps * std::sin(odo.steer_rad) * dt;
-    odo.steer_rad += out.command.steer_radps * dt;
-    odo.turret_rad += out.command.turret_radps * dt;
+    follow(odo, out.command, dt);
     driven += std::abs(out.command.trans_mps) * dt;
   }
   CHECK(rep.status().state == pipeline::RepeatState::Blocked);  // searching for the goal's markers
@@ -170,10 +176,7 @@ TEST_CASE("repeater: a path that ends with a gap: arrived only at the replay's e
          ++f, t += dt) {
       const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
       if (out.command.hold) continue;
-      odo.x_m += pace * out.command.trans_mps * std::cos(odo.steer_rad) * dt;
-      odo.y_m += pace * out.command.trans_mps * std::sin(odo.steer_rad) * dt;
-      odo.steer_rad += out.command.steer_radps * dt;
-      odo.turret_rad += out.command.turret_radps * dt;
+      follow(odo, out.command, dt, pace);
     }
     return std::make_pair(rep.status(), odo.x_m);
   };
@@ -219,10 +222,7 @@ TEST_CASE("repeater: a leg whose set is not found after stopping is replayed by 
     for (int f = 0; f < 15 * 30 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += dt) {
       const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
       if (out.command.hold) continue;
-      odo.x_m += out.command.trans_mps * std::cos(odo.steer_rad) * dt;
-      odo.y_m += out.command.trans_mps * std::sin(odo.steer_rad) * dt;
-      odo.steer_rad += out.command.steer_radps * dt;
-      odo.turret_rad += out.command.turret_radps * dt;
+      follow(odo, out.command, dt);
       driven += std::abs(out.command.trans_mps) * dt;
       furthest = std::max(furthest, odo.x_m);
     }
@@ -501,10 +501,7 @@ TEST_CASE("repeater: the odometry strays from the taught trail while the view ke
       }
       d.moved_after_hold = d.moved_after_hold || (d.held_at_m >= 0 && !out.command.hold);
       if (out.command.hold) continue;
-      odo.x_m += out.command.trans_mps * std::cos(odo.steer_rad) * dt;
-      odo.y_m += out.command.trans_mps * std::sin(odo.steer_rad) * dt;
-      odo.steer_rad += out.command.steer_radps * dt;
-      odo.turret_rad += out.command.turret_radps * dt;
+      follow(odo, out.command, dt);
     }
     d.end_m = std::hypot(odo.x_m, odo.y_m);
     return d;
