@@ -453,7 +453,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   mode_since_s_ = t_s;
   law_.reset();
   if (L.kind == Leg::Gap) {
-    begin_replay(config_.gap_max_m, t_s);
+    begin_replay(config_.gap_max_m, odo_.turret_rad, t_s);
     return;
   }
   // The view's offset from the key scene the new set starts at, while the
@@ -484,7 +484,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   }
 }
 
-void Repeater::begin_replay(double budget_m, double t_s) {
+void Repeater::begin_replay(double budget_m, double turret_rad, double t_s) {
   const Leg& L = schedule_.legs[leg_];
   const auto& a = scene_at(L.from);
   // The gaps that end the path are placed by the trail frame once a view
@@ -494,7 +494,7 @@ void Repeater::begin_replay(double budget_m, double t_s) {
   // from there, and on corridor seed 2 placing them by the frame lost
   // the set after the gap at key scene 77.
   const bool framed = only_gaps_after(schedule_, leg_) && frame_.by_view && frame_.sequence == a.sequence;
-  const double turn = framed ? frame_.turn : odo_.turret_rad - a.pose.turret_rad;
+  const double turn = framed ? frame_.turn : turret_rad - a.pose.turret_rad;
   const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
   const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
   auto place = [&](double x, double y, double turret) {
@@ -729,6 +729,10 @@ VelocityCommand Repeater::servo(double t_s) {
     status_.reason = out.solution.failure;
     return {};
   }
+  // A target passed or reached: the view has corrected the robot, so the
+  // open-loop budget starts again. Entering Servo alone does not (review H6
+  // #15): a set servoable for one frame would chain blind replays.
+  if (out.passed || out.reached) blind_m_ = 0.0;
   if (anchoring_ && out.passed) {
     // At the leg's first key scene: its set is sought again from there.
     anchoring_ = false;
@@ -988,7 +992,9 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
                                                 : "next marker set not found in time", n);
       }
       if (waited > config_.handoff_timeout_s && replayable) {
-        begin_replay(config_.gap_max_m - blind_m_, t_s);
+        // The turret as the leg began: the search may since have turned it
+        // towards predictions its set never confirmed (review H6 #15).
+        begin_replay(config_.gap_max_m - blind_m_, acquire_turret_, t_s);
         status_.reason = "next marker set not found: replaying its leg's taught odometry";
         break;
       }
@@ -1075,7 +1081,6 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   } else if (mode_ != Mode::Servo) {
     last_trans_mps_ = mode_ == Mode::Gap ? cmd.trans_mps : 0.0;
   }
-  if (mode_ == Mode::Servo) blind_m_ = 0.0;
   const bool stopped = mode_ == Mode::Blocked || (mode_ == Mode::Acquire && !turning_);
   if (stopped) status_.blocked_s += dt;
   if (status_.state == RepeatState::Repeating || status_.state == RepeatState::Blocked)

@@ -311,8 +311,9 @@ class Repeater {
   VelocityCommand servo(double t_s);
   VelocityCommand replay(double t_s);
   // Replays the current leg's taught trail (every step of it), driving at
-  // most budget_m.
-  void begin_replay(double budget_m, double t_s);
+  // most budget_m, turned by this run's turret at the leg's first key scene
+  // (`turret_rad`) against the taught one.
+  void begin_replay(double budget_m, double turret_rad, double t_s);
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
   void fail(const char* reason);
   double speed_bound(std::size_t from, std::size_t to) const;
@@ -404,7 +405,7 @@ class Repeater {
   std::size_t gap_next_ = 0;
   double gap_start_s_ = 0.0, gap_driven_m_ = 0.0;
   double gap_budget_m_ = 0.0;  // this replay's distance bound
-  double blind_m_ = 0.0;       // driven open-loop since the last servoed set
+  double blind_m_ = 0.0;       // driven open-loop since a view last corrected the robot (a target passed or reached)
   cv::Point2d gap_last_;
 };
 
