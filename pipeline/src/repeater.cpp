@@ -980,7 +980,8 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       }
       // Not found while stopped: the leg's taught odometry is replayed to its
       // last key scene, where the next set is sought, while the open-loop
-      // driving since the last servoed set stays within the gap bound. The
+      // driving since a view last corrected the robot (blind_m_) stays within
+      // the gap bound. The
       // first leg (the start is not known) and the goal's are never replayed.
       const double leg_m = path_.steps[L.to].metres - path_.steps[L.from].metres;
       const bool replayable = leg_ > 0 && leg_ + 1 < schedule_.legs.size() && L.to > L.from &&
