@@ -79,6 +79,14 @@ rt::Result<std::unique_ptr<pipeline::Navigator>> make_navigator(const pipeline::
   rc.repeat.max_off_trail_m = config.repeat.max_off_trail_m;
   // An older map's upgrade happens at teach start (MapJournal::prepare, on the navigator's worker).
   rc.journal.log = [](const std::string& note) { spdlog::info("map: {}", note); };
+  // A big map is usable for teach start, repeat and where only once its
+  // templates are decoded (status shows map_loading until then).
+  const int64_t opened_ns = rt::now_ns();
+  rc.decoded = [opened_ns](std::size_t done, std::size_t of) {
+    if (done == of)
+      spdlog::info("map: loaded: the templates and thumbnails of {} key scenes decoded, {:.0f} ms after the open began",
+                   of, static_cast<double>(rt::now_ns() - opened_ns) / rt::kNsPerMs);
+  };
   std::string recovery;
   auto nav = pipeline::RouteNavigator::open(rc, recovery);
   if (!nav) {

@@ -463,7 +463,7 @@ bool decode_template(std::span<const uint8_t> coded, uint16_t side, std::vector<
   return ok;
 }
 
-std::string decode_deferred(Map& map) {
+std::string decode_deferred(Map& map, const std::function<void(std::size_t)>& decoded) {
   // Marker id -> its latest sighting so far, whose pixels a shared copy of
   // the same stream takes instead of decoding it again.
   std::unordered_map<uint32_t, const Marker*> latest;
@@ -484,6 +484,7 @@ std::string decode_deferred(Map& map) {
       }
       latest[m.id] = &m;
     }
+    if (decoded) decoded(static_cast<std::size_t>(&k - map.key_scenes.data()) + 1);
   }
   // Decoded: the templates are as teaching made them, pixels only (a
   // snapshot codes them again).

@@ -47,6 +47,9 @@ control::Reply status_reply(const DaemonStatus& d) {
   r.link_quality = v.link_quality;
   control::Reply j = control::status_reply(r);
   j["durable_key_scenes"] = n.durable_key_scenes;
+  j["map_loading"] = n.map_loading ? nlohmann::ordered_json{{"decoded_key_scenes", n.decoded_key_scenes},
+                                                            {"key_scenes", n.key_scenes}}
+                                   : nlohmann::ordered_json(nullptr);
   j["key_scene"] = n.current_key_scene ? nlohmann::ordered_json(n.current_key_scene) : nlohmann::ordered_json(nullptr);
   j["markers"] = n.markers;
   j["servoable"] = n.servoable;
@@ -80,6 +83,13 @@ control::Reply status_reply(const DaemonStatus& d) {
   j["nearest_obstacle_m"] = v.nearest_obstacle_m < 0 ? nlohmann::ordered_json(nullptr)
                                                      : nlohmann::ordered_json(v.nearest_obstacle_m);
   j["camera_frames"] = d.camera.frames;
+  // What the tracking loop made of them: frames it worked on, and those it
+  // let go unprocessed because a newer one had come (a loop slower than the
+  // camera, as on a loaded machine).
+  j["frames_used"] = d.tracking.frames_used;
+  j["frames_skipped"] = d.tracking.frames_skipped;
+  j["tracking_hz"] = d.tracking_hz;
+  j["predictor_hz"] = d.predictor_hz;
   j["servo_hz"] = d.servo_hz;
   j["servo_configured_hz"] = d.servo_configured_hz;
   j["exchanges"] = v.exchanges;

@@ -84,11 +84,17 @@ RouteNavigator::~RouteNavigator() {
 }
 
 void RouteNavigator::work() {
-  if (const std::string e = mapstore::decode_deferred(map_); !e.empty())
-    std::snprintf(decode_error_, sizeof decode_error_, "%s", e.c_str());
-  int was = Decoding;
-  if (!job_state_.compare_exchange_strong(was, Free, std::memory_order_acq_rel) && was == DecodingQueued)
-    job_state_.store(Queued, std::memory_order_release);
+  const std::size_t key_scenes = map_.key_scenes.size();
+  const std::string e = mapstore::decode_deferred(map_, [&](std::size_t done) {
+    decoded_.store(static_cast<uint32_t>(done), std::memory_order_relaxed);
+    if (config_.decoded) config_.decoded(done, key_scenes);
+  });
+  if (!e.empty()) std::snprintf(decode_error_, sizeof decode_error_, "%s", e.c_str());
+  // The loop may withdraw a queued request (DecodingQueued -> Decoding)
+  // while this runs: only the state seen here is acted on.
+  for (int was = job_state_.load(std::memory_order_acquire);
+       !job_state_.compare_exchange_weak(was, was == DecodingQueued ? Queued : Free, std::memory_order_acq_rel);) {
+  }
   job_state_.notify_all();
   for (;;) {
     int s = job_state_.load(std::memory_order_acquire);
@@ -184,7 +190,30 @@ void RouteNavigator::queue(Job::Kind kind, const ModeRequest& q, ModeReply& repl
 }
 
 bool RouteNavigator::poll(ModeReply& reply, int64_t now_ns) {
-  if (job_state_.load(std::memory_order_acquire) != Done) return false;
+  int s = job_state_.load(std::memory_order_acquire);
+  // A request still waiting for the map's decoding is withdrawn when its
+  // asker stops waiting (or STOP came): answered now, with how far the
+  // decoding has come, rather than worked out after the asker gave up.
+  if (s == DecodingQueued && (job_cancelled_ || (job_.deadline_ns != 0 && now_ns > job_.deadline_ns)) &&
+      job_state_.compare_exchange_strong(s, Decoding, std::memory_order_acq_rel)) {
+    static constexpr const char* kWhat[] = {"", "teach start", "repeat", "where"};
+    reply = ModeReply{};
+    reply.ticket = job_.ticket;
+    const Job::Kind kind = job_.kind;
+    job_.kind = Job::None;
+    if (job_cancelled_) {
+      refuse(reply, "%s: refused: stopped before it was ready", kWhat[kind]);
+    } else {
+      const uint32_t done = decoded_.load(std::memory_order_relaxed);
+      const std::size_t of = map_.key_scenes.size();
+      refuse(reply,
+             "%s: refused: the map is still loading (%u of %zu key scenes decoded, %.0f%%); nothing changed; ask "
+             "again when `status` no longer shows map_loading",
+             kWhat[kind], done, of, of ? 100.0 * done / of : 100.0);
+    }
+    return true;
+  }
+  if (s != Done) return false;
   apply(job_, reply, now_ns);
   job_state_.store(Free, std::memory_order_release);
   return true;
@@ -378,7 +407,8 @@ void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
   reply.ok = true;
   if (const int s = job_state_.load(std::memory_order_acquire); s != Free && s != Decoding) {
     if (q.kind != ModeRequest::Stop)
-      return refuse(reply, "refused: navd is still working out the last request; ask again, or `stop`");
+      return refuse(reply, "refused: navd is still working out the last request%s; ask again, or `stop`",
+                    s == DecodingQueued ? " (it waits for the map to load)" : "");
     job_cancelled_ = true;
   }
   switch (q.kind) {
@@ -468,6 +498,10 @@ void RouteNavigator::status(NavigatorStatus& out) const {
   out.has_map = true;
   out.key_scenes = static_cast<uint32_t>(map_.key_scenes.size());
   out.durable_key_scenes = durable_key_scenes();
+  if (const int s = job_state_.load(std::memory_order_acquire); s == Decoding || s == DecodingQueued) {
+    out.map_loading = true;
+    out.decoded_key_scenes = decoded_.load(std::memory_order_relaxed);
+  }
   out.current_key_scene = current_key_scene_;
   std::snprintf(out.place, sizeof out.place, "%s", place_);
   if (mode_ == NavigatorStatus::Repeat || mode_ == NavigatorStatus::Blocked)

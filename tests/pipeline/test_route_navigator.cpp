@@ -12,10 +12,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <functional>
 #include <map>
+#include <mutex>
 #include <thread>
 #include <vector>
 
@@ -190,6 +193,10 @@ TEST_CASE("route navigator: teach start, repeat and where are worked out off the
   auto opened = pipeline::RouteNavigator::open(config, recovery);
   REQUIRE(opened.ok());
   pipeline::RouteNavigator& nav = **opened;
+  // The worker's (empty) decoding first: this case is about the jobs; a
+  // request meanwhile is the next case's.
+  for (int i = 0; i < 20000 && status_of(nav).map_loading; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  REQUIRE_FALSE(status_of(nav).map_loading);
   ModeRequest q;
   q.kind = ModeRequest::TeachStart;
   q.ticket = 1000;
@@ -233,6 +240,115 @@ TEST_CASE("route navigator: teach start, repeat and where are worked out off the
   CHECK(ask(nav, ModeRequest::TeachStop).ok);
   // Nothing to poll once answered.
   CHECK_FALSE(nav.poll(later, 0));
+}
+
+TEST_CASE("route navigator: a request waiting for the map's decoding is refused when its asker stops waiting, saying how far it came") {
+  TempDir dir;
+  pipeline::RouteNavigatorConfig config;
+  config.map_file = (dir.path / "map.navmap").string();
+  {
+    mapstore::MapFile f;
+    REQUIRE(mapstore::MapFile::create(config.map_file, f).ok());
+    for (uint32_t id = 1; id <= 4; ++id) {
+      mapstore::KeyScene k;
+      k.id = id;
+      k.sequence = 1;
+      k.reason = id == 1 ? mapstore::Reason::Start : id == 4 ? mapstore::Reason::End : mapstore::Reason::Appeared;
+      REQUIRE(f.append(mapstore::RecordType::KeyScene, mapstore::encoded([&](std::span<uint8_t> o) {
+                         return mapstore::encode_key_scene(o, k, true, {});
+                       })).ok());
+    }
+    REQUIRE(f.seal().ok());
+  }
+  // The worker's decoding is held after its first key scene, as a big
+  // map's would still be running, until the test lets it go on.
+  std::mutex m;
+  std::condition_variable cv;
+  bool go_on = false;
+  std::vector<std::pair<std::size_t, std::size_t>> calls;
+  config.decoded = [&](std::size_t done, std::size_t of) {
+    std::unique_lock lock(m);
+    calls.emplace_back(done, of);
+    cv.wait(lock, [&] { return go_on; });
+  };
+  auto let_go = [&] {
+    std::lock_guard lock(m);
+    go_on = true;
+    cv.notify_all();
+  };
+  std::string recovery;
+  auto opened = pipeline::RouteNavigator::open(config, recovery);
+  REQUIRE(opened.ok());
+  pipeline::RouteNavigator& nav = **opened;
+  struct LetGo {  // before the navigator's destructor waits for the worker
+    std::function<void()> f;
+    ~LetGo() { f(); }
+  } guard{let_go};
+  for (int i = 0; i < 20000 && status_of(nav).decoded_key_scenes < 1; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  NavigatorStatus s = status_of(nav);
+  CHECK(s.map_loading);
+  CHECK(s.decoded_key_scenes == 1);
+  CHECK(s.key_scenes == 4);
+
+  ModeRequest q;
+  q.kind = ModeRequest::TeachStart;
+  q.ticket = 2000;
+  q.deadline_ns = 1000;
+  pipeline::ModeReply r;
+  nav.request(q, r, 0);
+  REQUIRE(r.pending);
+  pipeline::ModeReply later;
+  CHECK_FALSE(nav.poll(later, 999));  // the asker still waits
+  ModeRequest mark;
+  mark.kind = ModeRequest::Mark;
+  pipeline::ModeReply mr;
+  nav.request(mark, mr, 0);
+  CHECK_FALSE(mr.ok);
+  CHECK(std::string(mr.reason) ==
+        "refused: navd is still working out the last request (it waits for the map to load); ask again, or `stop`");
+  REQUIRE(nav.poll(later, 1001));
+  CHECK(later.ticket == 2000);
+  CHECK_FALSE(later.ok);
+  CHECK(std::string(later.reason) ==
+        "teach start: refused: the map is still loading (1 of 4 key scenes decoded, 25%); nothing changed; ask again "
+        "when `status` no longer shows map_loading");
+  CHECK(status_of(nav).mode == NavigatorStatus::Idle);
+  CHECK(status_of(nav).map_loading);
+  CHECK_FALSE(nav.poll(later, 2000));  // answered once
+
+  // STOP withdraws one at once, while the decoding goes on.
+  q.ticket = 2001;
+  q.deadline_ns = 0;
+  nav.request(q, r, 0);
+  REQUIRE(r.pending);
+  ModeRequest stop;
+  stop.kind = ModeRequest::Stop;
+  pipeline::ModeReply st;
+  nav.request(stop, st, 0);
+  CHECK(st.ok);
+  REQUIRE(nav.poll(later, 0));
+  CHECK(later.ticket == 2001);
+  CHECK(std::string(later.reason) == "teach start: refused: stopped before it was ready");
+  CHECK(status_of(nav).map_loading);
+
+  // One asked in time waits for the decoding and is worked out after it.
+  q.ticket = 2002;
+  nav.request(q, r, 0);
+  REQUIRE(r.pending);
+  CHECK_FALSE(nav.poll(later, 0));
+  let_go();
+  for (int i = 0; i < 20000 && !nav.poll(later, 0); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  CHECK(later.ticket == 2002);
+  CHECK(later.ok);
+  s = status_of(nav);
+  CHECK(s.mode == NavigatorStatus::Teach);
+  CHECK_FALSE(s.map_loading);
+  {
+    std::lock_guard lock(m);
+    CHECK(calls == std::vector<std::pair<std::size_t, std::size_t>>{{1, 4}, {2, 4}, {3, 4}, {4, 4}});
+  }
+  CHECK(ask(nav, ModeRequest::TeachStop).ok);
 }
 
 namespace {

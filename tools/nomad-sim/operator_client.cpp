@@ -108,8 +108,11 @@ bool Operator::wait_ready() {
         const Reply& j = *st;
         const bool link = j.value("link_up", false), camera = j.value("camera_ok", false);
         const std::string state = text(j, "state");
-        if (link && camera && state == "idle") return true;
-        waiting = "navd is " + state + ", link " + (link ? "up" : "down") + ", camera " + (camera ? "ok" : "not ok");
+        // A big map is still being decoded after navd's start: teach start would wait for it.
+        const bool loaded = !j.contains("map_loading") || j["map_loading"].is_null();
+        if (link && camera && loaded && state == "idle") return true;
+        waiting = "navd is " + state + (loaded ? "" : " (the map still loading)") + ", link " + (link ? "up" : "down") +
+                  ", camera " + (camera ? "ok" : "not ok");
       }
     } else {
       waiting = client_.error();
@@ -117,7 +120,7 @@ bool Operator::wait_ready() {
     rt::sleep_until(rt::now_ns() + 200 * rt::kNsPerMs);
   }
   if (stop_) return fail("stopped while waiting for navd");
-  return fail("navd not ready (idle, link up, camera ok) within " + std::to_string(config_.ready_timeout_s) +
+  return fail("navd not ready (idle, map loaded, link up, camera ok) within " + std::to_string(config_.ready_timeout_s) +
               " s: " + waiting);
 }
 

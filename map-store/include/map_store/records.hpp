@@ -7,6 +7,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <string>
 #include <vector>
@@ -71,8 +72,10 @@ std::string apply_record(Map& map, RecordType type, std::span<const uint8_t> pay
 // in key-scene order (a shared template is decoded once, with its first
 // sighting). Empty string, or the first key scene and marker whose stream is
 // malformed (a map that passed its CRCs: written by a bug). Seconds on a
-// kilometre's map: for a worker thread, never the tracking loop.
-std::string decode_deferred(Map& map);
+// kilometre's map: for a worker thread, never the tracking loop. `decoded`,
+// when given, is called after each key scene with how many are done (navd's
+// status says how far a big map's loading has come).
+std::string decode_deferred(Map& map, const std::function<void(std::size_t)>& decoded = {});
 // A range-coded SSD template (marker flag 0x08) of side x side into
 // `pixels`; false when the stream is malformed.
 bool decode_template(std::span<const uint8_t> coded, uint16_t side, std::vector<uint8_t>& pixels);

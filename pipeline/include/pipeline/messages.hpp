@@ -130,6 +130,10 @@ struct NavigatorStatus {
   bool has_map = false;
   uint32_t key_scenes = 0;  // in the map
   uint32_t durable_key_scenes = 0;
+  // The map's templates and thumbnails are still being decoded after the
+  // open (a big map): teach start, repeat and where wait for it.
+  bool map_loading = false;
+  uint32_t decoded_key_scenes = 0;  // while loading: how many so far
   uint32_t current_key_scene = 0;  // 0: none
   char place[kNameChars + 1] = {};  // the last place marked or reached
   char goal[kNameChars + 1] = {};   // repeat's goal

@@ -16,13 +16,17 @@
 // Teachers and Repeaters the loop lets go of are destroyed on the worker too.
 // The map is opened with its templates and thumbnails still coded (most of a
 // big map's open) and the worker decodes them first: a request that needs
-// them waits for that, the others are answered meanwhile.
+// them waits for that, the others are answered meanwhile. Status says how
+// far the decoding has come; a request still waiting for it when its asker's
+// deadline passes is refused with that figure ("the map is still loading"),
+// not queued behind the asker's back.
 #pragma once
 
 #include <opencv2/core.hpp>
 
 #include <array>
 #include <atomic>
+#include <functional>
 #include <memory>
 #include <string>
 #include <thread>
@@ -45,6 +49,9 @@ struct RouteNavigatorConfig {
   RepeatConfig repeat;
   RelocaliserConfig relocaliser;
   MapJournalConfig journal;
+  // Called on the worker after each key scene the deferred decoding has
+  // done (of how many); navd logs the end of a big map's loading.
+  std::function<void(std::size_t decoded, std::size_t key_scenes)> decoded;
 };
 
 class RouteNavigator final : public Navigator {
@@ -116,6 +123,7 @@ class RouteNavigator final : public Navigator {
   Job job_;
   std::atomic<int> job_state_{Decoding};
   char decode_error_[160] = {};  // the worker's, before it leaves Decoding
+  std::atomic<uint32_t> decoded_{0};  // key scenes decoded so far (status)
   bool job_cancelled_ = false;  // STOP came while the job was under way
   // The worker's own: rebuilt when the map has grown since it was built.
   std::unique_ptr<Relocaliser> relocaliser_;
