@@ -64,16 +64,17 @@ for _ in $(seq 100); do [ -S "$run/camera.sock" ] && [ -e "$run/robot.pty" ] && 
 navd=$!
 pids+=("$navd")
 
-# Teaching: follow the guide's marks and junction answers as they happen.
+# Teaching: follow the guide's marks and junction answers as they happen
+# (checked 5 times a second: the repeats start as soon as teaching ends).
 shown=0
-for _ in $(seq 600); do
+for _ in $(seq 3000); do
   grep -q '^taught:' "$run/nomad-sim.out" && break
   kill -0 "$sim" 2>/dev/null || fail "the guide stopped: $(grep -m1 'FAILED' "$run/nomad-sim.log" || tail -n 3 "$run/nomad-sim.log")"
   kill -0 "$navd" 2>/dev/null || fail "navd exited: $(tail -n 3 "$run/navd.log")"
   mapfile -t events < <(grep -E 'operator: .*(marked|junction proposed|navd: )' "$run/nomad-sim.log" || true)
   for ((i = shown; i < ${#events[@]}; ++i)); do echo "${events[i]#nomad-sim: operator: }"; done
   shown=${#events[@]}
-  sleep 1
+  sleep 0.2
 done
 grep -q '^taught:' "$run/nomad-sim.out" || fail "teaching did not finish within 10 minutes"
 mapfile -t events < <(grep -E 'operator: .*(marked|junction proposed|navd: )' "$run/nomad-sim.log" || true)
