@@ -339,11 +339,18 @@ struct TeacherConfig {
     c.held_ncc_loss = -1.0;
     return c;
   }();
-  // A lost rectangle's refind window doubles per lost frame (the tracker's
-  // default): two lost frames reach the whole image, once per rectangle
-  // (7-13 ms frames in navbench step --stages). refind_growth 0 (its own
-  // width only) was measured only together with three bands (above).
-  RectangleTrackerConfig rectangle;
+  // A lost rectangle is sought only within its own width of where it was
+  // (refind_growth 0), not in a window doubling per lost frame up to the
+  // whole image (the tracker's default): teaching lets it go after
+  // disappear_frames anyway, and the whole-image acquisition takes it up
+  // again as a new marker. The doubling made the teaching step's slowest
+  // frames, two or three whole-image finds in one (7-14 ms; navbench step
+  // --teach-only: CPU p99 9.7 to 7.4 ms, every closed-loop goal reached).
+  RectangleTrackerConfig rectangle = [] {
+    RectangleTrackerConfig c;
+    c.refind_growth = 0.0;
+    return c;
+  }();
   ColourTrackerConfig colour;
   DepthConfig depth;
   // Time each stage of step() on the thread's CPU clock (navbench step);
