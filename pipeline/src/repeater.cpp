@@ -493,7 +493,28 @@ void Repeater::begin_replay(double budget_m, double turret_rad, double t_s) {
   // gaps stay anchored where the robot stands: the next set is sought
   // from there, and on corridor seed 2 placing them by the frame lost
   // the set after the gap at key scene 77.
-  const bool framed = only_gaps_after(schedule_, leg_) && frame_.by_view && frame_.sequence == a.sequence;
+  bool framed = only_gaps_after(schedule_, leg_) && frame_.by_view && frame_.sequence == a.sequence;
+  // Nothing checks a framed end after the robot sets off, so a frame placed
+  // by too few views, or one that puts the end further from the anchored end
+  // than the drift a one-depth set allows, is not trusted (review H6 #2: one
+  // wrong view moved the blind target by up to the whole gap bound). On
+  // corridor's end the two differ by 2-16 cm.
+  bool distrusted = false;
+  if (framed) {
+    const auto& e = scene_at(L.to);
+    const cv::Point2d end(e.pose.x_m, e.pose.y_m), from_a(a.pose.x_m, a.pose.y_m);
+    const cv::Point2d by_frame = frame_.odo + rotated(end - frame_.taught, frame_.turn);
+    const cv::Point2d anchored = cv::Point2d(odo_.x_m, odo_.y_m) + rotated(end - from_a, turret_rad - a.pose.turret_rad);
+    const double apart = cv::norm(by_frame - anchored);
+    if (frame_.turn_count < config_.frame_gap_min_views || apart > config_.frame_gap_max_apart_m) {
+      framed = false;
+      distrusted = true;
+      ++status_.gaps_anchored;
+      std::snprintf(gap_reason_, sizeof gap_reason_,
+                    "replaying a final gap from where the robot stands: the trail frame (%d views) put its end %.2f m away",
+                    frame_.turn_count, apart);
+    }
+  }
   const double turn = framed ? frame_.turn : turret_rad - a.pose.turret_rad;
   const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
   const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
@@ -520,7 +541,7 @@ void Repeater::begin_replay(double budget_m, double turret_rad, double t_s) {
   for (auto& t : tracks_) t.live = t.wanted = false;
   mode_ = Mode::Gap;
   status_.target = b.id;
-  status_.reason = "replaying the taught odometry across a gap";
+  status_.reason = distrusted ? gap_reason_ : "replaying the taught odometry across a gap";
   handoff_after_ = Leg::Gap;
 }
 
@@ -533,7 +554,16 @@ VelocityCommand Repeater::replay(double t_s) {
     // With a set still to servo, it says where the robot is; without one the
     // goal is missed however near the base stopped, and "arrived" would lie.
     if (only_gaps_after(schedule_, leg_)) {
-      fail("the gap replay reached its bound before the goal");
+      // How far short, along the rest of the replayed trail, so the operator
+      // knows whether the goal is beside the robot or metres on.
+      double short_m = cv::norm(cv::Point2d(gap_path_[gap_next_].x, gap_path_[gap_next_].y) - here);
+      for (std::size_t j = gap_next_ + 1; j < gap_path_.size(); ++j)
+        short_m += cv::norm(cv::Point2d(gap_path_[j].x - gap_path_[j - 1].x, gap_path_[j].y - gap_path_[j - 1].y));
+      const bool by_time = t_s - gap_start_s_ > config_.gap_max_s;
+      std::snprintf(gap_reason_, sizeof gap_reason_, "the gap replay reached its %s bound (%.2f %s) %.2f m before the goal",
+                    by_time ? "time" : "distance", by_time ? config_.gap_max_s : gap_budget_m_, by_time ? "s" : "m",
+                    short_m);
+      fail(gap_reason_);
       return cmd;
     }
     status_.gap_m += gap_driven_m_;
@@ -595,6 +625,22 @@ void Repeater::place_frame(const ServoSolution& s, const mapstore::KeyScene& K) 
   }
   cv::Point2d carried;
   const bool blend = frame_.by_view && taught_position(K.sequence, carried);
+  // A view far from where the frame's many views and the odometry put the
+  // robot is more likely a tracker locked beside its marker (its corners
+  // moved together pass the solution's outlier test: 20 px read as 0.2 m
+  // and 4 degrees) than the robot: refused, unless views keep saying so,
+  // when the frame rather than the view is wrong (review H6 S20 #1). On
+  // corridor the natural innovation stays under 0.15 m, the turn 0.3 deg.
+  if (blend && frame_.turn_count >= config_.frame_gap_min_views) {
+    const double turn_off = std::abs(wrap(odo_.turret_rad - now - frame_.turn));
+    if ((cv::norm(seen - carried) > config_.frame_max_innovation_m || turn_off > config_.frame_max_innovation_rad) &&
+        frame_.refused_in_row < config_.frame_max_refused_in_row) {
+      ++frame_.refused_in_row;
+      ++status_.frame_views_refused;
+      return;
+    }
+  }
+  frame_.refused_in_row = 0;
   frame_.taught = blend ? carried + config_.frame_blend * (seen - carried) : seen;
   frame_.odo = odo;
   frame_.by_view = true;

@@ -17,9 +17,9 @@
 
 namespace {
 
-// A key scene of four SSD markers (spread over the image) with their
-// templates, `x` metres along the floor.
-mapstore::KeyScene key_scene(uint32_t id, double x, uint32_t first_marker) {
+// A key scene of four SSD markers (spread over the image, moved by `shift`
+// pixels) with their templates, `x` metres along the floor.
+mapstore::KeyScene key_scene(uint32_t id, double x, uint32_t first_marker, float shift = 0.0f) {
   mapstore::KeyScene k;
   k.id = id;
   k.sequence = 1;
@@ -30,7 +30,7 @@ mapstore::KeyScene key_scene(uint32_t id, double x, uint32_t first_marker) {
     mapstore::Marker m;
     m.id = first_marker + i;
     m.kind = mapstore::MarkerKind::SsdPatch;
-    const float cx = at[i][0], cy = at[i][1];
+    const float cx = at[i][0] + shift, cy = at[i][1];
     m.corners = {{{cx - 10.5f, cy - 10.5f}, {cx + 10.5f, cy - 10.5f}, {cx + 10.5f, cy + 10.5f}, {cx - 10.5f, cy + 10.5f}}};
     m.patch.side = 21;
     for (int p = 0; p < 21 * 21; ++p) m.patch.pixels.push_back(static_cast<uint8_t>((p * 37 + i * 11) % 256));
@@ -93,6 +93,59 @@ mapstore::Map gap_servo_gap_map() {
   REQUIRE(map.add_key_scene(key_scene(4, 1.8, 21), true, trail(1.2)) == "");
   REQUIRE(map.put_place({"far", 4}) == "");
   return map;
+}
+
+// Six markers at 2-8 m straight ahead of key scene `id` (at the origin,
+// heading 0), the map's depths true.
+constexpr double kKnownPoints[6][3] = {{-0.6, -0.3, 2.0}, {0.5, 0.25, 2.5}, {-1.0, 0.4, 4.0},
+                                       {1.2, -0.5, 5.0},  {-0.5, -0.8, 8.0}, {0.0, -0.4, 3.0}};
+mapstore::KeyScene known_depth_scene(const pipeline::CameraModel& cam, uint32_t id) {
+  mapstore::KeyScene k = key_scene(id, 0.0, 1);
+  k.markers.clear();
+  const mapstore::KeyScene textures = key_scene(9, 0.0, 1);
+  for (uint32_t i = 0; i < 6; ++i) {
+    const auto& p = kKnownPoints[i];
+    const auto px = cam.pixel_from_level({p[0] / p[2], p[1] / p[2]});
+    REQUIRE(px.has_value());
+    mapstore::Marker m = textures.markers[i % 4];
+    m.id = i + 1;
+    for (int c = 0; c < 21 * 21; ++c) m.patch.pixels[static_cast<std::size_t>(c)] = static_cast<uint8_t>((c * 53 + i * 29) % 256);
+    const float cx = static_cast<float>(px->x), cy = static_cast<float>(px->y);
+    m.corners = {{{cx - 10.5f, cy - 10.5f}, {cx + 10.5f, cy - 10.5f}, {cx + 10.5f, cy + 10.5f}, {cx - 10.5f, cy + 10.5f}}};
+    m.depth.known = true;
+    m.depth.depth_m = static_cast<float>(p[2]);
+    m.depth.depth_var = 0.0001f;
+    k.markers.push_back(m);
+  }
+  return k;
+}
+
+// The view of known_depth_scene's markers from the camera of a robot
+// `left_m` to the left of the key scene, turned `turned` left, and the
+// predictions that place each marker where it is.
+cv::Mat known_depth_view(const pipeline::CameraModel& cam, const mapstore::KeyScene& k, double left_m, double turned,
+                         pipeline::MarkerPredictions& p) {
+  const double d = cam.mount_forward_m;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  const cv::Point2d camera(d * std::cos(turned), left_m + d * std::sin(turned));
+  const cv::Point2d ahead(std::cos(turned), std::sin(turned)), right(std::sin(turned), -std::cos(turned));
+  p = {};
+  p.key_scene = k.id;
+  p.based_on_frame_seq = 1;
+  for (uint32_t i = 0; i < 6; ++i) {
+    const auto& q = kKnownPoints[i];
+    const cv::Point2d floor = cv::Point2d(d + q[2], -q[0]) - camera;
+    const double z = floor.dot(ahead);
+    const auto px = cam.pixel_from_level({floor.dot(right) / z, q[1] / z});
+    REQUIRE(px.has_value());
+    paste(view, k.markers[i], cv::Point2f(static_cast<float>(px->x), static_cast<float>(px->y)));
+    const int j = p.count++;
+    p.id[j] = i + 1;
+    p.x[j] = static_cast<float>(px->x);
+    p.y[j] = static_cast<float>(px->y);
+    p.sigma_px[j] = 1.0f;
+  }
+  return view;
 }
 
 }  // namespace
@@ -187,12 +240,16 @@ TEST_CASE("repeater: a path that ends with a gap: arrived only at the replay's e
   short_reach.gap_max_m = 0.5;
   const auto [reach, x_reach] = replay(short_reach, 1.0);
   CHECK(reach.state == pipeline::RepeatState::Failed);
-  CHECK(std::string(reach.reason).find("bound before the goal") != std::string::npos);
+  // The reason says which bound and how far short: 1.2 m of trail, 0.5 m driven.
+  const std::string said = reach.reason;
+  REQUIRE(said.find("distance bound (0.50 m) ") != std::string::npos);
+  CHECK(std::stod(said.substr(said.find(") ") + 2)) == doctest::Approx(1.2 - x_reach).epsilon(0.05));
   CHECK(x_reach < 0.6);
   pipeline::RepeatConfig short_time;
   short_time.gap_max_s = 5.0;
   const auto [slow, x_slow] = replay(short_time, 0.4);
   CHECK(slow.state == pipeline::RepeatState::Failed);
+  CHECK(std::string(slow.reason).find("time bound (5.00 s)") != std::string::npos);
   CHECK(x_slow < 1.0);
 }
 
@@ -244,6 +301,48 @@ TEST_CASE("repeater: a leg whose set is not found after stopping is replayed by 
   MESSAGE("bound 1 m: furthest " << furthest << " m, driven " << driven << " m");
   CHECK(furthest == doctest::Approx(0.6).epsilon(0.05));
   CHECK(driven <= 1.0);
+}
+
+TEST_CASE("repeater: a replayed leg keeps the heading the leg began with, not the search's turret correction") {
+  // Review H6 #15: the servo leg 2 -> 3's markers were taught left of the
+  // image (600 px), so the search first turns the turret towards them by up
+  // to max_turret_correction_rad; nothing confirms them (a blank view), and
+  // after handoff_timeout_s the leg is replayed. Its trail must keep the
+  // direction the leg began with: rotated by the unconfirmed correction
+  // (0.6 rad), the leg and the gap after it end 0.64 m sideways.
+  mapstore::Map map;
+  auto trail = [](double from) {
+    return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
+                           {(from + 0.4) / 0.3, static_cast<float>(from + 0.4), 0.0f, 0.0f, 0.0f}};
+  };
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 11, -600.0f), true, trail(0.0)) == "");
+  REQUIRE(map.add_key_scene(key_scene(3, 1.2, 11, -600.0f), true, trail(0.6)) == "");
+  REQUIRE(map.add_key_scene(key_scene(4, 1.8, 21), true, trail(1.2)) == "");
+  REQUIRE(map.put_place({"far", 4}) == "");
+  pipeline::CameraModel cam;
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "far") == "");
+  REQUIRE(rep.schedule().legs.size() == 4);  // gap, the leg, gap, the goal's own set
+  REQUIRE(rep.schedule().legs[1].kind == pipeline::Leg::Servo);
+  pipeline::OdometrySample odo;
+  const double dt = 1.0 / 15.0;
+  double t = 0.0, turret_most = 0.0, sideways_most = 0.0;
+  for (int f = 0; f < 15 * 30 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += dt) {
+    const auto out = rep.step(blank, static_cast<uint64_t>(f + 1), odo, t);
+    if (out.command.hold) continue;
+    follow(odo, out.command, dt);
+    turret_most = std::max(turret_most, std::abs(odo.turret_rad));
+    sideways_most = std::max(sideways_most, std::abs(odo.y_m));
+  }
+  MESSAGE("turret turned up to " << turret_most << " rad; base at most " << sideways_most << " m sideways, ended at ("
+                                 << odo.x_m << ", " << odo.y_m << ")");
+  REQUIRE(rep.status().turret_corrections > 0);
+  CHECK(turret_most > 0.3);               // the search did turn the turret
+  CHECK(sideways_most < 0.05);            // but the leg was driven as taught
+  CHECK(odo.x_m == doctest::Approx(1.8).epsilon(0.05));
+  CHECK(std::abs(odo.turret_rad) < 0.02);  // and the turret brought back to the taught heading
 }
 
 TEST_CASE("repeater: replaying a gap against a wall (the odometry stays put): stopped as stuck, not driven on") {
@@ -523,56 +622,14 @@ TEST_CASE("repeater: the odometry strays from the taught trail while the view ke
 }
 
 TEST_CASE("repeater: a well-conditioned view places the taught trail: the robot's offset beside the key scene and its turn") {
-  // Six markers at 2-8 m, the map's depths true. The robot stands `left_m`
-  // to the left of the key scene turned 2 degrees left; its odometry says it
-  // is where the traversal began (0, 0, 0). The view alone places it.
+  // known_depth_scene's markers. The robot stands `left_m` to the left of
+  // the key scene turned 2 degrees left; its odometry says it is where the
+  // traversal began (0, 0, 0). The view alone places it.
   const double turned = 2.0 * std::numbers::pi / 180.0;
   pipeline::CameraModel cam;
-  const double d = cam.mount_forward_m;
-  // Camera frame of the key scene: x right, y down, z ahead.
-  const double points[6][3] = {{-0.6, -0.3, 2.0}, {0.5, 0.25, 2.5}, {-1.0, 0.4, 4.0},
-                               {1.2, -0.5, 5.0},  {-0.5, -0.8, 8.0}, {0.0, -0.4, 3.0}};
-  mapstore::KeyScene k = key_scene(1, 0.0, 1);
-  k.markers.clear();
-  const mapstore::KeyScene textures = key_scene(9, 0.0, 1);
-  for (uint32_t i = 0; i < 6; ++i) {
-    const auto& p = points[i];
-    const auto px = cam.pixel_from_level({p[0] / p[2], p[1] / p[2]});
-    REQUIRE(px.has_value());
-    mapstore::Marker m = textures.markers[i % 4];
-    m.id = i + 1;
-    for (int c = 0; c < 21 * 21; ++c) m.patch.pixels[static_cast<std::size_t>(c)] = static_cast<uint8_t>((c * 53 + i * 29) % 256);
-    const float cx = static_cast<float>(px->x), cy = static_cast<float>(px->y);
-    m.corners = {{{cx - 10.5f, cy - 10.5f}, {cx + 10.5f, cy - 10.5f}, {cx + 10.5f, cy + 10.5f}, {cx - 10.5f, cy + 10.5f}}};
-    m.depth.known = true;
-    m.depth.depth_m = static_cast<float>(p[2]);
-    m.depth.depth_var = 0.0001f;
-    k.markers.push_back(m);
-  }
+  const mapstore::KeyScene k = known_depth_scene(cam, 1);
   const mapstore::Map map = one_scene_map(k);
-  // The view from the camera of a robot `left_m` to the left, turned.
-  auto seen = [&](double left_m, pipeline::MarkerPredictions& p) {
-    cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-    const cv::Point2d camera(d * std::cos(turned), left_m + d * std::sin(turned));
-    const cv::Point2d ahead(std::cos(turned), std::sin(turned)), right(std::sin(turned), -std::cos(turned));
-    p = {};
-    p.key_scene = 1;
-    p.based_on_frame_seq = 1;
-    for (uint32_t i = 0; i < 6; ++i) {
-      const auto& q = points[i];
-      const cv::Point2d floor = cv::Point2d(d + q[2], -q[0]) - camera;
-      const double z = floor.dot(ahead);
-      const auto px = cam.pixel_from_level({floor.dot(right) / z, q[1] / z});
-      REQUIRE(px.has_value());
-      paste(view, k.markers[i], cv::Point2f(static_cast<float>(px->x), static_cast<float>(px->y)));
-      const int j = p.count++;
-      p.id[j] = i + 1;
-      p.x[j] = static_cast<float>(px->x);
-      p.y[j] = static_cast<float>(px->y);
-      p.sigma_px[j] = 1.0f;
-    }
-    return view;
-  };
+  auto seen = [&](double left_m, pipeline::MarkerPredictions& p) { return known_depth_view(cam, k, left_m, turned, p); };
   // The status, and its reason (which the Repeater owns).
   auto stand = [&](double left_m, std::string& reason) {
     pipeline::MarkerPredictions p;
@@ -599,6 +656,117 @@ TEST_CASE("repeater: a well-conditioned view places the taught trail: the robot'
   MESSAGE("0.45 m beside: " << far.off_trail_m << " m off the trail: " << reason);
   CHECK(far.state == pipeline::RepeatState::Blocked);
   CHECK(reason.find("off the taught trail") != std::string::npos);
+}
+
+TEST_CASE("repeater: a final gap follows the trail frame only where it agrees with the odometry anchored at the gap's start") {
+  // Review H6 #2. The servo leg 1 -> 2 on known_depth_scene's markers
+  // (taught far enough away to look the same from both), then the final gap
+  // to key scene 3, 1 m ahead, with no marker. The robot stands at key
+  // scene 2 (the view never moves) while its odometry slides 0.2 m left per
+  // frame: the trail frame, moved a tenth of the way back by each view, ends
+  // up believing the robot is well left of the key scene, the anchored
+  // placement that it is at it.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene k = known_depth_scene(cam, 1);
+  mapstore::Map map;
+  k.pose.x_m = -0.3;
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  k.id = 2;
+  k.pose.x_m = 0.0;
+  k.frame.stamp_s = 1.0;
+  REQUIRE(map.add_key_scene(k, true, mapstore::Trail{{0.5, -0.15f, 0.0f, 0.0f, 0.0f}}) == "");
+  mapstore::KeyScene end = key_scene(3, 1.0, 11);
+  end.markers.clear();
+  const mapstore::Trail trail{{2.0, 0.3f, 0.0f, 0.0f, 0.0f}, {3.0, 0.6f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(end, true, trail) == "");
+  REQUIRE(map.put_place({"end", 3}) == "");
+  struct Outcome {
+    pipeline::RepeatStatus status;
+    std::string reason;
+    double gap_start_y = 0.0, end_y = 0.0;
+  };
+  auto run = [&](double max_apart_m) {
+    pipeline::RepeatConfig config;
+    config.frame_gap_max_apart_m = max_apart_m;
+    config.servo.settle_frames = 12;  // views enough to frame the final gap
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "end") == "");
+    REQUIRE(rep.schedule().legs.size() == 2);
+    REQUIRE(rep.schedule().legs.back().kind == pipeline::Leg::Gap);
+    pipeline::MarkerPredictions p;
+    const cv::Mat view = known_depth_view(cam, k, 0.0, 0.0, p);
+    p.key_scene = 1;
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    Outcome o;
+    bool in_gap = false;
+    std::string gap_reason;
+    for (int f = 1; f < 15 * 30 && rep.status().state == pipeline::RepeatState::Repeating; ++f) {
+      if (!in_gap) odo.y_m += 0.2;
+      const auto out = rep.step(view, static_cast<uint64_t>(f), odo, f * dt, f == 1 ? &p : nullptr);
+      if (!in_gap && rep.status().target == 3) {
+        in_gap = true;
+        o.gap_start_y = odo.y_m;
+        o.reason = rep.status().reason;
+      }
+      if (in_gap && !out.command.hold) follow(odo, out.command, dt);
+    }
+    o.status = rep.status();
+    o.end_y = odo.y_m;
+    return o;
+  };
+  const Outcome bounded = run(pipeline::RepeatConfig{}.frame_gap_max_apart_m);
+  MESSAGE("bounded: " << bounded.status.frame_views << " views; " << bounded.reason << "; the gap began at y "
+                      << bounded.gap_start_y << " m and ended at " << bounded.end_y << " m ("
+                      << std::string(pipeline::repeat_state_name(bounded.status.state)) << ", "
+                      << std::string(bounded.status.reason) << ")");
+  REQUIRE(bounded.status.frame_views >= pipeline::RepeatConfig{}.frame_gap_min_views);
+  CHECK(bounded.status.state == pipeline::RepeatState::Arrived);
+  CHECK(bounded.status.gaps_anchored == 1);
+  CHECK(bounded.reason.find("trail frame") != std::string::npos);
+  CHECK(std::abs(bounded.end_y - bounded.gap_start_y) < 0.02);  // straight on, as taught from where it stands
+  // Unbounded, the same frame sends the blind replay sideways.
+  const Outcome trusting = run(10.0);
+  MESSAGE("trusting the frame: the gap began at y " << trusting.gap_start_y << " m and ended at " << trusting.end_y << " m");
+  CHECK(trusting.status.gaps_anchored == 0);
+  CHECK(std::abs(trusting.end_y - trusting.gap_start_y) > 0.25);
+}
+
+TEST_CASE("repeater: once many views placed the trail frame, views far from it are refused, a few in a row") {
+  // Review H6 S20 #1: a tracker locked beside its marker moves the view's
+  // placement 0.2-0.5 m, and each accepted view moves the frame a tenth of
+  // the way there. Twelve views of the robot 0.15 m beside the key scene,
+  // then views sliding on to 0.65 m beside while the odometry stays put.
+  const double turned = 2.0 * std::numbers::pi / 180.0;
+  pipeline::CameraModel cam;
+  const mapstore::KeyScene k = known_depth_scene(cam, 1);
+  const mapstore::Map map = one_scene_map(k);
+  auto run = [&](int refused_in_row, double& moved) {
+    pipeline::RepeatConfig config;
+    config.frame_max_refused_in_row = refused_in_row;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "here") == "");
+    pipeline::MarkerPredictions p;
+    const pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    uint64_t f = 1;
+    const cv::Mat good = known_depth_view(cam, k, 0.15, turned, p);
+    for (; f <= 12; ++f) rep.step(good, f, odo, f * dt, f == 1 ? &p : nullptr);
+    REQUIRE(rep.status().frame_views >= config.frame_gap_min_views);
+    const double before = rep.status().off_trail_m;
+    for (int i = 1; i <= 10; ++i, ++f) rep.step(known_depth_view(cam, k, 0.15 + 0.05 * i, turned, p), f, odo, f * dt);
+    moved = std::abs(rep.status().off_trail_m - before);
+    return rep.status();
+  };
+  double moved = 0.0, moved_ungated = 0.0;
+  const pipeline::RepeatStatus gated = run(pipeline::RepeatConfig{}.frame_max_refused_in_row, moved);
+  const pipeline::RepeatStatus ungated = run(0, moved_ungated);
+  MESSAGE("the frame moved " << moved * 100 << " cm (" << gated.frame_views_refused << " views refused), ungated "
+                             << moved_ungated * 100 << " cm; tracked " << gated.tracked << " / " << ungated.tracked);
+  REQUIRE(ungated.tracked == 6);  // the sliding views' markers were followed
+  CHECK(gated.frame_views_refused > 0);
+  CHECK(ungated.frame_views_refused == 0);
+  CHECK(moved < moved_ungated - 0.02);
 }
 
 TEST_CASE("repeater: every marker lost, then the turret turned left: the held windows move right, not onto a copy") {

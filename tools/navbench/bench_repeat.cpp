@@ -133,7 +133,7 @@ int run(const Options& opt, bool json) {
   for (auto& th : pool) th.join();
   std::vector<double> err_cm, err_deg;
   int reached = 0, heading_only = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
-      anchors = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
+      anchors = 0, gaps_anchored = 0, frame_views = 0, frame_views_refused = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
   double blocked = 0.0;
   std::vector<double> find_err, find_sigma;
   int within_3_sigma = 0;
@@ -163,6 +163,9 @@ int run(const Options& opt, bool json) {
     rejected += r.rejected;
     stuck += r.stuck;
     anchors += r.anchors;
+    gaps_anchored += r.gaps_anchored;
+    frame_views += r.frame_views;
+    frame_views_refused += r.frame_views_refused;
     blocked += r.blocked_s;
     err_cm.push_back(r.err_cm);
     err_deg.push_back(r.err_deg);
@@ -197,6 +200,9 @@ int run(const Options& opt, bool json) {
   rep.add("finds_rejected", rejected);
   rep.add("stuck", stuck);
   rep.add("anchors", anchors);
+  rep.add("gaps_anchored", gaps_anchored, "(final gaps replayed from where the robot stood: the trail frame disagreed)");
+  rep.add("frame_views", frame_views, "(views that placed the trail frame)");
+  rep.add("frame_views_refused", frame_views_refused, "(views refused as too far from it)");
   rep.add("key_scenes", static_cast<double>(taught.map.key_scenes.size()));
   rep.add("route_m", taught.route_m, "m");
   rep.add("map_bytes", map_bytes, "bytes");
@@ -208,7 +214,8 @@ int run(const Options& opt, bool json) {
                      {"finds_predicted_after_gap", r.predicted_after_gap},
                      {"finds_unpredicted_after_gap", r.unpredicted_after_gap},
                      {"finds_rejected", r.rejected}, {"stuck", r.stuck}, {"anchors", r.anchors},
-                     {"reason", r.reason}});
+                     {"gaps_anchored", r.gaps_anchored}, {"frame_views", r.frame_views},
+                     {"frame_views_refused", r.frame_views_refused}, {"reason", r.reason}});
   rep.add_json("goal_runs", goals);
   if (!opt.plot.empty()) {
     plot(opt.plot, *world, taught, runs);

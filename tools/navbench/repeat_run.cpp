@@ -266,6 +266,9 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   run.rejected = st.rejected;
   run.stuck = st.stuck;
   run.anchors = st.anchors;
+  run.gaps_anchored = st.gaps_anchored;
+  run.frame_views = st.frame_views;
+  run.frame_views_refused = st.frame_views_refused;
   run.max_off_trail_m = st.max_off_trail_m;
   run.blocked_s = st.blocked_s;
   run.seconds = loop.t();

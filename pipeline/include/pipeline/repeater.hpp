@@ -154,6 +154,17 @@ struct RepeatConfig {
   // frame_turns such frames.
   double frame_max_condition = 15.0;
   double frame_blend = 0.1;
+  // The gaps that end the path follow the trail frame only when this many
+  // views placed it and it puts the gap's end within this of where the
+  // robot's own odometry, anchored at the gap's first key scene, puts it.
+  int frame_gap_min_views = 10;
+  double frame_gap_max_apart_m = 0.25;
+  // Once frame_gap_min_views placed it, a view further than this from the
+  // frame's carried position, or turned further from its turn, is refused,
+  // up to this many in a row.
+  double frame_max_innovation_m = 0.25;
+  double frame_max_innovation_rad = 0.026;  // 1.5 degrees
+  int frame_max_refused_in_row = 15;
   // Held for good when the odometry strays further than this from the
   // taught trail (0: never) over the last trail_back_m of it before the
   // target (and a gap's whole trail). Off by default still: at 15 Hz the
@@ -208,9 +219,11 @@ struct RepeatStatus {
   int rejected = 0;              // re-found markers dropped by the set's check
   int stuck = 0;                 // commanded-but-not-moving episodes
   int anchors = 0;               // convergences on a leg's first key scene by all its markers
+  int gaps_anchored = 0;         // final gaps not placed by the trail frame (too few views, or too far apart)
   double off_trail_m = 0.0;      // the odometry's distance from the taught trail now (0 until placed)
   double max_off_trail_m = 0.0;  // ... the most this traversal
   int frame_views = 0;           // frames whose view placed the trail frame
+  int frame_views_refused = 0;   // ... and whose view was refused, too far from it
   double frame_turn_rad = 0.0;   // its turn: this run's turret angle minus the taught one, for one heading
 };
 
@@ -395,6 +408,7 @@ class Repeater {
     static constexpr int kTurns = 256;
     std::array<float, kTurns> turns{};
     int turn_count = 0, turn_head = 0;
+    int refused_in_row = 0;
   };
   TrailFrame frame_;
   bool off_trail_hold_ = false;
@@ -407,6 +421,7 @@ class Repeater {
   double gap_budget_m_ = 0.0;  // this replay's distance bound
   double blind_m_ = 0.0;       // driven open-loop since a view last corrected the robot (a target passed or reached)
   cv::Point2d gap_last_;
+  char gap_reason_[112] = "";
 };
 
 }  // namespace pipeline
