@@ -99,6 +99,19 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   for (const auto& m : scene_at(path_.steps.size() - 1).markers)
     if (m.kind == mapstore::MarkerKind::SsdPatch && m.patch.side > 0) goal_markers_.push_back(m.id);
   std::sort(goal_markers_.begin(), goal_markers_.end());
+  // A replay's trail (begin_replay): the longest leg's, gaps and servo legs
+  // alike (a servo leg is replayed when its set is not found).
+  std::size_t longest = 0;
+  for (const Leg& L : schedule_.legs) {
+    std::size_t n = 0;
+    for (std::size_t j = L.from + 1; j <= L.to && j < path_.steps.size(); ++j) {
+      const auto& step = path_.steps[j];
+      const auto* seq = map_.sequence(step.sequence);
+      n += 1 + (seq != nullptr && step.edge < seq->trails.size() ? seq->trails[step.edge].size() : 0);
+    }
+    longest = std::max(longest, n);
+  }
+  gap_path_.reserve(longest);
   status_ = {};
   anchoring_ = false;
   status_.state = RepeatState::Repeating;
