@@ -57,7 +57,7 @@ bool PatchDescriptor::operator==(const PatchDescriptor& o) const {
   const PatchDescriptor& c = coded.empty() ? o : *this;
   const PatchDescriptor& p = coded.empty() ? *this : o;
   std::vector<uint8_t> decoded;
-  return decode_template(c.coded, c.side, decoded) && decoded == p.pixels;
+  return decode_template(c.coded, c.side, decoded) && p.pixels == decoded;
 }
 
 bool Thumbnail::operator==(const Thumbnail& o) const {
@@ -79,7 +79,7 @@ const Place* Map::place(const std::string& n) const {
   return find_in(places, [&n](const Place& p) { return p.name == n; });
 }
 
-std::string Map::add_key_scene(KeyScene k, bool append_it, std::span<const OdometrySample> trail) {
+std::string Map::add_key_scene(KeyScene k, bool append_it, std::span<const OdometrySample> trail, Trail* room) {
   if (key_scene(k.id) != nullptr) return id_text("duplicate key scene", k.id);
   for (auto& m : k.markers) {
     if (!m.shared_descriptor) continue;
@@ -96,12 +96,12 @@ std::string Map::add_key_scene(KeyScene k, bool append_it, std::span<const Odome
   const uint32_t id = k.id, seq = k.sequence;
   key_scenes.push_back(std::move(k));
   if (!append_it) return trail.empty() ? "" : id_text("odometry trail without an append for key scene", id);
-  std::string err = append(seq, id, trail);
+  std::string err = append(seq, id, trail, room);
   if (!err.empty()) key_scenes.pop_back();
   return err;
 }
 
-std::string Map::append(uint32_t seq_id, uint32_t key_id, std::span<const OdometrySample> trail) {
+std::string Map::append(uint32_t seq_id, uint32_t key_id, std::span<const OdometrySample> trail, Trail* room) {
   if (key_scene(key_id) == nullptr) return id_text("append of unknown key scene", key_id);
   auto* s = find_in(sequences, [seq_id](const Sequence& x) { return x.id == seq_id; });
   if (s == nullptr || s->key_scenes.empty()) {
@@ -110,7 +110,12 @@ std::string Map::append(uint32_t seq_id, uint32_t key_id, std::span<const Odomet
   } else {
     if (s->key_scenes.back() == key_id)
       return id_text("key scene appended twice in a row to sequence", seq_id) + " (" + id_text("key scene", key_id) + ")";
-    s->trails.emplace_back(trail.begin(), trail.end());
+    if (room != nullptr) {
+      room->assign(trail.begin(), trail.end());
+      s->trails.push_back(std::move(*room));
+    } else {
+      s->trails.emplace_back(trail.begin(), trail.end());
+    }
   }
   s->key_scenes.push_back(key_id);
   return "";

@@ -148,15 +148,15 @@ void put_coded_template(ByteWriter& w, const PatchDescriptor& t) {
   e.finish();
 }
 
-bool get_coded_template(std::span<const uint8_t> coded, PatchDescriptor& t) {
-  if (t.side == 0 || t.side > kMaxCodedTemplateSide) return false;
+bool get_coded_template(std::span<const uint8_t> coded, uint16_t template_side, std::vector<uint8_t>& pixels) {
+  if (template_side == 0 || template_side > kMaxCodedTemplateSide) return false;
   TemplateModels m;
   detail::RangeDecoder d(coded);
-  const int side = t.side;
-  t.pixels.assign(static_cast<std::size_t>(side) * side, 0);
+  const int side = template_side;
+  pixels.assign(static_cast<std::size_t>(side) * side, 0);
   for (int y = 0; y < side && d.ok(); ++y)
     for (int x = 0; x < side; ++x) {
-      const Prediction p = predict(t.pixels.data(), side, x, y);
+      const Prediction p = predict(pixels.data(), side, x, y);
       int r = 0;
       if (d.bit(m.zero[p.context]) != 0) {
         const bool negative = d.bypass() != 0;
@@ -166,7 +166,7 @@ bool get_coded_template(std::span<const uint8_t> coded, PatchDescriptor& t) {
       }
       const int value = p.value + r;
       if (value < 0 || value > 255) return false;
-      t.pixels[static_cast<std::size_t>(y) * side + x] = static_cast<uint8_t>(value);
+      pixels[static_cast<std::size_t>(y) * side + x] = static_cast<uint8_t>(value);
     }
   return d.done();
 }
@@ -183,7 +183,7 @@ void put_marker(ByteWriter& w, const Marker& m, bool v2, bool coded_templates) {
       !coded_templates) {
     Marker decoded = m;
     decoded.patch.coded.clear();
-    if (!decode_template(m.patch.coded, m.patch.side, decoded.patch.pixels)) decoded.patch.pixels.clear();
+    if (!decode_template(m.patch.coded, m.patch.side, decoded.patch.pixels.edit())) decoded.patch.pixels.clear();
     return put_marker(w, decoded, v2, coded_templates);
   }
   w.put(m.id);
@@ -292,7 +292,7 @@ bool get_marker(ByteReader& r, Marker& m, bool v2, bool defer) {
       c.y = r.get<float>();
     }
   }
-  if (!m.shared_descriptor) switch (m.kind) {  // shared: Map::add_key_scene copies it in
+  if (!m.shared_descriptor) switch (m.kind) {  // shared: Map::add_key_scene shares it in
     case MarkerKind::SsdPatch: {
       m.patch.side = r.get<uint16_t>();
       if ((flags & kMarkerCodedTemplate) != 0) {
@@ -307,7 +307,7 @@ bool get_marker(ByteReader& r, Marker& m, bool v2, bool defer) {
         thread_local std::vector<uint8_t> coded;
         coded.resize(n);
         r.bytes(coded.data(), coded.size());
-        if (!r.ok() || !get_coded_template(coded, m.patch)) return false;
+        if (!r.ok() || !get_coded_template(coded, m.patch.side, m.patch.pixels.edit())) return false;
         break;
       }
       m.patch.pixels.resize(r.count(1));
@@ -455,12 +455,7 @@ std::size_t encode_sequence(std::span<uint8_t> out, const Sequence& s) {
 }
 
 bool decode_template(std::span<const uint8_t> coded, uint16_t side, std::vector<uint8_t>& pixels) {
-  PatchDescriptor t;
-  t.side = side;
-  t.pixels = std::move(pixels);
-  const bool ok = get_coded_template(coded, t);
-  pixels = std::move(t.pixels);
-  return ok;
+  return get_coded_template(coded, side, pixels);
 }
 
 std::string decode_deferred(Map& map, const std::function<void(std::size_t)>& decoded) {
@@ -479,7 +474,7 @@ std::string decode_deferred(Map& map, const std::function<void(std::size_t)>& de
         if (m.shared_descriptor && it != latest.end() && it->second->patch.side == m.patch.side &&
             it->second->patch.coded == m.patch.coded)
           m.patch.pixels = it->second->patch.pixels;
-        else if (!decode_template(m.patch.coded, m.patch.side, m.patch.pixels))
+        else if (!decode_template(m.patch.coded, m.patch.side, m.patch.pixels.edit()))
           return "key scene " + std::to_string(k.id) + ": marker " + std::to_string(m.id) + ": malformed SSD template";
       }
       latest[m.id] = &m;

@@ -344,10 +344,12 @@ bool decode_thumbnail(std::span<const uint8_t> coded, int width, int height, std
 
 void compress_thumbnail(Thumbnail& t, int quality) {
   if (t.width == 0 || t.height == 0 || t.pixels.size() != std::size_t{t.width} * t.height) return;
-  encode_thumbnail(t.pixels, t.width, t.height, quality, t.coded);
-  // Decoded into one scratch per thread and copied over the pixels, which
-  // keep their size: no allocation once the scratch has grown.
-  thread_local std::vector<uint8_t> decoded;
+  // Coded and decoded in scratch buffers of the thread, then copied: t.coded
+  // takes only the code's size (not encode's room for the raw size), and
+  // neither allocates once the scratch has grown and t's buffers have room.
+  thread_local std::vector<uint8_t> coded, decoded;
+  encode_thumbnail(t.pixels, t.width, t.height, quality, coded);
+  t.coded.assign(coded.begin(), coded.end());
   if (decode_thumbnail(t.coded, t.width, t.height, decoded))
     std::copy(decoded.begin(), decoded.end(), t.pixels.begin());
   else

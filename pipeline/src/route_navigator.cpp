@@ -303,8 +303,8 @@ void RouteNavigator::after_teach_step(const TeachStep& step) {
   servoable_ = step.servoable;
   // Said once a run: from here on recording may allocate in this loop.
   if (step.past_reserve_began && teacher_)
-    note("teaching: more than %zu key scenes this run (TeachConfig::reserve_key_scenes): the map's lists now grow in "
-         "the tracking loop",
+    note("teaching: a key scene or new marker needed more storage than was reserved for this run (teach.reserve_* "
+         "for %zu key scenes): recording now allocates in the tracking loop",
          teacher_->config().teach.reserve_key_scenes);
   // Following a taught sequence records nothing: where the robot is comes
   // from the builder, not from the last key scene recorded.

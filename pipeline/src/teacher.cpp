@@ -154,7 +154,58 @@ MapBuilder::MapBuilder(mapstore::Map& map, MapEditSink* sink, const TeachConfig&
   for (const auto& s : map_.sequences) next_sequence_ = std::max(next_sequence_, s.id + 1);
   for (const auto& l : map_.locations) next_location_ = std::max(next_location_, l.id + 1);
   trail_.reserve(1024);
+  reserve_storage();
 }
+
+namespace {
+
+std::size_t per_key_scenes(double rate, std::size_t key_scenes) {
+  return static_cast<std::size_t>(std::ceil(std::max(0.0, rate) * static_cast<double>(key_scenes)));
+}
+
+}  // namespace
+
+void MapBuilder::reserve_storage() {
+  const std::size_t n = config_.reserve_key_scenes;
+  const std::size_t px = static_cast<std::size_t>(std::max(0, config_.thumbnail_width)) *
+                         static_cast<std::size_t>(std::max(0, config_.thumbnail_height));
+  const auto made = [](auto& pool, std::size_t count, std::size_t capacity) {
+    pool.resize(count);
+    for (auto& v : pool) v.reserve(capacity);
+  };
+  made(storage_.markers, n, config_.reserve_markers);
+  made(storage_.scenes, n, config_.reserve_markers);
+  made(storage_.thumbnails, n, px);
+  // The codes at teaching's qualities are a fifth of the raw size or less
+  // (439 B of 3,072 at 40 on the corridor, 789 at 75).
+  made(storage_.coded, n, px / 2);
+  made(storage_.trails, n, config_.reserve_trail_samples);
+  const std::size_t templates = per_key_scenes(config_.reserve_new_patches, n);
+  const std::size_t histograms = per_key_scenes(config_.reserve_new_colour_patches, n);
+  storage_.templates.reserve(templates);
+  for (std::size_t i = 0; i < templates; ++i)
+    storage_.templates.push_back(mapstore::SharedBuffer<uint8_t>::reserved(config_.reserve_template_px));
+  storage_.histograms.reserve(histograms);
+  for (std::size_t i = 0; i < histograms; ++i)
+    storage_.histograms.push_back(mapstore::SharedBuffer<float>::reserved(config_.reserve_histogram_bins));
+}
+
+namespace {
+
+// One of the buffers made ahead, with room for `need` values; `spilled`
+// when there was none left, or not room enough (it then allocates).
+template <typename V>
+V take(std::vector<V>& pool, std::size_t need, bool& spilled) {
+  V v;
+  if (!pool.empty()) {
+    v = std::move(pool.back());
+    pool.pop_back();
+  }
+  if (v.capacity() < need) spilled = true;
+  return v;
+}
+
+}  // namespace
 
 bool MapBuilder::has_marker(uint32_t marker) const {
   for (auto it = map_.key_scenes.rbegin(); it != map_.key_scenes.rend(); ++it)
@@ -215,7 +266,7 @@ void MapBuilder::start_sequence() {
 
 uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   reserve_room();
-  if (++recorded_ > config_.reserve_key_scenes) ++past_reserve_;
+  bool spilled = ++recorded_ > config_.reserve_key_scenes;
   if (!s_new_started_) start_sequence();
   const auto* seq = map_.sequence(s_new_);
   const bool first = seq == nullptr || seq->key_scenes.empty();
@@ -226,36 +277,53 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   k.pose = viewed.pose;
   k.reason = first && reason != Reason::Mark ? Reason::Start : reason;
   k.servoable = supports_servoing(viewed.scene, config_.scene);
-  k.markers.reserve(viewed.scene.markers.size());
+  const std::size_t n = viewed.scene.markers.size();
+  k.markers = take(storage_.markers, n, spilled);
   for (const auto& m : viewed.scene.markers) {
     // A point marker keeps its descriptor while tracked: the file stores
-    // it with the marker's first key scene only (Map::add_key_scene copies
+    // it with the marker's first key scene only (Map::add_key_scene shares
     // it into the later ones).
     const bool stored_before = m.kind != MarkerKind::Rectangle && has_marker(m.id);
-    k.markers.push_back(to_stored(m, !stored_before));
-    k.markers.back().shared_descriptor = stored_before;
-    if (depth_) k.markers.back().depth = depth_(m, viewed);
+    mapstore::Marker& s = k.markers.emplace_back(to_stored(m, false));
+    s.shared_descriptor = stored_before;
+    if (!stored_before && m.kind == MarkerKind::SsdPatch)
+      s.patch.pixels = take(storage_.templates, m.descriptor.patch.total(), spilled);
+    else if (!stored_before && m.kind == MarkerKind::ColourPatch)
+      s.colour.histogram = take(storage_.histograms, m.descriptor.hs_histogram.total(), spilled);
+    if (!stored_before) store_descriptor(m, s);
+    if (depth_) s.depth = depth_(m, viewed);
   }
   if (!viewed.thumbnail.empty() && viewed.thumbnail.isContinuous()) {
     k.thumbnail.width = static_cast<uint16_t>(viewed.thumbnail.cols);
     k.thumbnail.height = static_cast<uint16_t>(viewed.thumbnail.rows);
+    k.thumbnail.pixels = take(storage_.thumbnails, viewed.thumbnail.total(), spilled);
     k.thumbnail.pixels.assign(viewed.thumbnail.datastart, viewed.thumbnail.dataend);
+    k.thumbnail.coded = take(storage_.coded, 0, spilled);
+    const std::size_t room = k.thumbnail.coded.capacity();
     mapstore::compress_thumbnail(k.thumbnail, config_.thumbnail_quality);
+    spilled |= k.thumbnail.coded.capacity() != room;
   }
   // The odometry before a sequence's first key scene leads nowhere in it.
   const std::span<const mapstore::OdometrySample> trail =
       first ? std::span<const mapstore::OdometrySample>{} : std::span<const mapstore::OdometrySample>(trail_);
+  mapstore::Trail room = first ? mapstore::Trail{} : take(storage_.trails, trail.size(), spilled);
+  KeySceneMarkers copy;
+  copy.scene.frame_seq = viewed.scene.frame_seq;
+  copy.scene.markers = take(storage_.scenes, n, spilled);
+  copy.scene.markers.assign(viewed.scene.markers.begin(), viewed.scene.markers.end());
+  if (spilled) ++past_reserve_;
   // Moved into the map (not copied); the sink gets the map's own, which
   // encodes as k (shared descriptors stay flagged shared).
   const uint32_t id = k.id;
-  const std::string err = map_.add_key_scene(std::move(k), true, trail);
+  const std::string err = map_.add_key_scene(std::move(k), true, trail, first ? nullptr : &room);
   assert(err.empty() && "the builder made an edit the map refuses");
   last_recorded_ = id;
   // Without assertions a refused edit must not reach the journal (or crash
   // navd): the map and the journal stay the same.
   if (sink_ != nullptr && err.empty()) sink_->key_scene(*map_.key_scene(id), true, trail);
   if (first) reserve_sequence(s_new_);
-  scenes_.push_back({id, viewed.scene});
+  copy.id = id;
+  scenes_.push_back(std::move(copy));
   trail_.clear();
   return id;
 }
@@ -582,6 +650,14 @@ MarkerSearchConfig colour_search_config(const TeacherConfig& c) {
   return s;
 }
 
+// The stored descriptors' sizes the builder makes room for: the trackers' own.
+TeacherConfig with_descriptor_sizes(TeacherConfig c) {
+  c.teach.reserve_template_px = static_cast<std::size_t>(c.ssd.patch) * static_cast<std::size_t>(c.ssd.patch);
+  c.teach.reserve_histogram_bins =
+      static_cast<std::size_t>(c.colour.hue_bins) * static_cast<std::size_t>(c.colour.saturation_bins);
+  return c;
+}
+
 RectangleFinderConfig finder_config(const TeacherConfig& c, const CameraModel& cam) {
   RectangleFinderConfig f = c.search.rectangles;
   f.camera_tilt_deg = cam.tilt_rad * 180.0 / CV_PI;
@@ -621,7 +697,7 @@ cv::Rect box_of(const std::array<cv::Point2f, 4>& q) {
 
 Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camera, const TeacherConfig& config,
                  SceneMatcher matcher)
-    : config_(config),
+    : config_(with_descriptor_sizes(config)),
       camera_(camera),
       builder_(map, sink, config_.teach,
                matcher ? std::move(matcher)
@@ -653,6 +729,24 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
     builder_.set_finder([this](uint32_t key_scene, const Scene& key) { return refind(key_scene, key); });
   refound_.reserve(config_.teach.max_markers);
   found_scene_.markers.reserve(config_.teach.max_markers);
+  const std::size_t n = config_.teach.reserve_key_scenes;
+  templates_.mats.resize(per_key_scenes(config_.teach.reserve_new_patches, n));
+  for (auto& m : templates_.mats) m.create(config_.ssd.patch, config_.ssd.patch, CV_32F);
+  histograms_.mats.resize(per_key_scenes(config_.teach.reserve_new_colour_patches, n));
+  for (auto& m : histograms_.mats) m.create(config_.colour.hue_bins, config_.colour.saturation_bins, CV_32F);
+}
+
+cv::Mat Teacher::pooled(DescriptorPool& pool, const cv::Mat& values) {
+  const std::size_t n = pool.mats.size();
+  for (std::size_t i = 0; i < n; ++i) {
+    cv::Mat& m = pool.mats[(pool.next + i) % n];
+    if (m.u == nullptr || m.u->refcount != 1 || m.size != values.size || m.type() != values.type()) continue;
+    pool.next = (pool.next + i + 1) % n;
+    values.copyTo(m);
+    return m;
+  }
+  ++spilled_;
+  return values.clone();
 }
 
 void Teacher::lap(TeachStageTimes::Stage stage) {
@@ -949,7 +1043,9 @@ void Teacher::acquire_points(const cv::Mat& grey, const FloorCamera& cam, bool s
         slot->active = true;
         slot->marker.id = next_marker_id_++;
         slot->marker.kind = MarkerKind::SsdPatch;
-        slot->marker.descriptor.patch = slot->tracker.descriptor();
+        // A copy of the tracker's own: the tracker's buffer stays its own
+        // (reused at its next init), key scenes hold the pool's.
+        slot->marker.descriptor.patch = pooled(templates_, slot->tracker.descriptor());
         auto& st = slot->marker.state;
         st.position = centre;
         st.size = static_cast<float>(config_.ssd.patch);
@@ -1027,7 +1123,7 @@ void Teacher::acquire_landmarks(const cv::Mat& grey, const cv::Mat& bgr, const F
       slot->active = true;
       slot->marker = found;
       // The search overwrites its markers next time; key scenes keep this one.
-      slot->marker.descriptor.hs_histogram = found.descriptor.hs_histogram.clone();
+      slot->marker.descriptor.hs_histogram = pooled(histograms_, found.descriptor.hs_histogram);
       slot->marker.id = next_marker_id_++;
       slot->first = sighting(slot->marker.id, cam, slot->marker.state);
       ++out_.acquired;
@@ -1047,8 +1143,9 @@ void Teacher::note_recorded(std::size_t before) {
 }
 
 void Teacher::finish_step() {
-  out_.past_reserve_began = out_.past_reserve == 0 && builder_.past_reserve() > 0;
-  out_.past_reserve = builder_.past_reserve();
+  const std::size_t past = builder_.past_reserve() + spilled_;
+  out_.past_reserve_began = out_.past_reserve == 0 && past > 0;
+  out_.past_reserve = past;
   out_.proposal = builder_.proposal();
   out_.recorded = {recorded_.data(), recorded_.size()};
   out_.scene = &scene_;
@@ -1174,16 +1271,21 @@ mapstore::Marker to_stored(const Marker& m, bool with_descriptor) {
     s.corners = {{{st.position.x - h, st.position.y - h}, {st.position.x + h, st.position.y - h},
                   {st.position.x + h, st.position.y + h}, {st.position.x - h, st.position.y + h}}};
   }
+  if (with_descriptor || m.kind == MarkerKind::Rectangle) store_descriptor(m, s);
+  return s;
+}
+
+void store_descriptor(const Marker& m, mapstore::Marker& s) {
   const auto& d = m.descriptor;
-  if (!with_descriptor && m.kind != MarkerKind::Rectangle) return s;
   switch (m.kind) {
     case MarkerKind::SsdPatch:
       if (!d.patch.empty() && d.patch.type() == CV_32F && d.patch.rows == d.patch.cols) {
         s.patch.side = static_cast<uint16_t>(d.patch.rows);
-        s.patch.pixels.resize(d.patch.total());
+        std::vector<uint8_t>& px = s.patch.pixels.edit();
+        px.resize(d.patch.total());
         for (int r = 0; r < d.patch.rows; ++r)
           for (int c = 0; c < d.patch.cols; ++c)
-            s.patch.pixels[static_cast<std::size_t>(r * d.patch.cols + c)] =
+            px[static_cast<std::size_t>(r * d.patch.cols + c)] =
                 cv::saturate_cast<uint8_t>(128.0f + kPatchLevelsPerSigma * d.patch.at<float>(r, c));
       }
       break;
@@ -1191,8 +1293,12 @@ mapstore::Marker to_stored(const Marker& m, bool with_descriptor) {
       if (!d.hs_histogram.empty() && d.hs_histogram.type() == CV_32F) {
         s.colour.hue_bins = static_cast<uint16_t>(d.hs_histogram.rows);
         s.colour.saturation_bins = static_cast<uint16_t>(d.hs_histogram.cols);
-        const cv::Mat h = d.hs_histogram.isContinuous() ? d.hs_histogram : d.hs_histogram.clone();
-        s.colour.histogram.assign(h.ptr<float>(), h.ptr<float>() + h.total());
+        std::vector<float>& h = s.colour.histogram.edit();
+        h.resize(d.hs_histogram.total());
+        for (int r = 0; r < d.hs_histogram.rows; ++r) {
+          const float* row = d.hs_histogram.ptr<float>(r);
+          std::copy(row, row + d.hs_histogram.cols, h.begin() + static_cast<std::ptrdiff_t>(r) * d.hs_histogram.cols);
+        }
       }
       s.colour.area_px = d.area_px;
       break;
@@ -1200,7 +1306,6 @@ mapstore::Marker to_stored(const Marker& m, bool with_descriptor) {
       s.rectangle = {d.aspect, d.interior_mean, d.interior_stddev, d.edge_contrast, d.colour_edges};
       break;
   }
-  return s;
 }
 
 Marker from_stored(const mapstore::Marker& s) {

@@ -4,6 +4,7 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <utility>
 
 #include "map_fixtures.hpp"
 #include "map_store/records.hpp"
@@ -130,4 +131,63 @@ TEST_CASE("records: edits that teaching could never make are refused with what w
   REQUIRE(m.put_place({"door", 1}).empty());
   REQUIRE(m.put_place({"door", 1}).empty());
   CHECK(m.places.size() == 1);
+}
+
+// A descriptor shared by the key scenes that hold its marker: copies are
+// references, reads never copy, a change copies first, so no copy sees
+// another's change.
+TEST_CASE("shared buffers: copies share the values, a change to one copies it first, equality is of the values") {
+  mapstore::SharedBuffer<uint8_t> a = std::vector<uint8_t>{1, 2, 3};
+  const mapstore::SharedBuffer<uint8_t> b = a;
+  CHECK(b.shares(a));
+  CHECK(b.data() == std::as_const(a).data());
+  CHECK(b == std::vector<uint8_t>{1, 2, 3});
+  a[0] = 9;  // a shared buffer: copied, b keeps its values
+  CHECK_FALSE(b.shares(a));
+  CHECK(b == std::vector<uint8_t>{1, 2, 3});
+  CHECK(a == std::vector<uint8_t>{9, 2, 3});
+  const mapstore::SharedBuffer<uint8_t> c = std::vector<uint8_t>{9, 2, 3};
+  CHECK(c == a);  // equal values, not the same buffer
+  CHECK_FALSE(c.shares(a));
+  CHECK(mapstore::SharedBuffer<uint8_t>{} == std::vector<uint8_t>{});
+  // Made ahead: its room is kept by a change that fits, and by clear() while unshared.
+  auto r = mapstore::SharedBuffer<float>::reserved(960);
+  const float* room = std::as_const(r).data();
+  r.assign(960, 0.5f);
+  CHECK(std::as_const(r).data() == room);
+  r.clear();
+  CHECK(r.empty());
+  CHECK(r.capacity() == 960);
+  // A copy's clear() empties the copy alone.
+  mapstore::SharedBuffer<uint8_t> d = b;
+  d.clear();
+  CHECK(d.empty());
+  CHECK(b.size() == 3);
+}
+
+// Replay shares a shared descriptor in from the key scene that stored it.
+TEST_CASE("records: a shared descriptor replayed shares the buffers of the marker's earlier key scene") {
+  Map map;
+  auto first = fixtures::sample_key_scene(1, 1);
+  auto second = fixtures::sample_key_scene(2, 1);
+  for (std::size_t i = 0; i < second.markers.size(); ++i) {
+    second.markers[i].id = first.markers[i].id;  // the same markers seen again
+    second.markers[i].shared_descriptor = second.markers[i].kind != mapstore::MarkerKind::Rectangle;
+  }
+  const auto trail = fixtures::sample_trail(2);
+  REQUIRE(replay(map, RecordType::KeyScene,
+                 [&](std::span<uint8_t> out) { return mapstore::encode_key_scene(out, first, true, {}); }) == "");
+  REQUIRE(replay(map, RecordType::KeyScene,
+                 [&](std::span<uint8_t> out) { return mapstore::encode_key_scene(out, second, true, trail); }) == "");
+  REQUIRE(map.key_scenes.size() == 2);
+  int shared = 0;
+  for (std::size_t i = 0; i < map.key_scenes[1].markers.size(); ++i) {
+    const auto& now = map.key_scenes[1].markers[i];
+    const auto& then = map.key_scenes[0].markers[i];
+    if (now.kind == mapstore::MarkerKind::SsdPatch) shared += now.patch.pixels.shares(then.patch.pixels);
+    if (now.kind == mapstore::MarkerKind::ColourPatch) shared += now.colour.histogram.shares(then.colour.histogram);
+    CHECK(now.patch == then.patch);
+    CHECK(now.colour == then.colour);
+  }
+  CHECK(shared == 10);
 }

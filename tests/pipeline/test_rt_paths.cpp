@@ -335,22 +335,6 @@ struct KnownSite {
   const char* owner;
 };
 constexpr KnownSite kKnownSites[] = {
-    // Teaching: only at a key scene or a new marker, never per frame (the
-    // lists the map and builder grow are reserved at a run's first key scene).
-    {"pipeline::MapBuilder::record", "",
-     "teacher.*: the key scene's own buffers (its markers list, its thumbnail's pixels) and the builder's copy "
-     "of its scene for matching; one each per key scene"},
-    {"mapstore::", "pipeline::MapBuilder::record",
-     "teacher.* / map-store: per key scene, the descriptors of markers stored earlier copied into it "
-     "(Map::add_key_scene: a map in memory holds every descriptor), its odometry trail (Map::append) and its "
-     "thumbnail's coded bytes"},
-    {"pipeline::to_stored", "pipeline::MapBuilder::record",
-     "teacher.*: the descriptor of a marker stored for the first time"},
-    {"pipeline::Teacher::acquire_landmarks", "",
-     "teacher.*: a new colour patch or rectangle keeps its own descriptor (key scenes hold it)"},
-    {"pipeline::normalised_patch", "pipeline::Teacher::acquire_points",
-     "teacher.*: a new SSD marker needs a new descriptor when a key scene (or the selector's last few views) "
-     "still holds the one its slot's lost marker had"},
     {"pipeline::RectangleFinder::", "", "rectangle_finder.*: new window sizes"},
     {"pipeline::MarkerSearch::", "", "marker_search.*"},
     {"pipeline::Repeater::", "", "repeater.*: per-frame repeating"},
@@ -423,16 +407,23 @@ TEST_CASE("teach and repeat through navd's threads: the tracking loop allocates 
     }
 }
 
-// The whole claim of issue 10, item 1, for the tracking loop. It fails
-// while kKnownSites' owners have not fixed their sites (the case above
-// keeps every other site out meanwhile); once they have, it passes and the
-// list and may_fail go.
-TEST_CASE("teach and repeat through navd's threads: the tracking loop does not allocate" *
-          doctest::may_fail() *
-          doctest::description("not yet: Teacher/MapBuilder (teacher.*), RectangleFinder and MarkerSearch, "
-                               "Repeater (repeater.*) still allocate; see kKnownSites")) {
+// The whole claim of issue 10, item 1, for the tracking loop while teaching:
+// recording key scenes and taking new markers included (room for them is
+// made at teach start, TeachConfig::reserve_*; the run stays well inside it).
+TEST_CASE("teach and repeat through navd's threads: the tracking loop does not allocate while teaching") {
   if (!testutil::alloc_counting_available()) return;
   const TeachRepeatRun& r = teach_repeat_run();
+  CHECK(r.key_scenes > 3);
   CHECK(r.teach.per_thread[0] == 0);
+}
+
+// ... and while repeating. It fails while kKnownSites' owners have not fixed
+// their sites (the case above keeps every other site out meanwhile); once
+// they have, it passes and the list and may_fail go.
+TEST_CASE("teach and repeat through navd's threads: the tracking loop does not allocate while repeating" *
+          doctest::may_fail() *
+          doctest::description("not yet: Repeater (repeater.*) still allocates; see kKnownSites")) {
+  if (!testutil::alloc_counting_available()) return;
+  const TeachRepeatRun& r = teach_repeat_run();
   CHECK(r.repeat.per_thread[0] == 0);
 }

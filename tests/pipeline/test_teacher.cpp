@@ -609,7 +609,10 @@ struct Run {
   Allocations tracking;   // frames that only tracked
   Allocations searching;  // frames that also searched for markers and found none
   Allocations acquiring;  // frames that took new markers
+  Allocations recording;  // frames that recorded a key scene, or followed one
   int acquired = 0;       // markers taken in those
+  std::size_t past_reserve = 0;  // TeachStep::past_reserve after the last frame
+  int past_reserve_began = 0;    // frames that said it began
   int servoable_frames = 0;
   std::set<uint32_t> ids_seen;
 };
@@ -644,8 +647,13 @@ Run drive(pipeline::Teacher& t, sim::Renderer& r, const pipeline::CameraModel& c
       a.count += n;
       ++a.frames;
       run.acquired += step->acquired;
+    } else if (count && f > 20 && testutil::alloc_counting_available()) {
+      run.recording.count += n;
+      ++run.recording.frames;
     }
     last_recorded = !step->recorded.empty();
+    run.past_reserve = step->past_reserve;
+    run.past_reserve_began += step->past_reserve_began;
     run.servoable_frames += step->servoable;
     for (const auto& m : step->scene->markers) run.ids_seen.insert(m.id);
   }
@@ -831,76 +839,120 @@ TEST_CASE("teacher: once warm, frames between key scenes allocate nothing beyond
   CHECK(run.searching.count == per_build * static_cast<uint64_t>(run.searching.frames));
 }
 
-// Recording in the tracking loop, exactly: once a run's first key scene
-// reserved the lists, each key scene costs its own buffers and nothing
-// else, the same count every time (any list growing, or scratch allocated
-// per key scene, shows as a difference). What remains is the map holding
-// every key scene by value: its markers list, thumbnail pixels and coded
-// bytes, its odometry trail, the builder's copy of its scene for matching,
-// and each point marker's descriptor copied in from where it was first stored.
-TEST_CASE("map builder: once warm, a key scene costs its own buffers only, the same every time") {
-  if (!testutil::alloc_counting_available()) return;
-  constexpr int kPoints = 4;
-  ViewedScene v = viewed({100});  // a rectangle, and point markers 1..kPoints tracked throughout
-  for (uint32_t id = 1; id <= kPoints; ++id) {
+namespace {
+
+// A scene of a rectangle (100) and point markers 1..points tracked
+// throughout, with a noise thumbnail; `colour` of them colour patches.
+ViewedScene points_scene(int points, int colour = 0) {
+  ViewedScene v = viewed({100});
+  for (int id = 1; id <= points; ++id) {
     pipeline::Marker m;
-    m.id = id;
-    m.kind = pipeline::MarkerKind::SsdPatch;
-    m.descriptor.patch = cv::Mat(21, 21, CV_32F, cv::Scalar(0.25f * static_cast<float>(id)));
-    m.state = {{20.0f * id, 30.0f}, 21.0f, 0.0f, {}, 1.0f, true};
+    m.id = static_cast<uint32_t>(id);
+    if (id <= colour) {
+      m.kind = pipeline::MarkerKind::ColourPatch;
+      m.descriptor.hs_histogram = cv::Mat(30, 32, CV_32F, cv::Scalar(1.0f / 960.0f));
+    } else {
+      m.kind = pipeline::MarkerKind::SsdPatch;
+      m.descriptor.patch = cv::Mat(21, 21, CV_32F, cv::Scalar(0.25f * static_cast<float>(id)));
+    }
+    m.state = {{20.0f * static_cast<float>(id), 30.0f}, 21.0f, 0.0f, {}, 1.0f, true};
     v.scene.markers.push_back(m);
   }
   v.thumbnail = cv::Mat(48, 64, CV_8UC1);
   cv::randu(v.thumbnail, 0, 255);
-  mapstore::Map map;
-  MapBuilder b(map, nullptr, {}, [](const Scene&, const Scene&) { return pipeline::Equivalence{}; });
-  std::vector<uint64_t> per_key_scene;
-  for (int i = 0; i < 40; ++i) {
-    for (int step = 1; step <= 3; ++step)
-      b.odometry(i + 0.3 * step, {0.5 * i + 0.15 * step, 0.0, 0.0, 0.0});
+  return v;
+}
+
+// Key scenes of `v` every 0.5 m with 3 odometry samples between; the
+// allocations of each scene change after the first, and past_reserve after each.
+struct Recorded {
+  std::vector<uint64_t> allocations;
+  std::vector<std::size_t> past;
+};
+Recorded record_run(MapBuilder& b, ViewedScene v, int key_scenes) {
+  Recorded r;
+  for (int i = 0; i < key_scenes; ++i) {
+    for (int step = 1; step <= 3; ++step) b.odometry(i + 0.3 * step, {0.5 * i + 0.15 * step, 0.0, 0.0, 0.0});
     v.frame_seq = static_cast<uint64_t>(i);
+    v.file.clear();  // navd's camera frames have no file name
     testutil::CountAllocations count;
     b.scene_change(v, i == 0 ? mapstore::Reason::Start : mapstore::Reason::Appeared);
-    if (i > 0) per_key_scene.push_back(count.count());
+    if (i > 0) r.allocations.push_back(count.count());
+    r.past.push_back(b.past_reserve());
   }
+  return r;
+}
+
+pipeline::Equivalence never(const Scene&, const Scene&) { return {}; }
+
+}  // namespace
+
+// Recording in the tracking loop: once a run's first key scene reserved the
+// lists, a key scene takes its storage from what the builder made ahead
+// (markers list, thumbnail pixels and coded bytes, trail, the builder's copy
+// of its scene, new markers' descriptors) and shares the descriptors of
+// markers seen before: nothing is allocated, every time.
+TEST_CASE("map builder: once warm, recording a key scene allocates nothing, and a marker seen again shares its descriptor") {
+  constexpr int kPoints = 4;
+  mapstore::Map map;
+  MapBuilder b(map, nullptr, {}, never);
+  const Recorded r = record_run(b, points_scene(kPoints, 1), 40);
   REQUIRE(map.key_scenes.size() == 40);
   CHECK(map.sequences[0].trails.back().size() == 3);
-  CHECK(map.key_scenes.back().markers[1].patch == map.key_scenes.front().markers[1].patch);
-  // 5 per key scene (markers list, thumbnail pixels, coded bytes, trail,
-  // the builder's scene copy) and one per point marker's descriptor.
-  MESSAGE("allocations per key scene after the first: " << per_key_scene.front());
-  for (const uint64_t n : per_key_scene) CHECK(n == 5 + kPoints);
+  CHECK(b.past_reserve() == 0);
+  const auto& first = map.key_scenes.front().markers;
+  const auto& last = map.key_scenes.back().markers;
+  CHECK(last[1].shared_descriptor);
+  CHECK(last[1].patch == first[1].patch);
+  CHECK(last[1].colour.histogram.shares(first[1].colour.histogram));  // marker 1: a colour patch
+  CHECK(last[2].patch.pixels.shares(first[2].patch.pixels));
+  CHECK(last[2].patch.pixels.size() == 21u * 21u);
+  if (!testutil::alloc_counting_available()) return;
+  for (const uint64_t n : r.allocations) CHECK(n == 0);
 }
 
-// Past the reserved room recording grows the map's lists in the tracking
-// loop: that must be counted, not silent.
-TEST_CASE("map builder: key scenes past reserve_key_scenes are counted") {
-  for (const std::size_t reserve : {std::size_t{3}, std::size_t{4096}}) {
-    CAPTURE(reserve);
-    pipeline::TeachConfig c;
-    c.reserve_key_scenes = reserve;
-    mapstore::Map map;
-    MapBuilder b(map, nullptr, c, [](const Scene&, const Scene&) { return pipeline::Equivalence{}; });
+// Past the storage made ahead recording allocates in the tracking loop as
+// before: each key scene so is counted (TeachStep::past_reserve, navd's
+// note), and the map is the same as with room enough.
+TEST_CASE("map builder: a key scene past any reserve bound is counted, and recorded whole") {
+  const ViewedScene v = points_scene(4, 1);
+  mapstore::Map ample;
+  {
+    MapBuilder b(ample, nullptr, {}, never);
+    CHECK(record_run(b, v, 8).past == std::vector<std::size_t>(8, 0));
+  }
+  struct Bound {
+    const char* what;
+    void (*set)(pipeline::TeachConfig&);
     std::vector<std::size_t> past;
-    for (uint32_t i = 0; i < 8; ++i) {
-      b.scene_change(viewed({i + 1}, i), i == 0 ? mapstore::Reason::Start : mapstore::Reason::Appeared);
-      past.push_back(b.past_reserve());
-    }
-    REQUIRE(map.key_scenes.size() == 8);
-    if (reserve == 3) {
-      // The first three fit the room; each one after is past it.
-      CHECK(past == std::vector<std::size_t>{0, 0, 0, 1, 2, 3, 4, 5});
-      CHECK(map.key_scenes.capacity() > 3);
-    } else {
-      CHECK(b.past_reserve() == 0);
-    }
+  };
+  const Bound bounds[] = {
+      // The first three fit; each one after is past the room.
+      {"key scenes", [](pipeline::TeachConfig& c) { c.reserve_key_scenes = 3; }, {0, 0, 0, 1, 2, 3, 4, 5}},
+      // Five markers in every key scene.
+      {"markers", [](pipeline::TeachConfig& c) { c.reserve_markers = 4; }, {1, 2, 3, 4, 5, 6, 7, 8}},
+      // Three samples from the second key scene on (the first has no trail).
+      {"trail", [](pipeline::TeachConfig& c) { c.reserve_trail_samples = 2; }, {0, 1, 2, 3, 4, 5, 6, 7}},
+      // New markers only in the first key scene.
+      {"templates", [](pipeline::TeachConfig& c) { c.reserve_new_patches = 0.0; }, {1, 1, 1, 1, 1, 1, 1, 1}},
+      {"histograms", [](pipeline::TeachConfig& c) { c.reserve_histogram_bins = 10; }, {1, 1, 1, 1, 1, 1, 1, 1}},
+      // A noise thumbnail codes to more than a fifth of its size.
+      {"thumbnail codes", [](pipeline::TeachConfig& c) { c.thumbnail_quality = 100; }, {1, 2, 3, 4, 5, 6, 7, 8}},
+  };
+  for (const Bound& bound : bounds) {
+    CAPTURE(bound.what);
+    pipeline::TeachConfig c;
+    bound.set(c);
+    mapstore::Map map;
+    MapBuilder b(map, nullptr, c, never);
+    CHECK(record_run(b, v, 8).past == bound.past);
+    if (c.thumbnail_quality == pipeline::TeachConfig{}.thumbnail_quality) CHECK(map == ample);
+    else CHECK(map.key_scenes.size() == ample.key_scenes.size());
   }
 }
 
-TEST_CASE("teacher on the rendered corridor: what allocates per frame besides the pyramid") {
+TEST_CASE("teacher on the rendered corridor: once warm, no frame allocates, those that record a key scene included") {
   if (!testutil::alloc_counting_available()) return;
-  // Not a check: rectangles (RectangleFinder::find on a window) and colour
-  // patches (ColourPatchTracker::track) still allocate while tracked.
   const sim::World w = world("corridor");
   const pipeline::CameraModel cam = half_camera();
   sim::Renderer r(w, cam);
@@ -910,10 +962,45 @@ TEST_CASE("teacher on the rendered corridor: what allocates per frame besides th
   MESSAGE("corridor: tracking " << run.tracking.count << " in " << run.tracking.frames << " frames, searching "
                                 << run.searching.count << " in " << run.searching.frames << " frames, acquiring "
                                 << run.acquiring.count << " in " << run.acquiring.frames << " frames ("
-                                << run.acquired << " markers)");
-  CHECK(run.tracking.frames > 0);
+                                << run.acquired << " markers), recording " << run.recording.count << " in "
+                                << run.recording.frames << " frames");
+  REQUIRE(run.tracking.frames > 0);
+  REQUIRE(run.acquiring.frames > 0);
+  REQUIRE(run.recording.frames > 3);
+  CHECK(run.tracking.count == 0);
+  CHECK(run.searching.count == 0);
+  CHECK(run.acquiring.count == 0);
+  CHECK(run.recording.count == 0);
+  CHECK(run.past_reserve == 0);
 }
 
+// The Teacher's own descriptors for new markers: with none made ahead each
+// new marker's is allocated in the loop, counted in TeachStep::past_reserve
+// and said once; what is taught is the same.
+TEST_CASE("teacher: new markers' descriptors past its pools are counted, said once, and taught the same") {
+  const sim::World w = world("corridor");
+  const pipeline::CameraModel cam = half_camera();
+  sim::Renderer r(w, cam);
+  mapstore::Map ample, scant;
+  pipeline::Teacher a(ample, nullptr, cam);
+  const Run with_room = drive(a, r, cam, {.frames = 80});
+  pipeline::TeacherConfig c;
+  c.teach.reserve_new_patches = 0.0;
+  c.teach.reserve_new_colour_patches = 0.0;
+  pipeline::Teacher s(scant, nullptr, cam, c);
+  const Run without = drive(s, r, cam, {.frames = 80});
+  CHECK(with_room.past_reserve == 0);
+  CHECK(with_room.past_reserve_began == 0);
+  std::set<uint32_t> point_markers;  // every one was new once, and took a descriptor
+  for (const auto& k : scant.key_scenes)
+    for (const auto& m : k.markers)
+      if (m.kind != mapstore::MarkerKind::Rectangle) point_markers.insert(m.id);
+  REQUIRE(!point_markers.empty());
+  CHECK(without.past_reserve >= point_markers.size());
+  CHECK(without.past_reserve_began == 1);
+  CHECK(scant == ample);
+  CHECK(ample.key_scenes.size() > 3);
+}
 
 // ---------------------------------------------------------------- the guide's routes
 

@@ -6,13 +6,77 @@
 // from these, so the store never depends on how markers are tracked.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cstdint>
+#include <initializer_list>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
 
 namespace mapstore {
+
+// A descriptor's values, shared by the copies of it (copy on write). An SSD
+// or colour marker's descriptor does not change while it is tracked, and
+// every key scene that holds the marker holds it: a copy costs a reference,
+// not an allocation (Map::add_key_scene in the tracking loop) and not the
+// bytes again (a map in memory held every descriptor once per key scene).
+// Reads never copy; a change to a buffer another copy shares copies it
+// first. Teaching hands in buffers made beforehand (reserved()), so a new
+// descriptor costs no allocation either while their capacity lasts.
+template <typename T>
+class SharedBuffer {
+ public:
+  SharedBuffer() = default;
+  SharedBuffer(std::vector<T> v) : v_(std::make_shared<std::vector<T>>(std::move(v))) {}
+  SharedBuffer(std::initializer_list<T> v) : SharedBuffer(std::vector<T>(v)) {}
+  // An empty buffer with room for `capacity` values (made ahead of use).
+  static SharedBuffer reserved(std::size_t capacity) {
+    SharedBuffer b;
+    b.v_ = std::make_shared<std::vector<T>>();
+    b.v_->reserve(capacity);
+    return b;
+  }
+
+  std::size_t size() const { return v_ ? v_->size() : 0; }
+  bool empty() const { return size() == 0; }
+  std::size_t capacity() const { return v_ ? v_->capacity() : 0; }
+  const T* data() const { return v_ ? v_->data() : nullptr; }
+  const T* begin() const { return data(); }
+  const T* end() const { return data() + size(); }
+  const T& operator[](std::size_t i) const { return (*v_)[i]; }
+  std::span<const T> span() const { return {data(), size()}; }
+  // Another copy holds the same values (a reference, not equal values).
+  bool shares(const SharedBuffer& o) const { return v_ != nullptr && v_ == o.v_; }
+
+  // The values to change, unshared first (copied when another copy holds them).
+  std::vector<T>& edit() {
+    if (!v_) v_ = std::make_shared<std::vector<T>>();
+    else if (v_.use_count() > 1) v_ = std::make_shared<std::vector<T>>(*v_);
+    return *v_;
+  }
+  T* data() { return edit().data(); }
+  T* begin() { return data(); }
+  T* end() { return data() + size(); }
+  T& operator[](std::size_t i) { return edit()[i]; }
+  void resize(std::size_t n) { edit().resize(n); }
+  void assign(std::size_t n, const T& v) { edit().assign(n, v); }
+  template <typename It>
+  void assign(It first, It last) { edit().assign(first, last); }
+  void push_back(const T& v) { edit().push_back(v); }
+  // Empties this copy; a buffer it held alone keeps its room.
+  void clear() {
+    if (v_ && v_.use_count() == 1) v_->clear();
+    else v_.reset();
+  }
+
+  bool operator==(const SharedBuffer& o) const { return v_ == o.v_ || std::ranges::equal(span(), o.span()); }
+  bool operator==(const std::vector<T>& o) const { return std::ranges::equal(span(), std::span<const T>(o)); }
+
+ private:
+  std::shared_ptr<std::vector<T>> v_;
+};
 
 enum class MarkerKind : uint8_t { SsdPatch = 0, ColourPatch = 1, Rectangle = 2 };
 // Why a key scene was recorded: the paper's scene-change rule plus the
@@ -58,7 +122,7 @@ struct SourceFrame {
 // two stand for.
 struct PatchDescriptor {
   uint16_t side = 0;
-  std::vector<uint8_t> pixels;
+  SharedBuffer<uint8_t> pixels;
   std::vector<uint8_t> coded;
   bool operator==(const PatchDescriptor& o) const;
 };
@@ -67,7 +131,7 @@ struct PatchDescriptor {
 // row-major, normalised to sum 1) and its size in pixels when first seen.
 struct ColourDescriptor {
   uint16_t hue_bins = 0, saturation_bins = 0;
-  std::vector<float> histogram;
+  SharedBuffer<float> histogram;
   float area_px = 0.0f;
   bool operator==(const ColourDescriptor&) const = default;
 };
@@ -101,8 +165,9 @@ struct Marker {
   DepthEstimate depth;
   // An SSD or colour marker's descriptor does not change while it is
   // tracked, so a file stores it once: true says it is the one of the same
-  // marker id in an earlier key scene. Map::add_key_scene copies it in, so a
-  // map in memory always holds every descriptor.
+  // marker id in an earlier key scene. Map::add_key_scene shares it in (its
+  // buffers are the earlier one's), so every marker of a map in memory holds
+  // its descriptor.
   bool shared_descriptor = false;
   bool operator==(const Marker&) const = default;
 };
@@ -167,12 +232,16 @@ struct Map {
   const Place* place(const std::string& name) const;
 
   // A new key scene; with `append`, also appended to its own sequence with
-  // the odometry that led to it. Its shared descriptors are copied in from
-  // the latest earlier key scene holding the same marker.
-  std::string add_key_scene(KeyScene k, bool append, std::span<const OdometrySample> trail);
+  // the odometry that led to it. Its shared descriptors are shared in from
+  // the latest earlier key scene holding the same marker. `room`, when
+  // given, is an empty trail whose buffer the stored trail takes (teaching
+  // makes them ahead, so recording allocates nothing while its capacity
+  // holds the trail).
+  std::string add_key_scene(KeyScene k, bool append, std::span<const OdometrySample> trail, Trail* room = nullptr);
   // An existing key scene appended to a sequence (created when new), e.g.
-  // the divergence's S_new = (s_i, s_viewed).
-  std::string append(uint32_t sequence, uint32_t key_scene, std::span<const OdometrySample> trail);
+  // the divergence's S_new = (s_i, s_viewed); `room` as above.
+  std::string append(uint32_t sequence, uint32_t key_scene, std::span<const OdometrySample> trail,
+                     Trail* room = nullptr);
   // (s_0..s_n) becomes (s_0..s_index) and, as `new_sequence`, (s_index..s_n).
   std::string split(uint32_t sequence, uint32_t index, uint32_t new_sequence);
   std::string put_location(Location l);  // added, or replaced by id

@@ -64,13 +64,32 @@ struct TeachConfig {
   // 625 at 50, 439 at 40 (NCC 0.980 with the decoding at 75), 300 at 20:
   // the thumbnails were half of a taught map's bytes.
   int thumbnail_quality = 40;
-  // Room made at a teach run's first key scene, on the loop, for this many
-  // more key scenes (the map's and the builder's lists, the sequence being
-  // recorded): recording then never grows those lists (about 1 MB; 4096 is
-  // some 700 m of route at 5.5 key scenes per metre). Past it they grow as
-  // vectors do, in the tracking loop: MapBuilder::past_reserve() counts the
-  // key scenes recorded so (TeachStep::past_reserve; navd notes the first).
-  std::size_t reserve_key_scenes = 4096;
+  // Room made for this many more key scenes, so that recording them never
+  // allocates in the tracking loop. The map's and the builder's lists (the
+  // sequence being recorded among them) are reserved at a run's first key
+  // scene; each key scene's own storage when the builder is made (navd: at
+  // teach start, on RouteNavigator's worker): its markers list (up to
+  // reserve_markers), its thumbnail's pixels and coded bytes, its trail (up
+  // to reserve_trail_samples), the builder's copy of its scene, and the
+  // stored descriptors of new markers, reserve_new_patches SSD templates
+  // (of reserve_template_px) and reserve_new_colour_patches histograms (of
+  // reserve_histogram_bins) per key scene (the Teacher sets the sizes from
+  // its trackers, and makes as many of its own descriptors). A
+  // marker seen again shares its descriptor (mapstore::SharedBuffer), so
+  // only new markers need one. Past any of it storage is allocated as
+  // before, in the tracking loop: MapBuilder::past_reserve() counts the key
+  // scenes recorded so (TeachStep::past_reserve; navd notes the first).
+  // 2048 is some 370 m of route at 5.5 key scenes per metre, and about
+  // 44 MB made at teach start (4096: 88 MB, 1 s on a loaded test machine,
+  // most of it the first touch of the pages).
+  std::size_t reserve_key_scenes = 2048;
+  std::size_t reserve_markers = 16;         // the Teacher tracks 8 patches, 4 rectangles, 4 colour patches
+  std::size_t reserve_trail_samples = 32;   // 3.2 m between key scenes at odometry_step_m
+  // The corridor route taught through navd (test_rt_paths): 1.8 new SSD
+  // markers per key scene, fewer colour patches.
+  double reserve_new_patches = 2.0, reserve_new_colour_patches = 0.5;
+  std::size_t reserve_template_px = 21 * 21;
+  std::size_t reserve_histogram_bins = 30 * 32;
   SceneConfig scene;
 };
 
@@ -173,8 +192,9 @@ class MapBuilder {
   // the followed sequence, else the last one recorded (0: none yet).
   uint32_t viewing() const { return familiar_ ? s_i_ : last_recorded_; }
   const mapstore::Map& map() const { return map_; }
-  // Key scenes this builder recorded past TeachConfig::reserve_key_scenes
-  // (each may have grown the map's lists in the tracking loop).
+  // Key scenes this builder recorded with storage the reserve could not
+  // supply (TeachConfig::reserve_key_scenes and its bounds): each allocated
+  // in the tracking loop.
   std::size_t past_reserve() const { return past_reserve_; }
   void set_depth_source(DepthSource depth) { depth_ = std::move(depth); }
   void set_finder(KeySceneFinder finder) { finder_ = std::move(finder); }
@@ -192,6 +212,7 @@ class MapBuilder {
   bool recognisable(uint32_t key_scene) const;
   bool has_marker(uint32_t marker) const;  // an earlier key scene holds it
   void reserve_room();                     // TeachConfig::reserve_key_scenes, once per run
+  void reserve_storage();                  // ... each key scene's own storage, when made
   void reserve_sequence(uint32_t sequence);  // ... for a sequence this run records into
 
   mapstore::Map& map_;
@@ -208,6 +229,16 @@ class MapBuilder {
     mutable int8_t recognisable = -1;
   };
   std::vector<KeySceneMarkers> scenes_;  // every key scene's markers, for matching
+  // Each key scene's own storage, made ahead (TeachConfig::reserve_*):
+  // record() takes one of each it needs.
+  struct Storage {
+    std::vector<std::vector<mapstore::Marker>> markers;
+    std::vector<std::vector<Marker>> scenes;
+    std::vector<std::vector<uint8_t>> thumbnails, coded;
+    std::vector<mapstore::Trail> trails;
+    std::vector<mapstore::SharedBuffer<uint8_t>> templates;
+    std::vector<mapstore::SharedBuffer<float>> histograms;
+  } storage_;
   uint32_t s_new_ = 0;
   uint32_t last_recorded_ = 0;
   bool s_new_started_ = false;
@@ -392,8 +423,10 @@ struct TeachStep {
   std::optional<Proposal> proposal;                    // the oracle's pending question
   std::span<const uint32_t> recorded;                  // key scenes recorded by this call
   TeachStageTimes times;                               // step() only (zeros otherwise)
-  // Key scenes recorded past TeachConfig::reserve_key_scenes so far
-  // (MapBuilder::past_reserve); past_reserve_began: this call recorded the first.
+  // So far, key scenes recorded with storage the reserve could not supply
+  // (MapBuilder::past_reserve) plus new markers' descriptors the Teacher's
+  // pools could not: each allocated in the tracking loop (TeachConfig's
+  // reserve_*). past_reserve_began: this call made the first.
   std::size_t past_reserve = 0;
   bool past_reserve_began = false;
 };
@@ -474,9 +507,22 @@ class Teacher {
   // TeacherConfig::time_stages: the CPU time since the last lap goes to `stage`.
   void lap(TeachStageTimes::Stage stage);
 
+  // New markers' descriptors, made with the Teacher (TeachConfig's
+  // reserve_new_*): a new marker takes one that no key scene, view or slot
+  // holds any more (only the pool's reference left), so acquiring allocates
+  // nothing in the tracking loop while one is free.
+  struct DescriptorPool {
+    std::vector<cv::Mat> mats;
+    std::size_t next = 0;  // where the search for a free one starts
+  };
+  // `values` in a descriptor of `pool`; a clone when none is free (counted in spilled_).
+  cv::Mat pooled(DescriptorPool& pool, const cv::Mat& values);
+
   TeacherConfig config_;
   CameraModel camera_;
   MapBuilder builder_;
+  DescriptorPool templates_, histograms_;
+  std::size_t spilled_ = 0;  // descriptors the pools could not supply
   KeySceneSelector selector_;
   RectangleFinder finder_;  // shared by the rectangle trackers
   MarkerSearch patch_search_, landmark_search_, colour_search_;
@@ -511,6 +557,9 @@ class Teacher {
 // Between pipeline markers and the stored form.
 // Without its descriptor when the map already holds it (shared_descriptor).
 mapstore::Marker to_stored(const Marker& m, bool with_descriptor = true);
+// m's descriptor into s's (a point marker's values go into the buffers s
+// holds, which keep their room).
+void store_descriptor(const Marker& m, mapstore::Marker& s);
 Marker from_stored(const mapstore::Marker& m);
 
 }  // namespace pipeline
