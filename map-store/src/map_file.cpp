@@ -7,6 +7,7 @@
 // from N on is cut off.
 #include "map_store/map_file.hpp"
 
+#include <dirent.h>
 #include <fcntl.h>
 #include <sys/file.h>
 #include <sys/stat.h>
@@ -18,6 +19,7 @@
 #include <cstdio>
 #include <cstring>
 #include <random>
+#include <string_view>
 #include <utility>
 
 #include "bytes.hpp"
@@ -568,6 +570,54 @@ Status MapFile::create(const std::string& path, MapFile& out) {
   return open(path, empty, report, out);
 }
 
+namespace {
+
+// Whether `name` is `base`.vN.tmp or `base`.vN.M.tmp: the copy of an old map
+// an upgrade was writing (copy_old_file) when it crashed.
+bool is_copy_temp(std::string_view name, std::string_view base) {
+  if (!name.starts_with(base) || !name.ends_with(".tmp")) return false;
+  name = name.substr(base.size(), name.size() - base.size() - 4);
+  if (!name.starts_with(".v")) return false;
+  name.remove_prefix(2);
+  int numbers = 0;
+  while (!name.empty() && numbers < 2) {
+    std::size_t digits = 0;
+    while (digits < name.size() && name[digits] >= '0' && name[digits] <= '9') ++digits;
+    if (digits == 0) return false;
+    name.remove_prefix(digits);
+    ++numbers;
+    if (name.empty()) return true;
+    if (name.front() != '.') return false;
+    name.remove_prefix(1);
+  }
+  return false;
+}
+
+// Removes those copies beside `path`, naming each in `removed`. The kept
+// file they were becoming is only renamed from a whole, fsync'ed copy, so a
+// temp is never the only one of anything. Called with the map's lock held:
+// no other upgrade is writing one.
+Status remove_copy_temps(const std::string& path, std::string& removed) {
+  const std::size_t slash = path.rfind('/');
+  const std::string dir = slash == std::string::npos ? "." : slash == 0 ? "/" : path.substr(0, slash);
+  const std::string base = slash == std::string::npos ? path : path.substr(slash + 1);
+  DIR* d = ::opendir(dir.c_str());
+  if (d == nullptr) return os_error("cannot list the directory of", path);
+  std::vector<std::string> names;
+  while (const dirent* e = ::readdir(d))
+    if (is_copy_temp(e->d_name, base)) names.emplace_back(e->d_name);
+  ::closedir(d);
+  for (const std::string& name : names) {
+    const std::string file = slash == std::string::npos ? name : dir + "/" + name;
+    if (::unlink(file.c_str()) != 0 && errno != ENOENT) return os_error("cannot remove the upgrade's stale copy", file);
+    removed += (removed.empty() ? "removed " : "; removed ") + file +
+               ", left by an upgrade interrupted while it copied the old map";
+  }
+  return {};
+}
+
+}  // namespace
+
 Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapFile& out, Decode decode) {
   // A temp file is a snapshot that crashed before its rename: the map file
   // is still the whole truth, so the temp goes.
@@ -597,6 +647,7 @@ Status MapFile::open(const std::string& path, Map& map, ReadReport& report, MapF
                      "(a snapshot or an upgrade each time); nothing was written, try again"};
   }
   f.path_ = path;
+  if (Status s = remove_copy_temps(path, removed); !s.ok()) return s;
 
   std::vector<uint8_t> bytes;
   if (Status s = read_all(path, bytes); !s.ok()) return s;

@@ -543,3 +543,42 @@ TEST_CASE("map format 4: a version this build does not read is refused naming th
     CHECK_FALSE(std::filesystem::exists(mapstore::snapshot_temp_path(path)));
   }
 }
+
+// A crash while the upgrade copied the old file (no hard links) leaves its
+// temp: the next open of the map removes it, and says so in its note; other
+// files beside the map are left alone.
+TEST_CASE("map format 4: a copy's temp left by a crash during the upgrade's copy is removed at the next open, with one line") {
+  TempDir dir;
+  const std::string path = dir.file("v3.navmap");
+  Map expected;
+  const auto bytes = old_file(path, 3, expected);
+  const std::vector<uint8_t> part(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(bytes.size() / 2));
+  fixtures::write_bytes(path + ".v3.tmp", part);
+  fixtures::write_bytes(path + ".v3.1.tmp", part);
+  const std::vector<std::string> others = {path + ".v3", path + ".v3x.tmp", path + ".vv3.tmp", path + ".v3.tmp.1",
+                                           dir.file("other.navmap.v3.tmp")};
+  for (const auto& o : others) fixtures::write_bytes(o, {7});
+  {
+    MapFile f;
+    Map m;
+    ReadReport r;
+    REQUIRE(MapFile::open(path, m, r, f).ok());
+    CHECK(m == expected);
+    CHECK(contains(r.note, "removed " + path + ".v3.tmp, left by an upgrade interrupted while it copied the old map"));
+    CHECK(contains(r.note, "removed " + path + ".v3.1.tmp, left by an upgrade"));
+  }
+  CHECK_FALSE(std::filesystem::exists(path + ".v3.tmp"));
+  CHECK_FALSE(std::filesystem::exists(path + ".v3.1.tmp"));
+  for (const auto& o : others) CHECK(fixtures::read_bytes(o) == std::vector<uint8_t>{7});
+  CHECK(fixtures::read_bytes(path) == bytes);  // opening an old map still writes nothing to it
+  // Nothing left: nothing said.
+  MapFile f;
+  Map m;
+  ReadReport r;
+  REQUIRE(MapFile::open(path, m, r, f).ok());
+  CHECK_FALSE(contains(r.note, "removed"));
+  // The upgrade then keeps the old file as a copy, as ever.
+  const NoHardLinks no_links;
+  REQUIRE(f.upgrade().ok());
+  CHECK(fixtures::read_bytes(path + ".v3.1") == bytes);  // MAP.v3 is another file here
+}
