@@ -4,6 +4,7 @@
 // a robot port that is not there, saying why.
 #include <doctest/doctest.h>
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <csignal>
@@ -47,11 +48,23 @@ unsigned long long counter(const std::string& text, const std::string& what) {
 
 TEST_CASE("navd's servo stage drives nomad-sim and rides out a hang-up") {
   const std::string link = "/tmp/navd-e2e-pty-" + std::to_string(getpid());
-  testutil::ChildProcess sim(testutil::bin("nomad-sim"),
-                             {"--baud", "38400", "--link", link, "--hangup-at", "1.5", "--hangup-for", "1.0"});
+  const std::string inject = "/tmp/navd-e2e-inject-" + std::to_string(getpid());
+  testutil::ChildProcess sim(testutil::bin("nomad-sim"), {"--baud", "38400", "--link", link, "--inject", inject});
   REQUIRE(sim.read_line(5000).rfind("pty: ", 0) == 0);
   const std::string cfg = config_for(link, "sim");
-  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "5"});
+  testutil::ChildProcess navd(testutil::bin("navd"), {"--config", cfg, "--duration", "6"});
+  // The hang-up once navd is connected and exchanging, not at a fixed time
+  // after the simulator started: on a loaded machine navd may connect later
+  // than that and never see the loss.
+  REQUIRE(wait_for_log(navd, "robot link: connected", 8000));
+  usleep(800 * 1000);
+  {
+    const int fd = ::open(inject.c_str(), O_WRONLY | O_NONBLOCK | O_CLOEXEC);
+    REQUIRE(fd >= 0);
+    const std::string line = "hangup 1.0\n";
+    CHECK(::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()));
+    ::close(fd);
+  }
   REQUIRE(navd.wait(15000) == 0);
   INFO("navd stdout:\n" << navd.out() << "\nnavd stderr:\n" << navd.err());
   CHECK(navd.err().find("robot link: connected on " + link) != std::string::npos);
