@@ -120,8 +120,9 @@ TEST_CASE("a command navigator moves the robot; a stale command stops it, and fr
   pipeline::Daemon& d = *rig.daemon;
   REQUIRE(eventually(d, moving, 3000ms));
   const double x0 = odometry_x(d);
-  std::this_thread::sleep_for(300ms);
-  CHECK(odometry_x(d) > x0 + 0.02);
+  // Moving on, within a bound, not by a fixed time: on a loaded machine
+  // the tracking loop itself can be late and its command held as stale.
+  CHECK(eventually(d, [&](const auto& s) { return s.servo.odometry.x_m > x0 + 0.02; }, 3000ms));
   // The tracking loop stalls in its navigator for 1.2 s: its last command
   // ages past command_stale_s (0.5 s) and the servo stops.
   rig.nav->dawdle_ms = 1200;
