@@ -387,60 +387,23 @@ void ServoLaw::creep(CameraVelocity& u) const {
   u.omega_y *= k;
 }
 
-std::uint64_t ServoLaw::set_signature(std::span<const ServoPoint> points) {
-  // The sum of the ids' splitmix64 mixes: the same whatever order the
-  // points come in, and a swapped marker changes it but for a 2^-64 chance.
-  std::uint64_t sum = points.size();
-  for (const ServoPoint& p : points) {
-    std::uint64_t z = p.id + 0x9e3779b97f4a7c15ull;
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    sum += z ^ (z >> 31);
-  }
-  return sum;
-}
-
-double ServoLaw::median_of_recent() const {
-  const std::size_t n = std::min(spot_recent_n_, spot_recent_.size());
-  std::array<double, kSpotFrames> v{};
-  std::copy_n(spot_recent_.begin(), n, v.begin());
-  std::sort(v.begin(), v.begin() + n);
-  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                            double speed_bound, double tolerance_px, TaughtMotion motion, double spot_off_m) {
   ServoOutput out;
   ServoLawConfig solve = config_;
-  // Towards a via-point on default depths the undamped law read the turned
-  // start of every perturbed repeat as a sideways step (l_corner's first
-  // leg, condition 55: the base 0.39 to 0.65 m off the taught path at up to
-  // 0.47 m/s, review H6 #7): the depths are wrong there, so the sideways
-  // reading is. On estimated depths the undamped reading is right to first
-  // order, and damped it lost building_loop's first set (all five goals);
-  // converging on a target of travel, damped, it stalled 8 cm beside it.
-  const bool default_depths =
-      std::any_of(points.begin(), points.end(), [](const ServoPoint& p) { return !p.depth_known; });
-  if (motion != TaughtMotion::turn_at_goal && (final_target || !default_depths)) solve.side_damping = 0.0;
+  if (motion != TaughtMotion::turn_at_goal) solve.side_damping = 0.0;
   // The goal of a turn on the spot: the whole law while its error does not
   // grow and the base does not move away from the spot; then the turn alone.
   bool solved = false;
   if (motion == TaughtMotion::turn_at_goal && !spot_turn_only_) {
     out.solution = solve_camera_velocity(points, solve);
     solved = true;
-    // A marker joining, leaving or swapped for another changes the error
-    // without any motion (l_corner's corner: 13.8 to 16.9 px as a sixth
-    // came in): the least error is counted again from there.
-    const std::uint64_t set = set_signature(points);
-    if (set != spot_set_) spot_least_px_ = -1.0, spot_recent_n_ = 0, spot_set_ = set;
+    // A marker joining or leaving the set changes the error without any
+    // motion (l_corner's corner: 13.8 to 16.9 px as a sixth came in): the
+    // least error is counted again from there.
+    if (points.size() != spot_points_) spot_least_px_ = -1.0, spot_points_ = points.size();
     if (out.solution.ok) {
-      // The error's median over the last frames against the least such
-      // median: against the least single frame, the frame-to-frame noise of
-      // a good convergence latched it (corridor's kitchen and lab-door,
-      // turned to only at 0.70 and 1.06 cm).
-      spot_recent_[spot_recent_n_ % spot_recent_.size()] = out.solution.motion_px;
-      ++spot_recent_n_;
-      const double e = median_of_recent();
+      const double e = out.solution.motion_px;
       spot_least_px_ = spot_least_px_ < 0 ? e : std::min(spot_least_px_, e);
       spot_turn_only_ = e > std::max(spot_least_px_ * config_.spot_rise_ratio, spot_least_px_ + config_.spot_rise_px);
     }

@@ -15,13 +15,11 @@
 //    indistinguishable, and that is flagged. On a turn on the spot (the
 //    caller says so) teaching saw no parallax and the markers have the
 //    map's default depth: towards its via-points and handoff points only
-//    the turret turns (solve_turn); at a goal there, and towards a
-//    via-point on a set with any depth the map's default, the base's
-//    sideways displacement is damped by as much as the set is
-//    ill-conditioned (side_damping), so the set turns the turret rather
-//    than driving the base sideways. On estimated depths it is not damped:
-//    along one wall the damped law stalled 8 cm beside its goal, and lost
-//    building_loop's first set towards its via-points.
+//    the turret turns (solve_turn); at a goal there the base's sideways
+//    displacement is damped by as much as the set is ill-conditioned
+//    (side_damping), so the set turns the turret rather than driving the
+//    base sideways. Elsewhere it is not damped: with true depths on one
+//    wall, the damped law stalled 8 cm beside its goal.
 // 2. Nomad commands: turret rate omega = -omega_y; translation along the
 //    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
 //    chosen within +-90 degrees of the wheels' current direction (backing
@@ -40,7 +38,6 @@
 // Allocation-free: the rows are folded into 3x3 normal equations as they come.
 #pragma once
 
-#include <array>
 #include <cstdint>
 #include <span>
 
@@ -52,16 +49,12 @@ namespace pipeline {
 // One tracked point of the marker set (a rectangle gives four): where it is
 // now and where the target key scene has it, both level-normalised
 // (undistorted, tilt removed: x right, y down, over the focal length), the
-// map's depth along the target camera's optical axis, its weight, the id
-// of the marker it belongs to (the law tells a changed set by them), and
-// whether the depth is the map's estimate or its default.
+// map's depth along the target camera's optical axis, and its weight.
 struct ServoPoint {
   double x = 0.0, y = 0.0;
   double x_goal = 0.0, y_goal = 0.0;
   double depth_m = 0.0;
   double weight = 1.0;
-  std::uint32_t id = 0;
-  bool depth_known = true;
 };
 
 // The weight of a point from the map's depth variance and the tracker's
@@ -88,8 +81,8 @@ struct ServoLawConfig {
   // less the turret's swing of the camera centre) in the column-normalised
   // normal equations, times (condition / max_condition)^4: what markers at
   // one depth cannot tell from a turn gets a turn, not a sideways drive.
-  // solve_camera_velocity applies it as given; ServoLaw::step at the goal
-  // of a turn on the spot, and towards via-points on default depths.
+  // solve_camera_velocity applies it as given; ServoLaw::step only on a
+  // turn on the spot.
   double side_damping = 0.02;
   int robust_iterations = 4;         // reweighted solves (1: plain weighted least squares)
   double robust_k = 2.5;             // Cauchy weight scale, in robust sigmas of the residual ...
@@ -124,10 +117,9 @@ struct ServoLawConfig {
   // by the whole law, whose translation comes from markers at the map's
   // default depth: it can be read wrong and drive the base away (H6's probe:
   // 59 cm from a 4 cm start, the error growing all the way). So the base
-  // translates only while that law's error does not grow: once its median
-  // over the last frames is spot_rise_px and spot_rise_ratio times over the
-  // least such median since the target was set or the set's markers last
-  // changed, or the base is spot_margin_m further from the taught spot (by
+  // translates only while that law's error does not grow: once it is
+  // spot_rise_px and spot_rise_ratio times over its least since the target
+  // was set, or the base is spot_margin_m further from the taught spot (by
   // the caller's odometry) than it has been nearest, only the turret turns
   // to that target from then on (ServoOutput::turned_only).
   double spot_rise_px = 0.25;
@@ -226,29 +218,19 @@ class ServoLaw {
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                    double speed_bound_mps, double tolerance_px = 0.0, TaughtMotion motion = TaughtMotion::travel,
                    double spot_off_m = -1.0);
-  void reset() {
-    settled_ = 0, direction_ = 0, spot_least_px_ = spot_least_m_ = -1.0, spot_recent_n_ = 0, spot_set_ = 0;
-    spot_turn_only_ = false;
-  }
+  void reset() { settled_ = 0, direction_ = 0, spot_least_px_ = spot_least_m_ = -1.0, spot_points_ = 0, spot_turn_only_ = false; }
   const ServoLawConfig& config() const { return config_; }
 
  private:
   void cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound) const;
   void creep(CameraVelocity& u) const;
-  // The same for the same markers, whatever their order (ServoPoint::id).
-  static std::uint64_t set_signature(std::span<const ServoPoint> points);
-  double median_of_recent() const;
   ServoLawConfig config_;
   int settled_ = 0;
   int direction_ = 0;
-  // turn_at_goal: the least median of the whole law's error and the base's
-  // least distance from the spot since reset (-1: none yet), and whether it
-  // turns only now; the last frames' errors (a ring), the set they are of.
-  static constexpr std::size_t kSpotFrames = 5;
+  // turn_at_goal: the whole law's least error and the base's least distance
+  // from the spot since reset (-1: none yet), and whether it turns only now.
   double spot_least_px_ = -1.0, spot_least_m_ = -1.0;
-  std::array<double, kSpotFrames> spot_recent_{};
-  std::size_t spot_recent_n_ = 0;
-  std::uint64_t spot_set_ = 0;
+  std::size_t spot_points_ = 0;  // the points the least error was seen with
   bool spot_turn_only_ = false;
 };
 
