@@ -10,31 +10,12 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
-#include <filesystem>
-#include <fstream>
 
 #include "pipeline/ssd_tracker.hpp"
-#include <unistd.h>
 
 #include "renderer.hpp"
 
 namespace {
-
-// The corridor's walls and a photograph on the wall the robot drives at.
-constexpr const char* kWorld = R"(%YAML:1.0
-name: approach
-ceiling_height: 2.6
-start: { x: 0.0, y: 0.0, heading_deg: 0.0 }
-floor: { pattern: checker, colour: [95, 100, 105], colour2: [120, 125, 130], scale_m: 1.0 }
-ceiling: { colour: [215, 215, 210] }
-walls:
-  - { name: north, from: [-1.0, 1.2], to: [6.0, 1.2], surface: { pattern: noise, colour: [165, 175, 180], scale_m: 1.5 } }
-  - { name: south, from: [-1.0, -1.2], to: [6.0, -1.2], surface: { pattern: noise, colour: [160, 170, 175], scale_m: 1.5 } }
-  - { name: end, from: [6.0, -1.2], to: [6.0, 1.2], surface: { pattern: noise, colour: [150, 160, 165], scale_m: 1.5 } }
-  - { name: west, from: [-1.0, 1.2], to: [-1.0, -1.2], surface: { colour: [150, 150, 150] } }
-rectangles:
-  - { name: poster, wall: end, side: left, u: 0.6, z: 0.75, width: 1.2, height: 0.9, image: /usr/share/doc/opencv-doc/examples/data/building.jpg, border_m: 0.03, border_colour: [25, 25, 25] }
-)";
 
 struct Approach {
   long in_view = 0;   // patch-frames whose window (scaled) lies inside the image
@@ -43,11 +24,9 @@ struct Approach {
   double max_scale = 0;
 };
 
+// A short corridor whose end wall, with a photograph on it, is driven at.
 sim::World load() {
-  const auto path = std::filesystem::temp_directory_path() / ("navd-approach-" + std::to_string(::getpid()) + ".yaml");
-  std::ofstream(path) << kWorld;
-  auto world = sim::load_world(path.string());
-  std::filesystem::remove(path);
+  auto world = sim::load_world(NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/bench/approach.yaml");
   REQUIRE(world.ok());
   return *world;
 }

@@ -1,9 +1,10 @@
 // navbench track: our SSD patch tracker beside ViSP's
 // vpTemplateTrackerSSDInverseCompositional (similarity warp, its own
 // pyramid) and OpenCV's calcOpticalFlowPyrLK, on the same patches and the
-// same frames: a rendered drive down the corridor scored against the
-// simulator's ground truth, and any real sequence given with --sequence
-// scored by forward-backward error.
+// same frames: a rendered drive down the corridor and a rendered 3 m
+// approach toward a wall, both scored against the simulator's ground truth,
+// and any real sequence given with --sequence scored by forward-backward
+// error.
 //
 // Fairness: every tracker has a failure signal and is scored on its own
 // tracked patch-frames and on the subset all of them hold; a patch a
@@ -293,6 +294,72 @@ std::vector<cv::Mat> read_sequence(const std::string& dir, int max_frames) {
   return frames;
 }
 
+// The approach: straight at a photograph on the wall "end", from 4.5 m to
+// 1.5 m, 2.5 cm a frame, so its image grows 3x (the survival test: a
+// patch should stay tracked while it is in view up to 3x its scale). A
+// patch-frame is in view while the patch's window, grown by the approach,
+// lies inside the image; the patches are those of the photograph.
+constexpr double kApproachFromM = 4.5, kApproachToM = 1.5, kApproachStepM = 0.025;
+
+int add_approach(Report& rep, const std::vector<Method>& ms, int n_patches, int repeat) {
+  auto world = sim::load_world(NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/bench/approach.yaml");
+  if (!world) {
+    std::fprintf(stderr, "navbench track: %s\n", world.error().message.c_str());
+    return 1;
+  }
+  const auto end = std::find_if(world->walls.begin(), world->walls.end(), [](const sim::Wall& w) { return w.name == "end"; });
+  if (end == world->walls.end() || world->overlays.empty()) {
+    std::fprintf(stderr, "navbench track: %s: no wall \"end\" with a photograph\n", world->file.c_str());
+    return 1;
+  }
+  const pipeline::CameraModel cam;
+  sim::Renderer renderer(*world, cam, 2);
+  const int n = static_cast<int>(std::lround((kApproachFromM - kApproachToM) / kApproachStepM)) + 1;
+  std::vector<cv::Mat> frames;
+  std::vector<sim::CameraPose> poses;
+  std::vector<double> scale;  // of a patch on the wall against the first frame
+  for (int f = 0; f < n; ++f) {
+    const double d = kApproachFromM - kApproachStepM * f;
+    poses.push_back(sim::camera_pose(cam, end->a.x - d - cam.mount_forward_m, 0.0, 0.0));
+    scale.push_back(kApproachFromM / d);
+    cv::Mat g(cam.height, cam.width, CV_8UC1);
+    renderer.render(poses.back(), g);
+    frames.push_back(g);
+  }
+  std::vector<cv::Point> outline;
+  for (const auto& c : world->corners(world->overlays.front()))
+    if (const auto px = renderer.project(poses[0], c)) outline.emplace_back(cvRound(px->x), cvRound(px->y));
+  const auto pts = pipeline::select_patches(frames[0], n_patches, kPatch, 15.0, cv::boundingRect(outline));
+  Track in_view = blank(frames.size(), pts);
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const auto w = renderer.backproject(poses[0], pts[i]);
+    for (std::size_t f = 0; w && f < frames.size(); ++f) {
+      const auto px = renderer.project(poses[f], *w);
+      const double half = scale[f] * kPatch / 2.0;
+      if (px && px->x - half >= 0 && px->y - half >= 0 && px->x + half <= cam.width - 1 && px->y + half <= cam.height - 1)
+        in_view[f][i] = cv::Point2f(*px);
+      else
+        in_view[f][i] = cv::Point2f(NAN, NAN);
+    }
+  }
+  std::vector<Timing> times;
+  const std::vector<Track> tracks = run_all(ms, frames, pts, repeat, times);
+  rep.add("approach_patches", static_cast<double>(pts.size()), "on the photograph");
+  rep.add("approach_frames", static_cast<double>(frames.size()), "4.5 m to 1.5 m from the wall, image scale 1 to 3");
+  for (std::size_t m = 0; m < ms.size(); ++m) {
+    rep.add(ms[m].key + "_approach_tracked_in_view", tracked_fraction(tracks[m], &in_view),
+            "of the patch-frames in view (target >= 0.9 for ours)");
+    rep.add(ms[m].key + "_approach_cpu_ms_per_patch", times[m].cpu_ms_per_patch(), "ms of process CPU");
+  }
+  add_scored(rep, ms, "_approach",
+             [&](std::size_t m, std::size_t f, std::size_t i) {
+               const cv::Point2f p = tracks[m][f][i], q = in_view[f][i];
+               return f == 0 || lost(p) || lost(q) ? NAN : cv::norm(p - q);
+             },
+             frames.size(), pts.size(), "patch-frames in view");
+  return 0;
+}
+
 struct Options {
   std::string sequence;
   int frames = 60, patches = 20, repeat = 1;
@@ -364,6 +431,8 @@ int run(const Options& opt, bool json) {
           "x in CPU time (target <= 2)");
   rep.add("ours_cpu_vs_lk_max2", times[0].cpu_ms_per_patch() / std::max(1e-9, times[4].cpu_ms_per_patch()),
           "x in CPU time");
+
+  if (const int rc = add_approach(rep, ms, n_patches, opt.repeat)) return rc;
 
   const std::string& seq = opt.sequence;
   if (!seq.empty()) {
