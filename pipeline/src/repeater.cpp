@@ -466,7 +466,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   mode_since_s_ = t_s;
   law_.reset();
   if (L.kind == Leg::Gap) {
-    begin_replay(config_.gap_max_m, odo_.turret_rad, t_s);
+    begin_replay(config_.gap_max_m, odo_.turret_rad, t_s, L.from);
     return;
   }
   // The view's offset from the key scene the new set starts at, while the
@@ -497,9 +497,10 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   }
 }
 
-void Repeater::begin_replay(double budget_m, double turret_rad, double t_s) {
+void Repeater::begin_replay(double budget_m, double turret_rad, double t_s, std::size_t from_step) {
   const Leg& L = schedule_.legs[leg_];
-  const auto& a = scene_at(L.from);
+  from_step = std::clamp(from_step, L.from, L.to);
+  const auto& a = scene_at(from_step);
   // The gaps that end the path are placed by the trail frame once a view
   // has placed it: the robot may stand beside the key scene (a set at one
   // depth let it drift there) and nothing after them corrects it. Earlier
@@ -535,9 +536,9 @@ void Repeater::begin_replay(double budget_m, double turret_rad, double t_s) {
     const cv::Point2d p = to + rotated(cv::Point2d(x, y) - from, turn);
     return cv::Point3d(p.x, p.y, turret + turn);
   };
-  // The taught trail of every step of the leg, each to its key scene.
+  // The taught trail of every step of the leg after from_step, each to its key scene.
   gap_path_.clear();
-  for (std::size_t j = L.from + 1; j <= L.to; ++j) {
+  for (std::size_t j = from_step + 1; j <= L.to; ++j) {
     const auto& step = path_.steps[j];
     const auto* seq = map_.sequence(step.sequence);
     if (seq != nullptr && step.edge < seq->trails.size())
@@ -1054,7 +1055,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       if (waited > config_.handoff_timeout_s && replayable) {
         // The turret as the leg began: the search may since have turned it
         // towards predictions its set never confirmed (review H6 #15).
-        begin_replay(config_.gap_max_m - blind_m_, acquire_turret_, t_s);
+        begin_replay(config_.gap_max_m - blind_m_, acquire_turret_, t_s, L.from);
         status_.reason = "next marker set not found: replaying its leg's taught odometry";
         break;
       }
@@ -1103,9 +1104,25 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
         mode_ = Mode::Servo;
         status_.reason = "servoing";
         law_.reset();
-      } else if (t_s - mode_since_s_ > config_.max_blocked_s) {
-        fail("markers lost for too long");
+        break;
       }
+      // Still lost after the handoff timeout (a marker of a small set left
+      // the view or no longer matches: building_loop's leg 105 at key scene
+      // 181 kept 3 of 4 in a line, stood 30 s and failed): the rest of the
+      // leg is replayed by its taught odometry from the key scene last
+      // reached, anchored where the robot stands, within the open-loop bound,
+      // as a leg whose set is not found is; never the goal's, nor a gap
+      // stopped as stuck (it has no set to lose).
+      const std::size_t last_reached = target_ > L.from ? std::min(target_, L.to) - 1 : L.from;
+      const double rest_m = path_.steps[L.to].metres - path_.steps[last_reached].metres;
+      if (t_s - mode_since_s_ > config_.handoff_timeout_s && L.kind == Leg::Servo && leg_ + 1 < schedule_.legs.size() &&
+          L.to > last_reached && blind_m_ + rest_m <= config_.gap_max_m) {
+        begin_replay(config_.gap_max_m - blind_m_, odo_.turret_rad, t_s, last_reached);
+        status_.reason = "markers lost: replaying the rest of the leg's taught odometry";
+        ++status_.leg_replays;
+        break;
+      }
+      if (t_s - mode_since_s_ > config_.max_blocked_s) fail("markers lost for too long");
       break;
     }
     case Mode::Idle:

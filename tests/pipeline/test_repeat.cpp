@@ -345,6 +345,67 @@ TEST_CASE("repeater: a replayed leg keeps the heading the leg began with, not th
   CHECK(std::abs(odo.turret_rad) < 0.02);  // and the turret brought back to the taught heading
 }
 
+TEST_CASE("repeater: a set lost mid-leg and not re-found is replayed by odometry from the key scene last reached") {
+  // building_loop's leg 105 at key scene 181 (seed 1, main at 3c68f75): a
+  // marker of a small set was lost while servoing, the 3 left were in a line
+  // and could not servo, and the robot stood 30 s and failed. Here key
+  // scenes 1-3 share one set (a servo leg, 0.6 m apart), a gap leads to key
+  // scene 4, the place. The set is found, then the view goes blank: after
+  // handoff_timeout_s blocked the leg's rest (from key scene 1, where the
+  // robot stands) and the gap are replayed to key scene 4; with a bound of
+  // 1 m the rest (1.2 m) is too far, and the robot stays.
+  mapstore::Map map;
+  auto trail = [](double from) {
+    return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
+                           {(from + 0.4) / 0.3, static_cast<float>(from + 0.4), 0.0f, 0.0f, 0.0f}};
+  };
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 1), true, trail(0.0)) == "");
+  REQUIRE(map.add_key_scene(key_scene(3, 1.2, 1), true, trail(0.6)) == "");
+  REQUIRE(map.add_key_scene(key_scene(4, 1.8, 21), true, trail(1.2)) == "");
+  REQUIRE(map.put_place({"far", 4}) == "");
+  pipeline::CameraModel cam;
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  cv::Mat view = blank.clone();
+  const mapstore::KeyScene first = key_scene(1, 0.0, 1);
+  for (const auto& m : first.markers) paste(view, m, centre(m));
+  auto run = [&](double gap_max_m, double& furthest, std::string& reason) {
+    pipeline::RepeatConfig config;
+    config.gap_max_m = gap_max_m;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "far") == "");
+    REQUIRE(rep.schedule().legs.size() == 3);
+    REQUIRE(rep.schedule().legs[0].kind == pipeline::Leg::Servo);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double t = dt;
+    rep.step(view, 1, odo, t);
+    REQUIRE(rep.status().tracked == 4);
+    furthest = 0.0;
+    reason = "";
+    for (int f = 2; f < 15 * 28 && rep.status().state != pipeline::RepeatState::Failed; ++f) {
+      const auto out = rep.step(blank, static_cast<uint64_t>(f), odo, t += dt);
+      if (f == 3) CHECK(rep.status().state == pipeline::RepeatState::Blocked);
+      if (std::string(rep.status().reason).find("replaying the rest") != std::string::npos) reason = rep.status().reason;
+      if (out.command.hold) continue;
+      follow(odo, out.command, dt);
+      furthest = std::max(furthest, odo.x_m);
+    }
+    return rep.status().leg_replays;
+  };
+  double furthest = 0;
+  std::string reason;
+  CHECK(run(pipeline::RepeatConfig{}.gap_max_m, furthest, reason) == 1);
+  MESSAGE("bound 3 m: furthest " << furthest << " m, " << reason);
+  CHECK(reason != "");
+  // Each replay ends within gap_tolerance_m (3 cm) short of its key scene.
+  CHECK(furthest > 1.7);
+  CHECK(furthest < 1.85);
+  CHECK(run(1.0, furthest, reason) == 0);
+  MESSAGE("bound 1 m: furthest " << furthest << " m");
+  CHECK(furthest < 0.01);
+}
+
 TEST_CASE("repeater: replaying a gap against a wall (the odometry stays put): stopped as stuck, not driven on") {
   const mapstore::Map map = gap_map();
   pipeline::CameraModel cam;

@@ -133,7 +133,7 @@ int run(const Options& opt, bool json) {
   for (auto& th : pool) th.join();
   std::vector<double> err_cm, err_deg;
   int reached = 0, heading_only = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
-      anchors = 0, gaps_anchored = 0, frame_views = 0, frame_views_refused = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
+      anchors = 0, gaps_anchored = 0, leg_replays = 0, frame_views = 0, frame_views_refused = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
   double blocked = 0.0;
   std::vector<double> find_err, find_sigma;
   int within_3_sigma = 0;
@@ -146,9 +146,9 @@ int run(const Options& opt, bool json) {
     }
     std::fprintf(stderr,
                  "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
-                 "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors, off the trail at most %.3f m%s%s\n",
+                 "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors, %d leg replays, off the trail at most %.3f m%s%s\n",
                  jobs[j].seed, r.place.c_str(), r.heading_only ? "reached by turning only" : r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
-                 r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors,
+                 r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors, r.leg_replays,
                  r.max_off_trail_m, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
     reached += r.reached;
     heading_only += r.heading_only;
@@ -164,6 +164,7 @@ int run(const Options& opt, bool json) {
     stuck += r.stuck;
     anchors += r.anchors;
     gaps_anchored += r.gaps_anchored;
+    leg_replays += r.leg_replays;
     frame_views += r.frame_views;
     frame_views_refused += r.frame_views_refused;
     blocked += r.blocked_s;
@@ -201,6 +202,7 @@ int run(const Options& opt, bool json) {
   rep.add("stuck", stuck);
   rep.add("anchors", anchors);
   rep.add("gaps_anchored", gaps_anchored, "(final gaps replayed from where the robot stood: the trail frame disagreed)");
+  rep.add("leg_replays", leg_replays, "(legs whose set was lost while blocked, their rest replayed by odometry)");
   rep.add("frame_views", frame_views, "(views that placed the trail frame)");
   rep.add("frame_views_refused", frame_views_refused, "(views refused as too far from it)");
   rep.add("key_scenes", static_cast<double>(taught.map.key_scenes.size()));
@@ -214,7 +216,7 @@ int run(const Options& opt, bool json) {
                      {"finds_predicted_after_gap", r.predicted_after_gap},
                      {"finds_unpredicted_after_gap", r.unpredicted_after_gap},
                      {"finds_rejected", r.rejected}, {"stuck", r.stuck}, {"anchors", r.anchors},
-                     {"gaps_anchored", r.gaps_anchored}, {"frame_views", r.frame_views},
+                     {"gaps_anchored", r.gaps_anchored}, {"leg_replays", r.leg_replays}, {"frame_views", r.frame_views},
                      {"frame_views_refused", r.frame_views_refused}, {"reason", r.reason}});
   rep.add_json("goal_runs", goals);
   if (!opt.plot.empty()) {

@@ -267,6 +267,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   run.stuck = st.stuck;
   run.anchors = st.anchors;
   run.gaps_anchored = st.gaps_anchored;
+  run.leg_replays = st.leg_replays;
   run.frame_views = st.frame_views;
   run.frame_views_refused = st.frame_views_refused;
   run.max_off_trail_m = st.max_off_trail_m;

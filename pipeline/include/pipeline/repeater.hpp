@@ -32,7 +32,9 @@
 //   failed handoff) is replayed the same way, through its key scenes to its
 //   last, when the open-loop distance since the last servoed set (gaps
 //   included) plus the leg's stays within gap_max_m; never the first leg or
-//   the goal's. Otherwise the robot stays stopped (blocked).
+//   the goal's. So is the rest of a leg whose set was lost and not re-found
+//   within handoff_timeout_s blocked, from the key scene last reached.
+//   Otherwise the robot stays stopped (blocked).
 // - The trail frame: where the taught sequence's odometry (its key scenes'
 //   poses and trails) lies in this run's odometry. Placed by the servo
 //   solutions of well-conditioned sets with the map's depths (the
@@ -219,6 +221,7 @@ struct RepeatStatus {
   int rejected = 0;              // re-found markers dropped by the set's check
   int stuck = 0;                 // commanded-but-not-moving episodes
   int anchors = 0;               // convergences on a leg's first key scene by all its markers
+  int leg_replays = 0;           // legs whose set was lost while blocked, their rest replayed by odometry
   int gaps_anchored = 0;         // final gaps not placed by the trail frame (too few views, or too far apart)
   double off_trail_m = 0.0;      // the odometry's distance from the taught trail now (0 until placed)
   double max_off_trail_m = 0.0;  // ... the most this traversal
@@ -323,10 +326,10 @@ class Repeater {
   bool servoable(const std::vector<uint32_t>& ids);
   VelocityCommand servo(double t_s);
   VelocityCommand replay(double t_s);
-  // Replays the current leg's taught trail (every step of it), driving at
-  // most budget_m, turned by this run's turret at the leg's first key scene
-  // (`turret_rad`) against the taught one.
-  void begin_replay(double budget_m, double turret_rad, double t_s);
+  // Replays the current leg's taught trail from path step from_step (every
+  // step after it), driving at most budget_m, turned by this run's turret
+  // there (`turret_rad`) against the taught one.
+  void begin_replay(double budget_m, double turret_rad, double t_s, std::size_t from_step);
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
   void fail(const char* reason);
   double speed_bound(std::size_t from, std::size_t to) const;
