@@ -1,14 +1,17 @@
 // The rectangle finder under perspective: a rectangle on a side wall seen
 // down a corridor, whose horizontal sides slant past the strict tolerance but
 // meet on the horizon, is found; quads whose steep sides share no vanishing
-// point on the horizon (as inside a photograph) are not.
+// point on the horizon (as inside a photograph) are not, on a plain wall or
+// inside a photograph that is itself found.
 #include <doctest/doctest.h>
 
 #include <opencv2/imgproc.hpp>
 
 #include <array>
 #include <cmath>
+#include <initializer_list>
 #include <numbers>
+#include <utility>
 #include <vector>
 
 #include "pipeline/rectangle_finder.hpp"
@@ -21,17 +24,25 @@ constexpr double kF = 520.0, kCx = 319.5, kCy = 239.5;
 
 cv::Point2d project(double x, double y, double z) { return {kCx + kF * x / z, kCy + kF * y / z}; }
 
-// A dark quad (TL, TR, BR, BL) on a pale wall, anti-aliased (drawn 4x, averaged).
-cv::Mat draw(const std::array<cv::Point2d, 4>& q) {
+using Quad = std::array<cv::Point2d, 4>;
+
+// Quads (TL, TR, BR, BL) filled with their grey on a pale wall, each over
+// the ones before, anti-aliased (drawn 4x, averaged).
+cv::Mat draw(std::initializer_list<std::pair<Quad, int>> layers) {
   constexpr int kSs = 4;
   cv::Mat big(480 * kSs, 640 * kSs, CV_8UC1, cv::Scalar(170));
-  std::vector<cv::Point> pts;
-  for (const auto& c : q) pts.emplace_back(cvRound((c.x + 0.5) * kSs - 0.5), cvRound((c.y + 0.5) * kSs - 0.5));
-  cv::fillConvexPoly(big, pts, cv::Scalar(60));
-  cv::Mat grey;
-  cv::resize(big, grey, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
-  return grey;
+  for (const auto& [q, grey] : layers) {
+    std::vector<cv::Point> pts;
+    for (const auto& c : q) pts.emplace_back(cvRound((c.x + 0.5) * kSs - 0.5), cvRound((c.y + 0.5) * kSs - 0.5));
+    cv::fillConvexPoly(big, pts, cv::Scalar(grey));
+  }
+  cv::Mat out;
+  cv::resize(big, out, cv::Size(640, 480), 0, 0, cv::INTER_AREA);
+  return out;
 }
+
+// A dark quad on a pale wall.
+cv::Mat draw(const Quad& q) { return draw({{q, 60}}); }
 
 double worst_corner(const std::array<cv::Point2d, 4>& truth, const pipeline::FoundRectangle& f) {
   double worst = 0;
@@ -83,4 +94,28 @@ TEST_CASE("quads whose steep horizontal sides share no vanishing point on the ho
     REQUIRE(slant_deg(quad[3], quad[2]) > 55.0);
     CHECK(finder.find(draw(quad)).empty());
   }
+}
+
+TEST_CASE("a quad inside a photograph whose steep sides share no vanishing point on the horizon is rejected") {
+  // A photograph facing the camera (grey on the pale wall) shows a dark quad
+  // whose top and bottom, at 54 and 61 degrees, meet 390 px above the
+  // horizon: the perspective of something in the picture, not of the wall.
+  const cv::Point2d vp(600, -150);
+  auto on = [&](cv::Point2d p, double x) { return cv::Point2d(x, vp.y + (p.y - vp.y) * (x - vp.x) / (p.x - vp.x)); };
+  const cv::Point2d tl(330, 220), bl(330, 340);
+  const Quad quad = {tl, on(tl, 370), on(bl, 370), bl};
+  REQUIRE(slant_deg(quad[0], quad[1]) > 50.0);
+  REQUIRE(slant_deg(quad[3], quad[2]) > 60.0);
+  const Quad photo = {cv::Point2d(250, 120), cv::Point2d(530, 120), cv::Point2d(530, 380), cv::Point2d(250, 380)};
+  const cv::Mat grey = draw({{photo, 115}, {quad, 40}});
+  pipeline::RectangleFinderConfig config;
+  config.drop_contents = false;  // so that only the vanishing-point test can reject the quad
+  pipeline::RectangleFinder finder(config);
+  CHECK(best_match(finder, grey, photo) <= 1.5);
+  CHECK(best_match(finder, grey, quad) > 3.0);
+  // With any vanishing point taken as on the horizon the same quad is found:
+  // it is that test which rejects it.
+  config.horizon_tolerance_px = 1e6;
+  pipeline::RectangleFinder any_vanishing_point(config);
+  CHECK(best_match(any_vanishing_point, grey, quad) <= 1.5);
 }

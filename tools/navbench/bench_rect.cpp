@@ -24,6 +24,7 @@
 #include <cstdio>
 #include <limits>
 #include <memory>
+#include <numbers>
 #include <tuple>
 
 #include "benches.hpp"
@@ -272,6 +273,41 @@ void dump_false(const std::string& dir, std::size_t index, const sim::LabelledFr
   cv::imwrite(dir + "/" + std::to_string(index) + "_" + f.world + ".png", img);
 }
 
+// --dump-missed: each labelled rectangle the whole grey frame did not find
+// within 3 px as a line (world, frame, name, class, slant of its steeper
+// horizontal side, grey step, best corner error, corners) and the frame with
+// it drawn (magenta) over every detection (red).
+void dump_missed(const std::string& dir, std::size_t index, const sim::LabelledFrame& f, const std::vector<Quad>& dets,
+                 std::FILE* list) {
+  cv::Mat img;
+  for (const auto& r : f.rectangles) {
+    double best = 1e9;
+    for (const auto& d : dets) best = std::min(best, corner_error(r, d));
+    if (best <= kMatchPx) continue;
+    double slant = 0;
+    for (std::size_t i : {std::size_t{0}, std::size_t{2}}) {
+      const cv::Point2d d = r.corners[i + 1] - r.corners[i];
+      slant = std::max(slant, std::atan2(std::abs(d.y), std::abs(d.x)) * 180.0 / std::numbers::pi);
+    }
+    std::fprintf(list, "%zu %s %s %s slant %.1f step %.1f best %.1f", index, f.world.c_str(), r.name.c_str(),
+                 kClassName[class_of(r)], slant, r.contrast, std::min(best, 999.0));
+    for (const auto& c : r.corners) std::fprintf(list, " %.1f,%.1f", c.x, c.y);
+    std::fprintf(list, "\n");
+    if (img.empty()) {
+      img = f.colour.clone();
+      for (const auto& d : dets) {
+        std::vector<cv::Point> poly;
+        for (const auto& c : d) poly.emplace_back(cvRound(c.x), cvRound(c.y));
+        cv::polylines(img, poly, true, cv::Scalar(0, 0, 255), 1, cv::LINE_AA);
+      }
+    }
+    std::vector<cv::Point> poly;
+    for (const auto& c : r.corners) poly.emplace_back(cvRound(c.x), cvRound(c.y));
+    cv::polylines(img, poly, true, cv::Scalar(255, 0, 255), 1, cv::LINE_AA);
+  }
+  if (!img.empty()) cv::imwrite(dir + "/missed_" + std::to_string(index) + "_" + f.world + ".png", img);
+}
+
 // Whether the detection of `truth` among `found` (within 8 px) needed colour
 // edges: the choice a tracker of that marker makes.
 bool needs_colour(const sim::LabelledRectangle& truth, const std::vector<pipeline::FoundRectangle>& found) {
@@ -296,7 +332,7 @@ struct Options {
   bool raw = false;
   bool paper_labels = false;
   bool route_worlds_only = false;
-  std::string dump_false;
+  std::string dump_false, dump_missed;
   uint64_t seed = sim::LabelledSetConfig{}.seed;
 };
 
@@ -348,6 +384,15 @@ int run(const Options& opt, bool json) {
       return 1;
     }
   }
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> missed_list(nullptr, &std::fclose);
+  if (!opt.dump_missed.empty()) {
+    std::filesystem::create_directories(opt.dump_missed);
+    missed_list.reset(std::fopen((opt.dump_missed + "/missed.txt").c_str(), "w"));
+    if (!missed_list) {
+      std::fprintf(stderr, "navbench rect: cannot write in %s\n", opt.dump_missed.c_str());
+      return 1;
+    }
+  }
   for (std::size_t index = 0; index < set.size(); ++index) {
     const auto& f = set[index];
     int64_t t0 = rt::now_ns(), c0 = cpu_ns();
@@ -359,6 +404,7 @@ int run(const Options& opt, bool json) {
     whole.add(f.rectangles, quads(found), ms);
     const auto kinds = whole.add_false(f, quads(found));
     if (false_list) dump_false(opt.dump_false, index, f, quads(found), kinds, false_list.get());
+    if (missed_list) dump_missed(opt.dump_missed, index, f, quads(found), missed_list.get());
     t0 = rt::now_ns(), c0 = cpu_ns();
     on_colour = finder.find(f.grey, f.colour, cv::Rect(0, 0, f.grey.cols, f.grey.rows));
     colour.cpu_ms.push_back((cpu_ns() - c0) / 1e6);
@@ -497,6 +543,8 @@ Runner add_rect(CLI::App& sub) {
                "label only rectangles within the paper's tolerances with a grey step of 15 (the old set)");
   sub.add_option("--dump-false", opt->dump_false,
                  "write each false whole-frame detection (grey edges) to DIR/false.txt and its frame, drawn, to DIR");
+  sub.add_option("--dump-missed", opt->dump_missed,
+                 "write each labelled rectangle the whole grey frame missed to DIR/missed.txt and its frame, drawn, to DIR");
   sub.add_option("--seed", opt->seed, "another labelled set (default " + std::to_string(opt->seed) + ")")
       ->check(tools::whole_in(0, 4294967295));
   return [opt](bool json) { return run(*opt, json); };
