@@ -6,3 +6,5 @@ add_dependencies(test_map_store navmap)
 # export --png: the contact sheet's layout is checked against the PNG navmap writes.
 target_sources(test_map_store PRIVATE test_navmap_png.cpp)
 target_link_libraries(test_map_store PRIVATE navmap_sheet opencv_imgcodecs)
+# navmap teach reads the shipped calibration.
+target_compile_definitions(test_map_store PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,9 +1,13 @@
 // navmap, run as the operator runs it, on maps this test writes: info (human
 // and JSON with the CONTRACTS.md keys), check (on a good map, a damaged one
-// and a torn one), export --dot, and --help everywhere.
+// and a torn one), export --dot, teach's refusal of a recording it cannot
+// teach from, and --help everywhere.
 #include <doctest/doctest.h>
 
 #include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <fstream>
 
 #include "map_fixtures.hpp"
 #include "map_store/map_file.hpp"
@@ -151,4 +155,20 @@ TEST_CASE("navmap: --help for every command; a bad command line exits 2") {
   CHECK(navmap({"info"}).code == 2);
   CHECK(navmap({"info", "x", "--bogus"}).code == 2);
   CHECK(navmap({"export", "x"}).code == 2);
+}
+
+TEST_CASE("navmap teach: an image with no line in poses.jsonl is named, and no map is made") {
+  const TempDir dir;
+  const std::string rec = dir.file("rec");
+  std::filesystem::create_directory(rec);
+  for (const char* name : {"frame_000001.pgm", "frame_000002.pgm"})
+    std::ofstream(rec + "/" + name, std::ios::binary) << "P5\n4 3\n255\n" << std::string(12, '\x80');
+  std::ofstream(rec + "/poses.jsonl")
+      << R"({"file": "frame_000001.pgm", "t": 0.0, "odom_x": 0, "odom_y": 0, "steer": 0, "turret": 0})" << "\n";
+  const std::string out = dir.file("taught.navmap");
+  const Run r = navmap({"teach", "--sequence", rec, "--camera",
+                        NAVD_SOURCE_DIR "/tools/nomad-sim/cameras/nomad-camera.yaml", "--out", out, "--quiet"});
+  CHECK(r.code == 1);
+  CHECK_MESSAGE(r.err.find("frame_000002.pgm has no line in poses.jsonl") != std::string::npos, r.err);
+  CHECK_FALSE(std::filesystem::exists(out));
 }

@@ -174,6 +174,16 @@ int teach(const TeachOptions& o) {
   std::vector<fs::path> images;
   if (!fs::is_directory(dir)) return fail(o.sequence + ": not a directory"), 1;
   if (!read_poses(dir, poses) || !list_images(dir, images)) return 1;
+  // Each image's name and odometry, found once before teaching: the frame
+  // loop only views them (TeachFrame::file), it copies no name per frame.
+  std::vector<std::pair<std::string, const Odometry*>> frames;
+  frames.reserve(images.size());
+  for (const fs::path& image : images) {
+    std::string name = image.filename().string();
+    const auto pose = poses.find(name);
+    if (pose == poses.end()) return fail(o.sequence + ": " + name + " has no line in poses.jsonl"), 1;
+    frames.emplace_back(std::move(name), &pose->second);
+  }
 
   mapstore::Map map;
   std::string note;
@@ -201,14 +211,7 @@ int teach(const TeachOptions& o) {
   std::optional<mapstore::Pose> last;
   int status = 0;
   for (std::size_t i = 0; i < images.size() && status == 0; ++i) {
-    const std::string name = images[i].filename().string();
-    const auto pose = poses.find(name);
-    if (pose == poses.end()) {
-      fail(o.sequence + ": " + name + " has no line in poses.jsonl");
-      status = 1;
-      break;
-    }
-    const cv::Mat image = cv::imread(images[i].string(), cv::IMREAD_UNCHANGED);
+    const cv::Mat image = cv::imread(images[i].native(), cv::IMREAD_UNCHANGED);
     if (image.empty() || image.depth() != CV_8U || (image.channels() != 1 && image.channels() != 3)) {
       fail(images[i].string() + ": not an 8-bit grey or colour image");
       status = 1;
@@ -225,11 +228,11 @@ int teach(const TeachOptions& o) {
       cv::cvtColor(image, grey, cv::COLOR_BGR2GRAY);
     else
       grey = image;
-    const Odometry& odo = pose->second;
+    const Odometry& odo = *frames[i].second;
     pipeline::TeachFrame frame;
     frame.seq = odo.frame.value_or(i + 1);
     frame.stamp_s = odo.t;
-    frame.file = name;
+    frame.file = frames[i].first;
     frame.pose = odo.pose;
     if (last) route_m += std::hypot(odo.pose.x_m - last->x_m, odo.pose.y_m - last->y_m);
     last = odo.pose;
