@@ -167,8 +167,61 @@ TEST_CASE("navmap export --png: a bad command line exits 2; an unwritable output
   mapstore::Map map;
   mapstore::ReadReport report;
   REQUIRE(mapstore::read_map(path, map, report).ok());
-  const cv::Rect first_tile = navmap::contact_sheet(map, {}).tiles.at(0).image;
-  CHECK(count_in(wide_img(first_tile), {0, 150, 0}, {120, 255, 120}) <
-        count_in(plain_img(first_tile), {0, 150, 0}, {120, 255, 120}) * 3 / 4);
+  // The outlines' ink, without the labels (as many either way, placed where there is room).
+  const auto outline_ink = [&](cv::Mat img, int image_width, int image_height) {
+    navmap::ContactSheetOptions o;
+    o.image_width = image_width;
+    o.image_height = image_height;
+    const navmap::SheetTile t = navmap::contact_sheet(map, o).tiles.at(0);
+    for (const cv::Rect& label : t.labels) img(label & cv::Rect(0, 0, img.cols, img.rows)).setTo(cv::Scalar(0, 0, 0));
+    return count_in(img(t.image), {0, 150, 0}, {120, 255, 120});
+  };
+  CHECK(outline_ink(wide_img.clone(), 1280, 960) < outline_ink(plain_img.clone(), 640, 480) * 3 / 4);
   CHECK(run_navmap({"export", "--png", path, png, "--camera", dir.file("none.yaml")}).code == 1);
+}
+
+TEST_CASE("navmap export --png: rows in the order the route was taught, captions name the row's sequence, marker labels clear of each other") {
+  // Sequence 7 was taught first (key scenes 1, 2), then split at 2: its
+  // second part is sequence 9 (2, 3); sequence 4 came from a second session
+  // (4, 5). By id the rows would read 4, 7, 9.
+  mapstore::Map map;
+  for (uint32_t id = 1; id <= 5; ++id) {
+    auto k = fixtures::sample_key_scene(id, id <= 3 ? 7 : 4);
+    // Three of key scene 3's point markers crowd together, 12 px apart, as
+    // texture makes them: labelled at their corners the labels would cover
+    // each other.
+    for (std::size_t i = 0; i < k.markers.size(); ++i) {
+      auto& m = k.markers[i];
+      const bool crowd = id == 3 && i < 3;
+      const float x = crowd ? 300.0f + 12.0f * static_cast<float>(i) : 60.0f + 120.0f * static_cast<float>(i % 5);
+      const float y = crowd ? 200.0f + 4.0f * static_cast<float>(i) : 60.0f + 150.0f * static_cast<float>(i / 5);
+      const float h = m.kind == mapstore::MarkerKind::Rectangle ? 40.0f : 10.5f;
+      m.corners = {{{x - h, y - h}, {x + h, y - h}, {x + h, y + h}, {x - h, y + h}}};
+    }
+    const bool first = id == 1 || id == 4;
+    REQUIRE(map.add_key_scene(k, true, first ? mapstore::Trail{} : fixtures::sample_trail(id)).empty());
+  }
+  REQUIRE(map.split(7, 1, 9).empty());
+  const navmap::ContactSheet sheet = navmap::contact_sheet(map, {});
+  std::vector<std::pair<uint32_t, uint32_t>> order;
+  for (const auto& t : sheet.tiles) order.emplace_back(t.sequence, t.key_scene);
+  CHECK(order == std::vector<std::pair<uint32_t, uint32_t>>{{7, 1}, {7, 2}, {9, 2}, {9, 3}, {4, 4}, {4, 5}});
+  // Key scene 2 reads "S7" in the first row and "S9" in the second (it was recorded in 7).
+  const auto caption_ink = [&](std::size_t i) {
+    const navmap::SheetTile& t = sheet.tiles[i];
+    return cv::Mat(sheet.image(cv::Rect(t.tile.x, t.image.y + t.image.height, t.tile.width, 16)).clone());
+  };
+  CHECK(cv::norm(caption_ink(1), caption_ink(2), cv::NORM_L1) > 0);
+  for (const auto& t : sheet.tiles) {
+    INFO("key scene " << t.key_scene);
+    REQUIRE(t.labels.size() == map.key_scene(t.key_scene)->markers.size());
+    for (std::size_t a = 0; a < t.labels.size(); ++a) {
+      CHECK((t.labels[a] & t.image) == t.labels[a]);
+      for (std::size_t b = a + 1; b < t.labels.size(); ++b) {
+        CAPTURE(a);
+        CAPTURE(b);
+        CHECK((t.labels[a] & t.labels[b]).area() == 0);
+      }
+    }
+  }
 }

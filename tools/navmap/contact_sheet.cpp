@@ -74,10 +74,16 @@ std::vector<Row> rows_of(const mapstore::Map& map, int per_row) {
       held = held || std::find(s.key_scenes.begin(), s.key_scenes.end(), k.id) != s.key_scenes.end();
     if (!held) loose.push_back(k.id);
   }
-  std::vector<const mapstore::Sequence*> by_id;
-  for (const auto& s : map.sequences) by_id.push_back(&s);
-  std::sort(by_id.begin(), by_id.end(), [](auto* a, auto* b) { return a->id < b->id; });
-  for (const auto* s : by_id) add(s->id, s->key_scenes);
+  // In the order the route was taught: by each sequence's first key scene
+  // (a split's second part, the later id, carries on from its first part,
+  // and a later session's sequences come after the first's).
+  std::vector<const mapstore::Sequence*> taught;
+  for (const auto& s : map.sequences) taught.push_back(&s);
+  const auto first = [](const mapstore::Sequence* s) { return s->key_scenes.empty() ? UINT32_MAX : s->key_scenes.front(); };
+  std::sort(taught.begin(), taught.end(), [&](auto* a, auto* b) {
+    return first(a) != first(b) ? first(a) < first(b) : a->id < b->id;
+  });
+  for (const auto* s : taught) add(s->id, s->key_scenes);
   add(0, loose);
   return rows;
 }
@@ -87,24 +93,53 @@ void text(cv::Mat& img, const std::string& s, cv::Point at, const cv::Scalar& co
   cv::putText(img, s, at, kFont, scale, colour, thickness, cv::LINE_AA);
 }
 
-// A label with a light box behind it, so it reads over any thumbnail.
-void boxed_text(cv::Mat& img, const std::string& s, cv::Point at, const cv::Scalar& colour, const cv::Rect& clip) {
+constexpr double kLabelScale = 0.36;
+
+// Where a label drawn at `at` (its baseline's left end) lands, kept inside `clip`.
+cv::Rect label_box(const std::string& s, cv::Point at, const cv::Rect& clip) {
   int base = 0;
-  const double scale = 0.36;
-  const cv::Size sz = cv::getTextSize(s, kFont, scale, 1, &base);
-  cv::Point p = at;
-  p.x = std::clamp(p.x, clip.x + 1, clip.x + clip.width - sz.width - 2);
-  p.y = std::clamp(p.y, clip.y + sz.height + 2, clip.y + clip.height - base - 1);
-  cv::rectangle(img, cv::Rect(p.x - 1, p.y - sz.height - 1, sz.width + 2, sz.height + base + 2) & clip,
-                cv::Scalar(255, 255, 255), cv::FILLED);
-  cv::putText(img, s, p, kFont, scale, colour, 1, cv::LINE_AA);
+  const cv::Size sz = cv::getTextSize(s, kFont, kLabelScale, 1, &base);
+  at.x = std::clamp(at.x, clip.x + 1, clip.x + clip.width - sz.width - 2);
+  at.y = std::clamp(at.y, clip.y + sz.height + 2, clip.y + clip.height - base - 1);
+  return cv::Rect(at.x - 1, at.y - sz.height - 1, sz.width + 2, sz.height + base + 2);
+}
+
+// A marker's label with a light box behind it, so it reads over any
+// thumbnail: above the marker's top-left corner, else below its box, to its
+// right, to its left, or a line or two further above or below, the first
+// place no label of the tile already covers (markers crowd where texture
+// does); where none is free, above the corner.
+void marker_label(cv::Mat& img, const std::string& s, const cv::Rect& marker, const cv::Scalar& colour,
+                  const cv::Rect& clip, std::vector<cv::Rect>& taken) {
+  int base = 0;
+  const cv::Size sz = cv::getTextSize(s, kFont, kLabelScale, 1, &base);
+  const int line = sz.height + base + 3;
+  const cv::Point tries[] = {{marker.x + 1, marker.y - 2},
+                             {marker.x + 1, marker.y + marker.height + sz.height + 2},
+                             {marker.x + marker.width + 2, marker.y + sz.height},
+                             {marker.x - sz.width - 3, marker.y + sz.height},
+                             {marker.x + 1, marker.y - 2 - line},
+                             {marker.x + 1, marker.y + marker.height + sz.height + 2 + line},
+                             {marker.x + 1, marker.y - 2 - 2 * line},
+                             {marker.x + 1, marker.y + marker.height + sz.height + 2 + 2 * line}};
+  cv::Rect box = label_box(s, tries[0], clip);
+  for (const cv::Point& at : tries) {
+    const cv::Rect b = label_box(s, at, clip);
+    if (std::none_of(taken.begin(), taken.end(), [&b](const cv::Rect& t) { return (t & b).area() > 0; })) {
+      box = b;
+      break;
+    }
+  }
+  taken.push_back(box);
+  cv::rectangle(img, box & clip, cv::Scalar(255, 255, 255), cv::FILLED);
+  cv::putText(img, s, {box.x + 1, box.y + box.height - base - 1}, kFont, kLabelScale, colour, 1, cv::LINE_AA);
 }
 
 std::string frame_name(const mapstore::KeyScene& k) {
   return k.frame.file.empty() ? "frame #" + std::to_string(k.frame.seq) : k.frame.file;
 }
 
-void draw_tile(cv::Mat& sheet, const mapstore::Map& map, const mapstore::KeyScene& k, const SheetTile& t,
+void draw_tile(cv::Mat& sheet, const mapstore::Map& map, const mapstore::KeyScene& k, SheetTile& t,
                const ContactSheetOptions& o) {
   const cv::Rect& im = t.image;
   cv::Mat view = sheet(im);
@@ -122,6 +157,8 @@ void draw_tile(cv::Mat& sheet, const mapstore::Map& map, const mapstore::KeyScen
   // Markers: corners are full-image pixels.
   const double sx = static_cast<double>(im.width) / o.image_width;
   const double sy = static_cast<double>(im.height) / o.image_height;
+  // Every outline first, then the labels, so that no outline crosses a label.
+  std::vector<cv::Rect> boxes;
   for (const auto& m : k.markers) {
     std::vector<cv::Point> quad;
     for (const auto& c : m.corners)
@@ -129,15 +166,23 @@ void draw_tile(cv::Mat& sheet, const mapstore::Map& map, const mapstore::KeyScen
     const cv::Scalar col = marker_colour(m.kind);
     cv::polylines(sheet, quad, true, col, m.kind == mapstore::MarkerKind::Rectangle ? 2 : 1, cv::LINE_AA);
     if (m.depth.known) cv::circle(sheet, (quad[0] + quad[2]) / 2, 2, col, cv::FILLED, cv::LINE_AA);
-    boxed_text(sheet, std::string(marker_letter(m.kind)) + std::to_string(m.id), quad[0] + cv::Point(1, -2), col, im);
+    boxes.push_back(cv::boundingRect(quad));
   }
-  // Caption.
+  for (std::size_t i = 0; i < k.markers.size(); ++i) {
+    const auto& m = k.markers[i];
+    marker_label(sheet, std::string(marker_letter(m.kind)) + std::to_string(m.id), boxes[i], marker_colour(m.kind), im,
+                 t.labels);
+  }
+  // Caption: the row's sequence (a key scene recorded before a split sits
+  // in the part its row shows).
   const int y0 = im.y + im.height + kCaptionLine - 2;
   char line[160];
-  std::snprintf(line, sizeof line, "k%u  S%u  %s%s", k.id, k.sequence, mapstore::name(k.reason),
+  const std::string seq = t.sequence == 0 ? "no sequence" : "S" + std::to_string(t.sequence);
+  std::snprintf(line, sizeof line, "k%u  %s  %s%s", k.id, seq.c_str(), mapstore::name(k.reason),
                 k.servoable ? "" : "  (not servoable)");
   text(sheet, line, {im.x, y0}, kInk, kCaptionScale, 1);
-  std::snprintf(line, sizeof line, "%s  %zu markers", frame_name(k).c_str(), k.markers.size());
+  std::snprintf(line, sizeof line, "%s  %zu marker%s", frame_name(k).c_str(), k.markers.size(),
+                k.markers.size() == 1 ? "" : "s");
   text(sheet, line, {im.x, y0 + kCaptionLine}, kFaint);
   // Locations: a coloured frame and its name; places: the MARK name.
   std::string where;

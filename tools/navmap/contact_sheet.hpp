@@ -1,11 +1,12 @@
 // navmap export --png: the contact sheet, a picture of a map an operator can
-// read without tools. One row per sequence (long sequences wrap onto
-// continuation rows), one tile per key scene in sequence order: its
-// thumbnail scaled up, its markers drawn where the full image had them and
-// labelled by kind and id, and a caption with its id, sequence, reason and
-// source frame. Key scenes of a location share a coloured frame and name it;
-// places (MARK) are named on their key scene's tile. A key scene that sits in
-// two sequences (the split point of a junction) is drawn in both rows.
+// read without tools. One row per sequence, in the order they were taught
+// (long sequences wrap onto continuation rows), one tile per key scene in
+// sequence order: its thumbnail scaled up, its markers drawn where the full
+// image had them and labelled by kind and id (labels kept clear of each
+// other), and a caption with its id, sequence, reason and source frame. Key
+// scenes of a location share a coloured frame and name it; places (MARK) are
+// named on their key scene's tile. A key scene that sits in two sequences
+// (the split point of a junction) is drawn in both rows.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -33,6 +34,7 @@ struct SheetTile {
   uint32_t sequence = 0;   // 0: a key scene no sequence holds
   cv::Rect image;          // where the scaled thumbnail is on the sheet
   cv::Rect tile;           // thumbnail plus caption
+  std::vector<cv::Rect> labels;  // where each marker's label was drawn, in the key scene's order
 };
 
 struct ContactSheet {
