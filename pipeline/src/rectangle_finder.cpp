@@ -79,6 +79,10 @@ void RectangleFinder::set_calibration(const cv::Matx33d& K, const cv::Vec<double
   cv::undistortPoints(raw, und, cv::Mat(K), cv::Mat(dist), cv::noArray(), cv::Mat(K));
   undistort_grid_ = cv::Mat(und, true).reshape(2, ny);
   calibrated_ = true;
+  // The images' size is known now, off the tracking loop (navd: the
+  // Teacher is made at teach start on the navigator's worker): the first
+  // find() then allocates nothing.
+  if (size != sized_for_) size_scratch(size);
 }
 
 cv::Point2f RectangleFinder::undistort(float x, float y) const {

@@ -117,59 +117,83 @@ void layout_points(const Marker& m, std::vector<cv::Point2d>& out) {
 
 }  // namespace
 
+void EquivalenceScratch::reserve(std::size_t markers) {
+  candidates.reserve(markers * markers);
+  pairs.reserve(markers);
+  inliers.reserve(markers);
+  best.reserve(markers);
+  p.reserve(4 * markers);
+  q.reserve(4 * markers);
+}
+
 Equivalence equivalent(const Scene& s1, const Scene& s2, const EquivalenceConfig& c) {
+  EquivalenceScratch scratch;
   Equivalence eq;
+  equivalent(s1, s2, c, scratch, eq);
+  return eq;
+}
+
+void equivalent(const Scene& s1, const Scene& s2, const EquivalenceConfig& c, EquivalenceScratch& w, Equivalence& eq) {
+  eq.equivalent = false;
+  eq.score = 0.0f;
+  eq.matches.clear();
+  eq.layout_residual_px = 0.0f;
   // Candidate pairs by descriptor, best first, one-to-one.
-  std::vector<MarkerMatch> cand;
+  std::vector<MarkerMatch>& cand = w.candidates;
+  cand.clear();
   for (const auto& a : s1.markers)
     for (const auto& b : s2.markers) {
       const double sim = descriptor_similarity(a, b);
       if (sim >= c.min_similarity) cand.push_back({a.id, b.id, static_cast<float>(sim)});
     }
   std::sort(cand.begin(), cand.end(), [](const MarkerMatch& x, const MarkerMatch& y) { return x.similarity > y.similarity; });
-  std::vector<MarkerMatch> pairs;
+  std::vector<MarkerMatch>& pairs = w.pairs;
+  pairs.clear();
   for (const auto& m : cand) {
     bool used = false;
     for (const auto& p : pairs) used = used || p.a == m.a || p.b == m.b;
     if (!used) pairs.push_back(m);
   }
-  if (pairs.empty()) return eq;
+  if (pairs.empty()) return;
   // Layout: the similarity transform supported by the most pairs, from every
   // pair of pairs as a hypothesis (scenes hold tens of markers at most).
-  auto points_of = [&](const MarkerMatch& m, std::vector<cv::Point2d>& p, std::vector<cv::Point2d>& q) {
+  std::vector<cv::Point2d>& p = w.p;
+  std::vector<cv::Point2d>& q = w.q;
+  auto points_of = [&](const MarkerMatch& m) {
     layout_points(*s1.find(m.a), p);
     layout_points(*s2.find(m.b), q);
   };
+  std::vector<std::size_t>& in = w.inliers;
+  std::vector<std::size_t>& best = w.best;
   auto inliers_for = [&](const cv::Matx23d& T) {
-    std::vector<std::size_t> in;
+    in.clear();
     for (std::size_t k = 0; k < pairs.size(); ++k) {
-      std::vector<cv::Point2d> p, q;
-      points_of(pairs[k], p, q);
+      p.clear(), q.clear();
+      points_of(pairs[k]);
       bool ok = p.size() == q.size();
       for (std::size_t i = 0; i < p.size() && ok; ++i) ok = cv::norm(apply(T, p[i]) - q[i]) <= c.layout_tolerance_px;
       if (ok) in.push_back(k);
     }
-    return in;
   };
-  std::vector<std::size_t> best;
+  best.clear();
   for (std::size_t i = 0; i < pairs.size(); ++i)
     for (std::size_t j = i; j < pairs.size(); ++j) {
-      std::vector<cv::Point2d> p, q;
-      points_of(pairs[i], p, q);
-      if (j != i) points_of(pairs[j], p, q);
+      p.clear(), q.clear();
+      points_of(pairs[i]);
+      if (j != i) points_of(pairs[j]);
       cv::Matx23d T;
       if (!fit_similarity(p, q, T)) continue;
       const double scale = std::hypot(T(0, 0), T(1, 0));
       if (scale > c.max_scale_change || scale < 1.0 / c.max_scale_change) continue;
-      auto in = inliers_for(T);
-      if (in.size() > best.size()) best = std::move(in);
+      inliers_for(T);
+      if (in.size() > best.size()) best.swap(in);
     }
-  if (best.empty()) return eq;
+  if (best.empty()) return;
   // Refit on every inlier and measure the residual.
-  std::vector<cv::Point2d> p, q;
-  for (std::size_t k : best) points_of(pairs[k], p, q);
+  p.clear(), q.clear();
+  for (std::size_t k : best) points_of(pairs[k]);
   cv::Matx23d T;
-  if (!fit_similarity(p, q, T)) return eq;
+  if (!fit_similarity(p, q, T)) return;
   double ss = 0, sim = 0;
   for (std::size_t i = 0; i < p.size(); ++i) ss += std::pow(cv::norm(apply(T, p[i]) - q[i]), 2);
   for (std::size_t k : best) {
@@ -181,7 +205,6 @@ Equivalence equivalent(const Scene& s1, const Scene& s2, const EquivalenceConfig
   const double fraction = static_cast<double>(best.size()) / static_cast<double>(std::max<std::size_t>(1, smaller));
   eq.score = static_cast<float>(std::min(1.0, fraction) * sim / static_cast<double>(best.size()));
   eq.equivalent = static_cast<int>(best.size()) >= c.min_matched_markers && fraction >= c.min_matched_fraction;
-  return eq;
 }
 
 }  // namespace pipeline

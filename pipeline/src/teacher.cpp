@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cassert>
+#include <cfloat>
 #include <cmath>
 #include <ctime>
 
@@ -155,6 +156,16 @@ MapBuilder::MapBuilder(mapstore::Map& map, MapEditSink* sink, const TeachConfig&
   for (const auto& l : map_.locations) next_location_ = std::max(next_location_, l.id + 1);
   trail_.reserve(1024);
   reserve_storage();
+  unmatched_.resize(kUnmatchedSlots);
+  for (auto& [v, reason] : unmatched_) {
+    v.scene.markers.reserve(config_.max_markers);
+    v.file.reserve(64);
+    v.thumbnail.create(config_.thumbnail_height, config_.thumbnail_width, CV_8UC1);
+  }
+  // A look-ahead meets a few key scenes per step; junctions add a few more.
+  for (auto* list : {&candidates_, &step_, &next_, &successors_, &equivalents_}) list->reserve(64);
+  through_.reserve(64);
+  possible_.reserve(64);
 }
 
 namespace {
@@ -328,19 +339,35 @@ uint32_t MapBuilder::record(const ViewedScene& viewed, Reason reason) {
   return id;
 }
 
-std::vector<uint32_t> MapBuilder::successors(uint32_t key_scene) const {
-  std::vector<uint32_t> equivalents{key_scene};
+void MapBuilder::successors(uint32_t key_scene, std::vector<uint32_t>& next) {
+  std::vector<uint32_t>& equivalents = equivalents_;
+  equivalents.assign(1, key_scene);
   for (const auto& l : map_.locations)
     if (std::find(l.key_scenes.begin(), l.key_scenes.end(), key_scene) != l.key_scenes.end())
       for (uint32_t k : l.key_scenes)
         if (std::find(equivalents.begin(), equivalents.end(), k) == equivalents.end()) equivalents.push_back(k);
-  std::vector<uint32_t> next;
+  next.clear();
   for (const auto& s : map_.sequences)
     for (std::size_t i = 0; i + 1 < s.key_scenes.size(); ++i)
       if (std::find(equivalents.begin(), equivalents.end(), s.key_scenes[i]) != equivalents.end() &&
           std::find(next.begin(), next.end(), s.key_scenes[i + 1]) == next.end())
         next.push_back(s.key_scenes[i + 1]);
-  return next;
+}
+
+void MapBuilder::keep_unmatched(const ViewedScene& viewed, Reason reason) {
+  if (unmatched_count_ == unmatched_.size()) unmatched_.emplace_back();  // past the slots: allocates
+  auto& [v, r] = unmatched_[unmatched_count_++];
+  v.scene.frame_seq = viewed.scene.frame_seq;
+  v.scene.markers.assign(viewed.scene.markers.begin(), viewed.scene.markers.end());
+  v.frame_seq = viewed.frame_seq;
+  v.stamp_s = viewed.stamp_s;
+  v.file.assign(viewed.file);
+  v.pose = viewed.pose;
+  if (viewed.thumbnail.empty())
+    v.thumbnail.release();
+  else
+    viewed.thumbnail.copyTo(v.thumbnail);
+  r = reason;
 }
 
 void MapBuilder::split_at(uint32_t key_scene) {
@@ -383,22 +410,30 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     // few scene-steps ahead. A key scene that no view can recognise (too
     // few markers to match, such as the short-lived patches of a turn on
     // the spot) is no step: the look goes on past it.
-    std::vector<uint32_t> candidates, step{s_i_}, next;
-    std::vector<std::pair<uint32_t, int>> through;  // a key scene, and the poor ones passed to reach it
+    std::vector<uint32_t>& candidates = candidates_;
+    std::vector<uint32_t>& step = step_;
+    std::vector<uint32_t>& next = next_;
+    std::vector<std::pair<uint32_t, int>>& through = through_;  // a key scene, and the poor ones passed to reach it
+    candidates.clear();
+    step.assign(1, s_i_);
     for (int k = 0; k < std::max(1, config_.follow_lookahead); ++k) {
       next.clear();
       through.clear();
-      for (uint32_t c : step)
-        for (uint32_t n : successors(c)) through.emplace_back(n, 0);
+      for (uint32_t c : step) {
+        successors(c, successors_);
+        for (uint32_t n : successors_) through.emplace_back(n, 0);
+      }
       while (!through.empty()) {
         const auto [n, poor] = through.back();
         through.pop_back();
         if (n == s_i_ || std::find(candidates.begin(), candidates.end(), n) != candidates.end()) continue;
         candidates.push_back(n);
-        if (recognisable(n))
+        if (recognisable(n)) {
           next.push_back(n);
-        else if (poor < config_.follow_poor_max)
-          for (uint32_t m : successors(n)) through.emplace_back(m, poor + 1);
+        } else if (poor < config_.follow_poor_max) {
+          successors(n, successors_);
+          for (uint32_t m : successors_) through.emplace_back(m, poor + 1);
+        }
       }
       if (k == 0) candidates.push_back(s_i_);
       step.swap(next);
@@ -419,8 +454,8 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     if (best) {
       if (*best != s_i_) trail_.clear();
       s_i_ = *best;
-      possible_ = successors(s_i_);
-      unmatched_.clear();
+      successors(s_i_, possible_);
+      unmatched_count_ = 0;
       unmatched_evidence_ = 0;
       return;
     }
@@ -428,7 +463,7 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     // one unmatched view may only be a poor one of the known sequence.
     // A view too poor to recognise even itself (a turn on the spot) says
     // nothing either way: it is kept, but does not count.
-    unmatched_.push_back({viewed, reason});
+    keep_unmatched(viewed, reason);
     unmatched_evidence_ += matcher_(viewed.scene, viewed.scene).equivalent ? 1 : 0;
     if (unmatched_evidence_ >= std::max(1, config_.diverge_after)) leave_followed();
     return;
@@ -486,7 +521,7 @@ void MapBuilder::converge(uint32_t viewed, uint32_t s_i) {
   familiar_ = true;
   s_new_started_ = false;
   s_i_ = s_i;
-  possible_ = successors(s_i);
+  successors(s_i, possible_);
   trail_.clear();
 }
 
@@ -509,13 +544,13 @@ void MapBuilder::diverge(const ViewedScene& viewed, Reason reason) {
 
 void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
   uint32_t key = 0;
-  if (familiar_ && !unmatched_.empty()) {
+  if (familiar_ && unmatched_count_ > 0) {
     // Following, but past s_i through views too poor to match (a turn): the
     // place is where the robot is now, so it names a key scene this view
     // matches, or the view becomes one where the run leaves the sequence,
     // never the key scene before the turn.
     scene_change(viewed, Reason::Mark);
-    if (familiar_ && !unmatched_.empty()) leave_followed();
+    if (familiar_ && unmatched_count_ > 0) leave_followed();
     key = familiar_ ? s_i_ : last_recorded_;
   } else {
     key = familiar_ ? s_i_ : record(viewed, Reason::Mark);
@@ -528,15 +563,16 @@ void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
 }
 
 void MapBuilder::leave_followed() {
-  std::vector<std::pair<ViewedScene, Reason>> views;
-  views.swap(unmatched_);
+  // The slots stay as they are until the next view is kept: recording reads them.
+  const std::size_t n = unmatched_count_;
+  unmatched_count_ = 0;
   unmatched_evidence_ = 0;
-  diverge(views.front().first, views.front().second);
-  for (std::size_t i = 1; i < views.size(); ++i) record(views[i].first, views[i].second);
+  diverge(unmatched_[0].first, unmatched_[0].second);
+  for (std::size_t i = 1; i < n; ++i) record(unmatched_[i].first, unmatched_[i].second);
 }
 
 void MapBuilder::stop(const ViewedScene& viewed) {
-  if (familiar_ && !unmatched_.empty()) leave_followed();  // it had left the sequence
+  if (familiar_ && unmatched_count_ > 0) leave_followed();  // it had left the sequence
   if (!familiar_) record(viewed, Reason::End);
   proposal_.reset();
 }
@@ -693,15 +729,108 @@ cv::Rect box_of(const std::array<cv::Point2f, 4>& q) {
   return {cvFloor(x0), cvFloor(y0), cvCeil(x1) - cvFloor(x0) + 1, cvCeil(y1) - cvFloor(y0) + 1};
 }
 
+// `src` resampled bilinearly to `dst`'s size (pixel centres aligned, as
+// cv::resize's INTER_LINEAR): cv::resize allocates its tables on the heap
+// for larger templates. The scale steps of refind are small (1.15), so a
+// shrink needs no area filter.
+void resample(const cv::Mat& src, cv::Mat& dst) {
+  CV_Assert(src.type() == CV_8UC1 && dst.type() == CV_8UC1 && !src.empty());
+  const float sx = static_cast<float>(src.cols) / static_cast<float>(dst.cols);
+  const float sy = static_cast<float>(src.rows) / static_cast<float>(dst.rows);
+  for (int y = 0; y < dst.rows; ++y) {
+    const float fy = std::clamp((static_cast<float>(y) + 0.5f) * sy - 0.5f, 0.0f, static_cast<float>(src.rows - 1));
+    const int y0 = static_cast<int>(fy), y1 = std::min(y0 + 1, src.rows - 1);
+    const float wy = fy - static_cast<float>(y0);
+    const uchar* a = src.ptr<uchar>(y0);
+    const uchar* b = src.ptr<uchar>(y1);
+    uchar* o = dst.ptr<uchar>(y);
+    for (int x = 0; x < dst.cols; ++x) {
+      const float fx = std::clamp((static_cast<float>(x) + 0.5f) * sx - 0.5f, 0.0f, static_cast<float>(src.cols - 1));
+      const int x0 = static_cast<int>(fx), x1 = std::min(x0 + 1, src.cols - 1);
+      const float wx = fx - static_cast<float>(x0);
+      const float top = a[x0] + wx * static_cast<float>(a[x1] - a[x0]);
+      const float bottom = b[x0] + wx * static_cast<float>(b[x1] - b[x0]);
+      o[x] = static_cast<uchar>(std::lround(top + wy * (bottom - top)));
+    }
+  }
+}
+
 }  // namespace
+
+// The window's box sums come from integral images and the products from
+// row-wise multiply-adds over the template, all in `scratch`.
+void best_ncc(const cv::Mat& window, const cv::Mat& templ, NccScratch& scratch, double& best, cv::Point& at) {
+  best = -1.0;
+  at = {0, 0};
+  const int w = window.cols, h = window.rows, s = templ.cols;
+  const int nx = w - s + 1, ny = h - s + 1;
+  if (nx <= 0 || ny <= 0 || templ.rows != s) return;
+  const std::size_t stride = static_cast<std::size_t>(w) + 1;
+  auto& sum = scratch.sum;
+  auto& sq = scratch.squares;
+  auto& acc = scratch.products;
+  sum.resize(stride * static_cast<std::size_t>(h + 1));
+  sq.resize(sum.size());
+  acc.resize(static_cast<std::size_t>(nx));
+  std::fill(sum.begin(), sum.begin() + static_cast<std::ptrdiff_t>(stride), 0);
+  std::fill(sq.begin(), sq.begin() + static_cast<std::ptrdiff_t>(stride), 0);
+  for (int y = 0; y < h; ++y) {
+    const uchar* row = window.ptr<uchar>(y);
+    int64_t rs = 0, rq = 0;
+    const std::size_t up = static_cast<std::size_t>(y) * stride, at_row = up + stride;
+    sum[at_row] = sq[at_row] = 0;
+    for (int x = 0; x < w; ++x) {
+      rs += row[x];
+      rq += static_cast<int64_t>(row[x]) * row[x];
+      sum[at_row + static_cast<std::size_t>(x) + 1] = sum[up + static_cast<std::size_t>(x) + 1] + rs;
+      sq[at_row + static_cast<std::size_t>(x) + 1] = sq[up + static_cast<std::size_t>(x) + 1] + rq;
+    }
+  }
+  int64_t st = 0, stt = 0;
+  for (int i = 0; i < s; ++i) {
+    const uchar* t = templ.ptr<uchar>(i);
+    for (int j = 0; j < s; ++j) st += t[j], stt += static_cast<int64_t>(t[j]) * t[j];
+  }
+  const double n = static_cast<double>(s) * s;
+  const double templ_var = static_cast<double>(stt) - static_cast<double>(st) * static_cast<double>(st) / n;
+  if (!(templ_var > 0.0)) return;  // a flat template correlates with nothing
+  for (int y = 0; y < ny; ++y) {
+    std::fill(acc.begin(), acc.end(), 0);
+    for (int i = 0; i < s; ++i) {
+      const uchar* img = window.ptr<uchar>(y + i);
+      const uchar* t = templ.ptr<uchar>(i);
+      for (int j = 0; j < s; ++j) {
+        const int32_t tv = t[j];
+        const uchar* src = img + j;
+        int32_t* a = acc.data();
+        for (int x = 0; x < nx; ++x) a[x] += static_cast<int32_t>(src[x]) * tv;
+      }
+    }
+    const std::size_t top = static_cast<std::size_t>(y) * stride, bottom = static_cast<std::size_t>(y + s) * stride;
+    for (int x = 0; x < nx; ++x) {
+      const std::size_t l = static_cast<std::size_t>(x), r = static_cast<std::size_t>(x + s);
+      const double si = static_cast<double>(sum[bottom + r] - sum[bottom + l] - sum[top + r] + sum[top + l]);
+      const double sii = static_cast<double>(sq[bottom + r] - sq[bottom + l] - sq[top + r] + sq[top + l]);
+      const double window_var = sii - si * si / n;
+      // A flat window scores 0, as in matchTemplate (its rounding guard).
+      double r_ncc = 0.0;
+      if (window_var > std::min(0.5, 10.0 * FLT_EPSILON * sii))
+        r_ncc = (static_cast<double>(acc[static_cast<std::size_t>(x)]) - si * static_cast<double>(st) / n) /
+                std::sqrt(window_var * templ_var);
+      if (r_ncc > best) {
+        best = r_ncc;
+        at = {x, y};
+      }
+    }
+  }
+}
 
 Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camera, const TeacherConfig& config,
                  SceneMatcher matcher)
     : config_(with_descriptor_sizes(config)),
       camera_(camera),
       builder_(map, sink, config_.teach,
-               matcher ? std::move(matcher)
-                       : SceneMatcher([e = config.equivalence](const Scene& a, const Scene& b) { return equivalent(a, b, e); })),
+               matcher ? std::move(matcher) : SceneMatcher([this](const Scene& a, const Scene& b) { return match(a, b); })),
       selector_(config_.teach),
       finder_(finder_config(config_, camera)),
       patch_search_(patch_search_config(config_)),
@@ -729,6 +858,17 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
     builder_.set_finder([this](uint32_t key_scene, const Scene& key) { return refind(key_scene, key); });
   refound_.reserve(config_.teach.max_markers);
   found_scene_.markers.reserve(config_.teach.max_markers);
+  match_scratch_.reserve(config_.teach.max_markers);
+  // refind's largest template (95 px a side) and window (its radius each side of it).
+  refind_template_.create(95, 95, CV_8UC1);
+  {
+    const int radius = std::max(4, static_cast<int>(std::lround(config_.refind_radius * camera_.width)));
+    const std::size_t side = static_cast<std::size_t>(2 * radius + 95) + 1;
+    refind_scratch_.sum.reserve(side * side);
+    refind_scratch_.squares.reserve(side * side);
+    refind_scratch_.products.reserve(side);
+  }
+  matched_.matches.reserve(config_.teach.max_markers);
   const std::size_t n = config_.teach.reserve_key_scenes;
   templates_.mats.resize(per_key_scenes(config_.teach.reserve_new_patches, n));
   for (auto& m : templates_.mats) m.create(config_.ssd.patch, config_.ssd.patch, CV_32F);
@@ -800,11 +940,12 @@ Equivalence Teacher::refind(uint32_t key_scene, const Scene& key) {
                                          2 * radius + side) &
                                 cv::Rect(0, 0, grey.cols, grey.rows);
         if (window.width <= side || window.height <= side) continue;
-        cv::resize(tmpl, refind_template_, cv::Size(side, side), 0, 0, side < sm.patch.side ? cv::INTER_AREA : cv::INTER_LINEAR);
-        cv::matchTemplate(grey(window), refind_template_, refind_scores_, cv::TM_CCOEFF_NORMED);
+        // Into a view of the largest template's buffer: no size is new to it.
+        cv::Mat resized = refind_template_(cv::Rect(0, 0, side, side));
+        resample(tmpl, resized);
         double ncc = 0.0;
         cv::Point at;
-        cv::minMaxLoc(refind_scores_, nullptr, &ncc, nullptr, &at);
+        best_ncc(grey(window), resized, refind_scratch_, ncc, at);
         if (ncc > best) {
           best = ncc;
           r.found = true;
@@ -824,11 +965,18 @@ Equivalence Teacher::refind(uint32_t key_scene, const Scene& key) {
     found_scene_.markers.push_back(std::move(m));
   }
   if (found_scene_.markers.empty()) return {};
-  Equivalence e = equivalent(found_scene_, key, config_.equivalence);
+  equivalent(found_scene_, key, config_.equivalence, match_scratch_, matched_);
   // Scored by the share of the key scene's searched markers that were found
   // where the layout agrees (equivalent() scores by the smaller scene).
-  e.score = static_cast<float>(e.matches.size()) / static_cast<float>(std::max<std::size_t>(1, searched));
-  return e;
+  return {matched_.equivalent,
+          static_cast<float>(matched_.matches.size()) / static_cast<float>(std::max<std::size_t>(1, searched)),
+          {},
+          matched_.layout_residual_px};
+}
+
+Equivalence Teacher::match(const Scene& viewed, const Scene& key) {
+  equivalent(viewed, key, config_.equivalence, match_scratch_, matched_);
+  return {matched_.equivalent, matched_.score, {}, matched_.layout_residual_px};
 }
 
 Teacher::Sighting Teacher::sighting(uint32_t id, const FloorCamera& cam, const MarkerState& st) const {

@@ -1,7 +1,8 @@
 // navd's real-time threads do not allocate once warm: the tracking loop and
 // the servo thread are counted (by thread name) while the robot drives under
 // teleop, dry and against nomad-sim over a real pty, and while navd teaches
-// the corridor and repeats it, its camera rendered by nomad-sim's renderer
+// the corridor, teaches it again following the first session, and repeats
+// it, its camera rendered by nomad-sim's renderer
 // from where navd's own servo stage put the robot. A malloc replacement in
 // this test binary counts every allocation, operator new, OpenCV's and C's,
 // and names the call stack of each one it sees.
@@ -229,10 +230,14 @@ struct Phase {
 };
 
 struct TeachRepeatRun {
-  Phase teach, repeat;
+  Phase teach, follow, repeat;
   uint32_t key_scenes = 0;
   std::string teach_state, repeat_state, where;
   int repeat_markers = 0;
+  // The second session: the convergence it proposed, and the key scene it
+  // was at and the map's size when its counting ended.
+  bool proposed = false;
+  uint32_t follow_key_scene = 0, follow_key_scenes = 0;
 };
 
 void renew_drive(pipeline::Daemon& d, double trans_mps, double seconds) {
@@ -251,11 +256,14 @@ std::string ask(pipeline::Daemon& d, pipeline::ModeRequest::Kind kind, const cha
 }
 
 // Teaches the corridor's first metres through navd's threads (teleop at
-// 0.3 m/s, 320x240 BGR at 15 fps), marks its end, carries the robot back to
-// the start, lets navd find where it is, and repeats to the end: the
-// tracking loop and the servo thread are counted over the last 4 s of
-// teaching and 4 s of repeating, each after its own warm-up. Run once for
-// the cases below.
+// 0.3 m/s, 320x240 BGR at 15 fps) and marks their end; carries the robot
+// back to the start and teaches again, confirming the convergence navd
+// proposes there, so that the second session follows the first (Figure 1's
+// familiar branch: P = s_i+, the matcher and the re-finding of the taught
+// markers every scene change); carries it back once more, lets navd find
+// where it is, and repeats to the end. The tracking loop and the servo
+// thread are counted over the last 4 s of teaching, 2.5 s of following and
+// 4 s of repeating, each after its own warm-up. Run once for the cases below.
 const TeachRepeatRun& teach_repeat_run() {
   static const TeachRepeatRun run = [] {
     TeachRepeatRun r;
@@ -277,7 +285,7 @@ const TeachRepeatRun& teach_repeat_run() {
     rc.camera.height = 240;
     std::string recovery;
     auto nav = pipeline::RouteNavigator::open(rc, recovery);
-    REQUIRE_MESSAGE(nav.ok(), nav.error().message);
+    REQUIRE_MESSAGE(nav.ok(), (nav.ok() ? std::string() : nav.error().message));
     auto observed = std::make_unique<Observed>(std::move(*nav));
     auto camera = std::make_unique<SimCamera>(*world, rc.camera, c.camera.fps, observed->odometry());
     SimCamera& cam = *camera;
@@ -302,6 +310,24 @@ const TeachRepeatRun& teach_repeat_run() {
     CHECK(ask(d, pipeline::ModeRequest::TeachStop) == "");
     r.key_scenes = d.status().navigator.key_scenes;
     std::this_thread::sleep_for(std::chrono::milliseconds(800));  // the deadman stops the robot
+    cam.place(0.0, 0.0, 0.0);
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    REQUIRE(ask(d, pipeline::ModeRequest::TeachStart) == "");
+    // The first scene change of the second session is its start (markers
+    // appear with the robot standing), proposed equivalent to the first's;
+    // the operator confirms it. Standing, so that the whole second session
+    // stays within the first's metres.
+    for (int i = 0; i < 100 && !r.proposed; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      r.proposed = d.status().navigator.proposal;
+    }
+    if (r.proposed) CHECK(ask(d, pipeline::ModeRequest::JunctionAccept) == "");
+    renew_drive(d, 0.3, 0.5);  // warm: the first scene changes followed
+    count_phase(r.follow, 2.5, [&](double s) { renew_drive(d, 0.3, s); });
+    r.follow_key_scene = d.status().navigator.current_key_scene;
+    r.follow_key_scenes = d.status().navigator.key_scenes;
+    CHECK(ask(d, pipeline::ModeRequest::TeachStop) == "");
+    std::this_thread::sleep_for(std::chrono::milliseconds(800));
     cam.place(0.0, 0.0, 0.0);
     std::this_thread::sleep_for(std::chrono::milliseconds(500));
     r.where = ask(d, pipeline::ModeRequest::Where);
@@ -399,10 +425,11 @@ TEST_CASE("teach and repeat through navd's threads: the servo thread does not al
 TEST_CASE("teach and repeat through navd's threads: the tracking loop allocates only in the sites listed as not yet fixed") {
   if (!testutil::alloc_counting_available()) return;
   const TeachRepeatRun& r = teach_repeat_run();
-  for (const Phase* phase : {&r.teach, &r.repeat})
+  for (const Phase* phase : {&r.teach, &r.follow, &r.repeat})
     for (const auto& site : phase->sites) {
       if (site.thread != 0 || known(site)) continue;
-      FAIL_CHECK(site.count, " allocations in navd-tracking ", std::string(phase == &r.teach ? "teaching" : "repeating"),
+      FAIL_CHECK(site.count, " allocations in navd-tracking ",
+                 std::string(phase == &r.teach ? "teaching" : phase == &r.follow ? "following" : "repeating"),
                  " from a site not listed:\n", site.describe());
     }
 }
@@ -415,6 +442,23 @@ TEST_CASE("teach and repeat through navd's threads: the tracking loop does not a
   const TeachRepeatRun& r = teach_repeat_run();
   CHECK(r.key_scenes > 3);
   CHECK(r.teach.per_thread[0] == 0);
+}
+
+// ... nor while a second session follows the first: it converged at the
+// start once confirmed, and at the end of the counting it is still at a
+// key scene of the first session, so every scene change went through the
+// familiar branch's look-ahead, matcher and re-finding.
+TEST_CASE("teach and repeat through navd's threads: the tracking loop does not allocate while teaching follows a taught sequence") {
+  if (!testutil::alloc_counting_available()) return;
+  const TeachRepeatRun& r = teach_repeat_run();
+  MESSAGE("following: ", r.follow.per_thread[0], " allocations in navd-tracking over ", r.follow.frames,
+          " frames, at key scene ", r.follow_key_scene, " of ", r.follow_key_scenes, " (the first session made ",
+          r.key_scenes, ")\n", tally(r.follow));
+  REQUIRE(r.proposed);
+  CHECK(r.follow.frames > 20);
+  CHECK(r.follow_key_scene > 0);
+  CHECK(r.follow_key_scene <= r.key_scenes);
+  CHECK(r.follow.per_thread[0] == 0);
 }
 
 // ... and while repeating. It fails while kKnownSites' owners have not fixed

@@ -1310,3 +1310,53 @@ TEST_CASE("teaching building_loop's loop twice: the second session converges at 
   CHECK(recorded <= 10);
   for (const auto& p : map.places) CHECK(map.key_scene(p.key_scene)->id < op.second_session);
 }
+
+TEST_CASE("teacher: refind's correlation finds cv::matchTemplate's best match, in exact sums, allocating nothing once sized") {
+  cv::RNG rng(20261218);
+  pipeline::NccScratch scratch;
+  for (const auto& [window, side] : {std::pair{cv::Size(117, 117), 21}, std::pair{cv::Size(60, 41), 9},
+                                     std::pair{cv::Size(191, 150), 95}, std::pair{cv::Size(30, 30), 25}}) {
+    cv::Mat image(window, CV_8UC1);
+    rng.fill(image, cv::RNG::UNIFORM, 0, 256);
+    cv::GaussianBlur(image, image, cv::Size(5, 5), 0.0);  // texture at a patch's scale
+    // The template: a patch of the image, brightened and with noise, as a
+    // taught template seen again.
+    const cv::Point truth(rng.uniform(0, window.width - side + 1), rng.uniform(0, window.height - side + 1));
+    cv::Mat templ = image(cv::Rect(truth, cv::Size(side, side))).clone();
+    cv::Mat noise(templ.size(), CV_8UC1);
+    rng.fill(noise, cv::RNG::UNIFORM, 0, 12);
+    templ = templ * 0.8 + noise + 20;
+    cv::Mat scores;
+    cv::matchTemplate(image, templ, scores, cv::TM_CCOEFF_NORMED);
+    double expected = 0.0;
+    cv::Point expected_at;
+    cv::minMaxLoc(scores, nullptr, &expected, nullptr, &expected_at);
+    double best = 0.0;
+    cv::Point at;
+    pipeline::best_ncc(image, templ, scratch, best, at);
+    CAPTURE(window);
+    CAPTURE(side);
+    CHECK(at == expected_at);
+    CHECK(at == truth);
+    CHECK(best == doctest::Approx(expected).epsilon(1e-4));
+    // Elsewhere too: the score at every position is matchTemplate's.
+    for (int k = 0; k < 20; ++k) {
+      const cv::Point p(rng.uniform(0, scores.cols), rng.uniform(0, scores.rows));
+      double one = 0.0;
+      cv::Point one_at;
+      pipeline::best_ncc(image(cv::Rect(p, templ.size())), templ, scratch, one, one_at);
+      CHECK(one == doctest::Approx(scores.at<float>(p)).epsilon(1e-3).scale(1.0));
+    }
+    if (!testutil::alloc_counting_available()) continue;
+    testutil::CountAllocations count;
+    pipeline::best_ncc(image, templ, scratch, best, at);
+    CHECK(count.count() == 0);
+  }
+  // A flat template matches nothing; one larger than the window does not fit.
+  double best = 0.0;
+  cv::Point at;
+  pipeline::best_ncc(cv::Mat(40, 40, CV_8UC1, cv::Scalar(7)), cv::Mat(9, 9, CV_8UC1, cv::Scalar(90)), scratch, best, at);
+  CHECK(best == -1.0);
+  pipeline::best_ncc(cv::Mat(8, 40, CV_8UC1, cv::Scalar(7)), cv::Mat(9, 9, CV_8UC1, cv::Scalar(90)), scratch, best, at);
+  CHECK(best == -1.0);
+}

@@ -62,4 +62,18 @@ double descriptor_similarity(const Marker& a, const Marker& b);
 
 Equivalence equivalent(const Scene& s1, const Scene& s2, const EquivalenceConfig& config = {});
 
+// equivalent()'s working lists, kept by a caller that matches per frame
+// (teaching while it follows a taught sequence): once they have grown to
+// the scenes' sizes, matching allocates nothing.
+struct EquivalenceScratch {
+  std::vector<MarkerMatch> candidates, pairs;
+  std::vector<std::size_t> inliers, best;
+  std::vector<cv::Point2d> p, q;
+  // Room for scenes of up to `markers` markers each (a rectangle adds four points).
+  void reserve(std::size_t markers);
+};
+// The same result as equivalent() above, into `out` (its matches' buffer reused).
+void equivalent(const Scene& s1, const Scene& s2, const EquivalenceConfig& config, EquivalenceScratch& scratch,
+                Equivalence& out);
+
 }  // namespace pipeline

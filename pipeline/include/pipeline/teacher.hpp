@@ -206,7 +206,9 @@ class MapBuilder {
   void leave_followed();  // diverge at s_i with the unmatched views
   void split_at(uint32_t key_scene);
   void add_to_location(uint32_t key_scene, std::optional<uint32_t> other, mapstore::LocationKind kind);
-  std::vector<uint32_t> successors(uint32_t key_scene) const;
+  // s⁺ for s = key_scene and its equivalents, into `next` (its room reused).
+  void successors(uint32_t key_scene, std::vector<uint32_t>& next);
+  void keep_unmatched(const ViewedScene& viewed, mapstore::Reason reason);
   void start_sequence();
   const Scene* scene_of(uint32_t key_scene) const;
   bool recognisable(uint32_t key_scene) const;
@@ -225,7 +227,7 @@ class MapBuilder {
     uint32_t id = 0;
     Scene scene;
     // The matcher finds the scene equivalent to itself (-1: not asked yet;
-    // asked only while following, where matching allocates anyway).
+    // asked only while following).
     mutable int8_t recognisable = -1;
   };
   std::vector<KeySceneMarkers> scenes_;  // every key scene's markers, for matching
@@ -246,8 +248,18 @@ class MapBuilder {
   uint32_t s_i_ = 0;  // the last matched key scene while familiar
   std::vector<uint32_t> possible_;
   std::optional<Proposal> proposal_;
-  std::vector<std::pair<ViewedScene, mapstore::Reason>> unmatched_;  // familiar: views matching nothing yet
+  // Familiar: the views matching nothing yet, the first unmatched_count_
+  // of these slots, each a deep copy (the selector's ring is overwritten):
+  // slots made with the builder are reused, so keeping a view allocates
+  // nothing while there are as many as kUnmatchedSlots.
+  static constexpr std::size_t kUnmatchedSlots = 16;
+  std::vector<std::pair<ViewedScene, mapstore::Reason>> unmatched_;
+  std::size_t unmatched_count_ = 0;
   int unmatched_evidence_ = 0;  // of those, the views recognisable at all
+  // scene_change's look-ahead while familiar (see there), and successors()'s
+  // equivalents: room made with the builder.
+  std::vector<uint32_t> candidates_, step_, next_, successors_, equivalents_;
+  std::vector<std::pair<uint32_t, int>> through_;
   mapstore::Trail trail_;
   std::vector<uint32_t> recent_;  // scene_change's scratch: key scenes too recent to loop back to
   bool reserved_ = false;
@@ -283,6 +295,19 @@ mapstore::DepthEstimate triangulate(const FloorCamera& ca, cv::Point2d a, const 
                                     double focal_px, const DepthConfig& config = {});
 
 // ---------------------------------------------------------------- teacher
+
+// The sums best_ncc works in; once they have grown to a window's size,
+// searching windows no larger allocates nothing.
+struct NccScratch {
+  std::vector<int64_t> sum, squares;  // integral images of the window and of its squares
+  std::vector<int32_t> products;      // one row of template products
+};
+// cv::matchTemplate's TM_CCOEFF_NORMED maximum of CV_8UC1 `templ` over
+// CV_8UC1 `window` and the first position holding it, row by row (as
+// cv::minMaxLoc finds it), in exact integer sums; best is -1 when the
+// template does not fit or is flat. matchTemplate correlates through a DFT
+// whose plans and buffers it allocates per call.
+void best_ncc(const cv::Mat& window, const cv::Mat& templ, NccScratch& scratch, double& best, cv::Point& at);
 
 struct TeacherConfig {
   // A marker appears after 8 tracked frames (half a second at 15 fps):
@@ -460,10 +485,14 @@ class Teacher {
   // The depth the builder stores for a marker of `viewed` (see triangulate).
   mapstore::DepthEstimate depth_of(const Marker& m, const ViewedScene& viewed) const;
   // The taught key scene's SSD markers re-found in the last frame (at their
-  // found positions), compared with the key scene (config.equivalence).
+  // found positions), compared with the key scene (config.equivalence);
+  // whether and how well only, without the pairs.
   Equivalence refind(uint32_t key_scene, const Scene& key);
 
  private:
+  // The builder's matcher: config.equivalence on scratch kept here; the
+  // builder reads only whether and how well, so no pairs are returned.
+  Equivalence match(const Scene& viewed, const Scene& key);
   struct Sighting {  // a marker's first sighting, for depth
     uint32_t id = 0;
     FloorCamera camera;
@@ -548,7 +577,10 @@ class Teacher {
   std::vector<Refound> refound_;  // this frame's searches, by marker id
   uint64_t refound_frame_ = 0;
   Scene found_scene_;
-  cv::Mat refind_template_, refind_scores_;
+  cv::Mat refind_template_;  // 95 x 95: refind's templates are views of it
+  NccScratch refind_scratch_;  // room for the largest window, made with the Teacher
+  EquivalenceScratch match_scratch_;  // match() and refind(), one after the other
+  Equivalence matched_;
   uint64_t frames_ = 0;
   uint32_t next_marker_id_ = 1;
   double lap_ms_ = 0.0;  // thread CPU time at the last lap
