@@ -2,7 +2,8 @@
 // kept. Bytes per key scene, per metre of route (with and without
 // thumbnails) and key scenes per metre from teaching each world's route in
 // process; the teach journal's push-to-durable latency on real files; the
-// time to open a synthetic 1 km map. Targets (issue 8): <= 8 KiB per metre
+// time to open a 1 km map made of the worlds' taught key scenes, and a
+// synthetic one (the worst case). Targets (issue 8): <= 8 KiB per metre
 // including thumbnails, durable p99 <= 1 s, a 1 km map opens in under 1 s.
 #include <fcntl.h>
 #include <time.h>
@@ -13,6 +14,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <map>
 #include <random>
 #include <thread>
 #include <vector>
@@ -227,16 +229,70 @@ void drop_cache(const std::string& path) {
   ::close(fd);
 }
 
+// Opens the map file `path` (of n key scenes) as navd opens it, three times
+// cold and three warm, and once decoding everything (see OpenFigures).
+OpenFigures measure_open(const std::string& path, std::size_t n) {
+  OpenFigures o;
+  o.key_scenes = n;
+  o.bytes = std::filesystem::file_size(path);
+  double last_cpu_ms = 0, last_decode_cpu_ms = 0;
+  auto thread_cpu_ms = [] {
+    timespec c{};
+    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c);
+    return static_cast<double>(c.tv_sec) * 1e3 + static_cast<double>(c.tv_nsec) / 1e6;
+  };
+  mapstore::Map eager;
+  // As navd opens it (RouteNavigator: templates and thumbnails left coded,
+  // decoded next on its worker), or decoding everything at once.
+  auto timed_open = [&](bool cold, mapstore::Decode decode) {
+    if (cold) drop_cache(path);
+    mapstore::Map map;
+    mapstore::ReadReport report;
+    mapstore::MapFile file;
+    const double c0 = thread_cpu_ms();
+    const int64_t t0 = rt::now_ns();
+    const auto s = mapstore::MapFile::open(path, map, report, file, decode);
+    const double ms = static_cast<double>(rt::now_ns() - t0) / rt::kNsPerMs;
+    const double c1 = thread_cpu_ms();
+    last_cpu_ms = c1 - c0;
+    if (!s.ok()) throw std::runtime_error(s.message);
+    if (map.key_scenes.size() != n) throw std::runtime_error(path + ": key scenes lost on open");
+    if (decode == mapstore::Decode::Deferred) {
+      if (const std::string e = mapstore::decode_deferred(map); !e.empty()) throw std::runtime_error(e);
+      last_decode_cpu_ms = thread_cpu_ms() - c1;
+      if (!eager.key_scenes.empty() && !(map == eager))
+        throw std::runtime_error(path + ": the deferred open decodes to another map than the eager one");
+    } else {
+      eager = std::move(map);
+    }
+    return ms;
+  };
+  (void)timed_open(false, mapstore::Decode::Now);
+  o.eager_cpu_ms = last_cpu_ms;
+  std::vector<double> cold, warm, warm_cpu, decode_cpu;
+  for (int r = 0; r < 3; ++r) cold.push_back(timed_open(true, mapstore::Decode::Deferred));
+  for (int r = 0; r < 3; ++r) {
+    warm.push_back(timed_open(false, mapstore::Decode::Deferred));
+    warm_cpu.push_back(last_cpu_ms);
+    decode_cpu.push_back(last_decode_cpu_ms);
+  }
+  o.warm_cpu_ms = percentile(warm_cpu, 0.5);
+  o.decode_cpu_ms = percentile(decode_cpu, 0.5);
+  o.cold_ms = percentile(cold, 0.5);
+  o.warm_ms = percentile(warm, 0.5);
+  return o;
+}
+
 // A map as teaching leaves it: a journal of key scenes appended in batches,
-// sequences of 100 m joined end to start by locations, sealed.
+// sequences of 100 m joined end to start by locations, sealed. Every key
+// scene's markers are new (none shares a descriptor) and its thumbnail is
+// noise, the codec's worst case: an upper bound on a real map's open.
 OpenFigures open_synthetic(const Options& opt, double density, const Mix& mix, const TempDir& dir) {
   const std::string path = dir.file("synthetic_1km.navmap");
   mapstore::MapFile f;
   if (auto s = mapstore::MapFile::create(path, f); !s.ok()) throw std::runtime_error(s.message);
-  OpenFigures o;
-  o.route_m = opt.km * 1000.0;
-  o.density = density;
-  const std::size_t n = static_cast<std::size_t>(std::lround(o.route_m * density));
+  const double route_m = opt.km * 1000.0;
+  const std::size_t n = static_cast<std::size_t>(std::lround(route_m * density));
   const double step = 1.0 / density;
   std::mt19937 rng(2);
   uint32_t seq = 1, in_seq = 0, last = 0, location = 1;
@@ -263,53 +319,9 @@ OpenFigures open_synthetic(const Options& opt, double density, const Mix& mix, c
   }
   if (auto s = f.seal(); !s.ok()) throw std::runtime_error(s.message);
   f = mapstore::MapFile{};
-  o.key_scenes = n;
-  o.bytes = std::filesystem::file_size(path);
-  double last_cpu_ms = 0, last_decode_cpu_ms = 0;
-  auto thread_cpu_ms = [] {
-    timespec c{};
-    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c);
-    return static_cast<double>(c.tv_sec) * 1e3 + static_cast<double>(c.tv_nsec) / 1e6;
-  };
-  mapstore::Map eager;
-  // As navd opens it (RouteNavigator: templates and thumbnails left coded,
-  // decoded next on its worker), or decoding everything at once.
-  auto timed_open = [&](bool cold, mapstore::Decode decode) {
-    if (cold) drop_cache(path);
-    mapstore::Map map;
-    mapstore::ReadReport report;
-    mapstore::MapFile file;
-    const double c0 = thread_cpu_ms();
-    const int64_t t0 = rt::now_ns();
-    const auto s = mapstore::MapFile::open(path, map, report, file, decode);
-    const double ms = static_cast<double>(rt::now_ns() - t0) / rt::kNsPerMs;
-    const double c1 = thread_cpu_ms();
-    last_cpu_ms = c1 - c0;
-    if (!s.ok()) throw std::runtime_error(s.message);
-    if (map.key_scenes.size() != n) throw std::runtime_error("synthetic map: key scenes lost on open");
-    if (decode == mapstore::Decode::Deferred) {
-      if (const std::string e = mapstore::decode_deferred(map); !e.empty()) throw std::runtime_error(e);
-      last_decode_cpu_ms = thread_cpu_ms() - c1;
-      if (!eager.key_scenes.empty() && !(map == eager))
-        throw std::runtime_error("synthetic map: the deferred open decodes to another map than the eager one");
-    } else {
-      eager = std::move(map);
-    }
-    return ms;
-  };
-  (void)timed_open(false, mapstore::Decode::Now);
-  o.eager_cpu_ms = last_cpu_ms;
-  std::vector<double> cold, warm, warm_cpu, decode_cpu;
-  for (int r = 0; r < 3; ++r) cold.push_back(timed_open(true, mapstore::Decode::Deferred));
-  for (int r = 0; r < 3; ++r) {
-    warm.push_back(timed_open(false, mapstore::Decode::Deferred));
-    warm_cpu.push_back(last_cpu_ms);
-    decode_cpu.push_back(last_decode_cpu_ms);
-  }
-  o.warm_cpu_ms = percentile(warm_cpu, 0.5);
-  o.decode_cpu_ms = percentile(decode_cpu, 0.5);
-  o.cold_ms = percentile(cold, 0.5);
-  o.warm_ms = percentile(warm, 0.5);
+  OpenFigures o = measure_open(path, n);
+  o.route_m = route_m;
+  o.density = density;
   return o;
 }
 
@@ -328,6 +340,7 @@ struct Taught {
   double ssd = 0, colour = 0, rectangles = 0;  // markers per key scene, by kind
   double seconds = 0.0;  // simulated
   std::string error;
+  mapstore::Map map;  // as taught (for the realistic 1 km map)
 };
 
 Taught teach(const sim::World& world, const sim::Route& route, const pipeline::CameraModel& cam, const TempDir& dir) {
@@ -373,6 +386,7 @@ Taught teach(const sim::World& world, const sim::Route& route, const pipeline::C
     }
   }
   t.key_scenes = taught.map.key_scenes.size();
+  t.map = taught.map;
   if (t.key_scenes > 0) {
     t.ssd /= static_cast<double>(t.key_scenes);
     t.colour /= static_cast<double>(t.key_scenes);
@@ -402,6 +416,72 @@ std::vector<Taught> teach_worlds(const Options& opt, const TempDir& dir) {
     }
   }
   return out;
+}
+
+// A realistic map of opt.km: the worlds' taught maps, key scene for key
+// scene (their markers, shared descriptors, coded templates and thumbnails,
+// odometry trails), repeated with new ids until the odometry they cover
+// reaches the length; each route's copy one sequence, in the order taught,
+// its locations kept. What opening costs per metre of a map teaching made.
+OpenFigures open_taught(const Options& opt, const std::vector<Taught>& taught, const TempDir& dir) {
+  const std::string path = dir.file("taught_1km.navmap");
+  mapstore::MapFile f;
+  if (auto s = mapstore::MapFile::create(path, f); !s.ok()) throw std::runtime_error(s.message);
+  const double route_m = opt.km * 1000.0;
+  double covered = 0.0;
+  uint32_t key_offset = 0, marker_offset = 0, sequence = 0, location = 0;
+  std::size_t n = 0;
+  auto check = [](const mapstore::Status& st) {
+    if (!st.ok()) throw std::runtime_error(st.message);
+  };
+  while (covered < route_m) {
+    const double before = covered;
+    for (const Taught& t : taught) {
+      if (!t.error.empty() || t.map.key_scenes.empty() || covered >= route_m) continue;
+      // Each key scene's trail from the sequence that holds it past its start.
+      std::map<uint32_t, const mapstore::Trail*> trail_of;
+      for (const auto& q : t.map.sequences)
+        for (std::size_t i = 1; i < q.key_scenes.size(); ++i) trail_of.emplace(q.key_scenes[i], &q.trails[i - 1]);
+      uint32_t max_key = 0, max_marker = 0;
+      ++sequence;
+      bool first = true;
+      for (const auto& k : t.map.key_scenes) {  // in the order recorded: a shared descriptor follows its own
+        mapstore::KeyScene c = k;
+        c.id += key_offset;
+        c.sequence = sequence;
+        for (auto& m : c.markers) {
+          max_marker = std::max(max_marker, m.id);
+          m.id += marker_offset;
+        }
+        max_key = std::max(max_key, k.id);
+        const auto it = trail_of.find(k.id);
+        const std::span<const mapstore::OdometrySample> trail =
+            first || it == trail_of.end() ? std::span<const mapstore::OdometrySample>{} : std::span(*it->second);
+        check(f.append(mapstore::RecordType::KeyScene, mapstore::encoded([&](std::span<uint8_t> out) {
+                         return mapstore::encode_key_scene(out, c, true, trail);
+                       })));
+        first = false;
+        if (++n % 64 == 0) check(f.sync());
+      }
+      for (const auto& l : t.map.locations) {
+        mapstore::Location c = l;
+        c.id = ++location;
+        for (auto& id : c.key_scenes) id += key_offset;
+        check(f.append(mapstore::RecordType::Location,
+                       mapstore::encoded([&](std::span<uint8_t> out) { return mapstore::encode_location(out, c); })));
+      }
+      key_offset += max_key;
+      marker_offset += max_marker;
+      covered += t.route_m;
+    }
+    if (!(covered > before)) throw std::runtime_error("no taught route to make the 1 km map of");
+  }
+  check(f.seal());
+  f = mapstore::MapFile{};
+  OpenFigures o = measure_open(path, n);
+  o.route_m = covered;
+  o.density = static_cast<double>(n) / covered;
+  return o;
 }
 
 int run(const Options& opt, bool json) {
@@ -457,7 +537,11 @@ int run(const Options& opt, bool json) {
     mix.rectangles = static_cast<int>(std::lround(rects / all_keys));
   }
   const JournalFigures j = journal_latency(opt, mix, dir);
-  const OpenFigures o = open_synthetic(opt, density, mix, dir);
+  // The 1 km figures from a map teaching made when the worlds were taught;
+  // the synthetic map (every marker new, noise thumbnails) is the worst case.
+  const OpenFigures synthetic = open_synthetic(opt, density, mix, dir);
+  const bool realistic = all_keys > 0;
+  const OpenFigures o = realistic ? open_taught(opt, taught, dir) : synthetic;
 
   rep.add("bytes_per_key_scene", worst_per_key, "B (worst route)");
   rep.add("bytes_per_m", worst_per_m, "B/m (worst route; target <= 8192)");
@@ -498,8 +582,14 @@ int run(const Options& opt, bool json) {
           "ms (open + decode: CPU before navd can teach, repeat or locate on it)");
   rep.add("open_1km_key_scenes", static_cast<double>(o.key_scenes));
   rep.add("open_1km_bytes", static_cast<double>(o.bytes), "B");
+  rep.add("open_1km_route_m", o.route_m, "m (odometry of the routes repeated)");
   rep.add("open_1km_density", o.density, "key scenes per m");
-  rep.add("open_1km_density_source", density_source);
+  rep.add("open_1km_source", realistic ? "the worlds' taught key scenes, repeated" : "synthetic (--no-worlds)");
+  rep.add("synthetic_1km_ms", synthetic.cold_ms, "ms (the worst case: every marker new, noise thumbnails; cold)");
+  rep.add("synthetic_1km_ready_cpu_ms", synthetic.warm_cpu_ms + synthetic.decode_cpu_ms, "ms (its open + decode CPU)");
+  rep.add("synthetic_1km_key_scenes", static_cast<double>(synthetic.key_scenes));
+  rep.add("synthetic_1km_bytes", static_cast<double>(synthetic.bytes), "B");
+  rep.add("synthetic_1km_density_source", density_source);
   char line[200];
   std::snprintf(line, sizeof line,
                 "journal: %d key scenes pushed every %.1f ms into %s, durable per MapJournal::durable() (watched "
@@ -523,7 +613,7 @@ Runner add_map(CLI::App& sub) {
       ->check(tools::whole_in(1, 100000));
   sub.add_option("--journal-pace-ms", opt->journal_pace_ms, "pause between pushes (default 20)")
       ->check(tools::real_in(0, 10000));
-  sub.add_option("--km", opt->km, "length of the synthetic map opened (default 1)")->check(tools::real_in(0.01, 100));
+  sub.add_option("--km", opt->km, "length of the maps opened (default 1)")->check(tools::real_in(0.01, 100));
   sub.add_option("--density", opt->density,
                  "key scenes per metre of the synthetic map (default: measured on the worlds; 2 without)")
       ->check(tools::real_in(0.01, 100));
