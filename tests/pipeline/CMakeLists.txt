@@ -17,5 +17,5 @@ target_sources(test_pipeline PRIVATE test_predictor.cpp)
 target_sources(test_pipeline PRIVATE test_route_navigator.cpp)
 add_dependencies(test_pipeline navmap)  # test_relocaliser runs navmap locate
 # The closed loop in simulation, through navbench's harness.
-target_sources(test_pipeline PRIVATE test_repeat.cpp ${PROJECT_SOURCE_DIR}/tools/navbench/repeat_run.cpp)
+target_sources(test_pipeline PRIVATE test_repeat.cpp test_repeat_chain.cpp ${PROJECT_SOURCE_DIR}/tools/navbench/repeat_run.cpp)
 target_include_directories(test_pipeline PRIVATE ${PROJECT_SOURCE_DIR}/tools/navbench)

@@ -3,7 +3,8 @@
 // route's start perturbed per seed (up to 0.2 m sideways, 5 degrees); every
 // second seed adds a person crossing the view mid-traversal and exposure
 // drift. Final errors against the true camera pose of the place's key scene
-// while teaching; a trajectory plot on request.
+// while teaching; a trajectory plot on request. --chain repeats as the demo
+// does: every place in the order marked, each from where the last ended.
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -34,6 +35,7 @@ struct Options {
   std::string place;  // only this place (default every place)
   std::string route;  // the route taught (default the world's first)
   bool trace = false;
+  bool chain = false;
   int jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 };
 
@@ -115,8 +117,14 @@ int run(const Options& opt, bool json) {
     for (const auto& [place, truth] : taught.places)
       if (opt.place.empty() || place == opt.place) jobs.push_back({seed, place});
   std::vector<GoalRun> runs(jobs.size());
+  std::vector<std::vector<GoalRun>> chains(opt.chain ? opt.seeds : 0);
   std::atomic<std::size_t> next_job{0};
   auto worker = [&] {
+    if (opt.chain) {
+      for (std::size_t c = next_job++; c < chains.size(); c = next_job++)
+        chains[c] = repeat_chain(*world, route, taught, config, static_cast<uint64_t>(opt.first_seed) + c);
+      return;
+    }
     for (std::size_t j = next_job++; j < jobs.size(); j = next_job++) {
       double side = 0, heading = 0;
       perturbation(static_cast<uint64_t>(jobs[j].seed), side, heading);
@@ -126,15 +134,24 @@ int run(const Options& opt, bool json) {
                           static_cast<uint64_t>(jobs[j].seed));
     }
   };
-  const int threads = opt.trace ? 1 : std::max(1, std::min<int>(opt.jobs, static_cast<int>(jobs.size())));
+  const std::size_t tasks = opt.chain ? chains.size() : jobs.size();
+  const int threads = opt.trace ? 1 : std::max(1, std::min<int>(opt.jobs, static_cast<int>(tasks)));
   std::vector<std::thread> pool;
   for (int i = 1; i < threads; ++i) pool.emplace_back(worker);
   worker();
   for (auto& th : pool) th.join();
+  if (opt.chain) {
+    jobs.clear(), runs.clear();
+    for (std::size_t c = 0; c < chains.size(); ++c)
+      for (auto& r : chains[c]) {
+        jobs.push_back({opt.first_seed + static_cast<int>(c), r.place});
+        runs.push_back(std::move(r));
+      }
+  }
   std::vector<double> err_cm, err_deg;
   int reached = 0, heading_only = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
       anchors = 0, gaps_anchored = 0, leg_replays = 0, frame_views = 0, frame_views_refused = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
-  double blocked = 0.0;
+  double blocked = 0.0, seconds = 0.0;
   std::vector<double> find_err, find_sigma;
   int within_3_sigma = 0;
   for (std::size_t j = 0; j < jobs.size(); ++j) {
@@ -145,10 +162,10 @@ int run(const Options& opt, bool json) {
       within_3_sigma += r.odometry_find_err_px[i] <= 3.0 * r.odometry_find_sigma_px[i] ? 1 : 0;
     }
     std::fprintf(stderr,
-                 "  seed %d -> %s: %s, %.2f cm, %.3f deg, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
+                 "  seed %d -> %s: %s, %.2f cm, %.3f deg, %.1f s, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
                  "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors, %d leg replays, off the trail at most %.3f m%s%s\n",
-                 jobs[j].seed, r.place.c_str(), r.heading_only ? "reached by turning only" : r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.handoffs,
-                 r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors, r.leg_replays,
+                 jobs[j].seed, r.place.c_str(), r.heading_only ? "reached by turning only" : r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.seconds,
+                 r.handoffs, r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors, r.leg_replays,
                  r.max_off_trail_m, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
     reached += r.reached;
     heading_only += r.heading_only;
@@ -168,11 +185,12 @@ int run(const Options& opt, bool json) {
     frame_views += r.frame_views;
     frame_views_refused += r.frame_views_refused;
     blocked += r.blocked_s;
+    seconds += r.seconds;
     err_cm.push_back(r.err_cm);
     err_deg.push_back(r.err_deg);
   }
   Report rep("repeat: " + world->name + " (" + route.name + "), " + std::to_string(opt.seeds) + " seeds" +
-             (opt.no_faults ? "" : ", faults on even seeds"));
+             (opt.chain ? ", chained from the route's start, no faults" : opt.no_faults ? "" : ", faults on even seeds"));
   rep.add("runs", opt.seeds);
   rep.add("goals", static_cast<double>(runs.size()));
   rep.add("goals_reached", reached);
@@ -183,6 +201,7 @@ int run(const Options& opt, bool json) {
   rep.add("handoffs", handoffs);
   rep.add("handoff_failures", failures);
   rep.add("blocked_s", blocked, "s");
+  rep.add("time_s", seconds, "s (simulated, every run from its start to arrival or failure)");
   rep.add("finds_predicted", predicted);
   rep.add("finds_unpredicted", unpredicted);
   rep.add("finds_predicted_after_gap", predicted_after_gap);
@@ -211,7 +230,7 @@ int run(const Options& opt, bool json) {
   nlohmann::ordered_json goals = nlohmann::ordered_json::array();
   for (const auto& r : runs)
     goals.push_back({{"place", r.place}, {"reached", r.reached}, {"heading_only", r.heading_only}, {"err_cm", r.err_cm}, {"err_deg", r.err_deg},
-                     {"handoffs", r.handoffs}, {"handoff_failures", r.handoff_failures}, {"blocked_s", r.blocked_s},
+                     {"time_s", r.seconds}, {"handoffs", r.handoffs}, {"handoff_failures", r.handoff_failures}, {"blocked_s", r.blocked_s},
                      {"finds_predicted", r.predicted_finds}, {"finds_unpredicted", r.unpredicted_finds},
                      {"finds_predicted_after_gap", r.predicted_after_gap},
                      {"finds_unpredicted_after_gap", r.unpredicted_after_gap},
@@ -242,6 +261,9 @@ Runner add_repeat(CLI::App& sub) {
   sub.add_option("--jobs", opt->jobs, "runs at once on this many threads (default: the cores; results do not depend on it)")
       ->check(tools::whole_in(1, 256));
   sub.add_flag("--trace", opt->trace, "log each traversal to stderr (handoffs, servo error each second)");
+  sub.add_flag("--chain", opt->chain,
+               "as the demo: from the route's start, every place in the order marked, each repeat from where the "
+               "last came to rest (one run per seed, no perturbation or faults; --place is ignored)");
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
   sub.add_flag("--no-odometry-prior", opt->no_odometry_prior,
                "predict from tracked markers only, not from the last fix carried by odometry across gaps");

@@ -147,43 +147,28 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
   return out;
 }
 
-GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught& taught, const std::string& place,
-                  const LoopConfig& config, double side_m, double heading_rad, const Faults& faults, uint64_t seed) {
-  GoalRun run;
-  run.place = place;
-  const double h = route.start_heading_rad;
-  auto sc = loop_config(config, route.start_x - side_m * std::sin(h), route.start_y + side_m * std::cos(h),
-                        h + heading_rad, seed);
-  sc.effects.exposure_drift = faults.exposure_drift;
-  const auto goal_it = taught.places.find(place);
-  if (goal_it == taught.places.end()) {
-    run.reason = "the place has no taught truth";
-    return run;
-  }
-  const FloorPose goal = goal_it->second;
-  if (faults.occluder) {
-    // Across the taught path, halfway to the place, 1.2 m either side of it,
-    // timed to pass while the robot approaches.
-    const double gx = goal.x_m - route.start_x, gy = goal.y_m - route.start_y;
-    const double len = std::hypot(gx, gy);
-    if (len > 0.5) {
-      const cv::Point2d dir(gx / len, gy / len), perp(-dir.y, dir.x);
-      const cv::Point2d mid(route.start_x + 0.5 * gx, route.start_y + 0.5 * gy);
-      sim::Occluder o;
-      o.from = mid + 1.2 * perp;
-      o.to = mid - 1.2 * perp;
-      o.start_s = std::max(2.0, (0.5 * len - 1.5) / std::max(0.1, route.speed_mps * 0.6));
-      sc.occluders.push_back(o);
-    }
-  }
-  sim::SimLoop loop(world, config.camera, sc);
+namespace {
+
+void score(GoalRun& run, const FloorPose& end, const FloorPose& goal) {
+  run.err_cm = 100.0 * std::hypot(end.x_m - goal.x_m, end.y_m - goal.y_m);
+  run.err_deg = std::abs(std::remainder(end.heading_rad - goal.heading_rad, 2 * std::numbers::pi)) * 180.0 / std::numbers::pi;
+}
+
+// One repeat on `loop` as it stands, from key scene `current` to run.place,
+// until it arrives, fails or the loop's clock passes `limit_s`; scored
+// against `goal`. Returns the key scene the next repeat starts from.
+uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, const FloorPose& goal,
+                  const LoopConfig& config, double limit_s, GoalRun& run) {
   pipeline::Repeater rep(taught.map, config.camera, config.repeat);
-  const std::string refused = rep.start(taught.start_key_scene, place);
+  const std::string refused = rep.start(current, run.place);
   if (!refused.empty()) {
+    // Scored where the robot stands: a refused repeat is a goal missed by
+    // that much, not one at 0 cm.
     run.reason = refused;
-    return run;
+    score(run, floor_pose(loop.truth()), goal);
+    return current;
   }
-  const double limit_s = 90.0 + 6.0 * taught.route_m / std::max(0.05, route.speed_mps);
+  const double t0 = loop.t();
   // navd's predictor thread, run here in step: each frame's predictions come
   // from the previous frame's input (navd's are at least that late), so the
   // run reproduces exactly.
@@ -248,6 +233,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
       else loop.command(cmd.trans_mps, cmd.steer_radps, cmd.turret_radps);
     }
   }
+  run.seconds = loop.t() - t0;
   // Let the robot come to rest before scoring.
   for (int i = 0; i < 20; ++i) {
     loop.step_to_servo_tick();
@@ -272,12 +258,66 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
   run.frame_views_refused = st.frame_views_refused;
   run.max_off_trail_m = st.max_off_trail_m;
   run.blocked_s = st.blocked_s;
-  run.seconds = loop.t();
   run.events = rep.events();
-  const FloorPose end = floor_pose(loop.truth());
-  run.err_cm = 100.0 * std::hypot(end.x_m - goal.x_m, end.y_m - goal.y_m);
-  run.err_deg = std::abs(std::remainder(end.heading_rad - goal.heading_rad, 2 * std::numbers::pi)) * 180.0 / std::numbers::pi;
+  score(run, floor_pose(loop.truth()), goal);
+  // Where the next repeat starts, as navd's RouteNavigator keeps it: the
+  // goal once arrived, else the last key scene reached.
+  return run.reached ? st.goal : st.key_scene != 0 ? st.key_scene : current;
+}
+
+}  // namespace
+
+GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught& taught, const std::string& place,
+                  const LoopConfig& config, double side_m, double heading_rad, const Faults& faults, uint64_t seed) {
+  GoalRun run;
+  run.place = place;
+  const double h = route.start_heading_rad;
+  auto sc = loop_config(config, route.start_x - side_m * std::sin(h), route.start_y + side_m * std::cos(h),
+                        h + heading_rad, seed);
+  sc.effects.exposure_drift = faults.exposure_drift;
+  const auto goal_it = taught.places.find(place);
+  if (goal_it == taught.places.end()) {
+    run.reason = "the place has no taught truth";
+    return run;
+  }
+  const FloorPose goal = goal_it->second;
+  if (faults.occluder) {
+    // Across the taught path, halfway to the place, 1.2 m either side of it,
+    // timed to pass while the robot approaches.
+    const double gx = goal.x_m - route.start_x, gy = goal.y_m - route.start_y;
+    const double len = std::hypot(gx, gy);
+    if (len > 0.5) {
+      const cv::Point2d dir(gx / len, gy / len), perp(-dir.y, dir.x);
+      const cv::Point2d mid(route.start_x + 0.5 * gx, route.start_y + 0.5 * gy);
+      sim::Occluder o;
+      o.from = mid + 1.2 * perp;
+      o.to = mid - 1.2 * perp;
+      o.start_s = std::max(2.0, (0.5 * len - 1.5) / std::max(0.1, route.speed_mps * 0.6));
+      sc.occluders.push_back(o);
+    }
+  }
+  sim::SimLoop loop(world, config.camera, sc);
+  drive_to(loop, taught, taught.start_key_scene, goal, config, 90.0 + 6.0 * taught.route_m / std::max(0.05, route.speed_mps), run);
   return run;
+}
+
+std::vector<GoalRun> repeat_chain(const sim::World& world, const sim::Route& route, const Taught& taught,
+                                  const LoopConfig& config, uint64_t seed) {
+  std::vector<GoalRun> runs;
+  sim::SimLoop loop(world, config.camera, loop_config(config, route.start_x, route.start_y, route.start_heading_rad, seed));
+  uint32_t current = taught.start_key_scene;
+  for (const auto& p : taught.map.places) {
+    GoalRun& run = runs.emplace_back();
+    run.place = p.name;
+    const auto goal = taught.places.find(p.name);
+    if (goal == taught.places.end()) {
+      run.reason = "the place has no taught truth";
+      continue;
+    }
+    const double limit_s = loop.t() + 90.0 + 6.0 * taught.route_m / std::max(0.05, route.speed_mps);
+    current = drive_to(loop, taught, current, goal->second, config, limit_s, run);
+  }
+  return runs;
 }
 
 }  // namespace navbench

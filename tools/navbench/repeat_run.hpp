@@ -4,6 +4,7 @@
 // place with pipeline::Repeater from the route's start perturbed per seed,
 // optionally with a person crossing the view and exposure drift. Scored
 // against the true camera pose of the place's key scene while teaching.
+// repeat_chain: every place in turn, each from where the last ended.
 // Shared by `navbench repeat` and tests/pipeline/test_repeat.cpp.
 #pragma once
 
@@ -95,7 +96,8 @@ struct GoalRun {
   // Each marker found where the previous frame's odometry-carried prediction
   // placed it: its distance from the prediction and the prediction's 1-sigma.
   std::vector<double> odometry_find_err_px, odometry_find_sigma_px;
-  double blocked_s = 0.0, seconds = 0.0;
+  double blocked_s = 0.0;
+  double seconds = 0.0;  // simulated, from the start to arrival or failure
   double max_off_trail_m = 0.0;  // RepeatStatus's: the most the odometry strayed from the taught trail
   std::string reason;
   std::vector<cv::Point2d> path;  // the true camera positions
@@ -106,6 +108,14 @@ struct GoalRun {
 // turned by `heading_rad`.
 GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught& taught, const std::string& place,
                   const LoopConfig& config, double side_m, double heading_rad, const Faults& faults, uint64_t seed);
+
+// As navd's demo repeats: from the route's start, a repeat to every place in
+// the order marked, each from where the last came to rest, on one SimLoop
+// (no perturbation, no faults; `seed` for the odometry and sensor noise). A
+// goal reached by turning only leaves the wheels where they were for the
+// next repeat. (The demo starts where teaching ended, on west_loop 3 m on.)
+std::vector<GoalRun> repeat_chain(const sim::World& world, const sim::Route& route, const Taught& taught,
+                                  const LoopConfig& config, uint64_t seed);
 
 // The perturbation of seed k: uniform in +-0.2 m sideways, +-5 degrees.
 void perturbation(uint64_t seed, double& side_m, double& heading_rad);
