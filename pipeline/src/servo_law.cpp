@@ -387,6 +387,27 @@ void ServoLaw::creep(CameraVelocity& u) const {
   u.omega_y *= k;
 }
 
+std::uint64_t ServoLaw::set_signature(std::span<const ServoPoint> points) {
+  // The sum of the ids' splitmix64 mixes: the same whatever order the
+  // points come in, and a swapped marker changes it but for a 2^-64 chance.
+  std::uint64_t sum = points.size();
+  for (const ServoPoint& p : points) {
+    std::uint64_t z = p.id + 0x9e3779b97f4a7c15ull;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    sum += z ^ (z >> 31);
+  }
+  return sum;
+}
+
+double ServoLaw::median_of_recent() const {
+  const std::size_t n = std::min(spot_recent_n_, spot_recent_.size());
+  std::array<double, kSpotFrames> v{};
+  std::copy_n(spot_recent_.begin(), n, v.begin());
+  std::sort(v.begin(), v.begin() + n);
+  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                            double speed_bound, double tolerance_px, TaughtMotion motion, double spot_off_m) {
   ServoOutput out;
@@ -398,12 +419,19 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
   if (motion == TaughtMotion::turn_at_goal && !spot_turn_only_) {
     out.solution = solve_camera_velocity(points, solve);
     solved = true;
-    // A marker joining or leaving the set changes the error without any
-    // motion (l_corner's corner: 13.8 to 16.9 px as a sixth came in): the
-    // least error is counted again from there.
-    if (points.size() != spot_points_) spot_least_px_ = -1.0, spot_points_ = points.size();
+    // A marker joining, leaving or swapped for another changes the error
+    // without any motion (l_corner's corner: 13.8 to 16.9 px as a sixth
+    // came in): the least error is counted again from there.
+    const std::uint64_t set = set_signature(points);
+    if (set != spot_set_) spot_least_px_ = -1.0, spot_recent_n_ = 0, spot_set_ = set;
     if (out.solution.ok) {
-      const double e = out.solution.motion_px;
+      // The error's median over the last frames against the least such
+      // median: against the least single frame, the frame-to-frame noise of
+      // a good convergence latched it (corridor's kitchen and lab-door,
+      // turned to only at 0.70 and 1.06 cm).
+      spot_recent_[spot_recent_n_ % spot_recent_.size()] = out.solution.motion_px;
+      ++spot_recent_n_;
+      const double e = median_of_recent();
       spot_least_px_ = spot_least_px_ < 0 ? e : std::min(spot_least_px_, e);
       spot_turn_only_ = e > std::max(spot_least_px_ * config_.spot_rise_ratio, spot_least_px_ + config_.spot_rise_px);
     }

@@ -6,6 +6,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <functional>
 #include <numbers>
 #include <random>
 #include <string>
@@ -78,7 +80,7 @@ std::vector<ServoPoint> view(const Robot& r, const std::vector<Pt3>& pts, const 
   for (std::size_t i = 0; i < pts.size(); ++i) {
     double x, y, z;
     if (!project(c, pts[i], x, y, z)) continue;
-    out.push_back({x, y, g.x[i], g.y[i], depth_m > 0 ? depth_m : g.z[i], 1.0});
+    out.push_back({x, y, g.x[i], g.y[i], depth_m > 0 ? depth_m : g.z[i], 1.0, static_cast<std::uint32_t>(i)});
   }
   return out;
 }
@@ -110,14 +112,16 @@ struct Run {
 Run servo_to(Robot r, const Robot& target, const std::vector<Pt3>& pts, double max_s = 90.0,
              double speed_bound = 0.3, double depth_m = 0.0,
              pipeline::TaughtMotion motion = pipeline::TaughtMotion::travel,
-             const pipeline::ServoLawConfig& config = {}, double tolerance_px = 0.0, bool odometry = false) {
+             const pipeline::ServoLawConfig& config = {}, double tolerance_px = 0.0, bool odometry = false,
+             const std::function<void(double t, std::vector<ServoPoint>&)>& seen = {}) {
   pipeline::ServoLaw law(config);
   const Goal g = goal_of(target, pts);
   const double dt = 1.0 / 15.0;
   const Robot start = r;
   Run run;
   for (double t = 0; t < max_s; t += dt) {
-    const auto pv = view(r, pts, g, depth_m);
+    auto pv = view(r, pts, g, depth_m);
+    if (seen) seen(t, pv);  // what the trackers make of the view
     run.fewest_points = std::min(run.fewest_points, pv.size());
     // The odometry, when given, is exact: the base's distance from the
     // target's spot.
@@ -630,4 +634,60 @@ TEST_CASE("servo law: at the goal of a turn on the spot on the map's default dep
   CHECK(true_depths.reached);
   CHECK_FALSE(true_depths.turned_only);
   CHECK(true_depths.err_m < 0.005);
+}
+
+TEST_CASE("servo law: at the goal of a turn on the spot, the trackers' noise near convergence does not stop the base translating") {
+  // Review H6 #14: the whole law gave way to the turn alone once one
+  // frame's error rose over the least single frame seen, so the noise of a
+  // good convergence latched it (corridor's kitchen and lab-door, "reached
+  // by turning only" at 0.70 and 1.06 cm). True depths, the base 4 cm off,
+  // 0.3 px of tracking noise per coordinate (Box-Muller from the engine's
+  // raw output, so every standard library draws the same).
+  const Corner c = corner_start(1.0);
+  const double f = pipeline::ServoLawConfig{}.focal_px;
+  std::mt19937 rng(11);
+  auto unit = [&] { return (static_cast<double>(rng()) + 0.5) / 4294967296.0; };
+  auto noisy = [&](double, std::vector<ServoPoint>& pv) {
+    for (auto& p : pv) {
+      const double a = std::sqrt(-2.0 * std::log(unit())), b = 2.0 * std::numbers::pi * unit();
+      p.x += 0.3 / f * a * std::cos(b);
+      p.y += 0.3 / f * a * std::sin(b);
+    }
+  };
+  const Run run =
+      servo_to(c.start, c.target, c.north, 40.0, 0.08, 0.0, pipeline::taught_motion(true, true), {}, 0.0, false, noisy);
+  MESSAGE("goal on the spot, true depths, 0.3 px noise: " << std::string(run.reached ? "reached" : "NOT reached") << " in "
+                                                         << run.seconds << " s at " << run.err_m * 100 << " cm, "
+                                                         << run.err_deg << " deg"
+                                                         << std::string(run.turned_only ? ", turned to only" : ""));
+  CHECK(run.reached);
+  CHECK_FALSE(run.turned_only);
+  CHECK(run.err_m < 0.02);
+  CHECK(run.err_deg < 0.5);
+}
+
+TEST_CASE("servo law: at the goal of a turn on the spot, a marker swapped for another starts the least error again") {
+  // Review H6 #14: the least error was counted again only when the number
+  // of points changed. Four markers 5 to 7 m away, the turret on the
+  // goal's heading, the base 4 cm off; 1 s in, the farthest (7 m) leaves
+  // and a near one (2.5 m) takes its place: the same offset moves the near
+  // one more, so the error doubles with no motion at all (1.8 to 3.9 px).
+  // Counted from the old least, that latched the turn alone 4 cm off. True
+  // depths: the whole law goes on and removes the offset.
+  const Corner c = corner_start(0.0);
+  const std::uint32_t far = 11, near = 1;  // spread_scene's points by index
+  auto swap = [&](double t, std::vector<ServoPoint>& pv) {
+    const std::uint32_t in = t < 1.0 ? far : near;
+    std::erase_if(pv, [&](const ServoPoint& p) { return p.id != in && p.id != 7 && p.id != 9 && p.id != 10; });
+  };
+  const auto motion = pipeline::taught_motion(true, true);
+  const Run run = servo_to(c.start, c.target, c.north, 40.0, 0.08, 0.0, motion, {}, 0.0, false, swap);
+  MESSAGE("goal on the spot, true depths, a marker swapped at 1 s: " << std::string(run.reached ? "reached" : "NOT reached")
+                                                                      << " at " << run.err_m * 100 << " cm, " << run.err_deg
+                                                                      << " deg"
+                                                                      << std::string(run.turned_only ? ", turned to only" : "")
+                                                                      << ", " << run.fewest_points << " points");
+  CHECK(run.reached);
+  CHECK_FALSE(run.turned_only);
+  CHECK(run.err_m < 0.02);
 }

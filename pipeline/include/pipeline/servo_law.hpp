@@ -38,6 +38,7 @@
 // Allocation-free: the rows are folded into 3x3 normal equations as they come.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <span>
 
@@ -49,12 +50,14 @@ namespace pipeline {
 // One tracked point of the marker set (a rectangle gives four): where it is
 // now and where the target key scene has it, both level-normalised
 // (undistorted, tilt removed: x right, y down, over the focal length), the
-// map's depth along the target camera's optical axis, and its weight.
+// map's depth along the target camera's optical axis, its weight, and the
+// id of the marker it belongs to (the law tells a changed set by them).
 struct ServoPoint {
   double x = 0.0, y = 0.0;
   double x_goal = 0.0, y_goal = 0.0;
   double depth_m = 0.0;
   double weight = 1.0;
+  std::uint32_t id = 0;
 };
 
 // The weight of a point from the map's depth variance and the tracker's
@@ -117,9 +120,10 @@ struct ServoLawConfig {
   // by the whole law, whose translation comes from markers at the map's
   // default depth: it can be read wrong and drive the base away (H6's probe:
   // 59 cm from a 4 cm start, the error growing all the way). So the base
-  // translates only while that law's error does not grow: once it is
-  // spot_rise_px and spot_rise_ratio times over its least since the target
-  // was set, or the base is spot_margin_m further from the taught spot (by
+  // translates only while that law's error does not grow: once its median
+  // over the last frames is spot_rise_px and spot_rise_ratio times over the
+  // least such median since the target was set or the set's markers last
+  // changed, or the base is spot_margin_m further from the taught spot (by
   // the caller's odometry) than it has been nearest, only the turret turns
   // to that target from then on (ServoOutput::turned_only).
   double spot_rise_px = 0.25;
@@ -218,19 +222,29 @@ class ServoLaw {
   ServoOutput step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                    double speed_bound_mps, double tolerance_px = 0.0, TaughtMotion motion = TaughtMotion::travel,
                    double spot_off_m = -1.0);
-  void reset() { settled_ = 0, direction_ = 0, spot_least_px_ = spot_least_m_ = -1.0, spot_points_ = 0, spot_turn_only_ = false; }
+  void reset() {
+    settled_ = 0, direction_ = 0, spot_least_px_ = spot_least_m_ = -1.0, spot_recent_n_ = 0, spot_set_ = 0;
+    spot_turn_only_ = false;
+  }
   const ServoLawConfig& config() const { return config_; }
 
  private:
   void cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound) const;
   void creep(CameraVelocity& u) const;
+  // The same for the same markers, whatever their order (ServoPoint::id).
+  static std::uint64_t set_signature(std::span<const ServoPoint> points);
+  double median_of_recent() const;
   ServoLawConfig config_;
   int settled_ = 0;
   int direction_ = 0;
-  // turn_at_goal: the whole law's least error and the base's least distance
-  // from the spot since reset (-1: none yet), and whether it turns only now.
+  // turn_at_goal: the least median of the whole law's error and the base's
+  // least distance from the spot since reset (-1: none yet), and whether it
+  // turns only now; the last frames' errors (a ring), the set they are of.
+  static constexpr std::size_t kSpotFrames = 5;
   double spot_least_px_ = -1.0, spot_least_m_ = -1.0;
-  std::size_t spot_points_ = 0;  // the points the least error was seen with
+  std::array<double, kSpotFrames> spot_recent_{};
+  std::size_t spot_recent_n_ = 0;
+  std::uint64_t spot_set_ = 0;
   bool spot_turn_only_ = false;
 };
 
