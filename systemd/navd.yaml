@@ -44,7 +44,8 @@ search:
   colour_rectangles: false
 # Repeating: the robot is held (blocked until stopped) when its odometry
 # strays further than max_off_trail_m from the taught trail (0: never; about
-# 0.4 is meant, but at 7.5 Hz it still holds some good repeats)
+# 0.3 is meant, but at 7.5 Hz the base still drives off on some repeats and
+# would be held there for good); short of it, it slows so that it can stop
 repeat:
   max_off_trail_m: 0
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and

@@ -123,7 +123,7 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   motion_head_ = motion_count_ = 0;
   commanded_m_ = last_trans_mps_ = 0.0;
   stuck_until_s_ = -1.0;
-  frame_ = {};
+  frame_ = start_frame_ = {};
   off_trail_hold_ = false;
   blind_m_ = 0.0;
   mode_ = Mode::Acquire;
@@ -675,13 +675,15 @@ void Repeater::place_frame(const ServoSolution& s, const mapstore::KeyScene& K) 
   status_.frame_turn_rad = frame_.turn;
 }
 
-bool Repeater::taught_position(uint32_t sequence, cv::Point2d& at) const {
-  if (frame_.sequence == 0 || frame_.sequence != sequence) return false;
-  at = frame_.taught + rotated(cv::Point2d(odo_.x_m, odo_.y_m) - frame_.odo, -frame_.turn);
+bool Repeater::taught_position(uint32_t sequence, cv::Point2d& at) const { return taught_position(frame_, sequence, at); }
+
+bool Repeater::taught_position(const TrailFrame& f, uint32_t sequence, cv::Point2d& at) const {
+  if (f.sequence == 0 || f.sequence != sequence) return false;
+  at = f.taught + rotated(cv::Point2d(odo_.x_m, odo_.y_m) - f.odo, -f.turn);
   return true;
 }
 
-double Repeater::off_trail(std::size_t from, std::size_t around) const {
+double Repeater::off_trail(const TrailFrame& f, std::size_t from, std::size_t around) const {
   const std::size_t last = path_.steps.size() - 1;
   // The trail from `from` (or further back) to just past `around`, reaching
   // at least trail_back_m back along the path: counted in key scenes (3
@@ -693,14 +695,14 @@ double Repeater::off_trail(std::size_t from, std::size_t around) const {
   while (lo > 0 && path_.steps[around].metres - path_.steps[lo].metres < config_.trail_back_m) --lo;
   const std::size_t hi = std::min(last, around + 1);
   cv::Point2d p;
-  if (!taught_position(scene_at(std::min(around, last)).sequence, p)) return -1.0;
+  if (!taught_position(f, scene_at(std::min(around, last)).sequence, p)) return -1.0;
   double best = -1.0;
   auto near = [&](double d) { best = best < 0 ? d : std::min(best, d); };
   auto pose_of = [&](std::size_t i) { return cv::Point2d(scene_at(i).pose.x_m, scene_at(i).pose.y_m); };
-  if (scene_at(lo).sequence == frame_.sequence) near(cv::norm(p - pose_of(lo)));
+  if (scene_at(lo).sequence == f.sequence) near(cv::norm(p - pose_of(lo)));
   for (std::size_t i = lo + 1; i <= hi; ++i) {
     const PathStep& st = path_.steps[i];
-    if (st.join || scene_at(i).sequence != frame_.sequence || scene_at(i - 1).sequence != frame_.sequence) continue;
+    if (st.join || scene_at(i).sequence != f.sequence || scene_at(i - 1).sequence != f.sequence) continue;
     // The taught trail between the two key scenes, then on to the second.
     cv::Point2d a = pose_of(i - 1);
     const auto* seq = map_.sequence(st.sequence);
@@ -958,6 +960,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
     frame_.odo = {odo_.x_m, odo_.y_m};
     frame_.taught = {k0.pose.x_m, k0.pose.y_m};
     frame_.turn = wrap(odo_.turret_rad - k0.pose.turret_rad);
+    start_frame_ = frame_;
     handoff_after_ = Leg::Servo;
     begin_leg(0, t_s, false);
   }
@@ -1131,10 +1134,29 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   // Driving: how far the odometry is from the taught trail.
   if (mode_ == Mode::Servo || mode_ == Mode::Gap) {
     const Leg& L = schedule_.legs[leg_];
-    const double off = mode_ == Mode::Gap ? off_trail(L.from, L.to) : off_trail(target_, target_);
+    // A frame placed by fewer views than the gate needs is not judged: its
+    // first view was taken whole (review H6 S20 #4).
+    const TrailFrame& judged =
+        !frame_.by_view || frame_.turn_count >= config_.frame_gap_min_views ? frame_ : start_frame_;
+    const double off = mode_ == Mode::Gap ? off_trail(judged, L.from, L.to) : off_trail(judged, target_, target_);
     status_.off_trail_m = std::max(0.0, off);
     status_.max_off_trail_m = std::max(status_.max_off_trail_m, status_.off_trail_m);
-    if (config_.max_off_trail_m > 0 && off > config_.max_off_trail_m) {
+    if (config_.max_off_trail_m > 0 && off >= 0 && off <= config_.max_off_trail_m) {
+      // The braking margin: no faster than the base can stop from within
+      // the room left to the bound, a frame's travel (dt) before the stop
+      // comes included; the floor still lets it reach the hold. Unbraked,
+      // the base coasted 0.14-0.18 m past where the hold fired, from about
+      // 0.45 m/s (review H6 #7). Turret and translation are scaled together
+      // so the camera keeps the direction the law asked.
+      const double a = config_.servo.limits.max_trans_accel, room = config_.max_off_trail_m - off;
+      const double v_stop =
+          a > 0 ? std::max(config_.min_speed_mps, a * (std::sqrt(dt * dt + 2.0 * room / a) - dt)) : config_.min_speed_mps;
+      if (std::abs(cmd.trans_mps) > v_stop) {
+        const double k = v_stop / std::abs(cmd.trans_mps);
+        cmd.trans_mps *= k;
+        cmd.turret_radps *= k;
+      }
+    } else if (config_.max_off_trail_m > 0 && off > config_.max_off_trail_m) {
       off_trail_hold_ = true;
       mode_ = Mode::Blocked;
       mode_since_s_ = t_s;

@@ -7,6 +7,7 @@
 // and 20 seeds at 15 Hz are `navbench repeat`'s.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <string>
@@ -682,6 +683,50 @@ TEST_CASE("repeater: the odometry strays from the taught trail while the view ke
   CHECK(unbounded.end_m > 2.0 * 0.3);
 }
 
+TEST_CASE("repeater: short of the off-trail bound the base slows so that it stops by the bound") {
+  // Review H6 #7: the hold fired at 0.30-0.34 m and the base coasted on to
+  // 0.39-0.52 m, braking from about 0.45 m/s at the driver's deceleration.
+  // A leg taught at 0.3 m/s (bound 0.375 m/s), the view keeping its markers
+  // 12 px right of the target's, a law quick enough to ask the bound all
+  // the way (gain 1.4, no slow final phase), and a base that slews its
+  // speed at the driver's max_trans_accel, holding included.
+  mapstore::Map map;
+  const mapstore::Trail trail{{2.0, 0.6f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  const mapstore::KeyScene k = key_scene(2, 1.2, 1);
+  REQUIRE(map.add_key_scene(k, true, trail) == "");
+  REQUIRE(map.put_place({"end", 2}) == "");
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  pipeline::RepeatConfig config;
+  config.servo.gain = 1.4;
+  config.servo.final_phase_px = 5.0;
+  config.max_off_trail_m = 0.3;
+  const double a = config.servo.limits.max_trans_accel;
+  pipeline::Repeater rep(map, cam, config);
+  REQUIRE(rep.start(1, "end") == "");
+  pipeline::OdometrySample odo;
+  const double dt = 1.0 / 7.5;  // the slower camera: a frame's travel more
+  double v = 0.0, fastest = 0.0, held_at_m = -1.0;
+  auto off = [&] { return odo.x_m < 0.0 ? std::hypot(odo.x_m, odo.y_m) : std::abs(odo.y_m); };
+  for (int f = 1; f < 7.5 * 20; ++f) {
+    const auto out = rep.step(view, static_cast<uint64_t>(f), odo, f * dt);
+    if (held_at_m < 0 && std::string(rep.status().reason).find("off the taught trail") != std::string::npos)
+      held_at_m = off();
+    const double want = out.command.hold ? 0.0 : out.command.trans_mps;
+    v += std::clamp(want - v, -a * dt, a * dt);
+    fastest = std::max(fastest, std::abs(v));
+    odo.x_m += v * std::cos(odo.steer_rad) * dt;
+    odo.y_m += v * std::sin(odo.steer_rad) * dt;
+    if (!out.command.hold) odo.steer_rad += out.command.steer_radps * dt, odo.turret_rad += out.command.turret_radps * dt;
+  }
+  MESSAGE("fastest " << fastest << " m/s; held " << held_at_m << " m off the trail, stopped " << off() << " m off");
+  REQUIRE(held_at_m > 0);
+  CHECK(fastest > 0.3);  // driven off at about the bound's speed
+  CHECK(off() < config.max_off_trail_m + 0.03);
+}
+
 TEST_CASE("repeater: a well-conditioned view places the taught trail: the robot's offset beside the key scene and its turn") {
   // known_depth_scene's markers. The robot stands `left_m` to the left of
   // the key scene turned 2 degrees left; its odometry says it is where the
@@ -691,8 +736,8 @@ TEST_CASE("repeater: a well-conditioned view places the taught trail: the robot'
   const mapstore::KeyScene k = known_depth_scene(cam, 1);
   const mapstore::Map map = one_scene_map(k);
   auto seen = [&](double left_m, pipeline::MarkerPredictions& p) { return known_depth_view(cam, k, left_m, turned, p); };
-  // The status, and its reason (which the Repeater owns).
-  auto stand = [&](double left_m, std::string& reason) {
+  // The status after `frames` frames, and its reason (which the Repeater owns).
+  auto stand = [&](double left_m, int frames, std::string& reason) {
     pipeline::MarkerPredictions p;
     const cv::Mat view = seen(left_m, p);
     pipeline::RepeatConfig config;
@@ -701,22 +746,33 @@ TEST_CASE("repeater: a well-conditioned view places the taught trail: the robot'
     REQUIRE(rep.start(1, "here") == "");
     const pipeline::OdometrySample odo;
     const double dt = 1.0 / 15.0;
-    for (int f = 1; f <= 8; ++f) rep.step(view, static_cast<uint64_t>(f), odo, f * dt, f == 1 ? &p : nullptr);
+    for (int f = 1; f <= frames; ++f) rep.step(view, static_cast<uint64_t>(f), odo, f * dt, f == 1 ? &p : nullptr);
     reason = rep.status().reason;
     return rep.status();
   };
+  const int framed = pipeline::RepeatConfig{}.frame_gap_min_views + 4;
   std::string reason;
-  const pipeline::RepeatStatus beside = stand(0.15, reason);
+  const pipeline::RepeatStatus beside = stand(0.15, framed, reason);
   MESSAGE("0.15 m beside: placed by " << beside.frame_views << " views, " << beside.off_trail_m << " m off the trail, turn "
                                       << beside.frame_turn_rad * 180.0 / std::numbers::pi << " deg, condition " << beside.condition);
   REQUIRE(beside.frame_views > 0);
   CHECK(beside.off_trail_m == doctest::Approx(0.15).epsilon(0.15));
   CHECK(std::abs(beside.frame_turn_rad + turned) < 0.2 * std::numbers::pi / 180.0);  // this run's turret 0 is the taught -2 degrees
   CHECK(beside.state != pipeline::RepeatState::Blocked);
-  const pipeline::RepeatStatus far = stand(0.45, reason);
+  const pipeline::RepeatStatus far = stand(0.45, framed, reason);
   MESSAGE("0.45 m beside: " << far.off_trail_m << " m off the trail: " << reason);
   CHECK(far.state == pipeline::RepeatState::Blocked);
   CHECK(reason.find("off the taught trail") != std::string::npos);
+  // Review H6 S20 #4: the gate passes the first frame_gap_min_views views
+  // unjudged, the first taken whole, so one tracker locked beside its marker
+  // can place the frame anywhere. Until then the hold judges where the
+  // traversal began (here where the odometry still stands), not the views.
+  const pipeline::RepeatStatus early = stand(0.45, 8, reason);
+  MESSAGE("0.45 m beside, " << early.frame_views << " views: " << early.off_trail_m << " m off the trail: " << reason);
+  REQUIRE(early.frame_views > 0);
+  CHECK(early.frame_views < pipeline::RepeatConfig{}.frame_gap_min_views);
+  CHECK(early.state != pipeline::RepeatState::Blocked);
+  CHECK(early.off_trail_m < 0.05);
 }
 
 TEST_CASE("repeater: a final gap follows the trail frame only where it agrees with the odometry anchored at the gap's start") {

@@ -83,8 +83,8 @@ struct InputConfig {
 // Repeating (repeat.*).
 struct RepeatKeys {
   // The robot is held (blocked, for good) when its odometry strays further
-  // than this from the taught trail; 0: never (the Repeater's default
-  // until its false holds at 7.5 Hz are found: repeater.hpp).
+  // than this from the taught trail; 0: never (the Repeater's default: its
+  // holds at 7.5 Hz are real drive-offs, not yet fixed: repeater.hpp).
   double max_off_trail_m = 0.0;
 };
 

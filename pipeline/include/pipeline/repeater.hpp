@@ -169,11 +169,17 @@ struct RepeatConfig {
   int frame_max_refused_in_row = 15;
   // Held for good when the odometry strays further than this from the
   // taught trail (0: never) over the last trail_back_m of it before the
-  // target (and a gap's whole trail). Off by default still: at 15 Hz the
-  // closed loops stay within 0.10 m (corridor) and 0.25 m (l_corner's
-  // door-b) now that the window is in metres (off_trail()), but at 7.5 Hz
-  // l_corner's door-a reaches 0.38 m (seed 1) and seed 2 was held at 0.46 m
-  // at the start (test_pipeline -tc='repeat: l_corner*'), cause not found.
+  // target (and a gap's whole trail); short of it the base goes no faster
+  // than it can stop from before the bound (servo.limits.max_trans_accel).
+  // The trail frame is judged only once frame_gap_min_views views placed it
+  // (from then on the gate refuses a view far from it); before, by where
+  // the traversal began, carried by the odometry: the first view is taken
+  // whole and ungated, and one tracker locked beside its marker put a right
+  // path 0.55 m off (review H6 S20 #4). Off by default still: at 7.5 Hz,
+  // seed 2, l_corner's door-a (test_pipeline -tc='repeat: l_corner*') the
+  // law drives the base 0.66 m off towards the first leg's via-points
+  // (review H6 #7), and with that damped the occluder makes a handoff 1.4 m
+  // early, which the hold reads as 1.06 m off (both held for good).
   double max_off_trail_m = 0.0;
   double trail_back_m = 1.0;
   double default_depth_m = 12.0;      // a marker without a depth estimate (too little parallax while teaching: far)
@@ -338,10 +344,6 @@ class Repeater {
   // The odometry's position in the taught sequence's frame; false before
   // the trail frame is placed for that sequence.
   bool taught_position(uint32_t sequence, cv::Point2d& at) const;
-  // Distance of the odometry from the taught trail from path step `from`
-  // (and trail_back_m before `around`) to just past `around`; negative when
-  // unknown.
-  double off_trail(std::size_t from, std::size_t around) const;
 
   const mapstore::Map& map_;
   CameraModel camera_;
@@ -414,6 +416,14 @@ class Repeater {
     int refused_in_row = 0;
   };
   TrailFrame frame_;
+  TrailFrame start_frame_;  // the robot where the traversal began, carried by the odometry
+  // The odometry's position in the taught sequence's frame by frame f; false
+  // unless f is placed for that sequence.
+  bool taught_position(const TrailFrame& f, uint32_t sequence, cv::Point2d& at) const;
+  // Distance of the odometry from the taught trail by frame f from path
+  // step `from` (and trail_back_m before `around`) to just past `around`;
+  // negative when unknown.
+  double off_trail(const TrailFrame& f, std::size_t from, std::size_t around) const;
   bool off_trail_hold_ = false;
   char off_trail_reason_[96] = "";
 
