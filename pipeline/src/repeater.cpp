@@ -32,6 +32,10 @@ cv::Point2d rotated(cv::Point2d v, double a) {
   return {c * v.x - s * v.y, s * v.x + c * v.y};
 }
 
+// Taught point p in this run's odometry, where taught point `from` lies at
+// `to` and this run's headings are the taught ones turned by `turn`.
+cv::Point2d placed(cv::Point2d to, cv::Point2d from, double turn, cv::Point2d p) { return to + rotated(p - from, turn); }
+
 double to_segment(cv::Point2d p, cv::Point2d a, cv::Point2d b) {
   const cv::Point2d ab = b - a;
   const double n2 = ab.dot(ab);
@@ -77,6 +81,18 @@ Repeater::Repeater(const mapstore::Map& map, const CameraModel& camera, RepeatCo
   motion_.resize(static_cast<std::size_t>(std::max(8.0, 4.0 * config_.stuck_window_s * 30.0)));
 }
 
+template <typename F>
+void Repeater::taught_points(std::size_t from, std::size_t to, F&& f) const {
+  for (std::size_t j = from + 1; j <= to && j < path_.steps.size(); ++j) {
+    const auto& step = path_.steps[j];
+    const auto* seq = map_.sequence(step.sequence);
+    if (seq != nullptr && step.edge < seq->trails.size())
+      for (const auto& p : seq->trails[step.edge]) f(p.x_m, p.y_m, p.turret_rad);
+    const auto& b = scene_at(j);
+    f(b.pose.x_m, b.pose.y_m, b.pose.turret_rad);
+  }
+}
+
 std::string Repeater::start(uint32_t current, const std::string& place) {
   stop();
   path_ = plan_path(map_, current, place);
@@ -104,11 +120,7 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   std::size_t longest = 0;
   for (const Leg& L : schedule_.legs) {
     std::size_t n = 0;
-    for (std::size_t j = L.from + 1; j <= L.to && j < path_.steps.size(); ++j) {
-      const auto& step = path_.steps[j];
-      const auto* seq = map_.sequence(step.sequence);
-      n += 1 + (seq != nullptr && step.edge < seq->trails.size() ? seq->trails[step.edge].size() : 0);
-    }
+    taught_points(L.from, L.to, [&n](double, double, double) { ++n; });
     longest = std::max(longest, n);
   }
   gap_path_.reserve(longest);
@@ -517,8 +529,8 @@ void Repeater::begin_replay(double budget_m, double turret_rad, double t_s, std:
   if (framed) {
     const auto& e = scene_at(L.to);
     const cv::Point2d end(e.pose.x_m, e.pose.y_m), from_a(a.pose.x_m, a.pose.y_m);
-    const cv::Point2d by_frame = frame_.odo + rotated(end - frame_.taught, frame_.turn);
-    const cv::Point2d anchored = cv::Point2d(odo_.x_m, odo_.y_m) + rotated(end - from_a, turret_rad - a.pose.turret_rad);
+    const cv::Point2d by_frame = placed(frame_.odo, frame_.taught, frame_.turn, end);
+    const cv::Point2d anchored = placed(cv::Point2d(odo_.x_m, odo_.y_m), from_a, turret_rad - a.pose.turret_rad, end);
     const double apart = cv::norm(by_frame - anchored);
     if (frame_.turn_count < config_.frame_gap_min_views || apart > config_.frame_gap_max_apart_m) {
       framed = false;
@@ -532,20 +544,12 @@ void Repeater::begin_replay(double budget_m, double turret_rad, double t_s, std:
   const double turn = framed ? frame_.turn : turret_rad - a.pose.turret_rad;
   const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
   const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
-  auto place = [&](double x, double y, double turret) {
-    const cv::Point2d p = to + rotated(cv::Point2d(x, y) - from, turn);
-    return cv::Point3d(p.x, p.y, turret + turn);
-  };
   // The taught trail of every step of the leg after from_step, each to its key scene.
   gap_path_.clear();
-  for (std::size_t j = from_step + 1; j <= L.to; ++j) {
-    const auto& step = path_.steps[j];
-    const auto* seq = map_.sequence(step.sequence);
-    if (seq != nullptr && step.edge < seq->trails.size())
-      for (const auto& p : seq->trails[step.edge]) gap_path_.push_back(place(p.x_m, p.y_m, p.turret_rad));
-    const auto& b = scene_at(j);
-    gap_path_.push_back(place(b.pose.x_m, b.pose.y_m, b.pose.turret_rad));
-  }
+  taught_points(from_step, L.to, [&](double x, double y, double turret) {
+    const cv::Point2d p = placed(to, from, turn, cv::Point2d(x, y));
+    gap_path_.emplace_back(p.x, p.y, turret + turn);
+  });
   const auto& b = scene_at(L.to);
   gap_next_ = 0;
   gap_start_s_ = t_s;
@@ -1044,8 +1048,8 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       // Not found while stopped: the leg's taught odometry is replayed to its
       // last key scene, where the next set is sought, while the open-loop
       // driving since a view last corrected the robot (blind_m_) stays within
-      // the gap bound. The
-      // first leg (the start is not known) and the goal's are never replayed.
+      // the gap bound. The first leg (the start is not known) and the goal's
+      // are never replayed.
       const double leg_m = path_.steps[L.to].metres - path_.steps[L.from].metres;
       const bool replayable = leg_ > 0 && leg_ + 1 < schedule_.legs.size() && L.to > L.from &&
                               blind_m_ + leg_m <= config_.gap_max_m;

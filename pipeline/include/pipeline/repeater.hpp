@@ -304,6 +304,10 @@ class Repeater {
   };
 
   const mapstore::KeyScene& scene_at(std::size_t step) const;
+  // Calls f(x, y, turret) at each taught point after path step `from` up to
+  // step `to`: each step's trail, then its key scene (a replay's trail).
+  template <typename F>
+  void taught_points(std::size_t from, std::size_t to, F&& f) const;
   const mapstore::Marker* stored(const mapstore::KeyScene& k, uint32_t id) const;
   void begin_leg(std::size_t leg, double t_s, bool while_moving);
   std::size_t next_servo_leg(std::size_t after) const;  // legs_.size() when none
