@@ -478,7 +478,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   mode_since_s_ = t_s;
   law_.reset();
   if (L.kind == Leg::Gap) {
-    begin_replay(config_.gap_max_m, odo_.turret_rad, t_s, L.from);
+    begin_replay(config_.gap_max_m, {odo_.x_m, odo_.y_m, odo_.turret_rad}, t_s, L.from);
     return;
   }
   // The view's offset from the key scene the new set starts at, while the
@@ -488,6 +488,7 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
     if (const auto* k = map_.key_scene(status_.target)) acquire_base_ = offset_from(*k);
   acquire_base_.known = false;  // a guess for the window's centre only
   acquire_turret_ = odo_.turret_rad;
+  reached_odo_ = {odo_.x_m, odo_.y_m, odo_.turret_rad};
   turning_ = false;
   for (auto& t : tracks_)
     if (!contains(L.markers, t.id)) t.live = t.wanted = false;
@@ -509,8 +510,10 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   }
 }
 
-void Repeater::begin_replay(double budget_m, double turret_rad, double t_s, std::size_t from_step) {
+void Repeater::begin_replay(double budget_m, cv::Point3d anchor, double t_s, std::size_t from_step) {
   const Leg& L = schedule_.legs[leg_];
+  const double turret_rad = anchor.z;
+  const cv::Point2d anchored_at(anchor.x, anchor.y);
   from_step = std::clamp(from_step, L.from, L.to);
   const auto& a = scene_at(from_step);
   // The gaps that end the path are placed by the trail frame once a view
@@ -530,7 +533,7 @@ void Repeater::begin_replay(double budget_m, double turret_rad, double t_s, std:
     const auto& e = scene_at(L.to);
     const cv::Point2d end(e.pose.x_m, e.pose.y_m), from_a(a.pose.x_m, a.pose.y_m);
     const cv::Point2d by_frame = placed(frame_.odo, frame_.taught, frame_.turn, end);
-    const cv::Point2d anchored = placed(cv::Point2d(odo_.x_m, odo_.y_m), from_a, turret_rad - a.pose.turret_rad, end);
+    const cv::Point2d anchored = placed(anchored_at, from_a, turret_rad - a.pose.turret_rad, end);
     const double apart = cv::norm(by_frame - anchored);
     if (frame_.turn_count < config_.frame_gap_min_views || apart > config_.frame_gap_max_apart_m) {
       framed = false;
@@ -543,7 +546,7 @@ void Repeater::begin_replay(double budget_m, double turret_rad, double t_s, std:
   }
   const double turn = framed ? frame_.turn : turret_rad - a.pose.turret_rad;
   const cv::Point2d from = framed ? frame_.taught : cv::Point2d(a.pose.x_m, a.pose.y_m);
-  const cv::Point2d to = framed ? frame_.odo : cv::Point2d(odo_.x_m, odo_.y_m);
+  const cv::Point2d to = framed ? frame_.odo : anchored_at;
   // The taught trail of every step of the leg after from_step, each to its key scene.
   gap_path_.clear();
   taught_points(from_step, L.to, [&](double x, double y, double turret) {
@@ -802,6 +805,7 @@ VelocityCommand Repeater::servo(double t_s) {
   if (anchoring_ && out.passed) {
     // At the leg's first key scene: its set is sought again from there.
     anchoring_ = false;
+    reached_odo_ = {odo_.x_m, odo_.y_m, odo_.turret_rad};
     target_ = L.to > L.from ? L.from + 1 : L.from;
     status_.target = scene_at(target_).id;
     law_.reset();
@@ -811,6 +815,7 @@ VelocityCommand Repeater::servo(double t_s) {
   }
   if (!at_leg_end && out.passed) {
     status_.key_scene = K.id;
+    reached_odo_ = {odo_.x_m, odo_.y_m, odo_.turret_rad};
     ++target_;
     status_.target = scene_at(target_).id;
     law_.reset();
@@ -1062,7 +1067,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       if (waited > config_.handoff_timeout_s && replayable) {
         // The turret as the leg began: the search may since have turned it
         // towards predictions its set never confirmed (review H6 #15).
-        begin_replay(config_.gap_max_m - blind_m_, acquire_turret_, t_s, L.from);
+        begin_replay(config_.gap_max_m - blind_m_, {odo_.x_m, odo_.y_m, acquire_turret_}, t_s, L.from);
         status_.reason = "next marker set not found: replaying its leg's taught odometry";
         break;
       }
@@ -1117,14 +1122,27 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       // the view or no longer matches: building_loop's leg 105 at key scene
       // 181 kept 3 of 4 in a line, stood 30 s and failed): the rest of the
       // leg is replayed by its taught odometry from the key scene last
-      // reached, anchored where the robot stands, within the open-loop bound,
-      // as a leg whose set is not found is; never the goal's, nor a gap
-      // stopped as stuck (it has no set to lose).
+      // reached, anchored where the robot stood there, within the open-loop
+      // bound, as a leg whose set is not found is; never the goal's, nor a
+      // gap stopped as stuck (it has no set to lose).
       const std::size_t last_reached = target_ > L.from ? std::min(target_, L.to) - 1 : L.from;
       const double rest_m = path_.steps[L.to].metres - path_.steps[last_reached].metres;
       if (t_s - mode_since_s_ > config_.handoff_timeout_s && L.kind == Leg::Servo && leg_ + 1 < schedule_.legs.size() &&
           L.to > last_reached && blind_m_ + rest_m <= config_.gap_max_m) {
-        begin_replay(config_.gap_max_m - blind_m_, odo_.turret_rad, t_s, last_reached);
+        begin_replay(config_.gap_max_m - blind_m_, reached_odo_, t_s, last_reached);
+        // The robot drove on from there before the set was lost: the replay
+        // joins the trail towards the target where the robot stands (the
+        // nearest point, or the one after it when the robot is past it)
+        // instead of driving that stretch again (review #1).
+        std::size_t first = 0;
+        taught_points(last_reached, last_reached + 1, [&first](double, double, double) { ++first; });
+        const cv::Point2d here(odo_.x_m, odo_.y_m);
+        auto at = [&](std::size_t j) { return cv::Point2d(gap_path_[j].x, gap_path_[j].y); };
+        std::size_t join = 0;
+        for (std::size_t j = 1; j < first && j < gap_path_.size(); ++j)
+          if (cv::norm(at(j) - here) < cv::norm(at(join) - here)) join = j;
+        if (join + 1 < gap_path_.size() && (here - at(join)).dot(at(join + 1) - at(join)) > 0) ++join;
+        gap_next_ = join;
         status_.reason = "markers lost: replaying the rest of the leg's taught odometry";
         ++status_.leg_replays;
         break;

@@ -354,7 +354,10 @@ TEST_CASE("repeater: a set lost mid-leg and not re-found is replayed by odometry
   // scene 4, the place. The set is found, then the view goes blank: after
   // handoff_timeout_s blocked the leg's rest (from key scene 1, where the
   // robot stands) and the gap are replayed to key scene 4; with a bound of
-  // 1 m the rest (1.2 m) is too far, and the robot stays.
+  // 1 m the rest (1.2 m) is too far, and the robot stays. And when the
+  // robot stands 0.3 m on from key scene 1 as the set is lost (the odometry
+  // moved after the leg began), the replay joins the trail there and still
+  // ends at key scene 4, not 0.3 m past it (review #1).
   mapstore::Map map;
   auto trail = [](double from) {
     return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
@@ -370,7 +373,7 @@ TEST_CASE("repeater: a set lost mid-leg and not re-found is replayed by odometry
   cv::Mat view = blank.clone();
   const mapstore::KeyScene first = key_scene(1, 0.0, 1);
   for (const auto& m : first.markers) paste(view, m, centre(m));
-  auto run = [&](double gap_max_m, double& furthest, std::string& reason) {
+  auto run = [&](double gap_max_m, double& furthest, std::string& reason, double on_m = 0.0) {
     pipeline::RepeatConfig config;
     config.gap_max_m = gap_max_m;
     pipeline::Repeater rep(map, cam, config);
@@ -382,6 +385,7 @@ TEST_CASE("repeater: a set lost mid-leg and not re-found is replayed by odometry
     double t = dt;
     rep.step(view, 1, odo, t);
     REQUIRE(rep.status().tracked == 4);
+    odo.x_m = on_m;
     furthest = 0.0;
     reason = "";
     for (int f = 2; f < 15 * 28 && rep.status().state != pipeline::RepeatState::Failed; ++f) {
@@ -405,6 +409,10 @@ TEST_CASE("repeater: a set lost mid-leg and not re-found is replayed by odometry
   CHECK(run(1.0, furthest, reason) == 0);
   MESSAGE("bound 1 m: furthest " << furthest << " m");
   CHECK(furthest < 0.01);
+  CHECK(run(pipeline::RepeatConfig{}.gap_max_m, furthest, reason, 0.3) == 1);
+  MESSAGE("lost 0.3 m on: furthest " << furthest << " m");
+  CHECK(furthest > 1.7);
+  CHECK(furthest < 1.85);
 }
 
 TEST_CASE("repeater: replaying a gap against a wall (the odometry stays put): stopped as stuck, not driven on") {

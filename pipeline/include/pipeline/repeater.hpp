@@ -337,9 +337,10 @@ class Repeater {
   VelocityCommand servo(double t_s);
   VelocityCommand replay(double t_s);
   // Replays the current leg's taught trail from path step from_step (every
-  // step after it), driving at most budget_m, turned by this run's turret
-  // there (`turret_rad`) against the taught one.
-  void begin_replay(double budget_m, double turret_rad, double t_s, std::size_t from_step);
+  // step after it), driving at most budget_m, anchored where the robot stood
+  // there in this run's odometry (`anchor`: x, y, turret) and turned by that
+  // turret against the taught one.
+  void begin_replay(double budget_m, cv::Point3d anchor, double t_s, std::size_t from_step);
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
   void fail(const char* reason);
   double speed_bound(std::size_t from, std::size_t to) const;
@@ -366,6 +367,7 @@ class Repeater {
   double handoff_started_s_ = 0.0;
   ViewShift acquire_base_;      // the view's offset when the leg began
   double acquire_turret_ = 0.0;  // the turret then
+  cv::Point3d reached_odo_;      // the odometry (x, y, turret) as the leg began or its last via-point was passed
   bool turning_ = false;
   double turret_goal_ = 0.0;
   bool handoff_while_moving_ = false;
