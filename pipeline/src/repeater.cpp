@@ -417,7 +417,13 @@ bool Repeater::stuck(const VelocityCommand& cmd, double t_s) {
   const MotionSample& old = motion_[motion_head_];
   if (t_s - old.t_s < 0.9 * config_.stuck_window_s) return false;
   const double commanded = now.commanded_m - old.commanded_m;
-  const double moved = cv::norm(now.at - old.at);
+  // The path the odometry drove, not its net displacement: reversing and
+  // going forward again ends near where it began while the base moved all
+  // along (the demo's mail-room repeat reversed 30 cm and was stopped as
+  // stuck, H2).
+  double moved = 0.0;
+  for (std::size_t i = 1; i < motion_count_; ++i)
+    moved += cv::norm(motion_[(motion_head_ + i) % cap].at - motion_[(motion_head_ + i - 1) % cap].at);
   return commanded > config_.stuck_min_m && moved < config_.stuck_fraction * commanded;
 }
 

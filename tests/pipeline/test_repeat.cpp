@@ -641,6 +641,38 @@ TEST_CASE("repeater: commanded to move while the odometry stays put: blocked wit
   CHECK(std::string(rep.status().reason).find("odometry does not") != std::string::npos);
 }
 
+TEST_CASE("repeater: the base reversing and going on again is moving, not stuck") {
+  // The odometry drives every metre commanded, 0.4 s back, 0.4 s forward:
+  // its net displacement over the stuck window stays near 0 while its path
+  // is as long as the translation commanded. The demo's reversal at the
+  // start of a repeat was stopped as stuck (H2); the base against a wall
+  // still is (the test above).
+  const mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  const mapstore::Map map = one_scene_map(k);
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "here") == "");
+  pipeline::OdometrySample odo;
+  const double dt = 1.0 / 15.0;
+  double t = dt, driven = 0.0, furthest = 0.0;
+  for (int f = 1; f < 15 * 8 && rep.status().state != pipeline::RepeatState::Failed; ++f, t += dt) {
+    const auto out = rep.step(view, static_cast<uint64_t>(f), odo, t);
+    if (out.command.hold) continue;
+    const double step = std::abs(out.command.trans_mps) * dt;
+    odo.x_m += (f / 6) % 2 == 0 ? -step : step;
+    driven += step;
+    furthest = std::max(furthest, std::abs(odo.x_m));
+    odo.steer_rad += out.command.steer_radps * dt;
+    odo.turret_rad += out.command.turret_radps * dt;
+  }
+  MESSAGE("driven " << driven << " m, at most " << furthest << " m from the start");
+  REQUIRE(driven > 2.0 * pipeline::RepeatConfig{}.stuck_min_m);
+  CHECK(furthest < 0.2 * driven);
+  CHECK(rep.status().stuck == 0);
+}
+
 TEST_CASE("repeater: the odometry strays from the taught trail while the view keeps its error: held, not driven on") {
   // A set whose image error no motion removes (review H6 #2: one that trades
   // a sideways step for a turn keeps its error small while the base drives

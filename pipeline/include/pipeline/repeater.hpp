@@ -115,8 +115,8 @@ struct RepeatConfig {
   double held_max_m = 0.15;
   double held_window_px = 8.0;
   double held_px_per_m = 150.0;
-  // Commanded but not moving: over this window, the odometry moved under
-  // stuck_fraction of the translation commanded (when that is over
+  // Commanded but not moving: over this window, the odometry's path was
+  // under stuck_fraction of the translation commanded (when that is over
   // stuck_min_m): blocked for stuck_hold_s; the traversal fails the
   // stuck_max_times'th time.
   double stuck_window_s = 2.0;
