@@ -51,6 +51,14 @@ void paste(cv::Mat& view, const mapstore::Marker& m, cv::Point2f at) {
   patch.copyTo(view(cv::Rect(cvRound(at.x) - 10, cvRound(at.y) - 10, 21, 21)));
 }
 
+// A grey view holding the key scene's markers 12 px right of where it
+// holds them: an image error the servo law keeps commanding against.
+cv::Mat shifted_view(const pipeline::CameraModel& cam, const mapstore::KeyScene& k) {
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  return view;
+}
+
 // One key scene of four markers, the place "here".
 mapstore::Map one_scene_map(const mapstore::KeyScene& k) {
   mapstore::Map map;
@@ -79,18 +87,19 @@ mapstore::Map gap_map() {
   return map;
 }
 
-// Key scenes 1..4, 0.6 m apart: 1 and 2 share no marker (a gap), 2 and 3
-// share theirs (a servo leg), 3 and 4 share none (a gap); the place "far"
-// is key scene 4.
-mapstore::Map gap_servo_gap_map() {
+// Key scenes 1..4, 0.6 m apart, the place "far" at 4: 2 and 3 hold the
+// markers from `middle` (shifted by `shift` px in the image), 4 the markers
+// from 21. With middle 11: 1 -> 2 a gap, 2 -> 3 a servo leg, 3 -> 4 a gap;
+// with middle 1: a servo leg 1 -> 3, then a gap.
+mapstore::Map four_scene_map(uint32_t middle, float shift = 0.0f) {
   mapstore::Map map;
   auto trail = [](double from) {
     return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
                            {(from + 0.4) / 0.3, static_cast<float>(from + 0.4), 0.0f, 0.0f, 0.0f}};
   };
   REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
-  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 11), true, trail(0.0)) == "");
-  REQUIRE(map.add_key_scene(key_scene(3, 1.2, 11), true, trail(0.6)) == "");
+  REQUIRE(map.add_key_scene(key_scene(2, 0.6, middle, shift), true, trail(0.0)) == "");
+  REQUIRE(map.add_key_scene(key_scene(3, 1.2, middle, shift), true, trail(0.6)) == "");
   REQUIRE(map.add_key_scene(key_scene(4, 1.8, 21), true, trail(1.2)) == "");
   REQUIRE(map.put_place({"far", 4}) == "");
   return map;
@@ -263,7 +272,7 @@ TEST_CASE("repeater: a leg whose set is not found after stopping is replayed by 
   // handoff_timeout_s, then the gap 3 -> 4, and the robot stops at key
   // scene 4 to seek the goal's markers; it never drives open-loop further
   // than gap_max_m since the last servoed set.
-  const mapstore::Map map = gap_servo_gap_map();
+  const mapstore::Map map = four_scene_map(11);
   pipeline::CameraModel cam;
   const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
   auto run = [&](double gap_max_m, double& furthest, double& driven, std::string& outcome) {
@@ -311,16 +320,7 @@ TEST_CASE("repeater: a replayed leg keeps the heading the leg began with, not th
   // after handoff_timeout_s the leg is replayed. Its trail must keep the
   // direction the leg began with: rotated by the unconfirmed correction
   // (0.6 rad), the leg and the gap after it end 0.64 m sideways.
-  mapstore::Map map;
-  auto trail = [](double from) {
-    return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
-                           {(from + 0.4) / 0.3, static_cast<float>(from + 0.4), 0.0f, 0.0f, 0.0f}};
-  };
-  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
-  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 11, -600.0f), true, trail(0.0)) == "");
-  REQUIRE(map.add_key_scene(key_scene(3, 1.2, 11, -600.0f), true, trail(0.6)) == "");
-  REQUIRE(map.add_key_scene(key_scene(4, 1.8, 21), true, trail(1.2)) == "");
-  REQUIRE(map.put_place({"far", 4}) == "");
+  const mapstore::Map map = four_scene_map(11, -600.0f);
   pipeline::CameraModel cam;
   const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
   pipeline::Repeater rep(map, cam);
@@ -358,16 +358,7 @@ TEST_CASE("repeater: a set lost mid-leg and not re-found is replayed by odometry
   // robot stands 0.3 m on from key scene 1 as the set is lost (the odometry
   // moved after the leg began), the replay joins the trail there and still
   // ends at key scene 4, not 0.3 m past it (review #1).
-  mapstore::Map map;
-  auto trail = [](double from) {
-    return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
-                           {(from + 0.4) / 0.3, static_cast<float>(from + 0.4), 0.0f, 0.0f, 0.0f}};
-  };
-  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
-  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 1), true, trail(0.0)) == "");
-  REQUIRE(map.add_key_scene(key_scene(3, 1.2, 1), true, trail(0.6)) == "");
-  REQUIRE(map.add_key_scene(key_scene(4, 1.8, 21), true, trail(1.2)) == "");
-  REQUIRE(map.put_place({"far", 4}) == "");
+  const mapstore::Map map = four_scene_map(1);
   pipeline::CameraModel cam;
   const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
   cv::Mat view = blank.clone();
@@ -605,8 +596,7 @@ TEST_CASE("repeater: commanded to move while the odometry stays put: blocked wit
   const mapstore::KeyScene k = key_scene(1, 0.0, 1);
   const mapstore::Map map = one_scene_map(k);
   pipeline::CameraModel cam;
-  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  cv::Mat view = shifted_view(cam, k);
   pipeline::RepeatConfig config;
   pipeline::Repeater rep(map, cam, config);
   REQUIRE(rep.start(1, "here") == "");
@@ -650,8 +640,7 @@ TEST_CASE("repeater: the base reversing and going on again is moving, not stuck"
   const mapstore::KeyScene k = key_scene(1, 0.0, 1);
   const mapstore::Map map = one_scene_map(k);
   pipeline::CameraModel cam;
-  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  cv::Mat view = shifted_view(cam, k);
   pipeline::Repeater rep(map, cam);
   REQUIRE(rep.start(1, "here") == "");
   pipeline::OdometrySample odo;
@@ -681,8 +670,7 @@ TEST_CASE("repeater: the odometry strays from the taught trail while the view ke
   const mapstore::KeyScene k = key_scene(1, 0.0, 1);
   const mapstore::Map map = one_scene_map(k);
   pipeline::CameraModel cam;
-  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  cv::Mat view = shifted_view(cam, k);
   struct Drive {
     double end_m = 0.0, held_at_m = -1.0;
     bool moved_after_hold = false;
@@ -737,8 +725,7 @@ TEST_CASE("repeater: short of the off-trail bound the base slows so that it stop
   REQUIRE(map.add_key_scene(k, true, trail) == "");
   REQUIRE(map.put_place({"end", 2}) == "");
   pipeline::CameraModel cam;
-  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  for (const auto& m : k.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  cv::Mat view = shifted_view(cam, k);
   pipeline::RepeatConfig config;
   config.servo.gain = 1.4;
   config.servo.final_phase_px = 5.0;
@@ -996,8 +983,7 @@ TEST_CASE("repeater: a target taught a few centimetres on is a turn on the spot:
     REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
     REQUIRE(map.add_key_scene(key_scene(2, apart_m, 1), true, {}) == "");
     REQUIRE(map.put_place({"there", 2}) == "");
-    cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-    for (const auto& m : map.key_scenes[1].markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+    cv::Mat view = shifted_view(cam, map.key_scenes[1]);
     pipeline::RepeatConfig config;
     config.on_the_spot_m = on_the_spot_m;
     pipeline::Repeater rep(map, cam, config);

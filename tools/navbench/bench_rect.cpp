@@ -375,24 +375,18 @@ int run(const Options& opt, bool json) {
   // The assembly's work on each whole grey frame, and the frames its budget cut.
   std::vector<double> pairings;
   int frames_cut = 0;
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> false_list(nullptr, &std::fclose);
-  if (!opt.dump_false.empty()) {
-    std::filesystem::create_directories(opt.dump_false);
-    false_list.reset(std::fopen((opt.dump_false + "/false.txt").c_str(), "w"));
-    if (!false_list) {
-      std::fprintf(stderr, "navbench rect: cannot write in %s\n", opt.dump_false.c_str());
-      return 1;
-    }
-  }
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> missed_list(nullptr, &std::fclose);
-  if (!opt.dump_missed.empty()) {
-    std::filesystem::create_directories(opt.dump_missed);
-    missed_list.reset(std::fopen((opt.dump_missed + "/missed.txt").c_str(), "w"));
-    if (!missed_list) {
-      std::fprintf(stderr, "navbench rect: cannot write in %s\n", opt.dump_missed.c_str());
-      return 1;
-    }
-  }
+  // A dump's list in its folder; no folder asked, no list.
+  using List = std::unique_ptr<std::FILE, int (*)(std::FILE*)>;
+  auto open_list = [](const std::string& dir, const char* name, List& list) {
+    if (dir.empty()) return true;
+    std::filesystem::create_directories(dir);
+    list.reset(std::fopen((dir + "/" + name).c_str(), "w"));
+    if (!list) std::fprintf(stderr, "navbench rect: cannot write in %s\n", dir.c_str());
+    return list != nullptr;
+  };
+  List false_list(nullptr, &std::fclose), missed_list(nullptr, &std::fclose);
+  if (!open_list(opt.dump_false, "false.txt", false_list) || !open_list(opt.dump_missed, "missed.txt", missed_list))
+    return 1;
   for (std::size_t index = 0; index < set.size(); ++index) {
     const auto& f = set[index];
     int64_t t0 = rt::now_ns(), c0 = cpu_ns();
