@@ -135,11 +135,13 @@ TEST_CASE("navmap teach killed with SIGKILL 100 times: every key scene reported 
 
   // One whole run first: it must finish, and it times a run on this machine
   // (now, under this load), so that the timed kills spread over a run.
+  // --confirm never: re-teaching the recording onto its own map proposes
+  // convergences, and a run from a terminal must not stop to ask them.
   int whole_ms = 0;
   {
     const auto start = std::chrono::steady_clock::now();
     testutil::ChildProcess teach(testutil::bin("navmap"), {"teach", "--sequence", rec, "--camera", camera, "--out",
-                                                           dir.file("whole.navmap"), "--quiet"});
+                                                           dir.file("whole.navmap"), "--confirm", "never", "--quiet"});
     REQUIRE_MESSAGE(teach.wait(60000) == 0, teach.err());
     whole_ms = static_cast<int>(std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - start).count());
     REQUIRE(!durable_ids(teach.out()).empty());
@@ -162,7 +164,8 @@ TEST_CASE("navmap teach killed with SIGKILL 100 times: every key scene reported 
     INFO("iteration " << i << " (seed " << kSeed << "): kill " << (by_line ? "after durable line " : "at ms ")
                       << (by_line ? after_lines : kill_ms));
     testutil::ChildProcess teach(testutil::bin("navmap"),
-                                 {"teach", "--sequence", rec, "--camera", camera, "--out", map_path, "--quiet"});
+                                 {"teach", "--sequence", rec, "--camera", camera, "--out", map_path, "--confirm", "never",
+                                  "--quiet"});
     const auto start = std::chrono::steady_clock::now();
     if (by_line) {
       // Just after the after_lines-th key scene of this run became durable.

@@ -8,3 +8,6 @@ target_sources(test_map_store PRIVATE test_navmap_png.cpp)
 target_link_libraries(test_map_store PRIVATE navmap_sheet opencv_imgcodecs)
 # navmap teach reads the shipped calibration.
 target_compile_definitions(test_map_store PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# teach --confirm FILE: the decisions' reader, and navmap teaching with them.
+target_sources(test_map_store PRIVATE test_navmap_confirm.cpp)
+target_link_libraries(test_map_store PRIVATE navmap_confirm util)

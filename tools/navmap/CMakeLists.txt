@@ -14,3 +14,7 @@ target_link_libraries(navmap PRIVATE navd_pipeline)
 # teach: offline teaching through navd's own Teacher and journal.
 target_sources(navmap PRIVATE teach.cpp)
 target_link_libraries(navmap PRIVATE navd_pipeline)
+# teach --confirm FILE: the operator's decisions, a library of its own so the tests can read files with it.
+add_library(navmap_confirm STATIC confirm_file.cpp)
+target_include_directories(navmap_confirm PUBLIC .)
+target_link_libraries(navmap PRIVATE navmap_confirm)

@@ -18,9 +18,13 @@
 #include <map>
 #include <thread>
 
+#include <unistd.h>
+
 #include "pipeline/camera_model.hpp"
 #include "pipeline/map_journal.hpp"
 #include "pipeline/teacher.hpp"
+
+#include "confirm_file.hpp"
 
 namespace navmap {
 namespace {
@@ -92,9 +96,23 @@ bool list_images(const fs::path& dir, std::vector<fs::path>& out) {
   return true;
 }
 
-bool parse_confirm(const std::vector<std::string>& v, std::optional<double>& score) {
+// Who answers the builder's proposals (the paper's oracle).
+struct Oracle {
+  enum class Kind { Never, Score, File, Ask } kind = Kind::Never;
+  Decisions decisions;  // Kind::File
+};
+
+// --confirm: never, always, score S, or a file of decisions, which is read
+// and checked against the recording's images here, before the map is opened.
+bool parse_confirm(const std::vector<std::string>& v, const std::vector<std::string>& images, Oracle& oracle,
+                   std::optional<double>& score) {
+  if (v.empty()) {
+    oracle.kind = isatty(STDIN_FILENO) ? Oracle::Kind::Ask : Oracle::Kind::Never;
+    return true;
+  }
   if (v.size() == 1 && v[0] == "never") return true;
   if (v.size() == 1 && v[0] == "always") {
+    oracle.kind = Oracle::Kind::Score;
     score = 0.0;
     return true;
   }
@@ -103,13 +121,36 @@ bool parse_confirm(const std::vector<std::string>& v, std::optional<double>& sco
       std::size_t used = 0;
       const double s = std::stod(v[1], &used);
       if (used == v[1].size() && s >= 0.0 && s <= 1.0) {
+        oracle.kind = Oracle::Kind::Score;
         score = s;
         return true;
       }
     } catch (const std::exception&) {
     }
   }
-  return fail("--confirm takes never, always, or score S with S in 0..1");
+  if (v.size() != 1 || v[0] == "score")
+    return fail("--confirm takes never, always, score S with S in 0..1, or a file of decisions");
+  std::ifstream in(v[0]);
+  if (!in) return fail(v[0] + ": cannot be read (--confirm FILE: the operator's decisions)");
+  const auto is_frame = [&](const std::string& name) { return std::binary_search(images.begin(), images.end(), name); };
+  if (const std::string e = read_decisions(in, v[0], is_frame, oracle.decisions); !e.empty()) return fail(e);
+  oracle.kind = Oracle::Kind::File;
+  return true;
+}
+
+// The operator at the terminal: yes or no, asked again until it is one.
+// End of input answers no to this and every later question.
+bool ask(const std::string& question) {
+  for (;;) {
+    std::cerr << question << "\naccept? [y/n] " << std::flush;
+    std::string answer;
+    if (!std::getline(std::cin, answer)) {
+      std::cerr << "(end of input: rejected)\n";
+      return false;
+    }
+    if (answer == "y" || answer == "yes") return true;
+    if (answer == "n" || answer == "no") return false;
+  }
 }
 
 // Key scenes recorded together, durable once the journal reaches the ticket
@@ -157,8 +198,10 @@ CLI::App* add_teach_command(CLI::App& app, TeachOptions& o) {
   cmd->add_option("--camera", o.camera, "Calibration YAML (CONTRACTS.md, \"Camera calibration\")")->required();
   cmd->add_option("--out", o.out, "Map file: created, or continued when it exists")->required();
   cmd->add_option("--confirm", o.confirm,
-                  "The oracle without an operator: never (default: nothing merges), always (every proposed "
-                  "convergence merges), or score S (proposals scoring S or more merge)")
+                  "Who answers a proposed convergence: FILE (the operator's decisions, one a line: 'accept|reject "
+                  "FRAME KEY_SCENE', as each proposal is printed; any other proposal is rejected), never (nothing "
+                  "merges), always (every proposal merges), or score S (proposals scoring S or more merge). "
+                  "Default: asked on the terminal when standard input is one, else never")
       ->expected(1, 2);
   cmd->add_flag("--quiet", o.quiet, "No progress bar");
   return cmd;
@@ -166,7 +209,6 @@ CLI::App* add_teach_command(CLI::App& app, TeachOptions& o) {
 
 int teach(const TeachOptions& o) {
   pipeline::TeacherConfig config;
-  if (!parse_confirm(o.confirm, config.teach.auto_confirm_score)) return 1;
   auto camera = pipeline::load_camera(o.camera);
   if (!camera) return fail(camera.error().message), 1;
   const fs::path dir(o.sequence);
@@ -184,6 +226,11 @@ int teach(const TeachOptions& o) {
     if (pose == poses.end()) return fail(o.sequence + ": " + name + " has no line in poses.jsonl"), 1;
     frames.emplace_back(std::move(name), &pose->second);
   }
+  std::vector<std::string> names;  // in name order, as the images
+  for (const auto& f : frames) names.push_back(f.first);
+  std::sort(names.begin(), names.end());
+  Oracle oracle;
+  if (!parse_confirm(o.confirm, names, oracle, config.teach.auto_confirm_score)) return 1;
 
   mapstore::Map map;
   std::string note;
@@ -200,10 +247,56 @@ int teach(const TeachOptions& o) {
   pipeline::JournalSink sink(journal);
   pipeline::Teacher teacher(map, &sink, *camera, config);
   DurableReport report;
-  const auto after = [&](const pipeline::TeachStep& s) {
+  const auto durable = [&](const pipeline::TeachStep& s) {
     // Once the journal refused an edit nothing after it reaches the file.
     if (!sink.stalled()) report.add(sink.last_ticket(), s.recorded);
     report.flush(journal.durable());
+  };
+  // A proposal stays open until the next scene change (navd's operator may
+  // answer any time until then); here it is answered, or listed, at once.
+  uint32_t answered = 0;
+  // Key scenes of earlier sessions: their odometry began elsewhere, so the
+  // distance between the two poses means nothing.
+  uint32_t first_taught = 1;
+  for (const auto& k : map.key_scenes) first_taught = std::max(first_taught, k.id + 1);
+  const auto after = [&](const pipeline::TeachStep& s) {
+    durable(s);
+    if (!s.proposal || s.proposal->viewed == answered) return;
+    const pipeline::Proposal p = *s.proposal;
+    answered = p.viewed;
+    const mapstore::KeyScene& viewed = *teacher.map().key_scene(p.viewed);
+    const mapstore::KeyScene& candidate = *teacher.map().key_scene(p.candidate);
+    char apart[64] = "taught in an earlier session";
+    if (p.candidate >= first_taught)
+      std::snprintf(apart, sizeof apart, "%.1f m apart by odometry",
+                    std::hypot(viewed.pose.x_m - candidate.pose.x_m, viewed.pose.y_m - candidate.pose.y_m));
+    char about[256];
+    std::snprintf(about, sizeof about, "key scene %u looks like key scene %u (%s), score %.2f, %s", p.viewed,
+                  p.candidate, candidate.frame.file.empty() ? "no image" : candidate.frame.file.c_str(),
+                  static_cast<double>(p.score), apart);
+    const auto line = [&](bool accept) { return decision_line(accept, viewed.frame.file, p.candidate, about); };
+    if (!o.quiet) std::fputc('\n', stderr);
+    bool accept = false;
+    switch (oracle.kind) {
+      case Oracle::Kind::Never:
+      case Oracle::Kind::Score:
+        std::cerr << "navmap teach: proposal, not merged: " << line(false) << "\n";
+        return;
+      case Oracle::Kind::File:
+        if (const Decision* d = oracle.decisions.take(viewed.frame.file, p.candidate)) {
+          accept = d->accept;
+          std::cerr << "navmap teach: " << oracle.decisions.path << ": line " << d->line << ": " << line(accept) << "\n";
+        } else {
+          std::cerr << "navmap teach: proposal not in " << oracle.decisions.path << ", rejected: " << line(false)
+                    << "\n";
+        }
+        break;
+      case Oracle::Kind::Ask:
+        accept = ask("navmap teach: " + std::string(about) + "; its image: " + (dir / viewed.frame.file).string());
+        std::cerr << "navmap teach: " << line(accept) << "\n";
+        break;
+    }
+    durable(accept ? teacher.confirm() : teacher.reject());
   };
 
   cv::Mat grey;
@@ -275,7 +368,15 @@ int teach(const TeachOptions& o) {
                route_m > 0 ? static_cast<double>(n) / route_m : 0.0,
                n > 0 ? static_cast<double>(markers) / static_cast<double>(n) : 0.0, map.sequences.size(),
                map.locations.size(), map.places.size());
-  return 0;
+  // A decision no proposal met: the operator meant something this run did
+  // not ask (an earlier decision changed what followed, or a typing error).
+  for (const Decision& d : oracle.decisions.lines)
+    if (!d.used) {
+      fail(oracle.decisions.path + ": line " + std::to_string(d.line) + ": no proposal of key scene " +
+           std::to_string(d.candidate) + " for " + d.frame + " came up; " + o.out + " was taught without it");
+      status = 1;
+    }
+  return status;
 }
 
 }  // namespace navmap
