@@ -102,7 +102,7 @@ TEST_CASE("camera model: a tilted camera's horizon maps to level y = 0") {
 
 TEST_CASE("camera model: the shipped calibration loads; bad files are errors that name the file and the key") {
   auto shipped = pipeline::load_camera(std::string(NAVD_SOURCE_DIR) + "/tools/nomad-sim/cameras/nomad-camera.yaml");
-  REQUIRE_MESSAGE(shipped.ok(), shipped.error().message);
+  REQUIRE_MESSAGE(shipped.ok(), (shipped.ok() ? std::string() : shipped.error().message));
   CHECK(shipped->K(0, 0) == 520.0);
   CHECK(shipped->width == 640);
   CHECK(shipped->mount_height_m == doctest::Approx(1.05));

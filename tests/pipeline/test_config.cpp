@@ -31,7 +31,7 @@ pipeline::NavdConfig loaded(const std::string& body) {
   const std::string path = write_yaml(body);
   auto r = pipeline::load_config(path);
   unlink(path.c_str());
-  REQUIRE_MESSAGE(r.ok(), r.error().message);
+  REQUIRE_MESSAGE(r.ok(), (r.ok() ? std::string() : r.error().message));
   return *r;
 }
 
@@ -39,7 +39,7 @@ pipeline::NavdConfig loaded(const std::string& body) {
 
 TEST_CASE("the shipped systemd/navd.yaml is valid and matches the defaults") {
   auto r = pipeline::load_config(std::string(NAVD_SOURCE_DIR) + "/systemd/navd.yaml");
-  REQUIRE_MESSAGE(r.ok(), r.error().message);
+  REQUIRE_MESSAGE(r.ok(), (r.ok() ? std::string() : r.error().message));
   const auto d = pipeline::default_config();
   CHECK(r->camera.source == d.camera.source);
   CHECK(r->tracking.rate_hz == d.tracking.rate_hz);
@@ -194,7 +194,7 @@ TEST_CASE("operator input: paths, key codes by number or name, axes; conflicts r
   const auto d = pipeline::default_config();
   CHECK_FALSE(d.input.enabled());  // no device configured: no input is read
   auto shipped = pipeline::load_config(std::string(NAVD_SOURCE_DIR) + "/systemd/navd.yaml");
-  REQUIRE_MESSAGE(shipped.ok(), shipped.error().message);
+  REQUIRE_MESSAGE(shipped.ok(), (shipped.ok() ? std::string() : shipped.error().message));
   CHECK(shipped->input.map.stop == d.input.map.stop);
   CHECK(shipped->input.map.deadman == d.input.map.deadman);
   CHECK(shipped->input.map.trans.code == d.input.map.trans.code);

@@ -703,7 +703,7 @@ TEST_CASE("open: mode 0660, the group when it exists, a missing parent made, a m
   {
     ctl::ControlServer s;
     const auto opened = s.open(sock, "nogroup");
-    REQUIRE_MESSAGE(opened.ok(), opened.error().message);
+    REQUIRE_MESSAGE(opened.ok(), (opened.ok() ? std::string() : opened.error().message));
     struct stat st {};
     REQUIRE(stat(sock.c_str(), &st) == 0);
     CHECK(S_ISSOCK(st.st_mode));

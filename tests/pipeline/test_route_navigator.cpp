@@ -118,7 +118,7 @@ TEST_CASE("route navigator: teach down the corridor, mark, stop; the file holds 
   std::size_t taught = 0;
   {
     auto nav = pipeline::RouteNavigator::open(config, recovery);
-    REQUIRE_MESSAGE(nav.ok(), nav.error().message);
+    REQUIRE_MESSAGE(nav.ok(), (nav.ok() ? std::string() : nav.error().message));
     CHECK(recovery.empty());
     pipeline::RouteNavigator& n = **nav;
     CHECK(status_of(n).mode == NavigatorStatus::Idle);

@@ -35,6 +35,14 @@ cv::Scalar marker_colour(mapstore::MarkerKind k) {
   return {255, 255, 255};
 }
 
+// "S12", "p7": appended, not `prefix + std::to_string(n)`, whose insert at
+// the front GCC 12 reads as an overlapping copy (-Wrestrict).
+std::string numbered(const char* prefix, uint32_t n) {
+  std::string s = prefix;
+  s += std::to_string(n);
+  return s;
+}
+
 const char* marker_letter(mapstore::MarkerKind k) {
   switch (k) {
     case mapstore::MarkerKind::SsdPatch: return "p";
@@ -170,14 +178,13 @@ void draw_tile(cv::Mat& sheet, const mapstore::Map& map, const mapstore::KeyScen
   }
   for (std::size_t i = 0; i < k.markers.size(); ++i) {
     const auto& m = k.markers[i];
-    marker_label(sheet, std::string(marker_letter(m.kind)) + std::to_string(m.id), boxes[i], marker_colour(m.kind), im,
-                 t.labels);
+    marker_label(sheet, numbered(marker_letter(m.kind), m.id), boxes[i], marker_colour(m.kind), im, t.labels);
   }
   // Caption: the row's sequence (a key scene recorded before a split sits
   // in the part its row shows).
   const int y0 = im.y + im.height + kCaptionLine - 2;
   char line[160];
-  const std::string seq = t.sequence == 0 ? "no sequence" : "S" + std::to_string(t.sequence);
+  const std::string seq = t.sequence == 0 ? "no sequence" : numbered("S", t.sequence);
   std::snprintf(line, sizeof line, "k%u  %s  %s%s", k.id, seq.c_str(), mapstore::name(k.reason),
                 k.servoable ? "" : "  (not servoable)");
   text(sheet, line, {im.x, y0}, kInk, kCaptionScale, 1);
@@ -258,7 +265,7 @@ ContactSheet contact_sheet(const mapstore::Map& map, const ContactSheetOptions& 
   for (std::size_t r = 0; r < rows.size(); ++r) {
     const Row& row = rows[r];
     const int y = kHeaderHeight + kMargin + static_cast<int>(r) * pitch_y + kFrame;
-    std::string label = row.sequence == 0 ? "none" : "S" + std::to_string(row.sequence);
+    std::string label = row.sequence == 0 ? "none" : numbered("S", row.sequence);
     text(out.image, label, {kMargin, y + 26}, row.continuation ? kFaint : kInk, 0.8, 2);
     if (row.continuation) text(out.image, "cont.", {kMargin, y + 46}, kFaint);
     for (std::size_t i = 0; i < row.key_scenes.size(); ++i) {
