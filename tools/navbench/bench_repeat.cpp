@@ -5,6 +5,7 @@
 // drift. Final errors against the true camera pose of the place's key scene
 // while teaching; a trajectory plot on request. --chain repeats as the demo
 // does: every place in the order marked, each from where the last ended.
+// --map/--marks repeat on a map taught elsewhere (navd's, in the demo).
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -36,6 +37,9 @@ struct Options {
   std::string route;  // the route taught (default the world's first)
   bool trace = false;
   bool chain = false;
+  bool teach_grey = false;
+  std::string map;    // repeat on this map instead of teaching one
+  std::string marks;  // with --map: the places' true poses
   int jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 };
 
@@ -85,6 +89,7 @@ int run(const Options& opt, bool json) {
   config.camera = *cam;
   config.camera_hz = opt.camera_hz;
   config.odometry_prior = !opt.no_odometry_prior;
+  config.teach_grey = opt.teach_grey;
   if (opt.trace) config.trace = stderr;
   auto chosen = std::find_if(world->routes.begin(), world->routes.end(),
                              [&](const sim::Route& r) { return opt.route.empty() || r.name == opt.route; });
@@ -93,10 +98,10 @@ int run(const Options& opt, bool json) {
     return 1;
   }
   const sim::Route& route = *chosen;
-  std::fprintf(stderr, "navbench repeat: teaching %s route %s\n", world->name.c_str(), route.name.c_str());
-  const Taught taught = teach_route(*world, route, config);
+  if (opt.map.empty()) std::fprintf(stderr, "navbench repeat: teaching %s route %s\n", world->name.c_str(), route.name.c_str());
+  const Taught taught = opt.map.empty() ? teach_route(*world, route, config) : taught_elsewhere(opt.map, opt.marks, route, config);
   if (!taught.error.empty()) {
-    std::fprintf(stderr, "navbench repeat: teaching: %s\n", taught.error.c_str());
+    std::fprintf(stderr, "navbench repeat: %s: %s\n", opt.map.empty() ? "teaching" : "--map", taught.error.c_str());
     return 1;
   }
   const std::string snapshot = (std::filesystem::temp_directory_path() / ("navbench-repeat-" + world->name + ".map")).string();
@@ -190,7 +195,9 @@ int run(const Options& opt, bool json) {
     err_deg.push_back(r.err_deg);
   }
   Report rep("repeat: " + world->name + " (" + route.name + "), " + std::to_string(opt.seeds) + " seeds" +
-             (opt.chain ? ", chained from the route's start, no faults" : opt.no_faults ? "" : ", faults on even seeds"));
+             (opt.map.empty() ? "" : ", on " + opt.map) +
+             (opt.chain ? opt.map.empty() ? ", chained from the route's start, no faults" : ", chained from the last mark, no faults"
+              : opt.no_faults ? "" : ", faults on even seeds"));
   rep.add("runs", opt.seeds);
   rep.add("goals", static_cast<double>(runs.size()));
   rep.add("goals_reached", reached);
@@ -264,6 +271,17 @@ Runner add_repeat(CLI::App& sub) {
   sub.add_flag("--chain", opt->chain,
                "as the demo: from the route's start, every place in the order marked, each repeat from where the "
                "last came to rest (one run per seed, no perturbation or faults; --place is ignored)");
+  auto map = sub.add_option("--map", opt->map,
+                             "repeat on this map (e.g. the one navd taught in the demo) instead of teaching the route; "
+                             "the route still sets the start and time limits")
+                 ->check(CLI::ExistingFile);
+  sub.add_option("--marks", opt->marks,
+                 "with --map: the places' true poses (nomad-sim --marks-out); --chain then starts at the last mark")
+      ->check(CLI::ExistingFile)
+      ->needs(map);
+  map->needs("--marks");
+  sub.add_flag("--teach-grey", opt->teach_grey,
+               "teach on grey frames only (no colour markers), as navd with a grey camera (the demo's) does");
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
   sub.add_flag("--no-odometry-prior", opt->no_odometry_prior,
                "predict from tracked markers only, not from the last fix carried by odometry across gaps");

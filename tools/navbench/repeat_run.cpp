@@ -4,12 +4,18 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cerrno>
 #include <cstring>
 #include <ctime>
+#include <fstream>
 #include <numbers>
 #include <random>
 
+#include <nlohmann/json.hpp>
+
+#include "camera.hpp"
 #include "guide.hpp"
+#include "map_store/map_file.hpp"
 #include "pipeline/navigator.hpp"
 #include "pipeline/predictor.hpp"
 #include "sim_loop.hpp"
@@ -114,7 +120,7 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
       if (have_odom) out.odometry_m += std::hypot(o.x_m - last_x, o.y_m - last_y);
       last_x = o.x_m, last_y = o.y_m, have_odom = true;
       const StepStart began;
-      const pipeline::TeachStep& step = teacher.step(loop.grey(), loop.bgr(), f);
+      const pipeline::TeachStep& step = teacher.step(loop.grey(), config.teach_grey ? cv::Mat() : loop.bgr(), f);
       note_step(config, began);
       if (config.teach_stages) config.teach_stages->push_back(step.times);
       truth_at[f.seq] = floor_pose(loop.frame_truth());
@@ -137,6 +143,7 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
   if (!done) out.error = "the guide did not finish the route in " + std::to_string(limit_s) + " s";
   out.map = teacher.map();
   out.route_m = route.length_m();
+  out.start_x_m = route.start_x, out.start_y_m = route.start_y, out.start_heading_rad = route.start_heading_rad;
   if (!out.map.key_scenes.empty()) out.start_key_scene = out.map.key_scenes.front().id;
   for (const auto& p : out.map.places) {
     const auto* k = out.map.key_scene(p.key_scene);
@@ -144,6 +151,60 @@ Taught teach_route(const sim::World& world, const sim::Route& route, const LoopC
     auto it = truth_at.find(k->frame.seq);
     if (it != truth_at.end()) out.places[p.name] = it->second;
   }
+  return out;
+}
+
+Taught taught_elsewhere(const std::string& map_path, const std::string& marks_path, const sim::Route& route,
+                        const LoopConfig& config) {
+  Taught out;
+  out.route_m = route.length_m();
+  mapstore::ReadReport report;
+  if (const auto s = mapstore::read_map(map_path, out.map, report); !s.ok()) {
+    out.error = s.message;
+    return out;
+  }
+  if (!out.map.key_scenes.empty()) out.start_key_scene = out.map.key_scenes.front().id;
+  std::ifstream in(marks_path);
+  if (!in) {
+    out.error = marks_path + ": " + std::strerror(errno);
+    return out;
+  }
+  std::string line, last;
+  double last_steer = 0.0;
+  for (int n = 1; std::getline(in, line); ++n) {
+    if (line.empty()) continue;
+    const auto j = nlohmann::json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.is_object() || !j.contains("place") || !j["place"].is_string() ||
+        !j.value("x", nlohmann::json()).is_number() || !j.value("y", nlohmann::json()).is_number() ||
+        !j.value("steer", nlohmann::json()).is_number() || !j.value("turret", nlohmann::json()).is_number()) {
+      out.error = marks_path + ":" + std::to_string(n) + ": not a mark (a JSON object with place, x, y, steer, turret)";
+      return out;
+    }
+    const std::string place = j["place"];
+    const double x = j["x"], y = j["y"], turret = j["turret"];
+    const auto camera = sim::camera_pose(config.camera, x, y, turret).position;
+    out.places[place] = {camera[0], camera[1], turret};
+    out.start_x_m = x, out.start_y_m = y, last_steer = j["steer"];
+    last = place;
+  }
+  if (last.empty()) {
+    out.error = marks_path + ": no mark in it";
+    return out;
+  }
+  for (const auto& p : out.map.places)
+    if (!out.places.contains(p.name)) {
+      out.error = map_path + ": place '" + p.name + "' has no mark in " + marks_path;
+      return out;
+    }
+  const auto at = std::find_if(out.map.places.begin(), out.map.places.end(), [&](const auto& p) { return p.name == last; });
+  if (at == out.map.places.end()) {
+    out.error = marks_path + ": the last mark, '" + last + "', is no place of " + map_path;
+    return out;
+  }
+  out.start_key_scene = at->key_scene;
+  // The Nomad's wheels and turret: the simulated robot starts with both on
+  // one heading, the wheels' (the turret's is the mark's heading in places).
+  out.start_heading_rad = last_steer;
   return out;
 }
 
@@ -304,7 +365,7 @@ GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught
 std::vector<GoalRun> repeat_chain(const sim::World& world, const sim::Route& route, const Taught& taught,
                                   const LoopConfig& config, uint64_t seed) {
   std::vector<GoalRun> runs;
-  sim::SimLoop loop(world, config.camera, loop_config(config, route.start_x, route.start_y, route.start_heading_rad, seed));
+  sim::SimLoop loop(world, config.camera, loop_config(config, taught.start_x_m, taught.start_y_m, taught.start_heading_rad, seed));
   uint32_t current = taught.start_key_scene;
   for (const auto& p : taught.map.places) {
     GoalRun& run = runs.emplace_back();

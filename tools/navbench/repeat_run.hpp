@@ -33,6 +33,9 @@ struct LoopConfig {
   double odom_slip = 0.003;
   double sensor_noise = 1.5;   // grey levels
   pipeline::TeacherConfig teacher;
+  // Teach on grey frames only (no colour markers or colour-edge rectangles),
+  // as navd does when its camera streams grey.
+  bool teach_grey = false;
   pipeline::RepeatConfig repeat;
   // The predictor carries its last fix by odometry across gaps (LastFix);
   // off: predictions from tracked markers only, as before.
@@ -63,6 +66,9 @@ struct Taught {
   std::map<std::string, FloorPose> places;  // the true camera pose at each place's key scene
   std::vector<cv::Point2d> path;            // the true camera positions while teaching
   uint32_t start_key_scene = 0;
+  // Where the robot stands when repeat_chain begins: the route's start, or
+  // for a map taught elsewhere (navd's) where its teaching ended.
+  double start_x_m = 0.0, start_y_m = 0.0, start_heading_rad = 0.0;
   double route_m = 0.0;
   double odometry_m = 0.0;  // driven while teaching, by the odometry
   double seconds = 0.0;
@@ -73,6 +79,15 @@ struct Taught {
 // map's journal).
 Taught teach_route(const sim::World& world, const sim::Route& route, const LoopConfig& config,
                    pipeline::MapEditSink* sink = nullptr);
+
+// A map taught elsewhere (navd's, `map_path`) with the true robot poses of
+// its MARKs (nomad-sim --marks-out's JSON lines: place, x, y, steer, turret):
+// each place's truth is the camera pose at its mark, and repeat_chain starts
+// at the last mark (where the guide ends teaching) from that place's key
+// scene, as navd's first repeat after teaching does. `error` says what was
+// wrong with either file.
+Taught taught_elsewhere(const std::string& map_path, const std::string& marks_path, const sim::Route& route,
+                        const LoopConfig& config);
 
 struct Faults {
   bool occluder = false;        // a person crosses the view mid-traversal
@@ -109,11 +124,12 @@ struct GoalRun {
 GoalRun repeat_to(const sim::World& world, const sim::Route& route, const Taught& taught, const std::string& place,
                   const LoopConfig& config, double side_m, double heading_rad, const Faults& faults, uint64_t seed);
 
-// As navd's demo repeats: from the route's start, a repeat to every place in
+// As navd's demo repeats: from taught.start_*, a repeat to every place in
 // the order marked, each from where the last came to rest, on one SimLoop
 // (no perturbation, no faults; `seed` for the odometry and sensor noise). A
 // goal reached by turning only leaves the wheels where they were for the
-// next repeat. (The demo starts where teaching ended, on west_loop 3 m on.)
+// next repeat. (The demo starts where teaching ended, on west_loop 3 m on:
+// taught_elsewhere's start.)
 std::vector<GoalRun> repeat_chain(const sim::World& world, const sim::Route& route, const Taught& taught,
                                   const LoopConfig& config, uint64_t seed);
 
