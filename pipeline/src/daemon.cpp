@@ -292,6 +292,10 @@ void Daemon::tracking_thread() {
   apply_policy("navd-tracking", config_.tracking.cpu, config_.tracking.fifo_priority, tracking_log_);
   TrackingStats stats;
   OdometrySample odom;
+  OdometryHistory history;
+  // A frame newer than the last exchange is carried at the odometry's rate
+  // for at most one servo period (the exchange it is waiting for).
+  const int64_t max_ahead_ns = servo_loop_.period_ns();
   ModeRequest request;
   ModeReply reply;
   NavigatorStatus nav;
@@ -300,8 +304,7 @@ void Daemon::tracking_thread() {
     nav_status_.publish(nav, rt::now_ns());
     tracking_loop_.run(stop_tracking_, [&](int64_t deadline) {
       tracking_beat_.beat();
-      while (odometry_.try_pop(odom)) {
-      }
+      while (odometry_.try_pop(odom)) history.push(odom);
       // Requests are answered even while no frame comes (a stalled camera
       // must not keep STOP from the navigator).
       while (mode_requests_.try_pop(request)) {
@@ -339,8 +342,12 @@ void Daemon::tracking_thread() {
           rt::FramePool::Handle h;
           ~Release() { pool.release(h); }
         } release{pool_, *newest};
+        // The odometry where the robot was when the frame was taken (both
+        // stamps on this host's monotonic clock), not the newest exchange:
+        // the map pairs each key scene's image with that pose.
+        const OdometrySample at_frame = history.empty() ? odom : history.at(slot.meta.stamp_ns, max_ahead_ns);
         const NavigatorOutput out =
-            navigator_->on_frame(frame, slot.meta.seq, prediction_.read().item->value, odom, deadline);
+            navigator_->on_frame(frame, slot.meta.seq, prediction_.read().item->value, at_frame, deadline);
         command_.publish(out.command, rt::now_ns());
         predictor_input_.publish(out.predictor_input, rt::now_ns());
         navigator_->status(nav);

@@ -236,3 +236,37 @@ TEST_CASE("a real-time thread silent for longer than the motion timeout latches 
   CHECK(d.clear().empty());
   CHECK(eventually(d, moving, 3000ms));
 }
+
+TEST_CASE("odometry history: a frame gets the odometry at its own stamp, between exchanges or a little after") {
+  pipeline::OdometryHistory h;
+  CHECK(h.empty());
+  constexpr int64_t ms = 1'000'000;
+  for (int i = 0; i <= 2; ++i) {
+    pipeline::OdometrySample s;
+    s.x_m = 0.05 * i;
+    s.turret_rad = 0.1 * i;
+    s.seq = static_cast<uint64_t>(i + 1);
+    s.stamp_ns = 50 * ms * i;
+    h.push(s);
+  }
+  const auto between = h.at(75 * ms, 50 * ms);
+  CHECK(between.x_m == doctest::Approx(0.075));
+  CHECK(between.turret_rad == doctest::Approx(0.15));
+  CHECK(between.seq == 3);
+  CHECK(between.stamp_ns == 75 * ms);
+  CHECK(h.at(50 * ms, 50 * ms).x_m == doctest::Approx(0.05));
+  // After the last exchange: carried on at the last rate, at most max_ahead.
+  CHECK(h.at(120 * ms, 50 * ms).x_m == doctest::Approx(0.12));
+  CHECK(h.at(400 * ms, 50 * ms).x_m == doctest::Approx(0.15));
+  CHECK(h.at(-10 * ms, 50 * ms).x_m == doctest::Approx(0.0));
+  // The ring keeps the newest samples: a stamp older than those kept gets the oldest kept.
+  for (int i = 3; i < 40; ++i) {
+    pipeline::OdometrySample s;
+    s.x_m = 0.05 * i;
+    s.stamp_ns = 50 * ms * i;
+    h.push(s);
+  }
+  CHECK(h.newest().x_m == doctest::Approx(1.95));
+  CHECK(h.at(0, 50 * ms).x_m == doctest::Approx(0.05 * 24));
+  CHECK(h.at(1625 * ms, 50 * ms).x_m == doctest::Approx(1.625));
+}

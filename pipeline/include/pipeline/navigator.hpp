@@ -7,6 +7,8 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include <array>
+#include <cstddef>
 #include <optional>
 
 #include "fio/nomad_driver.hpp"
@@ -24,6 +26,31 @@ struct NavigatorOutput {
 // The robot's state as the navigator sees it: odometry with the state's own
 // sequence number and stamp.
 OdometrySample odometry_sample(const fio::RobotState& state);
+
+// The last odometry samples, newest last, kept without allocation so that
+// each camera frame is paired with the odometry at its own capture stamp.
+// navd's odometry comes from the servo thread's exchanges (every 50-100 ms)
+// while frames come at 15 fps on their own clock: the newest sample is up
+// to a servo period and a frame's wait away from the frame, which at the
+// guide's 30 degrees/s is 2-3 degrees (20-30 px) between a key scene's
+// image and the turret angle it is taught with.
+class OdometryHistory {
+ public:
+  void push(const OdometrySample& s);
+  bool empty() const { return count_ == 0; }
+  const OdometrySample& newest() const;
+  // Linear between the two samples around `stamp_ns`; before the oldest,
+  // the oldest; after the newest, carried on at the last two samples' rate
+  // for at most `max_ahead_ns` (a frame taken after the last exchange). The
+  // sample's seq is the newest one used; its stamp is `stamp_ns`.
+  OdometrySample at(int64_t stamp_ns, int64_t max_ahead_ns) const;
+
+ private:
+  static constexpr std::size_t kSize = 16;
+  const OdometrySample& back(std::size_t i) const;  // 0: the newest
+  std::array<OdometrySample, kSize> ring_{};
+  std::size_t next_ = 0, count_ = 0;
+};
 
 class Navigator {
  public:
