@@ -96,8 +96,11 @@ def main():
     previous_t = teach_from
     for k, mark in enumerate(marks, 1):
         place = mark["place"]
-        # Generous: three times what teaching took between the places, and a minute.
-        timeout_s = max(60.0, 3.0 * (mark["t"] - previous_t))
+        # Generous: a minute and five times what teaching took between the
+        # places. Repeats are slower than the guide at the turns on the spot
+        # (20-30 s for 90 degrees): three times cut off west-hall's repeat
+        # while it was still going, at key scene 153 of 159.
+        timeout_s = 60.0 + 5.0 * (mark["t"] - previous_t)
         previous_t = mark["t"]
         start = last_truth()["t"]
         began = time.monotonic()
