@@ -633,7 +633,7 @@ VelocityCommand Repeater::replay(double t_s) {
   return cmd;
 }
 
-void Repeater::place_frame(const ServoSolution& s, const mapstore::KeyScene& K) {
+void Repeater::place_frame(const ServoSolution& s, const mapstore::KeyScene& K, bool range_only) {
   // The solution's displacement from the target, undamped off a turn on the
   // spot (the caller's condition): camera = -gain x (sideways, forward, yaw).
   const double gain = config_.servo.gain;
@@ -646,12 +646,24 @@ void Repeater::place_frame(const ServoSolution& s, const mapstore::KeyScene& K) 
   const cv::Point2d seen = camera - d * cv::Point2d(std::cos(now), std::sin(now));
   const cv::Point2d odo(odo_.x_m, odo_.y_m);
   if (frame_.sequence != K.sequence) {
+    if (range_only) return;
     frame_ = {};
     frame_.sequence = K.sequence;
     frame_.turn = wrap(odo_.turret_rad - now);
   }
   cv::Point2d carried;
   const bool blend = frame_.by_view && taught_position(K.sequence, carried);
+  if (range_only) {
+    // An ill-conditioned set: its distance along the key scene's axis only
+    // (frame_range_max_condition), and only into a frame many views placed.
+    if (!blend || frame_.turn_count < config_.frame_gap_min_views) return;
+    const double along = (seen - carried).dot(ahead);
+    if (std::abs(along) > config_.frame_max_innovation_m) return;
+    frame_.taught = carried + config_.frame_blend * along * ahead;
+    frame_.odo = odo;
+    ++status_.frame_views;
+    return;
+  }
   // A view far from where the frame's many views and the odometry put the
   // robot is more likely a tracker locked beside its marker (its corners
   // moved together pass the solution's outlier test: 20 px read as 0.2 m
@@ -796,8 +808,8 @@ VelocityCommand Repeater::servo(double t_s) {
   status_.pixel_error = out.solution.rms_px;
   status_.condition = out.solution.condition;
   if (out.solution.ok && !on_the_spot && unknown_depths == 0 && out.solution.outliers == 0 &&
-      out.solution.condition <= config_.frame_max_condition)
-    place_frame(out.solution, K);
+      out.solution.condition <= config_.frame_range_max_condition)
+    place_frame(out.solution, K, out.solution.condition > config_.frame_max_condition);
   if (!out.solution.ok) {
     mode_ = Mode::Blocked;
     mode_since_s_ = t_s;

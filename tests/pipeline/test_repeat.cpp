@@ -130,11 +130,11 @@ mapstore::KeyScene known_depth_scene(const pipeline::CameraModel& cam, uint32_t 
   return k;
 }
 
-// The view of known_depth_scene's markers from the camera of a robot
-// `left_m` to the left of the key scene, turned `turned` left, and the
-// predictions that place each marker where it is.
+// The view of known_depth_scene's markers (those of `shown`, bit i for
+// marker i + 1) from the camera of a robot `left_m` to the left of the key
+// scene, turned `turned` left, and the predictions that place each where it is.
 cv::Mat known_depth_view(const pipeline::CameraModel& cam, const mapstore::KeyScene& k, double left_m, double turned,
-                         pipeline::MarkerPredictions& p) {
+                         pipeline::MarkerPredictions& p, unsigned shown = 0x3f) {
   const double d = cam.mount_forward_m;
   cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
   const cv::Point2d camera(d * std::cos(turned), left_m + d * std::sin(turned));
@@ -143,6 +143,7 @@ cv::Mat known_depth_view(const pipeline::CameraModel& cam, const mapstore::KeySc
   p.key_scene = k.id;
   p.based_on_frame_seq = 1;
   for (uint32_t i = 0; i < 6; ++i) {
+    if ((shown >> i & 1u) == 0) continue;
     const auto& q = kKnownPoints[i];
     const cv::Point2d floor = cv::Point2d(d + q[2], -q[0]) - camera;
     const double z = floor.dot(ahead);
@@ -802,16 +803,13 @@ TEST_CASE("repeater: a well-conditioned view places the taught trail: the robot'
   CHECK(early.off_trail_m < 0.05);
 }
 
-TEST_CASE("repeater: a final gap follows the trail frame only where it agrees with the odometry anchored at the gap's start") {
-  // Review H6 #2. The servo leg 1 -> 2 on known_depth_scene's markers
-  // (taught far enough away to look the same from both), then the final gap
-  // to key scene 3, 1 m ahead, with no marker. The robot stands at key
-  // scene 2 (the view never moves) while its odometry slides 0.2 m left per
-  // frame: the trail frame, moved a tenth of the way back by each view, ends
-  // up believing the robot is well left of the key scene, the anchored
-  // placement that it is at it.
-  pipeline::CameraModel cam;
-  mapstore::KeyScene k = known_depth_scene(cam, 1);
+namespace {
+
+// The servo leg 1 -> 2 on known_depth_scene's markers (taught far enough
+// away to look the same from both), then the final gap to key scene 3, 1 m
+// ahead, with no marker; the place "end". `k` is key scene 2.
+mapstore::Map servo_then_final_gap_map(const pipeline::CameraModel& cam, mapstore::KeyScene& k) {
+  k = known_depth_scene(cam, 1);
   mapstore::Map map;
   k.pose.x_m = -0.3;
   REQUIRE(map.add_key_scene(k, true, {}) == "");
@@ -824,6 +822,22 @@ TEST_CASE("repeater: a final gap follows the trail frame only where it agrees wi
   const mapstore::Trail trail{{2.0, 0.3f, 0.0f, 0.0f, 0.0f}, {3.0, 0.6f, 0.0f, 0.0f, 0.0f}};
   REQUIRE(map.add_key_scene(end, true, trail) == "");
   REQUIRE(map.put_place({"end", 3}) == "");
+  return map;
+}
+
+}  // namespace
+
+TEST_CASE("repeater: a final gap follows the trail frame only where it agrees with the odometry anchored at the gap's start") {
+  // Review H6 #2. The servo leg 1 -> 2 on known_depth_scene's markers
+  // (taught far enough away to look the same from both), then the final gap
+  // to key scene 3, 1 m ahead, with no marker. The robot stands at key
+  // scene 2 (the view never moves) while its odometry slides 0.2 m left per
+  // frame: the trail frame, moved a tenth of the way back by each view, ends
+  // up believing the robot is well left of the key scene, the anchored
+  // placement that it is at it.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene k;
+  const mapstore::Map map = servo_then_final_gap_map(cam, k);
   struct Outcome {
     pipeline::RepeatStatus status;
     std::string reason;
@@ -874,6 +888,69 @@ TEST_CASE("repeater: a final gap follows the trail frame only where it agrees wi
   MESSAGE("trusting the frame: the gap began at y " << trusting.gap_start_y << " m and ended at " << trusting.end_y << " m");
   CHECK(trusting.status.gaps_anchored == 0);
   CHECK(std::abs(trusting.end_y - trusting.gap_start_y) > 0.25);
+}
+
+TEST_CASE("repeater: views too ill-conditioned to turn the trail frame still place it along the key scene's axis") {
+  // corridor-end (navbench repeat --world corridor.yaml --seeds 1 --place
+  // corridor-end): from 4.3 m before the goal every set was conditioned
+  // 18-37, over frame_max_condition, so the final gap was placed by a frame
+  // that old, carried by the odometry, and ended 2.5 cm long. Here the robot
+  // stands at key scene 2 of servo_then_final_gap_map: twelve views of all
+  // six markers place the frame, then views of three of them only (worse
+  // conditioned) while the odometry creeps 1 cm a frame forward (the
+  // wheels slip). The gap is to be driven from where the views put the
+  // robot, not where the odometry does.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene k;
+  const mapstore::Map map = servo_then_final_gap_map(cam, k);
+  constexpr unsigned kFew = 0x26;  // markers 2, 3 and 6
+  pipeline::MarkerPredictions whole, few;
+  const cv::Mat all_view = known_depth_view(cam, k, 0.0, 0.0, whole);
+  const cv::Mat few_view = known_depth_view(cam, k, 0.0, 0.0, few, kFew);
+  whole.key_scene = few.key_scene = 1;
+  // The conditions of the two views, as the servo law reports them.
+  auto condition = [&](const cv::Mat& view, pipeline::MarkerPredictions& p) {
+    pipeline::Repeater rep(map, cam);
+    REQUIRE(rep.start(1, "end") == "");
+    for (int f = 1; f <= 3; ++f) rep.step(view, static_cast<uint64_t>(f), {}, f / 15.0, f == 1 ? &p : nullptr);
+    return rep.status().condition;
+  };
+  const double all_cond = condition(all_view, whole), few_cond = condition(few_view, few);
+  MESSAGE("condition: all six " << all_cond << ", the three " << few_cond);
+  REQUIRE(few_cond > 1.5 * all_cond);
+  // The odometry the gap drove, with views as ill-conditioned as the
+  // three's placing the frame along the axis (`along`) or not at all.
+  auto gap_driven = [&](bool along) {
+    pipeline::RepeatConfig config;
+    config.frame_max_condition = 0.5 * (all_cond + few_cond);
+    config.frame_range_max_condition = along ? 2.0 * few_cond : config.frame_max_condition;
+    config.servo.settle_frames = 30;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "end") == "");
+    REQUIRE(rep.schedule().legs.back().kind == pipeline::Leg::Gap);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double gap_start_x = 0.0;
+    bool in_gap = false;
+    for (int f = 1; f < 15 * 30 && rep.status().state == pipeline::RepeatState::Repeating; ++f) {
+      const bool first = f <= 12;
+      if (!in_gap && !first) odo.x_m += 0.01;
+      const auto out = rep.step(first ? all_view : few_view, static_cast<uint64_t>(f), odo, f * dt,
+                                f == 1 ? &whole : f == 13 ? &few : nullptr);
+      if (!in_gap && rep.status().target == 3) in_gap = true, gap_start_x = odo.x_m;
+      if (in_gap && !out.command.hold) follow(odo, out.command, dt);
+    }
+    MESSAGE(std::string(along ? "along the axis: " : "not placed: ") << rep.status().frame_views << " views; the gap began at x "
+                                                         << gap_start_x << " m and drove " << odo.x_m - gap_start_x
+                                                         << " m (" << std::string(rep.status().reason) << ")");
+    CHECK(rep.status().state == pipeline::RepeatState::Arrived);
+    CHECK(rep.status().gaps_anchored == 0);
+    return odo.x_m - gap_start_x;
+  };
+  const double placed = gap_driven(true), stale = gap_driven(false);
+  // The robot stands 1 m from key scene 3; the odometry crept 0.18 m.
+  CHECK(placed > 0.9);
+  CHECK(stale < 0.85);
 }
 
 TEST_CASE("repeater: once many views placed the trail frame, views far from it are refused, a few in a row") {

@@ -155,6 +155,15 @@ struct RepeatConfig {
   // way to what the view says; its turn the median of the last
   // frame_turns such frames.
   double frame_max_condition = 15.0;
+  // Sets conditioned worse than that but at most this well still tell the
+  // distance along the key scene's optical axis (the scale of the markers;
+  // what they cannot tell is a sideways step from a turn): once
+  // frame_gap_min_views views placed the frame, they move it along that
+  // axis only, by frame_blend, within frame_max_innovation_m. From 4.3 m
+  // before corridor's end every set was conditioned 18-37, and the final
+  // gap, placed by the frame carried that far by the odometry, ended 2.5 cm
+  // long (corridor-end 2.82 cm; 1.55 with them).
+  double frame_range_max_condition = 40.0;
   double frame_blend = 0.1;
   // The gaps that end the path follow the trail frame only when this many
   // views placed it and it puts the gap's end within this of where the
@@ -344,8 +353,9 @@ class Repeater {
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
   void fail(const char* reason);
   double speed_bound(std::size_t from, std::size_t to) const;
-  // The trail frame from this frame's solution for target key scene K.
-  void place_frame(const ServoSolution& s, const mapstore::KeyScene& K);
+  // The trail frame from this frame's solution for target key scene K;
+  // range_only: along K's optical axis only (frame_range_max_condition).
+  void place_frame(const ServoSolution& s, const mapstore::KeyScene& K, bool range_only);
   // The odometry's position in the taught sequence's frame; false before
   // the trail frame is placed for that sequence.
   bool taught_position(uint32_t sequence, cv::Point2d& at) const;
