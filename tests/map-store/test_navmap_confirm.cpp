@@ -205,10 +205,15 @@ TEST_CASE("navmap teach --confirm FILE: the file's decision, not a score, makes 
     if (k["id"] == members[1]) CHECK(k["frame"] == frame);
   // From there teaching follows what it taught: fewer key scenes recorded.
   CHECK(map["key_scenes"].size() < unmerged["key_scenes"].size());
-  // Every proposal up to it rejected in the file: as never.
-  std::ofstream(dir.file("reject.confirm")) << rejects;
+  // Every proposal up to it rejected in the file: as never. A decision no
+  // proposal met, after them, is named; the map taught without it stays.
+  const std::size_t stale_line = static_cast<std::size_t>(std::count(rejects.begin(), rejects.end(), '\n')) + 1;
+  std::ofstream(dir.file("reject.confirm")) << rejects << "accept " << frame << " " << candidate + 1000 << "\n";
   const Run rejected = teach(rec, dir.file("rejected.navmap"), dir.file("reject.confirm"));
-  REQUIRE_MESSAGE(rejected.code == 0, rejected.err);
+  CHECK(rejected.code == 1);
+  CHECK_MESSAGE(rejected.err.find("reject.confirm: line " + std::to_string(stale_line) + ": no proposal of key scene " +
+                                  std::to_string(candidate + 1000) + " for " + frame + " came up") != std::string::npos,
+                rejected.err);
   CHECK(info(dir.file("rejected.navmap"))["locations"].empty());
   // A bad file is refused by file and line before the map is made.
   std::ofstream(dir.file("bad.confirm")) << accepts << "accept frame_000999.pgm 2\n";
@@ -219,14 +224,6 @@ TEST_CASE("navmap teach --confirm FILE: the file's decision, not a score, makes 
                              ": 'frame_000999.pgm' is not an image of the recording") != std::string::npos,
                 bad.err);
   CHECK_FALSE(std::filesystem::exists(dir.file("bad.navmap")));
-  // A decision no proposal met is named; the map taught without it stays.
-  std::ofstream(dir.file("stale.confirm")) << "accept " << frame << " " << candidate + 1000 << "\n";
-  const Run stale = teach(rec, dir.file("stale.navmap"), dir.file("stale.confirm"));
-  CHECK(stale.code == 1);
-  CHECK_MESSAGE(stale.err.find("stale.confirm: line 1: no proposal of key scene " + std::to_string(candidate + 1000) +
-                               " for " + frame + " came up") != std::string::npos,
-                stale.err);
-  CHECK(info(dir.file("stale.navmap"))["locations"].empty());
 }
 
 namespace {
