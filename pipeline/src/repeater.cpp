@@ -77,6 +77,7 @@ Repeater::Repeater(const mapstore::Map& map, const CameraModel& camera, RepeatCo
   points_.reserve(tracks_.size());
   servo_scene_.markers.reserve(tracks_.size());
   events_.reserve(64);
+  refusals_.reserve(64);
   anchor_markers_.reserve(tracks_.size());
   motion_.resize(static_cast<std::size_t>(std::max(8.0, 4.0 * config_.stuck_window_s * 30.0)));
 }
@@ -131,6 +132,7 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   status_.goal = path_.steps.back().key_scene;
   status_.reason = "acquiring the first marker set";
   events_.clear();
+  refusals_.clear();
   final_phase_since_s_ = -1.0;
   motion_head_ = motion_count_ = 0;
   commanded_m_ = last_trans_mps_ = 0.0;
@@ -456,6 +458,46 @@ void Repeater::record_handoff(double t_s, bool ok, const char* outcome, int acqu
   events_.push_back(e);
   if (ok) ++status_.handoffs;
   else ++status_.handoff_failures;
+}
+
+double Repeater::odometry_apart(std::size_t step) const {
+  const Leg& L = schedule_.legs[leg_];
+  const std::size_t r = target_ > L.from ? std::min(target_, L.to) - 1 : L.from;
+  const auto& reached = scene_at(r);
+  const auto& k = scene_at(step);
+  const cv::Point2d driven(odo_.x_m - reached_odo_.x, odo_.y_m - reached_odo_.y);
+  if (reached.sequence != k.sequence) return std::abs(path_.steps[step].metres - path_.steps[r].metres - cv::norm(driven));
+  // This run's headings are the taught ones turned by the turret's
+  // difference where the key scene was reached.
+  const cv::Point2d at =
+      cv::Point2d(reached.pose.x_m, reached.pose.y_m) + rotated(driven, reached.pose.turret_rad - reached_odo_.z);
+  return cv::norm(at - cv::Point2d(k.pose.x_m, k.pose.y_m));
+}
+
+bool Repeater::plausible(std::size_t next, double t_s, bool while_moving) {
+  const Leg& N = schedule_.legs[next];
+  const double apart = odometry_apart(N.from);
+  if (apart <= config_.refind_max_apart_m) return true;
+  ++status_.sets_refused;
+  const uint32_t k = scene_at(N.from).id;
+  const bool again = !refusals_.empty() && refusals_.back().leg == next && refusals_.back().key_scene == k;
+  if (!again && refusals_.size() < refusals_.capacity()) {
+    RefusedSet r;
+    r.t_s = t_s;
+    r.leg = next;
+    r.key_scene = k;
+    r.while_moving = while_moving;
+    r.apart_m = apart;
+    r.why = "its key scene is further from where the odometry puts the robot than refind_max_apart_m";
+    refusals_.push_back(r);
+  }
+  if (!while_moving)
+    status_.reason = "the next marker set found, refused: its key scene is too far from where the odometry puts the robot";
+  // Its finds are not trusted: dropped, or the next search would take them
+  // as tracked.
+  for (auto& t : tracks_)
+    if (contains(N.markers, t.id) && !contains(schedule_.legs[leg_].markers, t.id)) t.live = t.wanted = false;
+  return false;
 }
 
 void Repeater::fail(const char* reason) {
@@ -851,7 +893,7 @@ VelocityCommand Repeater::servo(double t_s) {
     const ViewShift p = offset_from(K);
     acquire(N.markers, scene_at(N.from), p);
     verify(N.markers, scene_at(N.from));
-    if (servoable(N.markers)) {
+    if (servoable(N.markers) && plausible(next, t_s, true)) {
       status_.key_scene = K.id;
       handoff_after_ = Leg::Servo;
       for (std::size_t j = leg_ + 1; j < next; ++j)
@@ -1121,7 +1163,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
           if (t_s - mode_since_s_ > config_.handoff_timeout_s) q.known = false;
           acquire(N.markers, kn, q);
           verify(N.markers, kn);
-          if (servoable(N.markers)) {
+          if (servoable(N.markers) && plausible(next, t_s, false)) {
             handoff_after_ = Leg::Servo;
             begin_leg(next, t_s, false);
             break;

@@ -590,6 +590,84 @@ TEST_CASE("repeater: after an occluder, lost markers are re-found where they wer
   CHECK(t < 3.0);  // re-found at the first searches once the person has gone
 }
 
+TEST_CASE("repeater: a next set that looks right where the odometry says its key scene is far off is refused") {
+  // l_corner at 7.5 Hz, seed 2 (with h3-damp's damped law): an occluder took
+  // leg 1's markers, blocked mode's look-ahead found leg 2's set as its key
+  // scene holds it (a far marker and two look-alikes on the checkered floor)
+  // with the robot 0.96 m short of that key scene by the odometry, and
+  // handed off there. Here key scenes 1-3 (0.6 m apart) share markers 1-4,
+  // 3 and 4 share markers 11-14. The robot sets off from key scene 1; then
+  // markers 1-4 vanish and 11-14 appear exactly where key scene 3 holds
+  // them, 1.2 m on. The set is refused (once in the log, however often the
+  // look-ahead finds it), the robot stays blocked until the rest of leg 0
+  // is replayed by odometry, and hands off to leg 1 at key scene 3.
+  auto with_textures = [](mapstore::KeyScene k, uint32_t salt) {
+    for (std::size_t i = 0; i < k.markers.size(); ++i)
+      for (int c = 0; c < 21 * 21; ++c)
+        k.markers[i].patch.pixels[static_cast<std::size_t>(c)] = static_cast<uint8_t>((c * 53 + i * 29 + salt) % 256);
+    return k;
+  };
+  const mapstore::KeyScene k3_second = with_textures(key_scene(3, 1.2, 11, 60.0f), 7);
+  mapstore::KeyScene k3 = key_scene(3, 1.2, 1, 24.0f);
+  k3.markers.insert(k3.markers.end(), k3_second.markers.begin(), k3_second.markers.end());
+  mapstore::Map map;
+  auto trail = [](double from) {
+    return mapstore::Trail{{(from + 0.2) / 0.3, static_cast<float>(from + 0.2), 0.0f, 0.0f, 0.0f},
+                           {(from + 0.4) / 0.3, static_cast<float>(from + 0.4), 0.0f, 0.0f, 0.0f}};
+  };
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 1, 12.0f), true, trail(0.0)) == "");
+  REQUIRE(map.add_key_scene(k3, true, trail(0.6)) == "");
+  REQUIRE(map.add_key_scene(with_textures(key_scene(4, 1.8, 11, 72.0f), 7), true, trail(1.2)) == "");
+  REQUIRE(map.put_place({"far", 4}) == "");
+  pipeline::CameraModel cam;
+  cv::Mat start(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  const mapstore::KeyScene k1 = key_scene(1, 0.0, 1);
+  for (const auto& m : k1.markers) paste(start, m, centre(m));
+  cv::Mat ahead(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : k3_second.markers) paste(ahead, m, centre(m));
+  // Where the odometry was as the robot handed off to leg 1 (-1: never).
+  auto run = [&](pipeline::Repeater& rep) {
+    REQUIRE(rep.start(1, "far") == "");
+    REQUIRE(rep.schedule().legs.size() == 2);
+    REQUIRE(rep.schedule().legs[1].kind == pipeline::Leg::Servo);
+    REQUIRE(rep.schedule().legs[1].from == 2);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double t = 0.0;
+    uint64_t f = 0;
+    for (int i = 0; i < 15 * 30 && rep.status().state != pipeline::RepeatState::Failed; ++i) {
+      const auto out = rep.step(i < 4 ? start : ahead, ++f, odo, t += dt);
+      if (i == 3) REQUIRE(rep.status().tracked == 4);
+      if (!rep.events().empty()) return odo.x_m;
+      if (!out.command.hold) follow(odo, out.command, dt);
+    }
+    return -1.0;
+  };
+  pipeline::Repeater rep(map, cam);
+  const double handed_off_at = run(rep);
+  MESSAGE("handed off to leg 1 at " << handed_off_at << " m, " << rep.status().sets_refused << " refusals");
+  CHECK(handed_off_at > 1.1);
+  CHECK(handed_off_at < 1.25);
+  REQUIRE(rep.refusals().size() == 1);
+  const pipeline::RefusedSet& r = rep.refusals().front();
+  CHECK(r.leg == 1);
+  CHECK(r.key_scene == 3);
+  CHECK_FALSE(r.while_moving);
+  CHECK(r.apart_m > 1.0);
+  CHECK(rep.status().sets_refused > 1);
+  CHECK(rep.status().leg_replays == 1);
+  // Without the check the look-alike set is taken where the robot stands.
+  pipeline::RepeatConfig open;
+  open.refind_max_apart_m = 100.0;
+  pipeline::Repeater trusting(map, cam, open);
+  const double trusted_at = run(trusting);
+  MESSAGE("without the check: handed off at " << trusted_at << " m");
+  CHECK(trusted_at >= 0.0);
+  CHECK(trusted_at < 0.2);
+  CHECK(trusting.refusals().empty());
+}
+
 TEST_CASE("repeater: commanded to move while the odometry stays put: blocked with a reason, then failed") {
   // The view keeps the markers 12 px off their key-scene positions, so the
   // servo law keeps commanding; the wheels and turret turn as commanded but

@@ -45,7 +45,12 @@ sim::SimLoopConfig loop_config(const LoopConfig& c, double x, double y, double h
 }
 
 void trace(const LoopConfig& config, const pipeline::Repeater& rep, double t, const cv::Vec3d& camera,
-           std::size_t& traced_events, double& traced_s, bool finished) {
+           std::size_t& traced_events, std::size_t& traced_refusals, double& traced_s, bool finished) {
+  for (; traced_refusals < rep.refusals().size(); ++traced_refusals) {
+    const auto& r = rep.refusals()[traced_refusals];
+    std::fprintf(config.trace, "%8.2f  set of leg %zu at key scene %u found %s: refused, %.2f m from the robot by the odometry (%s)\n",
+                 r.t_s, r.leg, r.key_scene, r.while_moving ? "while moving" : "by the look-ahead", r.apart_m, r.why);
+  }
   const auto& ev = rep.events();
   for (; traced_events < ev.size(); ++traced_events) {
     const auto& e = ev[traced_events];
@@ -246,7 +251,7 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
   pipeline::MarkerPredictions predictions;
   pipeline::VelocityCommand cmd;
   bool finished = false;
-  std::size_t traced_events = 0;
+  std::size_t traced_events = 0, traced_refusals = 0;
   double traced_s = -1e9;
   while (!finished && loop.t() < limit_s) {
     loop.step();
@@ -287,7 +292,7 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
       const auto& p = loop.frame_truth().camera.position;
       run.path.emplace_back(p[0], p[1]);
       finished = out.status->state == pipeline::RepeatState::Arrived || out.status->state == pipeline::RepeatState::Failed;
-      if (config.trace) trace(config, rep, loop.t(), p, traced_events, traced_s, finished);
+      if (config.trace) trace(config, rep, loop.t(), p, traced_events, traced_refusals, traced_s, finished);
     }
     if (loop.servo_tick()) {
       if (cmd.hold || finished) loop.command(0.0, 0.0, 0.0);

@@ -20,7 +20,11 @@
 //   first. A location join is a handoff:
 //   the other sequence's markers are searched at their positions in the
 //   equivalent key scene. If the next set is not found by the time the leg
-//   has converged, the robot stops and searches (blocked).
+//   has converged, the robot stops and searches (blocked). A next set found
+//   (while moving, or by blocked mode's look-ahead) whose key scene is
+//   further than refind_max_apart_m from where the odometry since the key
+//   scene last reached puts the robot is refused (refusals()): a set on a
+//   repeating texture looks right from the wrong place.
 // - Gaps: where no marker set bridges two key scenes, the odometry taught
 //   between them is replayed, bounded in distance and time; then the next
 //   set is searched. The trail is anchored where the robot stands and
@@ -115,6 +119,16 @@ struct RepeatConfig {
   double held_max_m = 0.15;
   double held_window_px = 8.0;
   double held_px_per_m = 150.0;
+  // A set found for another key scene than the target (the next leg's,
+  // while moving or by blocked mode's look-ahead) is servoed on only when
+  // the odometry since the key scene last reached puts the robot within
+  // this of that key scene. Marker sets on a checkered floor repeat: at
+  // 7.5 Hz, seed 2, one far marker still tracked and two look-alikes made
+  // l_corner's leg 2 set servoable with the robot 0.96 m (by the odometry)
+  // short of its key scene, and it handed off there. A handoff while moving
+  // naturally begins up to 0.51 m short (corridor, l_corner, building_loop,
+  // seed 1, 15 and 7.5 Hz).
+  double refind_max_apart_m = 0.75;
   // Commanded but not moving: over this window, the odometry's path was
   // under stuck_fraction of the translation commanded (when that is over
   // stuck_min_m): blocked for stuck_hold_s; the traversal fails the
@@ -237,6 +251,7 @@ struct RepeatStatus {
   int stuck = 0;                 // commanded-but-not-moving episodes
   int anchors = 0;               // convergences on a leg's first key scene by all its markers
   int leg_replays = 0;           // legs whose set was lost while blocked, their rest replayed by odometry
+  int sets_refused = 0;          // sets found but refused: their key scene too far from where the odometry puts the robot
   int gaps_anchored = 0;         // final gaps not placed by the trail frame (too few views, or too far apart)
   double off_trail_m = 0.0;      // the odometry's distance from the taught trail now (0 until placed)
   double max_off_trail_m = 0.0;  // ... the most this traversal
@@ -255,6 +270,17 @@ struct HandoffEvent {
   int acquired = 0;             // markers of the new set found (carried ones included)
   double waited_s = 0.0;        // stopped while searching
   const char* outcome = "";
+};
+
+// A marker set found by a search and refused before the robot servoed on
+// it (refusals()), and why.
+struct RefusedSet {
+  double t_s = 0.0;
+  std::size_t leg = 0;          // the leg whose set it is
+  uint32_t key_scene = 0;       // the set's key scene (the leg's first)
+  bool while_moving = false;    // found while servoing (else by blocked mode's look-ahead)
+  double apart_m = 0.0;         // the odometry's distance of the robot from that key scene
+  const char* why = "";
 };
 
 struct RepeatOutput {
@@ -285,6 +311,9 @@ class Repeater {
 
   const RepeatStatus& status() const { return status_; }
   const std::vector<HandoffEvent>& events() const { return events_; }
+  // Sets refused before servoing, one entry per leg and key scene in a row
+  // (a look-ahead retried every reacquire_period_s is said once).
+  const std::vector<RefusedSet>& refusals() const { return refusals_; }
   const Path& path() const { return path_; }
   const Schedule& schedule() const { return schedule_; }
   // The last frame's servo points (level coordinates, goal, depth, weight).
@@ -351,6 +380,14 @@ class Repeater {
   // turret against the taught one.
   void begin_replay(double budget_m, cv::Point3d anchor, double t_s, std::size_t from_step);
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
+  // Where the odometry since the key scene last reached (reached_odo_) puts
+  // the robot: its distance from the key scene at path step `step` (along
+  // the path when the two are of different sequences).
+  double odometry_apart(std::size_t step) const;
+  // The next leg's set (`next`), found by a search: true when it may be
+  // servoed on; else it is refused, logged, and its markers not of the
+  // current leg are dropped.
+  bool plausible(std::size_t next, double t_s, bool while_moving);
   void fail(const char* reason);
   double speed_bound(std::size_t from, std::size_t to) const;
   // The trail frame from this frame's solution for target key scene K;
@@ -368,6 +405,7 @@ class Repeater {
   Schedule schedule_;
   RepeatStatus status_;
   std::vector<HandoffEvent> events_;
+  std::vector<RefusedSet> refusals_;
 
   Mode mode_ = Mode::Idle;
   std::size_t leg_ = 0, target_ = 0;  // target_: index into path_.steps
