@@ -43,11 +43,11 @@ teach:
 search:
   colour_rectangles: false
 # Repeating: the robot is held (blocked until stopped) when its odometry
-# strays further than max_off_trail_m from the taught trail (0: never; about
-# 0.3 is meant, but at 7.5 Hz the base still drives off on some repeats and
-# would be held there for good); short of it, it slows so that it can stop
+# strays further than max_off_trail_m from the taught trail (0: never; not
+# 0.3: at 7.5 Hz the base still drives 0.62 m off on some repeats and would
+# be held there for good); short of it, it slows so that it can stop
 repeat:
-  max_off_trail_m: 0
+  max_off_trail_m: 0.75
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
 # spin_us: spin that long before each deadline instead of sleeping (for
 # machines whose idle wake-up is slow; costs that much CPU per cycle).

@@ -923,6 +923,7 @@ TEST_CASE("repeater: a final gap follows the trail frame only where it agrees wi
   };
   auto run = [&](double max_apart_m) {
     pipeline::RepeatConfig config;
+    config.max_off_trail_m = 0.0;  // the odometry slides 2.6 m aside on purpose
     config.frame_gap_max_apart_m = max_apart_m;
     config.servo.settle_frames = 12;  // views enough to frame the final gap
     pipeline::Repeater rep(map, cam, config);

@@ -198,12 +198,14 @@ struct RepeatConfig {
   // (from then on the gate refuses a view far from it); before, by where
   // the traversal began, carried by the odometry: the first view is taken
   // whole and ungated, and one tracker locked beside its marker put a right
-  // path 0.55 m off (review H6 S20 #4). Off by default still: at 7.5 Hz,
-  // seed 2, l_corner's door-a (test_pipeline -tc='repeat: l_corner*') the
-  // law drives the base 0.66 m off towards the first leg's via-points
-  // (review H6 #7), and with that damped the occluder makes a handoff 1.4 m
-  // early, which the hold reads as 1.06 m off (both held for good).
-  double max_off_trail_m = 0.0;
+  // path 0.55 m off (review H6 S20 #4). 0.75 m: at 7.5 Hz, seed 2,
+  // l_corner's door-a (test_pipeline -tc='repeat: l_corner*') the law still
+  // drives the base 0.62 m off towards the first leg's via-points (review
+  // H6 #7; the damping that stops it fails that case: door-a 9.09 cm), and
+  // the handoff 1.4 m early that read as 1.06 m off is now refused
+  // (refind_max_apart_m); building_loop's failing goals drove 0.95 m off
+  // into a wall.
+  double max_off_trail_m = 0.75;
   double trail_back_m = 1.0;
   double default_depth_m = 12.0;      // a marker without a depth estimate (too little parallax while teaching: far)
   double default_depth_var = 36.0;
