@@ -157,6 +157,18 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
   // The direction test in integers, scaled by 1024: |other| * 1024 <= |primary| * tan.
   const double pixel_deg = std::min(kPixelMaxDeg, std::atan(tan_tol) * 180.0 / std::numbers::pi + kPixelSlackDeg);
   const int tan_q = static_cast<int>(std::lround(std::tan(deg2rad(pixel_deg)) * 1024.0));
+  // A steep side's course (px across per row, past the strict horizontal
+  // tolerance) is followed with more room: the sub-pixel positions of a
+  // steep edge's staircase jump by more than a pixel from row to row, and
+  // its course, estimated from the blur of its corner at first, lags (a 57
+  // degree door frame's top broke every four or five rows, into pieces too
+  // short to keep). Only for a chain of five points or more: a younger one's
+  // course is a corner's blur (two or three points stepping off a flat
+  // edge), and with more room it took the edge on past its corner as a bend
+  // (a facing poster's top was lost, split there). Chains of the
+  // vertical-edge pass keep the fixed room.
+  const float steep_course =
+      transposed ? static_cast<float>(std::tan(deg2rad(config_.horizontal_tolerance_deg))) : 1e9f;
   chains_.clear();
   points_.clear();
   // Chain ids by column for this row and the two before; an entry is read
@@ -207,7 +219,7 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
         const int sign = v > 0 ? 1 : -1;
         const float here = static_cast<float>(x + sub);
         // The chain ending one row up, else two, whose course passes
-        // nearest, within 2 + back px. A young chain has no course yet: it
+        // nearest, within 0.5 + back/2 px (more on a steep course). A young chain has no course yet: it
         // may take a step of up to 2.5 px (an edge at 68° from the row
         // direction). Nearer columns first, so ties go to the leftmost.
         int id = -1;
@@ -217,7 +229,9 @@ void RectangleFinder::extract(const cv::Mat& primary, const cv::Mat& secondary, 
           const Chain& ch = chains_[static_cast<std::size_t>(c)];
           if (ch.sign != sign || ch.last_row != y - back) return;
           const float miss = std::abs(here - (ch.last_s + ch.slope * static_cast<float>(back)));
-          const float allowed = ch.count >= 3 ? 1.0f + 0.5f * static_cast<float>(back - 1) : 2.5f * static_cast<float>(back);
+          const float steep = ch.count >= 5 ? std::max(0.0f, std::abs(ch.slope) - steep_course) : 0.0f;
+          const float allowed =
+              ch.count >= 3 ? 1.0f + 1.2f * steep + 0.5f * static_cast<float>(back - 1) : 2.5f * static_cast<float>(back);
           if (miss <= allowed && (id < 0 || miss < best)) {
             id = c;
             best = miss;
@@ -351,6 +365,7 @@ void RectangleFinder::keep_longest(std::vector<Segment>& segs) {
 // after it ends and continue its line.
 void RectangleFinder::merge(std::vector<Segment>& segs) {
   const double max_gap = std::max(8.0, config_.min_side_px * 0.5);
+  const double steep = std::tan(deg2rad(config_.horizontal_tolerance_deg));
   std::sort(segs.begin(), segs.end(), [](const Segment& a, const Segment& b) { return a.lo < b.lo; });
   std::vector<char>& dead = dead_;
   dead.assign(segs.size(), 0);
@@ -367,7 +382,14 @@ void RectangleFinder::merge(std::vector<Segment>& segs) {
         const Segment& b = *it;
         if (dead[j] || a.sign != b.sign || b.hi <= a.hi) continue;
         const double mid = 0.5 * (a.hi + b.lo);
-        if (std::abs(a.at(mid) - b.at(mid)) > 1.5 || std::abs(a.at(b.hi) - b.at(b.hi)) > 2.0) continue;
+        // Collinear: they meet, and the longer one's line passes the
+        // shorter one's far end. A short piece's own slope says little (the
+        // blur of a corner bends its end), and carried along a long piece it
+        // kept a side split where a chain was cut near its corner.
+        const bool far_ok = std::abs(a.at(b.hi) - b.at(b.hi)) <= 2.0 ||
+                            (std::min(std::abs(a.a), std::abs(b.a)) > steep && b.length() > a.length() &&
+                             std::abs(a.at(a.lo) - b.at(a.lo)) <= 2.0);
+        if (std::abs(a.at(mid) - b.at(mid)) > 1.5 || !far_ok) continue;
         Segment m = a;
         m.n += b.n, m.st += b.st, m.ss += b.ss, m.stt += b.stt, m.sts += b.sts, m.sss += b.sss, m.sg += b.sg;
         m.sgg += b.sgg;

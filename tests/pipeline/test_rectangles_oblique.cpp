@@ -119,3 +119,36 @@ TEST_CASE("a quad inside a photograph whose steep sides share no vanishing point
   pipeline::RectangleFinder any_vanishing_point(config);
   CHECK(best_match(any_vanishing_point, grey, quad) <= 1.5);
 }
+
+TEST_CASE("pale frames on a noisy wall at a 53 to 60 degree slant: steep sides followed through their staircase") {
+  // The frame drawn as on the wall of the first case (0.35 to 0.45 m to the
+  // right, 0.5 m deep), blurred and with grey noise: along a steep edge the
+  // sub-pixel positions jump by more than a pixel from row to row, which the
+  // linker's fixed room (1 px off the course) broke into pieces too short to
+  // keep. Measured: 42 of the 144 views found, 31 with the fixed room; most
+  // of the others still lose a steep side in the linker (not yet solved).
+  pipeline::RectangleFinder finder;
+  int found = 0, views = 0;
+  for (const double x : {0.35, 0.40, 0.45})
+    for (int step = 0; step < 8; ++step)
+      for (const double blur : {0.7, 1.0})
+        for (const unsigned seed : {7u, 11u, 13u}) {
+          const double near = 1.6 + 0.2 * step, far = near + 0.5;
+          const Quad truth = {project(x, -0.6, far), project(x, -0.6, near), project(x, 0.45, near),
+                              project(x, 0.45, far)};
+          REQUIRE(slant_deg(truth[0], truth[1]) > 53.0);
+          REQUIRE(slant_deg(truth[0], truth[1]) < 60.0);
+          cv::Mat grey = draw({{truth, 235}});
+          cv::GaussianBlur(grey, grey, cv::Size(0, 0), blur);
+          cv::Mat noise(grey.size(), CV_16SC1), wide;
+          cv::theRNG().state = seed;
+          cv::randn(noise, 0, 3);
+          grey.convertTo(wide, CV_16SC1);
+          wide += noise;
+          wide.convertTo(grey, CV_8UC1);
+          ++views;
+          found += best_match(finder, grey, truth) <= 1.5;
+        }
+  MESSAGE(found << " of " << views << " steep frames found");
+  CHECK(found >= 38);
+}
