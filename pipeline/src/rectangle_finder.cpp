@@ -35,6 +35,10 @@ constexpr std::size_t kMaxJunctions = 64;
 // the lists in the tracking loop.
 constexpr std::size_t kMaxPieces = 4096;
 constexpr std::size_t kMaxSides = 1024;
+// px along the axis: a piece this short, cut off near a corner, is merged by
+// the longer piece's line (merge); a poster's left side was cut 25 px under
+// its corner.
+constexpr double kShortPiecePx = 30.0;
 
 double deg2rad(double d) { return d * std::numbers::pi / 180.0; }
 
@@ -382,13 +386,18 @@ void RectangleFinder::merge(std::vector<Segment>& segs) {
         const Segment& b = *it;
         if (dead[j] || a.sign != b.sign || b.hi <= a.hi) continue;
         const double mid = 0.5 * (a.hi + b.lo);
-        // Collinear: they meet, and the longer one's line passes the
-        // shorter one's far end. A short piece's own slope says little (the
-        // blur of a corner bends its end), and carried along a long piece it
-        // kept a side split where a chain was cut near its corner.
+        // Collinear: they meet, and the earlier one's line passes the later
+        // one's far end, or the later one's, when it is the longer, passes
+        // the earlier one's far end. A short piece's own slope says little
+        // (the blur of a corner bends its end), and carried along a long
+        // piece it kept a side split where a chain was cut near its corner.
+        // The second test only for steep pieces and for earlier ones of at
+        // most kShortPiecePx: for every pair, the finder's other changes
+        // changed l_corner's taught route so that its repeat lost the far
+        // end (navbench repeat, 2026-12-18).
         const bool far_ok = std::abs(a.at(b.hi) - b.at(b.hi)) <= 2.0 ||
-                            (std::min(std::abs(a.a), std::abs(b.a)) > steep && b.length() > a.length() &&
-                             std::abs(a.at(a.lo) - b.at(a.lo)) <= 2.0);
+                            ((std::min(std::abs(a.a), std::abs(b.a)) > steep || a.length() <= kShortPiecePx) &&
+                             b.length() > a.length() && std::abs(a.at(a.lo) - b.at(a.lo)) <= 2.0);
         if (std::abs(a.at(mid) - b.at(mid)) > 1.5 || !far_ok) continue;
         Segment m = a;
         m.n += b.n, m.st += b.st, m.ss += b.ss, m.stt += b.stt, m.sts += b.sts, m.sss += b.sss, m.sg += b.sg;
