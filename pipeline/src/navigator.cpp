@@ -44,7 +44,7 @@ OdometrySample OdometryHistory::at(int64_t stamp_ns, int64_t max_ahead_ns) const
   };
   const OdometrySample& last = back(0);
   if (stamp_ns >= last.stamp_ns) {
-    if (count_ < 2) return last;
+    if (count_ < 2) return blend(last, last, stamp_ns);
     return blend(back(1), last, last.stamp_ns + max_ahead_ns);
   }
   for (std::size_t i = 1; i < count_; ++i)

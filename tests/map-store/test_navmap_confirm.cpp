@@ -265,10 +265,16 @@ struct TeachAtTerminal {
     }
   }
   void type(const std::string& s) { REQUIRE(::write(master, s.data(), s.size()) == static_cast<ssize_t>(s.size())); }
+  // navmap's exit status; a navmap still running a minute after its
+  // terminal went quiet (say it printed a question late, on a loaded
+  // machine, and waits on it) fails the test instead of hanging the suite.
   int wait_exit() {
     until("\x04 never printed", 0);  // drains the terminal to navmap's end
     int status = 0;
-    REQUIRE(waitpid(pid, &status, 0) == pid);
+    for (int waited_ms = 0; waitpid(pid, &status, WNOHANG) == 0; waited_ms += 50) {
+      REQUIRE_MESSAGE(waited_ms < 60000, "navmap teach still running: " << seen);
+      usleep(50000);
+    }
     pid = -1;
     return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   }

@@ -241,6 +241,17 @@ TEST_CASE("odometry history: a frame gets the odometry at its own stamp, between
   pipeline::OdometryHistory h;
   CHECK(h.empty());
   constexpr int64_t ms = 1'000'000;
+  {
+    // One exchange so far: its pose, at the frame's stamp.
+    pipeline::OdometryHistory one;
+    pipeline::OdometrySample s;
+    s.x_m = 0.3;
+    s.stamp_ns = 10 * ms;
+    one.push(s);
+    const auto later = one.at(30 * ms, 50 * ms);
+    CHECK(later.x_m == doctest::Approx(0.3));
+    CHECK(later.stamp_ns == 30 * ms);
+  }
   for (int i = 0; i <= 2; ++i) {
     pipeline::OdometrySample s;
     s.x_m = 0.05 * i;

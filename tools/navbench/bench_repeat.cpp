@@ -272,14 +272,17 @@ Runner add_repeat(CLI::App& sub) {
                "as the demo: from the route's start, every place in the order marked, each repeat from where the "
                "last came to rest (one run per seed, no perturbation or faults; --place is ignored)");
   auto map = sub.add_option("--map", opt->map,
-                             "repeat on this map (e.g. the one navd taught in the demo) instead of teaching the route; "
-                             "the route still sets the start and time limits")
+                             "with --chain: repeat on this map (e.g. the one navd taught in the demo) instead of "
+                             "teaching the route, from its last mark; the route still sets the time limits")
                  ->check(CLI::ExistingFile);
   sub.add_option("--marks", opt->marks,
                  "with --map: the places' true poses (nomad-sim --marks-out); --chain then starts at the last mark")
       ->check(CLI::ExistingFile)
       ->needs(map);
+  // A map taught elsewhere starts where its last mark is, which only the
+  // chain's first repeat does; the other runs start at the route's start.
   map->needs("--marks");
+  map->needs("--chain");
   sub.add_flag("--teach-grey", opt->teach_grey,
                "teach on grey frames only (no colour markers), as navd with a grey camera (the demo's) does");
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
