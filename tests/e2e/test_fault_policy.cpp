@@ -114,13 +114,6 @@ struct Rig {
   }
 };
 
-// Speed and position at simulator time t (the nearest line at or after t).
-const TruthLine& at(const std::vector<TruthLine>& log, double t) {
-  for (const auto& l : log)
-    if (l.t >= t) return l;
-  return log.back();
-}
-
 double max_speed_between(const std::vector<TruthLine>& log, double from, double to) {
   double v = 0;
   for (const auto& l : log)

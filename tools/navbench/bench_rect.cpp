@@ -377,11 +377,11 @@ int run(const Options& opt, bool json) {
   int frames_cut = 0;
   // A dump's list in its folder; no folder asked, no list.
   using List = std::unique_ptr<std::FILE, int (*)(std::FILE*)>;
-  auto open_list = [](const std::string& dir, const char* name, List& list) {
-    if (dir.empty()) return true;
-    std::filesystem::create_directories(dir);
-    list.reset(std::fopen((dir + "/" + name).c_str(), "w"));
-    if (!list) std::fprintf(stderr, "navbench rect: cannot write in %s\n", dir.c_str());
+  auto open_list = [](const std::string& folder, const char* name, List& list) {
+    if (folder.empty()) return true;
+    std::filesystem::create_directories(folder);
+    list.reset(std::fopen((folder + "/" + name).c_str(), "w"));
+    if (!list) std::fprintf(stderr, "navbench rect: cannot write in %s\n", folder.c_str());
     return list != nullptr;
   };
   List false_list(nullptr, &std::fclose), missed_list(nullptr, &std::fclose);
