@@ -83,8 +83,9 @@ struct InputConfig {
 // Repeating (repeat.*).
 struct RepeatKeys {
   // The robot is held (blocked, for good) when its odometry strays further
-  // than this from the taught trail; 0: never (the Repeater's default, 0.75:
-  // at 7.5 Hz the base still drives 0.62 m off on some repeats: repeater.hpp).
+  // than this from the taught trail (0: never). The default is the
+  // Repeater's, 0.75, not less: at 7.5 Hz the base still drives 0.62 m off
+  // on some repeats (repeater.hpp).
   double max_off_trail_m = 0.75;
 };
 
