@@ -32,7 +32,7 @@ target_include_directories(navd_map_journal PUBLIC include)
 target_link_libraries(navd_map_journal PUBLIC navd_rt navd_map_store)
 target_link_libraries(navd_pipeline PUBLIC navd_map_journal)
 # Teaching: the scene-change rule and the Figure 1 map builder.
-target_sources(navd_pipeline PRIVATE src/teacher.cpp)
+target_sources(navd_pipeline PRIVATE src/teacher.cpp src/ncc.cpp)
 
 # The control socket's protocol and server (CONTROL.md), a library of their
 # own so that navctl links them without the vision stack.

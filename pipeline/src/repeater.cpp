@@ -14,6 +14,9 @@
 namespace pipeline {
 
 namespace {
+// A stored template grows to at most this scale for a search: the key
+// scene saw the marker at most three times nearer than it was taken.
+constexpr float kMaxTemplateScale = 3.0f;
 
 double wrap(double a) { return std::remainder(a, 2.0 * std::numbers::pi); }
 
@@ -73,7 +76,16 @@ Repeater::Repeater(const mapstore::Map& map, const CameraModel& camera, RepeatCo
   config_.servo.mount_forward_m = camera_.mount_forward_m;
   law_ = ServoLaw(config_.servo);
   tracks_.resize(static_cast<std::size_t>(std::max(1, config_.max_markers)));
-  for (auto& t : tracks_) t.tracker = SsdPatchTracker(config_.tracker);
+  // Room for every search: the stored templates (the tracker's side, as
+  // taught), their largest scale, and windows up to the whole image.
+  const int side = config_.tracker.patch;
+  for (auto& t : tracks_) {
+    t.tracker = SsdPatchTracker(config_.tracker);
+    t.tmpl.create(side, side, CV_8UC1);
+  }
+  const int scaled = static_cast<int>(std::lround(side * kMaxTemplateScale)) + 1;
+  scaled_buf_.create(scaled, scaled, CV_8UC1);
+  ncc_.reserve(camera_.width, camera_.height);
   points_.reserve(tracks_.size());
   servo_scene_.markers.reserve(tracks_.size());
   events_.reserve(64);
@@ -236,17 +248,9 @@ bool Repeater::find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radi
                                 cv::Point(cvCeil(predicted.x + radius) + half + 1, cvCeil(predicted.y + radius) + half + 1)) &
                        image;
   if (win.width < tmpl.cols + 2 || win.height < tmpl.rows + 2) return false;
-  if (window_buf_.rows < g.rows || window_buf_.cols < g.cols) {
-    window_buf_.create(g.size(), CV_32F);
-    ncc_buf_.create(g.size(), CV_32F);
-  }
-  cv::Mat w = window_buf_(cv::Rect(0, 0, win.width, win.height));
-  cv::Mat res = ncc_buf_(cv::Rect(0, 0, win.width - tmpl.cols + 1, win.height - tmpl.rows + 1));
-  g(win).convertTo(w, CV_32F);
-  cv::matchTemplate(w, tmpl, res, cv::TM_CCOEFF_NORMED);
   double best = 0;
   cv::Point at;
-  cv::minMaxLoc(res, nullptr, &best, nullptr, &at);
+  best_ncc(g(win), tmpl, ncc_, best, at);
   if (best < min_ncc) return false;
   // Sub-pixel peak: a parabola through the neighbours on each axis.
   auto vertex = [](float a, float b, float c) {
@@ -254,10 +258,10 @@ bool Repeater::find_patch(const cv::Mat& tmpl, cv::Point2f predicted, float radi
     return d < 0 ? std::clamp(0.5f * (a - c) / d, -0.5f, 0.5f) : 0.0f;
   };
   float sx = 0, sy = 0;
-  if (at.x > 0 && at.x + 1 < res.cols)
-    sx = vertex(res.at<float>(at.y, at.x - 1), res.at<float>(at.y, at.x), res.at<float>(at.y, at.x + 1));
-  if (at.y > 0 && at.y + 1 < res.rows)
-    sy = vertex(res.at<float>(at.y - 1, at.x), res.at<float>(at.y, at.x), res.at<float>(at.y + 1, at.x));
+  if (at.x > 0 && at.x + 1 < ncc_.cols)
+    sx = vertex(ncc_.score(at.x - 1, at.y), ncc_.score(at.x, at.y), ncc_.score(at.x + 1, at.y));
+  if (at.y > 0 && at.y + 1 < ncc_.rows)
+    sy = vertex(ncc_.score(at.x, at.y - 1), ncc_.score(at.x, at.y), ncc_.score(at.x, at.y + 1));
   found = cv::Point2f(static_cast<float>(win.x + at.x + half) + sx, static_cast<float>(win.y + at.y + half) + sy);
   return true;
 }
@@ -276,13 +280,17 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
       continue;
     }
     const auto* m = stored(k, id);
-    if (m == nullptr || m->kind != mapstore::MarkerKind::SsdPatch || m->patch.side == 0) continue;
+    if (m == nullptr || m->kind != mapstore::MarkerKind::SsdPatch || m->patch.side == 0 ||
+        m->patch.pixels.size() != std::size_t{m->patch.side} * m->patch.side)
+      continue;
     if (t == nullptr) {
       t = free_track();
       if (t == nullptr) continue;
       t->id = id;
       t->held = false;
-      t->tmpl = from_stored(*m).descriptor.patch;
+      // The stored bytes as they are: the correlation is normalised, so the
+      // affine levels they were quantised to change no score.
+      cv::Mat(m->patch.side, m->patch.side, CV_8UC1, const_cast<uint8_t*>(m->patch.pixels.data())).copyTo(t->tmpl);
     }
     t->wanted = true;
     cv::Point2f centre = centre_of(*m) + p.shift;
@@ -296,12 +304,15 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
     // scene's patch square says how much it had grown since.
     const float side = static_cast<float>(cv::norm(cv::Point2f(m->corners[1].x - m->corners[0].x,
                                                                m->corners[1].y - m->corners[0].y)));
-    const double scale = std::clamp(side / static_cast<float>(m->patch.side), 0.5f, 3.0f);
+    const double scale = std::clamp(side / static_cast<float>(m->patch.side), 0.5f, kMaxTemplateScale);
     const cv::Mat* tmpl = &t->tmpl;
     if (std::abs(scale - 1.0) > 0.04) {
       int n = static_cast<int>(std::lround(m->patch.side * scale));
       n += (n % 2 == 0);
-      cv::resize(t->tmpl, scaled_, cv::Size(n, n), 0, 0, scale > 1 ? cv::INTER_LINEAR : cv::INTER_AREA);
+      if (n > scaled_buf_.cols) scaled_buf_.create(n, n, CV_8UC1);  // a map taught with larger patches
+      scaled_ = scaled_buf_(cv::Rect(0, 0, n, n));
+      if (scale > 1) resample(t->tmpl, scaled_);
+      else resample_area(t->tmpl, scaled_);
       tmpl = &scaled_;
     }
     cv::Point2f found;

@@ -729,101 +729,7 @@ cv::Rect box_of(const std::array<cv::Point2f, 4>& q) {
   return {cvFloor(x0), cvFloor(y0), cvCeil(x1) - cvFloor(x0) + 1, cvCeil(y1) - cvFloor(y0) + 1};
 }
 
-// `src` resampled bilinearly to `dst`'s size (pixel centres aligned, as
-// cv::resize's INTER_LINEAR): cv::resize allocates its tables on the heap
-// for larger templates. The scale steps of refind are small (1.15), so a
-// shrink needs no area filter.
-void resample(const cv::Mat& src, cv::Mat& dst) {
-  CV_Assert(src.type() == CV_8UC1 && dst.type() == CV_8UC1 && !src.empty());
-  const float sx = static_cast<float>(src.cols) / static_cast<float>(dst.cols);
-  const float sy = static_cast<float>(src.rows) / static_cast<float>(dst.rows);
-  for (int y = 0; y < dst.rows; ++y) {
-    const float fy = std::clamp((static_cast<float>(y) + 0.5f) * sy - 0.5f, 0.0f, static_cast<float>(src.rows - 1));
-    const int y0 = static_cast<int>(fy), y1 = std::min(y0 + 1, src.rows - 1);
-    const float wy = fy - static_cast<float>(y0);
-    const uchar* a = src.ptr<uchar>(y0);
-    const uchar* b = src.ptr<uchar>(y1);
-    uchar* o = dst.ptr<uchar>(y);
-    for (int x = 0; x < dst.cols; ++x) {
-      const float fx = std::clamp((static_cast<float>(x) + 0.5f) * sx - 0.5f, 0.0f, static_cast<float>(src.cols - 1));
-      const int x0 = static_cast<int>(fx), x1 = std::min(x0 + 1, src.cols - 1);
-      const float wx = fx - static_cast<float>(x0);
-      const float top = a[x0] + wx * static_cast<float>(a[x1] - a[x0]);
-      const float bottom = b[x0] + wx * static_cast<float>(b[x1] - b[x0]);
-      o[x] = static_cast<uchar>(std::lround(top + wy * (bottom - top)));
-    }
-  }
-}
-
 }  // namespace
-
-// The window's box sums come from integral images and the products from
-// row-wise multiply-adds over the template, all in `scratch`.
-void best_ncc(const cv::Mat& window, const cv::Mat& templ, NccScratch& scratch, double& best, cv::Point& at) {
-  best = -1.0;
-  at = {0, 0};
-  const int w = window.cols, h = window.rows, s = templ.cols;
-  const int nx = w - s + 1, ny = h - s + 1;
-  if (nx <= 0 || ny <= 0 || templ.rows != s) return;
-  const std::size_t stride = static_cast<std::size_t>(w) + 1;
-  auto& sum = scratch.sum;
-  auto& sq = scratch.squares;
-  auto& acc = scratch.products;
-  sum.resize(stride * static_cast<std::size_t>(h + 1));
-  sq.resize(sum.size());
-  acc.resize(static_cast<std::size_t>(nx));
-  std::fill(sum.begin(), sum.begin() + static_cast<std::ptrdiff_t>(stride), 0);
-  std::fill(sq.begin(), sq.begin() + static_cast<std::ptrdiff_t>(stride), 0);
-  for (int y = 0; y < h; ++y) {
-    const uchar* row = window.ptr<uchar>(y);
-    int64_t rs = 0, rq = 0;
-    const std::size_t up = static_cast<std::size_t>(y) * stride, at_row = up + stride;
-    sum[at_row] = sq[at_row] = 0;
-    for (int x = 0; x < w; ++x) {
-      rs += row[x];
-      rq += static_cast<int64_t>(row[x]) * row[x];
-      sum[at_row + static_cast<std::size_t>(x) + 1] = sum[up + static_cast<std::size_t>(x) + 1] + rs;
-      sq[at_row + static_cast<std::size_t>(x) + 1] = sq[up + static_cast<std::size_t>(x) + 1] + rq;
-    }
-  }
-  int64_t st = 0, stt = 0;
-  for (int i = 0; i < s; ++i) {
-    const uchar* t = templ.ptr<uchar>(i);
-    for (int j = 0; j < s; ++j) st += t[j], stt += static_cast<int64_t>(t[j]) * t[j];
-  }
-  const double n = static_cast<double>(s) * s;
-  const double templ_var = static_cast<double>(stt) - static_cast<double>(st) * static_cast<double>(st) / n;
-  if (!(templ_var > 0.0)) return;  // a flat template correlates with nothing
-  for (int y = 0; y < ny; ++y) {
-    std::fill(acc.begin(), acc.end(), 0);
-    for (int i = 0; i < s; ++i) {
-      const uchar* img = window.ptr<uchar>(y + i);
-      const uchar* t = templ.ptr<uchar>(i);
-      for (int j = 0; j < s; ++j) {
-        const int32_t tv = t[j];
-        const uchar* src = img + j;
-        int32_t* a = acc.data();
-        for (int x = 0; x < nx; ++x) a[x] += static_cast<int32_t>(src[x]) * tv;
-      }
-    }
-    const std::size_t top = static_cast<std::size_t>(y) * stride, bottom = static_cast<std::size_t>(y + s) * stride;
-    for (int x = 0; x < nx; ++x) {
-      const std::size_t l = static_cast<std::size_t>(x), r = static_cast<std::size_t>(x + s);
-      const double si = static_cast<double>(sum[bottom + r] - sum[bottom + l] - sum[top + r] + sum[top + l]);
-      const double sii = static_cast<double>(sq[bottom + r] - sq[bottom + l] - sq[top + r] + sq[top + l]);
-      const double window_var = sii - si * si / n;
-      // A flat window scores 0, as in matchTemplate (its rounding guard).
-      double r_ncc = 0.0;
-      if (window_var > std::min(0.5, 10.0 * FLT_EPSILON * sii))
-        r_ncc = (static_cast<double>(acc[static_cast<std::size_t>(x)]) - si * static_cast<double>(st) / n) /
-                std::sqrt(window_var * templ_var);
-      if (r_ncc > best) {
-        best = r_ncc;
-        at = {x, y};
-      }
-    }
-  }
-}
 
 Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camera, const TeacherConfig& config,
                  SceneMatcher matcher)
@@ -863,10 +769,8 @@ Teacher::Teacher(mapstore::Map& map, MapEditSink* sink, const CameraModel& camer
   refind_template_.create(95, 95, CV_8UC1);
   {
     const int radius = std::max(4, static_cast<int>(std::lround(config_.refind_radius * camera_.width)));
-    const std::size_t side = static_cast<std::size_t>(2 * radius + 95) + 1;
-    refind_scratch_.sum.reserve(side * side);
-    refind_scratch_.squares.reserve(side * side);
-    refind_scratch_.products.reserve(side);
+    const int side = 2 * radius + 95 + 1;
+    refind_scratch_.reserve(side, side);
   }
   matched_.matches.reserve(config_.teach.max_markers);
   const std::size_t n = config_.teach.reserve_key_scenes;

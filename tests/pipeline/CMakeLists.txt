@@ -5,7 +5,7 @@ target_compile_definitions(test_pipeline PRIVATE NAVD_SOURCE_DIR="${PROJECT_SOUR
 # test_control runs the real navctl.
 target_link_libraries(test_pipeline PRIVATE navd_testutil util)
 add_dependencies(test_pipeline navctl)
-target_sources(test_pipeline PRIVATE test_teacher.cpp)
+target_sources(test_pipeline PRIVATE test_teacher.cpp test_ncc.cpp)
 target_sources(test_pipeline PRIVATE test_rectangles_oblique.cpp test_rectangle_scratch.cpp test_rectangle_edges.cpp
                test_rectangle_golden.cpp)
 target_sources(test_pipeline PRIVATE test_ssd_approach.cpp)

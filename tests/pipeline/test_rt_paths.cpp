@@ -363,7 +363,6 @@ struct KnownSite {
 constexpr KnownSite kKnownSites[] = {
     {"pipeline::RectangleFinder::", "", "rectangle_finder.*: new window sizes"},
     {"pipeline::MarkerSearch::", "", "marker_search.*"},
-    {"pipeline::Repeater::", "", "repeater.*: per-frame repeating"},
 };
 
 // The innermost navd function of a stack (the pipeline's or the map
@@ -461,12 +460,10 @@ TEST_CASE("teach and repeat through navd's threads: the tracking loop does not a
   CHECK(r.follow.per_thread[0] == 0);
 }
 
-// ... and while repeating. It fails while kKnownSites' owners have not fixed
-// their sites (the case above keeps every other site out meanwhile); once
-// they have, it passes and the list and may_fail go.
-TEST_CASE("teach and repeat through navd's threads: the tracking loop does not allocate while repeating" *
-          doctest::may_fail() *
-          doctest::description("not yet: Repeater (repeater.*) still allocates; see kKnownSites")) {
+// ... and while repeating: the searches for the next marker set included
+// (the repeater's correlation, pipeline/ncc.hpp, works in room made at its
+// construction).
+TEST_CASE("teach and repeat through navd's threads: the tracking loop does not allocate while repeating") {
   if (!testutil::alloc_counting_available()) return;
   const TeachRepeatRun& r = teach_repeat_run();
   CHECK(r.repeat.per_thread[0] == 0);

@@ -75,6 +75,7 @@
 #include "map_store/model.hpp"
 #include "pipeline/camera_model.hpp"
 #include "pipeline/messages.hpp"
+#include "pipeline/ncc.hpp"
 #include "pipeline/planner.hpp"
 #include "pipeline/predictor.hpp"
 #include "pipeline/scene.hpp"
@@ -334,7 +335,7 @@ class Repeater {
     cv::Point2f held_pos;
     cv::Point3d held_odo;  // x, y, turret
     float residual_px = 0.0f;
-    cv::Mat tmpl;  // the stored template, CV_32F, for searches
+    cv::Mat tmpl;  // the stored template, CV_8UC1, for searches (made at the Repeater's construction)
     SsdPatchTracker tracker;
   };
   struct ViewShift {
@@ -452,11 +453,11 @@ class Repeater {
   std::vector<uint32_t> anchor_markers_;  // the leg's first key scene's, while anchoring_
   bool anchoring_ = false;
   std::vector<ServoPoint> points_;
-  cv::Mat scaled_;  // a stored template at the key scene's scale
+  // A stored template at the key scene's scale: a view of scaled_buf_,
+  // made for the largest scale at construction.
+  cv::Mat scaled_buf_, scaled_;
   Scene servo_scene_;  // servoable()'s, reused
-  // find_patch()'s window and correlation, views into image-sized buffers
-  // so a search does not allocate them.
-  mutable cv::Mat window_buf_, ncc_buf_;
+  mutable NccScratch ncc_;  // find_patch()'s sums and scores, for windows up to the image
 
   // The trail frame: this run's odometry position `odo` is `taught` in the
   // sequence's odometry; a heading differs by `turn` (this run's minus the

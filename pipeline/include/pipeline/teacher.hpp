@@ -33,6 +33,7 @@
 #include "pipeline/map_edit_sink.hpp"
 #include "pipeline/marker_search.hpp"
 #include "pipeline/messages.hpp"
+#include "pipeline/ncc.hpp"
 #include "pipeline/rectangle_tracker.hpp"
 #include "pipeline/scene.hpp"
 #include "pipeline/ssd_tracker.hpp"
@@ -295,19 +296,6 @@ mapstore::DepthEstimate triangulate(const FloorCamera& ca, cv::Point2d a, const 
                                     double focal_px, const DepthConfig& config = {});
 
 // ---------------------------------------------------------------- teacher
-
-// The sums best_ncc works in; once they have grown to a window's size,
-// searching windows no larger allocates nothing.
-struct NccScratch {
-  std::vector<int64_t> sum, squares;  // integral images of the window and of its squares
-  std::vector<int32_t> products;      // one row of template products
-};
-// cv::matchTemplate's TM_CCOEFF_NORMED maximum of CV_8UC1 `templ` over
-// CV_8UC1 `window` and the first position holding it, row by row (as
-// cv::minMaxLoc finds it), in exact integer sums; best is -1 when the
-// template does not fit or is flat. matchTemplate correlates through a DFT
-// whose plans and buffers it allocates per call.
-void best_ncc(const cv::Mat& window, const cv::Mat& templ, NccScratch& scratch, double& best, cv::Point& at);
 
 struct TeacherConfig {
   // A marker appears after 8 tracked frames (half a second at 15 fps):
