@@ -537,7 +537,12 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   mode_since_s_ = t_s;
   law_.reset();
   if (L.kind == Leg::Gap) {
-    begin_replay(config_.gap_max_m, {odo_.x_m, odo_.y_m, odo_.turret_rad}, t_s, L.from);
+    // The robot stands at the gap's first key scene: blocked mode's
+    // look-ahead (stuck in the gap) judges the next set by the odometry
+    // from here (odometry_apart), not from where the last leg began.
+    reached_odo_ = {odo_.x_m, odo_.y_m, odo_.turret_rad};
+    target_ = L.to;
+    begin_replay(config_.gap_max_m, reached_odo_, t_s, L.from);
     return;
   }
   // The view's offset from the key scene the new set starts at, while the

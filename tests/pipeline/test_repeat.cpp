@@ -668,6 +668,76 @@ TEST_CASE("repeater: a next set that looks right where the odometry says its key
   CHECK(trusting.refusals().empty());
 }
 
+TEST_CASE("repeater: stuck in a gap, the next set coming into view is judged from the gap's start, not the last leg's") {
+  // Key scenes 1 and 2 (0.6 m apart) share markers 1-4, a gap of 1.2 m
+  // leads to key scene 3, and 3 and 4 share markers 11-14: leg 0 servos
+  // 1 -> 2, leg 1 replays the gap, leg 2 servos 3 -> 4. The view holds
+  // markers 1-4 where both key scenes do while the odometry moves 0.6 m
+  // (leg 0), then goes blank; the gap is replayed until the odometry
+  // freezes `in_m` into it (a wall): stuck, blocked. Then leg 2's set comes
+  // into view as key scene 3 holds it. Frozen at the gap's start the robot
+  // is 1.2 m from key scene 3 and the set is refused; 1.0 m in, 0.2 m from
+  // it, it is taken. The look-ahead once measured from where leg 0 began
+  // (0.6 m further back), so the first was read as 0.6 m and taken.
+  mapstore::Map map;
+  auto trail = [](double from, double to) {
+    mapstore::Trail t;
+    for (int i = 1; i < 4; ++i) {
+      const double x = from + (to - from) * i / 4.0;
+      t.push_back({x / 0.3, static_cast<float>(x), 0.0f, 0.0f, 0.0f});
+    }
+    return t;
+  };
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  REQUIRE(map.add_key_scene(key_scene(2, 0.6, 1), true, trail(0.0, 0.6)) == "");
+  const mapstore::KeyScene k3 = key_scene(3, 1.8, 11);
+  REQUIRE(map.add_key_scene(k3, true, trail(0.6, 1.8)) == "");
+  REQUIRE(map.add_key_scene(key_scene(4, 2.4, 11), true, trail(1.8, 2.4)) == "");
+  REQUIRE(map.put_place({"far", 4}) == "");
+  pipeline::CameraModel cam;
+  const cv::Mat blank(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  cv::Mat first = blank.clone(), next = blank.clone();
+  for (const auto& m : key_scene(1, 0.0, 1).markers) paste(first, m, centre(m));
+  for (const auto& m : k3.markers) paste(next, m, centre(m));
+  struct Outcome {
+    bool stuck = false, handed_off = false;
+    double apart_m = -1.0;  // the refusal's, -1: none
+  };
+  auto run = [&](double in_m) {
+    pipeline::Repeater rep(map, cam);
+    REQUIRE(rep.start(1, "far") == "");
+    REQUIRE(rep.schedule().legs.size() == 3);
+    REQUIRE(rep.schedule().legs[1].kind == pipeline::Leg::Gap);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double t = 0.0, gap_from = -1.0;
+    Outcome o;
+    for (int f = 1; f < 15 * 40 && rep.status().state != pipeline::RepeatState::Failed && !o.handed_off; ++f) {
+      const bool in_gap = gap_from >= 0;
+      const bool frozen = in_gap && odo.x_m >= gap_from + in_m - 1e-9;
+      const auto out = rep.step(!in_gap ? first : o.stuck ? next : blank, static_cast<uint64_t>(f), odo, t += dt);
+      if (!in_gap && rep.status().leg == 1) gap_from = odo.x_m;
+      o.stuck = o.stuck || rep.status().stuck > 0;
+      for (const auto& e : rep.events()) o.handed_off = o.handed_off || (e.leg == 2 && e.ok);
+      if (gap_from < 0) odo.x_m = 0.6;  // leg 0 driven, the view unchanged
+      else if (!frozen && !out.command.hold) follow(odo, out.command, dt);
+    }
+    if (!rep.refusals().empty()) o.apart_m = rep.refusals().front().apart_m;
+    MESSAGE("frozen " << in_m << " m into the gap: " << std::string(o.stuck ? "stuck" : "not stuck") << ", "
+                      << std::string(o.handed_off ? "handed off" : "not handed off") << ", refused at " << o.apart_m << " m apart ("
+                      << std::string(rep.status().reason) << ")");
+    return o;
+  };
+  const Outcome at_start = run(0.0);
+  REQUIRE(at_start.stuck);
+  CHECK_FALSE(at_start.handed_off);
+  CHECK(at_start.apart_m == doctest::Approx(1.2).epsilon(0.05));
+  const Outcome near = run(1.0);
+  REQUIRE(near.stuck);
+  CHECK(near.handed_off);
+  CHECK(near.apart_m < 0.0);
+}
+
 TEST_CASE("repeater: commanded to move while the odometry stays put: blocked with a reason, then failed") {
   // The view keeps the markers 12 px off their key-scene positions, so the
   // servo law keeps commanding; the wheels and turret turn as commanded but
