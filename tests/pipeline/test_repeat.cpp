@@ -12,6 +12,7 @@
 #include <numbers>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "pipeline/repeater.hpp"
 #include "repeat_run.hpp"
@@ -666,6 +667,105 @@ TEST_CASE("repeater: a next set that looks right where the odometry says its key
   CHECK(trusted_at >= 0.0);
   CHECK(trusted_at < 0.2);
   CHECK(trusting.refusals().empty());
+}
+
+TEST_CASE("repeater: while moving, the next set is refused until the odometry brings its key scene near, in one sequence or across a join") {
+  // Leg 0 servos key scene 1 -> 2 on markers 1-4, which the view holds
+  // 12 px right of key scene 2's positions (so the robot keeps driving);
+  // the view holds the next leg's markers 11-14 beside them as that leg's
+  // first key scene does, 1.2 m on from key scene 1 by the taught odometry.
+  // The odometry advances 2 cm a frame. In one sequence that key scene is
+  // key scene 2 (leg 1 servos 2 -> 3); across a join it is key scene 11 of
+  // sequence 2, equivalent to key scene 2 (legs: servo, join, servo), and
+  // the odometry is compared along the path. Either way the set is refused
+  // while moving until the robot is within refind_max_apart_m (0.75 m) of
+  // it, then taken while moving, at 0.45 m driven; trusted, at once.
+  auto salted = [](mapstore::KeyScene k, uint32_t salt) {
+    for (std::size_t i = 0; i < k.markers.size(); ++i)
+      for (int c = 0; c < 21 * 21; ++c)
+        k.markers[i].patch.pixels[static_cast<std::size_t>(c)] = static_cast<uint8_t>((c * 53 + i * 29 + salt) % 256);
+    return k;
+  };
+  auto trail = [](double x) { return mapstore::Trail{{x / 0.3, static_cast<float>(x), 0.0f, 0.0f, 0.0f}}; };
+  const mapstore::KeyScene next_set = salted(key_scene(2, 1.2, 11, 60.0f), 7);
+  auto same_sequence = [&] {
+    mapstore::Map map;
+    REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+    mapstore::KeyScene k2 = key_scene(2, 1.2, 1);
+    k2.markers.insert(k2.markers.end(), next_set.markers.begin(), next_set.markers.end());
+    REQUIRE(map.add_key_scene(k2, true, trail(0.6)) == "");
+    REQUIRE(map.add_key_scene(salted(key_scene(3, 1.8, 11, 60.0f), 7), true, trail(1.5)) == "");
+    REQUIRE(map.put_place({"far", 3}) == "");
+    return map;
+  };
+  auto across_join = [&] {
+    mapstore::Map map;
+    REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+    REQUIRE(map.add_key_scene(key_scene(2, 1.2, 1), true, trail(0.6)) == "");
+    mapstore::KeyScene k11 = next_set;
+    k11.id = 11;
+    k11.sequence = 2;
+    k11.pose.x_m = 5.0;
+    REQUIRE(map.add_key_scene(k11, true, {}) == "");
+    mapstore::KeyScene k12 = salted(key_scene(12, 5.6, 11, 60.0f), 7);
+    k12.sequence = 2;
+    REQUIRE(map.add_key_scene(k12, true, trail(5.3)) == "");
+    REQUIRE(map.put_location({1, mapstore::LocationKind::Both, {2, 11}}) == "");
+    REQUIRE(map.put_place({"far", 12}) == "");
+    return map;
+  };
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (const auto& m : key_scene(2, 1.2, 1).markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  for (const auto& m : next_set.markers) paste(view, m, centre(m) + cv::Point2f(12, 0));
+  struct Outcome {
+    double handed_off_at = -1.0;  // the odometry's x then
+    bool while_moving = false, stopped = false;
+    std::vector<pipeline::RefusedSet> refusals;
+  };
+  auto run = [&](const mapstore::Map& map, std::size_t legs, double refind_max_apart_m) {
+    pipeline::RepeatConfig config;
+    config.refind_max_apart_m = refind_max_apart_m;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "far") == "");
+    REQUIRE(rep.schedule().legs.size() == legs);
+    if (legs == 3) REQUIRE(rep.schedule().legs[1].kind == pipeline::Leg::Join);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    Outcome o;
+    for (int f = 1; f < 15 * 10 && rep.events().empty(); ++f) {
+      rep.step(view, static_cast<uint64_t>(f), odo, f * dt);
+      if (!rep.events().empty()) {
+        o.handed_off_at = odo.x_m;
+        o.while_moving = rep.events().front().while_moving && rep.events().front().ok;
+      } else {
+        o.stopped = o.stopped || rep.status().state != pipeline::RepeatState::Repeating;
+      }
+      odo.x_m += 0.02;
+    }
+    o.refusals = rep.refusals();
+    return o;
+  };
+  for (const bool join : {false, true}) {
+    CAPTURE(join);
+    const mapstore::Map map = join ? across_join() : same_sequence();
+    const std::size_t legs = join ? 3 : 2;
+    const Outcome checked = run(map, legs, pipeline::RepeatConfig{}.refind_max_apart_m);
+    MESSAGE(std::string(join ? "across the join" : "one sequence") << ": handed off while moving at " << checked.handed_off_at
+                                                        << " m, " << checked.refusals.size() << " refusal(s)");
+    CHECK(checked.while_moving);
+    CHECK_FALSE(checked.stopped);
+    CHECK(checked.handed_off_at > 0.44);
+    CHECK(checked.handed_off_at < 0.5);
+    REQUIRE(checked.refusals.size() == 1);
+    CHECK(checked.refusals.front().while_moving);
+    CHECK(checked.refusals.front().apart_m == doctest::Approx(1.2).epsilon(0.05));
+    const Outcome trusted = run(map, legs, 100.0);
+    CHECK(trusted.while_moving);
+    CHECK(trusted.handed_off_at >= 0.0);
+    CHECK(trusted.handed_off_at < 0.05);
+    CHECK(trusted.refusals.empty());
+  }
 }
 
 TEST_CASE("repeater: stuck in a gap, the next set coming into view is judged from the gap's start, not the last leg's") {
