@@ -472,10 +472,17 @@ void Repeater::record_handoff(double t_s, bool ok, const char* outcome, int acqu
 }
 
 double Repeater::odometry_apart(std::size_t step) const {
+  const auto& k = scene_at(step);
+  // Once enough views placed the trail frame for the key scene's sequence
+  // (the off-trail hold's trust), it says where the robot is: a via-point
+  // is passed at a coarse tolerance, so the robot may have stood decimetres
+  // and degrees off the key scene where reached_odo_ was taken.
+  cv::Point2d framed;
+  if (frame_.by_view && frame_.turn_count >= config_.frame_gap_min_views && taught_position(frame_, k.sequence, framed))
+    return cv::norm(framed - cv::Point2d(k.pose.x_m, k.pose.y_m));
   const Leg& L = schedule_.legs[leg_];
   const std::size_t r = target_ > L.from ? std::min(target_, L.to) - 1 : L.from;
   const auto& reached = scene_at(r);
-  const auto& k = scene_at(step);
   const cv::Point2d driven(odo_.x_m - reached_odo_.x, odo_.y_m - reached_odo_.y);
   if (reached.sequence != k.sequence) return std::abs(path_.steps[step].metres - path_.steps[r].metres - cv::norm(driven));
   // This run's headings are the taught ones turned by the turret's

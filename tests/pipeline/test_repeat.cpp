@@ -1075,6 +1075,62 @@ mapstore::Map servo_then_final_gap_map(const pipeline::CameraModel& cam, mapstor
 
 }  // namespace
 
+TEST_CASE("repeater: the next set is judged by where the trail frame puts the robot, once views placed it, not the leg's start") {
+  // Leg 0 servos key scene 1 -> 2 on known_depth_scene's markers, taught
+  // looking the same from both (key scene 1 1 m behind key scene 2); key
+  // scene 2 also holds leg 1's markers 11-14 (to key scene 3). The robot
+  // stands 0.1 m left of key scene 2, its odometry still where the leg
+  // began: taken as standing at key scene 1, the odometry puts it 1 m from
+  // key scene 2, and the next set in view would be refused; the views place
+  // the trail frame 0.1 m from it, and once frame_gap_min_views have, the
+  // set is taken while moving.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene k = known_depth_scene(cam, 1);
+  k.pose.x_m = -1.0;
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  k.id = 2;
+  k.pose.x_m = 0.0;
+  k.frame.stamp_s = 3.0;
+  mapstore::KeyScene next = key_scene(2, 0.0, 11, 60.0f);
+  for (std::size_t i = 0; i < next.markers.size(); ++i)
+    for (int c = 0; c < 21 * 21; ++c)
+      next.markers[i].patch.pixels[static_cast<std::size_t>(c)] = static_cast<uint8_t>((c * 71 + i * 13 + 5) % 256);
+  mapstore::KeyScene k2 = k;
+  k2.markers.insert(k2.markers.end(), next.markers.begin(), next.markers.end());
+  REQUIRE(map.add_key_scene(k2, true, mapstore::Trail{{1.5, -0.5f, 0.0f, 0.0f, 0.0f}}) == "");
+  next.id = 3;
+  next.pose.x_m = 0.6;
+  next.frame.stamp_s = 5.0;
+  REQUIRE(map.add_key_scene(next, true, mapstore::Trail{{4.0, 0.3f, 0.0f, 0.0f, 0.0f}}) == "");
+  REQUIRE(map.put_place({"end", 3}) == "");
+  pipeline::MarkerPredictions p;
+  cv::Mat view = known_depth_view(cam, k, 0.1, 0.0, p);
+  p.key_scene = 2;
+  for (const auto& m : next.markers) paste(view, m, centre(m));
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "end") == "");
+  REQUIRE(rep.schedule().legs.size() == 2);
+  REQUIRE(rep.schedule().legs[0].to == 1);
+  const pipeline::OdometrySample odo;
+  const double dt = 1.0 / 15.0;
+  int views_then = -1;
+  for (int f = 1; f < 15 * 2 && rep.events().empty(); ++f) {
+    rep.step(view, static_cast<uint64_t>(f), odo, f * dt, f == 1 ? &p : nullptr);
+    if (!rep.events().empty()) views_then = rep.status().frame_views;
+  }
+  MESSAGE("handed off after " << views_then << " views; " << rep.refusals().size() << " refusal(s), the first "
+                              << (rep.refusals().empty() ? -1.0 : rep.refusals().front().apart_m) << " m apart; off the trail "
+                              << rep.status().off_trail_m << " m");
+  REQUIRE(rep.events().size() == 1);
+  CHECK(rep.events().front().ok);
+  CHECK(rep.events().front().while_moving);
+  CHECK(views_then >= pipeline::RepeatConfig{}.frame_gap_min_views);
+  // Before that the frame was not trusted, and the odometry's word refused it.
+  REQUIRE(rep.refusals().size() == 1);
+  CHECK(rep.refusals().front().apart_m == doctest::Approx(1.0).epsilon(0.05));
+}
+
 TEST_CASE("repeater: a final gap follows the trail frame only where it agrees with the odometry anchored at the gap's start") {
   // Review H6 #2. The servo leg 1 -> 2 on known_depth_scene's markers
   // (taught far enough away to look the same from both), then the final gap

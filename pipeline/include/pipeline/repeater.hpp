@@ -23,8 +23,9 @@
 //   has converged, the robot stops and searches (blocked). A next set found
 //   (while moving, or by blocked mode's look-ahead) whose key scene is
 //   further than refind_max_apart_m from where the odometry since the key
-//   scene last reached puts the robot is refused (refusals()): a set on a
-//   repeating texture looks right from the wrong place.
+//   scene last reached puts the robot (or the trail frame, once many views
+//   placed it) is refused (refusals()): a set on a repeating texture looks
+//   right from the wrong place.
 // - Gaps: where no marker set bridges two key scenes, the odometry taught
 //   between them is replayed, bounded in distance and time; then the next
 //   set is searched. The trail is anchored where the robot stands and
@@ -122,8 +123,9 @@ struct RepeatConfig {
   double held_px_per_m = 150.0;
   // A set found for another key scene than the target (the next leg's,
   // while moving or by blocked mode's look-ahead) is servoed on only when
-  // the odometry since the key scene last reached puts the robot within
-  // this of that key scene. Marker sets on a checkered floor repeat: at
+  // the odometry since the key scene last reached (or the trail frame, once
+  // frame_gap_min_views views placed it) puts the robot within this of that
+  // key scene. Marker sets on a checkered floor repeat: at
   // 7.5 Hz, seed 2, one far marker still tracked and two look-alikes made
   // l_corner's leg 2 set servoable with the robot 0.96 m (by the odometry)
   // short of its key scene, and it handed off there. A handoff while moving
@@ -383,9 +385,11 @@ class Repeater {
   // turret against the taught one.
   void begin_replay(double budget_m, cv::Point3d anchor, double t_s, std::size_t from_step);
   void record_handoff(double t_s, bool ok, const char* outcome, int acquired);
-  // Where the odometry since the key scene last reached (reached_odo_) puts
-  // the robot: its distance from the key scene at path step `step` (along
-  // the path when the two are of different sequences).
+  // The robot's distance from the key scene at path step `step`: by the
+  // trail frame when frame_gap_min_views views placed it for that key
+  // scene's sequence; else by the odometry since the key scene last reached
+  // (reached_odo_), taken as standing there then (along the path when the
+  // two are of different sequences).
   double odometry_apart(std::size_t step) const;
   // The next leg's set (`next`), found by a search: true when it may be
   // servoed on; else it is refused, logged, and its markers not of the
