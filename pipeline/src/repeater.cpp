@@ -524,11 +524,33 @@ void Repeater::fail(const char* reason) {
   status_.reason = reason;
 }
 
+void Repeater::carry_across(const Leg& join) {
+  const auto& a = scene_at(join.from);
+  const auto& b = scene_at(join.to);
+  const TrailFrame& judged =
+      !frame_.by_view || frame_.turn_count >= config_.frame_gap_min_views ? frame_ : start_frame_;
+  if (judged.sequence != a.sequence) return;
+  // The two key scenes are one view: a taught point of a's sequence lies
+  // where b's pose puts it from a's, and taught headings differ by b's
+  // turret minus a's.
+  const double rot = b.pose.turret_rad - a.pose.turret_rad;
+  TrailFrame c;
+  c.sequence = b.sequence;
+  c.odo = judged.odo;
+  c.taught = placed({b.pose.x_m, b.pose.y_m}, {a.pose.x_m, a.pose.y_m}, rot, judged.taught);
+  c.turn = wrap(judged.turn - rot);
+  frame_ = start_frame_ = c;
+}
+
 void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
+  // The joins a handoff jumped over (next_servo_leg passes them).
+  for (std::size_t j = i == 0 ? 0 : leg_ + 1; j < i; ++j)
+    if (schedule_.legs[j].kind == Leg::Join) carry_across(schedule_.legs[j]);
   // A join only says the two key scenes are one view: go on to the next leg,
   // whose markers are sought at their positions in the equivalent scene.
   while (i < schedule_.legs.size() && schedule_.legs[i].kind == Leg::Join) {
     handoff_after_ = Leg::Join;
+    carry_across(schedule_.legs[i]);
     ++i;
   }
   if (i >= schedule_.legs.size()) {

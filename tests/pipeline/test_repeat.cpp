@@ -960,6 +960,65 @@ TEST_CASE("repeater: the odometry strays from the taught trail while the view ke
   CHECK(unbounded.end_m > 2.0 * 0.3);
 }
 
+TEST_CASE("repeater: across a join the off-trail hold judges the other sequence's trail, turned as the join says") {
+  // Key scene 1 (sequence 1) is one view with key scene 11 of sequence 2,
+  // taught at (3, 1) heading 90 degrees, and sequence 2 goes on 1 m to key
+  // scene 12 (the place): a join, then a servo leg on markers 1-4, which the
+  // view holds 12 px right of key scene 12's positions (the law keeps
+  // commanding). The odometry, starting at the origin heading 0, moves 2 cm
+  // a frame: straight ahead it follows the taught trail (this run's x is
+  // sequence 2's y), sideways it leaves it, and is held at the bound.
+  // Without the frame carried over the join the hold had nothing to judge
+  // by until a well-conditioned view placed one, and drove on.
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
+  mapstore::KeyScene k11 = key_scene(11, 3.0, 1);
+  k11.sequence = 2;
+  k11.pose.y_m = 1.0;
+  k11.pose.turret_rad = k11.pose.steer_rad = std::numbers::pi / 2;
+  REQUIRE(map.add_key_scene(k11, true, {}) == "");
+  mapstore::KeyScene k12 = k11;
+  k12.id = 12;
+  k12.pose.y_m = 2.0;
+  k12.frame.stamp_s = k11.frame.stamp_s + 3.0;
+  REQUIRE(map.add_key_scene(k12, true, mapstore::Trail{{k11.frame.stamp_s + 1.5, 3.0f, 1.5f, 0.0f, 0.0f}}) == "");
+  REQUIRE(map.put_location({1, mapstore::LocationKind::Both, {1, 11}}) == "");
+  REQUIRE(map.put_place({"there", 12}) == "");
+  pipeline::CameraModel cam;
+  const cv::Mat view = shifted_view(cam, k12);
+  pipeline::RepeatConfig config;
+  config.max_off_trail_m = 0.3;
+  struct Drive {
+    double most_off_m = 0.0;  // RepeatStatus::off_trail_m, the most
+    double held_at_m = -1.0;  // driven when held (-1: never)
+  };
+  auto drive = [&](double dx, double dy) {
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "there") == "");
+    REQUIRE(rep.schedule().legs.size() == 2);
+    REQUIRE(rep.schedule().legs[0].kind == pipeline::Leg::Join);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    Drive d;
+    for (int f = 1; f <= 45 && d.held_at_m < 0; ++f) {
+      rep.step(view, static_cast<uint64_t>(f), odo, f * dt);
+      d.most_off_m = std::max(d.most_off_m, rep.status().off_trail_m);
+      if (std::string(rep.status().reason).find("off the taught trail") != std::string::npos)
+        d.held_at_m = std::hypot(odo.x_m, odo.y_m);
+      odo.x_m += dx;
+      odo.y_m += dy;
+    }
+    return d;
+  };
+  const Drive ahead = drive(0.02, 0.0), aside = drive(0.0, 0.02);
+  MESSAGE("ahead: at most " << ahead.most_off_m << " m off, held at " << ahead.held_at_m << " m; aside: at most "
+                            << aside.most_off_m << " m off, held at " << aside.held_at_m << " m");
+  CHECK(ahead.held_at_m < 0.0);
+  CHECK(ahead.most_off_m < 0.02);
+  CHECK(aside.held_at_m > config.max_off_trail_m - 0.01);
+  CHECK(aside.held_at_m < config.max_off_trail_m + 0.03);
+}
+
 TEST_CASE("repeater: short of the off-trail bound the base slows so that it stops by the bound") {
   // Review H6 #7: the hold fired at 0.30-0.34 m and the base coasted on to
   // 0.39-0.52 m, braking from about 0.45 m/s at the driver's deceleration.

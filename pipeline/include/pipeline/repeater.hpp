@@ -485,6 +485,12 @@ class Repeater {
   // step `from` (and trail_back_m before `around`) to just past `around`;
   // negative when unknown.
   double off_trail(const TrailFrame& f, std::size_t from, std::size_t around) const;
+  // Across a join the trail frame the off-trail hold judges by is carried
+  // into the other sequence's odometry (both frame_ and start_frame_,
+  // counted as placed by no view, so the new sequence's first view is taken
+  // whole and gated as at the start): else the hold had no frame there until
+  // a well-conditioned view placed one.
+  void carry_across(const Leg& join);
   bool off_trail_hold_ = false;
   char off_trail_reason_[96] = "";
 
