@@ -145,6 +145,8 @@ std::string Repeater::start(uint32_t current, const std::string& place) {
   status_.reason = "acquiring the first marker set";
   events_.clear();
   refusals_.clear();
+  refused_leg_ = schedule_.legs.size();
+  refused_key_scene_ = 0;
   final_phase_since_s_ = -1.0;
   motion_head_ = motion_count_ = 0;
   commanded_m_ = last_trans_mps_ = 0.0;
@@ -466,7 +468,10 @@ void Repeater::record_handoff(double t_s, bool ok, const char* outcome, int acqu
   e.acquired = acquired;
   e.waited_s = handoff_while_moving_ ? 0.0 : t_s - handoff_started_s_;
   e.outcome = outcome;
-  events_.push_back(e);
+  // Never past the capacity reserved at construction: the tracking loop
+  // must not allocate once warm. The count says how many were not kept.
+  if (events_.size() < events_.capacity()) events_.push_back(e);
+  else ++status_.events_dropped;
   if (ok) ++status_.handoffs;
   else ++status_.handoff_failures;
 }
@@ -496,9 +501,13 @@ bool Repeater::plausible(std::size_t next, double t_s, bool while_moving) {
   const Leg& N = schedule_.legs[next];
   const double apart = odometry_apart(N.from);
   if (apart <= config_.refind_max_apart_m) return true;
-  ++status_.sets_refused;
   const uint32_t k = scene_at(N.from).id;
-  const bool again = !refusals_.empty() && refusals_.back().leg == next && refusals_.back().key_scene == k;
+  // One refusal per set in a row, however many frames find it again; the
+  // set refused last is kept apart from the log, which may be full.
+  const bool again = refused_leg_ == next && refused_key_scene_ == k;
+  refused_leg_ = next;
+  refused_key_scene_ = k;
+  if (!again) ++status_.sets_refused;
   if (!again && refusals_.size() < refusals_.capacity()) {
     RefusedSet r;
     r.t_s = t_s;

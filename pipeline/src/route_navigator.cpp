@@ -383,13 +383,14 @@ void RouteNavigator::after_repeat_step(const RepeatStatus& st) {
     case RepeatState::Arrived:
       current_key_scene_ = st.goal;
       std::snprintf(place_, sizeof place_, "%s", goal_);
-      note("repeat -> idle: arrived at '%s' (key scene %u, %.2f px, %d handoffs)%s", goal_, st.goal, st.pixel_error,
-           st.handoffs, st.heading_only ? ", by turning only: the base may stand off the spot" : "");
+      note("repeat -> idle: arrived at '%s' (key scene %u, %.2f px, %d handoffs, %d sets refused)%s", goal_, st.goal,
+           st.pixel_error, st.handoffs, st.sets_refused,
+           st.heading_only ? ", by turning only: the base may stand off the spot" : "");
       mode_ = NavigatorStatus::Idle;
       break;
     case RepeatState::Failed:
     case RepeatState::Idle:
-      note("repeat -> idle: %s", st.reason[0] ? st.reason : "stopped");
+      note("repeat -> idle: %s (%d sets refused)", st.reason[0] ? st.reason : "stopped", st.sets_refused);
       mode_ = NavigatorStatus::Idle;
       break;
   }

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <random>
 #include <string>
 #include <utility>
 #include <vector>
@@ -656,7 +657,7 @@ TEST_CASE("repeater: a next set that looks right where the odometry says its key
   CHECK(r.key_scene == 3);
   CHECK_FALSE(r.while_moving);
   CHECK(r.apart_m > 1.0);
-  CHECK(rep.status().sets_refused > 1);
+  CHECK(rep.status().sets_refused == 1);  // one set, however many frames found it
   CHECK(rep.status().leg_replays == 1);
   // Without the check the look-alike set is taken where the robot stands.
   pipeline::RepeatConfig open;
@@ -836,6 +837,59 @@ TEST_CASE("repeater: stuck in a gap, the next set coming into view is judged fro
   REQUIRE(near.stuck);
   CHECK(near.handed_off);
   CHECK(near.apart_m < 0.0);
+}
+
+TEST_CASE("repeater: past 64 handoffs the events are counted, not kept: the log never grows once warm") {
+  // Key scene i (0.3 m apart) holds sets i and i + 1 of four markers each,
+  // odd sets in one place of the image, even ones in another, each marker a
+  // texture of its own: 69 legs of one step, 68 handoffs. The view is the
+  // target's, and the odometry puts the robot there, so each frame hands
+  // off while moving.
+  constexpr uint32_t kScenes = 70;
+  std::mt19937 rng(5);
+  std::vector<std::vector<uint8_t>> textures(4 * (kScenes + 2));
+  for (auto& t : textures) {
+    t.resize(21 * 21);
+    for (auto& px : t) px = static_cast<uint8_t>(rng() % 256);
+  }
+  auto set_of = [&](uint32_t set) {
+    std::vector<mapstore::Marker> ms = key_scene(1, 0.0, 4 * set + 1, set % 2 == 0 ? 0.0f : 60.0f).markers;
+    for (std::size_t i = 0; i < ms.size(); ++i) {
+      ms[i].patch.pixels = textures[4 * set + i];
+      if (set % 2 == 1)
+        for (auto& c : ms[i].corners) c.y += 40.0f;
+    }
+    return ms;
+  };
+  mapstore::Map map;
+  for (uint32_t i = 1; i <= kScenes; ++i) {
+    mapstore::KeyScene k = key_scene(i, 0.3 * (i - 1), 1);
+    k.markers = set_of(i);
+    const auto more = set_of(i + 1);
+    k.markers.insert(k.markers.end(), more.begin(), more.end());
+    const mapstore::Trail trail{{k.frame.stamp_s - 0.5, static_cast<float>(k.pose.x_m - 0.15), 0.0f, 0.0f, 0.0f}};
+    REQUIRE(map.add_key_scene(k, true, i == 1 ? mapstore::Trail{} : trail) == "");
+  }
+  REQUIRE(map.put_place({"last", kScenes}) == "");
+  pipeline::CameraModel cam;
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "last") == "");
+  REQUIRE(rep.schedule().legs.size() == kScenes - 1);
+  const std::size_t reserved = rep.events().capacity();
+  pipeline::OdometrySample odo;
+  for (int f = 1; f < 15 * 60 && rep.status().state == pipeline::RepeatState::Repeating; ++f) {
+    const mapstore::KeyScene& target = *map.key_scene(rep.status().target != 0 ? rep.status().target : 1);
+    cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+    for (const auto& m : target.markers) paste(view, m, centre(m));
+    odo.x_m = target.pose.x_m;
+    rep.step(view, static_cast<uint64_t>(f), odo, f / 15.0);
+  }
+  MESSAGE(std::string(pipeline::repeat_state_name(rep.status().state)) << ": " << rep.status().handoffs << " handoffs, "
+          << rep.events().size() << " kept, " << rep.status().events_dropped << " dropped");
+  REQUIRE(rep.status().handoffs == static_cast<int>(kScenes) - 2);
+  CHECK(rep.events().size() == reserved);
+  CHECK(rep.events().capacity() == reserved);
+  CHECK(rep.status().events_dropped == rep.status().handoffs - static_cast<int>(reserved));
 }
 
 TEST_CASE("repeater: commanded to move while the odometry stays put: blocked with a reason, then failed") {

@@ -155,7 +155,7 @@ int run(const Options& opt, bool json) {
   }
   std::vector<double> err_cm, err_deg;
   int reached = 0, heading_only = 0, handoffs = 0, failures = 0, predicted = 0, unpredicted = 0, rejected = 0, stuck = 0,
-      anchors = 0, gaps_anchored = 0, leg_replays = 0, frame_views = 0, frame_views_refused = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
+      anchors = 0, gaps_anchored = 0, leg_replays = 0, sets_refused = 0, frame_views = 0, frame_views_refused = 0, predicted_after_gap = 0, unpredicted_after_gap = 0, odometry_predictions = 0, odometry_refused = 0;
   double blocked = 0.0, seconds = 0.0;
   std::vector<double> find_err, find_sigma;
   int within_3_sigma = 0;
@@ -168,10 +168,10 @@ int run(const Options& opt, bool json) {
     }
     std::fprintf(stderr,
                  "  seed %d -> %s: %s, %.2f cm, %.3f deg, %.1f s, %d handoffs (%d failed), blocked %.1f s, finds %d predicted "
-                 "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors, %d leg replays, off the trail at most %.3f m%s%s\n",
+                 "%d not (after gaps %d / %d), %d rejected, %d stuck, %d anchors, %d leg replays, %d sets refused, off the trail at most %.3f m%s%s\n",
                  jobs[j].seed, r.place.c_str(), r.heading_only ? "reached by turning only" : r.reached ? "reached" : "NOT reached", r.err_cm, r.err_deg, r.seconds,
                  r.handoffs, r.handoff_failures, r.blocked_s, r.predicted_finds, r.unpredicted_finds, r.predicted_after_gap, r.unpredicted_after_gap, r.rejected, r.stuck, r.anchors, r.leg_replays,
-                 r.max_off_trail_m, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
+                 r.sets_refused, r.max_off_trail_m, r.reached ? "" : ": ", r.reached ? "" : r.reason.c_str());
     reached += r.reached;
     heading_only += r.heading_only;
     handoffs += r.handoffs;
@@ -187,6 +187,7 @@ int run(const Options& opt, bool json) {
     anchors += r.anchors;
     gaps_anchored += r.gaps_anchored;
     leg_replays += r.leg_replays;
+    sets_refused += r.sets_refused;
     frame_views += r.frame_views;
     frame_views_refused += r.frame_views_refused;
     blocked += r.blocked_s;
@@ -229,6 +230,7 @@ int run(const Options& opt, bool json) {
   rep.add("anchors", anchors);
   rep.add("gaps_anchored", gaps_anchored, "(final gaps replayed from where the robot stood: the trail frame disagreed)");
   rep.add("leg_replays", leg_replays, "(legs whose set was lost while blocked, their rest replayed by odometry)");
+  rep.add("sets_refused", sets_refused, "(next marker sets found but refused: their key scene too far from where the odometry put the robot)");
   rep.add("frame_views", frame_views, "(views that placed the trail frame)");
   rep.add("frame_views_refused", frame_views_refused, "(views refused as too far from it)");
   rep.add("key_scenes", static_cast<double>(taught.map.key_scenes.size()));
@@ -242,7 +244,8 @@ int run(const Options& opt, bool json) {
                      {"finds_predicted_after_gap", r.predicted_after_gap},
                      {"finds_unpredicted_after_gap", r.unpredicted_after_gap},
                      {"finds_rejected", r.rejected}, {"stuck", r.stuck}, {"anchors", r.anchors},
-                     {"gaps_anchored", r.gaps_anchored}, {"leg_replays", r.leg_replays}, {"frame_views", r.frame_views},
+                     {"gaps_anchored", r.gaps_anchored}, {"leg_replays", r.leg_replays}, {"sets_refused", r.sets_refused},
+                     {"frame_views", r.frame_views},
                      {"frame_views_refused", r.frame_views_refused}, {"reason", r.reason}});
   rep.add_json("goal_runs", goals);
   if (!opt.plot.empty()) {

@@ -320,6 +320,7 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
   run.anchors = st.anchors;
   run.gaps_anchored = st.gaps_anchored;
   run.leg_replays = st.leg_replays;
+  run.sets_refused = st.sets_refused;
   run.frame_views = st.frame_views;
   run.frame_views_refused = st.frame_views_refused;
   run.max_off_trail_m = st.max_off_trail_m;

@@ -101,7 +101,7 @@ struct GoalRun {
   double err_cm = 0.0, err_deg = 0.0;
   int handoffs = 0, handoff_failures = 0, turret_corrections = 0;
   int predicted_finds = 0, unpredicted_finds = 0, rejected = 0, stuck = 0, anchors = 0, gaps_anchored = 0;  // RepeatStatus's
-  int leg_replays = 0;                                                                            // ... too
+  int leg_replays = 0, sets_refused = 0;                                                          // ... too
   int frame_views = 0, frame_views_refused = 0;                                                    // ... too
   // Of those finds, the ones from a gap's end to the handoff that followed it.
   int predicted_after_gap = 0, unpredicted_after_gap = 0;

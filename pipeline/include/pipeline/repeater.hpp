@@ -256,7 +256,10 @@ struct RepeatStatus {
   int stuck = 0;                 // commanded-but-not-moving episodes
   int anchors = 0;               // convergences on a leg's first key scene by all its markers
   int leg_replays = 0;           // legs whose set was lost while blocked, their rest replayed by odometry
-  int sets_refused = 0;          // sets found but refused: their key scene too far from where the odometry puts the robot
+  // Sets found but refused (their key scene too far from where the
+  // odometry puts the robot), each once however many frames found it again.
+  int sets_refused = 0;
+  int events_dropped = 0;        // handoff events past events()' capacity (64), not kept
   int gaps_anchored = 0;         // final gaps not placed by the trail frame (too few views, or too far apart)
   double off_trail_m = 0.0;      // the odometry's distance from the taught trail now (0 until placed)
   double max_off_trail_m = 0.0;  // ... the most this traversal
@@ -315,6 +318,7 @@ class Repeater {
   void predictor_input(PredictorInput& in) const;
 
   const RepeatStatus& status() const { return status_; }
+  // The first 64; later ones are counted (RepeatStatus::events_dropped).
   const std::vector<HandoffEvent>& events() const { return events_; }
   // Sets refused before servoing, one entry per leg and key scene in a row
   // (a look-ahead retried every reacquire_period_s is said once).
@@ -413,6 +417,8 @@ class Repeater {
   RepeatStatus status_;
   std::vector<HandoffEvent> events_;
   std::vector<RefusedSet> refusals_;
+  std::size_t refused_leg_ = 0;     // the set refused last (plausible()), to count each once
+  uint32_t refused_key_scene_ = 0;
 
   Mode mode_ = Mode::Idle;
   std::size_t leg_ = 0, target_ = 0;  // target_: index into path_.steps
