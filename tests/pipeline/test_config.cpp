@@ -50,6 +50,7 @@ TEST_CASE("the shipped systemd/navd.yaml is valid and matches the defaults") {
   CHECK(r->robot.link.reply_timeout_ms == d.robot.link.reply_timeout_ms);
   CHECK(r->control_socket == d.control_socket);
   CHECK(r->repeat.max_off_trail_m == d.repeat.max_off_trail_m);
+  CHECK(r->repeat.refind_max_apart_m == d.repeat.refind_max_apart_m);
 }
 
 TEST_CASE("values in range are read") {
@@ -235,5 +236,16 @@ TEST_CASE("repeat.max_off_trail_m is read and bounded, and its default is the Re
   CHECK(error_of("repeat:\n  max_off_trail_m: -0.1\n").find("key 'repeat.max_off_trail_m' must be in [0, 5], got -0.1") !=
         std::string::npos);
   CHECK(error_of("repeat:\n  max_off_trail_m: far\n").find("key 'repeat.max_off_trail_m' must be a number") !=
+        std::string::npos);
+}
+
+TEST_CASE("repeat.refind_max_apart_m is read and bounded, and its default is the Repeater's") {
+  CHECK(pipeline::default_config().repeat.refind_max_apart_m == pipeline::RepeatConfig{}.refind_max_apart_m);
+  CHECK(loaded("repeat:\n  refind_max_apart_m: 1.5\n").repeat.refind_max_apart_m == 1.5);
+  CHECK(error_of("repeat:\n  refind_max_apart_m: 0\n").find("key 'repeat.refind_max_apart_m' must be in [0.1, 10], got 0") !=
+        std::string::npos);
+  CHECK(error_of("repeat:\n  refind_max_apart_m: 11\n").find("key 'repeat.refind_max_apart_m' must be in [0.1, 10], got 11") !=
+        std::string::npos);
+  CHECK(error_of("repeat:\n  refind_max_apart_m: near\n").find("key 'repeat.refind_max_apart_m' must be a number") !=
         std::string::npos);
 }

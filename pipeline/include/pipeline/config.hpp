@@ -87,6 +87,12 @@ struct RepeatKeys {
   // Repeater's, 0.75, not less: at 7.5 Hz the base still drives 0.62 m off
   // on some repeats (repeater.hpp).
   double max_off_trail_m = 0.75;
+  // A marker set found by a search for the next leg is refused when the
+  // odometry puts its key scene further than this from the robot: marker
+  // sets on a repeating texture look right from the wrong place. The
+  // default is the Repeater's, 0.75: a handoff while moving naturally
+  // begins up to 0.51 m short (repeater.hpp).
+  double refind_max_apart_m = 0.75;
 };
 
 struct NavdConfig {
