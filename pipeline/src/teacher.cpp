@@ -426,7 +426,10 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
       while (!through.empty()) {
         const auto [n, poor] = through.back();
         through.pop_back();
-        if (n == s_i_ || std::find(candidates.begin(), candidates.end(), n) != candidates.end()) continue;
+        // A place marked since s_i is the robot's own view of now: matching
+        // it would take the follow onto the spur, off the followed sequence.
+        if (n == s_i_ || on_open_spur(n) || std::find(candidates.begin(), candidates.end(), n) != candidates.end())
+          continue;
         candidates.push_back(n);
         if (recognisable(n)) {
           next.push_back(n);
@@ -452,7 +455,10 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
       }
     }
     if (best) {
-      if (*best != s_i_) trail_.clear();
+      if (*best != s_i_) {
+        spur_ = 0;  // the robot has driven on from any place marked since s_i
+        trail_.clear();
+      }
       s_i_ = *best;
       successors(s_i_, possible_);
       unmatched_count_ = 0;
@@ -526,6 +532,17 @@ void MapBuilder::converge(uint32_t viewed, uint32_t s_i) {
 }
 
 void MapBuilder::diverge(const ViewedScene& viewed, Reason reason) {
+  if (spur_ != 0) {
+    // Left after a place marked past s_i: the robot drove on from the
+    // place, so S_new is the spur, (s_i, place, ..., s_viewed).
+    spur_ = 0;
+    familiar_ = false;
+    possible_.clear();
+    reserve_room();
+    reserve_sequence(s_new_);
+    record(viewed, reason);
+    return;
+  }
   // We left the followed sequence after s_i: s_i becomes a choice point and
   // S_new = (s_i, s_viewed) starts there.
   split_at(s_i_);
@@ -545,21 +562,65 @@ void MapBuilder::diverge(const ViewedScene& viewed, Reason reason) {
 void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
   uint32_t key = 0;
   if (familiar_ && unmatched_count_ > 0) {
-    // Following, but past s_i through views too poor to match (a turn): the
-    // place is where the robot is now, so it names a key scene this view
-    // matches, or the view becomes one where the run leaves the sequence,
-    // never the key scene before the turn.
+    // Following, but past s_i through views too poor to match (a turn): this
+    // view first moves the follow on to a key scene it matches, or is
+    // recorded where the run leaves the sequence; the place is never on the
+    // key scene before the turn.
     scene_change(viewed, Reason::Mark);
     if (familiar_ && unmatched_count_ > 0) leave_followed();
-    key = familiar_ ? s_i_ : last_recorded_;
-  } else {
-    key = familiar_ ? s_i_ : record(viewed, Reason::Mark);
+    if (!familiar_) key = last_recorded_;
+  } else if (!familiar_) {
+    key = record(viewed, Reason::Mark);
   }
+  if (familiar_) key = mark_on_spur(viewed);
   const mapstore::Place p{name, key};
   const std::string err = map_.put_place(p);
   assert(err.empty());
   (void)err;
   if (sink_ != nullptr) sink_->place(p);
+}
+
+uint32_t MapBuilder::mark_on_spur(const ViewedScene& viewed) {
+  // Following, s_i is the key scene the last scene change matched, and the
+  // robot may stand half a metre from it: the view has not changed enough
+  // since to match another (the demo's home: 14-44 cm), and the look-ahead
+  // may have matched one ahead. The place is where MARK was pressed, so the
+  // view becomes a key scene on a sequence of its own from s_i with the
+  // odometry since, (s_i, place): the planner reaches the place from s_i by
+  // that odometry (a gap), then by the place's own markers. A second
+  // sequence, (place, s_i), leads back (no odometry: the straight line), so
+  // that repeats can start at the place; a repeat passing s_i never detours
+  // through it (twice its length). s_i is split there and located as a
+  // choice point, as when a run leaves a sequence. The follow goes on from
+  // s_i; another MARK before it moves on extends the spur, and a run that
+  // leaves the followed sequence first leaves from the place (diverge).
+  if (spur_ == 0) {
+    split_at(s_i_);
+    add_to_location(s_i_, std::nullopt, mapstore::LocationKind::Divergence);
+    start_sequence();
+    spur_ = s_new_;
+    const std::string err = map_.append(spur_, s_i_, {});
+    assert(err.empty());
+    (void)err;
+    if (sink_ != nullptr) sink_->append(spur_, s_i_, {});
+    reserve_room();
+  }
+  const uint32_t place = record(viewed, Reason::Mark);
+  const uint32_t back = next_sequence_++;
+  for (const uint32_t k : {place, s_i_}) {
+    const std::string err = map_.append(back, k, {});
+    assert(err.empty());
+    (void)err;
+    if (sink_ != nullptr) sink_->append(back, k, {});
+  }
+  add_to_location(s_i_, std::nullopt, mapstore::LocationKind::Convergence);
+  return place;
+}
+
+bool MapBuilder::on_open_spur(uint32_t key_scene) const {
+  if (spur_ == 0) return false;
+  const auto* s = map_.sequence(spur_);
+  return s != nullptr && std::find(s->key_scenes.begin() + 1, s->key_scenes.end(), key_scene) != s->key_scenes.end();
 }
 
 void MapBuilder::leave_followed() {
@@ -574,6 +635,7 @@ void MapBuilder::leave_followed() {
 void MapBuilder::stop(const ViewedScene& viewed) {
   if (familiar_ && unmatched_count_ > 0) leave_followed();  // it had left the sequence
   if (!familiar_) record(viewed, Reason::End);
+  spur_ = 0;  // a place marked since s_i ends its spur
   proposal_.reset();
 }
 

@@ -27,6 +27,7 @@
 #include "map_store/map_file.hpp"
 #include "map_store/records.hpp"
 #include "pipeline/map_journal.hpp"
+#include "pipeline/planner.hpp"
 #include "pipeline/teacher.hpp"
 #include "guide.hpp"
 #include "renderer.hpp"
@@ -358,10 +359,11 @@ TEST_CASE("teach builder: familiar, key scenes and views too poor to recognise (
   CHECK(map.key_scenes.size() == recorded + 2);
 }
 
-TEST_CASE("teach builder: MARK names a new key scene when unfamiliar, the matched one when familiar") {
+TEST_CASE("teach builder: MARK names a key scene recorded where it is pressed, unfamiliar or following") {
   mapstore::Map map = first_run();
+  ReplayingSink sink(map);
   const pipeline::TeachConfig c = auto_confirming();
-  MapBuilder b(map, nullptr, c, by_appearance);
+  MapBuilder b(map, &sink, c, by_appearance);
   b.mark("dock", viewed({2050}, 1));
   REQUIRE(map.place("dock") != nullptr);
   const auto* dock = map.key_scene(map.place("dock")->key_scene);
@@ -369,15 +371,86 @@ TEST_CASE("teach builder: MARK names a new key scene when unfamiliar, the matche
   CHECK(dock->frame.seq == 1);
   b.scene_change(viewed({2004}, 2), Reason::Appeared);
   REQUIRE(b.familiar());
-  b.mark("office", viewed({2004}, 3));
-  CHECK(map.place("office")->key_scene == 4);
+  REQUIRE(b.viewing() == 4);
+  // Following, MARK 0.27 m past key scene 4 (taught at x 0.4), the view
+  // still matching it: the place is where the robot stands, not 4.
+  ViewedScene at = viewed({2004, 2088}, 3);
+  at.pose.x_m = 0.67;
+  b.mark("office", at);
+  REQUIRE(map.place("office") != nullptr);
+  const uint32_t office = map.place("office")->key_scene;
+  const auto* k = map.key_scene(office);
+  REQUIRE(k != nullptr);
+  CHECK(office != 4);
+  CHECK(k->reason == Reason::Mark);
+  CHECK(k->frame.seq == 3);
+  CHECK(k->pose.x_m == doctest::Approx(0.67));
+  // On a spur of its own from 4, which becomes a choice point (4's
+  // location, where this run converged, is now both); the follow goes on
+  // from 4.
+  const uint32_t spur = k->sequence;
+  CHECK(keys(map, spur) == std::vector<uint32_t>{4, office});
+  const auto at4 = std::find_if(map.locations.begin(), map.locations.end(), [](const mapstore::Location& l) {
+    return std::find(l.key_scenes.begin(), l.key_scenes.end(), 4u) != l.key_scenes.end();
+  });
+  REQUIRE(at4 != map.locations.end());
+  CHECK(at4->kind == mapstore::LocationKind::Both);
+  CHECK(b.familiar());
+  CHECK(b.viewing() == 4);
+  // The robot's own view of the place matches the place best, but the
+  // follow does not step onto the spur: it stays on 4, then moves to 5.
+  b.scene_change(viewed({2004, 2088}, 4), Reason::Appeared);
+  CHECK(b.familiar());
+  CHECK(b.viewing() == 4);
+  b.scene_change(viewed({2005}, 5), Reason::Appeared);
+  CHECK(b.viewing() == 5);
+  CHECK(keys(map, spur) == std::vector<uint32_t>{4, office});
+  // The place lies on the graph both ways: reached from 4 by the spur, and
+  // left through 4 again; a path past 4 does not detour through it.
+  const pipeline::Path to = pipeline::plan_path(map, 2, "office");
+  REQUIRE(to.ok());
+  REQUIRE(to.steps.size() == 4);
+  CHECK(to.steps[2].key_scene == 4);
+  CHECK(to.steps[3].key_scene == office);
+  const pipeline::Path from = pipeline::plan_path(map, office, 6);
+  REQUIRE(from.ok());
+  CHECK(from.steps[1].key_scene == 4);
+  const pipeline::Path past = pipeline::plan_path(map, 2, 6);
+  REQUIRE(past.ok());
+  for (const auto& step : past.steps) CHECK(step.key_scene != office);
+  CHECK(sink.map == map);
+}
+
+TEST_CASE("teach builder: following, a MARK then a divergence: the run leaves from the place, a second MARK extends the spur") {
+  mapstore::Map map = first_run();
+  ReplayingSink sink(map);
+  const pipeline::TeachConfig c = auto_confirming();  // diverge_after 1
+  MapBuilder b(map, &sink, c, by_appearance);
+  b.scene_change(viewed({2003}, 1), Reason::Appeared);
+  REQUIRE(b.familiar());
+  REQUIRE(b.viewing() == 3);
+  b.mark("a", viewed({2003, 2070}, 2));
+  b.mark("b", viewed({2003, 2071}, 3));
+  const uint32_t a = map.place("a")->key_scene, pb = map.place("b")->key_scene;
+  const uint32_t spur = map.key_scene(a)->sequence;
+  CHECK(keys(map, spur) == std::vector<uint32_t>{3, a, pb});
+  b.scene_change(viewed({2042}, 4), Reason::Appeared);  // matches nothing: the run leaves
+  CHECK_FALSE(b.familiar());
+  const auto& left = keys(map, spur);
+  REQUIRE(left.size() == 4);
+  CHECK(map.key_scene(left[3])->frame.seq == 4);
+  CHECK(b.recording() == spur);
+  b.stop(viewed({2043}, 5));
+  CHECK(keys(map, spur).size() == 5);
+  CHECK(sink.map == map);
 }
 
 TEST_CASE("teach builder: familiar past s_i through poor views, MARK names where the robot is, never the key scene before the turn") {
   // First run: 1 {1}, a turn 2..4 of nothing recognisable, 5 {5}, 6 {6}.
   const pipeline::TeachConfig c = auto_confirming();
   {
-    // MARK where the view matches the key scene past the turn: that one.
+    // MARK where the view matches the key scene past the turn: the follow
+    // moves on to that one, and the place is recorded there, on a spur from it.
     mapstore::Map map = taught_turn(3);
     MapBuilder b(map, nullptr, c, by_appearance);
     b.scene_change(viewed({2001}, 1), Reason::Appeared);
@@ -386,9 +459,13 @@ TEST_CASE("teach builder: familiar past s_i through poor views, MARK names where
     const std::size_t recorded = map.key_scenes.size();
     b.mark("hall", viewed({2005}, 3));
     REQUIRE(map.place("hall") != nullptr);
-    CHECK(map.place("hall")->key_scene == 5);
+    const auto* k = map.key_scene(map.place("hall")->key_scene);
+    REQUIRE(k != nullptr);
+    CHECK(k->frame.seq == 3);
+    CHECK(keys(map, k->sequence) == std::vector<uint32_t>{5, k->id});
     CHECK(b.familiar());
-    CHECK(map.key_scenes.size() == recorded);
+    CHECK(b.viewing() == 5);
+    CHECK(map.key_scenes.size() == recorded + 1);
   }
   {
     // MARK where the view matches nothing: a new key scene at the mark, the
@@ -1027,6 +1104,7 @@ struct RouteRun {
   int frames = 0;
   double seconds = 0.0;  // of teaching, wall clock
   double route_m = 0.0;
+  std::vector<std::pair<std::string, cv::Point2d>> marks;  // each MARK and where the robot truly stood
 };
 
 // Teaches one route of `w` with the guide in SimLoop (colour frames at
@@ -1081,6 +1159,8 @@ RouteRun teach_route(pipeline::Teacher& t, const sim::World& w, const std::strin
     const auto t0 = std::chrono::steady_clock::now();
     answer(t.step(loop.grey(), loop.bgr(), f));
     if (!mark.empty()) {
+      const sim::Truth r = loop.truth().robot;
+      run.marks.emplace_back(mark, cv::Point2d(r.x_m, r.y_m));
       answer(t.mark(mark));
       mark.clear();
     }
@@ -1151,6 +1231,28 @@ std::string describe(const mapstore::Map& map) {
     s << " }";
   }
   return s.str();
+}
+
+// The largest distance between a place's key scene (in the world) and where
+// the robot truly stood when its MARK was pressed, over the run's MARKs
+// (each name's last).
+double place_offset_max_m(const mapstore::Map& map, const Operator& op, const RouteRun& run) {
+  double worst = 0.0;
+  for (const auto& [name, at] : run.marks) {
+    const auto* p = map.place(name);
+    REQUIRE(p != nullptr);
+    const cv::Point2d k = op.world(*map.key_scene(p->key_scene));
+    worst = std::max(worst, std::hypot(k.x - at.x, k.y - at.y));
+  }
+  return worst;
+}
+
+// Key scene k starts a spur: a sequence whose next key scene is a MARK's.
+bool spur_base(const mapstore::Map& map, uint32_t k) {
+  for (const auto& s : map.sequences)
+    if (s.key_scenes.size() >= 2 && s.key_scenes[0] == k && map.key_scene(s.key_scenes[1])->reason == mapstore::Reason::Mark)
+      return true;
+  return false;
 }
 
 // The sequences holding key scene k.
@@ -1228,6 +1330,10 @@ TEST_CASE("teaching building_loop: the loop converges at its start once confirme
                      << describe(map));
     CHECK(op.confirmed >= 1);
     CHECK(map.places.size() == 5);
+    // home is marked on the loop's first metres, followed again: a key scene
+    // where MARK was pressed, like the others.
+    CHECK(run.marks.size() == 5);
+    CHECK(place_offset_max_m(map, op, run) < 0.05);
     // The first convergence joins a key scene of the loop's first metres with
     // one recorded on coming back, at the same place.
     REQUIRE_FALSE(map.locations.empty());
@@ -1273,10 +1379,13 @@ TEST_CASE("teaching building_loop: the loop converges at its start once confirme
       CHECK_FALSE((std::abs(p.x - 8.0) < 0.5 && p.y > 1.5 && p.y < 10.5));
     }
   CHECK(map.places.size() == 7);
+  CHECK(place_offset_max_m(map, op, run) < 0.05);
   // Exactly the expected graph edits: the shortcut's one divergence (at
-  // (8, 0)) and its two convergences (its start, (8, 12)); following
+  // (8, 0)), its two convergences (its start, (8, 12)) and the spur of
+  // reading-room, marked at (3, 12) while following the loop; following
   // between them never loses the taught sequence.
-  CHECK(count_kind(map, mapstore::LocationKind::Divergence) - count_kind(taught_loop().map, mapstore::LocationKind::Divergence) == 1);
+  CHECK(count_kind(map, mapstore::LocationKind::Divergence) - count_kind(taught_loop().map, mapstore::LocationKind::Divergence) == 2);
+  CHECK(location_near(map, op, mapstore::LocationKind::Divergence, {3.0, 12.0}, 1.0) != nullptr);
   CHECK(op.confirmed == 2);
 }
 
@@ -1289,7 +1398,6 @@ TEST_CASE("teaching building_loop's loop twice: the second session converges at 
   const pipeline::CameraModel cam = half_camera();
   mapstore::Map map = taught_loop().map;
   const std::size_t first_key_scenes = map.key_scenes.size();
-  const int divergences = count_kind(map, mapstore::LocationKind::Divergence);
   pipeline::Teacher t(map, nullptr, cam, at_rate(kLoopHz));
   Operator op;
   op.second_session = static_cast<uint32_t>(first_key_scenes) + 1;
@@ -1302,12 +1410,27 @@ TEST_CASE("teaching building_loop's loop twice: the second session converges at 
   // It converges at the start, once...
   CHECK(op.confirmed == 1);
   CHECK(location_near(map, op, mapstore::LocationKind::Convergence, {1.5, 0.0}, 2.5) != nullptr);
-  // ... and never leaves the taught loop again: no divergence, nothing
-  // recorded after the convergence, the places named on the first loop's
-  // key scenes.
-  CHECK(count_kind(map, mapstore::LocationKind::Divergence) == divergences);
+  // ... and never leaves the taught loop again: no divergence but at the
+  // places, nothing recorded after the convergence but the places, each
+  // where MARK was pressed, on a spur from a key scene of the first loop.
+  for (const auto& l : map.locations) {
+    const auto* before = taught_loop().map.location(l.id);
+    if (l.kind == mapstore::LocationKind::Convergence ||
+        (before != nullptr && before->kind != mapstore::LocationKind::Convergence))
+      continue;
+    CHECK(std::any_of(l.key_scenes.begin(), l.key_scenes.end(), [&](uint32_t k) { return spur_base(map, k); }));
+  }
   CHECK(t.builder().familiar());
-  CHECK(recorded <= 10);
-  for (const auto& p : map.places) CHECK(map.key_scene(p.key_scene)->id < op.second_session);
+  CHECK(recorded <= 10 + 5);
+  CHECK(run.marks.size() == 5);
+  CHECK(place_offset_max_m(map, op, run) < 0.05);
+  for (const auto& p : map.places) {
+    const auto* k = map.key_scene(p.key_scene);
+    CHECK(k->reason == mapstore::Reason::Mark);
+    CHECK(k->id >= op.second_session);
+    const auto* spur = map.sequence(k->sequence);
+    REQUIRE(spur != nullptr);
+    CHECK(spur->key_scenes.front() < op.second_session);
+  }
 }
 

@@ -177,7 +177,9 @@ class MapBuilder {
   void odometry(double t_s, const mapstore::Pose& pose);
   // A scene change (from KeySceneSelector), or the guide's JUNCTION.
   void scene_change(const ViewedScene& viewed, mapstore::Reason reason);
-  // MARK: the place names the current key scene (recorded now if unfamiliar).
+  // MARK: the place names a key scene recorded where the robot stands. While
+  // following a taught sequence that key scene starts a spur from s_i (see
+  // mark_on_spur), and the follow goes on.
   void mark(const std::string& name, const ViewedScene& viewed);
   // Stop teaching: the current scene ends the sequence being recorded.
   void stop(const ViewedScene& viewed);
@@ -205,6 +207,8 @@ class MapBuilder {
   void converge(uint32_t viewed, uint32_t s_i);
   void diverge(const ViewedScene& viewed, mapstore::Reason reason);
   void leave_followed();  // diverge at s_i with the unmatched views
+  uint32_t mark_on_spur(const ViewedScene& viewed);
+  bool on_open_spur(uint32_t key_scene) const;
   void split_at(uint32_t key_scene);
   void add_to_location(uint32_t key_scene, std::optional<uint32_t> other, mapstore::LocationKind kind);
   // s⁺ for s = key_scene and its equivalents, into `next` (its room reused).
@@ -247,6 +251,9 @@ class MapBuilder {
   bool s_new_started_ = false;
   bool familiar_ = false;
   uint32_t s_i_ = 0;  // the last matched key scene while familiar
+  // The sequence (s_i, place, ...) a MARK while following began, until the
+  // follow moves on past s_i or the run leaves the followed sequence; 0: none.
+  uint32_t spur_ = 0;
   std::vector<uint32_t> possible_;
   std::optional<Proposal> proposal_;
   // Familiar: the views matching nothing yet, the first unmatched_count_
