@@ -3,7 +3,7 @@
 navd the route: `navctl repeat --to` each marked place in the order it was
 marked (along the route), waits for navd to be idle again, scores where the
 robot came to rest (nomad-sim's truth log) against the mark's true pose from
-teaching, and writes report.json (CONTRACTS.md, "The main job") with the
+teaching, and writes report.json (README.md, the main job) with the
 trajectory plot and the map's contact sheet, and each repeat's navd status as
 polled (status-K-PLACE.jsonl, on the truth clock). Standard library only.
 
@@ -30,6 +30,13 @@ import time
 
 BIN, RUN, OUT, WORLD = sys.argv[1:5]
 TARGET_CM, TARGET_DEG = 2.0, 0.5  # issue 10's targets for every goal
+# A repeat navd still calls under way while the robot has not moved by more
+# than STILL_M or turned the turret by more than STILL_DEG for STALL_S is
+# stopped and counted missed: the Repeater fails a blocked search itself after
+# 30 s and accepts a goal it has settled on for 25 s, so this catches only a
+# servo that commands nothing and never ends (crossing on 2026-12-18: 100 s
+# still, 40 cm short, until the goal's 150 s timeout).
+STALL_S, STILL_M, STILL_DEG = 45.0, 0.005, 0.3
 SOCKET = os.path.join(RUN, "control.sock")
 TRUTH = os.path.join(RUN, "truth.jsonl")
 
@@ -129,10 +136,15 @@ def main():
         # the repeater was doing (key scene, markers tracked, note) when it
         # went wrong.
         trace = open(os.path.join(OUT, f"status-{k}-{place}.jsonl"), "w")
+        still_from, still_at = time.monotonic(), last_truth()
         while True:
             s = status()
-            trace.write(json.dumps({"t": last_truth()["t"], **s}) + "\n")
+            now = last_truth()
+            trace.write(json.dumps({"t": now["t"], **s}) + "\n")
             state, note = s["state"], s.get("note")
+            if (math.hypot(now["x"] - still_at["x"], now["y"] - still_at["y"]) > STILL_M or
+                    abs(wrap_deg(math.degrees(now["turret"] - still_at["turret"]))) > STILL_DEG):
+                still_from, still_at = time.monotonic(), now
             if state != "repeat" and state not in seen:
                 print(f"demo:   {state}: {note}", flush=True)
             seen.add(state)
@@ -141,6 +153,10 @@ def main():
             if time.monotonic() - began > timeout_s:
                 navctl("stop")
                 note = f"not idle within {timeout_s:.0f} s (last: {state}, {note}); stopped"
+                break
+            if time.monotonic() - still_from > STALL_S:
+                navctl("stop")
+                note = f"still for {STALL_S:.0f} s, not arrived (last: {state}, {note}); stopped"
                 break
             time.sleep(0.25)
         trace.close()
