@@ -23,7 +23,7 @@ void best_ncc(const cv::Mat& window, const cv::Mat& templ, NccScratch& scratch, 
   at = {0, 0};
   const int w = window.cols, h = window.rows, s = templ.cols;
   const int nx = w - s + 1, ny = h - s + 1;
-  if (nx <= 0 || ny <= 0 || templ.rows != s) return;
+  if (nx <= 0 || ny <= 0 || templ.rows != s || s > kMaxNccTemplateSide) return;
   const std::size_t stride = static_cast<std::size_t>(w) + 1;
   auto& sum = scratch.sum;
   auto& sq = scratch.squares;

@@ -311,6 +311,9 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
     if (std::abs(scale - 1.0) > 0.04) {
       int n = static_cast<int>(std::lround(m->patch.side * scale));
       n += (n % 2 == 0);
+      // A shrink never grows the template: rounding up to odd could, for
+      // an even stored side.
+      if (scale < 1) n = std::min(n, m->patch.side % 2 == 1 ? int{m->patch.side} : m->patch.side - 1);
       if (n > scaled_buf_.cols) scaled_buf_.create(n, n, CV_8UC1);  // a map taught with larger patches
       scaled_ = scaled_buf_(cv::Rect(0, 0, n, n));
       if (scale > 1) resample(t->tmpl, scaled_);

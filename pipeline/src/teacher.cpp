@@ -377,8 +377,9 @@ void MapBuilder::split_at(uint32_t key_scene) {
     const uint32_t seq = s.id, index = static_cast<uint32_t>(it - s.key_scenes.begin()), part = next_sequence_++;
     const std::string err = map_.split(seq, index, part);  // invalidates `s`
     assert(err.empty());
-    (void)err;
-    if (sink_ != nullptr) sink_->split(seq, index, part);
+    // The journal takes only what the map took, here and below: replaying
+    // an edit the map refused would refuse the journal.
+    if (sink_ != nullptr && err.empty()) sink_->split(seq, index, part);
     return;
   }
 }
@@ -396,8 +397,7 @@ void MapBuilder::add_to_location(uint32_t key_scene, std::optional<uint32_t> oth
     l.key_scenes.push_back(*other);
   const std::string err = map_.put_location(l);
   assert(err.empty());
-  (void)err;
-  if (sink_ != nullptr) sink_->location(l);
+  if (sink_ != nullptr && err.empty()) sink_->location(l);
 }
 
 void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
@@ -552,8 +552,7 @@ void MapBuilder::diverge(const ViewedScene& viewed, Reason reason) {
   start_sequence();
   const std::string err = map_.append(s_new_, s_i_, {});
   assert(err.empty());
-  (void)err;
-  if (sink_ != nullptr) sink_->append(s_new_, s_i_, {});
+  if (sink_ != nullptr && err.empty()) sink_->append(s_new_, s_i_, {});
   reserve_room();
   reserve_sequence(s_new_);
   record(viewed, reason);
@@ -576,8 +575,7 @@ void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
   const mapstore::Place p{name, key};
   const std::string err = map_.put_place(p);
   assert(err.empty());
-  (void)err;
-  if (sink_ != nullptr) sink_->place(p);
+  if (sink_ != nullptr && err.empty()) sink_->place(p);
 }
 
 uint32_t MapBuilder::mark_on_spur(const ViewedScene& viewed) {
@@ -601,8 +599,7 @@ uint32_t MapBuilder::mark_on_spur(const ViewedScene& viewed) {
     spur_ = s_new_;
     const std::string err = map_.append(spur_, s_i_, {});
     assert(err.empty());
-    (void)err;
-    if (sink_ != nullptr) sink_->append(spur_, s_i_, {});
+    if (sink_ != nullptr && err.empty()) sink_->append(spur_, s_i_, {});
     reserve_room();
   }
   const uint32_t place = record(viewed, Reason::Mark);
@@ -610,8 +607,7 @@ uint32_t MapBuilder::mark_on_spur(const ViewedScene& viewed) {
   for (const uint32_t k : {place, s_i_}) {
     const std::string err = map_.append(back, k, {});
     assert(err.empty());
-    (void)err;
-    if (sink_ != nullptr) sink_->append(back, k, {});
+    if (sink_ != nullptr && err.empty()) sink_->append(back, k, {});
   }
   add_to_location(s_i_, std::nullopt, mapstore::LocationKind::Convergence);
   return place;

@@ -58,6 +58,14 @@ TEST_CASE("ncc: best_ncc finds cv::matchTemplate's best match, in exact sums, al
     testutil::CountAllocations count;
     pipeline::best_ncc(image, templ, scratch, best, at);
     CHECK(count.count() == 0);
+    // Reserved for the window, as the Repeater reserves for the image, the
+    // first search allocates nothing either.
+    pipeline::NccScratch fresh;
+    fresh.reserve(window.width, window.height);
+    testutil::CountAllocations first;
+    pipeline::best_ncc(image, templ, fresh, best, at);
+    CHECK(first.count() == 0);
+    CHECK(at == truth);
   }
   // A flat template matches nothing; one larger than the window does not fit.
   double best = 0.0;
@@ -66,6 +74,17 @@ TEST_CASE("ncc: best_ncc finds cv::matchTemplate's best match, in exact sums, al
   CHECK(best == -1.0);
   pipeline::best_ncc(cv::Mat(8, 40, CV_8UC1, cv::Scalar(7)), cv::Mat(9, 9, CV_8UC1, cv::Scalar(90)), scratch, best, at);
   CHECK(best == -1.0);
+  // A template whose products would overflow the sums is refused, not scored.
+  cv::Mat wide(pipeline::kMaxNccTemplateSide + 1, pipeline::kMaxNccTemplateSide + 1, CV_8UC1);
+  rng.fill(wide, cv::RNG::UNIFORM, 0, 256);
+  cv::Mat around(wide.rows + 4, wide.cols + 4, CV_8UC1, cv::Scalar(0));
+  wide.copyTo(around(cv::Rect(2, 2, wide.cols, wide.rows)));
+  pipeline::best_ncc(around, wide, scratch, best, at);
+  CHECK(best == -1.0);
+  pipeline::best_ncc(around, wide(cv::Rect(0, 0, pipeline::kMaxNccTemplateSide, pipeline::kMaxNccTemplateSide)), scratch,
+                     best, at);
+  CHECK(best == doctest::Approx(1.0).epsilon(1e-6));
+  CHECK(at == cv::Point(2, 2));
 }
 
 TEST_CASE("ncc: resample_area shrinks as cv::resize's INTER_AREA does, at whole and fractional ratios") {

@@ -33,10 +33,11 @@ TARGET_CM, TARGET_DEG = 2.0, 0.5  # issue 10's targets for every goal
 # A repeat navd still calls under way while the robot has not moved by more
 # than STILL_M or turned the turret by more than STILL_DEG for STALL_S is
 # stopped and counted missed: the Repeater fails a blocked search itself after
-# 30 s and accepts a goal it has settled on for 25 s, so this catches only a
+# 30 s and accepts a goal it has settled on for 25 s, and a search that finds
+# its set and then settles can stand still for both, so this catches only a
 # servo that commands nothing and never ends (crossing on 2026-12-18: 100 s
 # still, 40 cm short, until the goal's 150 s timeout).
-STALL_S, STILL_M, STILL_DEG = 45.0, 0.005, 0.3
+STALL_S, STILL_M, STILL_DEG = 60.0, 0.005, 0.3
 SOCKET = os.path.join(RUN, "control.sock")
 TRUTH = os.path.join(RUN, "truth.jsonl")
 

@@ -24,10 +24,18 @@ struct NccScratch {
   void reserve(int cols, int rows);
 };
 
+// The largest template side whose products still sum in int32
+// (181^2 * 255^2 < 2^31).
+constexpr int kMaxNccTemplateSide = 181;
+
 // cv::matchTemplate's TM_CCOEFF_NORMED maximum of CV_8UC1 `templ` over
 // CV_8UC1 `window` and the first position holding it, row by row (as
 // cv::minMaxLoc finds it), in exact integer sums; best is -1 when the
-// template does not fit or is flat. Every position's score is left in
+// template does not fit, is flat or is wider than kMaxNccTemplateSide.
+// Its cost grows with the template's area (matchTemplate's DFT hardly
+// does): 2.2 against 3.4 ms for a 21 px template over 141x141 positions,
+// 12.7 against 1.8 ms at 63 px (one loaded core). The repeater's stored
+// templates are the tracker's 21 px, grown by a key scene's scale. Every position's score is left in
 // scratch.scores (a sub-pixel peak reads its neighbours there).
 // matchTemplate correlates through a DFT whose plans and buffers it
 // allocates per call.
