@@ -895,9 +895,18 @@ VelocityCommand Repeater::servo(double t_s) {
       target_ > from && path_.steps[target_].metres - path_.steps[from].metres < config_.on_the_spot_m;
   const TaughtMotion motion = taught_motion(on_the_spot, goal && final_target);
   // At the goal of a turn on the spot the law stops translating once the
-  // base moves away from the taught spot by the odometry (the trail frame).
+  // base moves away from the taught spot by the odometry (the trail frame),
+  // unless every marker has its depth: then the law's translation is read
+  // right, and the frame is the worse judge. A place marked where the robot
+  // stopped is on the spot (the mark's key scene a centimetre after the
+  // last): at corridor's kitchen, seed 2, the base came upon it at 0.43 m/s
+  // and coasted 1.7 cm past, and the frame, 5 cm off along the corridor,
+  // put it 2 cm past the spot while it was still 1.8 cm short: translation
+  // stopped for good. The error's rise (spot_rise_*) still guards: at
+  // lab-door, seed 3, a set cut to three markers drove the base 10 cm off
+  // without it.
   cv::Point2d at;
-  const double spot_off = motion == TaughtMotion::turn_at_goal && taught_position(K.sequence, at)
+  const double spot_off = motion == TaughtMotion::turn_at_goal && unknown_depths > 0 && taught_position(K.sequence, at)
                               ? cv::norm(at - cv::Point2d(K.pose.x_m, K.pose.y_m))
                               : -1.0;
   const ServoOutput out = law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target,
