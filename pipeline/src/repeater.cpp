@@ -307,21 +307,43 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
     const float side = static_cast<float>(cv::norm(cv::Point2f(m->corners[1].x - m->corners[0].x,
                                                                m->corners[1].y - m->corners[0].y)));
     const double scale = std::clamp(side / static_cast<float>(m->patch.side), 0.5f, kMaxTemplateScale);
-    const cv::Mat* tmpl = &t->tmpl;
-    if (std::abs(scale - 1.0) > 0.04) {
-      int n = static_cast<int>(std::lround(m->patch.side * scale));
+    // Sought with the template resized to an odd side (it has a centre
+    // pixel), or as stored within 4% of the key scene's square.
+    const bool resized = std::abs(scale - 1.0) > 0.04;
+    auto search_at = [&](int side_px, cv::Point2f& at) {
+      const cv::Mat* tmpl = &t->tmpl;
+      if (resized || side_px != t->tmpl.rows) {
+        if (side_px > scaled_buf_.cols) scaled_buf_.create(side_px, side_px, CV_8UC1);  // a map taught with larger patches
+        scaled_ = scaled_buf_(cv::Rect(0, 0, side_px, side_px));
+        if (scale > 1) resample(t->tmpl, scaled_);
+        else resample_area(t->tmpl, scaled_);
+        tmpl = &scaled_;
+      }
+      return find_patch(*tmpl, centre, r, min_ncc, at);
+    };
+    const double want = m->patch.side * scale;
+    int n = m->patch.side;
+    if (resized) {
+      n = static_cast<int>(std::lround(want));
       n += (n % 2 == 0);
       // A shrink never grows the template: rounding up to odd could, for
       // an even stored side.
       if (scale < 1) n = std::min(n, m->patch.side % 2 == 1 ? int{m->patch.side} : m->patch.side - 1);
-      if (n > scaled_buf_.cols) scaled_buf_.create(n, n, CV_8UC1);  // a map taught with larger patches
-      scaled_ = scaled_buf_(cv::Rect(0, 0, n, n));
-      if (scale > 1) resample(t->tmpl, scaled_);
-      else resample_area(t->tmpl, scaled_);
-      tmpl = &scaled_;
     }
     cv::Point2f found;
-    if (!find_patch(*tmpl, centre, r, min_ncc, found)) continue;
+    bool ok = search_at(n, found);
+    // Not found, and the odd side on the other side of the key scene's
+    // square is nearer to it: tried too. Rounded up to odd, l_corner's
+    // marker 115 at key scene 47 (seed 1, door-b; 19.5 px there) was sought
+    // with its 21 px template unscaled and scored 0.78, under the 0.8
+    // needed (at 19 px: 0.91); the three found lay nearly in a line, and the
+    // handoff failed. Only on a miss: searched at the nearest odd side
+    // always, every find moved and corridor seed 2's corridor-end ended
+    // 23.8 cm off.
+    const int other = n > want ? n - 2 : n + 2;
+    if (!ok && other >= 3 && (scale >= 1 || other <= m->patch.side) && std::abs(other - want) < std::abs(n - want))
+      ok = search_at(other, found);
+    if (!ok) continue;
     if (!t->tracker.init(pyramid_, found)) continue;
     t->live = true;
     t->prev_live = false;

@@ -7,6 +7,8 @@
 // and 20 seeds at 15 Hz are `navbench repeat`'s.
 #include <doctest/doctest.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <numbers>
@@ -523,6 +525,42 @@ TEST_CASE("repeater: a marker is sought only within the predictor's window") {
       CHECK(rep.status().predicted_finds == (by_odometry ? 0 : 4));
     }
   }
+}
+
+TEST_CASE("repeater: a stored template missed at the odd size above the key scene's square is sought at the nearer one below") {
+  // l_corner, seed 1, door-b: marker 115 of key scene 47's set, 19.5 px
+  // there, was searched with its 21 px template unscaled (19.5 rounds to 20,
+  // made odd upwards) and scored 0.78, under the 0.8 needed; the other three
+  // lay nearly in a line and the handoff failed. Here four markers with fine
+  // textures (21 px templates) are 19.6 px squares in the key scene and 19 px
+  // in the view: found, without a prediction, only when 19 px is tried.
+  mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  cv::RNG rng(11);
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (auto& m : k.markers) {
+    cv::Mat noise(21, 21, CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
+    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
+    cv::Mat tmpl;
+    noise.convertTo(tmpl, CV_8U);
+    m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
+    const cv::Point2f c = centre(m);
+    for (int i = 0; i < 4; ++i) {
+      const float dx = i == 1 || i == 2 ? 9.8f : -9.8f, dy = i >= 2 ? 9.8f : -9.8f;
+      m.corners[static_cast<std::size_t>(i)] = {c.x + dx, c.y + dy};
+    }
+    cv::Mat seen;
+    cv::resize(tmpl, seen, cv::Size(19, 19), 0, 0, cv::INTER_AREA);
+    seen.copyTo(view(cv::Rect(cvRound(c.x) - 9, cvRound(c.y) - 9, 19, 19)));
+  }
+  const mapstore::Map map = one_scene_map(k);
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "here") == "");
+  rep.step(view, 1, {}, 1.0 / 15.0);
+  MESSAGE(rep.status().unpredicted_finds << " of 4 found: " << std::string(rep.status().reason));
+  CHECK(rep.status().unpredicted_finds == 4);
+  CHECK(rep.status().tracked == 4);
 }
 
 TEST_CASE("repeater: after an occluder, lost markers are re-found where they were lost, not on a look-alike") {
