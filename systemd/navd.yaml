@@ -48,8 +48,8 @@ search:
 # be held there for good); short of it, it slows so that it can stop
 repeat:
   max_off_trail_m: 0.75
-  # A next marker set found by a search is refused when the odometry puts
-  # its key scene further than this from the robot (a repeating texture
+  # A next marker set found by a search is refused when the odometry (or
+  # the trail frame, once enough views placed it) puts its key scene further than this from the robot (a repeating texture
   # looks right from the wrong place); handoffs while moving begin up to
   # 0.51 m short
   refind_max_apart_m: 0.75

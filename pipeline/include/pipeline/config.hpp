@@ -88,7 +88,8 @@ struct RepeatKeys {
   // on some repeats (repeater.hpp).
   double max_off_trail_m = 0.75;
   // A marker set found by a search for the next leg is refused when the
-  // odometry puts its key scene further than this from the robot: marker
+  // odometry (or the trail frame, once frame_gap_min_views views placed it)
+  // puts its key scene further than this from the robot: marker
   // sets on a repeating texture look right from the wrong place. The
   // default is the Repeater's, 0.75: a handoff while moving naturally
   // begins up to 0.51 m short (repeater.hpp).

@@ -257,7 +257,8 @@ struct RepeatStatus {
   int anchors = 0;               // convergences on a leg's first key scene by all its markers
   int leg_replays = 0;           // legs whose set was lost while blocked, their rest replayed by odometry
   // Sets found but refused (their key scene too far from where the
-  // odometry puts the robot), each once however many frames found it again.
+  // odometry or the trail frame puts the robot), each once however many
+  // frames found it again.
   int sets_refused = 0;
   int events_dropped = 0;        // handoff events past events()' capacity (64), not kept
   int gaps_anchored = 0;         // final gaps not placed by the trail frame (too few views, or too far apart)
