@@ -558,11 +558,16 @@ void Repeater::fail(const char* reason) {
   status_.reason = reason;
 }
 
+const Repeater::TrailFrame& Repeater::judged_frame() const {
+  // A frame placed by fewer views than the gate needs is not judged: its
+  // first view was taken whole (review H6 S20 #4).
+  return !frame_.by_view || frame_.turn_count >= config_.frame_gap_min_views ? frame_ : start_frame_;
+}
+
 void Repeater::carry_across(const Leg& join) {
   const auto& a = scene_at(join.from);
   const auto& b = scene_at(join.to);
-  const TrailFrame& judged =
-      !frame_.by_view || frame_.turn_count >= config_.frame_gap_min_views ? frame_ : start_frame_;
+  const TrailFrame& judged = judged_frame();
   if (judged.sequence != a.sequence) return;
   // The two key scenes are one view: a taught point of a's sequence lies
   // where b's pose puts it from a's, and taught headings differ by b's
@@ -1304,10 +1309,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
   // Driving: how far the odometry is from the taught trail.
   if (mode_ == Mode::Servo || mode_ == Mode::Gap) {
     const Leg& L = schedule_.legs[leg_];
-    // A frame placed by fewer views than the gate needs is not judged: its
-    // first view was taken whole (review H6 S20 #4).
-    const TrailFrame& judged =
-        !frame_.by_view || frame_.turn_count >= config_.frame_gap_min_views ? frame_ : start_frame_;
+    const TrailFrame& judged = judged_frame();
     const double off = mode_ == Mode::Gap ? off_trail(judged, L.from, L.to) : off_trail(judged, target_, target_);
     status_.off_trail_m = std::max(0.0, off);
     status_.max_off_trail_m = std::max(status_.max_off_trail_m, status_.off_trail_m);

@@ -383,9 +383,10 @@ void RouteNavigator::after_repeat_step(const RepeatStatus& st) {
     case RepeatState::Arrived:
       current_key_scene_ = st.goal;
       std::snprintf(place_, sizeof place_, "%s", goal_);
-      note("repeat -> idle: arrived at '%s' (key scene %u, %.2f px, %d handoffs, %d sets refused)%s", goal_, st.goal,
-           st.pixel_error, st.handoffs, st.sets_refused,
-           st.heading_only ? ", by turning only: the base may stand off the spot" : "");
+      // The warning before the counts: the note is cut at its buffer's end.
+      note("repeat -> idle: arrived at '%s' (key scene %u, %.2f px)%s, %d handoffs, %d sets refused", goal_, st.goal,
+           st.pixel_error, st.heading_only ? ", by turning only: the base may stand off the spot" : "", st.handoffs,
+           st.sets_refused);
       mode_ = NavigatorStatus::Idle;
       break;
     case RepeatState::Failed:

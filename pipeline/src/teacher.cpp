@@ -545,17 +545,21 @@ void MapBuilder::diverge(const ViewedScene& viewed, Reason reason) {
   }
   // We left the followed sequence after s_i: s_i becomes a choice point and
   // S_new = (s_i, s_viewed) starts there.
-  split_at(s_i_);
-  add_to_location(s_i_, std::nullopt, mapstore::LocationKind::Divergence);
+  branch_at_s_i();
   familiar_ = false;
   possible_.clear();
+  record(viewed, reason);
+}
+
+void MapBuilder::branch_at_s_i() {
+  split_at(s_i_);
+  add_to_location(s_i_, std::nullopt, mapstore::LocationKind::Divergence);
   start_sequence();
   const std::string err = map_.append(s_new_, s_i_, {});
   assert(err.empty());
   if (sink_ != nullptr && err.empty()) sink_->append(s_new_, s_i_, {});
   reserve_room();
   reserve_sequence(s_new_);
-  record(viewed, reason);
 }
 
 void MapBuilder::mark(const std::string& name, const ViewedScene& viewed) {
@@ -593,14 +597,8 @@ uint32_t MapBuilder::mark_on_spur(const ViewedScene& viewed) {
   // s_i; another MARK before it moves on extends the spur, and a run that
   // leaves the followed sequence first leaves from the place (diverge).
   if (spur_ == 0) {
-    split_at(s_i_);
-    add_to_location(s_i_, std::nullopt, mapstore::LocationKind::Divergence);
-    start_sequence();
+    branch_at_s_i();
     spur_ = s_new_;
-    const std::string err = map_.append(spur_, s_i_, {});
-    assert(err.empty());
-    if (sink_ != nullptr && err.empty()) sink_->append(spur_, s_i_, {});
-    reserve_room();
   }
   const uint32_t place = record(viewed, Reason::Mark);
   const uint32_t back = next_sequence_++;

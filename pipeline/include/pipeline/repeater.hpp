@@ -498,6 +498,9 @@ class Repeater {
   // whole and gated as at the start): else the hold had no frame there until
   // a well-conditioned view placed one.
   void carry_across(const Leg& join);
+  // The frame the off-trail hold (and carry_across) judges by: frame_ once
+  // frame_gap_min_views views placed it, else where the traversal began.
+  const TrailFrame& judged_frame() const;
   bool off_trail_hold_ = false;
   char off_trail_reason_[96] = "";
 

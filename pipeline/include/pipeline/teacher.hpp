@@ -207,6 +207,9 @@ class MapBuilder {
   void converge(uint32_t viewed, uint32_t s_i);
   void diverge(const ViewedScene& viewed, mapstore::Reason reason);
   void leave_followed();  // diverge at s_i with the unmatched views
+  // s_i becomes a choice point and S_new = (s_i) starts there, with room
+  // for its key scenes (a divergence, or a MARK's spur).
+  void branch_at_s_i();
   uint32_t mark_on_spur(const ViewedScene& viewed);
   bool on_open_spur(uint32_t key_scene) const;
   void split_at(uint32_t key_scene);
