@@ -57,6 +57,9 @@ TEST_CASE("planner: a path along one sequence, and refusals") {
   const auto back = pipeline::plan_path(map, 3, "start");
   CHECK_FALSE(back.ok());
   CHECK(back.refusal.find("cannot be reached") != std::string::npos);
+  CHECK(back.refusal.find("nothing was taught onward from key scene 3") != std::string::npos);
+  // Key scene 1 leads on: its refusal names only the goal.
+  CHECK(pipeline::plan_path(map, 2, 1).refusal.find("nothing was taught onward") == std::string::npos);
   CHECK_FALSE(pipeline::plan_path(map, 1, "kitchen").ok());
   CHECK(pipeline::plan_path(map, 1, "kitchen").refusal.find("no place named") != std::string::npos);
   CHECK_FALSE(pipeline::plan_path(map, 99, "door").ok());

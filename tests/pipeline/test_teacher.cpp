@@ -18,6 +18,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <initializer_list>
 #include <iomanip>
 #include <sstream>
@@ -419,6 +420,58 @@ TEST_CASE("teach builder: MARK names a key scene recorded where it is pressed, u
   REQUIRE(past.ok());
   for (const auto& step : past.steps) CHECK(step.key_scene != office);
   CHECK(sink.map == map);
+}
+
+TEST_CASE("teach builder: a MARK while following cut short after any of its journal records opens, and says where it ends") {
+  // The edits a MARK while following makes, in the journal's order; navd
+  // killed between any two leaves that prefix on disk.
+  struct Recording : pipeline::MapEditSink {
+    std::vector<std::function<std::string(mapstore::Map&)>> edits;
+    void key_scene(const mapstore::KeyScene& k, bool append, std::span<const mapstore::OdometrySample> t) override {
+      edits.push_back([k, append, t = mapstore::Trail(t.begin(), t.end())](mapstore::Map& m) {
+        return m.add_key_scene(k, append, t);
+      });
+    }
+    void append(uint32_t s, uint32_t k, std::span<const mapstore::OdometrySample> t) override {
+      edits.push_back([s, k, t = mapstore::Trail(t.begin(), t.end())](mapstore::Map& m) { return m.append(s, k, t); });
+    }
+    void split(uint32_t s, uint32_t i, uint32_t n) override {
+      edits.push_back([=](mapstore::Map& m) { return m.split(s, i, n); });
+    }
+    void location(const mapstore::Location& l) override {
+      edits.push_back([l](mapstore::Map& m) { return m.put_location(l); });
+    }
+    void place(const mapstore::Place& p) override {
+      edits.push_back([p](mapstore::Map& m) { return m.put_place(p); });
+    }
+  };
+  const mapstore::Map before = first_run();
+  mapstore::Map map = before;
+  Recording sink;
+  MapBuilder b(map, &sink, auto_confirming(), by_appearance);
+  b.scene_change(viewed({2004}, 1), Reason::Appeared);
+  REQUIRE(b.familiar());
+  const std::size_t following = sink.edits.size();  // the convergence's own
+  b.mark("office", viewed({2004, 2088}, 2));
+  const uint32_t office = map.place("office")->key_scene;
+  REQUIRE(sink.edits.size() > following + 3);
+  for (std::size_t n = following; n <= sink.edits.size(); ++n) {
+    CAPTURE(n);
+    mapstore::Map cut = before;
+    for (std::size_t i = 0; i < n; ++i) REQUIRE(sink.edits[i](cut).empty());
+    // The taught route is whole, as before the MARK.
+    CHECK(pipeline::plan_path(cut, 1, 6).ok());
+    if (cut.key_scene(office) == nullptr) continue;
+    // The place's key scene is reached from where it was marked ...
+    CHECK(pipeline::plan_path(cut, 1, office).ok());
+    // ... and a repeat from it goes on, or says why it cannot.
+    const pipeline::Path on = pipeline::plan_path(cut, office, 6);
+    if (!on.ok())
+      CHECK(on.refusal.find("nothing was taught onward from key scene " + std::to_string(office)) != std::string::npos);
+    const auto* back = cut.sequence(cut.key_scene(office)->sequence + 1);  // (place, s_i)
+    CHECK(on.ok() == (back != nullptr && back->key_scenes.size() == 2));
+  }
+  CHECK(map.place("office") != nullptr);
 }
 
 TEST_CASE("teach builder: following, a MARK then a divergence: the run leaves from the place, a second MARK extends the spur") {
