@@ -563,6 +563,40 @@ TEST_CASE("repeater: a stored template missed at the odd size above the key scen
   CHECK(rep.status().tracked == 4);
 }
 
+TEST_CASE("repeater: a stored template of even side shrunk by just over 4% is sought at the odd side below, not past it") {
+  // 12 px templates in an 11.51 px square: the odd side nearest (11.51
+  // rounds to 12, made odd upwards) was 13, past the stored side, and
+  // resample_area's assert threw in the tracking loop (review S23). Sought
+  // at 11 px, where the view holds them: all four found.
+  mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  cv::RNG rng(5);
+  pipeline::CameraModel cam;
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (auto& m : k.markers) {
+    cv::Mat noise(12, 12, CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
+    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
+    cv::Mat tmpl;
+    noise.convertTo(tmpl, CV_8U);
+    m.patch.side = 12;
+    m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
+    const cv::Point2f c = centre(m);
+    for (int i = 0; i < 4; ++i) {
+      const float dx = i == 1 || i == 2 ? 5.755f : -5.755f, dy = i >= 2 ? 5.755f : -5.755f;
+      m.corners[static_cast<std::size_t>(i)] = {c.x + dx, c.y + dy};
+    }
+    cv::Mat seen;
+    cv::resize(tmpl, seen, cv::Size(11, 11), 0, 0, cv::INTER_AREA);
+    seen.copyTo(view(cv::Rect(cvRound(c.x) - 5, cvRound(c.y) - 5, 11, 11)));
+  }
+  const mapstore::Map map = one_scene_map(k);
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "here") == "");
+  CHECK_NOTHROW(rep.step(view, 1, {}, 1.0 / 15.0));
+  CHECK(rep.status().unpredicted_finds == 4);
+  CHECK(rep.status().tracked == 4);
+}
+
 TEST_CASE("repeater: after an occluder, lost markers are re-found where they were lost, not on a look-alike") {
   // The view looms 1.1x about the image centre from the key scene, so one
   // marker's offset from it says little about the others'. All four are
