@@ -402,8 +402,27 @@ bool Repeater::predicted_window(uint32_t id, const mapstore::KeyScene& k, cv::Po
   return false;
 }
 
-int Repeater::verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k) {
+int Repeater::verify_leg(const Leg& L) {
+  // The check needs three of the set's depths in the key scene it is run
+  // in. Where the leg's first key scene lacks them and its first target has
+  // them, the target's are used: the structure places the view from
+  // anywhere, not only from beside the key scene. On corridor, seed 5, the
+  // first search took a look-alike of marker 1 (68 px from where its key
+  // scene put it, the other five within 17 px); leg 0's six markers (four
+  // without depth) left it to the law's robust weights, but it was carried
+  // unchecked into leg 1's set of four, whose depths are known only at its
+  // target. The law took it there: the trail frame's first views put the
+  // robot 0.72 m to the left and 9 degrees turned, and the off-trail hold
+  // stopped it for good.
+  bool checked = false;
+  const int dropped = verify(L.markers, scene_at(L.from), &checked);
+  if (checked || L.to <= L.from) return dropped;
+  return dropped + verify(L.markers, scene_at(L.from + 1));
+}
+
+int Repeater::verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, bool* checked) {
   int dropped = 0;
+  if (checked != nullptr) *checked = false;
   for (;;) {
     // The live markers of the set with a depth in the map.
     std::array<Track*, kPredictMaxPoints> at{};
@@ -418,7 +437,12 @@ int Repeater::verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene&
       verify_scene_.seen[n] = false;
       at[n++] = &t;
     }
-    if (live >= config_.verify_below_markers || n < 3) return dropped;
+    if (live >= config_.verify_below_markers) {
+      if (checked != nullptr) *checked = true;
+      return dropped;
+    }
+    if (n < 3) return dropped;
+    if (checked != nullptr) *checked = true;
     verify_scene_.points = n;
     for (int i = 0; i < n; ++i) verify_scene_.observe(i, camera_.level(cv::Point2d(at[i]->pos)));
     // Each marker against the others: its leave-one-out residual in sigmas.
@@ -625,6 +649,9 @@ void Repeater::begin_leg(std::size_t i, double t_s, bool while_moving) {
   for (auto& t : tracks_)
     if (!contains(L.markers, t.id)) t.live = t.wanted = false;
     else t.wanted = true;
+  // Markers carried from the last leg are checked with the new set as found
+  // ones are: no check may have run on them (verify_leg).
+  verify_leg(L);
   status_.tracked = static_cast<int>(
       std::count_if(tracks_.begin(), tracks_.end(), [](const Track& t) { return t.live && t.wanted; }));
   target_ = L.to > L.from ? L.from + 1 : L.from;
@@ -985,7 +1012,7 @@ VelocityCommand Repeater::servo(double t_s) {
     const Leg& N = schedule_.legs[next];
     const ViewShift p = offset_from(K);
     acquire(N.markers, scene_at(N.from), p);
-    verify(N.markers, scene_at(N.from));
+    verify_leg(N);
     if (servoable(N.markers) && plausible(next, t_s, true)) {
       status_.key_scene = K.id;
       handoff_after_ = Leg::Servo;
@@ -1174,7 +1201,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
       // Widen the search as the wait goes on.
       if (waited > config_.handoff_timeout_s) p.known = false, p.shift = {0, 0};
       int n = acquire(L.markers, k, p);
-      n -= verify(L.markers, k);
+      n -= verify_leg(L);
       status_.tracked = n;
       if (servoable(L.markers)) {
         if (leg_ > 0) record_handoff(t_s, true, "acquired after stopping", n);
@@ -1255,7 +1282,7 @@ RepeatOutput Repeater::step(const cv::Mat& grey, uint64_t frame_seq, const Odome
           ViewShift q = offset_from(kn);
           if (t_s - mode_since_s_ > config_.handoff_timeout_s) q.known = false;
           acquire(N.markers, kn, q);
-          verify(N.markers, kn);
+          verify_leg(N);
           if (servoable(N.markers) && plausible(next, t_s, false)) {
             handoff_after_ = Leg::Servo;
             begin_leg(next, t_s, false);

@@ -597,6 +597,66 @@ TEST_CASE("repeater: a stored template of even side shrunk by just over 4% is so
   CHECK(rep.status().tracked == 4);
 }
 
+TEST_CASE("repeater: a small set whose first key scene has no depths is checked by its target's, and a look-alike dropped") {
+  // corridor, seed 5: the first search took a look-alike of marker 1, 68 px
+  // from where the key scene put it (the other five within 17 px). Four of
+  // the set's six markers had no depth at the leg's first key scene, so the
+  // set's check could not run there; carried into the next leg's set of
+  // four, whose depths are known at its target, the look-alike put the
+  // robot 0.72 m aside and the off-trail hold stopped it for good. Here key
+  // scene 1 holds markers 1-6 without depths, key scene 2 (0.3 m on, the
+  // place) the same with their true depths, and the robot stands at key
+  // scene 2. Marker 6 is out of view (a set of five: checked), and marker 3
+  // is hidden with its look-alike 53 px away, inside the first search's
+  // window: found there, then dropped by key scene 2's structure.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene target = known_depth_scene(cam, 2);
+  target.pose.x_m = 0.3;
+  target.frame.stamp_s = 1.0;
+  // Textures that match nothing but themselves (known_depth_scene's differ
+  // by an offset, which the correlation does not see), and the markers'
+  // heights too (known_depth_scene leaves them 0), which the set's
+  // check places them by.
+  cv::RNG rng(9);
+  for (auto& m : target.markers) {
+    m.depth.height_m = static_cast<float>(-kKnownPoints[m.id - 1][1]);
+    m.depth.height_var = 0.0001f;
+    cv::Mat noise(21, 21, CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
+    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
+    cv::Mat tmpl;
+    noise.convertTo(tmpl, CV_8U);
+    m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
+  }
+  mapstore::KeyScene first = target;
+  first.id = 1;
+  first.pose.x_m = 0.0;
+  first.frame.stamp_s = 0.0;
+  for (auto& m : first.markers) m.depth = {};
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(first, true, {}) == "");
+  const mapstore::Trail trail{{0.5, 0.15f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(target, true, trail) == "");
+  REQUIRE(map.put_place({"there", 2}) == "");
+  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  const cv::Point2f aside(40, -35);
+  for (uint32_t i = 0; i < 5; ++i) {
+    const auto& m = target.markers[i];
+    paste(view, m, centre(m) + (m.id == 3 ? aside : cv::Point2f(0, 0)));
+  }
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "there") == "");
+  REQUIRE(rep.schedule().legs.size() == 1);
+  const double dt = 1.0 / 15.0;
+  rep.step(view, 1, {}, dt);
+  CHECK(rep.status().unpredicted_finds == 5);
+  CHECK(rep.status().rejected == 1);
+  CHECK(rep.status().tracked == 4);
+  rep.step(view, 2, {}, 2 * dt);
+  CHECK(rep.servo_points().size() == 4);
+  for (const auto& sp : rep.servo_points()) CHECK(sp.id != 3);
+}
+
 TEST_CASE("repeater: after an occluder, lost markers are re-found where they were lost, not on a look-alike") {
   // The view looms 1.1x about the image centre from the key scene, so one
   // marker's offset from it says little about the others'. All four are
