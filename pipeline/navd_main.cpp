@@ -78,6 +78,7 @@ rt::Result<std::unique_ptr<pipeline::Navigator>> make_navigator(const pipeline::
   rc.teacher.search.colour_rectangles = config.search.colour_rectangles;
   rc.repeat.max_off_trail_m = config.repeat.max_off_trail_m;
   rc.repeat.refind_max_apart_m = config.repeat.refind_max_apart_m;
+  rc.no_progress_s = config.repeat.no_progress_s;
   // An older map's upgrade happens at teach start (MapJournal::prepare, on the navigator's worker).
   rc.journal.log = [](const std::string& note) { spdlog::info("map: {}", note); };
   // A big map is usable for teach start, repeat and where only once its

@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <numbers>
 
 #include "map_store/records.hpp"
 #include "rt/clock.hpp"
@@ -35,6 +36,13 @@ void refuse(ModeReply& reply, const char* fmt, ...) {
   std::vsnprintf(reply.reason, sizeof reply.reason, fmt, args);
   va_end(args);
 }
+
+// Still, for the no-progress supervision: the odometry within these of
+// where the spell began. The demo's stall cut judges by the same turret
+// angle; a centimetre in 30 s is slower than any servo's creep (the final
+// phase's floor is 6 mm/s).
+constexpr double kStillM = 0.01;
+constexpr double kStillRad = 0.3 * std::numbers::pi / 180.0;
 
 }  // namespace
 
@@ -258,6 +266,7 @@ void RouteNavigator::apply(Job& job, ModeReply& reply, int64_t now_ns) {
       repeater_ = std::move(job.repeater);
       std::snprintf(goal_, sizeof goal_, "%s", job.goal);
       where_proposal_ = 0;
+      progress_ = Progress{};
       mode_ = NavigatorStatus::Repeat;
       note("idle -> repeat: to '%s' from key scene %u", goal_, job.current);
       return;
@@ -352,6 +361,10 @@ NavigatorOutput RouteNavigator::on_frame(const cv::Mat& frame, uint64_t frame_se
     out.command = r.command;
     out.command.frame_seq = frame_seq;
     after_repeat_step(repeater_->status());
+    if (no_progress(repeater_->status(), odometry, t_s)) {
+      out.command = VelocityCommand{};
+      out.command.frame_seq = frame_seq;
+    }
     if (mode_ == NavigatorStatus::Repeat || mode_ == NavigatorStatus::Blocked) {
       fill_predictor_input(out.predictor_input);
       out.predictor_input.frame_seq = frame_seq;
@@ -395,6 +408,42 @@ void RouteNavigator::after_repeat_step(const RepeatStatus& st) {
       mode_ = NavigatorStatus::Idle;
       break;
   }
+}
+
+bool RouteNavigator::no_progress(const RepeatStatus& st, const OdometrySample& odometry, double t_s) {
+  Progress& p = progress_;
+  const double dt = p.last_s >= 0 ? std::max(0.0, t_s - p.last_s) : 0.0;
+  p.last_s = t_s;
+  if (mode_ != NavigatorStatus::Repeat && mode_ != NavigatorStatus::Blocked) {
+    p = Progress{};
+    return false;
+  }
+  // By the odometry, not the command: a turret command dithering about zero
+  // moves nothing either. Only the frames servoing count; a blocked
+  // search's are the Repeater's to bound (max_blocked_s), and a flicker
+  // between the two does not start the count again.
+  const bool moved = std::hypot(odometry.x_m - p.x_m, odometry.y_m - p.y_m) > kStillM ||
+                     std::abs(odometry.turret_rad - p.turret_rad) > kStillRad;
+  if (p.still_s < 0 || moved || st.key_scene != p.key_scene || st.target != p.target || st.leg != p.leg) {
+    p.key_scene = st.key_scene;
+    p.target = st.target;
+    p.leg = st.leg;
+    p.x_m = odometry.x_m;
+    p.y_m = odometry.y_m;
+    p.turret_rad = odometry.turret_rad;
+    p.still_s = 0.0;
+    return false;
+  }
+  if (st.state != RepeatState::Repeating) return false;
+  p.still_s += dt;
+  if (p.still_s < config_.no_progress_s) return false;
+  repeater_->stop();
+  note("repeat -> idle: no progress: servoing, the robot still for %.0f s at key scene %u (to %u, %.2f px); stopped "
+       "(repeat.no_progress_s)",
+       p.still_s, st.key_scene, st.target, st.pixel_error);
+  mode_ = NavigatorStatus::Idle;
+  p = Progress{};
+  return true;
 }
 
 void RouteNavigator::end_teach(const char* why) {

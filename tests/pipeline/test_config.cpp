@@ -9,6 +9,7 @@
 
 #include "pipeline/config.hpp"
 #include "pipeline/repeater.hpp"
+#include "pipeline/route_navigator.hpp"
 
 namespace {
 
@@ -51,6 +52,7 @@ TEST_CASE("the shipped systemd/navd.yaml is valid and matches the defaults") {
   CHECK(r->control_socket == d.control_socket);
   CHECK(r->repeat.max_off_trail_m == d.repeat.max_off_trail_m);
   CHECK(r->repeat.refind_max_apart_m == d.repeat.refind_max_apart_m);
+  CHECK(r->repeat.no_progress_s == d.repeat.no_progress_s);
 }
 
 TEST_CASE("values in range are read") {
@@ -247,5 +249,16 @@ TEST_CASE("repeat.refind_max_apart_m is read and bounded, and its default is the
   CHECK(error_of("repeat:\n  refind_max_apart_m: 11\n").find("key 'repeat.refind_max_apart_m' must be in [0.1, 10], got 11") !=
         std::string::npos);
   CHECK(error_of("repeat:\n  refind_max_apart_m: near\n").find("key 'repeat.refind_max_apart_m' must be a number") !=
+        std::string::npos);
+}
+
+TEST_CASE("repeat.no_progress_s is read and bounded, and its default is the route navigator's") {
+  CHECK(pipeline::default_config().repeat.no_progress_s == pipeline::RouteNavigatorConfig{}.no_progress_s);
+  CHECK(loaded("repeat:\n  no_progress_s: 45\n").repeat.no_progress_s == 45.0);
+  CHECK(error_of("repeat:\n  no_progress_s: 0\n").find("key 'repeat.no_progress_s' must be in [1, 600], got 0") !=
+        std::string::npos);
+  CHECK(error_of("repeat:\n  no_progress_s: 601\n").find("key 'repeat.no_progress_s' must be in [1, 600], got 601") !=
+        std::string::npos);
+  CHECK(error_of("repeat:\n  no_progress_s: forever\n").find("key 'repeat.no_progress_s' must be a number") !=
         std::string::npos);
 }

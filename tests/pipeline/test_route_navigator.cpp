@@ -590,3 +590,71 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   CHECK(median < 3.0);
   CHECK(covered > 0.8);
 }
+
+TEST_CASE("route navigator: a repeat servoing with no motion commanded and no key scene passed fails after repeat.no_progress_s") {
+  TempDir dir;
+  auto world = sim::load_world(std::string(NAVD_SOURCE_DIR) + "/tools/nomad-sim/worlds/corridor.yaml");
+  REQUIRE(world.ok());
+  pipeline::RouteNavigatorConfig config;
+  config.map_file = (dir.path / "map.navmap").string();
+  config.camera = half(config.camera);
+  // A servo law that asks for no motion at all: the Repeater servos on a
+  // set it tracks and commands nothing, as it did for 100 s, 40 cm short of
+  // building_loop's crossing in the demo. The robot stands where it is.
+  config.repeat.servo.gain = 0.0;
+  config.no_progress_s = 5.0;
+  std::string recovery;
+  auto opened = pipeline::RouteNavigator::open(config, recovery);
+  REQUIRE(opened.ok());
+  pipeline::RouteNavigator& nav = **opened;
+  sim::Renderer renderer(*world, config.camera);
+  uint64_t seq = 0;
+  REQUIRE(ask(nav, ModeRequest::TeachStart).ok);
+  drive(nav, *world, config.camera, renderer, 0.0, 3.0, seq);
+  REQUIRE(ask(nav, ModeRequest::Mark, "far").ok);
+  drive(nav, *world, config.camera, renderer, 3.0, 0.5, seq);
+  REQUIRE(ask(nav, ModeRequest::TeachStop).ok);
+  // Back at the start: `where` there, confirmed, then the repeat.
+  cv::Mat frame(config.camera.height, config.camera.width, CV_8UC1);
+  renderer.render(sim::camera_pose(config.camera, 0.0, 0.0, 0.0), frame);
+  pipeline::OdometrySample odo;
+  auto step = [&] {
+    odo.seq = ++seq;
+    return nav.on_frame(frame, seq, pipeline::MarkerPredictions{}, odo, static_cast<int64_t>(seq) * 100'000'000);
+  };
+  step();
+  const pipeline::ModeReply w = ask(nav, ModeRequest::Where);
+  REQUIRE_MESSAGE(w.ok, w.reason);
+  REQUIRE(ask(nav, ModeRequest::JunctionAccept).ok);
+  const pipeline::ModeReply r = ask(nav, ModeRequest::Repeat, "far");
+  REQUIRE_MESSAGE(r.ok, r.reason);
+  // 10 frames a second; the last frame with the Repeater servoing, and
+  // since when the last key scene reached has not changed.
+  double servoing_s = -1.0, still_since_s = -1.0, ended_s = -1.0;
+  uint32_t key_scene = 0;
+  for (int i = 0; i < 300 && ended_s < 0; ++i) {
+    const pipeline::NavigatorOutput out = step();
+    const double t_s = static_cast<double>(seq) * 0.1;
+    const NavigatorStatus s = status_of(nav);
+    CHECK(out.command.trans_mps == 0.0);
+    CHECK(out.command.turret_radps == 0.0);
+    if (s.mode == NavigatorStatus::Idle) {
+      ended_s = t_s;
+      break;
+    }
+    if (s.servoable) servoing_s = t_s;
+    if (s.current_key_scene != key_scene || still_since_s < 0) still_since_s = t_s;
+    key_scene = s.current_key_scene;
+  }
+  const NavigatorStatus s = status_of(nav);
+  INFO(s.note);
+  REQUIRE(ended_s > 0);
+  CHECK(std::string(s.note).rfind("repeat -> idle: no progress: servoing, the robot still for 5 s", 0) == 0);
+  CHECK(std::string(s.note).find("(repeat.no_progress_s)") != std::string::npos);
+  // It was servoing to the end, and it stood still the whole 5 s first.
+  CHECK(servoing_s == doctest::Approx(ended_s - 0.1));
+  CHECK(ended_s - still_since_s >= 5.0);
+  // Where it stood is where the next repeat starts.
+  CHECK(s.current_key_scene != 0);
+  CHECK(s.goal[0] == '\0');
+}

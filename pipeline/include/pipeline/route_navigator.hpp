@@ -49,6 +49,18 @@ struct RouteNavigatorConfig {
   RepeatConfig repeat;
   RelocaliserConfig relocaliser;
   MapJournalConfig journal;
+  // A repeat that the Repeater calls servoing while the robot stands still
+  // (odometry within 1 cm and 0.3 degrees of the turret) and no key scene is
+  // passed, no target or leg begun, for this long fails, saying so in the
+  // note (navd.yaml repeat.no_progress_s). The Repeater ends a stopped
+  // search itself (max_blocked_s) but not a servo law that asks for no
+  // motion short of its tolerance: the demo's repeat to building_loop's
+  // crossing stood like that for 100 s, 40 cm short, until the script's
+  // timeout. 30 s: as long as the Repeater lets a blocked spell
+  // last (max_blocked_s), which this is in all but name, and longer than
+  // its goal settle (goal_settle_s, 25 s), so a goal it would accept at the
+  // loose tolerance is accepted first.
+  double no_progress_s = 30.0;
   // Called on the worker after each key scene the deferred decoding has
   // done (of how many); navd logs the end of a big map's loading.
   std::function<void(std::size_t decoded, std::size_t key_scenes)> decoded;
@@ -79,6 +91,9 @@ class RouteNavigator final : public Navigator {
   void after_teach_step(const TeachStep& step);
   void end_teach(const char* why);
   void after_repeat_step(const RepeatStatus& st);
+  // The no-progress supervision (no_progress_s), after each repeat step;
+  // true when it ended the repeat.
+  bool no_progress(const RepeatStatus& st, const OdometrySample& odometry, double t_s);
   // The key scene servoed to, its markers and those the Repeater tracks now.
   void fill_predictor_input(PredictorInput& in) const;
   uint32_t durable_key_scenes() const;
@@ -149,6 +164,17 @@ class RouteNavigator final : public Navigator {
   uint64_t transitions_ = 0;
   uint64_t frame_seq_ = 0;
   MarkerPredictions prediction_;  // the predictor thread's latest, for status
+  // The no-progress supervision: where the traversal was (last key scene,
+  // target, leg) and the odometry when it last advanced or the robot last
+  // moved, the seconds servoed since (< 0: not yet begun), and the last
+  // frame's time.
+  struct Progress {
+    uint32_t key_scene = 0, target = 0;
+    std::size_t leg = 0;
+    double x_m = 0.0, y_m = 0.0, turret_rad = 0.0;
+    double still_s = -1.0;
+    double last_s = -1.0;
+  } progress_;
 };
 
 }  // namespace pipeline
