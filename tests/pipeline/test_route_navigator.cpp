@@ -591,7 +591,14 @@ TEST_CASE("route navigator, closed loop: a corridor route taught by requests is 
   CHECK(covered > 0.8);
 }
 
-TEST_CASE("route navigator: a repeat servoing with no motion commanded and no key scene passed fails after repeat.no_progress_s") {
+TEST_CASE("route navigator: a repeat servoing while the robot stands or dithers, no key scene passed, fails after repeat.no_progress_s") {
+  // The base standing, or dithering about a spot (the demo's repeat to
+  // home stood so for 190 s, at up to 3 cm/s either way): the odometry
+  // alternates 2 cm and a third of a degree of turret about the start each
+  // frame.
+  bool dither = false;
+  SUBCASE("standing") {}
+  SUBCASE("dithering") { dither = true; }
   TempDir dir;
   auto world = sim::load_world(std::string(NAVD_SOURCE_DIR) + "/tools/nomad-sim/worlds/corridor.yaml");
   REQUIRE(world.ok());
@@ -620,6 +627,9 @@ TEST_CASE("route navigator: a repeat servoing with no motion commanded and no ke
   pipeline::OdometrySample odo;
   auto step = [&] {
     odo.seq = ++seq;
+    const double side = dither ? (seq % 2 ? 1.0 : -1.0) : 0.0;
+    odo.x_m = 0.02 * side;
+    odo.turret_rad = 0.006 * side;
     return nav.on_frame(frame, seq, pipeline::MarkerPredictions{}, odo, static_cast<int64_t>(seq) * 100'000'000);
   };
   step();

@@ -31,13 +31,15 @@ import time
 BIN, RUN, OUT, WORLD = sys.argv[1:5]
 TARGET_CM, TARGET_DEG = 2.0, 0.5  # issue 10's targets for every goal
 # A repeat navd still calls under way while the robot has not moved by more
-# than STILL_M or turned the turret by more than STILL_DEG for STALL_S is
-# stopped and counted missed: the Repeater fails a blocked search itself after
-# 30 s and accepts a goal it has settled on for 25 s, and a search that finds
-# its set and then settles can stand still for both, so this catches only a
-# servo that commands nothing and never ends (crossing on 2026-12-18: 100 s
-# still, 40 cm short, until the goal's 150 s timeout).
-STALL_S, STILL_M, STILL_DEG = 60.0, 0.005, 0.3
+# than STILL_M or turned the turret by more than STILL_DEG from where it
+# stood for STALL_S is stopped and counted missed: the Repeater fails a
+# blocked search itself after 30 s and accepts a goal it has settled on for
+# 25 s, and navd ends a repeat servoing with the robot still for 30 s
+# (repeat.no_progress_s), so this is a backstop behind navd's own. The
+# bounds are from where the spell began: on 2026-12-18 (the 14:35 run) the
+# repeat to home stood servoing 190 s, the base dithering within 2.5 cm and
+# 0.25 degrees, and a 5 mm bound restarted the count every time.
+STALL_S, STILL_M, STILL_DEG = 60.0, 0.05, 1.0
 SOCKET = os.path.join(RUN, "control.sock")
 TRUTH = os.path.join(RUN, "truth.jsonl")
 

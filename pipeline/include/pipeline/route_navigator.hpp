@@ -50,7 +50,8 @@ struct RouteNavigatorConfig {
   RelocaliserConfig relocaliser;
   MapJournalConfig journal;
   // A repeat that the Repeater calls servoing while the robot stands still
-  // (odometry within 1 cm and 0.3 degrees of the turret) and no key scene is
+  // (odometry within 5 cm and 1 degree of turret of where it stood when
+  // this began: a dithering base stands still too) and no key scene is
   // passed, no target or leg begun, for this long fails, saying so in the
   // note (navd.yaml repeat.no_progress_s). The Repeater ends a stopped
   // search itself (max_blocked_s) but not a servo law that asks for no
