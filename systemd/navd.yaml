@@ -65,8 +65,12 @@ tracking:
   cpu: -1
   fifo_priority: 60
   spin_us: 0
+# The predictor runs at the tracking loop's rate: at 10 Hz against 15 fps
+# its answers are 1-3 frames old when a frame uses them, and in the
+# simulator two frames old lost building_loop's home repeat (8 handoffs
+# after gaps failed). A step costs 20-40 us.
 predictor:
-  rate_hz: 10
+  rate_hz: 30
   cpu: -1
   fifo_priority: 40
   spin_us: 0

@@ -18,11 +18,3 @@ control:
 map:
   file: /tmp/navd-demo/map.navmap
 lock_memory: false
-# The predictor at the tracking loop's rate, not the default 10 Hz: against
-# 15 fps a 10 Hz predictor's answers are 1-3 frames old when a frame uses
-# them, where navbench's in-process loop (whose figures the Repeater is tuned
-# on) gives each frame the last frame's. In process, two frames old lost
-# building_loop's home repeat (8 handoffs after gaps failed, 59 cm off; one
-# frame: 0.97 cm). A step costs 20-40 us.
-predictor:
-  rate_hz: 30

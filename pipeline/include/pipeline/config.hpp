@@ -108,7 +108,9 @@ struct NavdConfig {
   RepeatKeys repeat;
   SearchKeys search;
   LoopConfig tracking{30.0, -1, 60};
-  LoopConfig predictor{10.0, -1, 40};
+  // At the tracking loop's rate: a slower predictor's answers are frames
+  // old when a frame uses them, and handoffs after gaps fail (navd.yaml).
+  LoopConfig predictor{30.0, -1, 40};
   LoopConfig servo{0.0, -1, 70};
   RobotConfig robot;
   std::string control_socket = "/run/navd/control.sock";
