@@ -340,7 +340,7 @@ VelocityCommand to_nomad(const CameraVelocity& u, const DriveAngles& at, double 
   return cmd;
 }
 
-void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound) const {
+void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound, bool brake) const {
   const ServoLawConfig& c = config_;
   if (!(c.gain > 0.0)) return;
   double nearest = std::numeric_limits<double>::infinity();
@@ -349,16 +349,23 @@ void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, dou
   const double v_cap = std::min({speed_bound, c.limits.max_trans_mps, c.cruise_depth_rate * nearest});
   const double w_cap = std::min(c.cruise_turret_radps, c.limits.max_turret_radps);
   if (!(v_cap > 0.0) || !(w_cap > 0.0)) return;
-  // What is left to the via-point: the base's translation and the turn.
+  // What is left to the target: the base's translation and the turn.
   const double omega = -u.omega_y;
   const double metres = std::hypot(u.v_z, u.v_x + c.mount_forward_m * omega) / c.gain;
   const double radians = std::abs(omega) / c.gain;
   // Get there as soon as the taught speed, the turret's cruise rate and the
-  // shortest approach time allow, all axes together so the path is kept.
-  const double seconds = std::max({metres / v_cap, radians / w_cap, c.cruise_min_s});
+  // shortest approach time allow, all axes together so the path is kept;
+  // to stop there (a turn), no faster than the turret can stop from
+  // (w = sqrt(2 alpha theta): theta / w = sqrt(theta / 2 alpha)).
+  double turn_s = radians / w_cap, drive_s = metres / v_cap, least_s = c.cruise_min_s;
+  if (brake) {
+    if (c.brake_turret_radps2 > 0.0) turn_s = std::max(turn_s, std::sqrt(radians / (2.0 * c.brake_turret_radps2)));
+    least_s = c.brake_min_s;
+  }
+  const double seconds = std::max({drive_s, turn_s, least_s});
   const double k = 1.0 / (c.gain * seconds);
   if (k <= 1.0) return;
-  if (radians / w_cap > metres / v_cap) {
+  if (turn_s > drive_s) {
     // A turn (on the spot, mostly): only the turn is sped up. The base's
     // translation stays what the law asked, never amplified: at the demo's
     // first corner the amplified remainder drove the base 0.6 m off.
@@ -411,6 +418,9 @@ double ServoLaw::median_of_recent() const {
 ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles& at, bool final_target,
                            double speed_bound, double tolerance_px, TaughtMotion motion, double spot_off_m) {
   ServoOutput out;
+  // A handoff point of a turn on the spot: known before a goal that turns
+  // only is solved as a turn (it is still the goal).
+  const bool brisk = final_target && motion == TaughtMotion::turn;
   ServoLawConfig solve = config_;
   if (motion != TaughtMotion::turn_at_goal) solve.side_damping = 0.0;
   // The goal of a turn on the spot: the whole law while its error does not
@@ -463,14 +473,17 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
   if (out.reached) return out;  // hold
   double turret_bound = config_.limits.max_turret_radps;
   double misalign = config_.max_misalign_rad;
-  if (final_target && rms < config_.final_phase_px) {
-    speed_bound = std::min(speed_bound, config_.final_max_trans_mps);
-    turret_bound = config_.final_max_turret_radps;
+  const bool final_phase = final_target && rms < config_.final_phase_px;
+  if (final_phase) {
     misalign = config_.final_misalign_rad;
+    if (!brisk) {
+      speed_bound = std::min(speed_bound, config_.final_max_trans_mps);
+      turret_bound = config_.final_max_turret_radps;
+    }
   }
   CameraVelocity u = out.solution.camera;
-  if (!final_target && rms < config_.cruise_max_px) cruise(u, points, speed_bound);
-  if (final_target && rms < config_.final_phase_px) creep(u);
+  if ((!final_target || brisk) && rms < config_.cruise_max_px) cruise(u, points, speed_bound, brisk);
+  if (final_phase) creep(u);
   out.command = to_nomad(u, at, speed_bound, turret_bound, config_, &direction_, misalign);
   return out;
 }

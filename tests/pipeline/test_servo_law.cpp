@@ -446,6 +446,70 @@ TEST_CASE("servo law: via-points are driven to at the taught speed, and turned t
   }
 }
 
+TEST_CASE("servo law: a handoff point of a turn on the spot is turned to as fast as the turret can stop there") {
+  // west_loop (navbench repeat --chain, 4138d17): handoff points of turns
+  // on the spot, given the goal's final phase (0.06 rad/s under 15 px) and
+  // gain x error above it, took 44 of its 310 s of repeating.
+  const double deg = std::numbers::pi / 180.0;
+  pipeline::ServoLaw law;
+  const auto& cfg = law.config();
+  const auto turn = pipeline::taught_motion(true, false);
+  // 6 degrees short (under cruise_max_px), the base 4 cm off the spot: the
+  // turret turns towards the target at sqrt(2 alpha theta), under the
+  // cruise rate (gain x theta would be 0.07 rad/s); the base stays.
+  Corner c = corner_start(6.0);
+  auto out = law.step(view(c.start, c.north, goal_of(c.target, c.north), 12.0), {c.start.steer, c.start.turret}, true,
+                      0.08, 2.0, turn);
+  REQUIRE(out.solution.ok);
+  CHECK(out.command.turret_radps == doctest::Approx(std::sqrt(2.0 * cfg.brake_turret_radps2 * 6 * deg)).epsilon(0.1));
+  CHECK(out.command.turret_radps <= cfg.cruise_turret_radps);
+  CHECK(out.command.trans_mps == 0.0);
+  // 1 degree short, in the final phase: at the gain 1 / brake_min_s, not
+  // the final phase's gain x theta; to the right, the other way.
+  for (const double short_deg : {1.0, -1.0}) {
+    CAPTURE(short_deg);
+    c = corner_start(short_deg);
+    law.reset();
+    out = law.step(view(c.start, c.north, goal_of(c.target, c.north), 12.0), {c.start.steer, c.start.turret}, true, 0.08,
+                   2.0, turn);
+    REQUIRE(out.solution.ok);
+    REQUIRE(out.solution.motion_px < cfg.final_phase_px);
+    CHECK(out.command.turret_radps == doctest::Approx(short_deg * deg / cfg.brake_min_s).epsilon(0.15));
+    CHECK(out.command.trans_mps == 0.0);
+  }
+  // A handoff point of travel keeps the goal's final phase (the header says
+  // why): 3 cm behind, no faster than final_max_trans_mps.
+  const auto pts = spread_scene();
+  const Robot target;
+  Robot behind = target;
+  behind.x = -0.03;
+  law.reset();
+  out = law.step(view(behind, pts, goal_of(target, pts)), {0.0, 0.0}, true, 0.45, 2.0, pipeline::taught_motion(false, false));
+  REQUIRE(out.solution.motion_px < cfg.final_phase_px);
+  CHECK(out.command.trans_mps > 0.0);
+  CHECK(out.command.trans_mps <= cfg.final_max_trans_mps + 1e-9);
+  // Closed loop from 3 to 12 degrees short, either way: reached within the
+  // handoff tolerance sooner than without the speed-up, the heading about
+  // as near (with the base 4 cm off, 2 px leave 0.36-0.63 degrees either
+  // way), the base never moved.
+  pipeline::ServoLawConfig no_brake;
+  no_brake.cruise_max_px = 0.0;
+  for (const double short_deg : {3.0, 6.0, -6.0, 12.0}) {
+    CAPTURE(short_deg);
+    c = corner_start(short_deg);
+    const Run brisk = servo_to(c.start, c.target, c.north, 30.0, 0.08, 12.0, turn, {}, 2.0);
+    const Run slow = servo_to(c.start, c.target, c.north, 30.0, 0.08, 12.0, turn, no_brake, 2.0);
+    MESSAGE(short_deg << " deg short: " << brisk.err_deg << " deg in " << brisk.seconds << " s, turret at most "
+                      << brisk.max_turret_radps << " rad/s; without the speed-up " << slow.err_deg << " deg in "
+                      << slow.seconds << " s");
+    CHECK(brisk.reached);
+    CHECK(brisk.seconds < slow.seconds);
+    CHECK(brisk.err_deg <= slow.err_deg + 0.1);
+    CHECK(brisk.max_base_m == 0.0);
+    CHECK(brisk.max_turret_radps <= cfg.limits.max_turret_radps);
+  }
+}
+
 TEST_CASE("servo law: the three-point reweighting, over random views, costs nothing on clean sets and helps against one point off") {
   // Review finding #5 asked whether judging each of three points by the fit
   // to the other two should stay: it often down-weights a good point when

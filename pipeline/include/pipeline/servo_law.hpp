@@ -30,7 +30,9 @@
 //    driver's limits and the taught speed bound; the whole camera velocity
 //    is scaled together so its direction survives the limits. Towards a
 //    via-point the camera velocity is first scaled up to the taught speed
-//    (cruise_*): proportional control to a via-point 0.2 m ahead crawled.
+//    (cruise_*): proportional control to a via-point 0.2 m ahead crawled;
+//    towards a handoff point of a turn on the spot, up to what the turret
+//    can stop from (brake_*).
 // 3. Tolerances: a via-point is passed once the error is under a coarse
 //    tolerance; the last key scene of a leg is converged to a fine one, with
 //    a final phase that slows down (SERVO.md's budget: 2 cm and 0.5 degrees
@@ -106,6 +108,23 @@ struct ServoLawConfig {
   double cruise_depth_rate = 0.4;
   double final_max_trans_mps = 0.06;
   double final_max_turret_radps = 0.06;
+  // A handoff point of a turn on the spot (TaughtMotion::turn, final
+  // target) needs the next set in view, not the goal's half pixel, so it is
+  // not given the goal's final phase (under 15 px the turret at
+  // final_max_turret_radps, above it gain x error): while the error is
+  // under cruise_max_px the turn is sped up to the fastest the turret can
+  // still stop from: at most cruise_turret_radps, sqrt(2 alpha theta)
+  // (alpha = brake_turret_radps2, a third of the driver's
+  // max_turret_accel) and theta / brake_min_s (a gain of at most
+  // 1 / brake_min_s), so near the point it is proportional control at that
+  // gain. Those approaches took 44 of west_loop's 310 s of repeating
+  // (navbench repeat --chain, 4138d17); the base stays still (solve_turn).
+  // Handoff points of travel keep the final phase: sped up the same way
+  // (brake_trans_mps2 0.25 m/s^2), west_loop took 264 s, but l_corner's
+  // far-end ended 0.63 degrees off (0.38 before, seed 1), and without
+  // keeping ill-conditioned sets slow corridor-end 3.1 cm (1.2).
+  double brake_turret_radps2 = 0.5;
+  double brake_min_s = 0.4;
   // In the final phase, short of the tolerance, the camera velocity is
   // scaled up until the base moves at least final_min_trans_mps or the
   // turret turns at least final_min_turret_radps. Proportional control
@@ -229,7 +248,9 @@ class ServoLaw {
   const ServoLawConfig& config() const { return config_; }
 
  private:
-  void cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound) const;
+  // Scales u up to reach the target (cruise: pass it; brake: stop there,
+  // a turn only) as soon as the caps allow.
+  void cruise(CameraVelocity& u, std::span<const ServoPoint> points, double speed_bound, bool brake) const;
   void creep(CameraVelocity& u) const;
   // The same for the same markers, whatever their order (ServoPoint::id).
   static std::uint64_t set_signature(std::span<const ServoPoint> points);
