@@ -457,6 +457,7 @@ void MapBuilder::scene_change(const ViewedScene& viewed, Reason reason) {
     if (best) {
       if (*best != s_i_) {
         spur_ = 0;  // the robot has driven on from any place marked since s_i
+        marked_ = 0;
         trail_.clear();
       }
       s_i_ = *best;
@@ -527,6 +528,7 @@ void MapBuilder::converge(uint32_t viewed, uint32_t s_i) {
   familiar_ = true;
   s_new_started_ = false;
   s_i_ = s_i;
+  marked_ = 0;
   successors(s_i, possible_);
   trail_.clear();
 }
@@ -601,6 +603,7 @@ uint32_t MapBuilder::mark_on_spur(const ViewedScene& viewed) {
     spur_ = s_new_;
   }
   const uint32_t place = record(viewed, Reason::Mark);
+  marked_ = place;
   const uint32_t back = next_sequence_++;
   for (const uint32_t k : {place, s_i_}) {
     const std::string err = map_.append(back, k, {});

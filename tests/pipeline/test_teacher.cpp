@@ -397,12 +397,13 @@ TEST_CASE("teach builder: MARK names a key scene recorded where it is pressed, u
   REQUIRE(at4 != map.locations.end());
   CHECK(at4->kind == mapstore::LocationKind::Both);
   CHECK(b.familiar());
-  CHECK(b.viewing() == 4);
+  CHECK(b.viewing() == office);  // the robot stands at the place, not at 4
   // The robot's own view of the place matches the place best, but the
-  // follow does not step onto the spur: it stays on 4, then moves to 5.
+  // follow does not step onto the spur: it stays on 4 (the robot still at
+  // the place), then moves to 5.
   b.scene_change(viewed({2004, 2088}, 4), Reason::Appeared);
   CHECK(b.familiar());
-  CHECK(b.viewing() == 4);
+  CHECK(b.viewing() == office);
   b.scene_change(viewed({2005}, 5), Reason::Appeared);
   CHECK(b.viewing() == 5);
   CHECK(keys(map, spur) == std::vector<uint32_t>{4, office});
@@ -487,6 +488,7 @@ TEST_CASE("teach builder: following, a MARK then a divergence: the run leaves fr
   const uint32_t a = map.place("a")->key_scene, pb = map.place("b")->key_scene;
   const uint32_t spur = map.key_scene(a)->sequence;
   CHECK(keys(map, spur) == std::vector<uint32_t>{3, a, pb});
+  CHECK(b.viewing() == pb);
   b.scene_change(viewed({2042}, 4), Reason::Appeared);  // matches nothing: the run leaves
   CHECK_FALSE(b.familiar());
   const auto& left = keys(map, spur);
@@ -517,8 +519,11 @@ TEST_CASE("teach builder: familiar past s_i through poor views, MARK names where
     CHECK(k->frame.seq == 3);
     CHECK(keys(map, k->sequence) == std::vector<uint32_t>{5, k->id});
     CHECK(b.familiar());
-    CHECK(b.viewing() == 5);
+    CHECK(b.viewing() == k->id);  // the robot stands at the place, not at 5
     CHECK(map.key_scenes.size() == recorded + 1);
+    // Teaching stopped there ends at the place: a repeat starts from it.
+    b.stop(viewed({2005}, 4));
+    CHECK(b.viewing() == k->id);
   }
   {
     // MARK where the view matches nothing: a new key scene at the mark, the

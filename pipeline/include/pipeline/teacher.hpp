@@ -191,9 +191,11 @@ class MapBuilder {
   bool familiar() const { return familiar_; }
   const std::vector<uint32_t>& possible() const { return possible_; }  // P (when familiar)
   uint32_t recording() const { return s_new_; }  // S_new's id (0 before the first key scene)
-  // The key scene the robot is at: while familiar the last one matched on
-  // the followed sequence, else the last one recorded (0: none yet).
-  uint32_t viewing() const { return familiar_ ? s_i_ : last_recorded_; }
+  // The key scene the robot is at: while familiar the place marked since
+  // the last one matched on the followed sequence, else that one; else the
+  // last one recorded (0: none yet). A teach stopped at a place marked
+  // while following ends there, not at s_i up to half a metre away.
+  uint32_t viewing() const { return familiar_ ? (marked_ != 0 ? marked_ : s_i_) : last_recorded_; }
   const mapstore::Map& map() const { return map_; }
   // Key scenes this builder recorded with storage the reserve could not
   // supply (TeachConfig::reserve_key_scenes and its bounds): each allocated
@@ -257,6 +259,7 @@ class MapBuilder {
   // The sequence (s_i, place, ...) a MARK while following began, until the
   // follow moves on past s_i or the run leaves the followed sequence; 0: none.
   uint32_t spur_ = 0;
+  uint32_t marked_ = 0;  // the place a MARK while following recorded, until the follow moves on
   std::vector<uint32_t> possible_;
   std::optional<Proposal> proposal_;
   // Familiar: the views matching nothing yet, the first unmatched_count_
