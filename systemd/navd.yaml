@@ -53,9 +53,11 @@ repeat:
   # looks right from the wrong place); handoffs while moving begin up to
   # 0.51 m short
   refind_max_apart_m: 0.75
-  # A repeat whose servo commands no motion and passes no key scene for
-  # this long fails, the note saying so (a law standing short of its
-  # tolerance never ends by itself); as long as a blocked search may last
+  # A repeat servoing with the robot still by its odometry (5 cm, 1 degree
+  # of turret) and no key scene passed for this long fails, the note saying
+  # so (a law standing short of its tolerance never ends by itself); as
+  # long as a blocked search may last, 30-600 (the goal's final phase may
+  # creep for its 25 s settle)
   no_progress_s: 30
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
 # spin_us: spin that long before each deadline instead of sleeping (for

@@ -444,6 +444,8 @@ bool RouteNavigator::no_progress(const RepeatStatus& st, const OdometrySample& o
        "(repeat.no_progress_s)",
        p.still_s, st.key_scene, st.target, st.pixel_error);
   mode_ = NavigatorStatus::Idle;
+  servoable_ = false;
+  markers_ = 0;
   p = Progress{};
   return true;
 }
@@ -539,6 +541,8 @@ void RouteNavigator::request(const ModeRequest& q, ModeReply& reply, int64_t) {
         if (repeater_) repeater_->stop();
         note("%s -> idle: %s", mode_name(mode_), q.reason[0] ? q.reason : "stop");
         mode_ = NavigatorStatus::Idle;
+        servoable_ = false;
+        markers_ = 0;
       }
       return;
   }

@@ -53,6 +53,7 @@ TEST_CASE("the shipped systemd/navd.yaml is valid and matches the defaults") {
   CHECK(r->repeat.max_off_trail_m == d.repeat.max_off_trail_m);
   CHECK(r->repeat.refind_max_apart_m == d.repeat.refind_max_apart_m);
   CHECK(r->repeat.no_progress_s == d.repeat.no_progress_s);
+  CHECK(r->predictor.rate_hz == d.predictor.rate_hz);
 }
 
 TEST_CASE("values in range are read") {
@@ -255,9 +256,9 @@ TEST_CASE("repeat.refind_max_apart_m is read and bounded, and its default is the
 TEST_CASE("repeat.no_progress_s is read and bounded, and its default is the route navigator's") {
   CHECK(pipeline::default_config().repeat.no_progress_s == pipeline::RouteNavigatorConfig{}.no_progress_s);
   CHECK(loaded("repeat:\n  no_progress_s: 45\n").repeat.no_progress_s == 45.0);
-  CHECK(error_of("repeat:\n  no_progress_s: 0\n").find("key 'repeat.no_progress_s' must be in [1, 600], got 0") !=
+  CHECK(error_of("repeat:\n  no_progress_s: 29\n").find("key 'repeat.no_progress_s' must be in [30, 600], got 29") !=
         std::string::npos);
-  CHECK(error_of("repeat:\n  no_progress_s: 601\n").find("key 'repeat.no_progress_s' must be in [1, 600], got 601") !=
+  CHECK(error_of("repeat:\n  no_progress_s: 601\n").find("key 'repeat.no_progress_s' must be in [30, 600], got 601") !=
         std::string::npos);
   CHECK(error_of("repeat:\n  no_progress_s: forever\n").find("key 'repeat.no_progress_s' must be a number") !=
         std::string::npos);

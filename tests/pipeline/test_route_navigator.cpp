@@ -596,9 +596,12 @@ TEST_CASE("route navigator: a repeat servoing while the robot stands or dithers,
   // home stood so for 190 s, at up to 3 cm/s either way): the odometry
   // alternates 2 cm and a third of a degree of turret about the start each
   // frame.
-  bool dither = false;
+  // Creeping, 6 cm every 4 s, the robot makes progress however slowly: the
+  // repeat is left alone.
+  enum { Standing, Dithering, Creeping } motion = Standing;
   SUBCASE("standing") {}
-  SUBCASE("dithering") { dither = true; }
+  SUBCASE("dithering") { motion = Dithering; }
+  SUBCASE("creeping") { motion = Creeping; }
   TempDir dir;
   auto world = sim::load_world(std::string(NAVD_SOURCE_DIR) + "/tools/nomad-sim/worlds/corridor.yaml");
   REQUIRE(world.ok());
@@ -627,8 +630,8 @@ TEST_CASE("route navigator: a repeat servoing while the robot stands or dithers,
   pipeline::OdometrySample odo;
   auto step = [&] {
     odo.seq = ++seq;
-    const double side = dither ? (seq % 2 ? 1.0 : -1.0) : 0.0;
-    odo.x_m = 0.02 * side;
+    const double side = motion == Dithering ? (seq % 2 ? 1.0 : -1.0) : 0.0;
+    odo.x_m = motion == Creeping ? 0.06 * static_cast<double>(seq / 40) : 0.02 * side;
     odo.turret_rad = 0.006 * side;
     return nav.on_frame(frame, seq, pipeline::MarkerPredictions{}, odo, static_cast<int64_t>(seq) * 100'000'000);
   };
@@ -658,7 +661,15 @@ TEST_CASE("route navigator: a repeat servoing while the robot stands or dithers,
   }
   const NavigatorStatus s = status_of(nav);
   INFO(s.note);
+  if (motion == Creeping) {
+    // Six times no_progress_s, servoing all along.
+    CHECK(ended_s < 0);
+    CHECK(s.servoable);
+    return;
+  }
   REQUIRE(ended_s > 0);
+  CHECK_FALSE(s.servoable);  // idle: nothing is servoed on
+  CHECK(s.markers == 0);
   CHECK(std::string(s.note).rfind("repeat -> idle: no progress: servoing, the robot still for 5 s", 0) == 0);
   CHECK(std::string(s.note).find("(repeat.no_progress_s)") != std::string::npos);
   // It was servoing to the end, and it stood still the whole 5 s first.
