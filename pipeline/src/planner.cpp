@@ -106,7 +106,7 @@ Path plan_path(const mapstore::Map& map, uint32_t from, uint32_t to) {
     // Nothing leads on from a sequence's last key scene that no location
     // joins: the end of a route, or a teach (a MARK's way back) cut short
     // between its journal records.
-    if (out[from].empty() && from != to)
+    if (out[from].empty())
       p.refusal += ": nothing was taught onward from key scene " + std::to_string(from) +
                    " (the end of a taught route, or a teach cut short there)";
     return p;

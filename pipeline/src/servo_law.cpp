@@ -359,7 +359,9 @@ void ServoLaw::cruise(CameraVelocity& u, std::span<const ServoPoint> points, dou
   // (w = sqrt(2 alpha theta): theta / w = sqrt(theta / 2 alpha)).
   double turn_s = radians / w_cap, drive_s = metres / v_cap, least_s = c.cruise_min_s;
   if (brake) {
-    if (c.brake_turret_radps2 > 0.0) turn_s = std::max(turn_s, std::sqrt(radians / (2.0 * c.brake_turret_radps2)));
+    // Never harder than the driver lets the turret stop (navd.yaml may lower it).
+    const double alpha = std::min(c.brake_turret_radps2, c.limits.max_turret_accel / 3.0);
+    if (alpha > 0.0) turn_s = std::max(turn_s, std::sqrt(radians / (2.0 * alpha)));
     least_s = c.brake_min_s;
   }
   const double seconds = std::max({drive_s, turn_s, least_s});

@@ -464,6 +464,17 @@ TEST_CASE("servo law: a handoff point of a turn on the spot is turned to as fast
   CHECK(out.command.turret_radps == doctest::Approx(std::sqrt(2.0 * cfg.brake_turret_radps2 * 6 * deg)).epsilon(0.1));
   CHECK(out.command.turret_radps <= cfg.cruise_turret_radps);
   CHECK(out.command.trans_mps == 0.0);
+  {
+    // A turret the driver lets stop only at 0.3 rad/s^2 (navd.yaml
+    // robot.max_turret_accel) brakes at a third of that.
+    pipeline::ServoLawConfig gentle;
+    gentle.limits.max_turret_accel = 0.3;
+    pipeline::ServoLaw soft(gentle);
+    const auto o = soft.step(view(c.start, c.north, goal_of(c.target, c.north), 12.0), {c.start.steer, c.start.turret},
+                             true, 0.08, 2.0, turn);
+    REQUIRE(o.solution.ok);
+    CHECK(o.command.turret_radps == doctest::Approx(std::sqrt(2.0 * 0.1 * 6 * deg)).epsilon(0.1));
+  }
   // 1 degree short, in the final phase: at the gain 1 / brake_min_s, not
   // the final phase's gain x theta; to the right, the other way.
   for (const double short_deg : {1.0, -1.0}) {

@@ -423,9 +423,10 @@ TEST_CASE("teach builder: MARK names a key scene recorded where it is pressed, u
   CHECK(sink.map == map);
 }
 
-TEST_CASE("teach builder: a MARK while following cut short after any of its journal records opens, and says where it ends") {
-  // The edits a MARK while following makes, in the journal's order; navd
-  // killed between any two leaves that prefix on disk.
+TEST_CASE("teach builder: a MARK while following cut short after any of its edits opens, and says where it ends") {
+  // The edits a MARK while following makes, in the order the journal gets
+  // them, one record each (MapJournal); navd killed between any two leaves
+  // that prefix on disk.
   struct Recording : pipeline::MapEditSink {
     std::vector<std::function<std::string(mapstore::Map&)>> edits;
     void key_scene(const mapstore::KeyScene& k, bool append, std::span<const mapstore::OdometrySample> t) override {
@@ -469,8 +470,10 @@ TEST_CASE("teach builder: a MARK while following cut short after any of its jour
     const pipeline::Path on = pipeline::plan_path(cut, office, 6);
     if (!on.ok())
       CHECK(on.refusal.find("nothing was taught onward from key scene " + std::to_string(office)) != std::string::npos);
-    const auto* back = cut.sequence(cut.key_scene(office)->sequence + 1);  // (place, s_i)
-    CHECK(on.ok() == (back != nullptr && back->key_scenes.size() == 2));
+    const bool way_back = std::any_of(cut.sequences.begin(), cut.sequences.end(), [&](const mapstore::Sequence& q) {
+      return q.key_scenes == std::vector<uint32_t>{office, 4};
+    });
+    CHECK(on.ok() == way_back);
   }
   CHECK(map.place("office") != nullptr);
 }

@@ -259,7 +259,9 @@ class MapBuilder {
   // The sequence (s_i, place, ...) a MARK while following began, until the
   // follow moves on past s_i or the run leaves the followed sequence; 0: none.
   uint32_t spur_ = 0;
-  uint32_t marked_ = 0;  // the place a MARK while following recorded, until the follow moves on
+  // The place a MARK while following recorded, until the follow moves on;
+  // read only while familiar, and every way back to following clears it.
+  uint32_t marked_ = 0;
   std::vector<uint32_t> possible_;
   std::optional<Proposal> proposal_;
   // Familiar: the views matching nothing yet, the first unmatched_count_
