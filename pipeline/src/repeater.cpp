@@ -810,6 +810,17 @@ void Repeater::place_frame(const ServoSolution& s, const mapstore::KeyScene& K, 
     // An ill-conditioned set: its distance along the key scene's axis only
     // (frame_range_max_condition), and only into a frame many views placed.
     if (!blend || frame_.turn_count < config_.frame_gap_min_views) return;
+    // Its heading disagreeing with the frame's turn is the sideways step
+    // read as a turn, and then its distance is off too: at corridor's key
+    // scene 78, seed 14, the robot 17 cm aside and 3.4 degrees turned, such
+    // views (3.2-3.6 degrees from the frame) put it 1 cm short of the key
+    // scene while it stood 2 cm past, and dragged a frame right within
+    // 0.4 cm to 3.3 cm behind: the final gap ended 3.96 cm long (1.33 cm
+    // refusing them).
+    if (std::abs(wrap(odo_.turret_rad - now - frame_.turn)) > config_.frame_max_innovation_rad) {
+      ++status_.frame_views_refused;
+      return;
+    }
     const double along = (seen - carried).dot(ahead);
     if (std::abs(along) > config_.frame_max_innovation_m) return;
     frame_.taught = carried + config_.frame_blend * along * ahead;

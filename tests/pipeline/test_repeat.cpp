@@ -1503,6 +1503,74 @@ TEST_CASE("repeater: views too ill-conditioned to turn the trail frame still pla
   CHECK(stale < 0.85);
 }
 
+TEST_CASE("repeater: an ill-conditioned view turned from the trail frame's turn does not place it along the axis either") {
+  // corridor-end, seed 14 (navbench repeat --world corridor.yaml
+  // --first-seed 14 --seeds 1 --place corridor-end): servoing to key scene
+  // 78 on an end wall's set (conditioned 18-25) left the robot 17 cm aside
+  // and 3.4 degrees turned; those views, 3.2-3.6 degrees from the frame's
+  // turn, put it 1 cm short of the key scene while it stood 2 cm past, and
+  // dragged the frame, right within 0.4 cm, to 3.3 cm behind: the final gap
+  // ended 3.96 cm long. Here, as in the test above, twelve views of all six
+  // markers place the frame at key scene 2 (turn 0), then views of three of
+  // them while the odometry creeps 1 cm a frame. The turret's odometry then
+  // reads `turret`: 0, the views' heading agrees with the frame's turn and
+  // they place the frame along the axis; 3 degrees, it does not (the
+  // turret's encoder does not drift, so the views are the wrong ones, as a
+  // sideways step read as a turn is) and they leave the frame to the
+  // odometry.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene k;
+  const mapstore::Map map = servo_then_final_gap_map(cam, k);
+  constexpr unsigned kFew = 0x26;  // markers 2, 3 and 6
+  pipeline::MarkerPredictions whole, few;
+  const cv::Mat all_view = known_depth_view(cam, k, 0.0, 0.0, whole);
+  const cv::Mat few_view = known_depth_view(cam, k, 0.0, 0.0, few, kFew);
+  whole.key_scene = few.key_scene = 1;
+  auto condition = [&](const cv::Mat& view, pipeline::MarkerPredictions& p) {
+    pipeline::Repeater rep(map, cam);
+    REQUIRE(rep.start(1, "end") == "");
+    for (int f = 1; f <= 3; ++f) rep.step(view, static_cast<uint64_t>(f), {}, f / 15.0, f == 1 ? &p : nullptr);
+    return rep.status().condition;
+  };
+  const double all_cond = condition(all_view, whole), few_cond = condition(few_view, few);
+  REQUIRE(few_cond > 1.5 * all_cond);
+  auto gap_driven = [&](double turret, int& refused) {
+    pipeline::RepeatConfig config;
+    config.frame_max_condition = 0.5 * (all_cond + few_cond);
+    config.frame_range_max_condition = 2.0 * few_cond;
+    config.servo.settle_frames = 30;
+    pipeline::Repeater rep(map, cam, config);
+    REQUIRE(rep.start(1, "end") == "");
+    REQUIRE(rep.schedule().legs.back().kind == pipeline::Leg::Gap);
+    pipeline::OdometrySample odo;
+    const double dt = 1.0 / 15.0;
+    double gap_start_x = 0.0;
+    bool in_gap = false;
+    for (int f = 1; f < 15 * 30 && rep.status().state == pipeline::RepeatState::Repeating; ++f) {
+      const bool first = f <= 12;
+      if (!in_gap && !first) odo.x_m += 0.01, odo.turret_rad = turret;
+      const auto out = rep.step(first ? all_view : few_view, static_cast<uint64_t>(f), odo, f * dt,
+                                f == 1 ? &whole : f == 13 ? &few : nullptr);
+      if (!in_gap && rep.status().target == 3) in_gap = true, gap_start_x = odo.x_m, refused = rep.status().frame_views_refused;
+      if (in_gap && !out.command.hold) follow(odo, out.command, dt);
+    }
+    MESSAGE("turret " << turret << " rad: " << rep.status().frame_views << " views, " << refused
+                      << " refused; the gap began at x " << gap_start_x << " m and drove " << odo.x_m - gap_start_x
+                      << " m (" << std::string(rep.status().reason) << ")");
+    CHECK(rep.status().state == pipeline::RepeatState::Arrived);
+    CHECK(rep.status().gaps_anchored == 0);
+    return odo.x_m - gap_start_x;
+  };
+  int agreeing_refused = -1, turned_refused = -1;
+  const double agreeing = gap_driven(0.0, agreeing_refused);
+  const double turned = gap_driven(3.0 * std::numbers::pi / 180.0, turned_refused);
+  CHECK(agreeing_refused == 0);
+  CHECK(turned_refused > 0);
+  // The robot stands 1 m from key scene 3 by the views; the odometry crept 0.18 m.
+  CHECK(agreeing > 0.9);
+  CHECK(turned < 0.85);
+}
+
 TEST_CASE("repeater: once many views placed the trail frame, views far from it are refused, a few in a row") {
   // Review H6 S20 #1: a tracker locked beside its marker moves the view's
   // placement 0.2-0.5 m, and each accepted view moves the frame a tenth of

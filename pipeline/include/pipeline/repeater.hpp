@@ -176,10 +176,14 @@ struct RepeatConfig {
   // distance along the key scene's optical axis (the scale of the markers;
   // what they cannot tell is a sideways step from a turn): once
   // frame_gap_min_views views placed the frame, they move it along that
-  // axis only, by frame_blend, within frame_max_innovation_m. From 4.3 m
-  // before corridor's end every set was conditioned 18-37, and the final
-  // gap, placed by the frame carried that far by the odometry, ended 2.5 cm
-  // long (corridor-end 2.82 cm; 1.55 with them).
+  // axis only, by frame_blend, within frame_max_innovation_m, and only when
+  // their heading is within frame_max_innovation_rad of the frame's turn
+  // (else refused, counted in frame_views_refused, however many in a row: a
+  // heading that far off is a sideways step read as a turn, and the
+  // distance is off with it; corridor-end, seed 14, 3.96 cm, 1.33 without
+  // them). From 4.3 m before corridor's end every set was conditioned
+  // 18-37, and the final gap, placed by the frame carried that far by the
+  // odometry, ended 2.5 cm long (corridor-end 2.82 cm; 1.55 with them).
   double frame_range_max_condition = 40.0;
   double frame_blend = 0.1;
   // The gaps that end the path follow the trail frame only when this many
