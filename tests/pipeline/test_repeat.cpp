@@ -1440,40 +1440,40 @@ TEST_CASE("repeater: a final gap follows the trail frame only where it agrees wi
   CHECK(std::abs(trusting.end_y - trusting.gap_start_y) > 0.25);
 }
 
-TEST_CASE("repeater: views too ill-conditioned to turn the trail frame still place it along the key scene's axis") {
-  // corridor-end (navbench repeat --world corridor.yaml --seeds 1 --place
-  // corridor-end): from 4.3 m before the goal every set was conditioned
-  // 18-37, over frame_max_condition, so the final gap was placed by a frame
-  // that old, carried by the odometry, and ended 2.5 cm long. Here the robot
-  // stands at key scene 2 of servo_then_final_gap_map: twelve views of all
-  // six markers place the frame, then views of three of them only (worse
-  // conditioned) while the odometry creeps 1 cm a frame forward (the
-  // wheels slip). The gap is to be driven from where the views put the
-  // robot, not where the odometry does.
+namespace {
+
+// Key scene 2 of servo_then_final_gap_map seen by all six markers, then by
+// three of them (2, 3 and 6: worse conditioned), for the trail frame's
+// placement before a final gap.
+struct AxisViews {
   pipeline::CameraModel cam;
   mapstore::KeyScene k;
-  const mapstore::Map map = servo_then_final_gap_map(cam, k);
-  constexpr unsigned kFew = 0x26;  // markers 2, 3 and 6
+  mapstore::Map map = servo_then_final_gap_map(cam, k);
   pipeline::MarkerPredictions whole, few;
-  const cv::Mat all_view = known_depth_view(cam, k, 0.0, 0.0, whole);
-  const cv::Mat few_view = known_depth_view(cam, k, 0.0, 0.0, few, kFew);
-  whole.key_scene = few.key_scene = 1;
-  // The conditions of the two views, as the servo law reports them.
-  auto condition = [&](const cv::Mat& view, pipeline::MarkerPredictions& p) {
+  cv::Mat all_view = known_depth_view(cam, k, 0.0, 0.0, whole);
+  cv::Mat few_view = known_depth_view(cam, k, 0.0, 0.0, few, 0x26);
+  double all_cond = 0.0, few_cond = 0.0;  // as the servo law reports them
+
+  AxisViews() {
+    whole.key_scene = few.key_scene = 1;
+    all_cond = condition(all_view, whole);
+    few_cond = condition(few_view, few);
+  }
+  double condition(const cv::Mat& view, pipeline::MarkerPredictions& p) const {
     pipeline::Repeater rep(map, cam);
     REQUIRE(rep.start(1, "end") == "");
     for (int f = 1; f <= 3; ++f) rep.step(view, static_cast<uint64_t>(f), {}, f / 15.0, f == 1 ? &p : nullptr);
     return rep.status().condition;
-  };
-  const double all_cond = condition(all_view, whole), few_cond = condition(few_view, few);
-  MESSAGE("condition: all six " << all_cond << ", the three " << few_cond);
-  REQUIRE(few_cond > 1.5 * all_cond);
-  // The odometry the gap drove, with views as ill-conditioned as the
-  // three's placing the frame along the axis (`along`) or not at all.
-  auto gap_driven = [&](bool along) {
+  }
+  // The odometry the final gap drove: twelve views of all six place the
+  // frame, then views of the three while the odometry creeps 1 cm a frame
+  // forward (the wheels slip) with the turret reading `turret`; views as
+  // ill-conditioned as the three's place the frame along the axis up to
+  // `range_max_condition`. `refused`: the frame's views refused by the gap.
+  double gap_driven(double range_max_condition, double turret, int& refused) {
     pipeline::RepeatConfig config;
     config.frame_max_condition = 0.5 * (all_cond + few_cond);
-    config.frame_range_max_condition = along ? 2.0 * few_cond : config.frame_max_condition;
+    config.frame_range_max_condition = range_max_condition;
     config.servo.settle_frames = 30;
     pipeline::Repeater rep(map, cam, config);
     REQUIRE(rep.start(1, "end") == "");
@@ -1484,20 +1484,38 @@ TEST_CASE("repeater: views too ill-conditioned to turn the trail frame still pla
     bool in_gap = false;
     for (int f = 1; f < 15 * 30 && rep.status().state == pipeline::RepeatState::Repeating; ++f) {
       const bool first = f <= 12;
-      if (!in_gap && !first) odo.x_m += 0.01;
+      if (!in_gap && !first) odo.x_m += 0.01, odo.turret_rad = turret;
       const auto out = rep.step(first ? all_view : few_view, static_cast<uint64_t>(f), odo, f * dt,
                                 f == 1 ? &whole : f == 13 ? &few : nullptr);
-      if (!in_gap && rep.status().target == 3) in_gap = true, gap_start_x = odo.x_m;
+      if (!in_gap && rep.status().target == 3) in_gap = true, gap_start_x = odo.x_m, refused = rep.status().frame_views_refused;
       if (in_gap && !out.command.hold) follow(odo, out.command, dt);
     }
-    MESSAGE(std::string(along ? "along the axis: " : "not placed: ") << rep.status().frame_views << " views; the gap began at x "
-                                                         << gap_start_x << " m and drove " << odo.x_m - gap_start_x
-                                                         << " m (" << std::string(rep.status().reason) << ")");
+    MESSAGE("range condition " << range_max_condition << ", turret " << turret << " rad: " << rep.status().frame_views
+                               << " views, " << refused << " refused; the gap began at x " << gap_start_x
+                               << " m and drove " << odo.x_m - gap_start_x << " m (" << std::string(rep.status().reason)
+                               << ")");
     CHECK(rep.status().state == pipeline::RepeatState::Arrived);
     CHECK(rep.status().gaps_anchored == 0);
     return odo.x_m - gap_start_x;
-  };
-  const double placed = gap_driven(true), stale = gap_driven(false);
+  }
+};
+
+}  // namespace
+
+TEST_CASE("repeater: views too ill-conditioned to turn the trail frame still place it along the key scene's axis") {
+  // corridor-end (navbench repeat --world corridor.yaml --seeds 1 --place
+  // corridor-end): from 4.3 m before the goal every set was conditioned
+  // 18-37, over frame_max_condition, so the final gap was placed by a frame
+  // that old, carried by the odometry, and ended 2.5 cm long. Here the robot
+  // stands at key scene 2 of servo_then_final_gap_map (AxisViews). The gap
+  // is to be driven from where the views put the robot, not where the
+  // odometry does.
+  AxisViews v;
+  MESSAGE("condition: all six " << v.all_cond << ", the three " << v.few_cond);
+  REQUIRE(v.few_cond > 1.5 * v.all_cond);
+  int refused = 0;
+  const double placed = v.gap_driven(2.0 * v.few_cond, 0.0, refused);
+  const double stale = v.gap_driven(0.5 * (v.all_cond + v.few_cond), 0.0, refused);  // not placed at all
   // The robot stands 1 m from key scene 3; the odometry crept 0.18 m.
   CHECK(placed > 0.9);
   CHECK(stale < 0.85);
@@ -1518,52 +1536,11 @@ TEST_CASE("repeater: an ill-conditioned view turned from the trail frame's turn 
   // turret's encoder does not drift, so the views are the wrong ones, as a
   // sideways step read as a turn is) and they leave the frame to the
   // odometry.
-  pipeline::CameraModel cam;
-  mapstore::KeyScene k;
-  const mapstore::Map map = servo_then_final_gap_map(cam, k);
-  constexpr unsigned kFew = 0x26;  // markers 2, 3 and 6
-  pipeline::MarkerPredictions whole, few;
-  const cv::Mat all_view = known_depth_view(cam, k, 0.0, 0.0, whole);
-  const cv::Mat few_view = known_depth_view(cam, k, 0.0, 0.0, few, kFew);
-  whole.key_scene = few.key_scene = 1;
-  auto condition = [&](const cv::Mat& view, pipeline::MarkerPredictions& p) {
-    pipeline::Repeater rep(map, cam);
-    REQUIRE(rep.start(1, "end") == "");
-    for (int f = 1; f <= 3; ++f) rep.step(view, static_cast<uint64_t>(f), {}, f / 15.0, f == 1 ? &p : nullptr);
-    return rep.status().condition;
-  };
-  const double all_cond = condition(all_view, whole), few_cond = condition(few_view, few);
-  REQUIRE(few_cond > 1.5 * all_cond);
-  auto gap_driven = [&](double turret, int& refused) {
-    pipeline::RepeatConfig config;
-    config.frame_max_condition = 0.5 * (all_cond + few_cond);
-    config.frame_range_max_condition = 2.0 * few_cond;
-    config.servo.settle_frames = 30;
-    pipeline::Repeater rep(map, cam, config);
-    REQUIRE(rep.start(1, "end") == "");
-    REQUIRE(rep.schedule().legs.back().kind == pipeline::Leg::Gap);
-    pipeline::OdometrySample odo;
-    const double dt = 1.0 / 15.0;
-    double gap_start_x = 0.0;
-    bool in_gap = false;
-    for (int f = 1; f < 15 * 30 && rep.status().state == pipeline::RepeatState::Repeating; ++f) {
-      const bool first = f <= 12;
-      if (!in_gap && !first) odo.x_m += 0.01, odo.turret_rad = turret;
-      const auto out = rep.step(first ? all_view : few_view, static_cast<uint64_t>(f), odo, f * dt,
-                                f == 1 ? &whole : f == 13 ? &few : nullptr);
-      if (!in_gap && rep.status().target == 3) in_gap = true, gap_start_x = odo.x_m, refused = rep.status().frame_views_refused;
-      if (in_gap && !out.command.hold) follow(odo, out.command, dt);
-    }
-    MESSAGE("turret " << turret << " rad: " << rep.status().frame_views << " views, " << refused
-                      << " refused; the gap began at x " << gap_start_x << " m and drove " << odo.x_m - gap_start_x
-                      << " m (" << std::string(rep.status().reason) << ")");
-    CHECK(rep.status().state == pipeline::RepeatState::Arrived);
-    CHECK(rep.status().gaps_anchored == 0);
-    return odo.x_m - gap_start_x;
-  };
+  AxisViews v;
+  REQUIRE(v.few_cond > 1.5 * v.all_cond);
   int agreeing_refused = -1, turned_refused = -1;
-  const double agreeing = gap_driven(0.0, agreeing_refused);
-  const double turned = gap_driven(3.0 * std::numbers::pi / 180.0, turned_refused);
+  const double agreeing = v.gap_driven(2.0 * v.few_cond, 0.0, agreeing_refused);
+  const double turned = v.gap_driven(2.0 * v.few_cond, 3.0 * std::numbers::pi / 180.0, turned_refused);
   CHECK(agreeing_refused == 0);
   CHECK(turned_refused > 0);
   // The robot stands 1 m from key scene 3 by the views; the odometry crept 0.18 m.
