@@ -527,6 +527,40 @@ TEST_CASE("repeater: a marker is sought only within the predictor's window") {
   }
 }
 
+namespace {
+
+// Key scene 1 with its four markers' templates made fine textures (`side`
+// px, random from `seed`) on squares `half` px either side of their
+// centres, and a view holding each at `seen` px: a template the Repeater
+// must scale to find.
+struct ScaledTemplates {
+  mapstore::KeyScene k = key_scene(1, 0.0, 1);
+  cv::Mat view;
+  ScaledTemplates(const pipeline::CameraModel& cam, int side, float half, int seen, uint64_t seed) {
+    cv::RNG rng(seed);
+    view = cv::Mat(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+    for (auto& m : k.markers) {
+      cv::Mat noise(side, side, CV_32F);
+      rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
+      cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
+      cv::Mat tmpl;
+      noise.convertTo(tmpl, CV_8U);
+      m.patch.side = static_cast<uint16_t>(side);
+      m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
+      const cv::Point2f c = centre(m);
+      for (int i = 0; i < 4; ++i) {
+        const float dx = i == 1 || i == 2 ? half : -half, dy = i >= 2 ? half : -half;
+        m.corners[static_cast<std::size_t>(i)] = {c.x + dx, c.y + dy};
+      }
+      cv::Mat shown;
+      cv::resize(tmpl, shown, cv::Size(seen, seen), 0, 0, cv::INTER_AREA);
+      shown.copyTo(view(cv::Rect(cvRound(c.x) - seen / 2, cvRound(c.y) - seen / 2, seen, seen)));
+    }
+  }
+};
+
+}  // namespace
+
 TEST_CASE("repeater: a stored template missed at the odd size above the key scene's square is sought at the nearer one below") {
   // l_corner, seed 1, door-b: marker 115 of key scene 47's set, 19.5 px
   // there, was searched with its 21 px template unscaled (19.5 rounds to 20,
@@ -534,30 +568,12 @@ TEST_CASE("repeater: a stored template missed at the odd size above the key scen
   // lay nearly in a line and the handoff failed. Here four markers with fine
   // textures (21 px templates) are 19.6 px squares in the key scene and 19 px
   // in the view: found, without a prediction, only when 19 px is tried.
-  mapstore::KeyScene k = key_scene(1, 0.0, 1);
-  cv::RNG rng(11);
   pipeline::CameraModel cam;
-  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  for (auto& m : k.markers) {
-    cv::Mat noise(21, 21, CV_32F);
-    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
-    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
-    cv::Mat tmpl;
-    noise.convertTo(tmpl, CV_8U);
-    m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
-    const cv::Point2f c = centre(m);
-    for (int i = 0; i < 4; ++i) {
-      const float dx = i == 1 || i == 2 ? 9.8f : -9.8f, dy = i >= 2 ? 9.8f : -9.8f;
-      m.corners[static_cast<std::size_t>(i)] = {c.x + dx, c.y + dy};
-    }
-    cv::Mat seen;
-    cv::resize(tmpl, seen, cv::Size(19, 19), 0, 0, cv::INTER_AREA);
-    seen.copyTo(view(cv::Rect(cvRound(c.x) - 9, cvRound(c.y) - 9, 19, 19)));
-  }
-  const mapstore::Map map = one_scene_map(k);
+  const ScaledTemplates t(cam, 21, 9.8f, 19, 11);
+  const mapstore::Map map = one_scene_map(t.k);
   pipeline::Repeater rep(map, cam);
   REQUIRE(rep.start(1, "here") == "");
-  rep.step(view, 1, {}, 1.0 / 15.0);
+  rep.step(t.view, 1, {}, 1.0 / 15.0);
   MESSAGE(rep.status().unpredicted_finds << " of 4 found: " << std::string(rep.status().reason));
   CHECK(rep.status().unpredicted_finds == 4);
   CHECK(rep.status().tracked == 4);
@@ -568,31 +584,12 @@ TEST_CASE("repeater: a stored template of even side shrunk by just over 4% is so
   // rounds to 12, made odd upwards) was 13, past the stored side, and
   // resample_area's assert threw in the tracking loop (review S23). Sought
   // at 11 px, where the view holds them: all four found.
-  mapstore::KeyScene k = key_scene(1, 0.0, 1);
-  cv::RNG rng(5);
   pipeline::CameraModel cam;
-  cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  for (auto& m : k.markers) {
-    cv::Mat noise(12, 12, CV_32F);
-    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
-    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
-    cv::Mat tmpl;
-    noise.convertTo(tmpl, CV_8U);
-    m.patch.side = 12;
-    m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
-    const cv::Point2f c = centre(m);
-    for (int i = 0; i < 4; ++i) {
-      const float dx = i == 1 || i == 2 ? 5.755f : -5.755f, dy = i >= 2 ? 5.755f : -5.755f;
-      m.corners[static_cast<std::size_t>(i)] = {c.x + dx, c.y + dy};
-    }
-    cv::Mat seen;
-    cv::resize(tmpl, seen, cv::Size(11, 11), 0, 0, cv::INTER_AREA);
-    seen.copyTo(view(cv::Rect(cvRound(c.x) - 5, cvRound(c.y) - 5, 11, 11)));
-  }
-  const mapstore::Map map = one_scene_map(k);
+  const ScaledTemplates t(cam, 12, 5.755f, 11, 5);
+  const mapstore::Map map = one_scene_map(t.k);
   pipeline::Repeater rep(map, cam);
   REQUIRE(rep.start(1, "here") == "");
-  CHECK_NOTHROW(rep.step(view, 1, {}, 1.0 / 15.0));
+  CHECK_NOTHROW(rep.step(t.view, 1, {}, 1.0 / 15.0));
   CHECK(rep.status().unpredicted_finds == 4);
   CHECK(rep.status().tracked == 4);
 }
