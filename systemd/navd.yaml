@@ -49,15 +49,15 @@ search:
 repeat:
   max_off_trail_m: 0.75
   # A next marker set found by a search is refused when the odometry (or
-  # the trail frame, once enough views placed it) puts its key scene further than this from the robot (a repeating texture
-  # looks right from the wrong place); handoffs while moving begin up to
-  # 0.51 m short
+  # the trail frame, once enough views placed it) puts its key scene
+  # further than this from the robot (a repeating texture looks right from
+  # the wrong place); handoffs while moving begin up to 0.51 m short
   refind_max_apart_m: 0.75
   # A repeat servoing with the robot still by its odometry (5 cm, 1 degree
   # of turret) and no key scene passed for this long fails, the note saying
   # so (a law standing short of its tolerance never ends by itself); as
-  # long as a blocked search may last, 30-600 (the goal's final phase may
-  # creep for its 25 s settle)
+  # long as a blocked search may last, 30-600 (a goal's final phase may
+  # stand that still through its 25 s settle)
   no_progress_s: 30
 # Per loop: rate, CPU (-1: any), SCHED_FIFO priority (0: normal), and
 # spin_us: spin that long before each deadline instead of sleeping (for

@@ -187,8 +187,9 @@ std::vector<Key> schema(NavdConfig& c) {
   k.push_back(bool_key("search.colour_rectangles", &c.search.colour_rectangles));
   k.push_back(real_key("repeat.max_off_trail_m", &c.repeat.max_off_trail_m, 0.0, 5.0));
   k.push_back(real_key("repeat.refind_max_apart_m", &c.repeat.refind_max_apart_m, 0.1, 10.0));
-  // At least 30 s: the goal's final phase creeps (still by this measure)
-  // for up to the Repeater's goal settle, 25 s, before it is judged.
+  // At least 30 s: a goal's final phase may stand within the still bounds
+  // through the Repeater's 25 s settle before it is judged at the loose
+  // tolerance, and that goal is to be accepted, not stopped.
   k.push_back(real_key("repeat.no_progress_s", &c.repeat.no_progress_s, 30.0, 600.0));
   loop_keys(k, "tracking", c.tracking);
   loop_keys(k, "predictor", c.predictor);

@@ -41,8 +41,9 @@ void refuse(ModeReply& reply, const char* fmt, ...) {
 // where the spell began. Not tighter: the demo's repeat to home (the 14:35
 // run) stood servoing for 190 s at building_loop's (1.7, 6.1), the base
 // dithering at up to 3 cm/s either way, within 2.5 cm and 0.25 degrees of
-// turret, and a 1 cm bound was crossed often enough to restart the count. The final
-// phase's creep (6 mm/s, 0.23 degrees/s) leaves these in under 9 s.
+// turret, and a 1 cm bound was crossed often enough to restart the count.
+// The final phase's creep (6 mm/s, 0.23 degrees/s) leaves these in under
+// 9 s.
 constexpr double kStillM = 0.05;
 constexpr double kStillRad = 1.0 * std::numbers::pi / 180.0;
 

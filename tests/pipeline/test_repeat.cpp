@@ -557,6 +557,19 @@ struct ScaledTemplates {
       shown.copyTo(view(cv::Rect(cvRound(c.x) - seen / 2, cvRound(c.y) - seen / 2, seen, seen)));
     }
   }
+  // One frame of a repeat to the key scene, no prediction: the markers
+  // found and tracked.
+  struct Found {
+    int finds = 0, tracked = 0;
+    std::string reason;
+  };
+  Found search(const pipeline::CameraModel& cam) const {
+    const mapstore::Map map = one_scene_map(k);
+    pipeline::Repeater rep(map, cam);
+    REQUIRE(rep.start(1, "here") == "");
+    rep.step(view, 1, {}, 1.0 / 15.0);
+    return {rep.status().unpredicted_finds, rep.status().tracked, rep.status().reason};
+  }
 };
 
 }  // namespace
@@ -569,14 +582,10 @@ TEST_CASE("repeater: a stored template missed at the odd size above the key scen
   // textures (21 px templates) are 19.6 px squares in the key scene and 19 px
   // in the view: found, without a prediction, only when 19 px is tried.
   pipeline::CameraModel cam;
-  const ScaledTemplates t(cam, 21, 9.8f, 19, 11);
-  const mapstore::Map map = one_scene_map(t.k);
-  pipeline::Repeater rep(map, cam);
-  REQUIRE(rep.start(1, "here") == "");
-  rep.step(t.view, 1, {}, 1.0 / 15.0);
-  MESSAGE(rep.status().unpredicted_finds << " of 4 found: " << std::string(rep.status().reason));
-  CHECK(rep.status().unpredicted_finds == 4);
-  CHECK(rep.status().tracked == 4);
+  const ScaledTemplates::Found f = ScaledTemplates(cam, 21, 9.8f, 19, 11).search(cam);
+  MESSAGE(f.finds << " of 4 found: " << f.reason);
+  CHECK(f.finds == 4);
+  CHECK(f.tracked == 4);
 }
 
 TEST_CASE("repeater: a stored template of even side shrunk by just over 4% is sought at the odd side below, not past it") {
@@ -586,12 +595,10 @@ TEST_CASE("repeater: a stored template of even side shrunk by just over 4% is so
   // at 11 px, where the view holds them: all four found.
   pipeline::CameraModel cam;
   const ScaledTemplates t(cam, 12, 5.755f, 11, 5);
-  const mapstore::Map map = one_scene_map(t.k);
-  pipeline::Repeater rep(map, cam);
-  REQUIRE(rep.start(1, "here") == "");
-  CHECK_NOTHROW(rep.step(t.view, 1, {}, 1.0 / 15.0));
-  CHECK(rep.status().unpredicted_finds == 4);
-  CHECK(rep.status().tracked == 4);
+  ScaledTemplates::Found f;
+  CHECK_NOTHROW(f = t.search(cam));
+  CHECK(f.finds == 4);
+  CHECK(f.tracked == 4);
 }
 
 TEST_CASE("repeater: a small set whose first key scene has no depths is checked by its target's, and a look-alike dropped") {

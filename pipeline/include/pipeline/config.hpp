@@ -95,8 +95,9 @@ struct RepeatKeys {
   // begins up to 0.51 m short (repeater.hpp).
   double refind_max_apart_m = 0.75;
   // A repeat servoing with the robot still by its odometry (within 5 cm and
-  // 1 degree of turret) and no key scene passed for this long fails (RouteNavigatorConfig::no_progress_s, whose default it
-  // is: the Repeater's max_blocked_s, over its goal settle).
+  // 1 degree of turret) and no key scene passed for this long fails
+  // (RouteNavigatorConfig::no_progress_s, whose default it is: the
+  // Repeater's max_blocked_s, over its goal settle).
   double no_progress_s = 30.0;
 };
 
