@@ -32,6 +32,8 @@ struct Options {
   bool no_faults = false;
   bool no_odometry_prior = false;
   double camera_hz = 15.0;
+  int prediction_age = 1;        // frames
+  double command_latency = 0.0;  // seconds
   int first_seed = 1;
   std::string place;  // only this place (default every place)
   std::string route;  // the route taught (default the world's first)
@@ -89,6 +91,8 @@ int run(const Options& opt, bool json) {
   config.camera = *cam;
   config.camera_hz = opt.camera_hz;
   config.odometry_prior = !opt.no_odometry_prior;
+  config.prediction_age_frames = opt.prediction_age;
+  config.command_latency_s = opt.command_latency;
   config.teach_grey = opt.teach_grey;
   if (opt.trace) config.trace = stderr;
   auto chosen = std::find_if(world->routes.begin(), world->routes.end(),
@@ -200,6 +204,8 @@ int run(const Options& opt, bool json) {
              (opt.chain ? opt.map.empty() ? ", chained from the route's start, no faults" : ", chained from the last mark, no faults"
               : opt.no_faults ? "" : ", faults on even seeds"));
   rep.add("runs", opt.seeds);
+  rep.add("prediction_age_frames", opt.prediction_age, "frames");
+  rep.add("command_latency_s", opt.command_latency, "s");
   rep.add("goals", static_cast<double>(runs.size()));
   rep.add("goals_reached", reached);
   rep.add("goals_heading_only", heading_only, "(of those, arrived by turning only: the base may stand off the spot)");
@@ -289,6 +295,13 @@ Runner add_repeat(CLI::App& sub) {
   sub.add_flag("--teach-grey", opt->teach_grey,
                "teach on grey frames only (no colour markers), as navd with a grey camera (the demo's) does");
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
+  sub.add_option("--prediction-age", opt->prediction_age,
+                 "the Repeater gets the predictions made this many frames before (default 1, the last frame's; navd's "
+                 "predictor thread gives 1-3)")
+      ->check(tools::whole_in(1, 30));
+  sub.add_option("--command-latency", opt->command_latency,
+                 "seconds from a servo command to the robot (default 0; navd's is about 0.1)")
+      ->check(tools::real_in(0.0, 1.0));
   sub.add_flag("--no-odometry-prior", opt->no_odometry_prior,
                "predict from tracked markers only, not from the last fix carried by odometry across gaps");
   return [opt](bool json) { return run(*opt, json); };

@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 #include <ctime>
+#include <deque>
 #include <fstream>
 #include <numbers>
 #include <random>
@@ -249,6 +250,14 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
   std::size_t events_seen = 0;
   pipeline::PredictorInput predictor_in;
   pipeline::MarkerPredictions predictions;
+  // The predictions of the last prediction_age_frames frames, oldest first:
+  // the front is what the Repeater gets.
+  const std::size_t age = static_cast<std::size_t>(std::max(1, config.prediction_age_frames));
+  std::deque<pipeline::MarkerPredictions> made;
+  const pipeline::MarkerPredictions none;
+  // Commands on their way to the robot: when each arrives, and what it is.
+  std::deque<std::pair<double, pipeline::VelocityCommand>> in_flight;
+  pipeline::VelocityCommand applied;
   pipeline::VelocityCommand cmd;
   bool finished = false;
   std::size_t traced_events = 0, traced_refusals = 0;
@@ -257,8 +266,9 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
     loop.step();
     if (loop.frame_ready()) {
       const StepStart began;
+      const pipeline::MarkerPredictions& delivered = made.size() == age ? made.front() : none;
       const auto out =
-          rep.step(loop.grey(), loop.frame_seq(), pipeline::odometry_sample(loop.odometry()), loop.t(), &predictions);
+          rep.step(loop.grey(), loop.frame_seq(), pipeline::odometry_sample(loop.odometry()), loop.t(), &delivered);
       note_step(config, began);
       const bool in_gap = std::strcmp(out.status->reason, "replaying the taught odometry across a gap") == 0;
       if (after_gap && !in_gap) {
@@ -271,20 +281,22 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
       run.predicted_finds = out.status->predicted_finds;
       run.unpredicted_finds = out.status->unpredicted_finds;
       rep.predictor_input(predictor_in);
-      // The markers found now where the last frame's carried prediction put
-      // them (their ids, whichever key scene the input names now).
-      if (predictions.by_odometry && predictions.failure == 0)
-        for (int i = 0; i < predictions.count; ++i)
+      // The markers found now where the carried prediction the Repeater got
+      // put them (their ids, whichever key scene the input names now).
+      if (delivered.by_odometry && delivered.failure == 0)
+        for (int i = 0; i < delivered.count; ++i)
           for (int j = 0; j < predictor_in.count; ++j) {
-            if (predictor_in.id[j] != predictions.id[i] || !predictor_in.seen[j]) continue;
+            if (predictor_in.id[j] != delivered.id[i] || !predictor_in.seen[j]) continue;
             const auto px = config.camera.pixel_from_level({predictor_in.u[j], predictor_in.v[j]});
             if (!px) break;
-            run.odometry_find_err_px.push_back(std::hypot(px->x - predictions.x[i], px->y - predictions.y[i]));
-            run.odometry_find_sigma_px.push_back(predictions.sigma_px[i]);
+            run.odometry_find_err_px.push_back(std::hypot(px->x - delivered.x[i], px->y - delivered.y[i]));
+            run.odometry_find_sigma_px.push_back(delivered.sigma_px[i]);
             break;
           }
       if (config.odometry_prior) pipeline::predict_markers(predictor_in, config.camera, predictor, known, fix, predictions);
       else pipeline::predict_markers(predictor_in, config.camera, predictor, known, predictions);
+      if (made.size() == age) made.pop_front();
+      made.push_back(predictions);
       run.odometry_predictions += predictions.by_odometry && predictions.failure == 0 ? 1 : 0;
       run.odometry_refused +=
           predictions.failure == static_cast<uint8_t>(pipeline::PredictFailure::WindowTooLarge) ? 1 : 0;
@@ -295,8 +307,15 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
       if (config.trace) trace(config, rep, loop.t(), p, traced_events, traced_refusals, traced_s, finished);
     }
     if (loop.servo_tick()) {
-      if (cmd.hold || finished) loop.command(0.0, 0.0, 0.0);
-      else loop.command(cmd.trans_mps, cmd.steer_radps, cmd.turret_radps);
+      pipeline::VelocityCommand sent = cmd;
+      if (finished) sent.hold = true;
+      in_flight.emplace_back(loop.t() + config.command_latency_s, sent);
+      while (!in_flight.empty() && in_flight.front().first <= loop.t() + 1e-9) {
+        applied = in_flight.front().second;
+        in_flight.pop_front();
+      }
+      if (applied.hold) loop.command(0.0, 0.0, 0.0);
+      else loop.command(applied.trans_mps, applied.steer_radps, applied.turret_radps);
     }
   }
   run.seconds = loop.t() - t0;

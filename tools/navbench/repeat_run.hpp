@@ -40,6 +40,14 @@ struct LoopConfig {
   // The predictor carries its last fix by odometry across gaps (LastFix);
   // off: predictions from tracked markers only, as before.
   bool odometry_prior = true;
+  // How late the loop's inputs are, to make the in-process run as hard as
+  // navd's threads: the Repeater gets the predictions made this many frames
+  // earlier (1: the last frame's, navd's best case; its predictor thread
+  // at 30 Hz against 15 fps gives 1-3), and each servo command reaches the
+  // robot this long after it was computed (navd's is about 100 ms: the
+  // servo thread's period and the serial exchange).
+  int prediction_age_frames = 1;
+  double command_latency_s = 0.0;
   // When set, the time of every tracking-loop step (Teacher::step or
   // Repeater::step, one frame each) is appended, in milliseconds
   // (navbench step).
