@@ -413,7 +413,9 @@ int Repeater::verify_leg(const Leg& L) {
   // unchecked into leg 1's set of four, whose depths are known only at its
   // target. The law took it there: the trail frame's first views put the
   // robot 0.72 m to the left and 9 degrees turned, and the off-trail hold
-  // stopped it for good.
+  // stopped it for good. Three depths at the first key scene do not make
+  // the set checked: a look-alike without one there would pass unseen
+  // (review S24), so the target checks what the first pass could not place.
   bool checked = false;
   const int dropped = verify(L.markers, scene_at(L.from), &checked);
   if (checked || L.to <= L.from) return dropped;
@@ -426,13 +428,16 @@ int Repeater::verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene&
   for (;;) {
     // The live markers of the set with a depth in the map.
     std::array<Track*, kPredictMaxPoints> at{};
-    int n = 0, live = 0;
+    int n = 0, live = 0, unplaced = 0;
     verify_scene_.reset(0);
     for (auto& t : tracks_) {
       if (!t.live || !contains(ids, t.id)) continue;
       ++live;
       const auto* m = stored(k, t.id);
-      if (m == nullptr || !m->depth.known || !(m->depth.depth_m > 0) || n >= kPredictMaxPoints) continue;
+      if (m == nullptr || !m->depth.known || !(m->depth.depth_m > 0) || n >= kPredictMaxPoints) {
+        ++unplaced;
+        continue;
+      }
       verify_scene_.point[n] = known_point(camera_.level(cv::Point2d(centre_of(*m))), m->depth);
       verify_scene_.seen[n] = false;
       at[n++] = &t;
@@ -442,7 +447,7 @@ int Repeater::verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene&
       return dropped;
     }
     if (n < 3) return dropped;
-    if (checked != nullptr) *checked = true;
+    if (checked != nullptr) *checked = unplaced == 0;
     verify_scene_.points = n;
     for (int i = 0; i < n; ++i) verify_scene_.observe(i, camera_.level(cv::Point2d(at[i]->pos)));
     // Each marker against the others: its leave-one-out residual in sigmas.

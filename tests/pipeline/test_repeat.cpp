@@ -601,7 +601,7 @@ TEST_CASE("repeater: a stored template of even side shrunk by just over 4% is so
   CHECK(f.tracked == 4);
 }
 
-TEST_CASE("repeater: a small set whose first key scene has no depths is checked by its target's, and a look-alike dropped") {
+TEST_CASE("repeater: a small set whose first key scene cannot place every marker is checked by its target's, and a look-alike dropped") {
   // corridor, seed 5: the first search took a look-alike of marker 1, 68 px
   // from where the key scene put it (the other five within 17 px). Four of
   // the set's six markers had no depth at the leg's first key scene, so the
@@ -612,7 +612,9 @@ TEST_CASE("repeater: a small set whose first key scene has no depths is checked 
   // place) the same with their true depths, and the robot stands at key
   // scene 2. Marker 6 is out of view (a set of five: checked), and marker 3
   // is hidden with its look-alike 53 px away, inside the first search's
-  // window: found there, then dropped by key scene 2's structure.
+  // window: found there, then dropped by key scene 2's structure. Three
+  // depths at key scene 1, none of them the look-alike's, check the set
+  // there but not the look-alike: key scene 2 still has to (review S24).
   pipeline::CameraModel cam;
   mapstore::KeyScene target = known_depth_scene(cam, 2);
   target.pose.x_m = 0.3;
@@ -636,7 +638,13 @@ TEST_CASE("repeater: a small set whose first key scene has no depths is checked 
   first.id = 1;
   first.pose.x_m = 0.0;
   first.frame.stamp_s = 0.0;
-  for (auto& m : first.markers) m.depth = {};
+  SUBCASE("no depths at key scene 1") {
+    for (auto& m : first.markers) m.depth = {};
+  }
+  SUBCASE("key scene 1 has the depths of markers 1, 2 and 4 only") {
+    for (auto& m : first.markers)
+      if (m.id != 1 && m.id != 2 && m.id != 4) m.depth = {};
+  }
   mapstore::Map map;
   REQUIRE(map.add_key_scene(first, true, {}) == "");
   const mapstore::Trail trail{{0.5, 0.15f, 0.0f, 0.0f, 0.0f}};

@@ -380,11 +380,12 @@ class Repeater {
   // The check of a small set (ids, in key scene k): while one live marker
   // lies further from where the others and the map put it than the gate,
   // the worst is dropped. Returns how many were dropped; `checked` says
-  // whether the set was checked (large enough to need none, or three of its
-  // live markers with a depth in k).
+  // whether every live marker of the set was checked (the set large enough
+  // to need none, or three live markers with a depth in k and none
+  // without).
   int verify(const std::vector<uint32_t>& ids, const mapstore::KeyScene& k, bool* checked = nullptr);
-  // verify() of leg L's set in its first key scene, or in its first target
-  // when the first key scene cannot check it.
+  // verify() of leg L's set in its first key scene, then in its first target
+  // when the first key scene could not check every live marker.
   int verify_leg(const Leg& L);
   // Commanded translation the odometry does not show.
   bool stuck(const VelocityCommand& cmd, double t_s);
