@@ -38,10 +38,12 @@ struct Options {
   std::string place;  // only this place (default every place)
   std::string route;  // the route taught (default the world's first)
   bool trace = false;
+  double trace_period = 1.0;  // seconds of simulated time
   bool chain = false;
   bool teach_grey = false;
   std::string map;    // repeat on this map instead of teaching one
   std::string marks;  // with --map: the places' true poses
+  std::string save_map;  // keep the taught map here
   int jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 };
 
@@ -95,6 +97,7 @@ int run(const Options& opt, bool json) {
   config.command_latency_s = opt.command_latency;
   config.teach_grey = opt.teach_grey;
   if (opt.trace) config.trace = stderr;
+  config.trace_period_s = opt.trace_period;
   auto chosen = std::find_if(world->routes.begin(), world->routes.end(),
                              [&](const sim::Route& r) { return opt.route.empty() || r.name == opt.route; });
   if (chosen == world->routes.end()) {
@@ -108,11 +111,15 @@ int run(const Options& opt, bool json) {
     std::fprintf(stderr, "navbench repeat: %s: %s\n", opt.map.empty() ? "teaching" : "--map", taught.error.c_str());
     return 1;
   }
-  const std::string snapshot = (std::filesystem::temp_directory_path() / ("navbench-repeat-" + world->name + ".map")).string();
+  const std::string snapshot = !opt.save_map.empty() ? opt.save_map
+      : (std::filesystem::temp_directory_path() / ("navbench-repeat-" + world->name + ".map")).string();
   double map_bytes = std::numeric_limits<double>::quiet_NaN();
-  if (mapstore::write_snapshot(snapshot, taught.map).ok()) {
+  if (const auto written = mapstore::write_snapshot(snapshot, taught.map); written.ok()) {
     map_bytes = static_cast<double>(std::filesystem::file_size(snapshot));
-    std::filesystem::remove(snapshot);
+    if (opt.save_map.empty()) std::filesystem::remove(snapshot);
+  } else if (!opt.save_map.empty()) {
+    std::fprintf(stderr, "navbench repeat: --save-map: %s\n", written.message.c_str());
+    return 1;
   }
   // Every (seed, place) run is independent and deterministic on its own
   // (its own SimLoop, Repeater and seeds; the taught map is shared read-only),
@@ -276,7 +283,10 @@ Runner add_repeat(CLI::App& sub) {
   sub.add_option("--place", opt->place, "repeat to this place only (default every place)");
   sub.add_option("--jobs", opt->jobs, "runs at once on this many threads (default: the cores; results do not depend on it)")
       ->check(tools::whole_in(1, 256));
-  sub.add_flag("--trace", opt->trace, "log each traversal to stderr (handoffs, servo error each second)");
+  sub.add_flag("--trace", opt->trace,
+               "log each traversal to stderr (handoffs; each --trace-period: pose, steering, turret, command, servo error)");
+  sub.add_option("--trace-period", opt->trace_period, "seconds of simulated time between --trace lines (default 1; 0: every frame)")
+      ->check(tools::real_in(0.0, 60.0));
   sub.add_flag("--chain", opt->chain,
                "as the demo: from the route's start, every place in the order marked, each repeat from where the "
                "last came to rest (one run per seed, no perturbation or faults; --place is ignored)");
@@ -292,6 +302,8 @@ Runner add_repeat(CLI::App& sub) {
   // chain's first repeat does; the other runs start at the route's start.
   map->needs("--marks");
   map->needs("--chain");
+  sub.add_option("--save-map", opt->save_map,
+                 "keep the taught map in this file (navmap info, export; --chain --map repeats on it)");
   sub.add_flag("--teach-grey", opt->teach_grey,
                "teach on grey frames only (no colour markers), as navd with a grey camera (the demo's) does");
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");

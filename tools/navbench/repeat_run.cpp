@@ -45,8 +45,9 @@ sim::SimLoopConfig loop_config(const LoopConfig& c, double x, double y, double h
   return sc;
 }
 
-void trace(const LoopConfig& config, const pipeline::Repeater& rep, double t, const cv::Vec3d& camera,
-           std::size_t& traced_events, std::size_t& traced_refusals, double& traced_s, bool finished) {
+void trace(const LoopConfig& config, const pipeline::Repeater& rep, double t, const sim::SimTruth& truth,
+           const pipeline::VelocityCommand& cmd, std::size_t& traced_events, std::size_t& traced_refusals, double& traced_s,
+           bool finished) {
   for (; traced_refusals < rep.refusals().size(); ++traced_refusals) {
     const auto& r = rep.refusals()[traced_refusals];
     std::fprintf(config.trace, "%8.2f  set of leg %zu at key scene %u found %s: refused, %.2f m from the robot by the odometry (%s)\n",
@@ -62,10 +63,16 @@ void trace(const LoopConfig& config, const pipeline::Repeater& rep, double t, co
   if (t - traced_s < config.trace_period_s && !finished) return;
   traced_s = t;
   const auto& s = rep.status();
+  const auto& camera = truth.camera.position;
+  constexpr double deg = 180.0 / std::numbers::pi;
+  // The base's true steering and turret (world frame) beside the command
+  // (m/s, deg/s): which way the wheels point shows what the law asked.
   std::fprintf(config.trace,
-               "%8.2f  (%6.2f, %6.2f)  %-9s leg %zu/%zu  at %u -> %u (goal %u)  tracked %d  err %.2f px  cond %.1f  %s\n", t,
-               camera[0], camera[1], pipeline::repeat_state_name(s.state), s.leg, rep.schedule().legs.size(), s.key_scene,
-               s.target, s.goal, s.tracked, s.pixel_error, s.condition, s.reason);
+               "%8.2f  (%6.2f, %6.2f)  steer %6.1f turret %6.1f  cmd %s%+.3f %+5.1f %+5.1f  %-9s leg %zu/%zu  at %u -> %u "
+               "(goal %u)  tracked %d  err %.2f px  cond %.1f  %s\n",
+               t, camera[0], camera[1], truth.robot.steer_rad * deg, truth.robot.turret_rad * deg, cmd.hold ? "hold " : "",
+               cmd.trans_mps, cmd.steer_radps * deg, cmd.turret_radps * deg, pipeline::repeat_state_name(s.state), s.leg,
+               rep.schedule().legs.size(), s.key_scene, s.target, s.goal, s.tracked, s.pixel_error, s.condition, s.reason);
 }
 
 }  // namespace
@@ -304,7 +311,8 @@ uint32_t drive_to(sim::SimLoop& loop, const Taught& taught, uint32_t current, co
       const auto& p = loop.frame_truth().camera.position;
       run.path.emplace_back(p[0], p[1]);
       finished = out.status->state == pipeline::RepeatState::Arrived || out.status->state == pipeline::RepeatState::Failed;
-      if (config.trace) trace(config, rep, loop.t(), p, traced_events, traced_refusals, traced_s, finished);
+      if (config.trace)
+        trace(config, rep, loop.t(), loop.frame_truth(), cmd, traced_events, traced_refusals, traced_s, finished);
     }
     if (loop.servo_tick()) {
       pipeline::VelocityCommand sent = cmd;
