@@ -298,51 +298,73 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
     cv::Point2f centre = centre_of(*m) + p.shift;
     float r = radius;
     double min_ncc = config_.unpredicted_min_ncc;
-    const bool windowed = predicted_window(id, k, centre, r);
-    const bool held = !windowed && held_window(*t, centre, r);
+    bool windowed = predicted_window(id, k, centre, r);
+    cv::Point2f held_centre;
+    float held_r = 0.0f;
+    const bool held = held_window(*t, held_centre, held_r);
+    if (!windowed && held) centre = held_centre, r = held_r;
     if (windowed || held) min_ncc = config_.acquire_min_ncc;
     else if (predicted_only) continue;
-    // The stored template is the marker's look when first acquired; the key
-    // scene's patch square says how much it had grown since.
-    const float side = static_cast<float>(cv::norm(cv::Point2f(m->corners[1].x - m->corners[0].x,
-                                                               m->corners[1].y - m->corners[0].y)));
-    const double scale = std::clamp(side / static_cast<float>(m->patch.side), 0.5f, kMaxTemplateScale);
-    // Sought with the template resized to an odd side (it has a centre
-    // pixel), or as stored within 4% of the key scene's square.
-    const bool resized = std::abs(scale - 1.0) > 0.04;
-    auto search_at = [&](int side_px, cv::Point2f& at) {
-      const cv::Mat* tmpl = &t->tmpl;
-      if (resized || side_px != t->tmpl.rows) {
-        if (side_px > scaled_buf_.cols) scaled_buf_.create(side_px, side_px, CV_8UC1);  // a map taught with larger patches
-        scaled_ = scaled_buf_(cv::Rect(0, 0, side_px, side_px));
-        if (scale > 1) resample(t->tmpl, scaled_);
-        else resample_area(t->tmpl, scaled_);
-        tmpl = &scaled_;
+    // The stored template is the marker's look when first acquired; a key
+    // scene's patch square says how much it had grown since there.
+    auto seek = [&](const mapstore::Marker& sized, cv::Point2f& found) {
+      const float side = static_cast<float>(cv::norm(cv::Point2f(sized.corners[1].x - sized.corners[0].x,
+                                                                 sized.corners[1].y - sized.corners[0].y)));
+      const double scale = std::clamp(side / static_cast<float>(m->patch.side), 0.5f, kMaxTemplateScale);
+      // Sought with the template resized to an odd side (it has a centre
+      // pixel), or as stored within 4% of the key scene's square.
+      const bool resized = std::abs(scale - 1.0) > 0.04;
+      auto search_at = [&](int side_px, cv::Point2f& at) {
+        const cv::Mat* tmpl = &t->tmpl;
+        if (resized || side_px != t->tmpl.rows) {
+          if (side_px > scaled_buf_.cols) scaled_buf_.create(side_px, side_px, CV_8UC1);  // a map taught with larger patches
+          scaled_ = scaled_buf_(cv::Rect(0, 0, side_px, side_px));
+          if (scale > 1) resample(t->tmpl, scaled_);
+          else resample_area(t->tmpl, scaled_);
+          tmpl = &scaled_;
+        }
+        return find_patch(*tmpl, centre, r, min_ncc, at);
+      };
+      const double want = m->patch.side * scale;
+      int n = m->patch.side;
+      if (resized) {
+        n = static_cast<int>(std::lround(want));
+        n += (n % 2 == 0);
+        // A shrink never grows the template: rounding up to odd could, for
+        // an even stored side.
+        if (scale < 1) n = std::min(n, m->patch.side % 2 == 1 ? int{m->patch.side} : m->patch.side - 1);
       }
-      return find_patch(*tmpl, centre, r, min_ncc, at);
+      if (search_at(n, found)) return true;
+      // Not found, and the odd side on the other side of the key scene's
+      // square is nearer to it: tried too. Rounded up to odd, l_corner's
+      // marker 115 at key scene 47 (seed 1, door-b; 19.5 px there) was
+      // sought with its 21 px template unscaled and scored 0.78, under the
+      // 0.8 needed (at 19 px: 0.91); the three found lay nearly in a line,
+      // and the handoff failed. Only on a miss: searched at the nearest odd
+      // side always, every find moved and corridor seed 2's corridor-end
+      // ended 23.8 cm off.
+      const int other = n > want ? n - 2 : n + 2;
+      return other >= 3 && (scale >= 1 || other <= m->patch.side) && std::abs(other - want) < std::abs(n - want) &&
+             search_at(other, found);
     };
-    const double want = m->patch.side * scale;
-    int n = m->patch.side;
-    if (resized) {
-      n = static_cast<int>(std::lround(want));
-      n += (n % 2 == 0);
-      // A shrink never grows the template: rounding up to odd could, for
-      // an even stored side.
-      if (scale < 1) n = std::min(n, m->patch.side % 2 == 1 ? int{m->patch.side} : m->patch.side - 1);
-    }
     cv::Point2f found;
-    bool ok = search_at(n, found);
-    // Not found, and the odd side on the other side of the key scene's
-    // square is nearer to it: tried too. Rounded up to odd, l_corner's
-    // marker 115 at key scene 47 (seed 1, door-b; 19.5 px there) was sought
-    // with its 21 px template unscaled and scored 0.78, under the 0.8
-    // needed (at 19 px: 0.91); the three found lay nearly in a line, and the
-    // handoff failed. Only on a miss: searched at the nearest odd side
-    // always, every find moved and corridor seed 2's corridor-end ended
-    // 23.8 cm off.
-    const int other = n > want ? n - 2 : n + 2;
-    if (!ok && other >= 3 && (scale >= 1 || other <= m->patch.side) && std::abs(other - want) < std::abs(n - want))
-      ok = search_at(other, found);
+    bool ok = seek(*m, found);
+    // Lost while servoing, the marker is sought where it was last tracked
+    // too, when a prediction missed, and at its size in the key scene last
+    // reached: the robot stands between that one and k. At l_corner, 7.5 Hz,
+    // seed 2, an occluder left two markers of a set 0.7 m short of its
+    // target; the prediction resting on them put marker 26 20 px off with a
+    // 7 px window, and at the target's size (32 px, 26 where the robot
+    // stood) it scored under the threshold in its held window: never
+    // re-found, the set was never servoable again and its leg was replayed
+    // blind.
+    if (!ok && windowed && held) {
+      centre = held_centre, r = held_r, windowed = false;
+      ok = seek(*m, found);
+    }
+    if (!ok && held && !windowed)
+      if (const auto* reached = map_.key_scene(status_.key_scene); reached != nullptr && reached->id != k.id)
+        if (const auto* there = stored(*reached, id); there != nullptr) ok = seek(*there, found);
     if (!ok) continue;
     if (!t->tracker.init(pyramid_, found)) continue;
     t->live = true;

@@ -736,6 +736,74 @@ TEST_CASE("repeater: after an occluder, lost markers are re-found where they wer
   CHECK(t < 3.0);  // re-found at the first searches once the person has gone
 }
 
+TEST_CASE("repeater: markers lost on the way to a target are re-found at their size in the key scene last reached") {
+  // l_corner at 7.5 Hz, seed 2: an occluder took leg 1's markers 0.7 m short
+  // of its target, where the robot had braked; sought at their size in the
+  // target (marker 26: 32 px there, 26 px where the robot stood) they
+  // scored under the threshold in their held windows, and the set was never
+  // servoable again. Here key scene 2, 0.5 m on, holds key scene 1's four
+  // fine-textured markers 1.3 times larger; the view holds them as key
+  // scene 1 does. Found at the start, then three covered: blocked. Once the
+  // person has gone they are re-found where they were lost, at key scene
+  // 1's size.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene k1 = key_scene(1, 0.0, 1);
+  cv::RNG rng(5);
+  cv::Mat clear(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
+  for (auto& m : k1.markers) {
+    cv::Mat noise(21, 21, CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
+    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
+    cv::Mat tmpl;
+    noise.convertTo(tmpl, CV_8U);
+    m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
+    paste(clear, m, centre(m));
+  }
+  mapstore::KeyScene k2 = k1;
+  k2.id = 2;
+  k2.pose.x_m = 0.5;
+  k2.frame.stamp_s = 0.5 / 0.3;
+  for (auto& m : k2.markers) {
+    const cv::Point2f c = centre(m);
+    for (auto& q : m.corners) q = {c.x + 1.3f * (q.x - c.x), c.y + 1.3f * (q.y - c.y)};
+  }
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(k1, true, {}) == "");
+  const mapstore::Trail trail{{0.8, 0.25f, 0.0f, 0.0f, 0.0f}};
+  REQUIRE(map.add_key_scene(k2, true, trail) == "");
+  REQUIRE(map.put_place({"there", 2}) == "");
+  cv::Mat occluded = clear.clone();
+  for (std::size_t i = 0; i < 3; ++i) {
+    const cv::Point2f at = centre(k1.markers[i]);
+    occluded(cv::Rect(cvRound(at.x) - 14, cvRound(at.y) - 14, 29, 29)).setTo(128);
+  }
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "there") == "");
+  pipeline::OdometrySample odo;
+  const double dt = 1.0 / 15.0;
+  double t = dt;
+  uint64_t f = 1;
+  auto step = [&](const cv::Mat& view) {
+    const auto out = rep.step(view, f++, odo, t);
+    t += dt;
+    // The base moves a tenth of what is commanded: it brakes.
+    follow(odo, out.command, dt, 0.1);
+  };
+  step(clear);
+  REQUIRE(rep.status().unpredicted_finds == 4);
+  for (int i = 0; i < 3; ++i) step(clear);
+  REQUIRE(rep.servo_points().size() == 4);
+  for (int i = 0; i < 12; ++i) step(occluded);
+  REQUIRE(rep.status().state == pipeline::RepeatState::Blocked);
+  REQUIRE(rep.status().tracked == 1);
+  const double cleared = t;
+  for (int i = 0; i < 15 * 4 && rep.servo_points().size() < 4; ++i) step(clear);
+  MESSAGE("re-found " << rep.servo_points().size() << " of 4 in " << t - cleared << " s, the base "
+                      << std::hypot(odo.x_m, odo.y_m) * 100 << " cm on: " << std::string(rep.status().reason));
+  CHECK(rep.servo_points().size() == 4);
+  CHECK(t - cleared < 1.0);
+}
+
 TEST_CASE("repeater: a next set that looks right where the odometry says its key scene is far off is refused") {
   // l_corner at 7.5 Hz, seed 2 (with h3-damp's damped law): an occluder took
   // leg 1's markers, blocked mode's look-ahead found leg 2's set as its key

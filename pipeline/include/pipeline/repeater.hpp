@@ -118,7 +118,12 @@ struct RepeatConfig {
   // tracked, the lost ones were sought around that one's offset from the
   // key scene (tens of pixels wrong away from it), then unwindowed, where a
   // look-alike won and the set's check dropped the good markers instead.
-  double held_max_m = 0.15;
+  // 0.3 m: a base stopped from the driver's top speed (0.508 m/s at
+  // 0.762 m/s^2) stands 0.17 m on, a frame's travel at 7.5 Hz and a servo
+  // period more than that. At 0.15, l_corner's leg 1 (7.5 Hz, seed 2),
+  // stopped at 0.5 m/s by an occluder, coasted 0.19 m, and its markers were
+  // sought unwindowed: two look-alikes 80-100 px off were taken.
+  double held_max_m = 0.3;
   double held_window_px = 8.0;
   double held_px_per_m = 150.0;
   // A set found for another key scene than the target (the next leg's,
