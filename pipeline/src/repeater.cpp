@@ -958,7 +958,7 @@ VelocityCommand Repeater::servo(double t_s) {
     const double z = known ? m->depth.depth_m : config_.default_depth_m;
     const double var = known ? m->depth.depth_var : config_.default_depth_var;
     unknown_depths += !known;
-    points_.push_back({now.x, now.y, at_goal.x, at_goal.y, z, servo_weight(z, var, t.residual_px), t.id});
+    points_.push_back({now.x, now.y, at_goal.x, at_goal.y, z, servo_weight(z, var, t.residual_px), t.id, known});
   }
   status_.tracked = tracked;
   if (!servoable(set) && anchoring_) {

@@ -424,7 +424,14 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
   // only is solved as a turn (it is still the goal).
   const bool brisk = final_target && motion == TaughtMotion::turn;
   ServoLawConfig solve = config_;
-  if (motion != TaughtMotion::turn_at_goal) solve.side_damping = 0.0;
+  // Without one triangulated depth the set's translation rests on the map's
+  // default depth, and an ill-conditioned one reads a turn as a sideways
+  // step: building_loop's loop, after the turn on the spot at its north-west
+  // corner (key scenes 225-240, no depths), servoed a 9 cm via-point on four
+  // such markers (condition 60), and cruise scaled the reading to 0.4 m/s
+  // sideways, 1.2 m off the trail in 3 s (seed 1, west-hall and home).
+  const bool no_depth = std::none_of(points.begin(), points.end(), [](const ServoPoint& p) { return p.depth_known; });
+  if (motion != TaughtMotion::turn_at_goal && !no_depth) solve.side_damping = 0.0;
   // The goal of a turn on the spot: the whole law while its error does not
   // grow and the base does not move away from the spot; then the turn alone.
   bool solved = false;

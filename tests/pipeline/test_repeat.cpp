@@ -1291,11 +1291,14 @@ TEST_CASE("repeater: short of the off-trail bound the base slows so that it stop
   // A leg taught at 0.3 m/s (bound 0.375 m/s), the view keeping its markers
   // 12 px right of the target's, a law quick enough to ask the bound all
   // the way (gain 1.4, no slow final phase), and a base that slews its
-  // speed at the driver's max_trans_accel, holding included.
+  // speed at the driver's max_trans_accel, holding included. The target's
+  // markers have their depths (12 m, the map's default): on a set without
+  // any the law turns the turret rather than drive the base aside.
   mapstore::Map map;
   const mapstore::Trail trail{{2.0, 0.6f, 0.0f, 0.0f, 0.0f}};
   REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
-  const mapstore::KeyScene k = key_scene(2, 1.2, 1);
+  mapstore::KeyScene k = key_scene(2, 1.2, 1);
+  for (auto& m : k.markers) m.depth = {true, 12.0f, 0.01f};
   REQUIRE(map.add_key_scene(k, true, trail) == "");
   REQUIRE(map.put_place({"end", 2}) == "");
   pipeline::CameraModel cam;
@@ -1723,17 +1726,23 @@ TEST_CASE("repeater: every marker lost, then the turret turned left: the held wi
 }
 
 TEST_CASE("repeater: a target taught a few centimetres on is a turn on the spot: the turret turns instead of the base stepping aside") {
-  // Two key scenes of the same four markers, all at the map's default depth
-  // (no parallax while teaching): a sideways step and a turn look alike, and
-  // the view has them 12 px right of the target. Taught 2 cm apart, the
-  // Repeater tells the servo law it is a turn on the spot, which turns the
-  // turret rather than driving the base sideways; 1 m apart, or with
-  // on_the_spot_m 0, it does not.
+  // Two key scenes of the same four markers, the view holding them 12 px
+  // right of the target. Taught 2 cm apart, the Repeater tells the servo law
+  // it is a turn on the spot, which turns the turret rather than driving the
+  // base sideways; 1 m apart, or with on_the_spot_m 0, it does not. With
+  // their depths known (12 m, all on one wall: a sideways step and a turn
+  // look alike) the unhinted law explains the shift as mostly a sideways
+  // step. At the map's default depth (no parallax while teaching) it is
+  // damped into a turn too, hint or not: the set says nothing of a step.
   pipeline::CameraModel cam;
-  auto first_command = [&](double apart_m, double on_the_spot_m) {
+  auto first_command = [&](double apart_m, double on_the_spot_m, bool depths) {
     mapstore::Map map;
-    REQUIRE(map.add_key_scene(key_scene(1, 0.0, 1), true, {}) == "");
-    REQUIRE(map.add_key_scene(key_scene(2, apart_m, 1), true, {}) == "");
+    mapstore::KeyScene k1 = key_scene(1, 0.0, 1), k2 = key_scene(2, apart_m, 1);
+    if (depths)
+      for (auto* k : {&k1, &k2})
+        for (auto& m : k->markers) m.depth = {true, 12.0f, 0.01f};
+    REQUIRE(map.add_key_scene(k1, true, {}) == "");
+    REQUIRE(map.add_key_scene(k2, true, {}) == "");
     REQUIRE(map.put_place({"there", 2}) == "");
     cv::Mat view = shifted_view(cam, map.key_scenes[1]);
     pipeline::RepeatConfig config;
@@ -1746,18 +1755,28 @@ TEST_CASE("repeater: a target taught a few centimetres on is a turn on the spot:
     REQUIRE_FALSE(cmd.hold);
     return cmd;
   };
-  const auto spot = first_command(0.02, pipeline::RepeatConfig{}.on_the_spot_m);
-  const auto along = first_command(1.0, pipeline::RepeatConfig{}.on_the_spot_m);
-  const auto unhinted = first_command(0.02, 0.0);
-  MESSAGE("2 cm apart: trans " << spot.trans_mps << " m/s, turret " << spot.turret_radps << " rad/s; 1 m apart: trans "
-                               << along.trans_mps << ", turret " << along.turret_radps << "; 2 cm without the hint: trans "
-                               << unhinted.trans_mps << ", turret " << unhinted.turret_radps);
-  // The first command (the wheels not yet steered, so no translation):
-  // the hinted law turns ten times as fast, the undamped one explains the
-  // shift as mostly a sideways step.
-  CHECK(spot.turret_radps < 0.0);  // markers right of the target: turn right, towards them
-  CHECK(std::abs(spot.turret_radps) > 5.0 * std::abs(unhinted.turret_radps));
-  CHECK(std::abs(spot.turret_radps) > 5.0 * std::abs(along.turret_radps));
+  const double hinted = pipeline::RepeatConfig{}.on_the_spot_m;
+  for (const bool depths : {true, false}) {
+    CAPTURE(depths);
+    const auto spot = first_command(0.02, hinted, depths);
+    const auto along = first_command(1.0, hinted, depths);
+    const auto unhinted = first_command(0.02, 0.0, depths);
+    MESSAGE(std::string(depths ? "depths 12 m" : "default depths") << ": 2 cm apart: trans " << spot.trans_mps << " m/s, turret "
+                                                      << spot.turret_radps << " rad/s; 1 m apart: trans " << along.trans_mps
+                                                      << ", turret " << along.turret_radps
+                                                      << "; 2 cm without the hint: trans " << unhinted.trans_mps
+                                                      << ", turret " << unhinted.turret_radps);
+    // The first command (the wheels not yet steered, so no translation).
+    CHECK(spot.turret_radps < 0.0);  // markers right of the target: turn right, towards them
+    if (depths) {
+      // The hinted law turns ten times as fast as the undamped one.
+      CHECK(std::abs(spot.turret_radps) > 5.0 * std::abs(unhinted.turret_radps));
+      CHECK(std::abs(spot.turret_radps) > 5.0 * std::abs(along.turret_radps));
+    } else {
+      CHECK(unhinted.turret_radps < 0.5 * spot.turret_radps);
+      CHECK(along.turret_radps < 0.5 * spot.turret_radps);
+    }
+  }
 }
 
 namespace {

@@ -80,7 +80,7 @@ std::vector<ServoPoint> view(const Robot& r, const std::vector<Pt3>& pts, const 
   for (std::size_t i = 0; i < pts.size(); ++i) {
     double x, y, z;
     if (!project(c, pts[i], x, y, z)) continue;
-    out.push_back({x, y, g.x[i], g.y[i], depth_m > 0 ? depth_m : g.z[i], 1.0, static_cast<std::uint32_t>(i)});
+    out.push_back({x, y, g.x[i], g.y[i], depth_m > 0 ? depth_m : g.z[i], 1.0, static_cast<std::uint32_t>(i), !(depth_m > 0)});
   }
   return out;
 }
@@ -709,6 +709,40 @@ TEST_CASE("servo law: at the goal of a turn on the spot on the map's default dep
   CHECK(true_depths.reached);
   CHECK_FALSE(true_depths.turned_only);
   CHECK(true_depths.err_m < 0.005);
+}
+
+TEST_CASE("servo law: a via-point of travel on markers with no known depth is turned to, not driven to sideways") {
+  // building_loop's loop (navbench repeat --route loop, seed 1): after the
+  // turn on the spot at the north-west corner, a via-point 9 cm on was
+  // servoed on four markers none of which teaching had triangulated
+  // (condition 60); the law read the turret's error as a sideways step and
+  // cruise drove it at 0.4 m/s, 1.2 m off the trail in 3 s. Here: heading
+  // north after a corner, the turret 3 degrees short, the base 4 cm right,
+  // the wheels still east, every marker at the 12 m default.
+  const Corner c = corner_start(3.0);
+  const double deg = std::numbers::pi / 180.0;
+  const auto pts = view(c.start, c.north, goal_of(c.target, c.north), 12.0);
+  pipeline::ServoLawConfig undamped;
+  undamped.side_damping = 0.0;
+  pipeline::ServoLaw before(undamped), law;
+  const auto was = before.step(pts, {c.start.steer, c.start.turret}, false, 0.45);
+  const auto now = law.step(pts, {c.start.steer, c.start.turret}, false, 0.45);
+  REQUIRE(was.solution.ok);
+  REQUIRE(now.solution.ok);
+  MESSAGE("condition " << now.solution.condition << "; undamped: " << was.command.trans_mps << " m/s, turret "
+                       << was.command.turret_radps / deg << " deg/s; damped: " << now.command.trans_mps
+                       << " m/s, turret " << now.command.turret_radps / deg << " deg/s");
+  CHECK(now.solution.ill_conditioned);
+  CHECK(std::abs(was.command.trans_mps) > 0.2);  // the sideways drive
+  CHECK(std::abs(now.command.trans_mps) < 0.05);
+  CHECK(now.command.turret_radps > 2 * deg);  // left, towards the target's heading
+  // One known depth is enough to leave the law undamped (with true depths
+  // on one wall the damped law stalled beside its goal).
+  auto one_known = pts;
+  one_known[0].depth_known = true;
+  law.reset();
+  const auto known = law.step(one_known, {c.start.steer, c.start.turret}, false, 0.45);
+  CHECK(known.command.trans_mps == doctest::Approx(was.command.trans_mps));
 }
 
 TEST_CASE("servo law: at the goal of a turn on the spot, the trackers' noise near convergence does not stop the base translating") {

@@ -18,8 +18,9 @@
 //    the turret turns (solve_turn); at a goal there the base's sideways
 //    displacement is damped by as much as the set is ill-conditioned
 //    (side_damping), so the set turns the turret rather than driving the
-//    base sideways. Elsewhere it is not damped: with true depths on one
-//    wall, the damped law stalled 8 cm beside its goal.
+//    base sideways. So it is, anywhere, on a set with no known depth at
+//    all. Elsewhere it is not damped: with true depths on one wall, the
+//    damped law stalled 8 cm beside its goal.
 // 2. Nomad commands: turret rate omega = -omega_y; translation along the
 //    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
 //    chosen within +-90 degrees of the wheels' current direction (backing
@@ -60,6 +61,7 @@ struct ServoPoint {
   double depth_m = 0.0;
   double weight = 1.0;
   std::uint32_t id = 0;
+  bool depth_known = true;  // false: depth_m is the map's default, nothing was triangulated
 };
 
 // The weight of a point from the map's depth variance and the tracker's
@@ -87,7 +89,7 @@ struct ServoLawConfig {
   // normal equations, times (condition / max_condition)^4: what markers at
   // one depth cannot tell from a turn gets a turn, not a sideways drive.
   // solve_camera_velocity applies it as given; ServoLaw::step only on a
-  // turn on the spot.
+  // turn on the spot, and wherever no point of the set has a known depth.
   double side_damping = 0.02;
   int robust_iterations = 4;         // reweighted solves (1: plain weighted least squares)
   double robust_k = 2.5;             // Cauchy weight scale, in robust sigmas of the residual ...
