@@ -350,8 +350,9 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
     cv::Point2f found;
     bool ok = seek(*m, found);
     // Lost while servoing, the marker is sought where it was last tracked
-    // too, when a prediction missed, and at its size in the key scene last
-    // reached: the robot stands between that one and k. At l_corner, 7.5 Hz,
+    // too, when a prediction missed, and at its size in the key scene before
+    // the target: the robot stands between the two (status_.key_scene is no
+    // guide: anchoring and replays leave it a leg behind). At l_corner, 7.5 Hz,
     // seed 2, an occluder left two markers of a set 0.7 m short of its
     // target; the prediction resting on them put marker 26 20 px off with a
     // 7 px window, and at the target's size (32 px, 26 where the robot
@@ -362,9 +363,9 @@ int Repeater::acquire(const std::vector<uint32_t>& ids, const mapstore::KeyScene
       centre = held_centre, r = held_r, windowed = false;
       ok = seek(*m, found);
     }
-    if (!ok && held && !windowed)
-      if (const auto* reached = map_.key_scene(status_.key_scene); reached != nullptr && reached->id != k.id)
-        if (const auto* there = stored(*reached, id); there != nullptr) ok = seek(*there, found);
+    if (!ok && held)
+      if (const auto& before = scene_at(target_ > 0 ? target_ - 1 : 0); before.id != k.id)
+        if (const auto* there = stored(before, id); there != nullptr) ok = seek(*there, found);
     if (!ok) continue;
     if (!t->tracker.init(pyramid_, found)) continue;
     t->live = true;
@@ -425,19 +426,19 @@ bool Repeater::predicted_window(uint32_t id, const mapstore::KeyScene& k, cv::Po
 }
 
 int Repeater::verify_leg(const Leg& L) {
-  // The check needs three of the set's depths in the key scene it is run
-  // in. Where the leg's first key scene lacks them and its first target has
-  // them, the target's are used: the structure places the view from
-  // anywhere, not only from beside the key scene. On corridor, seed 5, the
+  // The check places a marker only by its depth in the key scene it is run
+  // in, from three depths up. Where the leg's first key scene cannot place
+  // every live marker of the set, its first target checks the set again:
+  // the structure places the view from anywhere, not only from beside the
+  // key scene. On corridor, seed 5, the
   // first search took a look-alike of marker 1 (68 px from where its key
   // scene put it, the other five within 17 px); leg 0's six markers (four
   // without depth) left it to the law's robust weights, but it was carried
   // unchecked into leg 1's set of four, whose depths are known only at its
   // target. The law took it there: the trail frame's first views put the
   // robot 0.72 m to the left and 9 degrees turned, and the off-trail hold
-  // stopped it for good. Three depths at the first key scene do not make
-  // the set checked: a look-alike without one there would pass unseen
-  // (review S24), so the target checks what the first pass could not place.
+  // stopped it for good. Three depths at the first key scene alone would
+  // let a look-alike without one there pass unseen (review S24).
   bool checked = false;
   const int dropped = verify(L.markers, scene_at(L.from), &checked);
   if (checked || L.to <= L.from) return dropped;

@@ -1811,6 +1811,9 @@ void teach_and_repeat(const std::string& name) {
     CHECK(r.handoff_failures == 0);
     CHECK(r.err_cm <= 2.0);
     CHECK(r.err_deg <= 0.5);
+    // l_corner's first leg, on markers without depth, drove the base 0.66 m
+    // aside before the law damped such sets (seed 2; 0.38 m, seed 1).
+    CHECK(r.max_off_trail_m < 0.2);
   }
 }
 

@@ -101,7 +101,9 @@ TEST_CASE("navbench refuses bad command lines with exit status 2, naming the sub
       {{"ring", "--items", "2e7x"}, "navbench ring: --items: '2e7x' is not a whole number"},
       {{"ring", "--hz"}, "navbench ring: The following argument was not expected: --hz"},
       {{"repeat", "--world", NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/corridor.yaml", "--prediction-age", "0"},
-       "navbench repeat: --prediction-age: '0' is not in [1, 30]"},
+       "navbench repeat: --prediction-age: '0' is not in [1, 8]"},
+      {{"repeat", "--world", NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/corridor.yaml", "--prediction-age", "9"},
+       "navbench repeat: --prediction-age: '9' is not in [1, 8]"},
       {{"repeat", "--world", NAVD_SOURCE_DIR "/tools/nomad-sim/worlds/corridor.yaml", "--command-latency", "2"},
        "navbench repeat: --command-latency: '2' is not in [0, 1]"},
   };

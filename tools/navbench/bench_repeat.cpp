@@ -309,8 +309,8 @@ Runner add_repeat(CLI::App& sub) {
   sub.add_flag("--no-faults", opt->no_faults, "no occluder or exposure drift on even seeds");
   sub.add_option("--prediction-age", opt->prediction_age,
                  "the Repeater gets the predictions made this many frames before (default 1, the last frame's; navd's "
-                 "predictor thread gives 1-3)")
-      ->check(tools::whole_in(1, 30));
+                 "predictor thread gives 1-3; older than the Repeater's predict_max_age_frames, 8, it uses none)")
+      ->check(tools::whole_in(1, pipeline::RepeatConfig{}.predict_max_age_frames));
   sub.add_option("--command-latency", opt->command_latency,
                  "seconds from a servo command to the robot (default 0; navd's is about 0.1)")
       ->check(tools::real_in(0.0, 1.0));

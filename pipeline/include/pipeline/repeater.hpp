@@ -111,8 +111,9 @@ struct RepeatConfig {
   double verify_min_px = 12.0;
   int verify_below_markers = 6;       // sets this small are checked before the robot moves on them
   // Stopped (blocked), a marker of the set lost while the robot then moved
-  // less than held_max_m is sought only where it was last tracked while servoing
-  // (moved with the still tracked markers' shift since), within
+  // less than held_max_m is sought where it was last tracked while servoing,
+  // unless a prediction's window finds it (moved with the still tracked
+  // markers' shift since), within
   // held_window_px plus held_px_per_m per metre moved: the robot stands
   // where it lost it. Without this, after an occluder left one marker
   // tracked, the lost ones were sought around that one's offset from the
