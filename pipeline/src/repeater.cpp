@@ -986,20 +986,22 @@ VelocityCommand Repeater::servo(double t_s) {
   if (settling) tolerance = config_.goal_loose_px;
   const bool on_the_spot =
       target_ > from && path_.steps[target_].metres - path_.steps[from].metres < config_.on_the_spot_m;
-  const TaughtMotion motion = taught_motion(on_the_spot, goal && final_target);
-  // At the goal of a turn on the spot the law stops translating once the
-  // base moves away from the taught spot by the odometry (the trail frame),
-  // unless every marker has its depth: then the law's translation is read
-  // right, and the frame is the worse judge. A place marked where the robot
-  // stopped is on the spot (the mark's key scene a centimetre after the
-  // last): at corridor's kitchen, seed 2, the base came upon it at 0.43 m/s
-  // and coasted 1.7 cm past, and the frame, 5 cm off along the corridor,
-  // put it 2 cm past the spot while it was still 1.8 cm short: translation
-  // stopped for good. The error's rise (spot_rise_*) still guards: at
-  // lab-door, seed 3, a set cut to three markers drove the base 10 cm off
-  // without it.
+  // A place marked where the robot stopped is on the spot too (the mark's
+  // key scene a centimetre after the last), its markers with their depths:
+  // TaughtMotion::mark_at_goal, the whole law while the set is
+  // well-conditioned and not cut to three (servo_law.cpp says why). Traced
+  // against the truth at corridor's lab-door, the base did not coast past
+  // the spot: it came upon the goal at 0.38 m/s 15 cm short and braked (the
+  // driver's 0.76 m/s^2) to a 2 cm/s creep 3-5 cm short, where the guarded
+  // law stopped it.
+  const TaughtMotion motion = taught_motion(on_the_spot, goal && final_target, unknown_depths == 0);
+  // At the goal of a turn on the spot whose markers lack depths the law
+  // stops translating once the base moves away from the taught spot by the
+  // odometry (the trail frame). Not with every depth known: at corridor's
+  // kitchen, seed 2, the frame, 5 cm off along the corridor, put the base 2
+  // cm past the spot while it was still 1.8 cm short.
   cv::Point2d at;
-  const double spot_off = motion == TaughtMotion::turn_at_goal && unknown_depths > 0 && taught_position(K.sequence, at)
+  const double spot_off = motion == TaughtMotion::turn_at_goal && taught_position(K.sequence, at)
                               ? cv::norm(at - cv::Point2d(K.pose.x_m, K.pose.y_m))
                               : -1.0;
   const ServoOutput out = law_.step(points_, {odo_.steer_rad, odo_.turret_rad}, final_target,

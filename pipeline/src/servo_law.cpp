@@ -431,13 +431,32 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
   // such markers (condition 60), and cruise scaled the reading to 0.4 m/s
   // sideways, 1.2 m off the trail in 3 s (seed 1, west-hall and home).
   const bool no_depth = std::none_of(points.begin(), points.end(), [](const ServoPoint& p) { return p.depth_known; });
-  if (motion != TaughtMotion::turn_at_goal && !no_depth) solve.side_damping = 0.0;
+  const bool at_spot = motion == TaughtMotion::turn_at_goal || motion == TaughtMotion::mark_at_goal;
+  if (!at_spot && !no_depth) solve.side_damping = 0.0;
   // The goal of a turn on the spot: the whole law while its error does not
   // grow and the base does not move away from the spot; then the turn alone.
   bool solved = false;
-  if (motion == TaughtMotion::turn_at_goal && !spot_turn_only_) {
+  if (at_spot && !spot_turn_only_) {
     out.solution = solve_camera_velocity(points, solve);
     solved = true;
+    // A goal marked where the robot stopped, every depth known, its set
+    // conditioned within mark_max_condition and of mark_min_points points:
+    // the whole law, neither
+    // damped nor guarded, since its translation is read right. Guarded, the
+    // rise fired on the trackers' noise as the base crept in (corridor's
+    // lab-door, seeds 1, 2, 6: 1.9-2.8 cm short). Other sets keep both (the
+    // damping needs the guard: damped alone, seed 19's set cut to three
+    // markers drove the base 11 cm aside). Without them l_corner's far-end
+    // (an end wall) wandered 25 s, 0.57 degrees off at the end (0.43 with
+    // them), and lab-door seed 9's set, cut to three of five markers 1.2 cm
+    // short, drove the base 9 cm aside (1.22 cm with them).
+    const bool trusted = motion == TaughtMotion::mark_at_goal && out.solution.ok &&
+                         out.solution.condition <= config_.mark_max_condition &&
+                         out.solution.points >= config_.mark_min_points;
+    if (trusted) {
+      solve.side_damping = 0.0;
+      out.solution = solve_camera_velocity(points, solve);
+    }
     // A marker joining, leaving or swapped for another changes the error
     // without any motion (l_corner's corner: 13.8 to 16.9 px as a sixth
     // came in): the least error is counted again from there.
@@ -452,7 +471,8 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
       ++spot_recent_n_;
       const double e = median_of_recent();
       spot_least_px_ = spot_least_px_ < 0 ? e : std::min(spot_least_px_, e);
-      spot_turn_only_ = e > std::max(spot_least_px_ * config_.spot_rise_ratio, spot_least_px_ + config_.spot_rise_px);
+      spot_turn_only_ =
+          !trusted && e > std::max(spot_least_px_ * config_.spot_rise_ratio, spot_least_px_ + config_.spot_rise_px);
     }
     if (spot_off_m >= 0) {
       spot_least_m_ = spot_least_m_ < 0 ? spot_off_m : std::min(spot_least_m_, spot_off_m);
@@ -460,7 +480,7 @@ ServoOutput ServoLaw::step(std::span<const ServoPoint> points, const DriveAngles
     }
     if (spot_turn_only_) settled_ = 0, solved = false;
   }
-  if (motion == TaughtMotion::turn_at_goal && spot_turn_only_) {
+  if (at_spot && spot_turn_only_) {
     motion = TaughtMotion::turn;
     out.turned_only = true;
   }

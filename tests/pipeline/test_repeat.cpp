@@ -136,12 +136,13 @@ mapstore::KeyScene known_depth_scene(const pipeline::CameraModel& cam, uint32_t 
 
 // The view of known_depth_scene's markers (those of `shown`, bit i for
 // marker i + 1) from the camera of a robot `left_m` to the left of the key
-// scene, turned `turned` left, and the predictions that place each where it is.
+// scene and `back_m` behind it, turned `turned` left, and the predictions
+// that place each where it is.
 cv::Mat known_depth_view(const pipeline::CameraModel& cam, const mapstore::KeyScene& k, double left_m, double turned,
-                         pipeline::MarkerPredictions& p, unsigned shown = 0x3f) {
+                         pipeline::MarkerPredictions& p, unsigned shown = 0x3f, double back_m = 0.0) {
   const double d = cam.mount_forward_m;
   cv::Mat view(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
-  const cv::Point2d camera(d * std::cos(turned), left_m + d * std::sin(turned));
+  const cv::Point2d camera(d * std::cos(turned) - back_m, left_m + d * std::sin(turned));
   const cv::Point2d ahead(std::cos(turned), std::sin(turned)), right(std::sin(turned), -std::cos(turned));
   p = {};
   p.key_scene = k.id;
@@ -1777,6 +1778,52 @@ TEST_CASE("repeater: a target taught a few centimetres on is a turn on the spot:
       CHECK(along.turret_radps < 0.5 * spot.turret_radps);
     }
   }
+}
+
+TEST_CASE("repeater: at a goal marked where the robot stopped, every depth known, a rising error does not stop the base") {
+  // A place marked where the robot stopped is a turn on the spot (its key
+  // scene a centimetre after the last). Its goal got the guarded law, which
+  // stops translating once the error rises (spot_rise_*); with every depth
+  // known that fired on the trackers' noise while the base crept in
+  // (corridor's lab-door, seeds 1, 2, 6: 1.9-2.8 cm short, turned to only).
+  // known_depth_scene's markers, taught from key scene 1 and again 1 cm on
+  // (the place "here"); the views have the robot 3 cm short, then falling
+  // back 5 mm a frame: the error grows, and the base is still driven
+  // forward to the spot, never only turned.
+  pipeline::CameraModel cam;
+  mapstore::KeyScene k = known_depth_scene(cam, 1);
+  mapstore::Map map;
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  k.id = 2;
+  k.pose.x_m = 0.01;
+  k.frame.stamp_s = 2.0;
+  REQUIRE(map.add_key_scene(k, true, {}) == "");
+  REQUIRE(map.put_place({"here", 2}) == "");
+  pipeline::Repeater rep(map, cam);
+  REQUIRE(rep.start(1, "here") == "");
+  pipeline::OdometrySample odo;
+  const double dt = 1.0 / 15.0;
+  int translating = 0, driven = 0;
+  double first_px = -1.0, last_px = 0.0;
+  for (int f = 1; f <= 20; ++f) {
+    pipeline::MarkerPredictions p;
+    const double back_m = 0.03 + 0.005 * std::max(0, f - 4);
+    const cv::Mat view = known_depth_view(cam, map.key_scenes[1], 0.0, 0.0, p, 0x3f, back_m);
+    const auto out = rep.step(view, static_cast<uint64_t>(f), odo, f * dt, f == 1 ? &p : nullptr);
+    REQUIRE(rep.status().state != pipeline::RepeatState::Failed);
+    if (rep.status().target == 2 && !out.command.hold) {
+      if (first_px < 0) first_px = rep.status().pixel_error;
+      last_px = rep.status().pixel_error;
+      ++driven;
+      translating += out.command.trans_mps > 0.0;
+    }
+    follow(odo, out.command, dt);
+  }
+  MESSAGE("error " << first_px << " -> " << last_px << " px; " << translating << " of " << driven
+                   << " commands to the goal translate forward");
+  REQUIRE(driven >= 15);
+  CHECK(last_px > 2.0 * first_px);  // the error did grow
+  CHECK(translating == driven);
 }
 
 namespace {

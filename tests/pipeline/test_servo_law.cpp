@@ -659,6 +659,7 @@ TEST_CASE("servo law: a goal of a turn on the spot long in its final phase is ju
   static_assert(pipeline::taught_motion(false, true) == pipeline::TaughtMotion::travel);
   static_assert(pipeline::taught_motion(true, false) == pipeline::TaughtMotion::turn);
   static_assert(pipeline::taught_motion(true, true) == pipeline::TaughtMotion::turn_at_goal);
+  static_assert(pipeline::taught_motion(true, true, true) == pipeline::TaughtMotion::mark_at_goal);
   const Corner c = corner_start(12.0);
   const double loose = pipeline::RepeatConfig{}.goal_loose_px;
   const Run run = servo_to(c.start, c.target, c.north, 60.0, 0.08, 0.0, pipeline::taught_motion(true, true), {}, loose);

@@ -20,7 +20,9 @@
 //    (side_damping), so the set turns the turret rather than driving the
 //    base sideways. So it is, anywhere, on a set with no known depth at
 //    all. Elsewhere it is not damped: with true depths on one wall, the
-//    damped law stalled 8 cm beside its goal.
+//    damped law stalled 8 cm beside its goal. A goal marked where the robot
+//    stopped is on the spot too, with its depths: damped only while its set
+//    is ill-conditioned (TaughtMotion::mark_at_goal).
 // 2. Nomad commands: turret rate omega = -omega_y; translation along the
 //    wanted steering direction phi* = theta + atan2(-(v_x + d omega), v_z),
 //    chosen within +-90 degrees of the wheels' current direction (backing
@@ -146,10 +148,20 @@ struct ServoLawConfig {
   // least such median since the target was set or the set's markers last
   // changed, or the base is spot_margin_m further from the taught spot (by
   // the caller's odometry) than it has been nearest, only the turret turns
-  // to that target from then on (ServoOutput::turned_only).
+  // to that target from then on (ServoOutput::turned_only). At
+  // TaughtMotion::mark_at_goal the error's rise is judged only while the
+  // set is ill-conditioned or has fewer than mark_min_points points.
   double spot_rise_px = 0.25;
   double spot_rise_ratio = 1.25;
   double spot_margin_m = 0.02;
+  // TaughtMotion::mark_at_goal trusts the whole law only with this many
+  // points: three fix the planar motion with little to spare, and a set cut
+  // to three (corridor's lab-door, seed 9) drove the base 9 cm aside.
+  int mark_min_points = 4;
+  // ... and conditioned at most this well: four markers on one wall at 12 m
+  // (a sideways step and a turn alike) are under max_condition yet need the
+  // damping. 15: where the Repeater trusts a view's turn (frame_max_condition).
+  double mark_max_condition = 15.0;
   fio::DriverConfig limits;          // max_trans_mps, max_steer_radps, max_turret_radps
 };
 
@@ -218,16 +230,24 @@ enum class TaughtMotion {
   travel,        // the whole law
   turn,          // towards a via-point or handoff point of a turn on the spot:
                  // only the turret turns (solve_turn)
-  turn_at_goal,  // the goal of a turn on the spot: the whole law with
-                 // side_damping, which removes the base's offset too, while
-                 // its error does not grow (spot_* in ServoLawConfig)
+  turn_at_goal,  // the goal of a turn on the spot, a marker of its set
+                 // without a depth: the whole law with side_damping, which
+                 // removes the base's offset too, while its error does not
+                 // grow (spot_* in ServoLawConfig)
+  mark_at_goal,  // the goal of a turn on the spot, every marker of its set
+                 // with its depth (a place marked where the robot stopped):
+                 // while the set is well-conditioned and of mark_min_points
+                 // points the whole law, neither damped nor guarded; else as
+                 // turn_at_goal. The caller gives no distance from the spot.
 };
 
 // The Repeater's choice, by what the target is, never by its tolerance (a
 // goal long in its final phase gets a loose one too: review H6 #10).
-constexpr TaughtMotion taught_motion(bool on_the_spot, bool goal) {
+// `depths_known`: every marker of the set has the map's depth.
+constexpr TaughtMotion taught_motion(bool on_the_spot, bool goal, bool depths_known = false) {
   if (!on_the_spot) return TaughtMotion::travel;
-  return goal ? TaughtMotion::turn_at_goal : TaughtMotion::turn;
+  if (!goal) return TaughtMotion::turn;
+  return depths_known ? TaughtMotion::mark_at_goal : TaughtMotion::turn_at_goal;
 }
 
 // Steps 1-3 per frame for one target; reset() when the target changes.
