@@ -55,6 +55,16 @@ void paste(cv::Mat& view, const mapstore::Marker& m, cv::Point2f at) {
   patch.copyTo(view(cv::Rect(cvRound(at.x) - 10, cvRound(at.y) - 10, 21, 21)));
 }
 
+// A marker texture that matches nothing but itself: blurred noise.
+cv::Mat fine_texture(cv::RNG& rng, int side) {
+  cv::Mat noise(side, side, CV_32F);
+  rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
+  cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
+  cv::Mat tmpl;
+  noise.convertTo(tmpl, CV_8U);
+  return tmpl;
+}
+
 // A grey view holding the key scene's markers 12 px right of where it
 // holds them: an image error the servo law keeps commanding against.
 cv::Mat shifted_view(const pipeline::CameraModel& cam, const mapstore::KeyScene& k) {
@@ -541,11 +551,7 @@ struct ScaledTemplates {
     cv::RNG rng(seed);
     view = cv::Mat(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
     for (auto& m : k.markers) {
-      cv::Mat noise(side, side, CV_32F);
-      rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
-      cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
-      cv::Mat tmpl;
-      noise.convertTo(tmpl, CV_8U);
+      const cv::Mat tmpl = fine_texture(rng, side);
       m.patch.side = static_cast<uint16_t>(side);
       m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
       const cv::Point2f c = centre(m);
@@ -628,11 +634,7 @@ TEST_CASE("repeater: a small set whose first key scene cannot place every marker
   for (auto& m : target.markers) {
     m.depth.height_m = static_cast<float>(-kKnownPoints[m.id - 1][1]);
     m.depth.height_var = 0.0001f;
-    cv::Mat noise(21, 21, CV_32F);
-    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
-    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
-    cv::Mat tmpl;
-    noise.convertTo(tmpl, CV_8U);
+    const cv::Mat tmpl = fine_texture(rng, 21);
     m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
   }
   mapstore::KeyScene first = target;
@@ -752,11 +754,7 @@ TEST_CASE("repeater: markers lost on the way to a target are re-found at their s
   cv::RNG rng(5);
   cv::Mat clear(cam.height, cam.width, CV_8UC1, cv::Scalar(128));
   for (auto& m : k1.markers) {
-    cv::Mat noise(21, 21, CV_32F);
-    rng.fill(noise, cv::RNG::NORMAL, 128.0, 60.0);
-    cv::GaussianBlur(noise, noise, cv::Size(0, 0), 0.7);
-    cv::Mat tmpl;
-    noise.convertTo(tmpl, CV_8U);
+    const cv::Mat tmpl = fine_texture(rng, 21);
     m.patch.pixels.assign(tmpl.begin<uint8_t>(), tmpl.end<uint8_t>());
     paste(clear, m, centre(m));
   }
