@@ -44,7 +44,8 @@ struct LoopConfig {
   // navd's threads: the Repeater gets the predictions made this many frames
   // earlier (1: the last frame's, navd's best case; its predictor thread
   // at 30 Hz against 15 fps gives 1-3), and each servo command reaches the
-  // robot this long after it was computed (navd's is about 100 ms: the
+  // robot this long after the servo tick that sends it, on top of the wait
+  // from its frame to that tick (navd's whole delay is about 100 ms: the
   // servo thread's period and the serial exchange).
   int prediction_age_frames = 1;
   double command_latency_s = 0.0;
